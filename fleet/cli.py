@@ -1,0 +1,271 @@
+"""The ``fleet`` command line. Argument parsing and file I/O live here only; the work is
+done by the pure core. Every user error is one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import os
+import sys
+from pathlib import Path
+
+from .errors import FleetError, ScenarioError
+
+__all__ = ["main"]
+
+EXIT_USAGE = 2
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    """Write all or nothing: a crash or error never leaves half a file."""
+    path = Path(path)
+    if path.is_dir():
+        raise FleetError(f"{path}: is a directory")
+    if not path.parent.exists():
+        raise FleetError(f"{path}: folder {path.parent} does not exist")
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _load_signal(path: str | None):
+    if path is None:
+        return None
+    import yaml
+
+    from .signal import signal_from_mapping
+
+    p = Path(path)
+    if not p.is_file():
+        raise ScenarioError(f"{p}: no such signal file")
+    try:
+        d = yaml.safe_load(p.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as e:
+        raise ScenarioError(f"{p}: not valid YAML: {str(e).splitlines()[0]}") from None
+    if isinstance(d, dict) and "signal" in d:
+        d = d["signal"]
+    try:
+        return signal_from_mapping(d, where="signal")
+    except ScenarioError as e:
+        raise ScenarioError(f"{p}: {e}") from None
+
+
+# ------------------------------------------------------------------ commands
+
+
+def cmd_scenario_new(a) -> int:
+    import yaml
+
+    from .generate import random_office
+    from .scenario import scenario_to_dict
+
+    scn = random_office(a.goals, a.seed, width=a.width, height=a.height, resolution=a.resolution, name=a.name)
+    text = yaml.safe_dump(scenario_to_dict(scn), sort_keys=False, default_flow_style=None, width=120)
+    if a.output == "-":
+        sys.stdout.write(text)
+    else:
+        _write_atomic(Path(a.output), text)
+        print(f"wrote {a.output}: {len(scn.goals)} goals, {len(scn.map.walls)} walls, base station at {scn.base_station}")
+    return 0
+
+
+def _plan_results(scn, algorithms, seed):
+    from .errors import InfeasibleDeployment
+    from .mission import run_mission
+    from .report import result_to_dict
+
+    results, rows, notes = [], [], []
+    for alg in algorithms:
+        try:
+            res = run_mission(scn, alg)
+        except InfeasibleDeployment as e:
+            if len(algorithms) == 1:
+                raise
+            notes.append(f"{alg}: {e}")
+            rows.append((alg, None))
+            continue
+        d = result_to_dict(res, seed)
+        results.append(d)
+        rows.append((alg, d["metrics"]))
+        if res.unserved:
+            notes.append(f"{alg}: goals not reached connected: {res.unserved}")
+        for part in d["parts"]:
+            cond = part["diagnostics"].get("dp_condition")
+            if cond and part is d["parts"][0] and alg in ("dp-fmm", "dpa-fmm") and not cond["holds"]:
+                notes.append(f"{alg}: d(tau_f)/d_cov = {cond['ratio']} > N = {cond['N']}: the paper's feasibility condition does not hold")
+    return results, rows, notes
+
+
+def cmd_plan(a) -> int:
+    from .planning import ALGORITHMS
+    from .report import dumps, metrics_table, results_document
+    from .scenario import load_scenario
+
+    scn = load_scenario(a.scenario, signal_override=_load_signal(a.signal))
+    algorithms = list(ALGORITHMS) if a.algorithm == "all" else [a.algorithm]
+    results, rows, notes = _plan_results(scn, algorithms, a.seed)
+    if a.json and results:
+        _write_atomic(Path(a.json), dumps(results_document(results)))
+    print(metrics_table(rows, title=f"{scn.name}: {len(scn.goals)} goals, {len(scn.robots)} robots"))
+    if scn.events:
+        print(f"replanned at t = {', '.join(f'{e.time:g} s' for e in scn.events)} (obstacle events)")
+    for n in notes:
+        print(n)
+    if a.json and results:
+        print(f"wrote {a.json}")
+    return 0
+
+
+def _run_case(case):
+    from .experiment import run_case
+
+    return run_case(case)
+
+
+def cmd_experiment(a) -> int:
+    import multiprocessing as mp
+
+    from tqdm import tqdm
+
+    from .experiment import ROW_FIELDS, Case, aggregate, case_seed
+    from .report import metrics_table
+
+    if a.runs < 1:
+        raise FleetError(f"--runs: must be >= 1, got {a.runs}")
+    if any(g < 1 for g in a.goals):
+        raise FleetError(f"--goals: every count must be >= 1, got {a.goals}")
+    for out in (a.csv, a.json):
+        if out and not Path(out).parent.exists():
+            raise FleetError(f"{out}: folder {Path(out).parent} does not exist")
+    cases = [Case(n, k, case_seed(a.seed, n, k)) for n in a.goals for k in range(a.runs)]
+    jobs = a.jobs or os.cpu_count() or 1
+    rows = []
+    bar = tqdm(total=len(cases), desc="scenarios", unit="scn", disable=a.quiet, file=sys.stderr)
+    if jobs == 1:
+        for c in cases:
+            rows.extend(_run_case(c))
+            bar.update()
+    else:
+        ctx = mp.get_context("spawn" if sys.platform == "darwin" else "fork")
+        with ctx.Pool(jobs) as pool:
+            for r in pool.imap_unordered(_run_case, cases):
+                rows.extend(r)
+                bar.update()
+    bar.close()
+    order = {a: i for i, a in enumerate(("fmm", "ca-fmm", "dp-fmm", "dpa-fmm"))}
+    rows.sort(key=lambda r: (r["goals"], r["run"], order[r["algorithm"]]))
+    agg = aggregate(rows)
+    for n in a.goals:
+        sub = [(alg, dict(m, T=m["T_norm"])) for (g, alg, m, k) in agg if g == n]
+        print(metrics_table(sub, title=f"N = {n} goals, {a.runs} runs (T normalised per scenario)", t_norm=False))
+        print()
+    errors = [r for r in rows if r.get("error")]
+    if errors:
+        print(f"{len(errors)} runs failed; first: goals={errors[0]['goals']} run={errors[0]['run']} {errors[0]['algorithm']}: {errors[0]['error']}")
+    if a.csv:
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=ROW_FIELDS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r.get(k, "") for k in ROW_FIELDS})
+        _write_atomic(Path(a.csv), buf.getvalue())
+        print(f"wrote {a.csv}")
+    if a.json:
+        _write_atomic(Path(a.json), json.dumps({"version": 1, "rows": rows}, separators=(",", ":")) + "\n")
+        print(f"wrote {a.json}")
+    return 0
+
+
+def cmd_demo(a) -> int:
+    import yaml
+
+    from .generate import random_office
+    from .scenario import scenario_to_dict
+
+    out = Path(a.dir)
+    out.mkdir(parents=True, exist_ok=True)
+    scn_path = out / "demo-office.yaml"
+    scn = random_office(a.goals, a.seed)
+    _write_atomic(scn_path, yaml.safe_dump(scenario_to_dict(scn), sort_keys=False, default_flow_style=None, width=120))
+    print(f"generated {scn_path} ({a.goals} goals, seed {a.seed})")
+    ns = argparse.Namespace(scenario=str(scn_path), algorithm="all", json=str(out / "demo-plan.json"), seed=a.seed, signal=None)
+    return cmd_plan(ns)
+
+
+# ------------------------------------------------------------------ parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .planning import ALGORITHMS
+
+    p = argparse.ArgumentParser(
+        prog="fleet",
+        description="Communication-aware deployment of robot teams: plan (FMM, CA-FMM, DP-FMM, DPA-FMM), "
+        "compare on the paper's metrics, sweep random offices.",
+    )
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    sc = sub.add_parser("scenario", help="make scenario files")
+    scs = sc.add_subparsers(dest="scenario_command", metavar="SUBCOMMAND")
+    scs.required = True
+    new = scs.add_parser("new", help="write a random office scenario (format v1)", description="Write a random office floor "
+                         "(rooms, corridors, doors, concrete and glass walls) with goals in reachable free space. "
+                         "The same seed gives the same file.")
+    new.add_argument("--goals", type=int, required=True, help="number of goals")
+    new.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    new.add_argument("--width", type=float, default=70.0, help="map width [m] (default 70)")
+    new.add_argument("--height", type=float, default=50.0, help="map height [m] (default 50)")
+    new.add_argument("--resolution", type=float, default=0.25, help="cell size [m] (default 0.25)")
+    new.add_argument("--name", default=None, help="scenario name (default office-s<seed>-g<goals>)")
+    new.add_argument("-o", "--output", required=True, help="output YAML file, or - for stdout")
+    new.set_defaults(func=cmd_scenario_new)
+
+    pl = sub.add_parser("plan", help="plan a scenario and print the metrics table", description="Plan a scenario with one "
+                        "or all planners, simulate the mission offline (one speed for all robots, replanning at "
+                        "obstacle events) and print d_max, d_tot, T, C_mean, C_min, O_mean, R, goal_link as in the "
+                        "paper's Table 1.")
+    pl.add_argument("scenario", help="scenario YAML (format v1)")
+    pl.add_argument("--algorithm", "-a", default="all", choices=("all",) + tuple(ALGORITHMS), help="planner (default all)")
+    pl.add_argument("--json", metavar="FILE", help="write the plan/result JSON (v1) with timed trajectories")
+    pl.add_argument("--seed", type=int, default=0, help="recorded in the JSON; the planners themselves are deterministic")
+    pl.add_argument("--signal", metavar="FILE", help="YAML with a signal: section (e.g. from fleet fit) overriding the scenario's")
+    pl.set_defaults(func=cmd_plan)
+
+    ex = sub.add_parser("experiment", help="the paper's Table 3 sweep", description="Random offices x goal counts x the four "
+                        "planners, in parallel over the cores, averaged as in the paper's Table 3.")
+    ex.add_argument("--goals", type=int, nargs="+", default=[15, 20, 30], help="goal counts (default 15 20 30)")
+    ex.add_argument("--runs", type=int, default=50, help="scenarios per goal count (default 50)")
+    ex.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+    ex.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
+    ex.add_argument("--csv", metavar="FILE", help="write per-run rows as CSV")
+    ex.add_argument("--json", metavar="FILE", help="write per-run rows as JSON")
+    ex.add_argument("--quiet", action="store_true", help="no progress bar")
+    ex.set_defaults(func=cmd_experiment)
+
+    de = sub.add_parser("demo", help="generate an office and plan it with all four planners")
+    de.add_argument("--goals", type=int, default=15)
+    de.add_argument("--seed", type=int, default=3)
+    de.add_argument("--dir", default="logs", help="where to write the scenario and plan JSON (default logs/)")
+    de.set_defaults(func=cmd_demo)
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    a = parser.parse_args(argv)
+    try:
+        return a.func(a)
+    except FleetError as e:
+        print(f"fleet: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("fleet: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

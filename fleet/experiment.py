@@ -1,0 +1,63 @@
+"""The paper's Table 3 sweep: random offices x goal counts x the four planners.
+
+``run_case`` is one scenario with every algorithm (pure; a worker process runs it);
+``aggregate`` averages the rows the way Table 3 does, T normalised per scenario to the
+largest T among the algorithms.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .errors import FleetError
+from .mission import run_mission
+from .planning import ALGORITHMS
+
+__all__ = ["Case", "case_seed", "run_case", "aggregate", "ROW_FIELDS"]
+
+ROW_FIELDS = ("goals", "run", "seed", "algorithm", "d_max", "d_tot", "T", "T_norm", "C_mean", "C_min", "O_mean", "R", "goal_link", "error")
+
+
+@dataclass(frozen=True)
+class Case:
+    goals: int
+    run: int
+    seed: int
+
+
+def case_seed(base_seed: int, goals: int, run: int) -> int:
+    """Scenario seed of run ``run`` with ``goals`` goals: distinct, stable, documented."""
+    return base_seed * 1_000_003 + goals * 10_007 + run
+
+
+def run_case(case: Case, algorithms=ALGORITHMS) -> list[dict]:
+    from .generate import random_office
+
+    scn = random_office(case.goals, case.seed)
+    rows = []
+    for alg in algorithms:
+        row = {"goals": case.goals, "run": case.run, "seed": case.seed, "algorithm": alg, "error": ""}
+        try:
+            row.update(run_mission(scn, alg).metrics.as_dict())
+        except FleetError as e:
+            row["error"] = str(e)
+        rows.append(row)
+    tmax = max([r["T"] for r in rows if "T" in r] + [0.0])
+    for r in rows:
+        if "T" in r:
+            r["T_norm"] = round(r["T"] / tmax, 4) if tmax > 0 else 1.0
+    return rows
+
+
+def aggregate(rows: list[dict]) -> list[tuple[int, str, dict, int]]:
+    """Mean metrics per (goals, algorithm): [(goals, algorithm, means, n_ok)]."""
+    out = []
+    keys = ("d_max", "d_tot", "T_norm", "C_mean", "C_min", "O_mean", "R", "goal_link")
+    for n in sorted({r["goals"] for r in rows}):
+        for alg in ALGORITHMS:
+            sel = [r for r in rows if r["goals"] == n and r["algorithm"] == alg and not r.get("error")]
+            if not sel:
+                continue
+            means = {k: sum(r[k] for r in sel) / len(sel) for k in keys}
+            out.append((n, alg, means, len(sel)))
+    return out

@@ -1,0 +1,181 @@
+"""Reading ROS map_server occupancy maps (a YAML file plus a PGM or PNG image).
+
+The YAML follows the ROS ``map_server`` / Nav2 ``map_io`` format::
+
+    image: floor.pgm          # relative to the YAML file's folder
+    resolution: 0.05          # [m/cell]
+    origin: [-10.0, -5.0, 0.0]  # [m, m, rad]: pose of the lower-left pixel
+    negate: 0
+    occupied_thresh: 0.65
+    free_thresh: 0.196
+    mode: trinary             # optional: trinary (default), scale or raw
+
+Only ``image`` and ``resolution`` are required; the others default to the values above
+(origin ``[0, 0, 0]``, ``negate: 0``, ``mode: trinary``). A map is reduced to a boolean
+occupancy grid: occupied cells, and unknown cells too, are walls. Every failure is a
+:class:`~fleet.errors.ScenarioError` whose one-line message names the file.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ScenarioError
+
+__all__ = ["load_ros_map"]
+
+_MODES = ("trinary", "scale", "raw")
+_DEFAULT_OCCUPIED = 0.65
+_DEFAULT_FREE = 0.196
+
+
+def _yaml_number(d: dict, key: str, path: Path, default: float) -> float:
+    if key not in d:
+        return default
+    v = d[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+        raise ScenarioError(f"{path}: {key}: expected a finite number, got {v!r}")
+    return float(v)
+
+
+def _read_yaml(path: Path) -> dict:
+    import yaml
+
+    if not path.exists():
+        raise ScenarioError(f"{path}: no such map YAML file")
+    if path.is_dir():
+        raise ScenarioError(f"{path}: is a directory, expected a ROS map YAML file")
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise ScenarioError(f"{path}: cannot read map YAML: {e}") from None
+    try:
+        d = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        first = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise ScenarioError(f"{path}: not valid YAML: {first}") from None
+    if d is None:
+        raise ScenarioError(f"{path}: empty map YAML, expected a mapping (image, resolution, origin, ...)")
+    if not isinstance(d, dict):
+        raise ScenarioError(f"{path}: expected a mapping (image, resolution, origin, ...), got {type(d).__name__}")
+    return d
+
+
+def _read_image(img_path: Path, yaml_path: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """Grey levels (ny, nx) uint8 in image order (row 0 = top), and alpha or None."""
+    from PIL import Image, UnidentifiedImageError
+
+    if not img_path.exists():
+        raise ScenarioError(f"{yaml_path}: map image {img_path} does not exist")
+    if img_path.is_dir():
+        raise ScenarioError(f"{yaml_path}: map image {img_path} is a directory")
+    try:
+        with Image.open(img_path) as im:
+            im.load()
+            alpha = None
+            if im.mode in ("RGBA", "LA", "PA") or (im.mode == "P" and "transparency" in im.info):
+                alpha = np.asarray(im.convert("RGBA").getchannel("A"), dtype=np.uint8)
+            if im.mode in ("I;16", "I;16B", "I;16L", "I;16N", "I", "F"):
+                raise ScenarioError(
+                    f"{yaml_path}: map image {img_path} has {im.mode} pixels; only 8-bit grey or colour images are supported"
+                )
+            grey = np.asarray(im.convert("L"), dtype=np.uint8)
+    except ScenarioError:
+        raise
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as e:
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise ScenarioError(f"{yaml_path}: cannot read map image {img_path}: {msg}") from None
+    if grey.ndim != 2 or grey.shape[0] == 0 or grey.shape[1] == 0:
+        raise ScenarioError(f"{yaml_path}: map image {img_path} is empty")
+    return grey, alpha
+
+
+def load_ros_map(path) -> tuple[np.ndarray, float, tuple[float, float]]:
+    """Read a ROS map_server YAML and its image.
+
+    Returns ``(occupancy, resolution, origin)``:
+
+    * ``occupancy``: (ny, nx) bool, True where a robot cannot go. Row 0 is the LOWEST y
+      (the image is flipped vertically, since image row 0 is the top) and column 0 the
+      lowest x, so cell (i, j) spans ``origin + (j, i) * resolution`` [m].
+    * ``resolution``: cell size [m/cell], > 0.
+    * ``origin``: (x, y) [m] of the lower-left corner of the map (the ROS origin pose
+      without its yaw, which must be 0: rotated maps are not supported).
+
+    Each pixel's occupancy probability is ``p = (255 - value) / 255``, or
+    ``p = value / 255`` with ``negate: 1``. With ``mode: trinary`` (the default) or
+    ``scale`` a cell is occupied if ``p > occupied_thresh``, free if
+    ``p < free_thresh``; in ``scale`` mode a not fully opaque pixel is unknown. With
+    ``mode: raw`` the pixel value is the occupancy in percent (0..100; above 100 means
+    unknown) and is compared with the thresholds times 100. Unknown cells (between the
+    thresholds) count as occupied: a conservative choice, so that no plan crosses
+    unexplored space. Colour and alpha images are read through their luminance
+    (Pillow's ``'L'`` conversion).
+
+    Raises :class:`~fleet.errors.ScenarioError` naming the file for a missing or
+    malformed YAML, a missing ``image`` or ``resolution`` key, a resolution that is not
+    a positive number, a missing or unreadable image, bad thresholds, or a nonzero yaw.
+    """
+    path = Path(path)
+    d = _read_yaml(path)
+    for key in ("image", "resolution"):
+        if key not in d:
+            raise ScenarioError(f"{path}: missing key '{key}'")
+
+    res = d["resolution"]
+    if isinstance(res, bool) or not isinstance(res, (int, float)) or not math.isfinite(float(res)) or float(res) <= 0:
+        raise ScenarioError(f"{path}: resolution must be a positive number [m/cell], got {res!r}")
+    res = float(res)
+
+    origin = d.get("origin", [0.0, 0.0, 0.0])
+    if (
+        not isinstance(origin, (list, tuple))
+        or len(origin) not in (2, 3)
+        or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)) for v in origin)
+    ):
+        raise ScenarioError(f"{path}: origin: expected [x, y, yaw] of finite numbers, got {origin!r}")
+    if len(origin) == 3 and float(origin[2]) != 0.0:
+        raise ScenarioError(f"{path}: origin yaw is {float(origin[2])} rad: rotated maps are not supported")
+    ox, oy = float(origin[0]), float(origin[1])
+
+    negate = d.get("negate", 0)
+    if negate in (0, 1, False, True) and not isinstance(negate, float):
+        negate = bool(negate)
+    else:
+        raise ScenarioError(f"{path}: negate: expected 0 or 1, got {negate!r}")
+
+    occ_t = _yaml_number(d, "occupied_thresh", path, _DEFAULT_OCCUPIED)
+    free_t = _yaml_number(d, "free_thresh", path, _DEFAULT_FREE)
+    if not (0.0 <= free_t <= 1.0 and 0.0 <= occ_t <= 1.0):
+        raise ScenarioError(f"{path}: free_thresh {free_t} and occupied_thresh {occ_t} must lie in [0, 1]")
+    if free_t > occ_t:
+        raise ScenarioError(f"{path}: free_thresh {free_t} is above occupied_thresh {occ_t}")
+
+    mode = d.get("mode", "trinary")
+    if mode not in _MODES:
+        raise ScenarioError(f"{path}: mode: unknown map mode {mode!r} (known: {', '.join(_MODES)})")
+
+    img = d["image"]
+    if not isinstance(img, str) or not img:
+        raise ScenarioError(f"{path}: image: expected the image file name, got {img!r}")
+    img_path = Path(img)
+    if not img_path.is_absolute():
+        img_path = path.parent / img_path
+    grey, alpha = _read_image(img_path, path)
+
+    if mode == "raw":
+        value = grey.astype(float)
+        known = value <= 100.0
+        free = known & (value < free_t * 100.0)
+    else:
+        value = grey.astype(float) / 255.0
+        p = value if negate else 1.0 - value
+        free = p < free_t
+        if mode == "scale" and alpha is not None:
+            free &= alpha == 255
+    # Occupied (p > occupied_thresh) and unknown (in between) are both walls.
+    occupancy = np.ascontiguousarray(~free[::-1, :])
+    return occupancy, res, (ox, oy)

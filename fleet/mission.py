@@ -1,0 +1,105 @@
+"""A whole offline mission: plan, simulate, replan at obstacle events (Sect. 5.2 end,
+Fig. 7), and measure. Pure: a Scenario in, a MissionResult out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import FleetError
+from .grid import Grid
+from .metrics import MissionMetrics, mission_metrics
+from .planning import Plan, Problem, plan
+from .scenario import Scenario, _wall_arrays, build_grid
+from .simulate import Trajectories, Visit, position_at, simulate
+
+__all__ = ["Part", "MissionResult", "run_mission", "problem_of"]
+
+
+@dataclass
+class Part:
+    """One planning round: from ``start`` [s], the goals (scenario indices) it planned."""
+
+    start: float
+    goals: list[int]
+    plan: Plan
+    walls_added: int = 0
+
+
+@dataclass
+class MissionResult:
+    scenario: Scenario
+    algorithm: str
+    rows: list[np.ndarray]
+    visits: list[Visit]
+    metrics: MissionMetrics
+    parts: list[Part] = field(default_factory=list)
+    epochs: list[tuple[float, Grid]] = field(default_factory=list)
+
+    @property
+    def unserved(self) -> list[int]:
+        seen = {v.goal for v in self.visits}
+        return [g for g in range(len(self.scenario.goals)) if g not in seen]
+
+
+def problem_of(scn: Scenario, grid: Grid | None = None) -> Problem:
+    grid = grid if grid is not None else build_grid(scn.map)
+    return Problem(grid, scn.signal, np.asarray(scn.base_station, float), scn.goal_array, scn.robot_array, scn.speed)
+
+
+def _snap_free(grid: Grid, p: np.ndarray) -> np.ndarray:
+    """The nearest free cell centre to p (a robot caught by a new wall steps out)."""
+    if grid.is_free(p):
+        return p
+    free = np.argwhere(~grid.walls)
+    c = grid.center_of(free[:, 0], free[:, 1])
+    return c[int(np.argmin(np.hypot(*(c - p).T)))]
+
+
+def run_mission(scn: Scenario, algorithm: str) -> MissionResult:
+    """Plan ``scn`` with ``algorithm``, simulate it, replan at each obstacle event."""
+    grid = build_grid(scn.map)
+    epochs = [(0.0, grid)]
+    prob = problem_of(scn, grid)
+    goal_ids = list(range(len(scn.goals)))
+    p = plan(prob, algorithm)
+    traj = simulate(p, scn.speed)
+    parts = [Part(0.0, list(goal_ids), p)]
+    rows = traj.rows
+    visits = [Visit(goal_ids[v.goal], v.robot, v.time) for v in traj.visits]
+    extra = []
+    for ev in scn.events:
+        t_e = ev.time
+        done_before = {v.goal for v in visits if v.time <= t_e}
+        end = max(float(r[-1, 0]) for r in rows) if rows else 0.0
+        if t_e >= end and len(done_before) == len({v.goal for v in visits}):
+            continue  # the mission was over before the event
+        extra.extend(ev.walls)
+        seg, mats = _wall_arrays(tuple(extra))
+        grid = build_grid(scn.map, extra_walls=tuple(extra))
+        epochs.append((t_e, grid))
+        remaining = [g for g in range(len(scn.goals)) if g not in done_before]
+        here = np.array([_snap_free(grid, position_at(r, t_e)[0]) for r in rows])
+        cut_rows = []
+        for r, h in zip(rows, here):
+            keep = r[r[:, 0] < t_e]
+            cut_rows.append(np.vstack([keep, [[t_e, h[0], h[1]]]]))
+        visits = [v for v in visits if v.time <= t_e]
+        if not remaining:
+            rows = cut_rows
+            continue
+        sub = Problem(grid, scn.signal, prob.base, scn.goal_array[remaining], here, scn.speed)
+        p2 = plan(sub, algorithm)
+        parts.append(Part(t_e, remaining, p2, len(ev.walls)))
+        tr2 = simulate(p2, scn.speed)
+        rows = []
+        for a, b in zip(cut_rows, tr2.rows):
+            b = b.copy()
+            b[:, 0] += t_e
+            rows.append(np.vstack([a, b[1:]]) if len(b) > 1 else a)
+        visits += [Visit(remaining[v.goal], v.robot, v.time + t_e) for v in tr2.visits]
+    visits.sort(key=lambda v: (v.time, v.goal))
+    m = mission_metrics(rows, visits, len(scn.goals), prob.base, scn.signal, epochs)
+    return MissionResult(scn, algorithm, rows, visits, m, parts, epochs)

@@ -1,0 +1,229 @@
+"""Shared pieces of the planners: the problem and plan records, the cost of eq. 4, the
+link graph, and the (communication-aware) trip planner of Alg. 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from ..errors import NoPathError
+from ..fmm import descend, path_length, simplify_path, travel_time_field
+from ..grid import Grid, free_components
+from ..signal import SignalParams, linked, rss_field, wall_crossings
+
+__all__ = [
+    "Problem",
+    "Leg",
+    "RobotPlan",
+    "Plan",
+    "Planner",
+    "eq4_cost",
+    "hungarian",
+]
+
+ALGORITHMS = ("fmm", "ca-fmm", "dp-fmm", "dpa-fmm")
+BLOCK_RADIUS = 0.5  # [m] disc around a standing robot that CA-FMM treats as an obstacle
+UNREACHABLE = 1e12  # eq. 4 cost of a pair that no path joins
+CA_GAIN = 1.0  # F_c = 1 + CA_GAIN * f: speed gain at full signal (eq. 3)
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """What a planner needs: pure arrays and parameters.
+
+    base: (2,) [m]; goals: (G, 2) [m]; robots: (N, 2) start positions [m];
+    speed [m/s], the same for all robots.
+    """
+
+    grid: Grid
+    signal: SignalParams
+    base: np.ndarray
+    goals: np.ndarray
+    robots: np.ndarray
+    speed: float = 1.0
+
+
+@dataclass
+class Leg:
+    """One move of a robot: wait where it is until ``depart``, then follow ``path``.
+
+    path: (K, 2) [m], first row the robot's position, last its target.
+    kind: 'visit' (``goal`` set) or 'relay' (a relay position, ``goal`` None).
+    """
+
+    path: np.ndarray
+    depart: float
+    kind: str
+    goal: int | None = None
+
+    @property
+    def length(self) -> float:
+        return path_length(self.path)
+
+
+@dataclass
+class RobotPlan:
+    start: np.ndarray
+    legs: list[Leg] = field(default_factory=list)
+    relay_at: np.ndarray | None = None
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.legs[-1].path[-1] if self.legs else self.start
+
+
+@dataclass
+class Plan:
+    """A planner's answer. ``visits`` are derived from the legs by the simulator."""
+
+    algorithm: str
+    robots: list[RobotPlan]
+    relays: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    tree_parent: list[int] = field(default_factory=list)
+    tree_depth: list[int] = field(default_factory=list)
+    unserved: tuple[int, ...] = ()
+    diagnostics: dict = field(default_factory=dict)
+
+
+def eq4_cost(grid: Grid, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Eq. 4: c(x_i, x_j) = d(x_i, x_j) (1 + n_o(x_i, x_j)), for all pairs.
+
+    a: (A, 2), b: (B, 2) [m] -> (A, B) [m]; n_o counts walls and glass crossed.
+    """
+    a = np.asarray(a, dtype=float).reshape(-1, 2)
+    b = np.asarray(b, dtype=float).reshape(-1, 2)
+    pa = np.repeat(a, len(b), axis=0)
+    pb = np.tile(b, (len(a), 1))
+    nc, ng = wall_crossings(grid, pa, pb)
+    d = np.hypot(*(pb - pa).T)
+    return (d * (1 + nc + ng)).reshape(len(a), len(b))
+
+
+def hungarian(cost: np.ndarray) -> list[tuple[int, int]]:
+    """Minimum-cost assignment (rows to columns), rectangular allowed; sorted by row."""
+    if cost.size == 0:
+        return []
+    r, c = linear_sum_assignment(cost)
+    return sorted(zip(r.tolist(), c.tolist()))
+
+
+def link_matrix(grid: Grid, signal: SignalParams, pts: np.ndarray) -> np.ndarray:
+    """(P, P) bool: pairs of points that are linked (diagonal False)."""
+    n = len(pts)
+    iu, ju = np.triu_indices(n, 1)
+    lk = linked(grid, signal, pts[iu], pts[ju]) if len(iu) else np.zeros(0, bool)
+    A = np.zeros((n, n), dtype=bool)
+    A[iu, ju] = lk
+    A[ju, iu] = lk
+    return A
+
+
+class Planner:
+    """Trip planning on one problem, with the RSS fields and FMM solves cached.
+
+    One instance per plan; it holds no global state.
+    """
+
+    def __init__(self, problem: Problem):
+        self.p = problem
+        self.grid = problem.grid
+        self._fields: dict[tuple[float, float], np.ndarray] = {}
+        self._plain: dict[tuple[float, float], np.ndarray] = {}
+        self._labels: np.ndarray | None = None
+        ref = problem.signal.tx_power_dbm - problem.signal.l0_db
+        self._norm = max(ref - problem.signal.gamma_dbm, 1e-6)
+        ny, nx = self.grid.shape
+        r = self.grid.resolution
+        self._cx = self.grid.origin[0] + (np.arange(nx) + 0.5) * r
+        self._cy = self.grid.origin[1] + (np.arange(ny) + 0.5) * r
+
+    # -- costs ----------------------------------------------------------------
+    def cost(self, a, b) -> np.ndarray:
+        """Eq. 4 costs (A, B) [m]; pairs in different free regions cost UNREACHABLE."""
+        c = eq4_cost(self.grid, a, b)
+        la = self._labels_of(a)
+        lb = self._labels_of(b)
+        return np.where(la[:, None] == lb[None, :], c, UNREACHABLE)
+
+    def _labels_of(self, pts) -> np.ndarray:
+        if self._labels is None:
+            self._labels = free_components(self.grid)
+        i, j = self.grid.cell_of(np.asarray(pts, dtype=float).reshape(-1, 2))
+        ny, nx = self.grid.shape
+        return self._labels[np.clip(i, 0, ny - 1), np.clip(j, 0, nx - 1)]
+
+    # -- signal ---------------------------------------------------------------
+    def field(self, src) -> np.ndarray:
+        key = (round(float(src[0]), 6), round(float(src[1]), 6))
+        f = self._fields.get(key)
+        if f is None:
+            f = rss_field(self.grid, self.p.signal, np.asarray(key))
+            self._fields[key] = f
+        return f
+
+    def coverage_speed(self, sources) -> np.ndarray:
+        """F_c of eq. 3: 1 + f, f the RSS above gamma normalised to [0, 1] inside the
+        coverage of any source, 0 outside."""
+        best = None
+        for s in sources:
+            f = self.field(s)
+            best = f if best is None else np.maximum(best, f)
+        g = self.p.signal.gamma_dbm
+        f = np.clip((best - g) / self._norm, 0.0, 1.0)
+        f[best < g] = 0.0
+        return 1.0 + CA_GAIN * f
+
+    def blocked(self, standing, keep) -> np.ndarray | None:
+        """Discs around standing robots, except those that cover a point in ``keep``."""
+        standing = [s for s in standing if all(np.hypot(*(np.asarray(s) - np.asarray(k))) > BLOCK_RADIUS + 1e-6 for k in keep)]
+        if not standing:
+            return None
+        out = np.zeros(self.grid.shape, dtype=bool)
+        rr = BLOCK_RADIUS
+        for s in standing:
+            jm = (self._cx >= s[0] - rr) & (self._cx <= s[0] + rr)
+            im = (self._cy >= s[1] - rr) & (self._cy <= s[1] + rr)
+            if not jm.any() or not im.any():
+                continue
+            sub = np.hypot(self._cx[jm][None, :] - s[0], self._cy[im][:, None] - s[1]) <= rr
+            out[np.ix_(im, jm)] |= sub
+        return out
+
+    # -- paths ----------------------------------------------------------------
+    def plain_field(self, target) -> np.ndarray:
+        key = (round(float(target[0]), 6), round(float(target[1]), 6))
+        T = self._plain.get(key)
+        if T is None:
+            T = travel_time_field(self.grid, target, 1.0)
+            self._plain[key] = T
+        return T
+
+    def fmm_path(self, start, target) -> np.ndarray:
+        """Shortest path (plain FMM, eq. 2) start -> target, (K, 2) [m]."""
+        T = self.plain_field(target)
+        return self._finish(descend(self.grid, T, start, target))
+
+    def ca_path(self, start, target, sources, standing=()) -> np.ndarray:
+        """CA-FMM path (eq. 3, Alg. 1): faster through the coverage of ``sources``,
+        around robots standing at ``standing``."""
+        start = np.asarray(start, dtype=float)
+        target = np.asarray(target, dtype=float)
+        if np.allclose(start, target):
+            return np.array([start, target])
+        F = self.coverage_speed(sources)
+        blk = self.blocked(standing, keep=(start, target))
+        for b in (blk, None) if blk is not None else (None,):
+            T = travel_time_field(self.grid, target, F, blocked=b)
+            walls = self.grid.walls if b is None else (self.grid.walls | b)
+            try:
+                return self._finish(descend(self.grid, T, start, target, walls=walls), walls)
+            except NoPathError:
+                if b is None:
+                    raise
+        raise AssertionError("unreachable")
+
+    def _finish(self, path, walls=None) -> np.ndarray:
+        return simplify_path(self.grid, path, tol=0.25 * self.grid.resolution, walls=walls)

@@ -1,0 +1,118 @@
+"""Plan/result JSON (contract v1, DESIGN.md) and the paper-style metrics tables.
+
+Pure formatting: results in, plain dicts and strings out.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from .mission import MissionResult
+
+__all__ = ["RESULT_VERSION", "result_to_dict", "results_document", "dumps", "metrics_table", "METRIC_COLUMNS"]
+
+RESULT_VERSION = 1
+METRIC_COLUMNS = ("d_max", "d_tot", "T", "C_mean", "C_min", "O_mean", "R", "goal_link")
+
+
+def _r(x, nd=4):
+    return round(float(x), nd)
+
+
+def result_to_dict(res: MissionResult, seed: int = 0) -> dict:
+    """One algorithm's result as the v1 plan/result object."""
+    last_plan = res.parts[-1].plan
+    robots = []
+    for i, rows in enumerate(res.rows):
+        rp = last_plan.robots[i] if i < len(last_plan.robots) else None
+        pr = res.metrics.per_robot[i]
+        robots.append(
+            {
+                "id": f"r{i}",
+                "start": [_r(rows[0, 1]), _r(rows[0, 2])],
+                "trajectory": [[_r(t), _r(x), _r(y)] for t, x, y in rows],
+                "visits": [{"goal": v.goal, "time": _r(v.time)} for v in res.visits if v.robot == i],
+                "relay_at": None if rp is None or rp.relay_at is None else [_r(rp.relay_at[0]), _r(rp.relay_at[1])],
+                "d": _r(pr["d"]),
+                "C": _r(pr["C"]),
+                "O": _r(pr["O"]),
+            }
+        )
+    parts = []
+    for p in res.parts:
+        parts.append(
+            {
+                "start": _r(p.start),
+                "goals": list(p.goals),
+                "walls_added": p.walls_added,
+                "relays": [[_r(x), _r(y)] for x, y in np.asarray(p.plan.relays).reshape(-1, 2)],
+                "diagnostics": p.plan.diagnostics,
+            }
+        )
+    return {
+        "version": RESULT_VERSION,
+        "scenario": res.scenario.name,
+        "algorithm": res.algorithm,
+        "seed": int(seed),
+        "signal": res.scenario.signal.to_dict(),
+        "speed": res.scenario.speed,
+        "metrics": res.metrics.as_dict(),
+        "unserved_goals": res.unserved,
+        "parts": parts,
+        "robots": robots,
+    }
+
+
+def results_document(results: list[dict]) -> dict:
+    if len(results) == 1:
+        return results[0]
+    return {"version": RESULT_VERSION, "results": results}
+
+
+def dumps(doc) -> str:
+    """Deterministic JSON text (sorted nothing, fixed separators, trailing newline)."""
+    return json.dumps(doc, separators=(",", ":")) + "\n"
+
+
+def _fmt(v, col):
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "-"
+    if col == "R":
+        return f"{v:.1f}" if isinstance(v, float) and not float(v).is_integer() else f"{int(v)}"
+    if col in ("d_max", "d_tot", "T"):
+        return f"{v:.2f}"
+    return f"{v:.3f}"
+
+
+def metrics_table(rows: list[tuple[str, dict]], title: str | None = None, t_norm: bool = True) -> str:
+    """Rows of (label, metrics dict) as a fixed-width table in the form of the paper's
+    Table 1; with ``t_norm`` a T_norm column shows T over the largest T of the rows."""
+    cols = list(METRIC_COLUMNS)
+    if t_norm:
+        cols.insert(3, "T_norm")
+        tmax = max([m["T"] for _, m in rows if m and m.get("T") is not None] + [0.0])
+    header = ["algorithm"] + cols
+    table = []
+    for label, m in rows:
+        if m is None:
+            table.append([label] + ["-"] * len(cols))
+            continue
+        line = [label]
+        for c in cols:
+            if c == "T_norm":
+                line.append(f"{m['T'] / tmax:.3f}" if tmax > 0 else "-")
+            else:
+                line.append(_fmt(m.get(c), c))
+        table.append(line)
+    w = [max(len(str(r[k])) for r in [header] + table) for k in range(len(header))]
+    out = []
+    if title:
+        out.append(title)
+    out.append("  ".join(h.ljust(w[0]) if k == 0 else h.rjust(w[k]) for k, h in enumerate(header)))
+    out.append("  ".join("-" * x for x in w))
+    for r in table:
+        out.append("  ".join(str(v).ljust(w[0]) if k == 0 else str(v).rjust(w[k]) for k, v in enumerate(r)))
+    return "\n".join(out)

@@ -1,0 +1,301 @@
+"""Wall-aware log-distance signal model (paper Sect. 3, eq. 1).
+
+    RSS = P_tx - (L0 + 10 n log10(d) + n_walls * a_wall + n_glass * a_glass + M)
+
+n is n_LoS when the straight segment crosses nothing and n_NLoS otherwise. M is
+multipath fading, M ~ N(0, sigma^2), drawn only by :func:`measure_rss` (simulated
+measurements) through an explicit generator, never in the planner's mean model.
+
+Wall crossings are counted as separate stretches of wall, not cells: the segment is
+sampled every half cell or finer and each run of consecutive samples in a wall of one
+material counts once (a thick wall, or walls that touch into one solid piece, count
+once; the two walls of a room count two). Distances below 1 m are clamped to 1 m, the
+reference distance of L0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+from .errors import ScenarioError
+from .grid import Grid, Material
+
+__all__ = [
+    "SignalParams",
+    "wall_crossings",
+    "rss",
+    "linked",
+    "rss_field",
+    "measure_rss",
+    "los_range",
+    "max_link_range",
+    "signal_from_mapping",
+]
+
+
+@dataclass(frozen=True)
+class SignalParams:
+    """Parameters of eq. 1. Powers in [dBm], losses in [dB], variances in [dB^2].
+
+    Defaults follow the paper (Sect. 3, Fig. 4) where it gives a value; P_tx = 0 dBm and
+    L0 = 40 dB (it leaves both open) make the base station of a generated 70 x 50 m office
+    cover only a minority of the goals, as in the paper's figures.
+    """
+
+    tx_power_dbm: float = 0.0
+    l0_db: float = 40.0
+    n_los: float = 1.7
+    n_nlos: float = 1.4
+    wall_db: float = 10.0
+    glass_db: float = 2.5
+    sigma2_los: float = 3.45
+    sigma2_nlos: float = 3.25
+    gamma_dbm: float = -70.0
+
+    def __post_init__(self):
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+                raise ScenarioError(f"signal.{f.name}: expected a finite number, got {v!r}")
+        for name in ("sigma2_los", "sigma2_nlos", "wall_db", "glass_db"):
+            if getattr(self, name) < 0:
+                raise ScenarioError(f"signal.{name}: must be >= 0, got {getattr(self, name)}")
+        for name in ("n_los", "n_nlos"):
+            if getattr(self, name) <= 0:
+                raise ScenarioError(f"signal.{name}: must be > 0, got {getattr(self, name)}")
+
+    def to_dict(self) -> dict:
+        return {k: float(v) for k, v in asdict(self).items()}
+
+
+def signal_from_mapping(mapping, base: SignalParams | None = None, where: str = "signal") -> SignalParams:
+    """SignalParams from a dict of overrides; unknown keys are errors naming the key."""
+    base = base or SignalParams()
+    if mapping is None:
+        return base
+    if not isinstance(mapping, dict):
+        raise ScenarioError(f"{where}: expected a mapping of signal parameters, got {type(mapping).__name__}")
+    known = {f.name for f in fields(SignalParams)}
+    for k in mapping:
+        if k not in known:
+            raise ScenarioError(f"{where}.{k}: unknown signal parameter (known: {', '.join(sorted(known))})")
+    vals = asdict(base)
+    for k, v in mapping.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ScenarioError(f"{where}.{k}: expected a number, got {v!r}")
+        vals[k] = float(v)
+    return SignalParams(**vals)
+
+
+def _loss(d, n_concrete, n_glass, p: SignalParams):
+    d = np.maximum(np.asarray(d, dtype=float), 1.0)
+    nlos = (n_concrete + n_glass) > 0
+    n = np.where(nlos, p.n_nlos, p.n_los)
+    return p.l0_db + 10.0 * n * np.log10(d) + n_concrete * p.wall_db + n_glass * p.glass_db
+
+
+def _runs(codes: np.ndarray, material: int) -> np.ndarray:
+    """Count runs of ``material`` along the last axis of ``codes``."""
+    hit = codes == material
+    starts = hit.copy()
+    starts[..., 1:] &= ~hit[..., :-1]
+    return starts.sum(axis=-1)
+
+
+_CHUNK = 2_000_000  # samples per vectorised block: bounds memory to ~50 MB
+
+
+def _padded(grid: Grid) -> np.ndarray:
+    """Material grid with a one-cell FREE border, flattened (cached on the grid)."""
+    pad = getattr(grid, "_padded_flat", None)
+    if pad is None:
+        pad = np.pad(grid.material, 1).ravel()
+        object.__setattr__(grid, "_padded_flat", pad)
+    return pad
+
+
+def wall_crossings(grid: Grid, p, q) -> tuple[np.ndarray, np.ndarray]:
+    """Concrete and glass wall stretches crossed by segments p -> q.
+
+    p, q: (M, 2) or (2,) [m]. Returns two (M,) int arrays (or ints for (2,) input).
+    Each segment is sampled on its own (the count never depends on other segments in
+    the call) from its lexicographically smaller end point, so the count is exactly
+    symmetric in p and q.
+    """
+    p = np.asarray(p, dtype=float)
+    q = np.asarray(q, dtype=float)
+    scalar = p.ndim == 1 and q.ndim == 1
+    p, q = np.broadcast_arrays(np.atleast_2d(p), np.atleast_2d(q))
+    m = p.shape[0]
+    nc = np.zeros(m, dtype=np.int64)
+    ng = np.zeros(m, dtype=np.int64)
+    if m == 0:
+        return nc, ng
+    swap = (p[:, 0] > q[:, 0]) | ((p[:, 0] == q[:, 0]) & (p[:, 1] > q[:, 1]))
+    a = np.where(swap[:, None], q, p)
+    b = np.where(swap[:, None], p, q)
+    r = grid.resolution
+    ny, nx = grid.shape
+    x0, y0 = grid.origin
+    # Positions in cell units of the padded grid (one-cell border, so clipping lands
+    # on FREE): column = x / r + 1.
+    ax = (a[:, 0] - x0) / r + 1.0
+    ay = (a[:, 1] - y0) / r + 1.0
+    dx = (b[:, 0] - x0) / r + 1.0 - ax
+    dy = (b[:, 1] - y0) / r + 1.0 - ay
+    length = np.hypot(dx, dy)  # in cells
+    nsamp = np.maximum(np.ceil(length * 2.0).astype(np.int64), 1) + 1  # every half cell
+    order = np.argsort(nsamp, kind="stable")
+    pad = _padded(grid)
+    W = nx + 2
+    k = 0
+    while k < m:
+        # Sorted by length: size the block by its longest member.
+        guess = min(k + max(_CHUNK // int(nsamp[order[k]]), 1), m)
+        cnt = max(_CHUNK // int(nsamp[order[guess - 1]]), 1)
+        idx = order[k : k + cnt]
+        s = int(nsamp[idx].max())
+        ns = nsamp[idx][:, None].astype(np.float32)
+        # Padding repeats the end point, which cannot start a new run.
+        t = np.minimum(np.arange(s, dtype=np.float32)[None, :] / np.maximum(ns - 1.0, 1.0), 1.0)
+        fj = ax[idx, None].astype(np.float32) + dx[idx, None].astype(np.float32) * t
+        fi = ay[idx, None].astype(np.float32) + dy[idx, None].astype(np.float32) * t
+        np.clip(fj, 0, nx + 1, out=fj)
+        np.clip(fi, 0, ny + 1, out=fi)
+        lin = fi.astype(np.int32)
+        lin *= W
+        lin += fj.astype(np.int32)
+        codes = pad[lin]
+        for out, mat in ((nc, Material.CONCRETE), (ng, Material.GLASS)):
+            hit = codes == mat
+            out[idx] = hit[:, 0] + (hit[:, 1:] & ~hit[:, :-1]).sum(axis=1)
+        k += cnt
+    if scalar:
+        return int(nc[0]), int(ng[0])
+    return nc, ng
+
+
+def rss(grid: Grid, params: SignalParams, p, q) -> np.ndarray:
+    """Mean RSS [dBm] at q of a transmitter at p (no multipath), (M,) or scalar."""
+    p = np.asarray(p, dtype=float)
+    q = np.asarray(q, dtype=float)
+    nc, ng = wall_crossings(grid, p, q)
+    d = np.hypot(*(np.atleast_2d(q) - np.atleast_2d(p)).T)
+    out = params.tx_power_dbm - _loss(d, np.asarray(nc), np.asarray(ng), params)
+    if p.ndim == 1 and q.ndim == 1:
+        return float(out[0])
+    return out
+
+
+def linked(grid: Grid, params: SignalParams, p, q) -> np.ndarray:
+    """Bool (M,): RSS >= gamma in both directions (the paper's link, Sect. 2.2).
+
+    The model is reciprocal (one transmit power, symmetric crossings), so both
+    directions give the same figure; pairs beyond :func:`max_link_range` are rejected
+    without sampling.
+    """
+    p = np.atleast_2d(np.asarray(p, dtype=float))
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    p, q = np.broadcast_arrays(p, q)
+    d = np.hypot(*(q - p).T)
+    out = np.zeros(p.shape[0], dtype=bool)
+    near = d <= max_link_range(params)
+    if near.any():
+        fwd = rss(grid, params, p[near], q[near])
+        out[near] = fwd >= params.gamma_dbm
+    return out
+
+
+def los_range(params: SignalParams) -> float:
+    """Distance [m] up to which a link holds in line of sight (d_cov of Sect. 5.1)."""
+    budget = params.tx_power_dbm - params.l0_db - params.gamma_dbm
+    if budget < 0:
+        return 0.0
+    return max(10.0 ** (budget / (10.0 * params.n_los)), 1.0)
+
+
+def max_link_range(params: SignalParams) -> float:
+    """Upper bound [m] on the length of any link (LoS, or NLoS through one glass pane)."""
+    budget = params.tx_power_dbm - params.l0_db - params.gamma_dbm
+    if budget < 0:
+        return 0.0
+    nlos_budget = budget - min(params.glass_db, params.wall_db)
+    r = 10.0 ** (budget / (10.0 * params.n_los))
+    if nlos_budget >= 0:
+        r = max(r, 10.0 ** (nlos_budget / (10.0 * params.n_nlos)))
+    return max(r, 1.0) * (1.0 + 1e-9)
+
+
+RAY_SPACING = 0.75  # [cells] largest gap between neighbouring rays, at the far corner
+
+
+def rss_field(grid: Grid, params: SignalParams, tx) -> np.ndarray:
+    """Mean RSS [dBm] of a transmitter at ``tx`` (2,) [m] over every cell centre, (ny, nx).
+
+    Vectorised ray casting: rays leave ``tx`` at most 0.75 cell apart at the far
+    corner and are sampled every half cell; each cell reads the wall runs counted along
+    its nearest ray up to its own distance. It agrees with :func:`rss` on almost every
+    cell (a test measures how many); where a ray grazes a wall corner the count may
+    differ by one. Planning decisions use :func:`rss` / :func:`linked`; this field
+    feeds CA-FMM's speed map and the pictures.
+    """
+    tx = np.asarray(tx, dtype=float)
+    ny, nx = grid.shape
+    r = grid.resolution
+    x0, y0 = grid.origin
+    # Work in cell units of the padded grid.
+    tj = (tx[0] - x0) / r + 1.0
+    ti = (tx[1] - y0) / r + 1.0
+    corners = np.array([[1.0, 1.0], [nx + 1.0, 1.0], [1.0, ny + 1.0], [nx + 1.0, ny + 1.0]])
+    rmax = float(np.hypot(corners[:, 0] - tj, corners[:, 1] - ti).max()) + 1.0
+    nsamp = int(np.ceil(rmax * 2.0)) + 1
+    nrays = max(int(np.ceil(2.0 * np.pi * rmax / RAY_SPACING)), 8)
+    theta = (np.arange(nrays, dtype=np.float64) * (2.0 * np.pi / nrays))
+    dist = (np.arange(nsamp, dtype=np.float32) * 0.5)
+    c = np.cos(theta).astype(np.float32)[:, None]
+    s_ = np.sin(theta).astype(np.float32)[:, None]
+    fj = np.float32(tj) + c * dist
+    fi = np.float32(ti) + s_ * dist
+    np.clip(fj, 0, nx + 1, out=fj)
+    np.clip(fi, 0, ny + 1, out=fi)
+    lin = fi.astype(np.int32)
+    lin *= nx + 2
+    lin += fj.astype(np.int32)
+    del fj, fi
+    codes = _padded(grid)[lin]
+    del lin
+    # Per cell: nearest ray and sample.
+    cj = (np.arange(nx, dtype=np.float64) + 1.5) - tj
+    ci = (np.arange(ny, dtype=np.float64) + 1.5) - ti
+    dxc, dyc = np.meshgrid(cj, ci)
+    dcell = np.hypot(dxc, dyc)
+    ray = np.rint(np.arctan2(dyc, dxc) * (nrays / (2.0 * np.pi))).astype(np.int64) % nrays
+    k = np.minimum(np.rint(dcell * 2.0).astype(np.int64), nsamp - 1)
+    flat = ray * nsamp + k
+    # Run starts of both materials in one int32 (glass in the high half): one cumsum.
+    start = np.zeros(codes.shape, dtype=np.int32)
+    for m, weight in ((Material.CONCRETE, 1), (Material.GLASS, 1 << 16)):
+        hit = codes == m
+        st = np.empty_like(hit)
+        st[:, 0] = hit[:, 0]
+        np.greater(hit[:, 1:], hit[:, :-1], out=st[:, 1:])
+        if weight == 1:
+            start += st
+        else:
+            start += st.astype(np.int32) << 16
+    cum = np.cumsum(start, axis=1, dtype=np.int32).ravel()[flat]
+    return params.tx_power_dbm - _loss(dcell * r, cum & 0xFFFF, cum >> 16, params)
+
+
+def measure_rss(grid: Grid, params: SignalParams, p, q, rng: np.random.Generator) -> np.ndarray:
+    """Simulated RSS measurement [dBm]: the mean model plus multipath M ~ N(0, sigma^2)."""
+    p = np.atleast_2d(np.asarray(p, dtype=float))
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    nc, ng = wall_crossings(grid, p, q)
+    d = np.hypot(*(q - p).T)
+    mean = params.tx_power_dbm - _loss(d, nc, ng, params)
+    sigma2 = np.where(nc + ng > 0, params.sigma2_nlos, params.sigma2_los)
+    return mean - rng.normal(0.0, 1.0, size=mean.shape) * np.sqrt(sigma2)

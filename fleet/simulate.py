@@ -1,0 +1,77 @@
+"""Offline mission simulation: a plan's legs become timed trajectories.
+
+All robots move at one speed. A robot stands still until its leg's departure time,
+then follows the leg's path; trajectory rows are ``[t, x, y]`` no more than
+``MAX_STEP`` apart in space, with a row at every departure and arrival, so that the
+metrics can be recomputed from the rows alone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .planning.common import Plan
+
+__all__ = ["Visit", "Trajectories", "simulate", "position_at", "MAX_STEP"]
+
+MAX_STEP = 0.5  # [m] largest distance between trajectory rows
+
+
+@dataclass(frozen=True)
+class Visit:
+    goal: int
+    robot: int
+    time: float
+
+
+@dataclass
+class Trajectories:
+    """rows[i]: (K_i, 3) float [s, m, m] of robot i, times non-decreasing."""
+
+    rows: list[np.ndarray]
+    visits: list[Visit]
+
+
+def _resample(path: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    seg = np.hypot(*np.diff(path, axis=0).T)
+    pts = [path[:1]]
+    s_out = [np.zeros(1)]
+    s0 = 0.0
+    for a, b, L in zip(path[:-1], path[1:], seg):
+        if L == 0:
+            continue
+        k = int(np.ceil(L / step))
+        t = np.arange(1, k + 1) / k
+        pts.append(a + (b - a) * t[:, None])
+        s_out.append(s0 + L * t)
+        s0 += L
+    return np.vstack(pts), np.concatenate(s_out)
+
+
+def simulate(plan: Plan, speed: float) -> Trajectories:
+    rows = []
+    visits = []
+    for ri, rp in enumerate(plan.robots):
+        t = 0.0
+        out = [np.array([[0.0, rp.start[0], rp.start[1]]])]
+        for leg in rp.legs:
+            depart = max(leg.depart, t)
+            pts, s = _resample(leg.path, MAX_STEP)
+            if depart > t:
+                out.append(np.array([[depart, pts[0, 0], pts[0, 1]]]))
+            times = depart + s / speed
+            out.append(np.column_stack([times[1:], pts[1:]]))
+            t = float(times[-1])
+            if leg.kind == "visit" and leg.goal is not None:
+                visits.append(Visit(int(leg.goal), ri, t))
+        rows.append(np.vstack(out))
+    visits.sort(key=lambda v: (v.time, v.goal))
+    return Trajectories(rows, visits)
+
+
+def position_at(rows: np.ndarray, t) -> np.ndarray:
+    """Positions (len(t), 2) [m] of one robot at times t [s], linear between rows."""
+    t = np.atleast_1d(np.asarray(t, dtype=float))
+    return np.column_stack([np.interp(t, rows[:, 0], rows[:, 1]), np.interp(t, rows[:, 0], rows[:, 2])])
