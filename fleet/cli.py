@@ -74,13 +74,14 @@ def cmd_scenario_new(a) -> int:
 
 def _plan_results(scn, algorithms, seed):
     from .errors import InfeasibleDeployment
-    from .mission import run_mission
+    from .mission import field_cache, run_mission
     from .report import result_to_dict
 
     results, rows, notes = [], [], []
+    cache = field_cache(scn)
     for alg in algorithms:
         try:
-            res = run_mission(scn, alg)
+            res = run_mission(scn, alg, cache)
         except InfeasibleDeployment as e:
             if len(algorithms) == 1:
                 raise

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .errors import FleetError
-from .mission import run_mission
+from .mission import field_cache, run_mission
 from .planning import ALGORITHMS
 
 __all__ = ["Case", "case_seed", "run_case", "aggregate", "ROW_FIELDS"]
@@ -34,11 +34,12 @@ def run_case(case: Case, algorithms=ALGORITHMS) -> list[dict]:
     from .generate import random_office
 
     scn = random_office(case.goals, case.seed)
+    cache = field_cache(scn)
     rows = []
     for alg in algorithms:
         row = {"goals": case.goals, "run": case.run, "seed": case.seed, "algorithm": alg, "error": ""}
         try:
-            row.update(run_mission(scn, alg).metrics.as_dict())
+            row.update(run_mission(scn, alg, cache).metrics.as_dict())
         except FleetError as e:
             row["error"] = str(e)
         rows.append(row)

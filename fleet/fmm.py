@@ -182,10 +182,11 @@ def descend(grid: Grid, T: np.ndarray, start, source, walls: np.ndarray | None =
     if not (0 <= si < ny and 0 <= sj < nx) or not np.isfinite(T[si, sj]):
         raise NoPathError(f"no path from ({start[0]:g}, {start[1]:g}) to ({source[0]:g}, {source[1]:g})")
     gx, gy = _gradient(T, r)
-    Tl = T.tolist()
-    gxl = gx.tolist()
-    gyl = gy.tolist()
-    wl = walls.tolist()
+    # Flat memoryviews: scalar reads from Python without converting whole arrays.
+    Tf = memoryview(np.ascontiguousarray(T, dtype=np.float64).ravel())
+    gxf = memoryview(np.ascontiguousarray(gx, dtype=np.float64).ravel())
+    gyf = memoryview(np.ascontiguousarray(gy, dtype=np.float64).ravel())
+    wf = memoryview(np.ascontiguousarray(walls, dtype=np.uint8).ravel())
     x, y = float(start[0]), float(start[1])
     tx, ty = float(source[0]), float(source[1])
     pts = [(x, y)]
@@ -205,9 +206,9 @@ def descend(grid: Grid, T: np.ndarray, start, source, walls: np.ndarray | None =
         sx = sy = wsum = 0.0
         for di, dj, w in ((0, 0, (1 - ax) * (1 - ay)), (0, 1, ax * (1 - ay)), (1, 0, (1 - ax) * ay), (1, 1, ax * ay)):
             ii, jj = i0 + di, j0 + dj
-            if 0 <= ii < ny and 0 <= jj < nx and not wl[ii][jj] and Tl[ii][jj] != math.inf:
-                sx += w * gxl[ii][jj]
-                sy += w * gyl[ii][jj]
+            if 0 <= ii < ny and 0 <= jj < nx and not wf[ii * nx + jj] and Tf[ii * nx + jj] != math.inf:
+                sx += w * gxf[ii * nx + jj]
+                sy += w * gyf[ii * nx + jj]
                 wsum += w
         if wsum <= 0:
             return 0.0, 0.0
@@ -215,7 +216,7 @@ def descend(grid: Grid, T: np.ndarray, start, source, walls: np.ndarray | None =
 
     def clear(ax_, ay_, bx_, by_):
         for ii, jj in segment_cells(grid, (ax_, ay_), (bx_, by_)):
-            if not (0 <= ii < ny and 0 <= jj < nx) or wl[ii][jj]:
+            if not (0 <= ii < ny and 0 <= jj < nx) or wf[ii * nx + jj]:
                 return False
         return True
 
@@ -232,21 +233,21 @@ def descend(grid: Grid, T: np.ndarray, start, source, walls: np.ndarray | None =
             nxp = x - h * gxv / gn
             nyp = y - h * gyv / gn
             ni, nj = cell(nxp, nyp)
-            if 0 <= ni < ny and 0 <= nj < nx and Tl[ni][nj] <= Tl[ci][cj] + 1e-9 and clear(x, y, nxp, nyp):
+            if 0 <= ni < ny and 0 <= nj < nx and Tf[ni * nx + nj] <= Tf[ci * nx + cj] + 1e-9 and clear(x, y, nxp, nyp):
                 # Accept only if not climbing: T at the new cell no higher than here.
                 x, y, ci, cj = nxp, nyp, ni, nj
                 moved = True
         if not moved:
             best = None
-            bt = Tl[ci][cj]
+            bt = Tf[ci * nx + cj]
             for di, dj in _NEIGH:
                 ii, jj = ci + di, cj + dj
-                if not (0 <= ii < ny and 0 <= jj < nx) or wl[ii][jj]:
+                if not (0 <= ii < ny and 0 <= jj < nx) or wf[ii * nx + jj]:
                     continue
-                if di and dj and (wl[ci + di][cj] or wl[ci][cj + dj]):
+                if di and dj and (wf[(ci + di) * nx + cj] or wf[ci * nx + cj + dj]):
                     continue
-                if Tl[ii][jj] < bt:
-                    bt = Tl[ii][jj]
+                if Tf[ii * nx + jj] < bt:
+                    bt = Tf[ii * nx + jj]
                     best = (ii, jj)
             if best is None:
                 # At the source cell (local minimum): go straight in if clear.

@@ -11,11 +11,11 @@ import numpy as np
 from .errors import FleetError
 from .grid import Grid
 from .metrics import MissionMetrics, mission_metrics
-from .planning import Plan, Problem, plan
+from .planning import FieldCache, Plan, Problem, plan
 from .scenario import Scenario, _wall_arrays, build_grid
 from .simulate import Trajectories, Visit, position_at, simulate
 
-__all__ = ["Part", "MissionResult", "run_mission", "problem_of"]
+__all__ = ["Part", "MissionResult", "run_mission", "problem_of", "field_cache"]
 
 
 @dataclass
@@ -58,13 +58,21 @@ def _snap_free(grid: Grid, p: np.ndarray) -> np.ndarray:
     return c[int(np.argmin(np.hypot(*(c - p).T)))]
 
 
-def run_mission(scn: Scenario, algorithm: str) -> MissionResult:
-    """Plan ``scn`` with ``algorithm``, simulate it, replan at each obstacle event."""
-    grid = build_grid(scn.map)
+def field_cache(scn: Scenario) -> FieldCache:
+    """A field cache for comparing several planners on ``scn`` (see run_mission)."""
+    return FieldCache(build_grid(scn.map), scn.signal)
+
+
+def run_mission(scn: Scenario, algorithm: str, cache: FieldCache | None = None) -> MissionResult:
+    """Plan ``scn`` with ``algorithm``, simulate it, replan at each obstacle event.
+
+    cache: from :func:`field_cache` of the same scenario, shared between planners.
+    """
+    grid = cache.grid if cache is not None and cache.signal == scn.signal else build_grid(scn.map)
     epochs = [(0.0, grid)]
     prob = problem_of(scn, grid)
     goal_ids = list(range(len(scn.goals)))
-    p = plan(prob, algorithm)
+    p = plan(prob, algorithm, cache)
     traj = simulate(p, scn.speed)
     parts = [Part(0.0, list(goal_ids), p)]
     rows = traj.rows

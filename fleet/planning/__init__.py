@@ -1,18 +1,18 @@
 """The four planners of the paper: FMM, CA-FMM (Sect. 4), DP-FMM (Sect. 5.1), DPA-FMM (Sect. 5.2)."""
 
 from .baselines import plan_ca_fmm, plan_fmm
-from .common import ALGORITHMS, Leg, Plan, Problem, RobotPlan
+from .common import ALGORITHMS, FieldCache, Leg, Plan, Problem, RobotPlan
 from .deploy import plan_dp_fmm, plan_dpa_fmm
 
-__all__ = ["ALGORITHMS", "Leg", "Plan", "Problem", "RobotPlan", "plan", "plan_fmm", "plan_ca_fmm", "plan_dp_fmm", "plan_dpa_fmm"]
+__all__ = ["ALGORITHMS", "FieldCache", "Leg", "Plan", "Problem", "RobotPlan", "plan", "plan_fmm", "plan_ca_fmm", "plan_dp_fmm", "plan_dpa_fmm"]
 
 _PLANNERS = {"fmm": plan_fmm, "ca-fmm": plan_ca_fmm, "dp-fmm": plan_dp_fmm, "dpa-fmm": plan_dpa_fmm}
 
 
-def plan(problem: Problem, algorithm: str) -> Plan:
+def plan(problem: Problem, algorithm: str, cache: FieldCache | None = None) -> Plan:
     """Plan ``problem`` with one of :data:`ALGORITHMS`."""
     try:
         fn = _PLANNERS[algorithm]
     except KeyError:
         raise ValueError(f"unknown algorithm {algorithm!r} (known: {', '.join(ALGORITHMS)})") from None
-    return fn(problem)
+    return fn(problem, cache)

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InfeasibleDeployment
-from .common import Leg, Plan, Planner, Problem, RobotPlan, eq4_cost, hungarian, link_matrix
+from .common import FieldCache, Leg, Plan, Planner, Problem, RobotPlan, eq4_cost, hungarian, link_matrix
 
 __all__ = ["plan_fmm", "plan_ca_fmm"]
 
@@ -22,9 +22,9 @@ def _allocate(problem: Problem, algorithm: str, pl: Planner) -> list[tuple[int, 
     return hungarian(pl.cost(problem.robots, problem.goals))
 
 
-def plan_fmm(problem: Problem) -> Plan:
+def plan_fmm(problem: Problem, cache: FieldCache | None = None) -> Plan:
     """Shortest paths, no communication awareness, all robots leave at t = 0."""
-    pl = Planner(problem)
+    pl = Planner(problem, cache)
     robots = [RobotPlan(start=r.copy()) for r in problem.robots]
     for ri, gi in _allocate(problem, "fmm", pl):
         path = pl.fmm_path(problem.robots[ri], problem.goals[gi])
@@ -32,7 +32,7 @@ def plan_fmm(problem: Problem) -> Plan:
     return Plan("fmm", robots)
 
 
-def plan_ca_fmm(problem: Problem) -> Plan:
+def plan_ca_fmm(problem: Problem, cache: FieldCache | None = None) -> Plan:
     """CA-FMM for every robot, without a deployment planner.
 
     Robots are planned in order of their goal's cost from the base station; each uses
@@ -40,7 +40,7 @@ def plan_ca_fmm(problem: Problem) -> Plan:
     are connected to the base station through each other ("independent relays
     accomplishing their own task", Sect. 6), and treats those robots as obstacles.
     """
-    pl = Planner(problem)
+    pl = Planner(problem, cache)
     robots = [RobotPlan(start=r.copy()) for r in problem.robots]
     alloc = _allocate(problem, "ca-fmm", pl)
     c_base = eq4_cost(problem.grid, problem.base[None, :], problem.goals)[0]

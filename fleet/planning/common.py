@@ -20,6 +20,7 @@ __all__ = [
     "RobotPlan",
     "Plan",
     "Planner",
+    "FieldCache",
     "eq4_cost",
     "hungarian",
 ]
@@ -121,18 +122,38 @@ def link_matrix(grid: Grid, signal: SignalParams, pts: np.ndarray) -> np.ndarray
     return A
 
 
+class FieldCache:
+    """RSS fields and plain FMM fields of one grid and signal model, by source point.
+
+    Pass one to several plans of the same map (the four planners of a comparison) so
+    that no field is computed twice. Holds no other state.
+    """
+
+    def __init__(self, grid: Grid, signal: SignalParams):
+        self.grid = grid
+        self.signal = signal
+        self.rss: dict[tuple[float, float], np.ndarray] = {}
+        self.plain: dict[tuple[float, float], np.ndarray] = {}
+        self.labels: np.ndarray | None = None
+
+    def fits(self, problem: Problem) -> bool:
+        return self.grid is problem.grid and self.signal == problem.signal
+
+
 class Planner:
     """Trip planning on one problem, with the RSS fields and FMM solves cached.
 
-    One instance per plan; it holds no global state.
+    One instance per plan; ``cache`` may be shared by plans of the same grid and signal.
     """
 
-    def __init__(self, problem: Problem):
+    def __init__(self, problem: Problem, cache: FieldCache | None = None):
         self.p = problem
         self.grid = problem.grid
-        self._fields: dict[tuple[float, float], np.ndarray] = {}
-        self._plain: dict[tuple[float, float], np.ndarray] = {}
-        self._labels: np.ndarray | None = None
+        if cache is None or not cache.fits(problem):
+            cache = FieldCache(problem.grid, problem.signal)
+        self.cache = cache
+        self._fields = cache.rss
+        self._plain = cache.plain
         ref = problem.signal.tx_power_dbm - problem.signal.l0_db
         self._norm = max(ref - problem.signal.gamma_dbm, 1e-6)
         ny, nx = self.grid.shape
@@ -149,11 +170,11 @@ class Planner:
         return np.where(la[:, None] == lb[None, :], c, UNREACHABLE)
 
     def _labels_of(self, pts) -> np.ndarray:
-        if self._labels is None:
-            self._labels = free_components(self.grid)
+        if self.cache.labels is None:
+            self.cache.labels = free_components(self.grid)
         i, j = self.grid.cell_of(np.asarray(pts, dtype=float).reshape(-1, 2))
         ny, nx = self.grid.shape
-        return self._labels[np.clip(i, 0, ny - 1), np.clip(j, 0, nx - 1)]
+        return self.cache.labels[np.clip(i, 0, ny - 1), np.clip(j, 0, nx - 1)]
 
     # -- signal ---------------------------------------------------------------
     def field(self, src) -> np.ndarray:

@@ -20,8 +20,12 @@ Our reading of the paper, step by step:
    of a cluster are visited in the order of least eq. 4 cost, exact up to
    ``EXACT_ORDER_LIMIT`` waypoints, nearest-neighbour + 2-opt above.
 5. A robot arrives at a node no earlier than the node's parent is in place (it waits
-   where it is: "robots wait where their relay is late"); a robot holds its node until
-   every node below it in the tree is in place, then it is free for a new task. Paths
+   where it is: "robots wait where their relay is late"). A robot on a node that other
+   nodes hang from stays there for the rest of the mission, so that the robots that
+   stop below it stay connected; a robot on a leaf is free for a new task (DP-FMM:
+   "after visiting g1 the robot is free and moves to g1'"). Only when no robot is
+   free (fewer robots than the plan needs) a relay whose whole subtree is in place is
+   taken back. Paths
    are CA-FMM (eq. 3) over the coverage of the base station and the nodes held, with
    the robots standing there as obstacles.
 
@@ -39,7 +43,7 @@ from scipy import ndimage
 
 from ..errors import InfeasibleDeployment
 from ..signal import linked, los_range, rss
-from .common import UNREACHABLE, Leg, Plan, Planner, Problem, RobotPlan, hungarian
+from .common import UNREACHABLE, FieldCache, Leg, Plan, Planner, Problem, RobotPlan, hungarian
 
 __all__ = ["relay_positions", "deployment_tree", "dp_condition", "plan_dp_fmm", "plan_dpa_fmm", "EXACT_ORDER_LIMIT"]
 
@@ -339,8 +343,12 @@ class _Schedule:
         for _ in range(len(tasks) + len(self.robots) + 2):
             if not pending:
                 return
-            self._release()
             pool = [r for r in range(len(self.robots)) if self.free_at[r] is not None]
+            if not pool:
+                # Out of robots: take back relays whose whole subtree is in place. The
+                # nodes below them lose their link once they leave, so only now.
+                self._release()
+                pool = [r for r in range(len(self.robots)) if self.free_at[r] is not None]
             if not pool:
                 for seq in pending:
                     for v in seq:
@@ -376,8 +384,8 @@ class _Schedule:
         return [v for v in range(1, len(self.nodes)) if self.depth[v] == L and v not in self.unserved]
 
 
-def _plan(problem: Problem, mode: str) -> Plan:
-    pl = Planner(problem)
+def _plan(problem: Problem, mode: str, cache: FieldCache | None = None) -> Plan:
+    pl = Planner(problem, cache)
     n_goals = len(problem.goals)
     algorithm = "dp-fmm" if mode == "dp" else "dpa-fmm"
     if mode == "dp" and len(problem.robots) < n_goals:
@@ -444,11 +452,11 @@ def _clusters(sch: _Schedule, level: list[int]) -> list[list[int]]:
     return tasks
 
 
-def plan_dp_fmm(problem: Problem) -> Plan:
+def plan_dp_fmm(problem: Problem, cache: FieldCache | None = None) -> Plan:
     """DP-FMM: the deployment planner with CA-FMM paths, one robot per goal."""
-    return _plan(problem, "dp")
+    return _plan(problem, "dp", cache)
 
 
-def plan_dpa_fmm(problem: Problem) -> Plan:
+def plan_dpa_fmm(problem: Problem, cache: FieldCache | None = None) -> Plan:
     """DPA-FMM: DP-FMM plus eq. 5 clustering, so fewer robots serve the goals."""
-    return _plan(problem, "dpa")
+    return _plan(problem, "dpa", cache)
