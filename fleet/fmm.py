@@ -2,9 +2,10 @@
 extraction by descending the travel-time field.
 
 scikit-fmm's oddities are normalised here and nowhere else:
-- the source is the zero contour of ``phi``; we make it a small circle of radius ``r0``
-  around the exact source point and add ``r0 / F(source)`` back, so that the field is
-  the travel time from the point itself, not from a contour half a cell away;
+- the source is the zero contour of ``phi``; we make it a circle of radius ``r0`` (about
+  three cells, less next to a wall) around the exact source point, set the cells inside
+  to their exact time and add ``r0 / F(source)`` outside, so that the field is the
+  travel time from the point itself, not from a contour half a cell away;
 - walls are passed as a mask; unreachable cells come back masked with garbage under the
   mask: we return ``inf`` there.
 
@@ -27,6 +28,7 @@ from .grid import Grid
 __all__ = ["travel_time_field", "descend", "path_length", "segment_clear", "segment_cells", "simplify_path", "count_fmm_calls"]
 
 _calls = [0]
+SOURCE_RADIUS_CELLS = 3.0
 
 
 def count_fmm_calls() -> int:
@@ -50,7 +52,14 @@ def travel_time_field(grid: Grid, source, speed: np.ndarray | float = 1.0, block
     cx = grid.origin[0] + (np.arange(nx) + 0.5) * r
     cy = grid.origin[1] + (np.arange(ny) + 0.5) * r
     d = np.hypot(cx[None, :] - src[0], cy[:, None] - src[1])
-    r0 = 0.75 * r
+    # Source disc: about three cells (scikit-fmm's start is then accurate to ~1 %,
+    # measured), but never reaching a wall cell, so the start never leaks across one.
+    w = int(SOURCE_RADIUS_CELLS) + 2
+    win = (slice(max(si - w, 0), si + w + 1), slice(max(sj - w, 0), sj + w + 1))
+    dw = d[win][walls[win]]
+    r0 = SOURCE_RADIUS_CELLS * r
+    if dw.size:
+        r0 = float(np.clip(dw.min() - 0.25 * r, 0.4 * r, r0))
     phi = d - r0
     if np.isscalar(speed):
         F = np.full((ny, nx), float(speed))
@@ -230,13 +239,21 @@ def descend(grid: Grid, T: np.ndarray, start, source, walls: np.ndarray | None =
         gn = math.hypot(gxv, gyv)
         moved = False
         if gn > 1e-12:
-            nxp = x - h * gxv / gn
-            nyp = y - h * gyv / gn
-            ni, nj = cell(nxp, nyp)
-            if 0 <= ni < ny and 0 <= nj < nx and Tf[ni * nx + nj] <= Tf[ci * nx + cj] + 1e-9 and clear(x, y, nxp, nyp):
+            ux, uy = -gxv / gn, -gyv / gn
+            # The gradient step; next to a wall, the step slid along it (its component
+            # along each axis), so that the path hugs the wall instead of zig-zagging.
+            tries = [(ux, uy)]
+            if abs(ux) > 1e-6 and abs(uy) > 1e-6:
+                tries += sorted([(math.copysign(1.0, ux), 0.0), (0.0, math.copysign(1.0, uy))], key=lambda v: -abs(v[0] * ux + v[1] * uy))
+            for vx, vy in tries:
+                nxp = x + h * vx
+                nyp = y + h * vy
+                ni, nj = cell(nxp, nyp)
                 # Accept only if not climbing: T at the new cell no higher than here.
-                x, y, ci, cj = nxp, nyp, ni, nj
-                moved = True
+                if 0 <= ni < ny and 0 <= nj < nx and Tf[ni * nx + nj] <= Tf[ci * nx + cj] + 1e-9 and clear(x, y, nxp, nyp):
+                    x, y, ci, cj = nxp, nyp, ni, nj
+                    moved = True
+                    break
         if not moved:
             best = None
             bt = Tf[ci * nx + cj]

@@ -60,7 +60,7 @@ def _snap_free(grid: Grid, p: np.ndarray) -> np.ndarray:
 
 def field_cache(scn: Scenario) -> FieldCache:
     """A field cache for comparing several planners on ``scn`` (see run_mission)."""
-    return FieldCache(build_grid(scn.map), scn.signal)
+    return FieldCache(build_grid(scn.map), scn.signal, source=scn.map)
 
 
 def run_mission(scn: Scenario, algorithm: str, cache: FieldCache | None = None) -> MissionResult:
@@ -68,6 +68,8 @@ def run_mission(scn: Scenario, algorithm: str, cache: FieldCache | None = None) 
 
     cache: from :func:`field_cache` of the same scenario, shared between planners.
     """
+    if cache is not None and cache.source is not scn.map:
+        raise ValueError("run_mission: the field cache was made for another scenario's map (use field_cache(scn))")
     grid = cache.grid if cache is not None and cache.signal == scn.signal else build_grid(scn.map)
     epochs = [(0.0, grid)]
     prob = problem_of(scn, grid)

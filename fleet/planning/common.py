@@ -129,9 +129,10 @@ class FieldCache:
     that no field is computed twice. Holds no other state.
     """
 
-    def __init__(self, grid: Grid, signal: SignalParams):
+    def __init__(self, grid: Grid, signal: SignalParams, source: object = None):
         self.grid = grid
         self.signal = signal
+        self.source = source  # what the grid was built from (a MapSpec), for checks
         self.rss: dict[tuple[float, float], np.ndarray] = {}
         self.plain: dict[tuple[float, float], np.ndarray] = {}
         self.labels: np.ndarray | None = None

@@ -1,0 +1,695 @@
+"""Message contracts of the distributed runtime: Zenoh keys, JSON schemas, encode/decode.
+
+Pure adapter (no I/O, no clocks). Every message is one UTF-8 JSON object on one key of
+the mission's key space (DESIGN.md, "Zenoh key space")::
+
+    fleet/<mission>/base/plan/<robot>       fleet.Plan
+    fleet/<mission>/base/clock              fleet.Clock
+    fleet/<mission>/base/event              fleet.Event
+    fleet/<mission>/base/scenario           fleet.Scenario   (once, into the log)
+    fleet/<mission>/robot/<robot>/path      foxglove.PosesInFrame (+ fleet fields)
+    fleet/<mission>/robot/<robot>/pose      foxglove.PoseInFrame  (+ fleet fields)
+    fleet/<mission>/robot/<robot>/rss       fleet.RssReport
+    fleet/<mission>/robot/<robot>/obstacle  fleet.Obstacle
+    fleet/<mission>/alive/<robot|base>      liveliness token, no payload
+
+The schemas are JSON Schema draft 2020-12 and are what the MCAP log stores
+(:func:`schema_json`, schema encoding ``jsonschema``). The ``foxglove.*`` types keep the
+Foxglove field layout (timestamps ``{"sec", "nsec"}``) so Foxglove shows them, plus our
+fields; ``foxglove.Log`` is the Foxglove layout with optional ``mission``/``sim_time``.
+Every object is closed (``additionalProperties: false``), every number is finite and
+bounded, every string and array is bounded.
+
+:func:`decode` is the network boundary: whatever the bytes, it returns a validated dict
+or raises :class:`MessageError` with a one-line reason, never another exception.
+Breaking a schema needs a new :data:`MESSAGE_VERSION`.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import re
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any, Mapping
+
+from .errors import FleetError
+
+__all__ = [
+    "MESSAGE_VERSION",
+    "MAX_PAYLOAD_BYTES",
+    "ALGORITHMS",
+    "KINDS",
+    "MESSAGE_TYPES",
+    "MessageError",
+    "MessageType",
+    "key_for",
+    "parse_key",
+    "schema_for_key",
+    "schema_for_kind",
+    "schema",
+    "schema_json",
+    "encode",
+    "decode",
+    "decode_as",
+    "validate",
+    "timestamp",
+    "from_timestamp",
+    "check_name",
+]
+
+MESSAGE_VERSION = 1
+MAX_PAYLOAD_BYTES = 4 * 1024 * 1024
+"""Largest payload :func:`encode` produces and :func:`decode` accepts (4 MiB)."""
+
+ALGORITHMS = ("fmm", "ca-fmm", "dp-fmm", "dpa-fmm")
+"""Planner names (the same as :data:`fleet.planning.ALGORITHMS`; a test checks it)."""
+
+
+class MessageError(FleetError, ValueError):
+    """A key, name or payload is outside the message contract; the text says why, on one line."""
+
+
+# --------------------------------------------------------------------------- names, keys
+
+_NAME_RE = re.compile(r"[A-Za-z0-9_-]{1,64}")
+BASE = "base"  # the base station's name in alive/<...> and as an RSS peer; no robot may use it
+
+# JSON Schema patterns are searched (re.search) and Python's `$` also matches before a
+# final "\n": `(?![\s\S])` is an end-of-string anchor that ECMA-262 and Python agree on.
+_NAME_PATTERN = r"^[A-Za-z0-9_-]{1,64}(?![\s\S])"
+_ROBOT_PATTERN = r"^(?!base(?![\s\S]))[A-Za-z0-9_-]{1,64}(?![\s\S])"
+
+_BASE_KINDS = ("clock", "event", "scenario")
+_ROBOT_KINDS = ("path", "pose", "rss", "obstacle")
+KINDS = ("plan",) + _BASE_KINDS + _ROBOT_KINDS + ("alive",)
+"""Every kind of key :func:`key_for` builds."""
+
+
+def _short(value: Any, limit: int = 80) -> str:
+    text = repr(value)
+    text = text.replace("\n", "\\n").replace("\r", "\\r")
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def check_name(value: Any, what: str = "name") -> str:
+    """Return ``value`` if it is a valid mission or robot name ([A-Za-z0-9_-]{1,64})."""
+    if not isinstance(value, str) or _NAME_RE.fullmatch(value) is None:
+        raise MessageError(f"invalid {what} {_short(value)}: expected 1 to 64 of [A-Za-z0-9_-]")
+    return value
+
+
+def _check_robot(value: Any) -> str:
+    check_name(value, "robot name")
+    if value == BASE:
+        raise MessageError(f"invalid robot name {value!r}: reserved for the base station")
+    return value
+
+
+def key_for(mission: str, kind: str, robot: str | None = None) -> str:
+    """The Zenoh key of ``kind`` in ``mission`` (see the module docstring).
+
+    ``plan`` and the robot kinds need ``robot``; the base kinds refuse one; ``alive``
+    takes a robot, or ``None`` (or ``"base"``) for the base station.
+    """
+    check_name(mission, "mission name")
+    if kind == "plan":
+        if robot is None:
+            raise MessageError("key kind 'plan' needs a robot")
+        return f"fleet/{mission}/base/plan/{_check_robot(robot)}"
+    if kind in _BASE_KINDS:
+        if robot is not None:
+            raise MessageError(f"key kind {kind!r} takes no robot, got {_short(robot)}")
+        return f"fleet/{mission}/base/{kind}"
+    if kind in _ROBOT_KINDS:
+        if robot is None:
+            raise MessageError(f"key kind {kind!r} needs a robot")
+        return f"fleet/{mission}/robot/{_check_robot(robot)}/{kind}"
+    if kind == "alive":
+        if robot is None or robot == BASE:
+            return f"fleet/{mission}/alive/{BASE}"
+        return f"fleet/{mission}/alive/{_check_robot(robot)}"
+    raise MessageError(f"unknown key kind {_short(kind)} (known: {', '.join(KINDS)})")
+
+
+def parse_key(key: Any) -> tuple[str, str, str | None]:
+    """``(mission, kind, robot or None)`` of a key built by :func:`key_for`.
+
+    ``alive/base`` gives robot ``None``. Any other key raises :class:`MessageError`.
+    """
+    if not isinstance(key, str):
+        raise MessageError(f"key must be a string, got {type(key).__name__}")
+    parts = key.split("/")
+    bad = f"key {_short(key)} is outside the fleet key space"
+    if len(parts) < 4 or parts[0] != "fleet":
+        raise MessageError(bad)
+    mission = parts[1]
+    if _NAME_RE.fullmatch(mission) is None:
+        raise MessageError(f"{bad}: invalid mission name {_short(mission)}")
+    rest = parts[2:]
+    try:
+        if rest[0] == "base":
+            if len(rest) == 2 and rest[1] in _BASE_KINDS:
+                return mission, rest[1], None
+            if len(rest) == 3 and rest[1] == "plan":
+                return mission, "plan", _check_robot(rest[2])
+        elif rest[0] == "robot":
+            if len(rest) == 3 and rest[2] in _ROBOT_KINDS:
+                return mission, rest[2], _check_robot(rest[1])
+        elif rest[0] == "alive" and len(rest) == 2:
+            if rest[1] == BASE:
+                return mission, "alive", None
+            return mission, "alive", _check_robot(rest[1])
+    except MessageError as e:
+        raise MessageError(f"{bad}: {e}") from None
+    raise MessageError(bad)
+
+
+_KIND_SCHEMA = {
+    "plan": "fleet.Plan",
+    "clock": "fleet.Clock",
+    "event": "fleet.Event",
+    "scenario": "fleet.Scenario",
+    "path": "foxglove.PosesInFrame",
+    "pose": "foxglove.PoseInFrame",
+    "rss": "fleet.RssReport",
+    "obstacle": "fleet.Obstacle",
+}
+
+
+def schema_for_kind(kind: str) -> str:
+    """Schema name of the messages on keys of ``kind``."""
+    if kind == "alive":
+        raise MessageError("alive keys are liveliness tokens and carry no message")
+    try:
+        return _KIND_SCHEMA[kind]
+    except (KeyError, TypeError):
+        raise MessageError(f"unknown key kind {_short(kind)} (known: {', '.join(KINDS)})") from None
+
+
+def schema_for_key(key: str) -> str:
+    """Schema name of the messages on ``key``."""
+    return schema_for_kind(parse_key(key)[1])
+
+
+# --------------------------------------------------------------------------- schemas
+
+_MAX_ITEMS = 10_000  # arrays; jsonschema takes ~6 us per item, so 10k items cost ~0.1 s to check
+_MAX_ID = 64
+_MAX_SHORT = 256
+_MAX_TEXT = 4096
+_MAX_LOG_TEXT = 65536
+_MAX_INT = 2**53 - 1  # integers exact in every JSON reader
+
+# Bounded, finite numbers (non-finite numbers are refused before validation too).
+_COORD = {"type": "number", "minimum": -1e7, "maximum": 1e7}  # [m]
+_TIME = {"type": "number", "minimum": 0, "maximum": 1e10}  # simulation seconds
+_NUMBER = {"type": "number", "minimum": -1e12, "maximum": 1e12}
+_DBM = {"type": "number", "minimum": -1000, "maximum": 1000}
+_COUNT = {"type": "integer", "minimum": 0, "maximum": _MAX_INT}
+_INDEX = {"type": "integer", "minimum": 0, "maximum": 2**31 - 1}
+_MISSION = {"type": "string", "pattern": _NAME_PATTERN, "maxLength": _MAX_ID}
+_ROBOT = {"type": "string", "pattern": _ROBOT_PATTERN, "maxLength": _MAX_ID}
+_PEER = {"type": "string", "pattern": _NAME_PATTERN, "maxLength": _MAX_ID}
+_POINT = {"type": "array", "items": _COORD, "minItems": 2, "maxItems": 2}
+
+
+def _array(items: dict, max_items: int = _MAX_ITEMS) -> dict:
+    return {"type": "array", "items": items, "maxItems": max_items}
+
+
+def _obj(properties: dict, required: list[str] | None = None, **extra) -> dict:
+    out = {
+        "type": "object",
+        "properties": properties,
+        "required": list(properties) if required is None else required,
+        "additionalProperties": False,
+    }
+    out.update(extra)
+    return out
+
+
+_TIMESTAMP = _obj(
+    {
+        "sec": {"type": "integer", "minimum": 0, "maximum": 2**32 - 1},
+        "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999},
+    },
+    title="time",
+)
+_VECTOR3 = _obj({"x": _NUMBER, "y": _NUMBER, "z": _NUMBER}, title="foxglove.Vector3")
+_QUATERNION = _obj(
+    {"x": _NUMBER, "y": _NUMBER, "z": _NUMBER, "w": _NUMBER}, title="foxglove.Quaternion"
+)
+_POSE = _obj({"position": _VECTOR3, "orientation": _QUATERNION}, title="foxglove.Pose")
+_FRAME_ID = {"type": "string", "maxLength": _MAX_SHORT}
+
+_SIGNAL_NAMES = (
+    "tx_power_dbm", "l0_db", "n_los", "n_nlos", "wall_db", "glass_db",
+    "sigma2_los", "sigma2_nlos", "gamma_dbm",
+)
+_EVENT_TYPES = (
+    "mission_start", "plan", "replan", "robot_lost", "obstacle",
+    "goal_reached", "mission_done", "mission_aborted",
+)
+_POSE_STATES = ("moving", "waiting", "idle", "lost")
+
+_LEG = _obj(
+    {
+        "kind": {"enum": ["visit", "relay"]},
+        "goal": {"anyOf": [_INDEX, {"type": "null"}]},
+        "target": _POINT,
+        "depart": _TIME,
+        "sources": _array(_POINT),
+        "standing": _array(_POINT),
+        "planner": {"enum": ["fmm", "ca-fmm"]},
+    }
+)
+
+_BODIES: dict[str, tuple[str, dict]] = {
+    "fleet.Plan": (
+        "Tasks of one robot: legs in order (goal visits, relay placement), from the base station.",
+        _obj(
+            {
+                "mission": _MISSION,
+                "robot": _ROBOT,
+                "seq": _COUNT,
+                "sim_time": _TIME,
+                "algorithm": {"enum": list(ALGORITHMS)},
+                "start": _POINT,
+                "legs": _array(_LEG),
+                "relay_at": {"anyOf": [_POINT, {"type": "null"}]},
+            }
+        ),
+    ),
+    "fleet.Clock": (
+        "Simulation tick from the base station.",
+        _obj(
+            {
+                "mission": _MISSION,
+                "tick": _COUNT,
+                "sim_time": _TIME,
+                "dt": {"type": "number", "exclusiveMinimum": 0, "maximum": 1e6},
+                "stop": {"type": "boolean"},
+            }
+        ),
+    ),
+    "fleet.Event": (
+        "Mission event: start, plan, replan, robot lost, obstacle, goal reached, end.",
+        _obj(
+            {
+                "mission": _MISSION,
+                "sim_time": _TIME,
+                "type": {"enum": list(_EVENT_TYPES)},
+                "robot": {"anyOf": [_ROBOT, {"type": "null"}]},
+                "goals": _array(_INDEX),
+                "detail": {"type": "string", "maxLength": _MAX_TEXT},
+            }
+        ),
+    ),
+    "foxglove.PosesInFrame": (
+        "Planned path of one robot (Foxglove PosesInFrame plus fleet fields).",
+        _obj(
+            {
+                "timestamp": _TIMESTAMP,
+                "frame_id": _FRAME_ID,
+                "poses": _array(_POSE),
+                "mission": _MISSION,
+                "robot": _ROBOT,
+                "seq": _COUNT,
+                "leg": _INDEX,
+                "depart": _TIME,
+                "sim_time": _TIME,
+            }
+        ),
+    ),
+    "foxglove.PoseInFrame": (
+        "Pose of one robot at one tick (Foxglove PoseInFrame plus fleet fields); trail holds "
+        "the [t, x, y] trajectory rows passed since the previous tick.",
+        _obj(
+            {
+                "timestamp": _TIMESTAMP,
+                "frame_id": _FRAME_ID,
+                "pose": _POSE,
+                "mission": _MISSION,
+                "robot": _ROBOT,
+                "tick": _COUNT,
+                "sim_time": _TIME,
+                "state": {"enum": list(_POSE_STATES)},
+                "trail": _array(
+                    {
+                        "type": "array",
+                        "prefixItems": [_TIME, _COORD, _COORD],
+                        "items": False,
+                        "minItems": 3,
+                    }
+                ),
+            }
+        ),
+    ),
+    "fleet.RssReport": (
+        "RSS one robot measured to each peer and to the base station [dBm].",
+        _obj(
+            {
+                "mission": _MISSION,
+                "robot": _ROBOT,
+                "tick": _COUNT,
+                "sim_time": _TIME,
+                "position": _POINT,
+                "measurements": _array(
+                    _obj({"peer": _PEER, "position": _POINT, "rss_dbm": _DBM})
+                ),
+            }
+        ),
+    ),
+    "fleet.Obstacle": (
+        "Walls one robot newly detected.",
+        _obj(
+            {
+                "mission": _MISSION,
+                "robot": _ROBOT,
+                "sim_time": _TIME,
+                "walls": _array(
+                    _obj({"from": _POINT, "to": _POINT, "material": {"enum": ["concrete", "glass"]}})
+                ),
+            }
+        ),
+    ),
+    "fleet.Scenario": (
+        "The scenario mapping and the signal parameters of the mission (written once into the log).",
+        _obj(
+            {
+                "mission": _MISSION,
+                "sim_time": _TIME,
+                "scenario": {"type": "object"},
+                "signal": _obj({name: _NUMBER for name in _SIGNAL_NAMES}),
+                "algorithm": {"enum": list(ALGORITHMS)},
+                "seed": {"type": "integer", "minimum": 0, "maximum": 2**64 - 1},
+            }
+        ),
+    ),
+    "foxglove.Log": (
+        "A log line (Foxglove Log; level 0 unknown, 1 debug, 2 info, 3 warning, 4 error, 5 fatal).",
+        _obj(
+            {
+                "timestamp": _TIMESTAMP,
+                "level": {"type": "integer", "enum": [0, 1, 2, 3, 4, 5]},
+                "message": {"type": "string", "maxLength": _MAX_LOG_TEXT},
+                "name": {"type": "string", "maxLength": _MAX_SHORT},
+                "file": {"type": "string", "maxLength": _MAX_TEXT},
+                "line": {"type": "integer", "minimum": 0, "maximum": 2**32 - 1},
+                "mission": _MISSION,
+                "sim_time": _TIME,
+            },
+            required=["timestamp", "level", "message", "name", "file", "line"],
+        ),
+    ),
+}
+
+
+def _build_schema(name: str, description: str, body: dict) -> dict:
+    out = {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "$id": f"urn:fleet:message:v{MESSAGE_VERSION}:{name}",
+        "title": name,
+        "description": description,
+    }
+    out.update(copy.deepcopy(body))
+    return out
+
+
+@dataclass(frozen=True)
+class MessageType:
+    """One registered message type: its schema name, JSON Schema and key kind (or None)."""
+
+    name: str
+    schema: Mapping[str, Any]
+    kind: str | None
+    schema_bytes: bytes
+
+
+def _registry() -> Mapping[str, MessageType]:
+    kind_of = {v: k for k, v in _KIND_SCHEMA.items()}
+    out = {}
+    for name, (description, body) in _BODIES.items():
+        sch = _build_schema(name, description, body)
+        data = json.dumps(sch, separators=(",", ":"), ensure_ascii=True).encode("ascii")
+        out[name] = MessageType(name, MappingProxyType(sch), kind_of.get(name), data)
+    return MappingProxyType(out)
+
+
+MESSAGE_TYPES: Mapping[str, MessageType] = _registry()
+"""Schema name -> :class:`MessageType`, for every message type."""
+
+
+def _type_of(schema_name: Any) -> MessageType:
+    try:
+        return MESSAGE_TYPES[schema_name]
+    except (KeyError, TypeError):
+        raise MessageError(
+            f"unknown schema {_short(schema_name)} (known: {', '.join(MESSAGE_TYPES)})"
+        ) from None
+
+
+def schema(schema_name: str) -> dict:
+    """A fresh copy of the JSON Schema of ``schema_name``."""
+    return copy.deepcopy(dict(_type_of(schema_name).schema))
+
+
+def schema_json(schema_name: str) -> bytes:
+    """The exact schema bytes stored in MCAP (schema encoding ``jsonschema``)."""
+    return _type_of(schema_name).schema_bytes
+
+
+# --------------------------------------------------------------------------- validation
+
+_VALIDATORS: dict[str, Any] = {}
+
+
+def _validator(schema_name: str):
+    v = _VALIDATORS.get(schema_name)
+    if v is None:
+        import jsonschema
+        from jsonschema.validators import extend
+
+        base = jsonschema.Draft202012Validator
+        # JSON integers only: draft 2020-12 would accept 3.0 as an integer, and a float
+        # tick or goal index would break the Python code that indexes with it.
+        checker = base.TYPE_CHECKER.redefine(
+            "integer", lambda _c, x: isinstance(x, int) and not isinstance(x, bool)
+        )
+        cls = extend(base, type_checker=checker)
+        sch = dict(_type_of(schema_name).schema)
+        base.check_schema(sch)
+        v = cls(sch)
+        _VALIDATORS[schema_name] = v
+    return v
+
+
+def _validation_error(schema_name: str, obj: Any) -> str | None:
+    from jsonschema.exceptions import best_match
+
+    # The first error only: iter_errors is lazy, so an invalid message costs at most one
+    # pass up to its first error (best_match over all errors would walk every item of a
+    # 10 000-item array first). best_match still picks the deepest cause inside anyOf.
+    first = next(iter(_validator(schema_name).iter_errors(obj)), None)
+    if first is None:
+        return None
+    err = best_match([first])
+    where = "/".join(str(p) for p in err.absolute_path) or "(top level)"
+    text = err.message.replace("\n", " ").replace("\r", " ")
+    if len(text) > 200:
+        text = text[:197] + "..."
+    return f"{schema_name} at {where}: {text}"
+
+
+def validate(schema_name: str, obj: Any) -> None:
+    """Raise :class:`MessageError` unless ``obj`` (parsed JSON) fits ``schema_name``."""
+    reason = _validation_error(schema_name, obj)
+    if reason is not None:
+        raise MessageError(reason)
+
+
+# --------------------------------------------------------------------------- JSON codec
+
+
+class _Reject(Exception):
+    """Raised from the json hooks; turned into a MessageError."""
+
+
+def _parse_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise _Reject(f"number {text[:40]} is out of the finite range")
+    return value
+
+
+def _parse_int(text: str) -> int:
+    if len(text) > 40:
+        raise _Reject(f"integer literal of {len(text)} digits")
+    return int(text)
+
+
+def _parse_constant(text: str) -> None:
+    raise _Reject(f"{text} is not a JSON number")
+
+
+def _object_pairs(pairs: list[tuple[str, Any]]) -> dict:
+    out = dict(pairs)
+    if len(out) != len(pairs):
+        seen: set[str] = set()
+        for k, _ in pairs:
+            if k in seen:
+                raise _Reject(f"duplicate key {_short(k, 40)}")
+            seen.add(k)
+    return out
+
+
+def _loads(text: str) -> Any:
+    return json.loads(
+        text,
+        parse_float=_parse_float,
+        parse_int=_parse_int,
+        parse_constant=_parse_constant,
+        object_pairs_hook=_object_pairs,
+    )
+
+
+def _default(value: Any) -> Any:
+    # numpy scalars and arrays (and anything else with tolist()), without importing numpy
+    tolist = getattr(value, "tolist", None)
+    if callable(tolist):
+        return tolist()
+    raise TypeError(f"{type(value).__name__} is not JSON serializable")
+
+
+def encode(schema_name: str, obj: Mapping[str, Any]) -> bytes:
+    """Validate ``obj`` against ``schema_name`` and return compact UTF-8 JSON.
+
+    What is validated is the JSON the bytes carry (tuples become arrays, numpy values
+    plain numbers), so whatever :func:`encode` returns, :func:`decode` accepts on the
+    right key.
+    """
+    mt = _type_of(schema_name)
+    try:
+        text = json.dumps(
+            obj, allow_nan=False, separators=(",", ":"), ensure_ascii=False, default=_default
+        )
+        data = text.encode("utf-8")
+    except (TypeError, ValueError, RecursionError, UnicodeError) as e:
+        raise MessageError(f"{mt.name}: cannot encode as JSON: {_one_line(e)}") from None
+    if len(data) > MAX_PAYLOAD_BYTES:
+        raise MessageError(f"{mt.name}: encoded message is {len(data)} bytes, over {MAX_PAYLOAD_BYTES}")
+    try:
+        wire = _loads(text)
+    except (_Reject, ValueError, RecursionError) as e:
+        raise MessageError(f"{mt.name}: cannot encode as JSON: {_one_line(e)}") from None
+    validate(mt.name, wire)
+    return data
+
+
+def _one_line(e: BaseException) -> str:
+    text = str(e).replace("\n", " ").replace("\r", " ")
+    if len(text) > 200:
+        text = text[:197] + "..."
+    return text or type(e).__name__
+
+
+def _parse_payload(payload: Any, what: str) -> Any:
+    if isinstance(payload, (bytearray, memoryview)):
+        payload = bytes(payload)
+    if not isinstance(payload, bytes):
+        raise MessageError(f"{what}: payload must be bytes, got {type(payload).__name__}")
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise MessageError(f"{what}: payload of {len(payload)} bytes is over {MAX_PAYLOAD_BYTES}")
+    try:
+        text = payload.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise MessageError(f"{what}: payload is not UTF-8 (byte {e.start})") from None
+    try:
+        return _loads(text)
+    except _Reject as e:
+        raise MessageError(f"{what}: invalid JSON: {_one_line(e)}") from None
+    except json.JSONDecodeError as e:
+        raise MessageError(f"{what}: invalid JSON: {e.msg} at char {e.pos}") from None
+    except RecursionError:
+        raise MessageError(f"{what}: invalid JSON: nested too deeply") from None
+    except (ValueError, TypeError, OverflowError) as e:
+        raise MessageError(f"{what}: invalid JSON: {_one_line(e)}") from None
+
+
+def decode(key: str, payload: bytes) -> dict:
+    """Parse and check a payload received on ``key``; return the message dict.
+
+    Checks: size <= :data:`MAX_PAYLOAD_BYTES`, UTF-8, JSON (no NaN/Infinity, no
+    out-of-range numbers, no duplicate keys), the schema ``key`` implies, and that the
+    message's ``mission`` (and ``robot``, where the key names one) match the key.
+    Any failure raises :class:`MessageError`; no other exception escapes.
+    """
+    try:
+        mission, kind, robot = parse_key(key)
+        schema_name = schema_for_kind(kind)
+        obj = _parse_payload(payload, f"{schema_name} on {key}")
+        reason = _validation_error(schema_name, obj)
+        if reason is not None:
+            raise MessageError(f"{reason} (on {key})")
+        if obj["mission"] != mission:
+            raise MessageError(
+                f"{schema_name} on {key}: mission {obj['mission']!r} does not match the key's {mission!r}"
+            )
+        if robot is not None and "robot" in obj and obj["robot"] != robot:
+            raise MessageError(
+                f"{schema_name} on {key}: robot {obj['robot']!r} does not match the key's {robot!r}"
+            )
+        return obj
+    except MessageError:
+        raise
+    except Exception as e:  # the network boundary: nothing else may escape
+        raise MessageError(f"cannot decode message on {_short(key)}: {type(e).__name__}: {_one_line(e)}") from None
+
+
+def decode_as(schema_name: str, payload: bytes) -> dict:
+    """Like :func:`decode` for a payload known only by schema name (e.g. from a log topic
+    outside the key space): no key checks, same parsing and validation."""
+    try:
+        mt = _type_of(schema_name)
+        obj = _parse_payload(payload, mt.name)
+        validate(mt.name, obj)
+        return obj
+    except MessageError:
+        raise
+    except Exception as e:
+        raise MessageError(f"cannot decode {_short(schema_name)}: {type(e).__name__}: {_one_line(e)}") from None
+
+
+# --------------------------------------------------------------------------- timestamps
+
+_MAX_SEC = 2**32 - 1
+
+
+def timestamp(sim_time: float) -> dict[str, int]:
+    """Foxglove time ``{"sec", "nsec"}`` of a simulation time in seconds (to the ns)."""
+    if isinstance(sim_time, bool) or not isinstance(sim_time, (int, float)):
+        raise MessageError(f"sim_time must be a number, got {_short(sim_time)}")
+    if not math.isfinite(sim_time) or sim_time < 0 or sim_time >= _MAX_SEC + 1:
+        raise MessageError(f"sim_time must be finite and in [0, 2**32) s, got {sim_time!r}")
+    sec = math.floor(sim_time)
+    nsec = round((sim_time - sec) * 1e9)
+    if nsec >= 1_000_000_000:
+        sec, nsec = sec + 1, nsec - 1_000_000_000
+    if sec > _MAX_SEC:
+        sec, nsec = _MAX_SEC, 999_999_999
+    return {"sec": int(sec), "nsec": int(nsec)}
+
+
+def from_timestamp(ts: Mapping[str, int]) -> float:
+    """Seconds of a Foxglove time ``{"sec", "nsec"}`` (inverse of :func:`timestamp`)."""
+    try:
+        sec, nsec = ts["sec"], ts["nsec"]
+    except (KeyError, TypeError):
+        raise MessageError(f"timestamp must be {{'sec', 'nsec'}}, got {_short(ts)}") from None
+    for name, v, hi in (("sec", sec, _MAX_SEC), ("nsec", nsec, 999_999_999)):
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= hi:
+            raise MessageError(f"timestamp {name} must be an integer in [0, {hi}], got {_short(v)}")
+    return sec + nsec / 1e9

@@ -1,0 +1,509 @@
+"""Message contracts: key space, schemas, encode/decode round trips, and decode's refusal
+of every malformed payload with a MessageError (never another exception)."""
+
+from __future__ import annotations
+
+import copy
+import json
+import random
+
+import jsonschema
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from fleet import messages as M
+from fleet.errors import FleetError
+from fleet.messages import (
+    MAX_PAYLOAD_BYTES,
+    MESSAGE_TYPES,
+    MessageError,
+    decode,
+    decode_as,
+    encode,
+    from_timestamp,
+    key_for,
+    parse_key,
+    schema_for_key,
+    schema_json,
+    timestamp,
+)
+
+MISSION = "office-a_1"
+POSE = {"position": {"x": 35.0, "y": 24.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+
+
+def examples() -> dict[str, tuple[str | None, dict]]:
+    """schema name -> (key, a valid message), one per message type."""
+    return {
+        "fleet.Plan": (
+            key_for(MISSION, "plan", "r3"),
+            {
+                "mission": MISSION, "robot": "r3", "seq": 2, "sim_time": 12.5, "algorithm": "dpa-fmm",
+                "start": [35.0, 24.0],
+                "legs": [
+                    {"kind": "visit", "goal": 4, "target": [5.0, 45.0], "depart": 0.0,
+                     "sources": [[35.0, 25.0]], "standing": [[36.0, 24.0]], "planner": "ca-fmm"},
+                    {"kind": "relay", "goal": None, "target": [40.0, 30.0], "depart": 31.25,
+                     "sources": [], "standing": [], "planner": "fmm"},
+                ],
+                "relay_at": [40.0, 30.0],
+            },
+        ),
+        "fleet.Clock": (key_for(MISSION, "clock"), {"mission": MISSION, "tick": 25, "sim_time": 12.5, "dt": 0.5, "stop": False}),
+        "fleet.Event": (
+            key_for(MISSION, "event"),
+            {"mission": MISSION, "sim_time": 30.0, "type": "robot_lost", "robot": "r1", "goals": [2, 7], "detail": "no pose for 3 s"},
+        ),
+        "foxglove.PosesInFrame": (
+            key_for(MISSION, "path", "r3"),
+            {"timestamp": timestamp(12.5), "frame_id": "map", "poses": [POSE, copy.deepcopy(POSE)],
+             "mission": MISSION, "robot": "r3", "seq": 2, "leg": 0, "depart": 0.0, "sim_time": 12.5},
+        ),
+        "foxglove.PoseInFrame": (
+            key_for(MISSION, "pose", "r3"),
+            {"timestamp": timestamp(12.5), "frame_id": "map", "pose": POSE, "mission": MISSION, "robot": "r3",
+             "tick": 25, "sim_time": 12.5, "state": "moving", "trail": [[12.0, 34.5, 24.0], [12.5, 35.0, 24.0]]},
+        ),
+        "fleet.RssReport": (
+            key_for(MISSION, "rss", "r3"),
+            {"mission": MISSION, "robot": "r3", "tick": 25, "sim_time": 12.5, "position": [35.0, 24.0],
+             "measurements": [{"peer": "base", "position": [35.0, 25.0], "rss_dbm": -48.2},
+                              {"peer": "r1", "position": [10.0, 5.0], "rss_dbm": -77.9}]},
+        ),
+        "fleet.Obstacle": (
+            key_for(MISSION, "obstacle", "r3"),
+            {"mission": MISSION, "robot": "r3", "sim_time": 30.0,
+             "walls": [{"from": [30.0, 20.0], "to": [30.0, 30.0], "material": "concrete"},
+                       {"from": [1.0, 1.0], "to": [2.0, 1.0], "material": "glass"}]},
+        ),
+        "fleet.Scenario": (
+            key_for(MISSION, "scenario"),
+            {"mission": MISSION, "sim_time": 0.0,
+             "scenario": {"version": 1, "name": "office-a", "map": {"width": 70.0, "height": 50.0, "resolution": 0.25,
+                          "walls": [[[10.0, 0.0], [10.0, 20.0]]]}, "base_station": [35.0, 25.0], "goals": [[5.0, 45.0]]},
+             "signal": {"tx_power_dbm": 0.0, "l0_db": 44.0, "n_los": 1.7, "n_nlos": 1.4, "wall_db": 10.0, "glass_db": 2.5,
+                        "sigma2_los": 3.45, "sigma2_nlos": 3.25, "gamma_dbm": -70.0},
+             "algorithm": "dp-fmm", "seed": 7},
+        ),
+        "foxglove.Log": (
+            None,
+            {"timestamp": timestamp(3.25), "level": 3, "message": "relay late", "name": "basestation",
+             "file": "basestation/node.py", "line": 120, "mission": MISSION, "sim_time": 3.25},
+        ),
+    }
+
+
+EXAMPLES = examples()
+KEYED = {name: kv for name, kv in EXAMPLES.items() if kv[0] is not None}
+
+
+def test_every_type_has_an_example_and_a_valid_2020_12_schema():
+    assert set(EXAMPLES) == set(MESSAGE_TYPES)
+    for name in MESSAGE_TYPES:
+        sch = json.loads(schema_json(name))
+        assert sch["$schema"] == "https://json-schema.org/draft/2020-12/schema"
+        assert sch["title"] == name
+        jsonschema.Draft202012Validator.check_schema(sch)
+        assert sch == M.schema(name)
+
+
+def test_every_object_in_every_schema_is_closed():
+    def walk(node, where):
+        if isinstance(node, dict):
+            if node.get("type") == "object" and "properties" in node:
+                assert node.get("additionalProperties") is False, where
+            for k, v in node.items():
+                walk(v, f"{where}/{k}")
+        elif isinstance(node, list):
+            for i, v in enumerate(node):
+                walk(v, f"{where}/{i}")
+
+    for name in MESSAGE_TYPES:
+        walk(json.loads(schema_json(name)), name)
+
+
+def test_foxglove_layouts():
+    pose = json.loads(schema_json("foxglove.PoseInFrame"))
+    assert {"timestamp", "frame_id", "pose"} <= set(pose["required"])
+    assert set(pose["properties"]["timestamp"]["properties"]) == {"sec", "nsec"}
+    assert set(pose["properties"]["pose"]["properties"]) == {"position", "orientation"}
+    assert set(pose["properties"]["pose"]["properties"]["orientation"]["properties"]) == {"x", "y", "z", "w"}
+    path = json.loads(schema_json("foxglove.PosesInFrame"))
+    assert {"timestamp", "frame_id", "poses"} <= set(path["required"])
+    log = json.loads(schema_json("foxglove.Log"))
+    assert set(log["required"]) == {"timestamp", "level", "message", "name", "file", "line"}
+
+
+def test_algorithms_match_the_planner():
+    from fleet.planning import ALGORITHMS
+
+    assert tuple(M.ALGORITHMS) == tuple(ALGORITHMS)
+
+
+@pytest.mark.parametrize("name", sorted(EXAMPLES))
+def test_round_trip(name):
+    key, obj = EXAMPLES[name]
+    data = encode(name, obj)
+    assert isinstance(data, bytes)
+    assert b" " not in data.replace(b"no pose for 3 s", b"").replace(b"relay late", b"")  # compact
+    assert json.loads(data) == obj
+    back = decode(key, data) if key is not None else decode_as(name, data)
+    assert back == obj
+    if key is not None:
+        assert schema_for_key(key) == name
+
+
+def test_encode_accepts_tuples_and_numpy_values():
+    np = pytest.importorskip("numpy")
+    key, obj = EXAMPLES["fleet.RssReport"]
+    obj = copy.deepcopy(obj)
+    obj["position"] = np.array([35.0, 24.0])
+    obj["tick"] = np.int64(25)
+    obj["measurements"][0]["position"] = (35.0, 25.0)
+    obj["measurements"][0]["rss_dbm"] = np.float64(-48.2)
+    assert decode(key, encode("fleet.RssReport", obj)) == EXAMPLES["fleet.RssReport"][1]
+
+
+def _mutated(name, edit):
+    key, obj = EXAMPLES[name]
+    obj = copy.deepcopy(obj)
+    edit(obj)
+    return key, json.dumps(obj).encode()
+
+
+def _rejects(key, payload, *words):
+    with pytest.raises(MessageError) as ei:
+        decode(key, payload)
+    text = str(ei.value)
+    assert "\n" not in text
+    for w in words:
+        assert w in text, text
+    return text
+
+
+@pytest.mark.parametrize("name", sorted(KEYED))
+def test_decode_rejects_wrong_mission(name):
+    key, payload = _mutated(name, lambda o: o.__setitem__("mission", "other"))
+    _rejects(key, payload, "mission", "other")
+
+
+@pytest.mark.parametrize("name", sorted(n for n in KEYED if "robot" in KEYED[n][1] and n != "fleet.Event"))
+def test_decode_rejects_wrong_robot(name):
+    key, payload = _mutated(name, lambda o: o.__setitem__("robot", "r9"))
+    _rejects(key, payload, "robot", "r9")
+
+
+@pytest.mark.parametrize("name", sorted(KEYED))
+def test_decode_rejects_missing_and_extra_fields(name):
+    key, obj = KEYED[name]
+    for field in obj:
+        _rejects(*_mutated(name, lambda o: o.pop(field)), field)
+    _rejects(*_mutated(name, lambda o: o.__setitem__("extra", 1)), "extra")
+
+
+@pytest.mark.parametrize(
+    "name, edit, word",
+    [
+        ("fleet.Clock", lambda o: o.__setitem__("tick", "25"), "tick"),
+        ("fleet.Clock", lambda o: o.__setitem__("tick", 25.0), "tick"),  # JSON integers only
+        ("fleet.Clock", lambda o: o.__setitem__("tick", True), "tick"),
+        ("fleet.Clock", lambda o: o.__setitem__("tick", -1), "tick"),
+        ("fleet.Clock", lambda o: o.__setitem__("dt", 0.0), "dt"),
+        ("fleet.Clock", lambda o: o.__setitem__("stop", 0), "stop"),
+        ("fleet.Clock", lambda o: o.__setitem__("sim_time", -0.5), "sim_time"),
+        ("fleet.Clock", lambda o: o.__setitem__("sim_time", 10**30), "sim_time"),
+        ("fleet.Plan", lambda o: o.__setitem__("start", [1.0]), "start"),
+        ("fleet.Plan", lambda o: o.__setitem__("start", [1.0, 2.0, 3.0]), "start"),
+        ("fleet.Plan", lambda o: o.__setitem__("start", [1.0, "2"]), "start"),
+        ("fleet.Plan", lambda o: o.__setitem__("algorithm", "astar"), "algorithm"),
+        ("fleet.Plan", lambda o: o["legs"][0].__setitem__("kind", "wander"), "legs/0/kind"),
+        ("fleet.Plan", lambda o: o["legs"][0].__setitem__("goal", -1), "legs/0/goal"),
+        ("fleet.Plan", lambda o: o["legs"][1].__setitem__("planner", "dp-fmm"), "legs/1/planner"),
+        ("fleet.Plan", lambda o: o["legs"][0].__setitem__("junk", 1), "legs/0"),
+        ("fleet.Plan", lambda o: o.__setitem__("relay_at", [1.0, None]), "relay_at"),
+        ("fleet.Event", lambda o: o.__setitem__("type", "party"), "type"),
+        ("fleet.Event", lambda o: o.__setitem__("robot", "base"), "robot"),
+        ("fleet.Event", lambda o: o.__setitem__("goals", [1.5]), "goals/0"),
+        ("fleet.Event", lambda o: o.__setitem__("detail", "x" * 4097), "detail"),
+        ("fleet.Obstacle", lambda o: o["walls"][0].__setitem__("material", "wood"), "walls/0/material"),
+        ("fleet.Scenario", lambda o: o["signal"].pop("gamma_dbm"), "gamma_dbm"),
+        ("fleet.Scenario", lambda o: o["signal"].__setitem__("extra_db", 1.0), "extra_db"),
+        ("fleet.Scenario", lambda o: o.__setitem__("scenario", [1, 2]), "scenario"),
+        ("foxglove.PoseInFrame", lambda o: o.__setitem__("state", "dancing"), "state"),
+        ("foxglove.PoseInFrame", lambda o: o["timestamp"].__setitem__("nsec", 10**9), "timestamp/nsec"),
+        ("foxglove.PoseInFrame", lambda o: o["pose"]["orientation"].pop("w"), "orientation"),
+        ("foxglove.PoseInFrame", lambda o: o.__setitem__("trail", [[1.0, 2.0]]), "trail/0"),
+        ("foxglove.PoseInFrame", lambda o: o.__setitem__("trail", [[1.0, 2.0, 3.0, 4.0]]), "trail/0"),
+        ("foxglove.PoseInFrame", lambda o: o.__setitem__("frame_id", "m" * 257), "frame_id"),
+        ("foxglove.PosesInFrame", lambda o: o.__setitem__("poses", [{"position": {}}]), "poses/0"),
+        ("fleet.RssReport", lambda o: o["measurements"][1].__setitem__("peer", "r 1"), "measurements/1/peer"),
+        ("fleet.RssReport", lambda o: o["measurements"][1].__setitem__("peer", "r" * 65), "measurements/1/peer"),
+    ],
+)
+def test_decode_rejects_wrong_values(name, edit, word):
+    key, payload = _mutated(name, edit)
+    _rejects(key, payload, word)
+
+
+def test_decode_rejects_too_many_items():
+    key, payload = _mutated("fleet.Event", lambda o: o.__setitem__("goals", [0] * 10_001))
+    _rejects(key, payload, "goals")
+
+
+def test_names_in_payloads_are_anchored():
+    key, payload = _mutated("fleet.Clock", lambda o: o.__setitem__("mission", MISSION + "\n"))
+    _rejects(key, payload)
+
+
+@pytest.mark.parametrize("text", ["NaN", "Infinity", "-Infinity", "1e999", "-1e400"])
+def test_decode_rejects_non_finite_numbers(text):
+    key, obj = EXAMPLES["fleet.Clock"]
+    payload = json.dumps(obj).replace('"sim_time": 12.5', f'"sim_time": {text}').encode()
+    assert text.encode() in payload
+    _rejects(key, payload, "JSON")
+
+
+def test_encode_rejects_nan_and_non_json():
+    name, (key, obj) = "fleet.Clock", EXAMPLES["fleet.Clock"]
+    with pytest.raises(MessageError, match="fleet.Clock"):
+        encode(name, dict(obj, sim_time=float("nan")))
+    with pytest.raises(MessageError):
+        encode(name, dict(obj, sim_time=float("inf")))
+    with pytest.raises(MessageError):
+        encode(name, dict(obj, stop=object()))
+    with pytest.raises(MessageError, match="unknown schema"):
+        encode("fleet.Nope", obj)
+    with pytest.raises(MessageError):
+        encode(name, dict(obj, tick=-1))
+    loop: dict = {}
+    loop["me"] = loop
+    with pytest.raises(MessageError):
+        encode(name, loop)
+
+
+def test_decode_rejects_duplicate_keys():
+    key, obj = EXAMPLES["fleet.Clock"]
+    payload = json.dumps(obj)[:-1] + ', "mission": "evil"}'
+    _rejects(key, payload.encode(), "duplicate")
+
+
+@pytest.mark.parametrize(
+    "payload",
+    [
+        b"",
+        b"null",
+        b"[]",
+        b"42",
+        b'"text"',
+        b"{",
+        b"\xff\xfe{}",
+        b"\xed\xa0\x80",  # UTF-8 encoded surrogate
+        b"[" * 100_000 + b"]" * 100_000,
+        b'{"a":' * 50_000 + b"1" + b"}" * 50_000,
+        b"1" * 5000,
+        b'{"mission": ' + b"9" * 5000 + b"}",
+        b'{"mission":"' + "é".encode() * 10 + b'"}',
+    ],
+)
+def test_decode_rejects_malformed_payloads(payload):
+    _rejects(key_for(MISSION, "clock"), payload)
+
+
+def test_decode_rejects_huge_payload():
+    key, obj = EXAMPLES["fleet.Event"]
+    payload = json.dumps(dict(obj, detail="x" * (MAX_PAYLOAD_BYTES + 10))).encode()
+    _rejects(key, payload, "over")
+    with pytest.raises(MessageError):
+        encode("fleet.Event", dict(obj, detail="é" * (MAX_PAYLOAD_BYTES // 2 + 1)))  # > 4 MiB as UTF-8
+
+
+def test_decode_rejects_non_bytes_and_bad_keys():
+    key, obj = EXAMPLES["fleet.Clock"]
+    data = encode("fleet.Clock", obj)
+    assert decode(key, bytearray(data)) == obj
+    assert decode(key, memoryview(data)) == obj
+    for bad in (data.decode(), None, 12):
+        with pytest.raises(MessageError):
+            decode(key, bad)
+    for bad_key in ("fleet/x/base/nope", key_for(MISSION, "alive", "r1"), None, 3):
+        with pytest.raises(MessageError):
+            decode(bad_key, data)
+
+
+def test_decode_on_the_wrong_key_is_refused():
+    _, obj = EXAMPLES["fleet.Clock"]
+    with pytest.raises(MessageError):
+        decode(key_for(MISSION, "event"), encode("fleet.Clock", obj))
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.binary(max_size=2048))
+def test_decode_random_bytes_raise_only_message_error(data):
+    for key in (key_for(MISSION, "clock"), key_for(MISSION, "pose", "r3")):
+        try:
+            decode(key, data)
+        except MessageError:
+            pass
+
+
+_json_values = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=20),
+    lambda children: st.lists(children, max_size=5) | st.dictionaries(st.text(max_size=10), children, max_size=5),
+    max_leaves=30,
+)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.dictionaries(st.sampled_from(["mission", "robot", "tick", "sim_time", "dt", "stop", "x"]), _json_values))
+def test_decode_random_json_objects_raise_only_message_error(obj):
+    payload = json.dumps(obj).encode()  # may hold NaN / Infinity
+    for key in (key_for(MISSION, "clock"), key_for(MISSION, "rss", "r3")):
+        try:
+            out = decode(key, payload)
+        except MessageError:
+            continue
+        assert out["mission"] == MISSION
+
+
+def test_decode_seeded_random_and_mutated_bytes():
+    rng = random.Random(1234)
+    valid = [(k, encode(n, o)) for n, (k, o) in KEYED.items()]
+    accepted = 0
+    for i in range(3000):
+        key, data = valid[i % len(valid)]
+        if i % 3 == 0:
+            data = bytes(rng.randrange(256) for _ in range(rng.randrange(200)))
+        else:  # flip, drop or insert a few bytes of a valid message
+            b = bytearray(data)
+            for _ in range(rng.randrange(1, 4)):
+                op, p = rng.randrange(3), rng.randrange(len(b))
+                if op == 0:
+                    b[p] = rng.randrange(256)
+                elif op == 1:
+                    del b[p]
+                else:
+                    b.insert(p, rng.randrange(256))
+            data = bytes(b)
+        try:
+            out = decode(key, data)
+        except MessageError:
+            continue
+        accepted += 1
+        jsonschema.Draft202012Validator(json.loads(schema_json(schema_for_key(key)))).validate(out)
+    assert accepted < 3000
+
+
+def test_message_error_is_a_fleet_error():
+    assert issubclass(MessageError, FleetError)
+
+
+# --------------------------------------------------------------------------- keys
+
+
+@pytest.mark.parametrize(
+    "kind, robot, key",
+    [
+        ("plan", "r3", f"fleet/{MISSION}/base/plan/r3"),
+        ("clock", None, f"fleet/{MISSION}/base/clock"),
+        ("event", None, f"fleet/{MISSION}/base/event"),
+        ("scenario", None, f"fleet/{MISSION}/base/scenario"),
+        ("path", "r3", f"fleet/{MISSION}/robot/r3/path"),
+        ("pose", "r3", f"fleet/{MISSION}/robot/r3/pose"),
+        ("rss", "r3", f"fleet/{MISSION}/robot/r3/rss"),
+        ("obstacle", "r3", f"fleet/{MISSION}/robot/r3/obstacle"),
+        ("alive", "r3", f"fleet/{MISSION}/alive/r3"),
+        ("alive", None, f"fleet/{MISSION}/alive/base"),
+    ],
+)
+def test_key_for_and_parse_key_round_trip(kind, robot, key):
+    assert key_for(MISSION, kind, robot) == key
+    assert parse_key(key) == (MISSION, kind, robot)
+
+
+def test_alive_base_spellings():
+    assert key_for(MISSION, "alive", "base") == key_for(MISSION, "alive") == f"fleet/{MISSION}/alive/base"
+    with pytest.raises(MessageError, match="liveliness"):
+        schema_for_key(key_for(MISSION, "alive"))
+
+
+@pytest.mark.parametrize("bad", ["", "a b", "a/b", "*", "**", "r3\n", "é", "x" * 65, None, 3])
+def test_key_for_rejects_bad_names(bad):
+    with pytest.raises(MessageError) as ei:
+        key_for(bad, "clock")
+    assert "mission" in str(ei.value) and repr(bad)[:20] in str(ei.value)
+    with pytest.raises(MessageError, match="robot"):
+        key_for(MISSION, "pose", bad)
+
+
+def test_key_for_rejects_bad_kinds_and_robot_usage():
+    with pytest.raises(MessageError, match="unknown key kind"):
+        key_for(MISSION, "telemetry", "r1")
+    with pytest.raises(MessageError, match="needs a robot"):
+        key_for(MISSION, "pose")
+    with pytest.raises(MessageError, match="needs a robot"):
+        key_for(MISSION, "plan")
+    with pytest.raises(MessageError, match="takes no robot"):
+        key_for(MISSION, "clock", "r1")
+    with pytest.raises(MessageError, match="reserved"):
+        key_for(MISSION, "pose", "base")
+    assert key_for("x" * 64, "pose", "R_-9" * 16) == f"fleet/{'x' * 64}/robot/{'R_-9' * 16}/pose"
+
+
+@pytest.mark.parametrize(
+    "key",
+    [
+        "",
+        "fleet",
+        "fleet/m",
+        "fleet/m/base",
+        "fleet/m/base/clock/extra",
+        "fleet/m/base/plan",
+        "fleet/m/base/plan/r1/x",
+        "fleet/m/base/pose",
+        "fleet/m/robot/r1",
+        "fleet/m/robot/r1/clock",
+        "fleet/m/robot/base/pose",
+        "fleet/m/robot/r1/pose/",
+        "fleet/m/alive",
+        "fleet/m/alive/r 1",
+        "fleet/*/base/clock",
+        "fleet/m/robot/*/pose",
+        "fleet//base/clock",
+        "/fleet/m/base/clock",
+        "Fleet/m/base/clock",
+        "other/m/base/clock",
+        "fleet/m/base/clock\n",
+    ],
+)
+def test_parse_key_rejects_keys_outside_the_space(key):
+    with pytest.raises(MessageError) as ei:
+        parse_key(key)
+    assert "key" in str(ei.value)
+    with pytest.raises(MessageError):
+        schema_for_key(key)
+
+
+# --------------------------------------------------------------------------- timestamps
+
+
+@pytest.mark.parametrize("t", [0.0, 0.1, 1.5, 2.3, 12.999999999, 3600.25, 1e6 + 0.123456789, 4294967295.5])
+def test_timestamp_round_trip(t):
+    ts = timestamp(t)
+    assert set(ts) == {"sec", "nsec"} and 0 <= ts["nsec"] <= 999_999_999
+    assert ts["sec"] == int(t) or (ts["sec"] == int(t) + 1 and ts["nsec"] == 0)
+    assert abs(from_timestamp(ts) - t) <= 1e-9 * max(1.0, t) * 2
+    jsonschema.Draft202012Validator(json.loads(schema_json("foxglove.Log"))["properties"]["timestamp"]).validate(ts)
+
+
+def test_timestamp_exact_cases_and_rejections():
+    assert timestamp(0) == {"sec": 0, "nsec": 0}
+    assert timestamp(1.5) == {"sec": 1, "nsec": 500_000_000}
+    assert timestamp(0.9999999999) == {"sec": 1, "nsec": 0}
+    assert from_timestamp({"sec": 2, "nsec": 300_000_000}) == 2.3
+    for bad in (-1.0, float("nan"), float("inf"), 2.0**32, True, "1", None):
+        with pytest.raises(MessageError):
+            timestamp(bad)
+    for bad in ({"sec": 1}, {"sec": -1, "nsec": 0}, {"sec": 1, "nsec": 10**9}, {"sec": 1.0, "nsec": 0}, None):
+        with pytest.raises(MessageError):
+            from_timestamp(bad)

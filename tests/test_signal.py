@@ -1,0 +1,318 @@
+"""Signal model (eq. 1): values by hand, wall-crossing counts, links, the RSS field
+and simulated measurements."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fleet.errors import ScenarioError
+from fleet.generate import random_office
+from fleet.grid import Grid, Material
+from fleet.scenario import build_grid
+from fleet.signal import (
+    SignalParams,
+    linked,
+    los_range,
+    max_link_range,
+    measure_rss,
+    rss,
+    rss_field,
+    signal_from_mapping,
+    wall_crossings,
+)
+
+RES = 0.25
+P = SignalParams()
+
+
+def empty_grid(width=80.0, height=20.0, res=RES) -> Grid:
+    return Grid(np.zeros((int(round(height / res)), int(round(width / res))), dtype=np.uint8), res)
+
+
+def grid_with(segments, materials, width=40.0, height=20.0) -> Grid:
+    return empty_grid(width, height).with_walls(np.asarray(segments, float), np.asarray(materials, np.uint8))
+
+
+@pytest.fixture(scope="module")
+def office():
+    scn = random_office(15, 4)
+    return scn, build_grid(scn.map)
+
+
+# ------------------------------------------------------------------ eq. 1 by hand
+
+
+@pytest.mark.parametrize("d", [1.0, 2.5, 7.0, 19.3, 33.0])
+def test_los_value_by_hand(d):
+    g = empty_grid()
+    p = np.array([5.0, 10.0])
+    q = p + np.array([d, 0.0])
+    expect = P.tx_power_dbm - P.l0_db - 10.0 * P.n_los * math.log10(d)
+    assert rss(g, P, p, q) == pytest.approx(expect, abs=1e-9)
+    # a diagonal of the same length gives the same value
+    q2 = p + d * np.array([math.cos(0.7), math.sin(0.7)])
+    if q2[1] < g.height:
+        assert rss(g, P, p, q2) == pytest.approx(expect, abs=1e-9)
+
+
+@pytest.mark.parametrize("params", [P, SignalParams(tx_power_dbm=5.0, l0_db=35.0, n_los=2.0, n_nlos=3.1, wall_db=7.0, glass_db=1.5)])
+@pytest.mark.parametrize("material,loss_attr", [(Material.CONCRETE, "wall_db"), (Material.GLASS, "glass_db")])
+def test_one_wall_value_by_hand(params, material, loss_attr):
+    g = grid_with([[[20.0, 2.0], [20.0, 18.0]]], [material])
+    p, q = np.array([12.0, 10.0]), np.array([27.0, 10.0])
+    d = 15.0
+    expect = params.tx_power_dbm - params.l0_db - 10.0 * params.n_nlos * math.log10(d) - getattr(params, loss_attr)
+    assert rss(g, params, p, q) == pytest.approx(expect, abs=1e-9)
+    # the LoS exponent is not used once something is crossed
+    los = params.tx_power_dbm - params.l0_db - 10.0 * params.n_los * math.log10(d)
+    assert abs(rss(g, params, p, q) - los) > 1e-3
+
+
+@pytest.mark.parametrize("d", [0.0, 0.1, 0.5, 0.999])
+def test_short_distances_clamp_to_one_metre(d):
+    g = empty_grid()
+    p = np.array([10.0, 10.0])
+    expect = P.tx_power_dbm - P.l0_db  # log10(1) = 0
+    assert rss(g, P, p, p + [d, 0.0]) == pytest.approx(expect, abs=1e-12)
+    assert rss(g, P, p, p + [1.0, 0.0]) == pytest.approx(expect, abs=1e-12)
+
+
+# ------------------------------------------------------------------ wall crossings
+
+
+def test_thick_wall_counts_once():
+    g = empty_grid(40.0, 20.0)
+    mat = g.material.copy()
+    mat[:, 80:92] = Material.CONCRETE  # 12 cells = 3 m thick
+    g = g.with_material(mat)
+    assert wall_crossings(g, (10.0, 10.0), (30.0, 10.0)) == (1, 0)
+    assert wall_crossings(g, (10.0, 3.0), (30.0, 17.0)) == (1, 0)
+
+
+def test_thick_wall_from_parallel_segments_counts_once():
+    # five adjacent parallel segments rasterise into one solid wall
+    segs = [[[20.0 + 0.25 * k, 1.0], [20.0 + 0.25 * k, 19.0]] for k in range(5)]
+    g = grid_with(segs, [Material.CONCRETE] * 5)
+    assert wall_crossings(g, (10.0, 10.0), (30.0, 10.0)) == (1, 0)
+
+
+def test_two_walls_of_a_room_count_two():
+    g = grid_with([[[15.0, 2.0], [15.0, 18.0]], [[25.0, 2.0], [25.0, 18.0]]], [Material.CONCRETE] * 2)
+    assert wall_crossings(g, (10.0, 10.0), (30.0, 10.0)) == (2, 0)
+    assert wall_crossings(g, (10.0, 10.0), (20.0, 10.0)) == (1, 0)
+    assert wall_crossings(g, (16.0, 10.0), (24.0, 12.0)) == (0, 0)
+
+
+def test_touching_collinear_segments_count_once_at_the_junction():
+    g = grid_with([[[20.0, 2.0], [20.0, 10.0]], [[20.0, 10.0], [20.0, 18.0]]], [Material.CONCRETE] * 2)
+    # straight through the junction point, and obliquely through it
+    assert wall_crossings(g, (10.0, 10.0), (30.0, 10.0)) == (1, 0)
+    assert wall_crossings(g, (12.0, 6.0), (28.0, 14.0)) == (1, 0)
+    # overlapping collinear segments too
+    g2 = grid_with([[[20.0, 2.0], [20.0, 12.0]], [[20.0, 8.0], [20.0, 18.0]]], [Material.CONCRETE] * 2)
+    assert wall_crossings(g2, (10.0, 10.0), (30.0, 10.0)) == (1, 0)
+
+
+def test_glass_counted_separately_from_concrete():
+    g = grid_with(
+        [[[15.0, 2.0], [15.0, 18.0]], [[25.0, 2.0], [25.0, 18.0]], [[30.0, 2.0], [30.0, 18.0]]],
+        [Material.GLASS, Material.CONCRETE, Material.GLASS],
+    )
+    assert wall_crossings(g, (10.0, 10.0), (35.0, 10.0)) == (1, 2)
+    assert wall_crossings(g, (10.0, 10.0), (20.0, 10.0)) == (0, 1)
+    assert wall_crossings(g, (20.0, 10.0), (28.0, 10.0)) == (1, 0)
+    d = 25.0
+    expect = P.tx_power_dbm - P.l0_db - 10 * P.n_nlos * math.log10(d) - P.wall_db - 2 * P.glass_db
+    assert rss(g, P, (10.0, 10.0), (35.0, 10.0)) == pytest.approx(expect, abs=1e-9)
+
+
+def _random_segments(grid, n, seed):
+    rng = np.random.default_rng(seed)
+    p = rng.uniform([0, 0], [grid.width, grid.height], size=(n, 2))
+    q = rng.uniform([0, 0], [grid.width, grid.height], size=(n, 2))
+    return p, q
+
+
+def test_crossings_symmetric(office):
+    _, g = office
+    p, q = _random_segments(g, 2000, 11)
+    a = wall_crossings(g, p, q)
+    b = wall_crossings(g, q, p)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+    assert a[0].max() >= 3  # the segments really cross walls
+    assert a[1].max() >= 1
+    np.testing.assert_array_equal(rss(g, P, p, q), rss(g, P, q, p))
+
+
+def test_crossings_independent_of_the_batch(office):
+    _, g = office
+    p, q = _random_segments(g, 300, 12)
+    # mix lengths a lot: short segments next to long ones
+    q[::3] = p[::3] + np.random.default_rng(1).uniform(-1, 1, size=q[::3].shape)
+    nc, ng = wall_crossings(g, p, q)
+    single = [wall_crossings(g, p[k], q[k]) for k in range(len(p))]
+    assert all(isinstance(c, int) for c, _ in single)
+    np.testing.assert_array_equal(nc, [c for c, _ in single])
+    np.testing.assert_array_equal(ng, [c for _, c in single])
+    # a reversed-order batch agrees too
+    nc2, ng2 = wall_crossings(g, p[::-1], q[::-1])
+    np.testing.assert_array_equal(nc2[::-1], nc)
+    np.testing.assert_array_equal(ng2[::-1], ng)
+
+
+# ------------------------------------------------------------------ links
+
+
+def test_linked_symmetric_and_equals_threshold(office):
+    _, g = office
+    p, q = _random_segments(g, 3000, 13)
+    lk = linked(g, P, p, q)
+    np.testing.assert_array_equal(lk, linked(g, P, q, p))
+    np.testing.assert_array_equal(lk, rss(g, P, p, q) >= P.gamma_dbm)
+    assert 0.05 < lk.mean() < 0.95  # both outcomes occur
+
+
+def test_pairs_beyond_max_link_range_never_linked(office):
+    _, g = office
+    # budget 0 - 50 + 70 = 20 dB: 15 m in LoS, so many pairs in the office are beyond it
+    weak = SignalParams(tx_power_dbm=0.0, l0_db=50.0, gamma_dbm=-70.0)
+    R = max_link_range(weak)
+    assert 5.0 < R < 40.0
+    p, q = _random_segments(g, 3000, 14)
+    d = np.hypot(*(q - p).T)
+    far = d > R
+    assert far.sum() > 500
+    assert not linked(g, weak, p[far], q[far]).any()
+    # the bound is a true bound of the model, not just a shortcut
+    assert (rss(g, weak, p[far], q[far]) < weak.gamma_dbm).all()
+    # in free space and through one glass pane, beyond the range nothing reaches gamma
+    e = empty_grid(80.0, 20.0)
+    a = np.array([2.0, 10.0])
+    assert rss(e, weak, a, a + [R * 1.001, 0.0]) < weak.gamma_dbm
+    gl = grid_with([[[4.0, 1.0], [4.0, 19.0]]], [Material.GLASS], width=80.0)
+    assert rss(gl, weak, a, a + [R * 1.001, 0.0]) < weak.gamma_dbm
+
+
+@pytest.mark.parametrize(
+    "params",
+    [P, SignalParams(tx_power_dbm=0.0, l0_db=40.0, gamma_dbm=-57.0), SignalParams(tx_power_dbm=3.0, l0_db=40.0, n_los=2.2)],
+)
+def test_los_range_is_the_free_space_link_edge(params):
+    L = los_range(params)
+    assert L > 1.0
+    g = empty_grid(width=max(80.0, 1.1 * L + 4.0))
+    a = np.array([1.0, 10.0])
+    assert linked(g, params, a, a + [0.99 * L, 0.0])[0]
+    assert not linked(g, params, a, a + [1.01 * L, 0.0])[0]
+    assert rss(g, params, a, a + [L, 0.0]) == pytest.approx(params.gamma_dbm, abs=1e-9)
+
+
+def test_los_range_by_hand():
+    # budget P_tx - L0 - gamma = 17 dB over 10 n_los = 17 dB/decade: one decade
+    assert los_range(SignalParams(tx_power_dbm=0.0, l0_db=40.0, n_los=1.7, gamma_dbm=-57.0)) == pytest.approx(10.0, rel=1e-12)
+    assert los_range(SignalParams(tx_power_dbm=0.0, l0_db=40.0, n_los=1.7, gamma_dbm=-74.0)) == pytest.approx(100.0, rel=1e-12)
+
+
+# ------------------------------------------------------------------ RSS field
+
+
+@pytest.mark.parametrize("which", ["base", "room"])
+def test_rss_field_agrees_with_rss(office, which):
+    scn, g = office
+    rng = np.random.default_rng(15)
+    if which == "base":
+        tx = np.asarray(scn.base_station, float)
+    else:
+        tx = scn.goal_array[3]
+    F = rss_field(g, P, tx)
+    assert F.shape == g.shape
+    free = np.argwhere(~g.walls)
+    pick = free[rng.choice(len(free), size=5000, replace=False)]
+    c = g.center_of(pick[:, 0], pick[:, 1])
+    exact = rss(g, P, np.broadcast_to(tx, c.shape), c)
+    field = F[pick[:, 0], pick[:, 1]]
+    same = np.isclose(field, exact, rtol=0.0, atol=1e-6)
+    # Measured 97.5 % on generated offices: the rest are rays grazing a wall-cell
+    # corner, counted one wall off. The link decision is what planning depends on.
+    assert same.mean() >= 0.95, same.mean()
+    link_same = (field >= P.gamma_dbm) == (exact >= P.gamma_dbm)
+    assert link_same.mean() >= 0.995, link_same.mean()
+    # both outcomes occur (the test is not vacuous)
+    assert 0.02 < (exact >= P.gamma_dbm).mean() < 0.98
+
+
+# ------------------------------------------------------------------ measurements
+
+
+def test_measure_rss_seeded():
+    g = empty_grid()
+    p = np.array([[5.0, 5.0]] * 50)
+    q = np.array([[15.0, 12.0]] * 50)
+    a = measure_rss(g, P, p, q, np.random.default_rng(7))
+    b = measure_rss(g, P, p, q, np.random.default_rng(7))
+    c = measure_rss(g, P, p, q, np.random.default_rng(8))
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    assert np.std(a) > 0.5  # fading is really drawn
+
+
+@pytest.mark.parametrize("through_wall", [False, True])
+def test_measure_rss_statistics(through_wall):
+    g = grid_with([[[20.0, 1.0], [20.0, 19.0]]], [Material.CONCRETE])
+    p = np.array([12.0, 10.0])
+    q = np.array([27.0, 10.0]) if through_wall else np.array([18.0, 4.0])
+    n = 20000
+    x = measure_rss(g, P, np.broadcast_to(p, (n, 2)), np.broadcast_to(q, (n, 2)), np.random.default_rng(3))
+    mean = rss(g, P, p, q)
+    assert abs(x.mean() - mean) < 0.1
+    s2 = P.sigma2_nlos if through_wall else P.sigma2_los
+    assert x.var() == pytest.approx(s2, rel=0.05)
+
+
+def test_measure_rss_variance_follows_params():
+    g = empty_grid()
+    params = SignalParams(sigma2_los=9.0)
+    n = 20000
+    x = measure_rss(g, params, np.broadcast_to([5.0, 5.0], (n, 2)), np.broadcast_to([9.0, 5.0], (n, 2)), np.random.default_rng(4))
+    assert x.var() == pytest.approx(9.0, rel=0.05)
+    zero = measure_rss(g, SignalParams(sigma2_los=0.0), np.array([[5.0, 5.0]]), np.array([[9.0, 5.0]]), np.random.default_rng(4))
+    assert zero[0] == pytest.approx(rss(g, params, (5.0, 5.0), (9.0, 5.0)), abs=1e-12)
+
+
+# ------------------------------------------------------------------ parameters
+
+
+@pytest.mark.parametrize(
+    "mapping,name",
+    [
+        ({"gamma_dbm": float("nan")}, "gamma_dbm"),
+        ({"l0_db": float("inf")}, "l0_db"),
+        ({"sigma2_los": -1.0}, "sigma2_los"),
+        ({"sigma2_nlos": -0.5}, "sigma2_nlos"),
+        ({"wall_db": -3.0}, "wall_db"),
+        ({"n_los": 0.0}, "n_los"),
+        ({"gama_dbm": -70.0}, "gama_dbm"),
+        ({"tx_power_dbm": "loud"}, "tx_power_dbm"),
+        ({"n_nlos": True}, "n_nlos"),
+    ],
+)
+def test_signal_from_mapping_rejects(mapping, name):
+    with pytest.raises(ScenarioError) as ei:
+        signal_from_mapping(mapping)
+    assert name in str(ei.value)
+
+
+def test_signal_from_mapping_overrides_and_defaults():
+    s = signal_from_mapping({"gamma_dbm": -65, "glass_db": 3.0})
+    assert s.gamma_dbm == -65.0 and s.glass_db == 3.0
+    assert s.n_los == P.n_los and s.wall_db == P.wall_db
+    assert signal_from_mapping(None) == P
+    assert set(P.to_dict()) == {
+        "tx_power_dbm", "l0_db", "n_los", "n_nlos", "wall_db", "glass_db", "sigma2_los", "sigma2_nlos", "gamma_dbm",
+    }
+    with pytest.raises(ScenarioError):
+        SignalParams(sigma2_los=float("nan"))
