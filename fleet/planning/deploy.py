@@ -10,8 +10,10 @@ Our reading of the paper, step by step:
    when none connects any, extend a chain: take the linked candidate nearest (FMM
    distance) to an unconnected goal. The paper's condition d(tau_f) / d_cov <= N is
    computed and reported.
-3. Min-hop tree over base station + goals + relay positions (BFS; among equal-depth
-   parents the strongest link). A node's depth n(g) is its hop count.
+3. Min-hop tree over base station + goals + relay positions (BFS). Among the nodes one
+   hop nearer, parents are chosen to make as few goals relays as possible (greedy set
+   cover; the base station and relay positions first). A node's depth n(g) is its
+   hop count.
 4. Depth by depth, tasks are handed to robots with the Hungarian method on the cost of
    eq. 4 (plus the time a robot still has to wait, as distance). DP-FMM: one node per
    task, and goals prefer robots that have not visited a goal (one robot per goal).
@@ -173,18 +175,30 @@ def deployment_tree(problem: Problem, relays: np.ndarray) -> tuple[np.ndarray, l
     parent[0] = -1
     frontier = [0]
     d = 0
+    n_goals = len(problem.goals)
     while frontier:
         d += 1
-        nxt = []
-        cand = np.flatnonzero(A[frontier].any(axis=0))
-        for v in cand:
-            v = int(v)
-            if depth[v] != -1:
-                continue
-            ups = [u for u in frontier if A[u, v]]
-            parent[v] = max(ups, key=lambda u: (R[u, v], -u))
+        nxt = [int(v) for v in np.flatnonzero(A[frontier].any(axis=0)) if depth[int(v)] == -1]
+        for v in nxt:
             depth[v] = d
-            nxt.append(v)
+        # Parents by greedy set cover: every goal that becomes a parent must keep a
+        # robot standing (a relay), so use as few as possible. The base station and
+        # relay positions are occupied anyway and come first; then the goal that takes
+        # the most children; a child's link to its parent is its strongest among them.
+        todo = set(nxt)
+        free_parents = [u for u in frontier if u == 0 or u > n_goals]
+        goal_parents = [u for u in frontier if 0 < u <= n_goals]
+        for v in sorted(todo):
+            ups = [u for u in free_parents if A[u, v]]
+            if ups:
+                parent[v] = max(ups, key=lambda u: (R[u, v], -u))
+        todo = {v for v in todo if parent[v] == -2}
+        while todo:
+            u = max(goal_parents, key=lambda u: (sum(1 for v in todo if A[u, v]), -u))
+            mine = sorted(v for v in todo if A[u, v])
+            for v in mine:
+                parent[v] = u
+            todo -= set(mine)
         frontier = sorted(nxt)
     return nodes, parent, depth
 
