@@ -92,8 +92,10 @@ def _plan_results(scn, algorithms, seed):
         results.append(d)
         rows.append((alg, d["metrics"]))
         if res.unserved:
-            notes.append(f"{alg}: goals not reached connected: {res.unserved}")
+            notes.append(f"{alg}: goals never visited: {res.unserved}")
         for part in d["parts"]:
+            if part["cut_off_goals"]:
+                notes.append(f"{alg}: the obstacle at t = {part['start']:g} s shuts goals {part['cut_off_goals']} off from every robot")
             cond = part["diagnostics"].get("dp_condition")
             if cond and part is d["parts"][0] and alg in ("dp-fmm", "dpa-fmm") and not cond["holds"]:
                 notes.append(f"{alg}: d(tau_f)/d_cov = {cond['ratio']} > N = {cond['N']}: the paper's feasibility condition does not hold")
@@ -196,7 +198,64 @@ def cmd_demo(a) -> int:
     return cmd_plan(ns)
 
 
+def _transport(a):
+    from .transport import TransportConfig
+
+    return TransportConfig(mode=a.mode, listen=tuple(a.listen or ()), connect=tuple(a.connect or ()), config_file=a.zenoh_config, lease_ms=a.lease_ms)
+
+
+def _check_mission(name):
+    if name is not None:
+        from .messages import check_name
+
+        check_name(name, "mission name")
+
+
+def cmd_basestation(a) -> int:
+    from basestation.run import BaseConfig, run
+
+    _check_mission(a.mission)
+    if a.dt <= 0:
+        raise FleetError(f"--dt: must be > 0, got {a.dt}")
+    load_check = Path(a.scenario)
+    if not load_check.exists():
+        raise ScenarioError(f"{load_check}: no such file")
+    return run(BaseConfig(a.scenario, a.algorithm, a.mission, _transport(a), a.log, a.seed, a.dt, timeout=a.timeout, progress=not a.quiet))
+
+
+def cmd_robot(a) -> int:
+    from robot_agent.node import robot_index
+    from robot_agent.run import RobotConfig, run
+
+    _check_mission(a.mission)
+    try:
+        robot_index(a.id)
+    except ValueError as e:
+        raise FleetError(f"--id: {e}") from None
+    return run(RobotConfig(a.id, a.mission, _transport(a), a.seed))
+
+
+def cmd_mission(a) -> int:
+    from basestation.launch import LaunchConfig, launch
+
+    _check_mission(a.mission)
+    if a.log and Path(a.log).exists():
+        raise FleetError(f"{a.log}: already exists (logs are never overwritten)")
+    from .scenario import load_scenario
+
+    load_scenario(a.scenario)  # bad input is reported here, before any process starts
+    return launch(LaunchConfig(a.scenario, a.algorithm, a.log, a.seed, a.mission, a.timeout, quiet_robots=not a.verbose))
+
+
 # ------------------------------------------------------------------ parser
+
+
+def _add_transport(p, listen_help: str, connect_help: str):
+    p.add_argument("--listen", action="append", metavar="ENDPOINT", help=listen_help)
+    p.add_argument("--connect", action="append", metavar="ENDPOINT", help=connect_help)
+    p.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config file used instead of the defaults (client mode to a zenohd router, TLS, user/password)")
+    p.add_argument("--mode", default="peer", choices=("peer", "client", "router"), help="Zenoh mode without --zenoh-config (default peer)")
+    p.add_argument("--lease-ms", type=int, default=2000, help="Zenoh link lease [ms]: a hung peer is dropped after it (default 2000)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -246,6 +305,42 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--json", metavar="FILE", help="write per-run rows as JSON")
     ex.add_argument("--quiet", action="store_true", help="no progress bar")
     ex.set_defaults(func=cmd_experiment)
+
+    ms = sub.add_parser("mission", help="run a mission as real processes over Zenoh, recorded to MCAP", description="Start one "
+                        "base-station process and one robot-agent process per robot on loopback (a free port, multicast "
+                        "scouting off), run the mission to the end, print the metrics and the path of the MCAP log. "
+                        "Ctrl-C stops every process and still leaves a readable log.")
+    ms.add_argument("scenario", help="scenario YAML (format v1)")
+    ms.add_argument("--algorithm", "-a", default="dpa-fmm", choices=tuple(ALGORITHMS), help="planner (default dpa-fmm)")
+    ms.add_argument("--log", metavar="FILE", help="MCAP log to write (default logs/<mission>.mcap)")
+    ms.add_argument("--mission", help="mission name, the Zenoh namespace (default <scenario>-<pid>)")
+    ms.add_argument("--seed", type=int, default=0, help="seeds the robots' multipath draws (default 0)")
+    ms.add_argument("--timeout", type=float, default=3600.0, help="wall-time limit of the mission [s] (default 3600)")
+    ms.add_argument("--verbose", action="store_true", help="show the robot processes' output")
+    ms.set_defaults(func=cmd_mission)
+
+    bs = sub.add_parser("basestation", help="the base-station process (field set-up)", description="Plan centrally, "
+                        "send tasks, drive the clock, watch liveliness, replan on a lost robot or a new obstacle, and "
+                        "record every message of the mission to MCAP. Robots join with `fleet robot`.")
+    bs.add_argument("scenario", help="scenario YAML (format v1); robots r0..rN-1 are expected, N from the scenario")
+    bs.add_argument("--algorithm", "-a", default="dpa-fmm", choices=tuple(ALGORITHMS), help="planner (default dpa-fmm)")
+    bs.add_argument("--mission", help="mission name, the Zenoh namespace (default: the scenario name)")
+    bs.add_argument("--log", metavar="FILE", help="MCAP log (default logs/<mission>-<time>.mcap)")
+    bs.add_argument("--seed", type=int, default=0, help="recorded; seeds the robots' multipath draws (default 0)")
+    bs.add_argument("--dt", type=float, default=0.5, help="simulation time per clock tick [s] (default 0.5)")
+    bs.add_argument("--timeout", type=float, default=3600.0, help="wall-time limit [s] (default 3600)")
+    bs.add_argument("--quiet", action="store_true", help="no progress lines")
+    _add_transport(bs, "Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (default tcp/127.0.0.1:<any>)", "Zenoh endpoint to connect to, e.g. a zenohd router")
+    bs.set_defaults(func=cmd_basestation)
+
+    rb = sub.add_parser("robot", help="one robot-agent process (field set-up)", description="Join a mission: fetch the "
+                        "scenario from the base station, compute its own CA-FMM paths from the tasks it gets, move on the "
+                        "base station's clock, publish pose, path and RSS reports, report new obstacles.")
+    rb.add_argument("--id", required=True, help="robot id, r0 .. rN-1 (its index in the scenario's robots)")
+    rb.add_argument("--mission", help="mission name (default: the only base station found)")
+    rb.add_argument("--seed", type=int, default=0, help="mission seed for the multipath draws (default 0)")
+    _add_transport(rb, "Zenoh endpoint to listen on (default tcp/127.0.0.1:<any>)", "Zenoh endpoint of the base station or router, e.g. tcp/HOST:7447")
+    rb.set_defaults(func=cmd_robot)
 
     de = sub.add_parser("demo", help="generate an office and plan it with all four planners")
     de.add_argument("--goals", type=int, default=15)

@@ -267,6 +267,8 @@ _LEG = _obj(
     }
 )
 
+_WALL = _obj({"from": _POINT, "to": _POINT, "material": {"enum": ["concrete", "glass"]}})
+
 _BODIES: dict[str, tuple[str, dict]] = {
     "fleet.Plan": (
         "Tasks of one robot: legs in order (goal visits, relay placement), from the base station.",
@@ -280,7 +282,9 @@ _BODIES: dict[str, tuple[str, dict]] = {
                 "start": _POINT,
                 "legs": _array(_LEG),
                 "relay_at": {"anyOf": [_POINT, {"type": "null"}]},
-            }
+                "walls": _array(_WALL),
+            },
+            required=["mission", "robot", "seq", "sim_time", "algorithm", "start", "legs", "relay_at"],
         ),
     ),
     "fleet.Clock": (
@@ -370,9 +374,7 @@ _BODIES: dict[str, tuple[str, dict]] = {
                 "mission": _MISSION,
                 "robot": _ROBOT,
                 "sim_time": _TIME,
-                "walls": _array(
-                    _obj({"from": _POINT, "to": _POINT, "material": {"enum": ["concrete", "glass"]}})
-                ),
+                "walls": _array(_WALL),
             }
         ),
     ),

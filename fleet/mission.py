@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import FleetError
-from .grid import Grid
+from .grid import Grid, free_components
 from .metrics import MissionMetrics, mission_metrics
 from .planning import FieldCache, Plan, Problem, plan
 from .scenario import Scenario, _wall_arrays, build_grid
@@ -26,6 +26,7 @@ class Part:
     goals: list[int]
     plan: Plan
     walls_added: int = 0
+    cut_off: list[int] = field(default_factory=list)  # goals a new wall shut off
 
 
 @dataclass
@@ -92,6 +93,12 @@ def run_mission(scn: Scenario, algorithm: str, cache: FieldCache | None = None) 
         epochs.append((t_e, grid))
         remaining = [g for g in range(len(scn.goals)) if g not in done_before]
         here = np.array([_snap_free(grid, position_at(r, t_e)[0]) for r in rows])
+        # A new wall may shut goals off from every robot: they leave the plan and the
+        # part says so, instead of the replan failing on them.
+        labels = free_components(grid)
+        robot_regions = {int(labels[grid.cell_of(h)]) for h in here}
+        cut = [g for g in remaining if int(labels[grid.cell_of(scn.goal_array[g])]) not in robot_regions]
+        remaining = [g for g in remaining if g not in cut]
         cut_rows = []
         for r, h in zip(rows, here):
             keep = r[r[:, 0] < t_e]
@@ -99,10 +106,11 @@ def run_mission(scn: Scenario, algorithm: str, cache: FieldCache | None = None) 
         visits = [v for v in visits if v.time <= t_e]
         if not remaining:
             rows = cut_rows
+            parts.append(Part(t_e, [], Plan(algorithm, []), len(ev.walls), cut))
             continue
         sub = Problem(grid, scn.signal, prob.base, scn.goal_array[remaining], here, scn.speed)
         p2 = plan(sub, algorithm)
-        parts.append(Part(t_e, remaining, p2, len(ev.walls)))
+        parts.append(Part(t_e, remaining, p2, len(ev.walls), cut))
         tr2 = simulate(p2, scn.speed)
         rows = []
         for a, b in zip(cut_rows, tr2.rows):

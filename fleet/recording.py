@@ -33,7 +33,7 @@ from typing import Any, Iterator, Mapping, NamedTuple
 
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
+from mcap.records import Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType, Writer
 
@@ -496,6 +496,8 @@ class _ScanState:
         self.good_end = len(MAGIC)  # end of the last whole record
         self.damage: str | None = None
         self.data_end = False  # the whole data section was read
+        self.tail_magic = False  # the file ends with the MCAP magic
+        self.skipped: list[str] = []  # damaged records passed over without losing messages
 
 
 def _to_message(st: _ScanState, rec: Message) -> LogMessage:
@@ -525,6 +527,8 @@ def _scan(f, size: int, st: _ScanState) -> Iterator[LogMessage]:
     channel. A chunk is all or nothing, so no damaged message is ever yielded. The records
     themselves are parsed by mcap (``mcap.records``, ``breakup_chunk``).
     """
+    f.seek(size - len(MAGIC))
+    st.tail_magic = size >= 2 * len(MAGIC) and f.read(len(MAGIC)) == MAGIC
     f.seek(len(MAGIC))
     pos = len(MAGIC)
     first = True
@@ -542,7 +546,10 @@ def _scan(f, size: int, st: _ScanState) -> Iterator[LogMessage]:
             st.damage = f"damaged at byte {pos}: unexpected record opcode {name}"
             return
         if length > size - pos - 9:
-            st.damage = f"truncated after {size} bytes (partial {name} record at byte {pos})"
+            if st.tail_magic:  # the file ends like a whole MCAP: a damaged length, not a cut
+                st.damage = f"damaged at byte {pos}: {name} record runs past the end of the file"
+            else:
+                st.damage = f"truncated after {size} bytes (partial {name} record at byte {pos})"
             return
         body = f.read(length)
         first = False
@@ -566,9 +573,12 @@ def _scan(f, size: int, st: _ScanState) -> Iterator[LogMessage]:
                 _add_schema_or_channel(st, (Schema if opcode == Opcode.SCHEMA else Channel).read(rs))
                 batch = []
             elif opcode == Opcode.METADATA:
-                md = Metadata.read(rs)
-                st.metadata[md.name] = dict(md.metadata)
                 batch = []
+                try:
+                    md = Metadata.read(rs)
+                    st.metadata[md.name] = dict(md.metadata)
+                except Exception as e:  # framing is intact (the length was): skip it, lose no message
+                    st.skipped.append(f"damaged METADATA record at byte {pos} skipped ({_one_line(e)})")
             elif opcode in (Opcode.DATA_END, Opcode.FOOTER):
                 st.good_end = pos + 9 + length
                 st.data_end = True
@@ -605,6 +615,8 @@ def read_log(path: str | os.PathLike) -> LogRead:
         st = _ScanState()
         messages = list(_scan(_Clamped(f, size), size, st))
     error = st.damage if st.damage is not None else f"{problem}; data section whole"
+    if st.skipped:
+        error = "; ".join([error] + st.skipped)
     schemas = {s.name: SchemaInfo(s.encoding, bytes(s.data)) for s in st.schemas.values()}
     return LogRead(path, messages, st.metadata, schemas, False, error, st.good_end, size)
 

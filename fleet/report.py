@@ -48,6 +48,7 @@ def result_to_dict(res: MissionResult, seed: int = 0) -> dict:
                 "start": _r(p.start),
                 "goals": list(p.goals),
                 "walls_added": p.walls_added,
+                "cut_off_goals": list(p.cut_off),
                 "relays": [[_r(x), _r(y)] for x, y in np.asarray(p.plan.relays).reshape(-1, 2)],
                 "diagnostics": p.plan.diagnostics,
             }

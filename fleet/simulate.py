@@ -14,7 +14,7 @@ import numpy as np
 
 from .planning.common import Plan
 
-__all__ = ["Visit", "Trajectories", "simulate", "position_at", "MAX_STEP"]
+__all__ = ["Visit", "Trajectories", "simulate", "robot_rows", "position_at", "MAX_STEP"]
 
 MAX_STEP = 0.5  # [m] largest distance between trajectory rows
 
@@ -50,23 +50,33 @@ def _resample(path: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
     return np.vstack(pts), np.concatenate(s_out)
 
 
+def robot_rows(start, legs, speed: float, t0: float = 0.0) -> tuple[np.ndarray, list[tuple[int, float]]]:
+    """Trajectory rows (K, 3) [s, m, m] of one robot from ``t0`` at ``start``, following
+    ``legs`` (each waits until its ``depart``), and its visits [(goal, time)]."""
+    t = float(t0)
+    out = [np.array([[t, start[0], start[1]]], dtype=float)]
+    visits = []
+    for leg in legs:
+        depart = max(float(leg.depart), t)
+        pts, s = _resample(np.asarray(leg.path, dtype=float), MAX_STEP)
+        if depart > t:
+            out.append(np.array([[depart, pts[0, 0], pts[0, 1]]]))
+        times = depart + s / speed
+        out.append(np.column_stack([times[1:], pts[1:]]))
+        t = float(times[-1])
+        if leg.kind == "visit" and leg.goal is not None:
+            visits.append((int(leg.goal), t))
+    return np.vstack(out), visits
+
+
 def simulate(plan: Plan, speed: float) -> Trajectories:
+    """Timed trajectories of every robot of ``plan`` from t = 0."""
     rows = []
     visits = []
     for ri, rp in enumerate(plan.robots):
-        t = 0.0
-        out = [np.array([[0.0, rp.start[0], rp.start[1]]])]
-        for leg in rp.legs:
-            depart = max(leg.depart, t)
-            pts, s = _resample(leg.path, MAX_STEP)
-            if depart > t:
-                out.append(np.array([[depart, pts[0, 0], pts[0, 1]]]))
-            times = depart + s / speed
-            out.append(np.column_stack([times[1:], pts[1:]]))
-            t = float(times[-1])
-            if leg.kind == "visit" and leg.goal is not None:
-                visits.append(Visit(int(leg.goal), ri, t))
-        rows.append(np.vstack(out))
+        r, vs = robot_rows(rp.start, rp.legs, speed)
+        rows.append(r)
+        visits.extend(Visit(g, ri, t) for g, t in vs)
     visits.sort(key=lambda v: (v.time, v.goal))
     return Trajectories(rows, visits)
 

@@ -22,13 +22,17 @@ def _allocate(problem: Problem, algorithm: str, pl: Planner) -> list[tuple[int, 
     return hungarian(pl.cost(problem.robots, problem.goals))
 
 
+def _pts(points) -> tuple:
+    return tuple((float(p[0]), float(p[1])) for p in points)
+
+
 def plan_fmm(problem: Problem, cache: FieldCache | None = None) -> Plan:
     """Shortest paths, no communication awareness, all robots leave at t = 0."""
     pl = Planner(problem, cache)
     robots = [RobotPlan(start=r.copy()) for r in problem.robots]
     for ri, gi in _allocate(problem, "fmm", pl):
         path = pl.fmm_path(problem.robots[ri], problem.goals[gi])
-        robots[ri].legs.append(Leg(path, 0.0, "visit", gi))
+        robots[ri].legs.append(Leg(path, 0.0, "visit", gi, planner="fmm"))
     return Plan("fmm", robots)
 
 
@@ -62,6 +66,6 @@ def plan_ca_fmm(problem: Problem, cache: FieldCache | None = None) -> Plan:
         sources = [problem.base] + [goals[v - 1] for v in sorted(conn) if v]
         standing = [goals[g] for g in placed]
         path = pl.ca_path(problem.robots[ri], goals[gi], sources, standing)
-        robots[ri].legs.append(Leg(path, 0.0, "visit", gi))
+        robots[ri].legs.append(Leg(path, 0.0, "visit", gi, "ca-fmm", _pts(sources), _pts(standing)))
         placed.append(gi)
     return Plan("ca-fmm", robots)

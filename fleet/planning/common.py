@@ -59,6 +59,11 @@ class Leg:
     depart: float
     kind: str
     goal: int | None = None
+    # How the path was made, so that a robot agent can make the same path itself:
+    # 'fmm' (shortest) or 'ca-fmm' over the coverage of ``sources`` around ``standing``.
+    planner: str = "ca-fmm"
+    sources: tuple = ()
+    standing: tuple = ()
 
     @property
     def length(self) -> float:
@@ -227,6 +232,14 @@ class Planner:
         """Shortest path (plain FMM, eq. 2) start -> target, (K, 2) [m]."""
         T = self.plain_field(target)
         return self._finish(descend(self.grid, T, start, target))
+
+    def leg_path(self, start, target, planner: str, sources=(), standing=()) -> np.ndarray:
+        """The path of a leg as :class:`Leg` describes it (what a robot agent calls)."""
+        if planner == "fmm":
+            return self.fmm_path(start, target)
+        if planner == "ca-fmm":
+            return self.ca_path(start, target, [np.asarray(s, float) for s in sources], [np.asarray(s, float) for s in standing])
+        raise ValueError(f"unknown leg planner {planner!r}")
 
     def ca_path(self, start, target, sources, standing=()) -> np.ndarray:
         """CA-FMM path (eq. 3, Alg. 1): faster through the coverage of ``sources``,

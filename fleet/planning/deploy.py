@@ -329,12 +329,14 @@ class _Schedule:
         speed = self.p.speed
         for v in seq:
             target = self.nodes[v]
-            path = self.pl.ca_path(pos, target, self._sources(), self._standing())
+            sources = tuple((float(p[0]), float(p[1])) for p in self._sources())
+            standing = tuple((float(p[0]), float(p[1])) for p in self._standing())
+            path = self.pl.leg_path(pos, target, "ca-fmm", sources, standing)
             travel = float(np.hypot(*np.diff(path, axis=0).T).sum()) / speed
             ready = self.t_in[self.parent[v]]
             depart = max(t, ready - travel)
             kind = "visit" if self.is_goal(v) else "relay"
-            self.robots[r].legs.append(Leg(path, depart, kind, v - 1 if kind == "visit" else None))
+            self.robots[r].legs.append(Leg(path, depart, kind, v - 1 if kind == "visit" else None, "ca-fmm", sources, standing))
             t = depart + travel
             self.t_in[v] = t
             pos = target

@@ -1,0 +1,1 @@
+"""Base station: one process per mission (central planning, clock, liveliness, recording)."""

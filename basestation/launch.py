@@ -1,0 +1,93 @@
+"""``fleet mission``: a whole mission as real OS processes on this machine.
+
+One base-station process and one robot-agent process per robot, talking only over
+Zenoh on loopback (a free port, multicast scouting off). Children die with the
+launcher (PR_SET_PDEATHSIG); Ctrl-C stops every child (SIGINT, then SIGKILL) and the
+base station still closes its log.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from fleet.scenario import load_scenario
+from fleet.transport import free_port
+
+__all__ = ["LaunchConfig", "launch", "spawn_robot", "spawn_base"]
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent():
+    # Linux: the child gets SIGKILL when the launcher dies, however it dies.
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    except OSError:
+        pass
+    os.setpgrp()  # Ctrl-C reaches the launcher only; it stops the children in order
+
+
+@dataclass(frozen=True)
+class LaunchConfig:
+    scenario: str
+    algorithm: str = "dpa-fmm"
+    log: str | None = None
+    seed: int = 0
+    mission: str | None = None
+    timeout: float = 3600.0
+    quiet_robots: bool = True
+
+
+def spawn_base(cfg: LaunchConfig, port: int, mission: str, log: str, extra=()) -> subprocess.Popen:
+    args = [sys.executable, "-m", "basestation", cfg.scenario, "--algorithm", cfg.algorithm, "--listen", f"tcp/127.0.0.1:{port}", "--mission", mission, "--log", log, "--seed", str(cfg.seed), "--timeout", str(cfg.timeout), *extra]
+    return subprocess.Popen(args, preexec_fn=_die_with_parent)
+
+
+def spawn_robot(robot: str, port: int, mission: str, seed: int = 0, quiet: bool = True, extra=()) -> subprocess.Popen:
+    args = [sys.executable, "-m", "robot_agent", "--id", robot, "--connect", f"tcp/127.0.0.1:{port}", "--mission", mission, "--seed", str(seed), *extra]
+    return subprocess.Popen(args, preexec_fn=_die_with_parent, stdout=subprocess.DEVNULL if quiet else None)
+
+
+def stop_all(procs, grace: float = 5.0) -> None:
+    """SIGINT every live child, wait up to ``grace`` seconds, then SIGKILL the rest."""
+    for p in procs:
+        if p.poll() is None:
+            try:
+                p.send_signal(signal.SIGINT)
+            except ProcessLookupError:
+                pass
+    deadline = time.monotonic() + grace
+    for p in procs:
+        try:
+            p.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def launch(cfg: LaunchConfig) -> int:
+    scn = load_scenario(cfg.scenario)
+    mission = cfg.mission or f"{scn.name}-{os.getpid()}"
+    log = cfg.log or str(Path("logs") / f"{mission}.mcap")
+    Path(log).parent.mkdir(parents=True, exist_ok=True)
+    port = free_port()
+    base = spawn_base(cfg, port, mission, log)
+    robots = [spawn_robot(f"r{i}", port, mission, cfg.seed, cfg.quiet_robots) for i in range(len(scn.robots))]
+    procs = [base] + robots
+    try:
+        code = base.wait()
+    except KeyboardInterrupt:
+        stop_all([base], grace=10.0)
+        stop_all(robots)
+        print("mission interrupted; log:", log, file=sys.stderr)
+        return 130
+    finally:
+        stop_all(procs)
+    return code

@@ -1,0 +1,291 @@
+"""The base station's state machine, without Zenoh: messages (dicts) in, messages out.
+
+- Plans centrally with the chosen planner (DP tree, relay positions, allocation, DPA
+  clustering) and sends each robot its tasks (``fleet.Plan``).
+- Drives the simulation clock in lockstep: tick k+1 goes out only once every live
+  robot has reported its pose for tick k, so results never depend on OS scheduling.
+- Rebuilds every robot's trajectory from the rows its poses carry, detects goal visits,
+  and ends the mission when every goal is visited and every robot has stopped.
+- Replans when a robot is lost or an obstacle is reported: goals already reached leave
+  the list and the planner runs again from the current positions (paper Sect. 5.2).
+
+Methods return ``[(kind, robot_or_None, obj)]`` to publish; the process in
+``basestation.run`` wires them to the transport and the recorder.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fleet.errors import FleetError
+from fleet.metrics import MissionMetrics, mission_metrics
+from fleet.mission import _snap_free
+from fleet.planning import Problem, plan
+from fleet.planning.common import FieldCache
+from fleet.scenario import Scenario, Wall, build_grid, scenario_to_dict
+from fleet.simulate import Visit
+from fleet.grid import free_components
+
+__all__ = ["BaseStation", "DT"]
+
+DT = 0.5  # [s] simulation time per clock tick
+
+
+def _r(i: int) -> str:
+    return f"r{i}"
+
+
+@dataclass
+class BaseStation:
+    scn: Scenario
+    algorithm: str
+    mission: str
+    seed: int = 0
+    dt: float = DT
+    # --- state
+    tick: int = -1
+    alive: set = field(default_factory=set)
+    lost: dict = field(default_factory=dict)  # robot index -> sim time lost
+    seq: int = -1
+    rows: dict = field(default_factory=dict)  # robot index -> list of [t, x, y]
+    reported: dict = field(default_factory=dict)  # robot index -> last tick reported
+    legs: dict = field(default_factory=dict)  # robot index -> [(goal, target)] of current plan
+    visits: list = field(default_factory=list)
+    visited: set = field(default_factory=set)
+    cut_off: set = field(default_factory=set)
+    unserved: set = field(default_factory=set)
+    walls: list = field(default_factory=list)
+    epochs: list = field(default_factory=list)
+    pending_replan: list = field(default_factory=list)
+    ends: dict = field(default_factory=dict)  # robot index -> planned stop time
+    done: bool = False
+    invalid: int = 0
+    pending_paths: set = field(default_factory=set)  # (robot, leg) paths not yet heard of
+
+    def __post_init__(self):
+        self.n = len(self.scn.robots)
+        self.grid = build_grid(self.scn.map)
+        self.epochs = [(0.0, self.grid)]
+        self.cache = FieldCache(self.grid, self.scn.signal, source=self.scn.map)
+        self.base = np.asarray(self.scn.base_station, float)
+        self.pos = {i: np.asarray(self.scn.robots[i], float) for i in range(self.n)}
+        self.last_plan = None
+
+    # ------------------------------------------------------------- messages
+    def scenario_msg(self) -> dict:
+        return {
+            "mission": self.mission,
+            "sim_time": 0.0,
+            "scenario": scenario_to_dict(self.scn),
+            "signal": self.scn.signal.to_dict(),
+            "algorithm": self.algorithm,
+            "seed": int(self.seed),
+        }
+
+    def event(self, type_: str, robot: int | None = None, goals=(), detail: str = "") -> dict:
+        return {
+            "mission": self.mission,
+            "sim_time": max(self.tick, 0) * self.dt,
+            "type": type_,
+            "robot": None if robot is None else _r(robot),
+            "goals": [int(g) for g in goals],
+            "detail": detail[:4000],
+        }
+
+    # ------------------------------------------------------------- planning
+    def plan_round(self, reason: str) -> list:
+        """Plan the goals not yet visited with the live robots from where they are."""
+        t_now = max(self.tick, 0) * self.dt
+        live = sorted(self.alive)
+        remaining = [g for g in range(len(self.scn.goals)) if g not in self.visited and g not in self.cut_off]
+        grid = self.epochs[-1][1]
+        here = {i: _snap_free(grid, self.pos[i]) for i in live}
+        labels = free_components(grid)
+        regions = {int(labels[grid.cell_of(here[i])]) for i in live}
+        cut = [g for g in remaining if int(labels[grid.cell_of(self.scn.goal_array[g])]) not in regions]
+        self.cut_off.update(cut)
+        remaining = [g for g in remaining if g not in cut]
+        self.seq += 1
+        out = []
+        self.pending_paths = set()
+        self.legs = {i: [] for i in live}
+        self.ends = {i: t_now for i in live}
+        if remaining and live:
+            prob = Problem(grid, self.scn.signal, self.base, self.scn.goal_array[remaining], np.array([here[i] for i in live]), self.scn.speed)
+            cache = self.cache if grid is self.grid else None
+            try:
+                p = plan(prob, self.algorithm, cache)
+            except FleetError as e:
+                self.unserved.update(remaining)
+                return [("event", None, self.event("mission_aborted", None, remaining, f"{reason}: {e}"))]
+            self.last_plan = p
+            self.unserved = {remaining[g] for g in p.unserved}
+            for k, i in enumerate(live):
+                rp = p.robots[k]
+                legs = []
+                for leg in rp.legs:
+                    goal = None if leg.goal is None else remaining[leg.goal]
+                    legs.append(
+                        {
+                            "kind": leg.kind,
+                            "goal": goal,
+                            "target": [float(leg.path[-1][0]), float(leg.path[-1][1])],
+                            "depart": t_now + float(leg.depart),
+                            "sources": [list(s) for s in leg.sources],
+                            "standing": [list(s) for s in leg.standing],
+                            "planner": leg.planner,
+                        }
+                    )
+                    self.legs[i].append(goal)
+                    self.pending_paths.add((i, len(self.legs[i]) - 1))
+                msg = {
+                    "mission": self.mission,
+                    "robot": _r(i),
+                    "seq": self.seq,
+                    "sim_time": t_now,
+                    "algorithm": self.algorithm,
+                    "start": [float(here[i][0]), float(here[i][1])],
+                    "legs": legs,
+                    "relay_at": None if rp.relay_at is None else [float(rp.relay_at[0]), float(rp.relay_at[1])],
+                    "walls": [{"from": list(w.start), "to": list(w.end), "material": w.material} for w in self.walls],
+                }
+                out.append(("plan", _r(i), msg))
+            diag = p.diagnostics
+            detail = f"{reason}: {len(remaining)} goals, {len(live)} robots"
+            if diag.get("dp_condition"):
+                c = diag["dp_condition"]
+                detail += f", d(tau_f)/d_cov = {c['ratio']} (N = {c['N']}, {'holds' if c['holds'] else 'does not hold'})"
+            if self.unserved:
+                detail += f", goals that cannot be served connected: {sorted(self.unserved)}"
+        else:
+            detail = f"{reason}: nothing left to plan"
+        if cut:
+            detail += f", goals shut off by walls: {cut}"
+        out.insert(0, ("event", None, self.event("plan" if self.seq == 0 else "replan", None, remaining, detail)))
+        return out
+
+    def on_path(self, msg: dict) -> None:
+        """A robot's planned leg: its end tells when the robot will stop."""
+        i = int(msg["robot"][1:])
+        if msg["seq"] != self.seq:
+            return
+        pts = msg["poses"]
+        if len(pts) >= 2:
+            L = float(sum(np.hypot(b["position"]["x"] - a["position"]["x"], b["position"]["y"] - a["position"]["y"]) for a, b in zip(pts[:-1], pts[1:])))
+        else:
+            L = 0.0
+        if (i, msg["leg"]) not in self.pending_paths:
+            return
+        self.pending_paths.discard((i, msg["leg"]))
+        start = max(self.ends.get(i, 0.0), float(msg["depart"]))
+        self.ends[i] = start + L / self.scn.speed
+
+    # ------------------------------------------------------------- robots
+    def on_alive(self, i: int) -> None:
+        if i not in self.lost:
+            self.alive.add(i)
+
+    def on_gone(self, i: int) -> list:
+        if i not in self.alive:
+            return []
+        self.alive.discard(i)
+        t = max(self.tick, 0) * self.dt
+        self.lost[i] = t
+        out = [("event", None, self.event("robot_lost", i, [g for g in self.legs.get(i, []) if g is not None and g not in self.visited], f"r{i} lost at t = {t:g} s"))]
+        if self.tick >= 0 and not self.done:
+            self.pending_replan.append(f"r{i} lost")
+        return out
+
+    def on_pose(self, msg: dict) -> list:
+        i = int(msg["robot"][1:])
+        if i not in self.alive:
+            return []
+        out = []
+        rows = self.rows.setdefault(i, [])
+        for t, x, y in msg["trail"]:
+            if rows and t < rows[-1][0] - 1e-12:
+                continue
+            rows.append([float(t), float(x), float(y)])
+            for g in self.legs.get(i, []):
+                if g is None or g in self.visited:
+                    continue
+                gx, gy = self.scn.goals[g]
+                if abs(x - gx) < 1e-9 and abs(y - gy) < 1e-9:
+                    self.visited.add(g)
+                    self.visits.append(Visit(g, i, float(t)))
+                    out.append(("event", None, self.event("goal_reached", i, [g], f"goal {g} reached by r{i} at t = {t:g} s")))
+        p = msg["pose"]["position"]
+        self.pos[i] = np.array([p["x"], p["y"]])
+        self.reported[i] = max(self.reported.get(i, -1), int(msg["tick"]))
+        return out
+
+    def on_obstacle(self, msg: dict) -> list:
+        new = []
+        known = {(w.start, w.end, w.material) for w in self.walls}
+        for w in msg["walls"]:
+            key = (tuple(w["from"]), tuple(w["to"]), w["material"])
+            if key not in known:
+                new.append(Wall(key[0], key[1], key[2]))
+                known.add(key)
+        if not new:
+            return []
+        self.walls.extend(new)
+        t = max(self.tick, 0) * self.dt
+        self.epochs.append((t, build_grid(self.scn.map, extra_walls=tuple(self.walls))))
+        self.pending_replan.append(f"obstacle reported by {msg['robot']}")
+        return [("event", None, self.event("obstacle", int(msg["robot"][1:]), [], f"{len(new)} new walls reported by {msg['robot']} at t = {t:g} s"))]
+
+    # ------------------------------------------------------------- clock
+    def tick_complete(self) -> bool:
+        """Every live robot has reported the current tick."""
+        return all(self.reported.get(i, -1) >= self.tick for i in self.alive) and not any(i in self.alive for i, _ in self.pending_paths)
+
+    def finished(self) -> bool:
+        t = max(self.tick, 0) * self.dt
+        goals_done = all(g in self.visited or g in self.cut_off or g in self.unserved for g in range(len(self.scn.goals)))
+        stopped = all(self.ends.get(i, 0.0) <= t + 1e-9 for i in self.alive)
+        return goals_done and stopped
+
+    def next(self) -> list:
+        """After a complete tick: replan if asked, then the next clock tick (or the end)."""
+        out = []
+        if self.pending_replan and not self.done:
+            reason = "; ".join(self.pending_replan)
+            self.pending_replan = []
+            out += self.plan_round(reason)
+        if self.tick >= 0 and self.finished():
+            self.done = True
+            out.append(("event", None, self.event("mission_done", None, sorted(self.visited), f"{len(self.visited)} of {len(self.scn.goals)} goals visited")))
+            out.append(("clock", None, {"mission": self.mission, "tick": self.tick, "sim_time": self.tick * self.dt, "dt": self.dt, "stop": True}))
+            return out
+        self.tick += 1
+        out.append(("clock", None, {"mission": self.mission, "tick": self.tick, "sim_time": self.tick * self.dt, "dt": self.dt, "stop": False}))
+        return out
+
+    # ------------------------------------------------------------- result
+    def trajectories(self) -> list[np.ndarray]:
+        out = []
+        for i in range(self.n):
+            r = self.rows.get(i)
+            if not r:
+                s = self.scn.robots[i]
+                r = [[0.0, s[0], s[1]]]
+            out.append(np.asarray(r, float))
+        return out
+
+    def metrics(self) -> MissionMetrics:
+        visits = sorted(self.visits, key=lambda v: (v.time, v.goal))
+        return mission_metrics(self.trajectories(), visits, len(self.scn.goals), self.base, self.scn.signal, self.epochs)
+
+    def connected_now(self) -> tuple[int, int]:
+        """(robots reaching the base station, live robots) at the current tick."""
+        from fleet.metrics import _adjacency, connectivity
+
+        live = sorted(self.alive)
+        if not live:
+            return 0, 0
+        P = np.array([[self.pos[i] for i in live]])
+        rc, _ = connectivity(_adjacency(self.epochs[-1][1], self.scn.signal, self.base, P))
+        return int(rc[0, 1:].sum()), len(live)

@@ -1,0 +1,196 @@
+"""The base-station process: wires :class:`basestation.node.BaseStation` to Zenoh and to
+the MCAP recorder. ``run(config)`` is the whole process; ``__main__`` parses arguments.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from fleet.errors import FleetError
+from fleet.messages import MessageError, decode, encode, key_for, parse_key, schema_for_kind
+from fleet.recording import Recorder
+from fleet.scenario import load_scenario, scenario_to_dict
+from fleet.transport import Bus, TransportConfig
+
+from .node import DT, BaseStation
+
+__all__ = ["BaseConfig", "run", "EXIT_OK", "EXIT_ABORTED"]
+
+EXIT_OK = 0
+EXIT_ABORTED = 1  # interrupted, or robots never came
+
+
+@dataclass(frozen=True)
+class BaseConfig:
+    scenario: str
+    algorithm: str = "dpa-fmm"
+    mission: str | None = None
+    transport: TransportConfig = field(default_factory=TransportConfig)
+    log: str | None = None
+    seed: int = 0
+    dt: float = DT
+    startup_timeout: float = 120.0  # [s] wall time to wait for every robot
+    stall_timeout: float = 30.0  # [s] wall time a tick may take before the mission is aborted
+    timeout: float = 3600.0  # [s] wall time of the whole mission
+    progress: bool = True
+
+
+class _Stop(Exception):
+    pass
+
+
+def run(cfg: BaseConfig, out=sys.stdout) -> int:
+    scn = load_scenario(cfg.scenario)
+    mission = cfg.mission or scn.name
+    log_path = Path(cfg.log) if cfg.log else Path("logs") / f"{mission}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    node = BaseStation(scn, cfg.algorithm, mission, cfg.seed, cfg.dt)
+    stop = {"flag": False}
+
+    def on_signal(signum, frame):
+        stop["flag"] = True
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    pfx = f"fleet/{mission}/"
+    status = EXIT_OK
+    try:
+        with Recorder(log_path) as rec, Bus(cfg.transport) as bus:
+            rec.add_metadata(
+                "fleet.scenario",
+                {"yaml": yaml.safe_dump(scenario_to_dict(scn), sort_keys=False), "mission": mission, "algorithm": cfg.algorithm, "seed": str(cfg.seed)},
+            )
+
+            def publish(items):
+                for kind, robot, obj in items:
+                    key = key_for(mission, kind, robot)
+                    data = encode(schema_for_kind(kind), obj)
+                    bus.put(key, data)
+                    rec.write(key, schema_for_kind(kind), data, time.time_ns())
+
+            def log(level: int, text: str):
+                now = time.time_ns()
+                obj = {"timestamp": {"sec": now // 10**9, "nsec": now % 10**9}, "level": level, "message": text[:4000], "name": "basestation", "file": "basestation/run.py", "line": 0}
+                rec.write("/log", "foxglove.Log", encode("foxglove.Log", obj), now)
+
+            scen = encode("fleet.Scenario", node.scenario_msg())
+            bus.subscribe(pfx + "robot/**")
+            bus.watch_liveliness(pfx + "alive/*")
+            bus.queryable(key_for(mission, "scenario"), lambda: scen)
+            bus.token(key_for(mission, "alive"))
+            bus.put(key_for(mission, "scenario"), scen)
+            rec.write(key_for(mission, "scenario"), "fleet.Scenario", scen, time.time_ns())
+            print(f"base station: mission {mission}, {node.n} robots expected, {cfg.algorithm}, log {log_path}", file=out, flush=True)
+
+            def handle(item) -> None:
+                if item.kind in ("alive", "gone"):
+                    try:
+                        _, _, who = parse_key(item.key)
+                    except MessageError:
+                        return
+                    if who is None or not who.startswith("r") or not who[1:].isdigit() or int(who[1:]) >= node.n:
+                        return
+                    i = int(who[1:])
+                    if item.kind == "alive":
+                        node.on_alive(i)
+                    else:
+                        items = node.on_gone(i)
+                        for _, _, ev in items:
+                            log(3, ev["detail"])
+                        publish(items)
+                    return
+                try:
+                    _, kind, who = parse_key(item.key)
+                    schema = schema_for_kind(kind)
+                except MessageError as e:
+                    node.invalid += 1
+                    log(3, f"dropped message: {e}")
+                    return
+                rec.write(item.key, schema, item.payload, item.recv_ns)
+                try:
+                    msg = decode(item.key, item.payload)
+                except MessageError as e:
+                    node.invalid += 1
+                    log(3, f"dropped invalid message: {e}")
+                    return
+                if kind == "pose":
+                    publish(node.on_pose(msg))
+                elif kind == "path":
+                    node.on_path(msg)
+                elif kind == "obstacle":
+                    publish(node.on_obstacle(msg))
+
+            # Start-up: every robot alive (its subscriptions are declared before its token).
+            t0 = time.monotonic()
+            while len(node.alive) < node.n:
+                if stop["flag"]:
+                    raise _Stop("interrupted during start-up")
+                if time.monotonic() - t0 > cfg.startup_timeout:
+                    missing = sorted(set(range(node.n)) - node.alive)
+                    raise _Stop(f"robots {['r%d' % i for i in missing]} did not join within {cfg.startup_timeout:g} s")
+                item = bus.get(0.2)
+                if item is not None:
+                    handle(item)
+            startup = time.monotonic() - t0
+            print(f"base station: all {node.n} robots joined in {startup:.1f} s", file=out, flush=True)
+            publish([("event", None, node.event("mission_start", None, [], f"{node.n} robots, {len(scn.goals)} goals"))])
+            publish(node.plan_round("initial plan"))
+            publish(node.next())
+            t_start = time.monotonic()
+            t_tick = t_start
+            last_print = 0.0
+            while not node.done:
+                if stop["flag"]:
+                    raise _Stop("interrupted")
+                now = time.monotonic()
+                if now - t_start > cfg.timeout:
+                    raise _Stop(f"mission ran past its {cfg.timeout:g} s wall-time limit")
+                if now - t_tick > cfg.stall_timeout:
+                    late = sorted(i for i in node.alive if node.reported.get(i, -1) < node.tick)
+                    raise _Stop(f"tick {node.tick} stalled for {cfg.stall_timeout:g} s waiting for {['r%d' % i for i in late]}")
+                item = bus.get(0.05)
+                if item is not None:
+                    handle(item)
+                    # Drain what is queued before deciding on the tick.
+                    while True:
+                        more = bus.get(0.0)
+                        if more is None:
+                            break
+                        handle(more)
+                if node.tick_complete():
+                    publish(node.next())
+                    t_tick = time.monotonic()
+                if cfg.progress and (time.monotonic() - last_print > 1.0 or node.done):
+                    last_print = time.monotonic()
+                    c, n = node.connected_now()
+                    print(f"  t = {node.tick * node.dt:7.1f} s   goals {len(node.visited)}/{len(scn.goals)}   connected {c}/{n}   lost {len(node.lost)}", file=out, flush=True)
+            wall = time.monotonic() - t_start
+            m = node.metrics()
+            log(2, f"mission done: {m.as_dict()}")
+            rec.add_metadata("fleet.result", {k: str(v) for k, v in m.as_dict().items()} | {"wall_s": f"{wall:.3f}", "startup_s": f"{startup:.3f}", "invalid_messages": str(node.invalid)})
+    except _Stop as e:
+        print(f"base station: mission aborted: {e}", file=sys.stderr, flush=True)
+        status = EXIT_ABORTED
+        m = None
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    if m is not None:
+        from fleet.report import metrics_table
+
+        print(metrics_table([(cfg.algorithm, m.as_dict())], title=f"mission {mission}: {len(scn.goals)} goals, {node.n} robots, {wall:.1f} s wall time"), file=out)
+        lost = ", ".join(f"r{i} at t = {t:g} s" for i, t in sorted(node.lost.items()))
+        if lost:
+            print(f"robots lost: {lost}", file=out)
+        left = sorted(set(range(len(scn.goals))) - node.visited)
+        if left:
+            print(f"goals not visited: {left}", file=out)
+        if node.invalid:
+            print(f"invalid messages dropped: {node.invalid}", file=out)
+    print(f"log: {log_path}", file=out, flush=True)
+    return status

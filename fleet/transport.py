@@ -1,0 +1,186 @@
+"""Zenoh transport adapter: one session per process, samples handed to a queue.
+
+Defaults follow DESIGN.md: peer mode, multicast scouting off, explicit loopback
+endpoints, a 2 s link lease (a hung peer is noticed after ~2 s, a killed one at once).
+Any Zenoh JSON5 config file can replace the defaults (client mode to a zenohd router,
+TLS, user/password), given with ``config_file``; ``listen``/``connect`` then only add.
+
+Zenoh callbacks never block and never call Zenoh: they put ``Inbound`` records on a
+``queue.Queue`` that the node's thread drains. Sessions are context managers and are
+always closed.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import socket
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import FleetError
+
+__all__ = ["TransportConfig", "Inbound", "Bus", "free_port", "TransportError"]
+
+
+class TransportError(FleetError):
+    """The Zenoh session could not be opened or configured."""
+
+
+@dataclass(frozen=True)
+class TransportConfig:
+    """How a process joins the mission's Zenoh network.
+
+    listen / connect: Zenoh endpoints such as ``tcp/127.0.0.1:7447``.
+    config_file: a Zenoh JSON5 config used instead of the defaults.
+    lease_ms: link lease [ms]; a peer silent this long is dropped.
+    """
+
+    mode: str = "peer"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    config_file: str | None = None
+    lease_ms: int = 2000
+
+    def zenoh_config(self):
+        import zenoh
+
+        if self.config_file:
+            p = Path(self.config_file)
+            if not p.is_file():
+                raise TransportError(f"{p}: no such Zenoh config file")
+            try:
+                cfg = zenoh.Config.from_file(str(p))
+            except Exception as e:  # zenoh raises its own ZError types
+                raise TransportError(f"{p}: not a valid Zenoh config: {str(e).splitlines()[0]}") from None
+        else:
+            cfg = zenoh.Config()
+            cfg.insert_json5("mode", json.dumps(self.mode))
+            cfg.insert_json5("scouting/multicast/enabled", "false")
+            cfg.insert_json5("transport/link/tx/lease", str(int(self.lease_ms)))
+            if not self.listen:
+                # Zenoh's default listens on every interface: never rely on it.
+                cfg.insert_json5("listen/endpoints", json.dumps([] if self.mode == "client" else ["tcp/127.0.0.1:0"]))
+        try:
+            if self.listen:
+                cfg.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+            if self.connect:
+                cfg.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        except Exception as e:
+            raise TransportError(f"bad endpoint in {list(self.listen) + list(self.connect)}: {str(e).splitlines()[0]}") from None
+        return cfg
+
+
+@dataclass(frozen=True)
+class Inbound:
+    """A received sample. kind: 'put' (payload set) or 'alive' / 'gone' (liveliness)."""
+
+    kind: str
+    key: str
+    payload: bytes = b""
+    recv_ns: int = 0
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that is free on ``host`` now (for loopback missions and tests)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+@dataclass
+class Bus:
+    """A Zenoh session with queued subscriptions. Use as a context manager."""
+
+    config: TransportConfig
+    inbox: "queue.Queue[Inbound]" = field(default_factory=queue.Queue)
+
+    def __post_init__(self):
+        self._session = None
+        self._decls = []
+        self._pubs = {}
+
+    def __enter__(self) -> "Bus":
+        import zenoh
+
+        try:
+            self._session = zenoh.open(self.config.zenoh_config())
+        except TransportError:
+            raise
+        except Exception as e:
+            raise TransportError(f"cannot open the Zenoh session: {str(e).splitlines()[0]}") from None
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self):
+        if self._session is not None:
+            for d in self._decls:
+                try:
+                    d.undeclare()
+                except Exception:
+                    pass  # already gone with a dying session
+            self._decls.clear()
+            self._pubs.clear()
+            try:
+                self._session.close()
+            finally:
+                self._session = None
+
+    @property
+    def session(self):
+        return self._session
+
+    def subscribe(self, key_expr: str) -> None:
+        q = self.inbox
+
+        def cb(sample):
+            # No Zenoh calls and no blocking here: copy out and queue.
+            q.put(Inbound("put", str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+
+        self._decls.append(self._session.declare_subscriber(key_expr, cb))
+
+    def watch_liveliness(self, key_expr: str) -> None:
+        import zenoh
+
+        q = self.inbox
+
+        def cb(sample):
+            kind = "alive" if sample.kind == zenoh.SampleKind.PUT else "gone"
+            q.put(Inbound(kind, str(sample.key_expr), b"", time.time_ns()))
+
+        self._decls.append(self._session.liveliness().declare_subscriber(key_expr, history=True, handler=cb))
+
+    def token(self, key: str) -> None:
+        self._decls.append(self._session.liveliness().declare_token(key))
+
+    def put(self, key: str, payload: bytes) -> None:
+        pub = self._pubs.get(key)
+        if pub is None:
+            pub = self._session.declare_publisher(key)
+            self._pubs[key] = pub
+            self._decls.append(pub)
+        pub.put(payload)
+
+    def queryable(self, key: str, answer) -> None:
+        """Answer queries on ``key`` with ``answer()`` bytes (called in Zenoh's thread:
+        it must only read prepared bytes)."""
+
+        def cb(query):
+            query.reply(key, answer())
+
+        self._decls.append(self._session.declare_queryable(key, cb))
+
+    def query(self, key: str, timeout: float = 1.0) -> bytes | None:
+        for reply in self._session.get(key, timeout=timeout):
+            if reply.ok is not None:
+                return reply.ok.payload.to_bytes()
+        return None
+
+    def get(self, timeout: float) -> Inbound | None:
+        try:
+            return self.inbox.get(timeout=timeout)
+        except queue.Empty:
+            return None

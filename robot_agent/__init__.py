@@ -1,0 +1,1 @@
+"""Robot agent: one process per robot (distributed CA-FMM, motion, RSS reports)."""

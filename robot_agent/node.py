@@ -1,0 +1,218 @@
+"""The robot agent's state machine, without Zenoh: messages (dicts) in, messages out.
+
+Each method takes one decoded message and returns the messages to publish as
+``(kind, obj)`` pairs (kind as in :func:`fleet.messages.key_for`). The process in
+``robot_agent.run`` wires it to the transport; tests drive it directly.
+
+What the agent does (paper Alg. 1 and 2, distributed part):
+- from its plan (tasks: targets, departure times, coverage sources, standing robots) it
+  computes each leg's path itself, CA-FMM or FMM, and publishes it;
+- on each clock tick it moves along its timed trajectory, publishes its pose with the
+  exact trajectory rows passed since the last tick, and an RSS report: the signal model
+  to the base station and to every peer it has heard from, with multipath drawn from its
+  own seeded generator;
+- it reports a scripted obstacle (scenario ``events``) once the obstacle exists and it
+  comes within sensing range.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fleet.messages import timestamp
+from fleet.mission import problem_of
+from fleet.planning.common import FieldCache, Leg, Planner
+from fleet.scenario import Wall, build_grid, scenario_from_dict
+from fleet.signal import SignalParams, measure_rss
+from fleet.simulate import robot_rows
+
+__all__ = ["AgentConfig", "RobotAgent", "robot_index"]
+
+SENSING_RANGE = 3.0  # [m] distance at which a robot notices a new wall
+
+
+def robot_index(robot: str) -> int:
+    """'r12' -> 12."""
+    if not robot.startswith("r") or not robot[1:].isdigit():
+        raise ValueError(f"robot id must look like r0, r1, ...: got {robot!r}")
+    return int(robot[1:])
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    robot: str
+    mission: str
+    seed: int = 0
+    sensing_range: float = SENSING_RANGE
+
+
+def _walls_key(walls) -> tuple:
+    return tuple(sorted((tuple(w["from"]), tuple(w["to"]), w.get("material", "concrete")) for w in walls))
+
+
+@dataclass
+class RobotAgent:
+    cfg: AgentConfig
+    scenario: object = None
+    rows: np.ndarray | None = None
+    seq: int = -1
+    last_t: float = -1.0
+    tick: int = -1
+    peers: dict = field(default_factory=dict)  # robot -> (tick, position)
+    reported: set = field(default_factory=set)  # walls keys already reported by anyone
+    extra_walls: tuple = ()
+
+    # ------------------------------------------------------------- set-up
+    def on_scenario(self, msg: dict) -> None:
+        self.scenario = scenario_from_dict(msg["scenario"], check=False)
+        self.signal = SignalParams(**msg["signal"])
+        self.grid = build_grid(self.scenario.map)
+        self.cache = FieldCache(self.grid, self.signal)
+        self.base = np.asarray(self.scenario.base_station, float)
+        idx = robot_index(self.cfg.robot)
+        if idx >= len(self.scenario.robots):
+            raise ValueError(f"{self.cfg.robot}: the scenario has only {len(self.scenario.robots)} robots")
+        self.start = np.asarray(self.scenario.robots[idx], float)
+        self.rows = np.array([[0.0, self.start[0], self.start[1]]])
+        # One generator per robot, seeded from the mission seed and the robot index.
+        self.rng = np.random.default_rng([int(msg.get("seed", self.cfg.seed)), idx])
+
+    @property
+    def ready(self) -> bool:
+        return self.scenario is not None
+
+    def position(self, t: float) -> np.ndarray:
+        r = self.rows
+        return np.array([np.interp(t, r[:, 0], r[:, 1]), np.interp(t, r[:, 0], r[:, 2])])
+
+    # ------------------------------------------------------------- plan
+    def on_plan(self, msg: dict) -> list[tuple[str, dict]]:
+        if msg["seq"] <= self.seq:
+            return []  # a repeat or an old plan
+        walls = msg.get("walls", [])
+        if _walls_key(walls) != _walls_key([{"from": w.start, "to": w.end, "material": w.material} for w in self.extra_walls]):
+            self.extra_walls = tuple(Wall(tuple(w["from"]), tuple(w["to"]), w["material"]) for w in walls)
+            self.grid = build_grid(self.scenario.map, extra_walls=self.extra_walls)
+            self.cache = FieldCache(self.grid, self.signal)
+        self.seq = msg["seq"]
+        t0 = float(msg["sim_time"])
+        start = np.asarray(msg["start"], float)
+        prob = problem_of(self.scenario, self.grid)
+        pl = Planner(prob, self.cache)
+        legs = []
+        pos = start
+        out = []
+        for k, leg in enumerate(msg["legs"]):
+            target = np.asarray(leg["target"], float)
+            path = pl.leg_path(pos, target, leg["planner"], leg["sources"], leg["standing"])
+            legs.append(Leg(path, float(leg["depart"]), leg["kind"], leg["goal"], leg["planner"]))
+            out.append(("path", self._path_msg(k, float(leg["depart"]), path, t0)))
+            pos = target
+        new_rows, _ = robot_rows(start, legs, self.scenario.speed, t0)
+        # Keep what was travelled up to t0, then the new plan (as fleet.mission does).
+        if t0 <= 0.0 or self.rows is None:
+            self.rows = new_rows
+        else:
+            # The row at t0 goes out with the next pose, so that the base station's
+            # copy of the trajectory bends where this one does.
+            self.last_t = min(self.last_t, t0 - 1e-9)
+            keep = self.rows[self.rows[:, 0] < t0]
+            here = self.position(t0)
+            self.rows = np.vstack([keep, [[t0, here[0], here[1]]], new_rows[1:]])
+        return out
+
+    def _path_msg(self, k: int, depart: float, path: np.ndarray, t: float) -> dict:
+        return {
+            "timestamp": timestamp(t),
+            "frame_id": "map",
+            "poses": [{"position": {"x": float(x), "y": float(y), "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}} for x, y in path],
+            "mission": self.cfg.mission,
+            "robot": self.cfg.robot,
+            "seq": self.seq,
+            "leg": k,
+            "depart": depart,
+            "sim_time": t,
+        }
+
+    # ------------------------------------------------------------- peers
+    def on_peer_pose(self, msg: dict) -> None:
+        if msg["robot"] != self.cfg.robot:
+            p = msg["pose"]["position"]
+            self.peers[msg["robot"]] = (msg["tick"], (p["x"], p["y"]))
+
+    def on_peer_gone(self, robot: str) -> None:
+        self.peers.pop(robot, None)
+
+    def on_obstacle(self, msg: dict) -> None:
+        self.reported.add(_walls_key(msg["walls"]))
+
+    # ------------------------------------------------------------- tick
+    def on_clock(self, msg: dict) -> list[tuple[str, dict]]:
+        t = float(msg["sim_time"])
+        self.tick = int(msg["tick"])
+        r = self.rows
+        trail = r[(r[:, 0] > self.last_t) & (r[:, 0] <= t)] if self.last_t >= 0 else r[r[:, 0] <= t]
+        self.last_t = t
+        pos = self.position(t)
+        end = float(r[-1, 0])
+        if t >= end:
+            state = "idle"
+        else:
+            nxt = r[r[:, 0] > t][0]
+            state = "moving" if np.hypot(nxt[1] - pos[0], nxt[2] - pos[1]) > 1e-12 else "waiting"
+        out = [
+            (
+                "pose",
+                {
+                    "timestamp": timestamp(t),
+                    "frame_id": "map",
+                    "pose": {"position": {"x": float(pos[0]), "y": float(pos[1]), "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+                    "mission": self.cfg.mission,
+                    "robot": self.cfg.robot,
+                    "tick": self.tick,
+                    "sim_time": t,
+                    "state": state,
+                    "trail": [[float(a), float(b), float(c)] for a, b, c in trail],
+                },
+            ),
+            ("rss", self._rss(t, pos)),
+        ]
+        out += self._sense(t, pos)
+        return out
+
+    def _rss(self, t: float, pos: np.ndarray) -> dict:
+        names = ["base"] + sorted(self.peers, key=robot_index)
+        where = [self.base] + [np.asarray(self.peers[n][1], float) for n in names[1:]]
+        q = np.asarray(where, float).reshape(-1, 2)
+        vals = measure_rss(self.grid, self.signal, np.broadcast_to(pos, q.shape), q, self.rng)
+        return {
+            "mission": self.cfg.mission,
+            "robot": self.cfg.robot,
+            "tick": self.tick,
+            "sim_time": t,
+            "position": [float(pos[0]), float(pos[1])],
+            "measurements": [{"peer": n, "position": [float(a), float(b)], "rss_dbm": float(v)} for n, (a, b), v in zip(names, q, vals)],
+        }
+
+    def _sense(self, t: float, pos: np.ndarray) -> list[tuple[str, dict]]:
+        out = []
+        for ev in self.scenario.events:
+            if ev.time > t:
+                continue
+            walls = [{"from": list(w.start), "to": list(w.end), "material": w.material} for w in ev.walls]
+            key = _walls_key(walls)
+            if key in self.reported:
+                continue
+            if any(_dist_to_segment(pos, np.asarray(w.start), np.asarray(w.end)) <= self.cfg.sensing_range for w in ev.walls):
+                self.reported.add(key)
+                out.append(("obstacle", {"mission": self.cfg.mission, "robot": self.cfg.robot, "sim_time": t, "walls": walls}))
+        return out
+
+
+def _dist_to_segment(p, a, b) -> float:
+    d = b - a
+    L2 = float(d @ d)
+    s = 0.0 if L2 == 0 else float(np.clip((p - a) @ d / L2, 0.0, 1.0))
+    return float(np.hypot(*(p - a - s * d)))

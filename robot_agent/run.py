@@ -1,0 +1,128 @@
+"""The robot-agent process: wires :class:`robot_agent.node.RobotAgent` to Zenoh.
+``run(config)`` is the whole process; ``__main__`` parses arguments.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+
+from fleet.messages import MessageError, decode, encode, key_for, parse_key, schema_for_kind
+from fleet.transport import Bus, TransportConfig
+
+from .node import AgentConfig, RobotAgent
+
+__all__ = ["RobotConfig", "run", "EXIT_OK", "EXIT_BASE_LOST", "EXIT_NO_MISSION"]
+
+EXIT_OK = 0
+EXIT_NO_MISSION = 3  # no base station answered
+EXIT_BASE_LOST = 4  # the base station went away; the robot held its position
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    robot: str
+    mission: str | None = None
+    transport: TransportConfig = field(default_factory=TransportConfig)
+    seed: int = 0
+    join_timeout: float = 120.0  # [s] to find the mission and its scenario
+    base_timeout: float = 5.0  # [s] holding position after the base station is lost
+    idle_timeout: float = 120.0  # [s] without a clock tick before giving up
+
+
+def _discover(bus: Bus, deadline: float) -> str | None:
+    """The mission whose base station is alive, when exactly one is."""
+    while time.monotonic() < deadline:
+        names = set()
+        for reply in bus.session.liveliness().get("fleet/*/alive/base", timeout=1.0):
+            if reply.ok is not None:
+                names.add(str(reply.ok.key_expr).split("/")[1])
+        if len(names) == 1:
+            return names.pop()
+        if len(names) > 1:
+            raise SystemExit(f"robot: several missions on this network ({sorted(names)}): pass --mission")
+        time.sleep(0.2)
+    return None
+
+
+def run(cfg: RobotConfig) -> int:
+    stop = {"flag": False}
+
+    def on_signal(signum, frame):
+        stop["flag"] = True
+
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, on_signal)
+    me = cfg.robot
+    with Bus(cfg.transport) as bus:
+        deadline = time.monotonic() + cfg.join_timeout
+        mission = cfg.mission or _discover(bus, deadline)
+        if mission is None:
+            print(f"{me}: no base station found within {cfg.join_timeout:g} s", file=sys.stderr)
+            return EXIT_NO_MISSION
+        agent = RobotAgent(AgentConfig(me, mission, cfg.seed))
+        pfx = f"fleet/{mission}/"
+        bus.subscribe(pfx + "base/**")
+        bus.subscribe(pfx + "robot/**")
+        bus.watch_liveliness(pfx + "alive/*")
+        while not agent.ready:
+            if stop["flag"] or time.monotonic() > deadline:
+                print(f"{me}: no scenario from mission {mission}", file=sys.stderr)
+                return EXIT_NO_MISSION
+            data = bus.query(key_for(mission, "scenario"), timeout=1.0)
+            if data is not None:
+                try:
+                    agent.on_scenario(decode(key_for(mission, "scenario"), data))
+                except (MessageError, ValueError) as e:
+                    print(f"{me}: bad scenario from the base station: {e}", file=sys.stderr)
+                    return EXIT_NO_MISSION
+        bus.token(key_for(mission, "alive", me))
+
+        def publish(items):
+            for kind, obj in items:
+                bus.put(key_for(mission, kind, me), encode(schema_for_kind(kind), obj))
+
+        base_lost_at = None
+        last_clock = time.monotonic()
+        invalid = 0
+        while not stop["flag"]:
+            now = time.monotonic()
+            if base_lost_at is not None and now - base_lost_at > cfg.base_timeout:
+                print(f"{me}: base station lost; held position for {cfg.base_timeout:g} s, exiting", file=sys.stderr)
+                return EXIT_BASE_LOST
+            if now - last_clock > cfg.idle_timeout:
+                print(f"{me}: no clock for {cfg.idle_timeout:g} s, exiting", file=sys.stderr)
+                return EXIT_BASE_LOST
+            item = bus.get(0.2)
+            if item is None:
+                continue
+            try:
+                _, kind, who = parse_key(item.key)
+            except MessageError:
+                invalid += 1
+                continue
+            if item.kind in ("alive", "gone"):
+                if kind == "alive" and who is None:
+                    base_lost_at = None if item.kind == "alive" else time.monotonic()
+                elif item.kind == "gone" and who is not None:
+                    agent.on_peer_gone(who)
+                continue
+            try:
+                msg = decode(item.key, item.payload)
+            except MessageError:
+                invalid += 1  # counted and dropped, never a crash
+                continue
+            if kind == "plan" and who == me:
+                publish(agent.on_plan(msg))
+            elif kind == "clock":
+                last_clock = time.monotonic()
+                if msg["stop"]:
+                    return EXIT_OK
+                publish(agent.on_clock(msg))
+            elif kind == "pose":
+                agent.on_peer_pose(msg)
+            elif kind == "obstacle":
+                agent.on_obstacle(msg)
+    return EXIT_OK
