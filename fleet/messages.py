@@ -13,7 +13,7 @@ the mission's key space (DESIGN.md, "Zenoh key space")::
     fleet/<mission>/robot/<robot>/obstacle  fleet.Obstacle
     fleet/<mission>/alive/<robot|base>      liveliness token, no payload
 
-The schemas are JSON Schema draft 2020-12 and are what the MCAP log stores
+The schemas are JSON Schema draft-07 and are what the MCAP log stores
 (:func:`schema_json`, schema encoding ``jsonschema``). The ``foxglove.*`` types keep the
 Foxglove field layout (timestamps ``{"sec", "nsec"}``) so Foxglove shows them, plus our
 fields; ``foxglove.Log`` is the Foxglove layout with optional ``mission``/``sim_time``.
@@ -344,8 +344,8 @@ _BODIES: dict[str, tuple[str, dict]] = {
                 "trail": _array(
                     {
                         "type": "array",
-                        "prefixItems": [_TIME, _COORD, _COORD],
-                        "items": False,
+                        "items": [_TIME, _COORD, _COORD],
+                        "additionalItems": False,
                         "minItems": 3,
                     }
                 ),
@@ -412,7 +412,7 @@ _BODIES: dict[str, tuple[str, dict]] = {
 
 def _build_schema(name: str, description: str, body: dict) -> dict:
     out = {
-        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "$schema": "http://json-schema.org/draft-07/schema#",
         "$id": f"urn:fleet:message:v{MESSAGE_VERSION}:{name}",
         "title": name,
         "description": description,
@@ -470,40 +470,53 @@ _VALIDATORS: dict[str, Any] = {}
 
 
 def _validator(schema_name: str):
+    """The compiled validator of ``schema_name``.
+
+    fastjsonschema compiles each schema to Python code once: a pose checks in ~10 us,
+    against ~200 us for the interpreting jsonschema validator, which matters when every
+    robot checks every peer's pose every tick.
+    """
     v = _VALIDATORS.get(schema_name)
     if v is None:
-        import jsonschema
-        from jsonschema.validators import extend
+        import fastjsonschema
 
-        base = jsonschema.Draft202012Validator
-        # JSON integers only: draft 2020-12 would accept 3.0 as an integer, and a float
-        # tick or goal index would break the Python code that indexes with it.
-        checker = base.TYPE_CHECKER.redefine(
-            "integer", lambda _c, x: isinstance(x, int) and not isinstance(x, bool)
-        )
-        cls = extend(base, type_checker=checker)
-        sch = dict(_type_of(schema_name).schema)
-        base.check_schema(sch)
-        v = cls(sch)
+        code = fastjsonschema.compile_to_code(dict(_type_of(schema_name).schema), use_default=False)
+        # JSON integers only: draft-07 lets 3.0 pass as an integer, and a float tick or
+        # goal index would break the code that indexes with it. The generated check is
+        # `not isinstance(x, int) and not (isinstance(x, float) and x.is_integer())`;
+        # drop its second half (a test fails if a fastjsonschema release changes it).
+        code = _INT_LENIENCY.sub("", code)
+        namespace: dict[str, Any] = {}
+        exec(compile(code, f"<schema {schema_name}>", "exec"), namespace)
+        # The entry point is the first function defined (named after the schema's $id).
+        entry = re.search(r"^def (\w+)\(", code, re.M).group(1)
+        v = namespace[entry]
         _VALIDATORS[schema_name] = v
     return v
 
 
-def _validation_error(schema_name: str, obj: Any) -> str | None:
-    from jsonschema.exceptions import best_match
+_INT_LENIENCY = re.compile(r" and not \(isinstance\((\w+), float\) and \1\.is_integer\(\)\)")
 
-    # The first error only: iter_errors is lazy, so an invalid message costs at most one
-    # pass up to its first error (best_match over all errors would walk every item of a
-    # 10 000-item array first). best_match still picks the deepest cause inside anyOf.
-    first = next(iter(_validator(schema_name).iter_errors(obj)), None)
-    if first is None:
-        return None
-    err = best_match([first])
-    where = "/".join(str(p) for p in err.absolute_path) or "(top level)"
-    text = err.message.replace("\n", " ").replace("\r", " ")
-    if len(text) > 200:
-        text = text[:197] + "..."
-    return f"{schema_name} at {where}: {text}"
+
+def _path_of(name: str) -> str:
+    """fastjsonschema's ``data.legs[0].kind`` as ``legs/0/kind``."""
+    p = re.sub(r"\[(\d+)\]", r".\1", name or "")
+    p = p.split(".", 1)[1] if "." in p else ""
+    return p.replace(".", "/") or "(top level)"
+
+
+def _validation_error(schema_name: str, obj: Any) -> str | None:
+    import fastjsonschema
+
+    try:
+        _validator(schema_name)(obj)
+    except fastjsonschema.JsonSchemaValueException as err:
+        where = _path_of(err.name)
+        text = str(err.message).replace("\n", " ").replace("\r", " ")
+        if len(text) > 200:
+            text = text[:197] + "..."
+        return f"{schema_name} at {where}: {text}"
+    return None
 
 
 def validate(schema_name: str, obj: Any) -> None:

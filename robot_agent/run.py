@@ -65,7 +65,10 @@ def run(cfg: RobotConfig) -> int:
         agent = RobotAgent(AgentConfig(me, mission, cfg.seed))
         pfx = f"fleet/{mission}/"
         bus.subscribe(pfx + "base/**")
-        bus.subscribe(pfx + "robot/**")
+        # Peers' poses (positions for the RSS reports) and obstacle reports only: every
+        # robot decoding every peer's RSS and path messages would cost N^2 per tick.
+        bus.subscribe(pfx + "robot/*/pose")
+        bus.subscribe(pfx + "robot/*/obstacle")
         bus.watch_liveliness(pfx + "alive/*")
         while not agent.ready:
             if stop["flag"] or time.monotonic() > deadline:

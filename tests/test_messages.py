@@ -96,13 +96,13 @@ EXAMPLES = examples()
 KEYED = {name: kv for name, kv in EXAMPLES.items() if kv[0] is not None}
 
 
-def test_every_type_has_an_example_and_a_valid_2020_12_schema():
+def test_every_type_has_an_example_and_a_valid_draft_07_schema():
     assert set(EXAMPLES) == set(MESSAGE_TYPES)
     for name in MESSAGE_TYPES:
         sch = json.loads(schema_json(name))
-        assert sch["$schema"] == "https://json-schema.org/draft/2020-12/schema"
+        assert sch["$schema"] == "http://json-schema.org/draft-07/schema#"
         assert sch["title"] == name
-        jsonschema.Draft202012Validator.check_schema(sch)
+        jsonschema.Draft7Validator.check_schema(sch)
         assert sch == M.schema(name)
 
 
@@ -400,7 +400,7 @@ def test_decode_seeded_random_and_mutated_bytes():
         except MessageError:
             continue
         accepted += 1
-        jsonschema.Draft202012Validator(json.loads(schema_json(schema_for_key(key)))).validate(out)
+        jsonschema.Draft7Validator(json.loads(schema_json(schema_for_key(key)))).validate(out)
     assert accepted < 3000
 
 
@@ -503,7 +503,7 @@ def test_timestamp_round_trip(t):
     assert set(ts) == {"sec", "nsec"} and 0 <= ts["nsec"] <= 999_999_999
     assert ts["sec"] == int(t) or (ts["sec"] == int(t) + 1 and ts["nsec"] == 0)
     assert abs(from_timestamp(ts) - t) <= 1e-9 * max(1.0, t) * 2
-    jsonschema.Draft202012Validator(json.loads(schema_json("foxglove.Log"))["properties"]["timestamp"]).validate(ts)
+    jsonschema.Draft7Validator(json.loads(schema_json("foxglove.Log"))["properties"]["timestamp"]).validate(ts)
 
 
 def test_timestamp_exact_cases_and_rejections():
