@@ -342,6 +342,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_transport(rb, "Zenoh endpoint to listen on (default tcp/127.0.0.1:<any>)", "Zenoh endpoint of the base station or router, e.g. tcp/HOST:7447")
     rb.set_defaults(func=cmd_robot)
 
+    from tools.commands import register
+
+    register(sub)
+
     de = sub.add_parser("demo", help="generate an office and plan it with all four planners")
     de.add_argument("--goals", type=int, default=15)
     de.add_argument("--seed", type=int, default=3)

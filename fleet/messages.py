@@ -596,6 +596,14 @@ def encode(schema_name: str, obj: Mapping[str, Any]) -> bytes:
         raise MessageError(f"{mt.name}: cannot encode as JSON: {_one_line(e)}") from None
     if len(data) > MAX_PAYLOAD_BYTES:
         raise MessageError(f"{mt.name}: encoded message is {len(data)} bytes, over {MAX_PAYLOAD_BYTES}")
+    # Fast path: the object itself fits (plain dicts, lists, tuples and numbers, which
+    # is what the nodes publish every tick). Otherwise check what the bytes carry, after
+    # a round trip, which also gives the precise reason.
+    try:
+        if _validation_error(mt.name, obj) is None:
+            return data
+    except Exception:
+        pass
     try:
         wire = _loads(text)
     except (_Reject, ValueError, RecursionError) as e:

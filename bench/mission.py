@@ -1,0 +1,167 @@
+"""Runtime benchmarks (figures printed; ratios against baselines measured in this run).
+
+- mission: a 10-robot and a 30-robot DPA-FMM mission as real processes over Zenoh
+  (``fleet mission``), against the same scenario in-process (``run_mission``), and the
+  start-up time of all processes. Target: the 30-robot mission end to end < 60 s.
+- round trip: base -> robot -> base through the project's transport layer (Bus,
+  encode/decode with schema validation) against a bare zenoh-python ping-pong on the
+  same loopback in the same run. Target: <= 1.5 x the bare round trip.
+
+Usage: python bench/mission.py [--robots 10 30] [--pings 2000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import yaml
+
+
+def bench_missions(counts):
+    from fleet.generate import random_office
+    from fleet.mission import run_mission
+    from fleet.recording import read_log
+    from fleet.scenario import scenario_to_dict
+
+    print("== mission: DPA-FMM, processes over Zenoh vs in-process")
+    print(f"{'robots':>6} {'in-process s':>12} {'processes s':>11} {'startup s':>9} {'mission s':>9} {'ratio':>6} {'same metrics':>12}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in counts:
+            scn = random_office(n, 2)
+            path = Path(tmp) / f"b{n}.yaml"
+            path.write_text(yaml.safe_dump(scenario_to_dict(scn), sort_keys=False))
+            t = time.perf_counter()
+            off = run_mission(scn, "dpa-fmm").metrics.as_dict()
+            t_in = time.perf_counter() - t
+            log = Path(tmp) / f"b{n}.mcap"
+            t = time.perf_counter()
+            p = subprocess.run([sys.executable, "-m", "fleet", "mission", str(path), "-a", "dpa-fmm", "--log", str(log)], capture_output=True, text=True, timeout=900)
+            t_proc = time.perf_counter() - t
+            m = re.search(r"robots joined in ([0-9.]+) s", p.stdout)
+            w = re.search(r"robots, ([0-9.]+) s wall time", p.stdout)
+            meta = read_log(log).metadata.get("fleet.result", {})
+            same = all(abs(float(meta.get(k, "nan")) - float(v)) < 1e-9 for k, v in off.items())
+            print(f"{n:>6} {t_in:>12.2f} {t_proc:>11.2f} {float(m.group(1)) if m else float('nan'):>9.1f} {float(w.group(1)) if w else float('nan'):>9.1f} {t_proc / t_in:>6.1f} {str(same):>12}")
+            if p.returncode != 0:
+                print(p.stdout[-2000:], p.stderr[-2000:])
+
+
+def _pingpong_bare(port, n):
+    """zenoh-python ping-pong as its z_ping / z_pong examples do it: raw bytes, FIFO
+    channel handlers (the waiting happens in Zenoh, not in a Python queue)."""
+    import zenoh
+
+    def cfg(listen):
+        c = zenoh.Config()
+        c.insert_json5("scouting/multicast/enabled", "false")
+        if listen:
+            c.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+        else:
+            c.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
+            c.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+        return c
+
+    with zenoh.open(cfg(True)) as a, zenoh.open(cfg(False)) as b:
+        sb = b.declare_subscriber("bare/ping", zenoh.handlers.FifoChannel(64))
+        pong = b.declare_publisher("bare/pong")
+        sa = a.declare_subscriber("bare/pong", zenoh.handlers.FifoChannel(64))
+        ping = a.declare_publisher("bare/ping")
+
+        def pong_loop():
+            for _ in range(n):
+                pong.put(sb.recv().payload.to_bytes())
+
+        th = threading.Thread(target=pong_loop, daemon=True)
+        time.sleep(1.0)
+        th.start()
+        payload = b"x" * 300
+        ts = []
+        for _ in range(n):
+            t = time.perf_counter()
+            ping.put(payload)
+            sa.recv()
+            ts.append(time.perf_counter() - t)
+        th.join(2.0)
+        return ts
+
+
+def _pingpong_fleet(port, n, codec=True):
+    """The same through fleet.transport.Bus (callback -> queue -> node thread), with
+    (``codec``) the project's encode / schema validation / decode on both sides."""
+    from fleet.messages import decode, encode, key_for
+    from fleet.transport import Bus, TransportConfig
+
+    m = "bench"
+    clock_key = key_for(m, "clock")
+    pose_key = key_for(m, "pose", "r0")
+    pose = {"timestamp": {"sec": 0, "nsec": 0}, "frame_id": "map", "pose": {"position": {"x": 1.0, "y": 2.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+            "mission": m, "robot": "r0", "tick": 0, "sim_time": 0.0, "state": "moving", "trail": [[0.0, 1.0, 2.0]]}
+    raw = b"x" * 300
+    with Bus(TransportConfig(listen=(f"tcp/127.0.0.1:{port}",))) as base, Bus(TransportConfig(connect=(f"tcp/127.0.0.1:{port}",))) as robot:
+        base.subscribe(pose_key)
+        robot.subscribe(clock_key)
+
+        def robot_loop():
+            for _ in range(n):
+                it = robot.get(2.0)
+                if it is None:
+                    return
+                if codec:
+                    c = decode(it.key, it.payload)
+                    pose["tick"] = c["tick"]
+                    robot.put(pose_key, encode("foxglove.PoseInFrame", pose))
+                else:
+                    robot.put(pose_key, it.payload)
+
+        th = threading.Thread(target=robot_loop, daemon=True)
+        time.sleep(1.0)
+        th.start()
+        ts = []
+        for k in range(n):
+            t = time.perf_counter()
+            if codec:
+                base.put(clock_key, encode("fleet.Clock", {"mission": m, "tick": k, "sim_time": k * 0.5, "dt": 0.5, "stop": False}))
+            else:
+                base.put(clock_key, raw)
+            it = base.get(2.0)
+            if it is None:
+                break
+            if codec:
+                decode(it.key, it.payload)
+            ts.append(time.perf_counter() - t)
+        th.join(2.0)
+        return ts
+
+
+def bench_roundtrip(n):
+    from fleet.transport import free_port
+
+    print("== round trip base -> robot -> base (loopback, two sessions in one process)")
+    bare = statistics.median(_pingpong_bare(free_port(), n))
+    bus = statistics.median(_pingpong_fleet(free_port(), n, codec=False))
+    ours = statistics.median(_pingpong_fleet(free_port(), n, codec=True))
+    print(f"bare zenoh-python ping-pong (FIFO handlers, raw bytes): median {bare * 1e6:.0f} us")
+    print(f"fleet Bus, raw bytes:                                  median {bus * 1e6:.0f} us = {bus / bare:.2f} x bare")
+    print(f"fleet Bus + encode/validate/decode (clock, pose):      median {ours * 1e6:.0f} us = {ours / bare:.2f} x bare (target <= 1.5)")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--robots", type=int, nargs="+", default=[10, 30])
+    ap.add_argument("--pings", type=int, default=2000)
+    a = ap.parse_args()
+    bench_roundtrip(a.pings)
+    bench_missions(a.robots)
+
+
+if __name__ == "__main__":
+    main()

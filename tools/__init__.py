@@ -1,0 +1,1 @@
+"""Offline tools over mission logs: replay, metrics, path-loss fitting, figures."""
