@@ -195,7 +195,16 @@ def cmd_demo(a) -> int:
     _write_atomic(scn_path, yaml.safe_dump(scenario_to_dict(scn), sort_keys=False, default_flow_style=None, width=120))
     print(f"generated {scn_path} ({a.goals} goals, seed {a.seed})")
     ns = argparse.Namespace(scenario=str(scn_path), algorithm="all", json=str(out / "demo-plan.json"), seed=a.seed, signal=None)
-    return cmd_plan(ns)
+    code = cmd_plan(ns)
+    if code or a.no_mission:
+        return code
+    import time
+
+    from basestation.launch import LaunchConfig, launch
+
+    log = out / f"demo-mission-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
+    print(f"\nthe same office as a mission: 1 base-station process + {len(scn.robots)} robot processes over Zenoh (dpa-fmm)")
+    return launch(LaunchConfig(str(scn_path), "dpa-fmm", str(log), a.seed))
 
 
 def _transport(a):
@@ -346,10 +355,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     register(sub)
 
-    de = sub.add_parser("demo", help="generate an office and plan it with all four planners")
+    de = sub.add_parser("demo", help="generate an office, plan it with all four planners, run it as processes")
     de.add_argument("--goals", type=int, default=15)
     de.add_argument("--seed", type=int, default=3)
-    de.add_argument("--dir", default="logs", help="where to write the scenario and plan JSON (default logs/)")
+    de.add_argument("--dir", default="logs", help="where to write the scenario, plan JSON and mission log (default logs/)")
+    de.add_argument("--no-mission", action="store_true", help="plan only; do not run the mission as processes")
     de.set_defaults(func=cmd_demo)
     return p
 
