@@ -34,17 +34,12 @@ def _write_atomic(path: Path, text: str) -> None:
 def _load_signal(path: str | None):
     if path is None:
         return None
-    import yaml
-
     from .signal import signal_from_mapping
 
+    from .scenario import read_yaml_file
+
     p = Path(path)
-    if not p.is_file():
-        raise ScenarioError(f"{p}: no such signal file")
-    try:
-        d = yaml.safe_load(p.read_text())
-    except (yaml.YAMLError, UnicodeDecodeError) as e:
-        raise ScenarioError(f"{p}: not valid YAML: {str(e).splitlines()[0]}") from None
+    d = read_yaml_file(p, "signal file")
     if isinstance(d, dict) and "signal" in d:
         d = d["signal"]
     try:

@@ -42,21 +42,9 @@ def _yaml_number(d: dict, key: str, path: Path, default: float) -> float:
 
 
 def _read_yaml(path: Path) -> dict:
-    import yaml
+    from .scenario import read_yaml_file
 
-    if not path.exists():
-        raise ScenarioError(f"{path}: no such map YAML file")
-    if path.is_dir():
-        raise ScenarioError(f"{path}: is a directory, expected a ROS map YAML file")
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise ScenarioError(f"{path}: cannot read map YAML: {e}") from None
-    try:
-        d = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        first = str(e).splitlines()[0] if str(e) else type(e).__name__
-        raise ScenarioError(f"{path}: not valid YAML: {first}") from None
+    d = read_yaml_file(path, "ROS map YAML file")
     if d is None:
         raise ScenarioError(f"{path}: empty map YAML, expected a mapping (image, resolution, origin, ...)")
     if not isinstance(d, dict):

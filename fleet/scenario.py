@@ -28,6 +28,7 @@ __all__ = [
     "load_scenario",
     "build_grid",
     "check_positions",
+    "read_yaml_file",
 ]
 
 SCENARIO_VERSION = 1
@@ -312,23 +313,30 @@ def scenario_to_dict(scn: Scenario) -> dict:
     return d
 
 
-def load_scenario(path, signal_override: SignalParams | None = None) -> Scenario:
-    """Read and validate a scenario YAML file."""
+def read_yaml_file(path, what: str = "scenario YAML file"):
+    """Parse a YAML file; every failure is a one-line :class:`ScenarioError` naming it."""
     import yaml
 
     path = Path(path)
     if not path.exists():
-        raise ScenarioError(f"{path}: no such file")
+        raise ScenarioError(f"{path}: no such {what}")
     if path.is_dir():
-        raise ScenarioError(f"{path}: is a directory, expected a scenario YAML file")
+        raise ScenarioError(f"{path}: is a directory, expected a {what}")
     try:
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as e:
         raise ScenarioError(f"{path}: cannot read: {e}") from None
     try:
-        d = yaml.safe_load(text)
+        return yaml.safe_load(text)
     except yaml.YAMLError as e:
-        raise ScenarioError(f"{path}: not valid YAML: {str(e).splitlines()[0]}") from None
+        first = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise ScenarioError(f"{path}: not valid YAML: {first}") from None
+
+
+def load_scenario(path, signal_override: SignalParams | None = None) -> Scenario:
+    """Read and validate a scenario YAML file."""
+    path = Path(path)
+    d = read_yaml_file(path)
     if d is None:
         raise ScenarioError(f"{path}: empty file")
     if not isinstance(d, dict):

@@ -366,10 +366,7 @@ class _Schedule:
                 self._release()
                 pool = [r for r in range(len(self.robots)) if self.free_at[r] is not None]
             if not pool:
-                for seq in pending:
-                    for v in seq:
-                        self.unserved.add(v)
-                        self.unserved.update(self.subtree[v])
+                self._give_up(pending)
                 return
             firsts = np.array([self.nodes[seq[0]] for seq in pending])
             C = self.pl.cost(np.array([self.pos[r] for r in pool]), firsts)
@@ -389,12 +386,16 @@ class _Schedule:
                 self.run_task(pool[a], pending[b])
                 done.append(b)
             if not done:
-                for seq in pending:
-                    for v in seq:
-                        self.unserved.add(v)
-                        self.unserved.update(self.subtree[v])
+                self._give_up(pending)
                 return
             pending = [s for b, s in enumerate(pending) if b not in done]
+
+    def _give_up(self, pending):
+        """No robot can take these tasks: their nodes and everything below are unserved."""
+        for seq in pending:
+            for v in seq:
+                self.unserved.add(v)
+                self.unserved.update(self.subtree[v])
 
     def level_nodes(self, L):
         return [v for v in range(1, len(self.nodes)) if self.depth[v] == L and v not in self.unserved]
