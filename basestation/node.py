@@ -20,12 +20,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fleet.errors import FleetError
+from fleet.messages import robot_index
 from fleet.metrics import MissionMetrics, mission_metrics
 from fleet.mission import _snap_free
 from fleet.planning import Problem, plan
 from fleet.planning.common import FieldCache
 from fleet.scenario import Scenario, Wall, build_grid, scenario_to_dict
-from fleet.simulate import Visit
+from fleet.planning.common import Leg
+from fleet.simulate import Visit, robot_rows
 from fleet.grid import free_components
 
 __all__ = ["BaseStation", "DT"]
@@ -35,6 +37,15 @@ DT = 0.5  # [s] simulation time per clock tick
 
 def _r(i: int) -> str:
     return f"r{i}"
+
+
+def _index(name, n: int) -> int | None:
+    """Robot index of ``name`` when it is one of this mission's r0..r{n-1}, else None."""
+    try:
+        i = robot_index(name)
+    except ValueError:
+        return None
+    return i if i < n else None
 
 
 @dataclass
@@ -63,6 +74,10 @@ class BaseStation:
     done: bool = False
     invalid: int = 0
     pending_paths: set = field(default_factory=set)  # (robot, leg) paths not yet heard of
+    paths: dict = field(default_factory=dict)  # robot -> leg -> (depart, path)
+    expected: dict = field(default_factory=dict)  # robot -> [(goal, visit time)]
+    plan_start: dict = field(default_factory=dict)
+    plan_t0: float = 0.0
 
     def __post_init__(self):
         self.n = len(self.scn.robots)
@@ -111,6 +126,10 @@ class BaseStation:
         out = []
         self.pending_paths = set()
         self.legs = {i: [] for i in live}
+        self.paths = {i: {} for i in live}
+        self.expected = {i: [] for i in live}
+        self.plan_start = {i: here[i] for i in live}
+        self.plan_t0 = t_now
         self.ends = {i: t_now for i in live}
         if remaining and live:
             prob = Problem(grid, self.scn.signal, self.base, self.scn.goal_array[remaining], np.array([here[i] for i in live]), self.scn.speed)
@@ -167,20 +186,20 @@ class BaseStation:
         return out
 
     def on_path(self, msg: dict) -> None:
-        """A robot's planned leg: its end tells when the robot will stop."""
-        i = int(msg["robot"][1:])
-        if msg["seq"] != self.seq:
-            return
-        pts = msg["poses"]
-        if len(pts) >= 2:
-            L = float(sum(np.hypot(b["position"]["x"] - a["position"]["x"], b["position"]["y"] - a["position"]["y"]) for a, b in zip(pts[:-1], pts[1:])))
-        else:
-            L = 0.0
-        if (i, msg["leg"]) not in self.pending_paths:
+        """A robot's planned leg. With all its legs in, the robot's timed trajectory is
+        known here as the robot computes it: when it stops, and when it visits each goal
+        (the end of each visit leg, as fleet.simulate counts it)."""
+        i = _index(msg["robot"], self.n)
+        if i is None or msg["seq"] != self.seq or (i, msg["leg"]) not in self.pending_paths:
             return
         self.pending_paths.discard((i, msg["leg"]))
-        start = max(self.ends.get(i, 0.0), float(msg["depart"]))
-        self.ends[i] = start + L / self.scn.speed
+        path = np.array([[p["position"]["x"], p["position"]["y"]] for p in msg["poses"]], dtype=float).reshape(-1, 2)
+        self.paths[i][msg["leg"]] = (float(msg["depart"]), path)
+        if len(self.paths[i]) == len(self.legs[i]):
+            legs = [Leg(self.paths[i][k][1], self.paths[i][k][0], "visit" if g is not None else "relay", g) for k, g in enumerate(self.legs[i])]
+            rows, visits = robot_rows(self.plan_start[i], legs, self.scn.speed, self.plan_t0)
+            self.ends[i] = float(rows[-1, 0])
+            self.expected[i] = visits
 
     # ------------------------------------------------------------- robots
     def on_alive(self, i: int) -> None:
@@ -199,8 +218,8 @@ class BaseStation:
         return out
 
     def on_pose(self, msg: dict) -> list:
-        i = int(msg["robot"][1:])
-        if i not in self.alive:
+        i = _index(msg["robot"], self.n)
+        if i is None or i not in self.alive:
             return []
         out = []
         rows = self.rows.setdefault(i, [])
@@ -208,11 +227,13 @@ class BaseStation:
             if rows and t < rows[-1][0] - 1e-12:
                 continue
             rows.append([float(t), float(x), float(y)])
-            for g in self.legs.get(i, []):
-                if g is None or g in self.visited:
+            # A goal is visited when the robot ends its visit leg there, at the time its
+            # own trajectory says (not when it merely passes the point).
+            for g, tv in self.expected.get(i, []):
+                if g in self.visited or abs(t - tv) > 1e-9:
                     continue
                 gx, gy = self.scn.goals[g]
-                if abs(x - gx) < 1e-9 and abs(y - gy) < 1e-9:
+                if abs(x - gx) < 1e-6 and abs(y - gy) < 1e-6:
                     self.visited.add(g)
                     self.visits.append(Visit(g, i, float(t)))
                     out.append(("event", None, self.event("goal_reached", i, [g], f"goal {g} reached by r{i} at t = {t:g} s")))
@@ -222,6 +243,9 @@ class BaseStation:
         return out
 
     def on_obstacle(self, msg: dict) -> list:
+        who = _index(msg["robot"], self.n)
+        if who is None:
+            return []
         new = []
         known = {(w.start, w.end, w.material) for w in self.walls}
         for w in msg["walls"]:
@@ -235,7 +259,7 @@ class BaseStation:
         t = max(self.tick, 0) * self.dt
         self.epochs.append((t, build_grid(self.scn.map, extra_walls=tuple(self.walls))))
         self.pending_replan.append(f"obstacle reported by {msg['robot']}")
-        return [("event", None, self.event("obstacle", int(msg["robot"][1:]), [], f"{len(new)} new walls reported by {msg['robot']} at t = {t:g} s"))]
+        return [("event", None, self.event("obstacle", who, [], f"{len(new)} new walls reported by {msg['robot']} at t = {t:g} s"))]
 
     # ------------------------------------------------------------- clock
     def tick_complete(self) -> bool:

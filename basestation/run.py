@@ -18,7 +18,7 @@ from fleet.recording import Recorder
 from fleet.scenario import load_scenario, scenario_to_dict
 from fleet.transport import Bus, TransportConfig
 
-from .node import DT, BaseStation
+from .node import DT, BaseStation, _index
 
 __all__ = ["BaseConfig", "run", "EXIT_OK", "EXIT_ABORTED"]
 
@@ -93,9 +93,9 @@ def run(cfg: BaseConfig, out=sys.stdout) -> int:
                         _, _, who = parse_key(item.key)
                     except MessageError:
                         return
-                    if who is None or not who.startswith("r") or not who[1:].isdigit() or int(who[1:]) >= node.n:
+                    i = None if who is None else _index(who, node.n)
+                    if i is None:
                         return
-                    i = int(who[1:])
                     if item.kind == "alive":
                         node.on_alive(i)
                     else:

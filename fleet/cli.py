@@ -228,7 +228,7 @@ def cmd_basestation(a) -> int:
 
 
 def cmd_robot(a) -> int:
-    from robot_agent.node import robot_index
+    from .messages import robot_index
     from robot_agent.run import RobotConfig, run
 
     _check_mission(a.mission)

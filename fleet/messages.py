@@ -58,6 +58,7 @@ __all__ = [
     "timestamp",
     "from_timestamp",
     "check_name",
+    "robot_index",
 ]
 
 MESSAGE_VERSION = 1
@@ -99,6 +100,13 @@ def check_name(value: Any, what: str = "name") -> str:
     if not isinstance(value, str) or _NAME_RE.fullmatch(value) is None:
         raise MessageError(f"invalid {what} {_short(value)}: expected 1 to 64 of [A-Za-z0-9_-]")
     return value
+
+
+def robot_index(robot: Any) -> int:
+    """Index of a mission robot id: 'r12' -> 12; anything else (also 'r012') ValueError."""
+    if not isinstance(robot, str) or re.fullmatch(r"r(0|[1-9][0-9]{0,5})", robot) is None:
+        raise ValueError(f"robot id must look like r0, r1, ...: got {_short(robot)}")
+    return int(robot[1:])
 
 
 def _check_robot(value: Any) -> str:

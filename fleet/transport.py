@@ -126,6 +126,8 @@ class Bus:
             self._pubs.clear()
             try:
                 self._session.close()
+            except Exception:
+                pass  # a close that times out (a peer hung mid-close) must not fail the run
             finally:
                 self._session = None
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fleet.messages import timestamp
+from fleet.messages import robot_index, timestamp
 from fleet.mission import problem_of
 from fleet.planning.common import FieldCache, Leg, Planner
 from fleet.scenario import Wall, build_grid, scenario_from_dict
@@ -31,13 +31,6 @@ from fleet.simulate import robot_rows
 __all__ = ["AgentConfig", "RobotAgent", "robot_index"]
 
 SENSING_RANGE = 3.0  # [m] distance at which a robot notices a new wall
-
-
-def robot_index(robot: str) -> int:
-    """'r12' -> 12."""
-    if not robot.startswith("r") or not robot[1:].isdigit():
-        raise ValueError(f"robot id must look like r0, r1, ...: got {robot!r}")
-    return int(robot[1:])
 
 
 @dataclass(frozen=True)
@@ -138,7 +131,11 @@ class RobotAgent:
 
     # ------------------------------------------------------------- peers
     def on_peer_pose(self, msg: dict) -> None:
-        if msg["robot"] != self.cfg.robot:
+        try:
+            k = robot_index(msg["robot"])
+        except ValueError:
+            return  # not a robot of any mission: ignored
+        if msg["robot"] != self.cfg.robot and k < len(self.scenario.robots):
             p = msg["pose"]["position"]
             self.peers[msg["robot"]] = (msg["tick"], (p["x"], p["y"]))
 

@@ -1,0 +1,666 @@
+"""The distributed runtime: base station and robot agents as state machines (in-process,
+messages through the real codec) and as real OS processes over Zenoh, recorded to MCAP.
+
+- node-level equivalence with the offline ``run_mission`` (every planner, two offices);
+- ``fleet mission`` end to end: metrics as ``fleet plan``, a complete log whose every
+  message decodes, the mission's events, the scenario in the log's metadata;
+- faults: kill -9 and SIGSTOP of a robot (lost, replanned, mission completed), kill -9
+  of the base station (robots leave by themselves, the log is salvaged and recovered),
+  invalid payloads from a rogue Zenoh session, Ctrl-C of ``fleet mission``.
+
+Process tests are marked slow. Every subprocess is bounded by timeouts and killed in a
+``finally``; each test checks at its end that no process it started is left.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import json
+import os
+import random
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import psutil
+import pytest
+import yaml
+
+from basestation.launch import LaunchConfig, spawn_base, spawn_robot
+from basestation.node import BaseStation
+from fleet.cli import main as cli_main
+from fleet.generate import random_office
+from fleet.messages import decode, encode, key_for, parse_key, schema_for_kind
+from fleet.mission import run_mission
+from fleet.planning import ALGORITHMS
+from fleet.recording import read_log, recover
+from fleet.scenario import load_scenario, scenario_from_dict, scenario_to_dict
+from fleet.transport import Bus, TransportConfig, free_port
+from robot_agent.node import AgentConfig, RobotAgent
+
+PY = sys.executable
+METRICS = ("d_max", "d_tot", "T", "C_mean", "C_min", "O_mean", "R", "goal_link")
+
+# Small offices. (3 goals, seed 4) with dpa-fmm: r1 visits goals 1 and 2 (t = 62 s and
+# 104 s), and after r1 is lost at any time before its first visit the two remaining
+# robots can still serve every goal connected (checked in-process for kills between
+# t = 1 s and t = 60 s), so the fault tests can demand that the replan completes.
+FAULT_SCN = (3, 4)
+FAULT_ROBOT = 1
+EQUIV_SCNS = [(4, 1), (3, 4)]
+
+
+# ------------------------------------------------------------------ helpers
+
+
+def _unique(tag: str) -> str:
+    return f"rt-{tag}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+
+
+def _write_scenario(path: Path, n_goals: int, seed: int) -> Path:
+    scn = random_office(n_goals, seed)
+    path.write_text(yaml.safe_dump(scenario_to_dict(scn)))
+    return path
+
+
+@pytest.fixture(scope="module")
+def fault_scenario(tmp_path_factory):
+    """(yaml path, scenario, offline dpa-fmm result) of the fault-test office."""
+    p = _write_scenario(tmp_path_factory.mktemp("scn") / "fault.yaml", *FAULT_SCN)
+    scn = load_scenario(p)
+    return p, scn, run_mission(scn, "dpa-fmm")
+
+
+def _reap(procs) -> None:
+    """Kill every process of ``procs`` still running (stopped ones too) and wait for it."""
+    for p in procs:
+        if p.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                p.kill()
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(p.pid, signal.SIGCONT)
+    for p in procs:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            p.wait(timeout=10)
+
+
+def _processes_named(text: str) -> list[tuple[int, str]]:
+    """Live (non-zombie) processes whose command line contains ``text``."""
+    out = []
+    for pr in psutil.process_iter(["pid", "cmdline", "status"]):
+        try:
+            if pr.info["status"] == psutil.STATUS_ZOMBIE:
+                continue
+            cmd = " ".join(pr.info["cmdline"] or ())
+        except (psutil.NoSuchProcess, psutil.AccessDenied):
+            continue
+        if text in cmd and pr.info["pid"] != os.getpid():
+            out.append((pr.info["pid"], cmd))
+    return out
+
+
+def _kill_named(text: str) -> None:
+    for pid, _ in _processes_named(text):
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+
+
+def _events(log) -> list:
+    """(log_time_ns, event dict) of every fleet.Event in the log, in log-time order."""
+    out = [(m.log_time_ns, decode(m.topic, m.data)) for m in log.messages if m.topic.endswith("/base/event")]
+    return sorted(out, key=lambda e: e[0])
+
+
+def _ints(detail: str, label: str) -> set[int]:
+    m = re.search(re.escape(label) + r": \[([0-9, ]*)\]", detail)
+    return {int(x) for x in m.group(1).split(",") if x.strip()} if m else set()
+
+
+class Watch:
+    """A passive Zenoh session on the mission (no liveliness token): sees what the base
+    station publishes, to know when the mission is really running."""
+
+    def __init__(self, port: int, mission: str):
+        self.port, self.mission = port, mission
+        self.bus = Bus(TransportConfig(connect=(f"tcp/127.0.0.1:{port}",)))
+        self.seen: list[tuple[int, str, bytes]] = []  # (recv_ns, key, payload)
+        self.sim_time = -1.0
+
+    def __enter__(self) -> "Watch":
+        self.bus.__enter__()
+        self.bus.subscribe(f"fleet/{self.mission}/base/**")
+        return self
+
+    def __exit__(self, *exc):
+        self.bus.close()
+
+    def wait_connected(self, timeout: float, alive=()) -> None:
+        """Until the base station answers the scenario query (so the link is up and the
+        subscription declared on it)."""
+        deadline = time.monotonic() + timeout
+        while self.bus.query(key_for(self.mission, "scenario"), timeout=0.5) is None:
+            assert time.monotonic() < deadline, f"the base station did not answer within {timeout} s"
+            assert all(p.poll() is None for p in alive), "the base station ended during start-up"
+
+    def pump(self, timeout: float) -> None:
+        item = self.bus.get(timeout)
+        while item is not None:
+            self.seen.append((item.recv_ns, item.key, item.payload))
+            if item.key.endswith("/base/clock"):
+                self.sim_time = max(self.sim_time, decode(item.key, item.payload)["sim_time"])
+            item = self.bus.get(0.0)
+
+    def wait_sim_time(self, t: float, timeout: float, alive=()) -> float:
+        """Wait until a clock tick with sim_time >= t is out; fail on timeout or when a
+        process of ``alive`` ends first."""
+        deadline = time.monotonic() + timeout
+        while self.sim_time < t:
+            assert time.monotonic() < deadline, f"no clock tick with sim_time >= {t} within {timeout} s (last {self.sim_time})"
+            dead = [p.args[2:5] for p in alive if p.poll() is not None]
+            assert not dead, f"processes ended before the mission reached t = {t} s: {dead}"
+            self.pump(0.05)
+        return self.sim_time
+
+
+def _wait_listening(port: int, proc, timeout: float) -> None:
+    """Until ``proc`` accepts TCP connections on ``port`` (a Zenoh peer that connects
+    before the listener is up retries only after a back-off of seconds)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        assert proc.poll() is None, f"{proc.args[:3]} ended with {proc.returncode} during start-up"
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+                return
+        except OSError:
+            assert time.monotonic() < deadline, f"nothing listens on port {port} after {timeout} s"
+            time.sleep(0.05)
+
+
+@contextlib.contextmanager
+def _mission(tmp_path, scn_path, n_robots, algorithm="dpa-fmm", base_extra=()):
+    """A base station, a Watch on it, then ``n_robots`` robot agents, on a free loopback port.
+    Everything is killed on the way out, before the Watch closes (a Zenoh session close
+    waits for a stopped peer)."""
+    port = free_port()
+    mission = _unique("m")
+    log = tmp_path / f"{mission}.mcap"
+    cfg = LaunchConfig(str(scn_path), algorithm, timeout=90.0)
+    procs = []
+    try:
+        procs.append(spawn_base(cfg, port, mission, str(log), extra=("--quiet", *base_extra)))
+        _wait_listening(port, procs[0], timeout=60)
+        watch = Watch(port, mission).__enter__()
+        try:
+            watch.wait_connected(timeout=30, alive=procs)
+            for i in range(n_robots):
+                procs.append(spawn_robot(f"r{i}", port, mission))
+            yield dict(port=port, mission=mission, log=log, base=procs[0], robots=procs[1:], procs=procs, watch=watch)
+        finally:
+            _reap(procs)
+            watch.__exit__(None, None, None)
+    finally:
+        _reap(procs)
+
+
+def _assert_all_ended(procs, mission: str) -> None:
+    assert all(p.returncode is not None for p in procs), [p.args[:5] for p in procs if p.returncode is None]
+    assert not _processes_named(mission), _processes_named(mission)
+
+
+# ------------------------------------------------------------------ 1. node-level equivalence
+
+
+class _LoopbackBus:
+    """Delivers every message, as bytes on its Zenoh key, in publication order (FIFO), to
+    the subscribers the processes have: the base station (robot/**) and every agent
+    (base/** and robot/**). encode on the way out, decode on the way in."""
+
+    def __init__(self, base: BaseStation, agents: dict, mission: str):
+        self.base, self.agents, self.mission = base, agents, mission
+        self.q = collections.deque()
+        self.decoded = collections.Counter()
+
+    def from_base(self, items) -> None:
+        for kind, robot, obj in items:
+            self.q.append((key_for(self.mission, kind, robot), encode(schema_for_kind(kind), obj)))
+
+    def from_robot(self, robot: str, items) -> None:
+        for kind, obj in items:
+            self.q.append((key_for(self.mission, kind, robot), encode(schema_for_kind(kind), obj)))
+
+    def pump(self) -> None:
+        while self.q:
+            key, data = self.q.popleft()
+            _, kind, who = parse_key(key)
+            msg = decode(key, data)
+            self.decoded[kind] += 1
+            if kind == "plan":
+                if who in self.agents:
+                    self.from_robot(who, self.agents[who].on_plan(msg))
+            elif kind == "clock":
+                if msg["stop"]:
+                    continue
+                for name, agent in self.agents.items():
+                    self.from_robot(name, agent.on_clock(msg))
+            elif kind == "path":
+                self.base.on_path(msg)
+            elif kind == "pose":
+                self.from_base(self.base.on_pose(msg))
+                for name, agent in self.agents.items():
+                    if name != who:
+                        agent.on_peer_pose(msg)
+            elif kind == "obstacle":
+                self.from_base(self.base.on_obstacle(msg))
+                for name, agent in self.agents.items():
+                    if name != who:
+                        agent.on_obstacle(msg)
+            # event, rss: recorded by the base station, acted on by nobody
+
+
+def _run_nodes(scn, algorithm: str, mission: str = "equiv"):
+    base = BaseStation(scn, algorithm, mission)
+    agents = {f"r{i}": RobotAgent(AgentConfig(f"r{i}", mission, 0)) for i in range(base.n)}
+    scen_key = key_for(mission, "scenario")
+    scen = encode("fleet.Scenario", base.scenario_msg())
+    for agent in agents.values():
+        agent.on_scenario(decode(scen_key, scen))
+    for i in range(base.n):
+        base.on_alive(i)
+    bus = _LoopbackBus(base, agents, mission)
+    # As basestation/run.py: the plan round, the first tick, then a tick whenever complete.
+    bus.from_base(base.plan_round("initial plan"))
+    bus.from_base(base.next())
+    bus.pump()
+    for _ in range(100_000):
+        if base.done:
+            break
+        assert base.tick_complete(), f"tick {base.tick} incomplete with every message delivered"
+        bus.from_base(base.next())
+        bus.pump()
+    assert base.done, "the mission did not end"
+    return base, bus
+
+
+def _assert_same_visits(base: BaseStation, off, label: str = "") -> None:
+    """The base station's visits are the offline ones: same goals, robots, order, times (1e-9 s)."""
+    got = [(v.goal, v.robot, v.time) for v in sorted(base.visits, key=lambda v: (v.time, v.goal))]
+    want = [(v.goal, v.robot, v.time) for v in sorted(off.visits, key=lambda v: (v.time, v.goal))]
+    ok = len(got) == len(want) and all(a[:2] == b[:2] and abs(a[2] - b[2]) <= 1e-9 for a, b in zip(got, want))
+    assert ok, f"{label} visits (goal, robot, t): runtime {got} != offline {want}"
+    assert sorted(base.visited) == sorted(g for g, _, _ in want)
+
+
+@pytest.fixture(scope="module")
+def equiv_scenarios():
+    return {k: random_office(*k) for k in EQUIV_SCNS}
+
+
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+@pytest.mark.parametrize("which", EQUIV_SCNS, ids=lambda k: f"g{k[0]}s{k[1]}")
+def test_nodes_in_process_equal_offline_mission(equiv_scenarios, which, algorithm):
+    scn = equiv_scenarios[which]
+    base, bus = _run_nodes(scn, algorithm)
+    off = run_mission(scn, algorithm)
+    assert base.metrics().as_dict() == off.metrics.as_dict()
+    _assert_same_visits(base, off)
+    # every kind of message went through the codec
+    assert {"plan", "clock", "event", "pose", "rss"} <= set(bus.decoded)
+    assert bus.decoded["path"] > 0 or not want
+
+
+def test_nodes_equal_offline_when_a_robot_starts_on_a_goal():
+    """Robots listed in the scenario, one of them standing on goal 0 from the start.
+    Offline, DPA-FMM has that robot wait and visit goal 0 when its relay is in place
+    (t ~ 35 s, connected); the distributed run must record the same visit."""
+    d = scenario_to_dict(random_office(4, 1))
+    d["robots"] = [list(d["goals"][0])] + [list(d["base_station"])] * 4
+    scn = scenario_from_dict(d)
+    for algorithm in ALGORITHMS:
+        base, _ = _run_nodes(scn, algorithm)
+        off = run_mission(scn, algorithm)
+        _assert_same_visits(base, off, algorithm)
+        assert base.metrics().as_dict() == off.metrics.as_dict(), algorithm
+
+
+# ------------------------------------------------------------------ 2. fleet mission end to end
+
+
+def _table(text: str, label: str) -> dict:
+    """The row ``label`` of a metrics table printed by fleet.report.metrics_table."""
+    lines = text.splitlines()
+    for k, line in enumerate(lines):
+        if line.split()[:1] == ["algorithm"]:
+            header = line.split()
+            for row in lines[k + 2 :]:
+                cells = row.split()
+                if cells[:1] == [label]:
+                    assert len(cells) == len(header), row
+                    return dict(zip(header[1:], cells[1:]))
+    raise AssertionError(f"no table row {label!r} in:\n{text}")
+
+
+@pytest.mark.slow
+def test_fleet_mission_end_to_end(tmp_path, fault_scenario, capsys):
+    scn_path, scn, off = fault_scenario
+    mission = _unique("cli")
+    log = tmp_path / "m.mcap"
+    proc = subprocess.Popen(
+        [PY, "-m", "fleet", "mission", str(scn_path), "-a", "dpa-fmm", "--log", str(log), "--mission", mission, "--timeout", "90"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+    )
+    try:
+        out, err = proc.communicate(timeout=120)
+    finally:
+        _reap([proc])
+        _kill_named(mission)
+    assert proc.returncode == 0, err
+    assert cli_main(["plan", str(scn_path), "-a", "dpa-fmm"]) == 0
+    planned = capsys.readouterr().out
+    assert _table(out, "dpa-fmm") == _table(planned, "dpa-fmm"), (out, planned)
+
+    lg = read_log(log)
+    assert lg.complete, lg.error
+    pfx = f"fleet/{mission}/"
+    topics = set(lg.topics)
+    plans = {}
+    for i in range(len(scn.robots)):
+        for t in (f"base/plan/r{i}", f"robot/r{i}/pose", f"robot/r{i}/rss"):
+            assert pfx + t in topics, t
+    for t in ("base/clock", "base/event", "base/scenario"):
+        assert pfx + t in topics, t
+    for m in lg.messages:
+        if m.topic.startswith(pfx):
+            obj = decode(m.topic, m.data)
+            if "/base/plan/" in m.topic:
+                plans[obj["robot"]] = obj
+        else:
+            m.decoded()  # /log: foxglove.Log
+    movers = [r for r, p in plans.items() if p["legs"]]
+    assert movers and all(pfx + f"robot/{r}/path" in topics for r in movers)
+    ev = [e for _, e in _events(lg)]
+    types = [e["type"] for e in ev]
+    assert types[0] == "mission_start" and "plan" in types and types[-1] == "mission_done", types
+    reached = [e["goals"][0] for e in ev if e["type"] == "goal_reached"]
+    assert sorted(reached) == list(range(len(scn.goals)))  # one per goal
+    assert "fleet.scenario" in lg.metadata
+    assert yaml.safe_load(lg.metadata["fleet.scenario"]["yaml"]) == scenario_to_dict(scn)
+    assert lg.metadata["fleet.result"]["invalid_messages"] == "0"
+    assert {k: lg.metadata["fleet.result"][k] for k in METRICS} == {k: str(v) for k, v in off.metrics.as_dict().items()}
+    assert not _processes_named(mission)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("module", ["basestation", "robot_agent"])
+def test_process_help(module):
+    r = subprocess.run([PY, "-m", module, "--help"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert "usage" in r.stdout.lower()
+
+
+# ------------------------------------------------------------------ 3./4. a robot lost
+
+
+def _robot_lost_checks(lg, victim: str, t_fault_ns: int, bound_s: float):
+    """Events of a mission where ``victim`` was lost: returns (detection s, lost goals)."""
+    ev = _events(lg)
+    lost = [(t, e) for t, e in ev if e["type"] == "robot_lost"]
+    assert [e["robot"] for _, e in lost] == [victim], [e for _, e in lost]
+    t_lost, e_lost = lost[0]
+    detect = (t_lost - t_fault_ns) / 1e9
+    assert 0 <= detect < bound_s, f"robot_lost {detect:.3f} s after the fault"
+    replans = [(t, e) for t, e in ev if e["type"] == "replan" and t >= t_lost]
+    assert replans, "no replan after robot_lost"
+    _, e_re = replans[0]
+    assert f"{victim} lost" in e_re["detail"]
+    assert ev[-1][1]["type"] == "mission_done"
+    lost_goals = set(e_lost["goals"])
+    assert lost_goals, f"{victim} had no unvisited goal when it was lost: the fault came too late"
+    unserved = _ints(e_re["detail"], "goals that cannot be served connected")
+    cut = _ints(e_re["detail"], "goals shut off by walls")
+    feasible = (set(e_re["goals"]) - unserved - cut) & lost_goals
+    # In this office the two remaining robots can serve every goal (see FAULT_SCN).
+    assert feasible == lost_goals, e_re["detail"]
+    after = {e["goals"][0]: e["robot"] for t, e in ev if e["type"] == "goal_reached" and t >= t_lost}
+    for g in feasible:
+        assert g in after, f"goal {g} of {victim} never reached after the replan"
+        assert after[g] != victim
+    return detect, lost_goals
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fault", ["kill", "stop"])
+def test_robot_lost_mid_mission_is_replanned(tmp_path, fault_scenario, capfd, fault):
+    scn_path, scn, _ = fault_scenario
+    victim = f"r{FAULT_ROBOT}"
+    with _mission(tmp_path, scn_path, len(scn.robots)) as m:
+        v, w = m["robots"][FAULT_ROBOT], m["watch"]
+        w.wait_sim_time(2.0, timeout=60, alive=m["procs"])
+        os.kill(v.pid, signal.SIGKILL if fault == "kill" else signal.SIGSTOP)
+        t_fault = time.time_ns()
+        code = m["base"].wait(timeout=60)
+        others = [p.wait(timeout=20) for k, p in enumerate(m["robots"]) if k != FAULT_ROBOT]
+    procs = m["procs"]
+    out = capfd.readouterr().out
+    assert code == 0, out
+    assert others == [0] * len(others)
+    assert re.search(rf"robots lost: {victim} at t = ", out), out
+    assert "goals not visited" not in out, out
+    lg = read_log(m["log"])
+    assert lg.complete, lg.error
+    bound = 2.5 if fault == "kill" else 5.0
+    detect, lost_goals = _robot_lost_checks(lg, victim, t_fault, bound)
+    print(f"\n{fault}: robot_lost {detect * 1000:.0f} ms after the fault; goals taken over: {sorted(lost_goals)}")
+    reached = {e["goals"][0] for _, e in _events(lg) if e["type"] == "goal_reached"}
+    assert reached == set(range(len(scn.goals)))
+    assert "fleet.result" in lg.metadata
+    _assert_all_ended(procs, m["mission"])
+
+
+# ------------------------------------------------------------------ 5. the base station killed
+
+
+@pytest.mark.slow
+def test_base_station_killed_robots_leave_and_log_is_salvaged(tmp_path, fault_scenario):
+    scn_path, scn, _ = fault_scenario
+    # dt 0.1 s: five times the ticks, so the mission runs for seconds and the kill finds
+    # the recorder in full flow.
+    with _mission(tmp_path, scn_path, len(scn.robots), base_extra=("--dt", "0.1")) as m:
+        w = m["watch"]
+        w.wait_sim_time(0.0, timeout=60, alive=m["procs"])
+        t_start = time.monotonic()
+        while time.monotonic() - t_start < 2.0:  # two seconds of mission
+            w.pump(0.05)
+            assert m["base"].poll() is None, "the base station ended before the kill"
+        before = w.sim_time
+        m["base"].kill()
+        t_kill = time.time_ns()
+        t0 = time.monotonic()
+        w.pump(0.0)
+        codes = [r.wait(timeout=max(0.1, 15 - (time.monotonic() - t0))) for r in m["robots"]]
+        m["base"].wait(timeout=10)
+    procs = m["procs"]
+    assert before < 100.0, f"the mission was nearly over (t = {before} s) when the base station was killed"
+    assert codes == [4] * len(codes), codes
+    lg = read_log(m["log"])
+    assert not lg.complete and lg.error
+    assert len(lg.messages) > 0
+    for msg in lg.messages:
+        msg.decoded()
+    # Crash safety: what the base station published over a second before the kill is in the file.
+    salvaged = {(msg.topic, msg.data) for msg in lg.messages}
+    old = [(k, p) for ns, k, p in w.seen if ns < t_kill - 1_500_000_000]
+    assert old, "nothing published 1.5 s before the kill"
+    missing = [k for k, p in old if (k, p) not in salvaged]
+    assert not missing, f"{len(missing)} of {len(old)} messages published > 1.5 s before the kill are not in the log"
+    assert "fleet.scenario" in lg.metadata
+    dst = tmp_path / "recovered.mcap"
+    n = recover(m["log"], dst)
+    assert n == len(lg.messages)
+    rec = read_log(dst)
+    assert rec.complete, rec.error
+    assert [(x.topic, x.data, x.log_time_ns) for x in rec.messages] == [(x.topic, x.data, x.log_time_ns) for x in lg.messages]
+    assert rec.metadata["fleet.recovery"]["complete"] == "false"
+    assert rec.metadata["fleet.scenario"] == lg.metadata["fleet.scenario"]
+    _assert_all_ended(procs, m["mission"])
+
+
+# ------------------------------------------------------------------ 6. invalid payloads
+
+
+def _rogue_payloads(mission: str) -> list[tuple[str, bytes]]:
+    rnd = random.Random(7)
+    pose = {
+        "timestamp": {"sec": 1, "nsec": 0}, "frame_id": "map",
+        "pose": {"position": {"x": 1.0, "y": 2.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+        "mission": mission, "robot": "r0", "tick": 2, "sim_time": 1.0, "state": "moving", "trail": [[1.0, 1.0, 2.0]],
+    }
+    out = []
+    for robot in ("r0", "r9"):
+        key = key_for(mission, "pose", robot)
+        p = dict(pose, robot=robot)
+        bad = [
+            dict(p, mission="someone-else"),  # valid pose, wrong mission
+            dict(p, tick="3"),  # wrong types
+            dict(p, pose={"position": {"x": "1", "y": 2.0, "z": 0.0}, "orientation": p["pose"]["orientation"]}),
+            dict(p, trail=[[1.0, "x", 2.0]]),
+            dict(p, extra=1),  # not in the closed schema
+        ]
+        if robot == "r0":
+            bad.append(dict(p, robot="r1"))  # robot not the key's
+        for obj in bad:
+            out.append((key, json.dumps(obj).encode()))
+        out += [
+            (key, b""),
+            (key, b"\xff\xfe\x00garbage"),
+            (key, b"[" * 50_000 + b"]" * 50_000),
+            (key, b'{"mission": NaN}'),
+            (key, json.dumps([1, 2, 3]).encode()),
+            (key, json.dumps(dict(p, sim_time=-5.0)).encode()),  # out of range
+        ]
+        while len(out) < (25 if robot == "r0" else 50):
+            out.append((key, bytes(rnd.randrange(256) for _ in range(rnd.randrange(1, 300)))))
+    return out
+
+
+@pytest.mark.slow
+def test_invalid_payloads_are_dropped_and_counted(tmp_path, fault_scenario):
+    scn_path, scn, off = fault_scenario
+    with _mission(tmp_path, scn_path, len(scn.robots)) as m:
+        rogue, w = _rogue_payloads(m["mission"]), m["watch"]
+        w.wait_sim_time(0.5, timeout=60, alive=m["procs"])
+        for k, (key, data) in enumerate(rogue):
+            w.bus.put(key, data)
+            if k % 10 == 9:
+                w.pump(0.01)
+        code = m["base"].wait(timeout=60)
+        robots = [p.wait(timeout=20) for p in m["robots"]]
+    procs = m["procs"]
+    assert code == 0 and robots == [0] * len(robots)
+    lg = read_log(m["log"])
+    assert lg.complete, lg.error
+    res = lg.metadata["fleet.result"]
+    assert {k: res[k] for k in METRICS} == {k: str(v) for k, v in off.metrics.as_dict().items()}
+    rogue_topics = {key for key, _ in rogue}
+    bad_in_log = 0
+    for msg in lg.messages:
+        if msg.topic in rogue_topics:
+            try:
+                decode(msg.topic, msg.data)
+            except Exception:
+                bad_in_log += 1
+    dropped = [msg for msg in lg.messages if msg.topic == "/log" and msg.obj["message"].startswith("dropped")]
+    assert bad_in_log == len(dropped) == len(rogue), (bad_in_log, len(dropped), len(rogue))
+    assert int(res["invalid_messages"]) >= len(dropped)
+    assert int(res["invalid_messages"]) == len(rogue)
+    _assert_all_ended(procs, m["mission"])
+
+
+def _foreign_messages(mission: str) -> list[tuple[str, bytes]]:
+    """Schema-valid, mission-correct messages from robots that are not in the mission:
+    'r9' (the scenario has 3 robots) and 'scout' (a valid robot name, not r<N>)."""
+    out = []
+    for robot in ("r9", "scout"):
+        pose = {
+            "timestamp": {"sec": 1, "nsec": 0}, "frame_id": "map",
+            "pose": {"position": {"x": 1.0, "y": 2.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+            "mission": mission, "robot": robot, "tick": 1, "sim_time": 0.5, "state": "moving", "trail": [[0.5, 1.0, 2.0]],
+        }
+        path = {
+            "timestamp": {"sec": 0, "nsec": 0}, "frame_id": "map", "poses": [pose["pose"], pose["pose"]],
+            "mission": mission, "robot": robot, "seq": 0, "leg": 0, "depart": 0.0, "sim_time": 0.0,
+        }
+        out.append((key_for(mission, "pose", robot), encode("foxglove.PoseInFrame", pose)))
+        out.append((key_for(mission, "path", robot), encode("foxglove.PosesInFrame", path)))
+    return out
+
+
+@pytest.mark.slow
+def test_valid_messages_from_robots_outside_the_mission_are_ignored(tmp_path, fault_scenario):
+    scn_path, scn, off = fault_scenario
+    with _mission(tmp_path, scn_path, len(scn.robots)) as m:
+        foreign, w = _foreign_messages(m["mission"]), m["watch"]
+        w.wait_sim_time(0.5, timeout=60, alive=m["procs"])
+        for key, data in foreign:
+            w.bus.put(key, data)
+        code = m["base"].wait(timeout=60)
+        robots = [p.wait(timeout=20) for p in m["robots"]]
+    procs = m["procs"]
+    assert code == 0, "the base station did not complete the mission"
+    assert robots == [0] * len(robots), robots
+    lg = read_log(m["log"])
+    assert lg.complete, lg.error
+    res = lg.metadata["fleet.result"]
+    assert {k: res[k] for k in METRICS} == {k: str(v) for k, v in off.metrics.as_dict().items()}
+    _assert_all_ended(procs, m["mission"])
+
+
+# ------------------------------------------------------------------ 7. Ctrl-C
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_every_process_and_leaves_a_readable_log(tmp_path, fault_scenario):
+    scn_path, scn, _ = fault_scenario
+    mission = _unique("sigint")
+    log = tmp_path / "c.mcap"
+    with open(tmp_path / "out.txt", "w") as fo, open(tmp_path / "err.txt", "w") as fe:
+        proc = subprocess.Popen(
+            [PY, "-m", "fleet", "mission", str(scn_path), "--log", str(log), "--mission", mission, "--timeout", "90"],
+            stdout=fo, stderr=fe, cwd=tmp_path, start_new_session=True,
+        )
+    try:
+        # the base station's port, from its command line
+        port = None
+        deadline = time.monotonic() + 30
+        while port is None:
+            assert time.monotonic() < deadline and proc.poll() is None, "no base station process"
+            for _, cmd in _processes_named(mission):
+                mm = re.search(r"-m basestation .*--listen tcp/127\.0\.0\.1:(\d+)", cmd)
+                if mm:
+                    port = int(mm.group(1))
+            time.sleep(0.05)
+        _wait_listening(port, proc, timeout=60)
+        with Watch(port, mission) as w:
+            w.wait_sim_time(5.0, timeout=60, alive=[proc])
+            os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
+            t0 = time.monotonic()
+        code = proc.wait(timeout=20)
+        took = time.monotonic() - t0
+    finally:
+        _reap([proc])
+        left = _processes_named(mission)
+        _kill_named(mission)
+    assert took < 20
+    assert code == 130, (tmp_path / "err.txt").read_text()
+    assert not left, left
+    lg = read_log(log)
+    assert len(lg.messages) > 0
+    assert lg.complete, lg.error  # the base station closed its log
+    types = [e["type"] for _, e in _events(lg)]
+    assert "mission_start" in types and "mission_done" not in types, types
+    assert proc.returncode is not None

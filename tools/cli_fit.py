@@ -1,0 +1,567 @@
+"""``fleet fit``: fit the path-loss model (eq. 1) to the RSS that robots measured.
+
+I/O and printing only; the fit itself is :mod:`fleet.fit` (the paper's Sect. 3 method:
+moving average per link, multipath variance from raw - smoothed, path-loss exponents and
+wall attenuations by least squares, separately for LoS and NLoS samples).
+
+Input is either a mission's MCAP log (the scenario, the signal parameters in use and
+the robots' ``fleet.RssReport`` messages are in it; obstacle walls from the ``walls`` of
+the ``fleet.Plan`` messages, from the time of each plan on) or a CSV of measurements
+with ``--map SCENARIO.yaml`` for the walls. Output: a table of fitted vs prior
+parameters, ``-o`` a YAML ``signal:`` file that ``fleet plan --signal`` reads, ``--png``
+a figure like the paper's Fig. 4(b) (needs matplotlib).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from fleet.errors import FleetError, ScenarioError
+from fleet.fit import (
+    DEFAULT_WINDOW,
+    PARAM_NAMES,
+    FitError,
+    FitResult,
+    first_outside,
+    fit_measurements,
+    model_rss,
+    pair_links,
+    transmitter_links,
+)
+from fleet.signal import SignalParams
+
+__all__ = ["register", "cmd_fit"]
+
+CSV_REQUIRED = ("tx_x", "tx_y", "rx_x", "rx_y", "rss_dbm")
+CSV_OPTIONAL = ("time", "link")
+MCAP_MAGIC = bytes((137, 77, 67, 65, 80, 48, 13, 10))
+PLOT_POINTS = 20_000  # per panel at most
+
+_DESCRIPTION = """\
+Fit the path-loss model of eq. 1 to measured RSS, as the paper's Sect. 3 does: a
+centred moving average of W samples (--window, default 9) along each link's RSS series
+(cut where the wall crossings change) removes the fast fading; the multipath variance
+of LoS and of NLoS samples is the variance of raw - smoothed, corrected for the moving
+average's own share (var(raw - MA_W) = sigma2 (1 - 1/W)), with the fitted mean taken
+out of the series first so that the curvature of the path loss itself (a robot
+passing near its peer) does not count as fading; the path-loss exponents n_LoS,
+n_NLoS and the wall and glass attenuations come from one least-squares fit over both
+classes (weighted by 1/sigma2 of each class), with L0 - P_tx shared (P_tx and L0 are
+not separable: P_tx stays at the prior's, or --tx-power, and L0 is reported).
+Parameters the data cannot determine (no glass crossed, no NLoS samples, ...) keep
+their prior value and the output says so.
+
+INPUT is a mission's MCAP log (the walls and the prior come from the scenario recorded
+in it; obstacle walls from the plans; a truncated log is fitted from what is whole) or
+a CSV file with a header row: tx_x, tx_y, rx_x, rx_y, rss_dbm [m, dBm], optional time
+[s] and link (any label), names in any case, other columns ignored; rows are counted
+as in a spreadsheet (the header is row 1). A CSV needs --map SCENARIO.yaml for the
+walls and the prior. Series for the moving average: per link label in time (or file)
+order; with time but no link, per transmitter position in time order, cut where the
+receiver jumps more than 2 m; with neither, the repeated samples of each (transmitter,
+receiver) position pair. Without any series to smooth, the multipath variance comes
+from the regression residuals instead (the output says which).
+"""
+
+
+def register(sub) -> None:
+    """Add ``fit`` to the ``fleet`` subparsers ``sub``."""
+    import argparse
+
+    p = sub.add_parser(
+        "fit",
+        help="fit the path-loss model to measured RSS (mission log or CSV)",
+        description=_DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("input", metavar="INPUT", help="mission log (.mcap) or CSV of measurements")
+    p.add_argument("--map", metavar="SCENARIO.yaml", help="scenario file with the walls (and the prior signal parameters); required for CSV input, overrides the log's scenario for a log")
+    p.add_argument("-o", "--output", metavar="FITTED.yaml", help="write the fitted parameters as a YAML signal: mapping (for fleet plan --signal)")
+    p.add_argument("--png", metavar="FIG.png", help="draw measured (smoothed) and model RSS against distance, LoS and NLoS (needs matplotlib)")
+    p.add_argument("--window", type=int, default=DEFAULT_WINDOW, metavar="W", help=f"moving-average window in samples, odd, >= 3 (default {DEFAULT_WINDOW})")
+    p.add_argument("--tx-power", type=float, metavar="DBM", help="transmit power P_tx [dBm] to report L0 against (default: the prior's)")
+    p.add_argument("--mission", help="the mission to fit, when a log holds several")
+    p.set_defaults(func=cmd_fit)
+
+
+# --------------------------------------------------------------------------- input
+
+
+@dataclass
+class _Data:
+    """Measurements ready for :func:`fleet.fit.fit_measurements`."""
+
+    source: str
+    tx: np.ndarray
+    rx: np.ndarray
+    rss: np.ndarray
+    link: np.ndarray | None
+    order: np.ndarray | None
+    symmetric: bool
+    grids: list
+    epoch: np.ndarray
+    prior: SignalParams
+    prior_from: str
+    series: str  # how the series for the moving average were formed
+    lines: list[str] = field(default_factory=list)  # what the reader has to say
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.resolve() == b.resolve() or (a.exists() and b.exists() and os.path.samefile(a, b))
+    except OSError:
+        return False
+
+
+def _map_text(mp) -> str:
+    return f"{mp.width:g} x {mp.height:g} m map"
+
+
+def _pt(p) -> str:
+    return f"({round(float(p[0]), 3)!r}, {round(float(p[1]), 3)!r})"
+
+
+def _outside_error(mp, tx, rx, where, source: str) -> None:
+    """FleetError naming the first measurement with a point outside the map."""
+    a = first_outside(mp.width, mp.height, mp.origin, tx)
+    b = first_outside(mp.width, mp.height, mp.origin, rx)
+    if a is None and b is None:
+        return
+    if b is None or (a is not None and a <= b):
+        k, what, p = a, "transmitter", tx[a]
+    else:
+        k, what, p = b, "receiver", rx[b]
+    raise FleetError(f"{source}: the measurements do not match the map: {where(k)} {what} {_pt(p)} outside the {_map_text(mp)}")
+
+
+def _load_map(path: str):
+    from fleet.scenario import load_scenario
+
+    return load_scenario(path)
+
+
+def _read_csv(path: Path, a) -> _Data:
+    from fleet.scenario import build_grid
+
+    if not a.map:
+        raise FleetError(f"{path}: CSV input needs --map SCENARIO.yaml (the walls, and the prior signal parameters)")
+    scn = _load_map(a.map)
+    try:
+        text = path.read_bytes().decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise FleetError(f"{path}: not a text CSV file (byte {e.start} is not UTF-8); a mission log must be an MCAP file") from None
+    except OSError as e:
+        raise FleetError(f"{path}: cannot read: {e.strerror or e}") from None
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        header = next(reader, None)
+        while header is not None and not any(c.strip() for c in header):
+            header = next(reader, None)
+        if header is None:
+            raise FleetError(f"{path}: empty file, expected a header row ({', '.join(CSV_REQUIRED)}[, time, link])")
+        names = [h.strip().lower() for h in header]
+        dup = sorted({n for n in names if n and names.count(n) > 1})
+        if dup:
+            raise FleetError(f"{path}: column {dup[0]} appears twice in the header")
+        missing = [c for c in CSV_REQUIRED if c not in names]
+        if missing:
+            raise FleetError(
+                f"{path}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
+                f"(the header has {', '.join(h.strip() for h in header) or 'nothing'}; needed: {', '.join(CSV_REQUIRED)}, optional time, link)"
+            )
+        col = {n: names.index(n) for n in CSV_REQUIRED + CSV_OPTIONAL if n in names}
+        rows, lines = [], []
+        for row in reader:
+            if not any(c.strip() for c in row):
+                continue
+            if len(row) != len(header):
+                raise FleetError(f"{path}: row {reader.line_num}: {len(row)} fields, the header has {len(header)}")
+            rows.append(row)
+            lines.append(reader.line_num)
+    except csv.Error as e:
+        raise FleetError(f"{path}: row {reader.line_num}: not valid CSV: {e}") from None
+    if not rows:
+        raise FleetError(f"{path}: no measurements (only a header row)")
+    lines = np.asarray(lines)
+
+    def numbers(name):
+        k = col[name]
+        cells = [r[k] for r in rows]
+        try:
+            v = np.asarray(cells, dtype=float)
+        except ValueError:
+            v = None
+        if v is None or not np.isfinite(v).all():
+            for i, c in enumerate(cells):
+                try:
+                    x = float(c)
+                except ValueError:
+                    raise FleetError(f"{path}: row {lines[i]}, column {header[k].strip()}: {c.strip()!r} is not a number") from None
+                if not math.isfinite(x):
+                    raise FleetError(f"{path}: row {lines[i]}, column {header[k].strip()}: {c.strip()!r} is not a finite number")
+        return v
+
+    vals = {n: numbers(n) for n in CSV_REQUIRED + ("time",) if n in col}
+    tx = np.column_stack([vals["tx_x"], vals["tx_y"]])
+    rx = np.column_stack([vals["rx_x"], vals["rx_y"]])
+    _outside_error(scn.map, tx, rx, lambda k: f"row {lines[k]}", str(path))
+    time = vals.get("time")
+    if "link" in col:
+        labels = [r[col["link"]].strip() for r in rows]
+        ids = {}
+        link = np.asarray([ids.setdefault(s, len(ids)) for s in labels], np.int64)
+        order = time
+        symmetric = True
+        series = f"{len(ids)} links (link column), in {'time' if time is not None else 'file'} order"
+    elif time is not None:
+        link = transmitter_links(tx, rx, time)
+        order = time
+        symmetric = True
+        series = "per transmitter position in time order (no link column), cut at receiver jumps > 2 m"
+    else:
+        link = pair_links(tx, rx)
+        order = None
+        symmetric = False
+        series = "repeated samples of each (transmitter, receiver) position pair (no time column)"
+    return _Data(
+        source=str(path),
+        tx=tx,
+        rx=rx,
+        rss=vals["rss_dbm"],
+        link=link,
+        order=order,
+        symmetric=symmetric,
+        grids=[build_grid(scn.map)],
+        epoch=np.zeros(len(rows), np.int64),
+        prior=scn.signal,
+        prior_from=f"the scenario {a.map}",
+        series=series,
+    )
+
+
+def _read_mcap(path: Path, a) -> _Data:
+    from fleet.messages import MessageError
+    from fleet.recording import LogError, read_log
+    from fleet.scenario import Wall, build_grid, scenario_from_dict
+
+    log = read_log(path)  # LogError: not an MCAP file at all
+    wanted = {"fleet.Scenario", "fleet.RssReport", "fleet.Plan"}
+    scenarios: dict[str, dict] = {}
+    reports: dict[str, list] = {}
+    plans: dict[str, list] = {}
+    invalid = 0
+    for m in log.messages:
+        if m.schema_name not in wanted:
+            continue
+        try:
+            obj = m.decoded()
+        except (MessageError, LogError):
+            invalid += 1
+            continue
+        mission = obj["mission"]
+        if m.schema_name == "fleet.Scenario":
+            scenarios.setdefault(mission, obj)
+        elif m.schema_name == "fleet.RssReport":
+            reports.setdefault(mission, []).append(obj)
+        elif "walls" in obj:
+            plans.setdefault(mission, []).append(obj)
+    damage = "" if log.complete else f"; the log is damaged ({log.error})"
+    if a.mission is not None:
+        if a.mission not in scenarios and a.mission not in reports:
+            known = sorted(set(scenarios) | set(reports))
+            raise FleetError(f"{path}: no mission {a.mission!r} in the log (missions: {', '.join(known) or 'none'})")
+        mission = a.mission
+    else:
+        with_rss = sorted(reports)
+        if len(with_rss) > 1:
+            raise FleetError(f"{path}: the log holds RSS of several missions ({', '.join(with_rss)}); pick one with --mission")
+        mission = with_rss[0] if with_rss else None
+    rep = reports.get(mission, []) if mission is not None else []
+    n_meas = sum(len(r["measurements"]) for r in rep)
+    if n_meas == 0:
+        what = "no RSS reports" if not rep else "RSS reports without measurements"
+        raise FleetError(
+            f"{path}: {what} in the log (no fleet.RssReport measurements on fleet/<mission>/robot/<id>/rss"
+            f"{' of mission ' + repr(mission) if mission else ''}); nothing to fit{damage}"
+        )
+    # The map and the prior.
+    if a.map:
+        scn = _load_map(a.map)
+        prior = scn.signal
+        prior_from = f"the scenario {a.map} (--map)"
+    else:
+        sobj = scenarios.get(mission)
+        if sobj is None:
+            raise FleetError(f"{path}: no fleet.Scenario message of mission {mission!r} in the log, so the walls are unknown; give --map SCENARIO.yaml{damage}")
+        try:
+            scn = scenario_from_dict(sobj["scenario"], base_dir=path.parent, check=False)
+        except ScenarioError as e:
+            raise FleetError(f"{path}: the scenario recorded in the log is not valid: {e}") from None
+        try:
+            prior = SignalParams(**{k: float(v) for k, v in sobj["signal"].items()})
+        except (TypeError, ScenarioError) as e:
+            raise FleetError(f"{path}: the signal parameters recorded in the log are not valid: {e}") from None
+        prior_from = "the log (the parameters the mission ran with)"
+    # Obstacle walls: each plan's walls are in force from its time on.
+    walls_at = sorted(((float(p["sim_time"]), p["walls"]) for p in plans.get(mission, [])), key=lambda x: x[0])
+    known: dict = {}
+    epoch_times, grids = [], [build_grid(scn.map)]
+    for t, ws in walls_at:
+        new = False
+        for w in ws:
+            key = (tuple(w["from"]), tuple(w["to"]), w["material"])
+            if key not in known:
+                known[key] = Wall((float(w["from"][0]), float(w["from"][1])), (float(w["to"][0]), float(w["to"][1])), w["material"])
+                new = True
+        if new:
+            if epoch_times and epoch_times[-1] == t:
+                grids[-1] = build_grid(scn.map, extra_walls=tuple(known.values()))
+            else:
+                epoch_times.append(t)
+                grids.append(build_grid(scn.map, extra_walls=tuple(known.values())))
+    # The samples: transmitter = the peer, receiver = the reporting robot.
+    tx = np.empty((n_meas, 2))
+    rx = np.empty((n_meas, 2))
+    rss = np.empty(n_meas)
+    t = np.empty(n_meas)
+    link = np.empty(n_meas, np.int64)
+    who: list[tuple[str, float]] = []
+    ids: dict = {}
+    k = 0
+    for r in rep:
+        pos = r["position"]
+        for meas in r["measurements"]:
+            tx[k] = meas["position"]
+            rx[k] = pos
+            rss[k] = meas["rss_dbm"]
+            t[k] = r["sim_time"]
+            link[k] = ids.setdefault((r["robot"], meas["peer"]), len(ids))
+            k += 1
+        who.append((r["robot"], float(r["sim_time"])))
+    starts = np.cumsum([0] + [len(r["measurements"]) for r in rep])
+
+    def where(k):
+        j = int(np.searchsorted(starts, k, side="right") - 1)
+        robot, st = who[j]
+        peer = rep[j]["measurements"][k - starts[j]]["peer"]
+        return f"robot {robot} at t = {st:g} s (peer {peer}):"
+
+    _outside_error(scn.map, tx, rx, where, str(path))
+    epoch = np.searchsorted(np.asarray(epoch_times, float), t, side="right").astype(np.int64)
+    lines = []
+    robots = sorted({r["robot"] for r in rep})
+    lines.append(f"{len(rep)} RSS reports of {len(robots)} robot{'s' if len(robots) != 1 else ''} ({', '.join(robots)}), mission {mission}, t = {t.min():g} .. {t.max():g} s")
+    if len(grids) > 1:
+        lines.append(f"obstacle walls from the plans: {len(known)} extra wall{'s' if len(known) != 1 else ''}, in force from t = {', '.join(f'{x:g}' for x in epoch_times)} s")
+    if invalid:
+        lines.append(f"skipped {invalid} message{'s' if invalid != 1 else ''} that do not match their schema")
+    if not log.complete:
+        lost = log.file_size - log.bytes_salvaged
+        pct = 100.0 * lost / log.file_size if log.file_size else 0.0
+        lines.append(
+            f"log damaged: {log.error}; fitted what is whole: {log.bytes_salvaged} of {log.file_size} bytes; "
+            f"lost: the last {lost} bytes ({pct:.1f} % of the file) and whatever was recorded after the last "
+            f"whole RSS report, at t = {t.max():g} s"
+        )
+    return _Data(
+        source=str(path),
+        tx=tx,
+        rx=rx,
+        rss=rss,
+        link=link,
+        order=t,
+        symmetric=True,
+        grids=grids,
+        epoch=epoch,
+        prior=prior,
+        prior_from=prior_from,
+        series=f"{len(ids)} links (receiving robot, peer), in time order",
+        lines=lines,
+    )
+
+
+def _is_mcap(path: Path) -> bool:
+    if path.suffix.lower() == ".mcap":
+        return True
+    try:
+        with open(path, "rb") as f:
+            return f.read(len(MCAP_MAGIC)) == MCAP_MAGIC
+    except OSError:
+        return False
+
+
+# --------------------------------------------------------------------------- output
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise FleetError(f"{path}: cannot write: {e.strerror or e}") from None
+
+
+def _check_output(opt: str, out: str | None, inputs: list[Path]) -> Path | None:
+    if out is None:
+        return None
+    p = Path(out)
+    for i in inputs:
+        if _same_file(p, i):
+            raise FleetError(f"{opt} {out}: is an input file ({i}); refusing to overwrite it")
+    if p.is_dir():
+        raise FleetError(f"{opt} {out}: is a directory")
+    if not p.parent.exists():
+        raise FleetError(f"{opt} {out}: folder {p.parent} does not exist")
+    return p
+
+
+def _fmt(v: float | None, width: int = 10) -> str:
+    return f"{'-':>{width}}" if v is None else f"{v:{width}.3f}"
+
+
+def _report(res: FitResult, data: _Data) -> str:
+    out = []
+    out.append(f"fleet fit: {data.source}: {res.n_samples} RSS samples (LoS {res.n_samples_los}, NLoS {res.n_samples_nlos})")
+    out.extend(data.lines)
+    out.append(f"series for the moving average (W = {res.window}): {data.series}")
+    out.append(f"prior: {data.prior_from}")
+    out.append("")
+    out.append(f"{'parameter':<14}{'fitted':>10}  {'± std err':>10}{'prior':>10}  source")
+    for name, val, se, pri in res.table():
+        if name in res.fitted:
+            src = "fitted"
+        elif name in res.held:
+            src = "held at 0 (fit < 0)"
+        elif name == "tx_power_dbm":
+            src = "prior (only L0 - P_tx is identifiable)"
+        elif name == "gamma_dbm":
+            src = "prior (link threshold, not fitted)"
+        else:
+            src = "prior (not identifiable)"
+        err = f"{'-':>10}" if se is None else f"± {se:8.3f}"
+        out.append(f"{name:<14}{_fmt(val)}  {err}{_fmt(pri)}  {src}")
+    out.append("")
+    out.append(f"fit RMSE: {res.rmse:.3f} dB (raw RSS - fitted mean, all {res.n_samples} samples)")
+    out.append(
+        "multipath variance from: "
+        + "; ".join(f"{'LoS' if c == 'los' else 'NLoS'} {m}" for c, m in res.sigma2_method.items())
+    )
+    for n in res.notes:
+        out.append(f"note: {n}")
+    return "\n".join(out)
+
+
+def _signal_yaml(res: FitResult, source: str) -> bytes:
+    import yaml
+
+    vals = {k: round(float(v), 4) for k, v in res.params.to_dict().items()}
+    kept = [k for k in PARAM_NAMES if k not in res.fitted]
+    head = (
+        f"# fleet fit of {source}: {res.n_samples} RSS samples (LoS {res.n_samples_los}, NLoS {res.n_samples_nlos}), "
+        f"fit RMSE {res.rmse:.3f} dB, moving average W = {res.window}\n"
+        f"# not fitted (from the prior): {', '.join(kept) or 'none'}\n"
+    )
+    return (head + yaml.safe_dump({"signal": vals}, sort_keys=False)).encode()
+
+
+def _need_matplotlib() -> None:
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise FleetError("--png needs matplotlib, which is not installed: pip install matplotlib") from None
+
+
+def _png(res: FitResult) -> bytes:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    s = res.samples
+    p = res.params
+    fig = Figure(figsize=(11, 4.4), dpi=100)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2, sharey=True)
+    los = s.los
+    for ax, mask, title, var in ((axes[0], los, "LoS", p.sigma2_los), (axes[1], ~los, "NLoS", p.sigma2_nlos)):
+        idx = np.flatnonzero(mask & (s.window >= 3))
+        if not len(idx):
+            idx = np.flatnonzero(mask)
+        if len(idx) > PLOT_POINTS:
+            idx = idx[np.linspace(0, len(idx) - 1, PLOT_POINTS).astype(np.int64)]
+        n_cls = int(mask.sum())
+        if n_cls == 0:
+            ax.text(0.5, 0.5, f"no {title} samples", transform=ax.transAxes, ha="center")
+        else:
+            ax.scatter(s.distance[idx], s.smoothed[idx], s=3, c="tab:blue", alpha=0.35, linewidths=0, label="measured (moving average)")
+            if title == "LoS":
+                dd = np.linspace(max(float(s.distance[mask].min()), 0.0), float(s.distance[mask].max()), 300)
+                ax.plot(dd, model_rss(p, dd, 0, 0), color="tab:red", lw=1.5, label=f"model eq. (1), n = {p.n_los:.2f}")
+            else:
+                ax.scatter(s.distance[idx], s.model[idx], s=3, c="tab:red", alpha=0.35, linewidths=0,
+                           label=f"model eq. (1), n = {p.n_nlos:.2f}, {p.wall_db:.1f} dB/wall, {p.glass_db:.1f} dB/glass")
+        ax.axhline(p.gamma_dbm, color="tab:green", lw=1, ls="--", label=f"γ = {p.gamma_dbm:g} dBm")
+        ax.set_title(f"{title}: {n_cls} samples, σ² = {var:.2f} dB²")
+        ax.set_xlabel("distance [m]")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8, markerscale=3)
+    axes[0].set_ylabel("RSS [dBm]")
+    fig.suptitle(f"Measured vs model RSS (fit RMSE {res.rmse:.2f} dB)")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    return buf.getvalue()
+
+
+# --------------------------------------------------------------------------- command
+
+
+def cmd_fit(a) -> int:
+    src = Path(a.input)
+    if not src.exists():
+        raise FleetError(f"{src}: no such file")
+    if src.is_dir():
+        raise FleetError(f"{src}: is a directory, expected a mission log (.mcap) or a CSV file")
+    if isinstance(a.window, bool) or a.window < 3 or a.window % 2 == 0:
+        raise FleetError(f"--window: the moving average needs an odd number of samples >= 3, got {a.window}")
+    if a.tx_power is not None and not math.isfinite(a.tx_power):
+        raise FleetError(f"--tx-power: expected a finite number, got {a.tx_power}")
+    inputs = [src] + ([Path(a.map)] if a.map else [])
+    out = _check_output("-o", a.output, inputs)
+    png = _check_output("--png", a.png, inputs)
+    if out is not None and png is not None and _same_file(out, png):
+        raise FleetError(f"-o and --png: both name {a.output}")
+    if png is not None:
+        _need_matplotlib()
+    data = _read_mcap(src, a) if _is_mcap(src) else _read_csv(src, a)
+    prior = data.prior
+    if a.tx_power is not None:
+        prior = replace(prior, tx_power_dbm=float(a.tx_power))
+    try:
+        res = fit_measurements(
+            data.grids, data.tx, data.rx, data.rss,
+            epoch=data.epoch, link=data.link, order=data.order, prior=prior,
+            window=a.window, symmetric=data.symmetric,
+        )
+    except FitError as e:
+        raise FitError(f"{data.source}: {e}") from None
+    text = _report(res, data)
+    yaml_bytes = _signal_yaml(res, data.source) if out is not None else None
+    png_bytes = _png(res) if png is not None else None
+    if png is not None:
+        _write_atomic(png, png_bytes)
+    if out is not None:
+        _write_atomic(out, yaml_bytes)
+    print(text)
+    if out is not None:
+        print(f"wrote {out}")
+    if png is not None:
+        print(f"wrote {png}")
+    return 0
