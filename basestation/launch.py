@@ -20,7 +20,7 @@ from pathlib import Path
 from fleet.scenario import load_scenario
 from fleet.transport import free_port
 
-__all__ = ["LaunchConfig", "launch", "spawn_robot", "spawn_base"]
+__all__ = ["LaunchConfig", "launch", "spawn_robot", "spawn_base", "stop_all", "wait_listening"]
 
 _PR_SET_PDEATHSIG = 1
 
@@ -55,6 +55,19 @@ def spawn_robot(robot: str, port: int, mission: str, seed: int = 0, quiet: bool 
     return subprocess.Popen(args, preexec_fn=_die_with_parent, stdout=subprocess.DEVNULL if quiet else None)
 
 
+def wait_listening(port: int, proc: subprocess.Popen, timeout: float, host: str = "127.0.0.1") -> None:
+    """Return once something accepts TCP connections on ``port`` (or ``proc`` exited)."""
+    import socket
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.settimeout(0.2)
+            if s.connect_ex((host, port)) == 0:
+                return
+        time.sleep(0.05)
+
+
 def stop_all(procs, grace: float = 5.0) -> None:
     """SIGINT every live child, wait up to ``grace`` seconds, then SIGKILL the rest."""
     for p in procs:
@@ -79,9 +92,13 @@ def launch(cfg: LaunchConfig) -> int:
     Path(log).parent.mkdir(parents=True, exist_ok=True)
     port = free_port()
     base = spawn_base(cfg, port, mission, log)
-    robots = [spawn_robot(f"r{i}", port, mission, cfg.seed, cfg.quiet_robots) for i in range(len(scn.robots))]
-    procs = [base] + robots
+    robots = []
+    procs = [base]
     try:
+        # Robots that dial before the base station listens back off for seconds.
+        wait_listening(port, base, timeout=120.0)
+        robots = [spawn_robot(f"r{i}", port, mission, cfg.seed, cfg.quiet_robots) for i in range(len(scn.robots))]
+        procs += robots
         code = base.wait()
     except KeyboardInterrupt:
         stop_all([base], grace=10.0)

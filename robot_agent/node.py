@@ -9,8 +9,8 @@ What the agent does (paper Alg. 1 and 2, distributed part):
   computes each leg's path itself, CA-FMM or FMM, and publishes it;
 - on each clock tick it moves along its timed trajectory, publishes its pose with the
   exact trajectory rows passed since the last tick, and an RSS report: the signal model
-  to the base station and to every peer it has heard from, with multipath drawn from its
-  own seeded generator;
+  to the base station and to every live peer, at the peer's position on its published
+  legs, with multipath drawn from its own seeded generator;
 - it reports a scripted obstacle (scenario ``events``) once the obstacle exists and it
   comes within sensing range.
 """
@@ -53,7 +53,8 @@ class RobotAgent:
     seq: int = -1
     last_t: float = -1.0
     tick: int = -1
-    peers: dict = field(default_factory=dict)  # robot -> (tick, position)
+    peers: dict = field(default_factory=dict)  # robot -> its planned trajectory
+    gone: set = field(default_factory=set)  # peers whose liveliness token went away
     reported: set = field(default_factory=set)  # walls keys already reported by anyone
     extra_walls: tuple = ()
 
@@ -130,17 +131,40 @@ class RobotAgent:
         }
 
     # ------------------------------------------------------------- peers
-    def on_peer_pose(self, msg: dict) -> None:
+    def on_peer_path(self, msg: dict) -> None:
+        """A peer's planned leg: with its legs, this robot knows where the peer is at any
+        tick without hearing its poses (paths are published once per plan, poses every
+        tick by every robot: N^2 messages a tick)."""
         try:
             k = robot_index(msg["robot"])
         except ValueError:
             return  # not a robot of any mission: ignored
-        if msg["robot"] != self.cfg.robot and k < len(self.scenario.robots):
-            p = msg["pose"]["position"]
-            self.peers[msg["robot"]] = (msg["tick"], (p["x"], p["y"]))
+        if msg["robot"] == self.cfg.robot or k >= len(self.scenario.robots) or msg["robot"] in self.gone:
+            return
+        peer = self.peers.setdefault(msg["robot"], {"seq": -1, "legs": {}, "t0": 0.0, "base_rows": None, "rows": None})
+        if msg["seq"] < peer["seq"]:
+            return
+        path = np.array([[p["position"]["x"], p["position"]["y"]] for p in msg["poses"]], dtype=float).reshape(-1, 2)
+        t0 = float(msg["sim_time"])
+        if msg["seq"] > peer["seq"]:
+            old = peer["rows"]
+            if old is None:
+                s = np.asarray(self.scenario.robots[k], float)
+                old = np.array([[0.0, s[0], s[1]]])
+            keep = old[old[:, 0] < t0]
+            peer.update(seq=msg["seq"], legs={}, t0=t0, base_rows=keep)
+        peer["legs"][msg["leg"]] = Leg(path, float(msg["depart"]), "relay")
+        legs = [peer["legs"][i] for i in sorted(peer["legs"])]
+        new_rows, _ = robot_rows(legs[0].path[0], legs, self.scenario.speed, peer["t0"])
+        peer["rows"] = np.vstack([peer["base_rows"], new_rows]) if len(peer["base_rows"]) else new_rows
+
+    def peer_position(self, robot: str, t: float) -> np.ndarray:
+        r = self.peers[robot]["rows"]
+        return np.array([np.interp(t, r[:, 0], r[:, 1]), np.interp(t, r[:, 0], r[:, 2])])
 
     def on_peer_gone(self, robot: str) -> None:
         self.peers.pop(robot, None)
+        self.gone.add(robot)
 
     def on_obstacle(self, msg: dict) -> None:
         self.reported.add(_walls_key(msg["walls"]))
@@ -181,7 +205,7 @@ class RobotAgent:
 
     def _rss(self, t: float, pos: np.ndarray) -> dict:
         names = ["base"] + sorted(self.peers, key=robot_index)
-        where = [self.base] + [np.asarray(self.peers[n][1], float) for n in names[1:]]
+        where = [self.base] + [self.peer_position(n, t) for n in names[1:]]
         q = np.asarray(where, float).reshape(-1, 2)
         vals = measure_rss(self.grid, self.signal, np.broadcast_to(pos, q.shape), q, self.rng)
         return {

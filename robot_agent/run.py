@@ -65,9 +65,9 @@ def run(cfg: RobotConfig) -> int:
         agent = RobotAgent(AgentConfig(me, mission, cfg.seed))
         pfx = f"fleet/{mission}/"
         bus.subscribe(pfx + "base/**")
-        # Peers' poses (positions for the RSS reports) and obstacle reports only: every
-        # robot decoding every peer's RSS and path messages would cost N^2 per tick.
-        bus.subscribe(pfx + "robot/*/pose")
+        # Peers' paths (where they are, for the RSS reports) and obstacle reports only:
+        # every robot decoding every peer's pose and RSS report would cost N^2 a tick.
+        bus.subscribe(pfx + "robot/*/path")
         bus.subscribe(pfx + "robot/*/obstacle")
         bus.watch_liveliness(pfx + "alive/*")
         while not agent.ready:
@@ -124,8 +124,8 @@ def run(cfg: RobotConfig) -> int:
                 if msg["stop"]:
                     return EXIT_OK
                 publish(agent.on_clock(msg))
-            elif kind == "pose":
-                agent.on_peer_pose(msg)
+            elif kind == "path":
+                agent.on_peer_path(msg)
             elif kind == "obstacle":
                 agent.on_obstacle(msg)
     return EXIT_OK

@@ -250,11 +250,11 @@ class _LoopbackBus:
                     self.from_robot(name, agent.on_clock(msg))
             elif kind == "path":
                 self.base.on_path(msg)
-            elif kind == "pose":
-                self.from_base(self.base.on_pose(msg))
                 for name, agent in self.agents.items():
                     if name != who:
-                        agent.on_peer_pose(msg)
+                        agent.on_peer_path(msg)
+            elif kind == "pose":
+                self.from_base(self.base.on_pose(msg))
             elif kind == "obstacle":
                 self.from_base(self.base.on_obstacle(msg))
                 for name, agent in self.agents.items():

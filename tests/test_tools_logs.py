@@ -93,6 +93,11 @@ def logs(tmp_path_factory):
     obs.write_text(yaml.safe_dump(sd))
     rc_b, out_b, _ = _run(["mission", obs, "-a", "dpa-fmm", "--log", d / "dpa-obstacle.mcap"])
     assert (rc_a, rc_b) == (0, 0), (out_a[-2000:], out_b[-2000:])
+    for log in (d / "dp.mcap", d / "dpa-obstacle.mcap"):
+        # A robot lost to its 2 s liveliness lease means the machine was overloaded
+        # (the missions run real processes): say so rather than fail obscurely later.
+        lost = read_mission_log(log, rss=False).lost
+        assert not lost, f"{log.name}: robots lost {lost} (machine overloaded?)"
     return {"dir": d, "scn": scn, "plain": plain, "obstacle": obs, "offline": offline, "dp": d / "dp.mcap", "dpa": d / "dpa-obstacle.mcap"}
 
 
@@ -417,6 +422,7 @@ def test_truncated_log_is_read_up_to_the_damage_and_recovered(logs, tmp_path):
         assert len(warn) == 1 and str(part.n_messages) in warn[0] and part.error in warn[0]
     rc, out, _ = _run(["metrics", cut])
     assert "no fleet.result" in out
+    assert "log ends: no mission_done event (the log is cut short)" in _run(["replay", cut])[1]
     fixed = tmp_path / "fixed.mcap"
     rc, out, err = _run(["recover", cut, "-o", fixed])
     assert rc == 0, err

@@ -612,8 +612,9 @@ def timeline(ml: MissionLog, epochs=None, reached=None) -> list[TimelineEntry]:
         else:
             text = f"{ev.type}: {ev.detail}"
         out.append(TimelineEntry(t, ev.type, ev.robot, text))
+    details = {ev.detail for ev in ml.events}
     for line in ml.logs:
-        if line.level >= 3:
+        if line.level >= 3 and line.message not in details:  # not a repeat of an event
             out.append(TimelineEntry(line.sim_time, "warning", None, f"{line.name or 'log'}: {line.message}"))
     times = tick_times(ml)
     if reached is None:
@@ -628,9 +629,12 @@ def timeline(ml: MissionLog, epochs=None, reached=None) -> list[TimelineEntry]:
             if reached[k, i] != reached[k - 1, i]:
                 text = f"r{i} regains the link to the base station" if reached[k, i] else f"r{i} loses the link to the base station"
                 out.append(TimelineEntry(float(times[k]), "link", i, text))
+    if not any(ev.type == "mission_done" for ev in ml.events):
+        why = "the log is cut short" if not ml.complete else "the mission did not finish"
+        out.append(TimelineEntry(ml.end_time, "log_end", None, f"log ends: no mission_done event ({why})"))
     # Same instant: the base station's events in log order, then link changes and
     # warnings, then the mission's end (sort is stable).
-    rank = {"link": 1, "warning": 1, "mission_done": 2, "mission_aborted": 2}
+    rank = {"link": 1, "warning": 1, "mission_done": 2, "mission_aborted": 2, "log_end": 3}
     out.sort(key=lambda e: (e.t, rank.get(e.kind, 0)))
     return out
 

@@ -7,7 +7,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from ..errors import NoPathError
 from ..fmm import descend, path_length, simplify_path, travel_time_field
@@ -112,6 +111,10 @@ def hungarian(cost: np.ndarray) -> list[tuple[int, int]]:
     """Minimum-cost assignment (rows to columns), rectangular allowed; sorted by row."""
     if cost.size == 0:
         return []
+    # Imported here: robot agents never allocate, and scipy.optimize costs them 0.5 s
+    # of start-up each.
+    from scipy.optimize import linear_sum_assignment
+
     r, c = linear_sum_assignment(cost)
     return sorted(zip(r.tolist(), c.tolist()))
 

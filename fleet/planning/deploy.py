@@ -41,7 +41,6 @@ import itertools
 import math
 
 import numpy as np
-from scipy import ndimage
 
 from ..errors import InfeasibleDeployment
 from ..signal import linked, los_range, rss
@@ -55,6 +54,8 @@ CANDIDATE_CLEARANCE = 0.5  # [m] distance a candidate keeps from any wall cell
 
 
 def _candidates(problem: Problem) -> np.ndarray:
+    from scipy import ndimage
+
     g = problem.grid
     r = g.resolution
     clear = ndimage.distance_transform_edt(~g.walls) * r
