@@ -119,7 +119,8 @@ class BaseStation:
         here = {i: _snap_free(grid, self.pos[i]) for i in live}
         labels = free_components(grid)
         regions = {int(labels[grid.cell_of(here[i])]) for i in live}
-        cut = [g for g in remaining if int(labels[grid.cell_of(self.scn.goal_array[g])]) not in regions]
+        # With no robot left nothing is shut off by walls: the goals are just unserved.
+        cut = [g for g in remaining if live and int(labels[grid.cell_of(self.scn.goal_array[g])]) not in regions]
         self.cut_off.update(cut)
         remaining = [g for g in remaining if g not in cut]
         self.seq += 1
@@ -178,6 +179,9 @@ class BaseStation:
                 detail += f", d(tau_f)/d_cov = {c['ratio']} (N = {c['N']}, {'holds' if c['holds'] else 'does not hold'})"
             if self.unserved:
                 detail += f", goals that cannot be served connected: {sorted(self.unserved)}"
+        elif remaining:
+            self.unserved.update(remaining)
+            detail = f"{reason}: no robot left for goals {remaining}"
         else:
             detail = f"{reason}: nothing left to plan"
         if cut:

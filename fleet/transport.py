@@ -161,7 +161,11 @@ class Bus:
     def put(self, key: str, payload: bytes) -> None:
         pub = self._pubs.get(key)
         if pub is None:
-            pub = self._session.declare_publisher(key)
+            import zenoh
+
+            # Block rather than drop when the link is congested: a lost pose would stall
+            # the lockstep clock, a lost plan would strand a robot.
+            pub = self._session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
             self._pubs[key] = pub
             self._decls.append(pub)
         pub.put(payload)

@@ -409,7 +409,6 @@ def mission_log(log: LogRead, *, rss: bool = True) -> MissionLog:
                         tuple(obj.get("legs", ())),
                     )
                 )
-
         except (KeyError, TypeError, ValueError, IndexError, AttributeError):
             # A message that parses but lacks what its schema promises (a foreign or
             # hand-made log): counted, never a crash.
