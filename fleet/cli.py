@@ -86,8 +86,13 @@ def _plan_results(scn, algorithms, seed):
         d = result_to_dict(res, seed)
         results.append(d)
         rows.append((alg, d["metrics"]))
-        if res.unserved:
-            notes.append(f"{alg}: goals never visited: {res.unserved}")
+        shut = {g for p in res.parts for g in p.cut_off}
+        infeasible = [g for g in res.unserved if g not in shut]
+        if infeasible:
+            notes.append(
+                f"{alg}: infeasible deployment: {len(scn.robots)} robots cannot serve goals {infeasible} connected "
+                "(the relay chain needs more robots); the rest is planned"
+            )
         for part in d["parts"]:
             if part["cut_off_goals"]:
                 notes.append(f"{alg}: the obstacle at t = {part['start']:g} s shuts goals {part['cut_off_goals']} off from every robot")
