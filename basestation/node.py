@@ -25,7 +25,7 @@ from fleet.metrics import MissionMetrics, mission_metrics
 from fleet.mission import _snap_free
 from fleet.planning import Problem, plan
 from fleet.planning.common import FieldCache
-from fleet.scenario import Scenario, Wall, build_grid, scenario_to_dict
+from fleet.scenario import Scenario, Wall, build_grid, scenario_message_fields
 from fleet.planning.common import Leg
 from fleet.simulate import Visit, robot_rows
 from fleet.grid import free_components
@@ -93,7 +93,7 @@ class BaseStation:
         return {
             "mission": self.mission,
             "sim_time": 0.0,
-            "scenario": scenario_to_dict(self.scn),
+            **scenario_message_fields(self.scn),
             "signal": self.scn.signal.to_dict(),
             "algorithm": self.algorithm,
             "seed": int(self.seed),

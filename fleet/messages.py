@@ -393,10 +393,20 @@ _BODIES: dict[str, tuple[str, dict]] = {
                 "mission": _MISSION,
                 "sim_time": _TIME,
                 "scenario": {"type": "object"},
+                "map_image": _obj(
+                    {
+                        "width": {"type": "integer", "minimum": 1, "maximum": 100_000},
+                        "height": {"type": "integer", "minimum": 1, "maximum": 100_000},
+                        "resolution": {"type": "number", "exclusiveMinimum": 0, "maximum": 1e3},
+                        "origin": _POINT,
+                        "bits": {"type": "string", "maxLength": 4_000_000},
+                    }
+                ),
                 "signal": _obj({name: _NUMBER for name in _SIGNAL_NAMES}),
                 "algorithm": {"enum": list(ALGORITHMS)},
                 "seed": {"type": "integer", "minimum": 0, "maximum": 2**64 - 1},
-            }
+            },
+            required=["mission", "sim_time", "scenario", "signal", "algorithm", "seed"],
         ),
     ),
     "foxglove.Log": (

@@ -29,6 +29,8 @@ __all__ = [
     "build_grid",
     "check_positions",
     "read_yaml_file",
+    "scenario_message_fields",
+    "scenario_from_message",
 ]
 
 SCENARIO_VERSION = 1
@@ -350,3 +352,47 @@ def load_scenario(path, signal_override: SignalParams | None = None) -> Scenario
 
         scn = replace(scn, signal=signal_override)
     return scn
+
+
+def scenario_message_fields(scn: Scenario) -> dict:
+    """What a ``fleet.Scenario`` message carries of a scenario: the file mapping and,
+    for a map from an image, the occupancy itself (so that a robot on another machine,
+    or a log alone, has the map without the image file)."""
+    out = {"scenario": scenario_to_dict(scn)}
+    if scn.map.occupancy is not None:
+        import base64
+
+        occ = np.asarray(scn.map.occupancy, dtype=bool)
+        out["map_image"] = {
+            "width": int(occ.shape[1]),
+            "height": int(occ.shape[0]),
+            "resolution": float(scn.map.resolution),
+            "origin": [float(scn.map.origin[0]), float(scn.map.origin[1])],
+            "bits": base64.b64encode(np.packbits(occ.ravel()).tobytes()).decode("ascii"),
+        }
+    return out
+
+
+def scenario_from_message(obj: dict, base_dir: Path | None = None) -> Scenario:
+    """The scenario of a ``fleet.Scenario`` message (inverse of scenario_message_fields)."""
+    img = obj.get("map_image")
+    if img is None:
+        return scenario_from_dict(obj["scenario"], base_dir=base_dir, check=False)
+    import base64
+    from dataclasses import replace
+
+    nx, ny = int(img["width"]), int(img["height"])
+    try:
+        bits = np.frombuffer(base64.b64decode(img["bits"], validate=True), dtype=np.uint8)
+    except ValueError as e:
+        raise ScenarioError(f"map_image.bits: not base64: {e}") from None
+    occ = np.unpackbits(bits)[: nx * ny]
+    if occ.size != nx * ny:
+        raise ScenarioError(f"map_image.bits: {occ.size} cells for a {nx} x {ny} map")
+    res = float(img["resolution"])
+    d = dict(obj["scenario"])
+    # Read the map from the message, not from the image file the mapping names.
+    d["map"] = {"width": nx * res, "height": ny * res, "resolution": res, "walls": []}
+    scn = scenario_from_dict(d, check=False)
+    mp = MapSpec(nx * res, ny * res, res, (), tuple(img["origin"]), obj["scenario"]["map"].get("image"), occ.reshape(ny, nx).astype(bool))
+    return replace(scn, map=mp)

@@ -24,7 +24,7 @@ import numpy as np
 from fleet.messages import robot_index, timestamp
 from fleet.mission import problem_of
 from fleet.planning.common import FieldCache, Leg, Planner
-from fleet.scenario import Wall, build_grid, scenario_from_dict
+from fleet.scenario import Wall, build_grid, scenario_from_message
 from fleet.signal import SignalParams, measure_rss
 from fleet.simulate import robot_rows
 
@@ -60,7 +60,7 @@ class RobotAgent:
 
     # ------------------------------------------------------------- set-up
     def on_scenario(self, msg: dict) -> None:
-        self.scenario = scenario_from_dict(msg["scenario"], check=False)
+        self.scenario = scenario_from_message(msg)
         self.signal = SignalParams(**msg["signal"])
         self.grid = build_grid(self.scenario.map)
         self.cache = FieldCache(self.grid, self.signal)

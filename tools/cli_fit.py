@@ -249,7 +249,7 @@ def _read_csv(path: Path, a) -> _Data:
 def _read_mcap(path: Path, a) -> _Data:
     from fleet.messages import MessageError
     from fleet.recording import LogError, read_log
-    from fleet.scenario import Wall, build_grid, scenario_from_dict
+    from fleet.scenario import Wall, build_grid, scenario_from_message
 
     log = read_log(path)  # LogError: not an MCAP file at all
     wanted = {"fleet.Scenario", "fleet.RssReport", "fleet.Plan"}
@@ -301,7 +301,7 @@ def _read_mcap(path: Path, a) -> _Data:
         if sobj is None:
             raise FleetError(f"{path}: no fleet.Scenario message of mission {mission!r} in the log, so the walls are unknown; give --map SCENARIO.yaml{damage}")
         try:
-            scn = scenario_from_dict(sobj["scenario"], base_dir=path.parent, check=False)
+            scn = scenario_from_message(sobj, base_dir=path.parent)
         except ScenarioError as e:
             raise FleetError(f"{path}: the scenario recorded in the log is not valid: {e}") from None
         try:

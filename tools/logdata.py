@@ -40,7 +40,7 @@ from fleet.grid import Grid
 from fleet.messages import MessageError, decode, parse_key
 from fleet.metrics import MissionMetrics, _adjacency, connectivity, mission_metrics
 from fleet.recording import LogRead, read_log
-from fleet.scenario import Scenario, Wall, build_grid, scenario_from_dict
+from fleet.scenario import Scenario, Wall, build_grid, scenario_from_message
 from fleet.signal import SignalParams
 from fleet.simulate import Visit
 
@@ -263,7 +263,7 @@ def mission_log(log: LogRead, *, rss: bool = True) -> MissionLog:
     path = log.path
     mission, sobj, meta = mission_of(log)
     try:
-        scn = scenario_from_dict(sobj["scenario"], check=False)
+        scn = scenario_from_message(sobj)
     except FleetError as e:
         raise LogDataError(f"{path}: the scenario in the log is not valid: {e}") from None
     signal = scn.signal
