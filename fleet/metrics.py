@@ -73,11 +73,21 @@ def _adjacency(grid: Grid, params: SignalParams, base, P: np.ndarray) -> np.ndar
     ok = d <= max_link_range(params)
     lk = np.zeros(len(a), bool)
     if ok.any():
-        # Standing robots repeat the same pairs at many instants: evaluate each once.
-        key = np.round(np.column_stack([a[ok], b[ok]]), 6)
-        uniq, inv = np.unique(key, axis=0, return_inverse=True)
-        val = rss(grid, params, uniq[:, :2], uniq[:, 2:]) >= params.gamma_dbm
-        lk[ok] = val[inv.ravel()]
+        # Standing robots repeat the same pairs at many instants: evaluate each
+        # bit-identical segment once (a lexsort of the float bits; np.unique(axis=0)
+        # sorts structured rows, several times slower).
+        seg = np.ascontiguousarray(np.column_stack([a[ok], b[ok]]))
+        bits = seg.view(np.int64)
+        order = np.lexsort(bits.T[::-1])
+        sb = bits[order]
+        first = np.ones(len(sb), bool)
+        first[1:] = np.any(sb[1:] != sb[:-1], axis=1)
+        group = np.cumsum(first) - 1
+        reps = seg[order[first]]
+        val = rss(grid, params, reps[:, :2], reps[:, 2:]) >= params.gamma_dbm
+        out = np.empty(len(seg), bool)
+        out[order] = val[group]
+        lk[ok] = out
     A = np.zeros((K, N + 1, N + 1), bool)
     A[:, iu, ju] = lk.reshape(K, -1)
     A[:, ju, iu] = lk.reshape(K, -1)
@@ -160,11 +170,15 @@ def mission_metrics(
     for v in sorted(visits, key=lambda v: v.time):
         first_visit.setdefault(v.goal, v)
     ok = 0
-    for g, v in first_visit.items():
-        grid = [gr for (t0, gr) in epochs if t0 <= v.time][-1]
-        P = _positions(rows, np.array([v.time]))
+    vs = list(first_visit.values())
+    for k, ((t0, grid), t1) in enumerate(zip(epochs, bounds)):
+        # All visit instants of one map epoch in one batch.
+        sel = [v for v in vs if t0 <= v.time and (v.time < t1 or k == len(epochs) - 1)]
+        if not sel:
+            continue
+        P = _positions(rows, np.array([v.time for v in sel]))
         rc, _ = connectivity(_adjacency(grid, params, base, P))
-        ok += bool(rc[0, 1 + v.robot])
+        ok += int(sum(bool(rc[n, 1 + v.robot]) for n, v in enumerate(sel)))
     u = np.flatnonzero(used)
     if len(u) == 0:
         u = np.arange(N)

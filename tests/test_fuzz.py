@@ -1,0 +1,594 @@
+"""Property-based fuzzing (hypothesis, bounded) of the input boundaries:
+
+- scenario mappings mutated from a valid office: scenario_from_dict returns a Scenario
+  or raises a one-line ScenarioError, nothing else; the same through YAML files and
+  `fleet plan` (exit 0 or 2, one 'fleet: error:' line, no JSON written on 2);
+- message payloads on every key of the mission key space: decode raises MessageError or
+  returns a dict that re-validates against the key's schema;
+- the node state machines (BaseStation, RobotAgent) under schema-valid adversarial
+  messages: no exception (RobotAgent: none but FleetError/ValueError), invariants hold.
+
+The number of cases hypothesis ran per property is printed at the end of the module
+(``pytest -s tests/test_fuzz.py``) and kept in ``CASES``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import io
+import json
+import math
+import sys
+import tempfile
+from collections import Counter
+from pathlib import Path
+
+import pytest
+import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from fleet.cli import main
+from fleet.errors import FleetError, ScenarioError
+from fleet.generate import random_office
+from fleet.messages import (
+    MessageError,
+    decode,
+    encode,
+    key_for,
+    parse_key,
+    schema_for_key,
+    schema_for_kind,
+    timestamp,
+    validate,
+)
+from fleet.scenario import Scenario, scenario_from_dict, scenario_to_dict
+
+CASES: Counter = Counter()
+FUZZ = settings(deadline=None, suppress_health_check=list(HealthCheck), derandomize=False)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _report_cases():
+    yield
+    sys.__stderr__.write("\nhypothesis cases tried per property: " + json.dumps(dict(CASES), sort_keys=True) + "\n")
+
+
+BASE_SCN = random_office(4, 0)
+BASE_DICT = scenario_to_dict(BASE_SCN)
+
+# ------------------------------------------------------------------ junk values
+
+JUNK_SCALARS = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(min_value=-(2**70), max_value=2**70),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([0, 0.0, -0.0, 1e-300, -1e-300, 5e-324, 1e300, -1e300, 1e12, 2**63, float("nan"), float("inf"), -float("inf")]),
+    st.text(max_size=12),
+    st.sampled_from(["", "concrete", "glass", "obstacle", "1", "a b", "x/y", "image.yaml"]),
+)
+JUNK = st.recursive(
+    JUNK_SCALARS,
+    lambda inner: st.one_of(st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=8), inner, max_size=4)),
+    max_leaves=10,
+)
+COORD_NEAR = st.floats(min_value=-30.0, max_value=120.0, allow_nan=False)
+UNKNOWN_KEYS = st.one_of(st.text(min_size=1, max_size=10), st.sampled_from(["image", "origin", "speed", "extra", "walls", "from", "Version"]))
+
+
+def _paths(obj, prefix=()):
+    """Every (path) inside a nested dict/list, the root excluded."""
+    out = []
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            out.append(prefix + (k,))
+            out += _paths(v, prefix + (k,))
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            out.append(prefix + (i,))
+            out += _paths(v, prefix + (i,))
+    return out
+
+
+def _get(obj, path):
+    for p in path:
+        obj = obj[p]
+    return obj
+
+
+def _containers(obj):
+    return [()] + [p for p in _paths(obj) if isinstance(_get(obj, p), (dict, list))]
+
+
+@st.composite
+def mutated_scenario(draw, base=BASE_DICT):
+    d = copy.deepcopy(base)
+    n_mut = draw(st.integers(min_value=1, max_value=4))
+    for _ in range(n_mut):
+        op = draw(
+            st.sampled_from(
+                ["drop", "unknown", "junk", "point_len", "wall", "goal_move", "resolution", "huge_map", "events", "signal", "robots", "image", "toplevel"]
+            )
+        )
+        if op in ("drop", "junk"):
+            paths = _paths(d)
+            if not paths:
+                continue
+            # favour the top-level and map keys: they are few against hundreds of wall coordinates
+            short = [p for p in paths if len(p) <= 2]
+            path = draw(st.sampled_from(short if draw(st.booleans()) else paths))
+            parent = _get(d, path[:-1])
+            if op == "drop":
+                del parent[path[-1]]
+            else:
+                parent[path[-1]] = draw(JUNK)
+        elif op == "unknown":
+            cont = [p for p in _containers(d) if isinstance(_get(d, p), dict)]
+            if cont:
+                target = _get(d, draw(st.sampled_from(cont)))
+                target[draw(UNKNOWN_KEYS)] = draw(JUNK)
+        elif op == "point_len":
+            where = draw(st.sampled_from(["base_station", "goals", "robots"]))
+            pt = draw(st.lists(st.floats(min_value=0, max_value=50), max_size=5).filter(lambda v: len(v) != 2))
+            if where == "base_station":
+                d["base_station"] = pt
+            else:
+                lst = d.setdefault(where, [list(d.get("base_station", [1, 1]))])
+                if isinstance(lst, list) and lst:
+                    lst[draw(st.integers(0, len(lst) - 1))] = pt
+        elif op == "wall":
+            mp = d.get("map")
+            if isinstance(mp, dict):
+                walls = mp.setdefault("walls", [])
+                if isinstance(walls, list):
+                    bad = draw(
+                        st.one_of(
+                            JUNK,
+                            st.lists(st.lists(COORD_NEAR, max_size=3), max_size=4),
+                            st.fixed_dictionaries({"from": st.lists(COORD_NEAR, max_size=3)}, optional={"to": JUNK, "material": JUNK, "extra": JUNK}),
+                            st.fixed_dictionaries({"from": st.tuples(COORD_NEAR, COORD_NEAR).map(list), "to": st.tuples(COORD_NEAR, COORD_NEAR).map(list), "material": st.sampled_from(["concrete", "glass", "wood", "", None])}),
+                            # a valid wall at an arbitrary place: may cut a goal off or land on one
+                            st.tuples(COORD_NEAR, COORD_NEAR, COORD_NEAR, COORD_NEAR).map(lambda t: [[t[0], t[1]], [t[2], t[3]]]),
+                        )
+                    )
+                    if walls and draw(st.booleans()):
+                        walls[draw(st.integers(0, len(walls) - 1))] = bad
+                    else:
+                        walls.append(bad)
+        elif op == "goal_move":
+            goals = d.get("goals")
+            if isinstance(goals, list) and goals:
+                k = draw(st.integers(0, len(goals) - 1))
+                goals[k] = draw(
+                    st.one_of(
+                        st.tuples(COORD_NEAR, COORD_NEAR).map(list),
+                        # on a wall of the map
+                        st.sampled_from([[0.25, 0.25], [10.0, 22.0], [9.75, 5.0], [69.75, 30.0], [70.0, 50.0], [-1.0, 3.0], [35.0, 50.0]]).map(list),
+                    )
+                )
+        elif op == "resolution":
+            if isinstance(d.get("map"), dict):
+                d["map"]["resolution"] = draw(st.sampled_from([0, 0.0, -0.25, -1, 1e-9, 1e-3, 0.001, 5.0, 17.5, 100.0, 1e300, float("nan"), float("inf"), True, "0.25", None]))
+        elif op == "huge_map":
+            if isinstance(d.get("map"), dict):
+                d["map"][draw(st.sampled_from(["width", "height"]))] = draw(st.sampled_from([1e6, 1e12, 1e300, 2**64, 0, -70.0, 0.5, 3.0, 5000.0, float("inf")]))
+        elif op == "events":
+            d["events"] = draw(
+                st.one_of(
+                    JUNK,
+                    st.lists(
+                        st.fixed_dictionaries(
+                            {"time": st.one_of(st.floats(min_value=-10, max_value=100), JUNK), "type": st.sampled_from(["obstacle", "fire", None])},
+                            optional={"walls": st.one_of(JUNK, st.lists(st.tuples(COORD_NEAR, COORD_NEAR, COORD_NEAR, COORD_NEAR).map(lambda t: [[t[0], t[1]], [t[2], t[3]]]), max_size=2)), "x": JUNK},
+                        ),
+                        max_size=3,
+                    ),
+                )
+            )
+        elif op == "signal":
+            names = ["tx_power_dbm", "l0_db", "n_los", "n_nlos", "wall_db", "glass_db", "sigma2_los", "sigma2_nlos", "gamma_dbm", "bogus"]
+            d["signal"] = draw(st.one_of(JUNK, st.dictionaries(st.sampled_from(names), st.one_of(st.floats(allow_nan=True, allow_infinity=True), JUNK), max_size=4)))
+        elif op == "robots":
+            d["robots"] = draw(st.one_of(JUNK, st.lists(st.tuples(COORD_NEAR, COORD_NEAR).map(list), max_size=6)))
+        elif op == "image":
+            if isinstance(d.get("map"), dict):
+                if draw(st.booleans()):
+                    d["map"] = {"image": draw(JUNK)}
+                else:
+                    d["map"]["image"] = draw(st.one_of(JUNK, st.just("/nonexistent/floor.yaml")))
+        elif op == "toplevel":
+            d = draw(st.one_of(JUNK, st.just(d)))
+            if not isinstance(d, dict):
+                return d
+    return d
+
+
+def _check_scenario_outcome(d):
+    try:
+        scn = scenario_from_dict(d)
+    except ScenarioError as e:
+        msg = str(e)
+        assert msg and "\n" not in msg and "\r" not in msg, f"multi-line ScenarioError: {msg!r}"
+        return "error"
+    assert isinstance(scn, Scenario)
+    return "ok"
+
+
+@settings(FUZZ, max_examples=400)
+@given(mutated_scenario())
+def test_scenario_from_dict_mutations(d):
+    CASES["scenario_from_dict/mutations"] += 1
+    CASES["scenario_from_dict/" + _check_scenario_outcome(d)] += 1
+
+
+@settings(FUZZ, max_examples=150)
+@given(JUNK)
+def test_scenario_from_dict_junk(d):
+    CASES["scenario_from_dict/junk"] += 1
+    _check_scenario_outcome(d)
+
+
+def _plan_payload():
+    return st.one_of(
+        mutated_scenario().map(lambda d: yaml.safe_dump(d, sort_keys=False).encode()),
+        st.text(max_size=300).map(lambda s: s.encode("utf-8", "surrogatepass")),
+        st.binary(max_size=300),
+        st.just(b""),
+        mutated_scenario().map(lambda d: json.dumps(d, allow_nan=True).encode()),
+    )
+
+
+@settings(FUZZ, max_examples=60)
+@given(_plan_payload())
+def test_plan_cli_on_fuzzed_files(payload):
+    CASES["plan_cli/files"] += 1
+    with tempfile.TemporaryDirectory() as td:
+        src = Path(td) / "s.yaml"
+        src.write_bytes(payload)
+        out = Path(td) / "out.json"
+        err, so = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(so):
+            code = main(["plan", str(src), "-a", "fmm", "--json", str(out)])
+        assert code in (0, 2), (code, err.getvalue())
+        CASES[f"plan_cli/exit{code}"] += 1
+        if code == 2:
+            lines = err.getvalue().splitlines()
+            assert len(lines) == 1 and lines[0].startswith("fleet: error:"), err.getvalue()
+            assert not out.exists()
+            assert sorted(p.name for p in Path(td).iterdir()) == ["s.yaml"]
+        else:
+            assert out.exists()
+
+
+# ------------------------------------------------------------------ messages
+
+MISSION = "office-a_1"
+LONG = "M" * 64
+POSE = {"position": {"x": 35.0, "y": 24.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+
+
+def examples(mission: str, robot: str) -> dict[str, dict]:
+    """kind -> a valid message for ``mission`` / ``robot`` (as tests/test_messages.py)."""
+    return {
+        "plan": {
+            "mission": mission, "robot": robot, "seq": 2, "sim_time": 12.5, "algorithm": "dpa-fmm", "start": [35.0, 24.0],
+            "legs": [
+                {"kind": "visit", "goal": 4, "target": [5.0, 45.0], "depart": 0.0, "sources": [[35.0, 25.0]], "standing": [[36.0, 24.0]], "planner": "ca-fmm"},
+                {"kind": "relay", "goal": None, "target": [40.0, 30.0], "depart": 31.25, "sources": [], "standing": [], "planner": "fmm"},
+            ],
+            "relay_at": [40.0, 30.0],
+            "walls": [{"from": [1.0, 1.0], "to": [2.0, 1.0], "material": "glass"}],
+        },
+        "clock": {"mission": mission, "tick": 25, "sim_time": 12.5, "dt": 0.5, "stop": False},
+        "event": {"mission": mission, "sim_time": 30.0, "type": "robot_lost", "robot": "r1", "goals": [2, 7], "detail": "no pose for 3 s"},
+        "path": {"timestamp": timestamp(12.5), "frame_id": "map", "poses": [POSE, copy.deepcopy(POSE)], "mission": mission, "robot": robot, "seq": 2, "leg": 0, "depart": 0.0, "sim_time": 12.5},
+        "pose": {"timestamp": timestamp(12.5), "frame_id": "map", "pose": copy.deepcopy(POSE), "mission": mission, "robot": robot, "tick": 25, "sim_time": 12.5, "state": "moving", "trail": [[12.0, 34.5, 24.0], [12.5, 35.0, 24.0]]},
+        "rss": {"mission": mission, "robot": robot, "tick": 25, "sim_time": 12.5, "position": [35.0, 24.0],
+                "measurements": [{"peer": "base", "position": [35.0, 25.0], "rss_dbm": -48.2}, {"peer": "r1", "position": [10.0, 5.0], "rss_dbm": -77.9}]},
+        "obstacle": {"mission": mission, "robot": robot, "sim_time": 30.0, "walls": [{"from": [30.0, 20.0], "to": [30.0, 30.0], "material": "concrete"}]},
+        "scenario": {"mission": mission, "sim_time": 0.0, "scenario": {"version": 1, "name": "a", "map": {"width": 70.0, "height": 50.0, "resolution": 0.25}, "base_station": [35.0, 25.0], "goals": [[5.0, 45.0]]},
+                     "signal": {"tx_power_dbm": 0.0, "l0_db": 44.0, "n_los": 1.7, "n_nlos": 1.4, "wall_db": 10.0, "glass_db": 2.5, "sigma2_los": 3.45, "sigma2_nlos": 3.25, "gamma_dbm": -70.0},
+                     "algorithm": "dp-fmm", "seed": 7},
+    }
+
+
+MSG_KINDS = ("plan", "clock", "event", "scenario", "path", "pose", "rss", "obstacle")
+ROBOT_KINDS = ("plan", "path", "pose", "rss", "obstacle")
+MISSIONS = (MISSION, LONG, "m", "0")
+ROBOTS = ("r3", "r0", "R" * 64, "base_", "Base", "x-y_z")
+
+
+@st.composite
+def keys(draw):
+    """(key, mission, kind, robot or None); some keys name robot 'base' (invalid)."""
+    kind = draw(st.sampled_from(MSG_KINDS))
+    mission = draw(st.sampled_from(MISSIONS))
+    robot = draw(st.sampled_from(ROBOTS)) if kind in ROBOT_KINDS else None
+    if robot is not None and draw(st.integers(0, 9)) == 0:
+        # robot 'base' (reserved), and a 65-char name: built by hand, key_for refuses them
+        bad = draw(st.sampled_from(["base", "r" * 65, "a b", "", "r0\n"]))
+        key = f"fleet/{mission}/base/plan/{bad}" if kind == "plan" else f"fleet/{mission}/robot/{bad}/{kind}"
+        return key, mission, kind, bad
+    return key_for(mission, kind, robot), mission, kind, robot
+
+
+JSON_SCALARS = st.one_of(
+    st.none(), st.booleans(), st.integers(min_value=-(2**64), max_value=2**64),
+    st.floats(allow_nan=False, allow_infinity=False), st.text(max_size=20),
+    st.sampled_from([MISSION, LONG, "r3", "base", "map", "visit", "relay", "fmm", "ca-fmm", "concrete", "moving", 0, -1, 2**53, 1e10, 1e11, -1e7]),
+)
+JSON_VALUES = st.recursive(
+    JSON_SCALARS,
+    lambda inner: st.one_of(st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=10), inner, max_size=5)),
+    max_leaves=15,
+)
+
+
+@st.composite
+def mutated_message(draw, mission, kind, robot):
+    obj = examples(mission, robot if robot is not None else "r3")[kind]
+    for _ in range(draw(st.integers(0, 4))):
+        op = draw(st.sampled_from(["junk", "drop", "add", "mission", "robot", "nothing"]))
+        paths = _paths(obj)
+        if op == "junk" and paths:
+            path = draw(st.sampled_from(paths))
+            _get(obj, path[:-1])[path[-1]] = draw(st.one_of(JSON_VALUES, st.floats(allow_nan=True, allow_infinity=True)))
+        elif op == "drop" and paths:
+            path = draw(st.sampled_from(paths))
+            del _get(obj, path[:-1])[path[-1]]
+        elif op == "add":
+            cont = [p for p in _containers(obj) if isinstance(_get(obj, p), dict)]
+            _get(obj, draw(st.sampled_from(cont)))[draw(st.text(max_size=8))] = draw(JSON_VALUES)
+        elif op == "mission":
+            obj["mission"] = draw(st.sampled_from(MISSIONS + ("other", "a/b", "")))
+        elif op == "robot":
+            obj["robot"] = draw(st.sampled_from(ROBOTS + ("base", "r4", None, 3)))
+    return obj
+
+
+@st.composite
+def keyed_payloads(draw):
+    key, mission, kind, robot = draw(keys())
+    how = draw(st.sampled_from(["bytes", "json", "mutated", "mutated", "mutated"]))
+    if how == "bytes":
+        payload = draw(st.one_of(st.binary(max_size=200), st.sampled_from([b"", b"{}", b"[]", b"null", b"NaN", b'{"a":1,"a":2}', b"1" * 50, b"[" * 5000, b"\xff\xfe"])))
+    elif how == "json":
+        payload = json.dumps(draw(JSON_VALUES)).encode()
+    else:
+        obj = draw(mutated_message(mission, kind, robot))
+        payload = json.dumps(obj, allow_nan=True, ensure_ascii=draw(st.booleans())).encode("utf-8", "surrogatepass")
+    return key, mission, kind, robot, how, payload
+
+
+@settings(FUZZ, max_examples=1500)
+@given(keyed_payloads())
+def test_decode_raises_message_error_or_returns_a_valid_message(case):
+    key, mission, kind, robot, how, payload = case
+    CASES["decode/" + how] += 1
+    try:
+        obj = decode(key, payload)
+    except MessageError as e:
+        assert "\n" not in str(e)
+        CASES["decode/rejected"] += 1
+        return
+    CASES["decode/accepted"] += 1
+    assert isinstance(obj, dict)
+    validate(schema_for_key(key), obj)
+    m, k, r = parse_key(key)
+    assert (m, k) == (mission, kind) and obj["mission"] == mission
+    if r is not None and "robot" in obj:
+        assert obj["robot"] == r
+
+
+@pytest.mark.parametrize("kind", MSG_KINDS)
+def test_unmutated_examples_decode(kind):
+    for mission in MISSIONS:
+        robot = "R" * 64 if kind in ROBOT_KINDS else None
+        key = key_for(mission, kind, robot)
+        obj = examples(mission, robot or "r3")[kind]
+        assert decode(key, encode(schema_for_kind(kind), obj)) == obj
+        if "mission" in obj:
+            wrong = dict(obj, mission="other")
+            with pytest.raises(MessageError):
+                decode(key, json.dumps(wrong).encode())
+        if robot is not None:
+            with pytest.raises(MessageError):
+                decode(key, json.dumps(dict(obj, robot="r1")).encode())
+            with pytest.raises(MessageError):
+                decode(f"fleet/{mission}/robot/base/{kind}" if kind != "plan" else f"fleet/{mission}/base/plan/base", json.dumps(dict(obj, robot="base")).encode())
+
+
+# ------------------------------------------------------------------ node state machines
+
+SMALL = random_office(3, 0, width=20.0, height=20.0, resolution=0.5)
+W, H = SMALL.map.width, SMALL.map.height
+NODE_MISSION = "fuzz"
+
+ANY_COORD = st.one_of(
+    st.floats(min_value=0.0, max_value=W, allow_nan=False),
+    st.floats(min_value=-1e7, max_value=1e7, allow_nan=False),
+    st.sampled_from([0.0, W, -0.0, 1e7, -1e7, 1e-300]),
+)
+IN_MAP = st.floats(min_value=0.0, max_value=W, allow_nan=False)
+TIME = st.one_of(st.floats(min_value=0.0, max_value=100.0, allow_nan=False), st.floats(min_value=0.0, max_value=1e10, allow_nan=False), st.sampled_from([0.0, 1e10, 2.0**32, 2.0**32 - 1e-3]))
+COUNT = st.one_of(st.integers(0, 100), st.integers(0, 2**53 - 1))
+POINT = st.tuples(ANY_COORD, ANY_COORD).map(list)
+IN_POINT = st.tuples(IN_MAP, IN_MAP).map(list)
+ROBOT_NAMES = st.one_of(st.sampled_from(["r0", "r1", "r2", "r3", "r99", "r999999", "base_", "x", "R" * 64, "r01"]), st.from_regex(r"\A[A-Za-z0-9_-]{1,64}\Z").filter(lambda s: s != "base"))
+WALL = st.fixed_dictionaries({"from": IN_POINT, "to": IN_POINT, "material": st.sampled_from(["concrete", "glass"])})
+POSE_ST = st.builds(lambda x, y: {"position": {"x": x, "y": y, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}, ANY_COORD, ANY_COORD)
+
+
+def _checked(kind: str, obj: dict, robot: str | None) -> dict:
+    """What a node receives: the message through encode and decode on its key."""
+    key = key_for(NODE_MISSION, kind, robot)
+    return decode(key, encode(schema_for_kind(kind), obj))
+
+
+def pose_msg(robot):
+    return st.builds(
+        lambda pose, tick, t, state, trail: {"timestamp": timestamp(min(t, 2.0**32 - 1)), "frame_id": "map", "pose": pose, "mission": NODE_MISSION, "robot": robot, "tick": tick, "sim_time": t, "state": state, "trail": trail},
+        POSE_ST, COUNT, TIME, st.sampled_from(["moving", "waiting", "idle", "lost"]), st.lists(st.tuples(TIME, ANY_COORD, ANY_COORD).map(list), max_size=6),
+    )
+
+
+def path_msg(robot, seq, leg):
+    return st.builds(
+        lambda poses, s, lg, depart, t: {"timestamp": timestamp(min(t, 2.0**32 - 1)), "frame_id": "map", "poses": poses, "mission": NODE_MISSION, "robot": robot, "seq": s, "leg": lg, "depart": depart, "sim_time": t},
+        st.lists(POSE_ST, max_size=6), st.one_of(st.just(seq), COUNT), st.one_of(st.just(leg), st.integers(0, 5), st.integers(0, 2**31 - 1)), TIME, TIME,
+    )
+
+
+def obstacle_msg(robot):
+    return st.builds(lambda walls, t: {"mission": NODE_MISSION, "robot": robot, "sim_time": t, "walls": walls}, st.lists(WALL, max_size=3), TIME)
+
+
+def _check_out(items):
+    """Everything a node returns must be publishable: a valid key and a schema-valid message."""
+    for kind, robot, obj in items:
+        encode(schema_for_kind(kind), obj)
+        key_for(NODE_MISSION, kind, robot)
+
+
+def _fresh_base():
+    from basestation.node import BaseStation
+
+    base = BaseStation(SMALL, "dpa-fmm", NODE_MISSION)
+    for i in range(base.n):
+        base.on_alive(i)
+    _check_out(base.plan_round("initial plan"))
+    _check_out(base.next())
+    return base
+
+
+@settings(FUZZ, max_examples=150)
+@given(st.data())
+def test_basestation_under_adversarial_messages(data):
+    CASES["basestation/runs"] += 1
+    base = _fresh_base()
+    G, N = len(SMALL.goals), base.n
+    last_tick = base.tick
+    for _ in range(data.draw(st.integers(1, 12), label="steps")):
+        action = data.draw(st.sampled_from(["pose", "pose", "path", "path", "obstacle", "next", "gone", "alive"]), label="action")
+        robot = data.draw(st.one_of(st.sampled_from([f"r{i}" for i in range(N)]), ROBOT_NAMES), label="robot")
+        CASES["basestation/" + action] += 1
+        if action == "pose":
+            _check_out(base.on_pose(_checked("pose", data.draw(pose_msg(robot)), robot)))
+        elif action == "path":
+            pend = sorted(base.pending_paths)
+            i, leg = data.draw(st.sampled_from(pend)) if pend and data.draw(st.booleans()) else (0, 0)
+            if pend and data.draw(st.booleans()):
+                robot = f"r{i}"
+            base.on_path(_checked("path", data.draw(path_msg(robot, max(base.seq, 0), leg)), robot))
+        elif action == "obstacle":
+            _check_out(base.on_obstacle(_checked("obstacle", data.draw(obstacle_msg(robot)), robot)))
+        elif action == "next":
+            out = base.next()
+            _check_out(out)
+            assert any(k == "clock" for k, _, _ in out)
+        elif action == "gone":
+            _check_out(base.on_gone(data.draw(st.integers(0, N - 1))))
+        elif action == "alive":
+            base.on_alive(data.draw(st.integers(0, N - 1)))
+        base.tick_complete()
+        assert base.visited <= set(range(G)), base.visited
+        for v in base.visits:
+            assert 0 <= v.robot < N and 0 <= v.goal < G, v
+        assert base.tick >= last_tick
+        last_tick = base.tick
+    out = base.next()
+    _check_out(out)
+    assert any(k == "clock" for k, _, _ in out)
+    base.connected_now()
+
+
+def _fresh_agent(name="r0"):
+    from basestation.node import BaseStation
+    from robot_agent.node import AgentConfig, RobotAgent
+
+    base = BaseStation(SMALL, "dpa-fmm", NODE_MISSION)
+    agent = RobotAgent(AgentConfig(name, NODE_MISSION, 0))
+    agent.on_scenario(_checked("scenario", base.scenario_msg(), None))
+    return agent
+
+
+LEG = st.fixed_dictionaries(
+    {
+        "kind": st.sampled_from(["visit", "relay"]),
+        "goal": st.one_of(st.none(), st.integers(0, 5), st.integers(0, 2**31 - 1)),
+        "target": st.one_of(IN_POINT, POINT),
+        "depart": TIME,
+        "sources": st.lists(st.one_of(IN_POINT, POINT), max_size=3),
+        "standing": st.lists(st.one_of(IN_POINT, POINT), max_size=3),
+        "planner": st.sampled_from(["fmm", "ca-fmm"]),
+    }
+)
+
+
+def plan_msg(robot):
+    return st.fixed_dictionaries(
+        {
+            "mission": st.just(NODE_MISSION), "robot": st.just(robot), "seq": COUNT, "sim_time": TIME,
+            "algorithm": st.sampled_from(["fmm", "ca-fmm", "dp-fmm", "dpa-fmm"]), "start": st.one_of(IN_POINT, POINT),
+            "legs": st.lists(LEG, max_size=3), "relay_at": st.one_of(st.none(), POINT),
+        },
+        optional={"walls": st.lists(WALL, max_size=3)},
+    )
+
+
+def clock_msg():
+    return st.fixed_dictionaries(
+        {"mission": st.just(NODE_MISSION), "tick": COUNT, "sim_time": TIME, "dt": st.one_of(st.just(0.5), st.floats(min_value=1e-9, max_value=1e6)), "stop": st.booleans()}
+    )
+
+
+AGENT_ERRORS: Counter = Counter()
+
+
+def _agent_call(fn, msg):
+    """Call a RobotAgent handler; FleetError (NoPathError, MessageError, ...) and ValueError
+    are its documented refusals, anything else fails the test."""
+    try:
+        out = fn(msg)
+    except (FleetError, ValueError) as e:
+        AGENT_ERRORS[f"{type(e).__name__}: {str(e)[:90]}"] += 1
+        return None
+    return out
+
+
+@settings(FUZZ, max_examples=150)
+@given(st.data())
+def test_robot_agent_under_adversarial_messages(data):
+    CASES["robot_agent/runs"] += 1
+    agent = _fresh_agent("r0")
+    for _ in range(data.draw(st.integers(1, 8), label="steps")):
+        action = data.draw(st.sampled_from(["plan", "clock", "clock", "peer_path", "peer_path", "obstacle", "peer_gone"]), label="action")
+        CASES["robot_agent/" + action] += 1
+        if action == "plan":
+            msg = _checked("plan", data.draw(plan_msg("r0")), "r0")
+            out = _agent_call(agent.on_plan, msg)
+            if out:
+                for kind, obj in out:
+                    encode(schema_for_kind(kind), obj)
+        elif action == "clock":
+            msg = _checked("clock", data.draw(clock_msg()), None)
+            out = _agent_call(agent.on_clock, msg)
+            if out:
+                for kind, obj in out:
+                    encode(schema_for_kind(kind), obj)
+        elif action == "peer_path":
+            robot = data.draw(st.one_of(st.sampled_from(["r0", "r1", "r2", "r3"]), ROBOT_NAMES))
+            msg = _checked("path", data.draw(path_msg(robot, max(agent.seq, 0), 0)), robot)
+            _agent_call(agent.on_peer_path, msg)
+        elif action == "obstacle":
+            robot = data.draw(st.sampled_from(["r1", "r2", "x"]))
+            _agent_call(agent.on_obstacle, _checked("obstacle", data.draw(obstacle_msg(robot)), robot))
+        elif action == "peer_gone":
+            agent.on_peer_gone(data.draw(st.sampled_from(["r1", "r2", "r7"])))
+
+
+def test_zz_agent_refusals_seen():
+    """Not a check: lists the documented refusals the agent fuzz provoked (pytest -s)."""
+    sys.__stderr__.write("\nRobotAgent refusals seen: " + json.dumps(dict(AGENT_ERRORS.most_common(20)), indent=1) + "\n")

@@ -1,0 +1,392 @@
+"""Mission isolation and Zenoh user/password authentication, with real processes.
+
+- two missions at once on one machine, each on its own port, and both on ONE Zenoh
+  network (the second base station and its robots connect to the first base station's
+  port): both complete, each log holds only its own mission's topics, each mission's
+  metrics are the offline ``run_mission`` metrics of its scenario;
+- Zenoh 1.x ``transport/auth/usrpwd`` in the installed zenoh-python wheel: matching
+  credentials connect and a put arrives, a wrong password or no credentials are refused;
+- a mission with authentication on (``--zenoh-config``): the robots with the right
+  credentials complete it; rogue sessions with a wrong password or none, dialling the
+  base station's port and every robot's listener, connect to nobody, and nothing they
+  publish (a stop clock, a plan for r0, a valid pose of a robot r7, a marked payload)
+  reaches the mission: not the log, not the robots, not the metrics.
+
+All traffic on 127.0.0.1. Every subprocess is bounded by timeouts and killed in a
+``finally``. See docs/security.md.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import json
+import os
+import signal
+import socket
+import subprocess
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import psutil
+import pytest
+import yaml
+
+from basestation.launch import LaunchConfig, spawn_base, spawn_robot
+from basestation.node import BaseStation
+from fleet.generate import random_office
+from fleet.messages import decode, encode, key_for
+from fleet.mission import run_mission
+from fleet.recording import read_log
+from fleet.scenario import load_scenario, scenario_to_dict
+from fleet.transport import Bus, TransportConfig, free_port
+
+METRICS = ("d_max", "d_tot", "T", "C_mean", "C_min", "O_mean", "R", "goal_link")
+# Two small offices (goals, seed), as in tests/test_runtime.py.
+SCN_A, SCN_B = (3, 4), (4, 1)
+USER, PASSWORD = "fleet-robot", "correct horse battery staple"
+
+
+# ------------------------------------------------------------------ helpers (small copies of tests/test_runtime.py's)
+
+
+def _unique(tag: str) -> str:
+    return f"iso-{tag}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+
+
+def _write_scenario(path: Path, n_goals: int, seed: int) -> Path:
+    path.write_text(yaml.safe_dump(scenario_to_dict(random_office(n_goals, seed))))
+    return path
+
+
+def _reap(procs) -> None:
+    """Kill every process of ``procs`` still running (stopped ones too) and wait for it."""
+    for p in procs:
+        if p.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                p.kill()
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(p.pid, signal.SIGCONT)
+    for p in procs:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            p.wait(timeout=10)
+
+
+def _processes_named(text: str) -> list[tuple[int, str]]:
+    out = []
+    for pr in psutil.process_iter(["pid", "cmdline", "status"]):
+        try:
+            if pr.info["status"] == psutil.STATUS_ZOMBIE:
+                continue
+            cmd = " ".join(pr.info["cmdline"] or ())
+        except (psutil.NoSuchProcess, psutil.AccessDenied):
+            continue
+        if text in cmd and pr.info["pid"] != os.getpid():
+            out.append((pr.info["pid"], cmd))
+    return out
+
+
+def _wait_listening(port: int, proc, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while True:
+        assert proc.poll() is None, f"{proc.args[:3]} ended with {proc.returncode} during start-up"
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+                return
+        except OSError:
+            assert time.monotonic() < deadline, f"nothing listens on port {port} after {timeout} s"
+            time.sleep(0.05)
+
+
+def _wait_scenario(bus: Bus, mission: str, timeout: float, alive=()) -> bytes:
+    """Until the mission's base station answers the scenario query over ``bus``."""
+    deadline = time.monotonic() + timeout
+    while True:
+        data = bus.query(key_for(mission, "scenario"), timeout=0.5)
+        if data is not None:
+            return data
+        assert time.monotonic() < deadline, f"the base station of {mission} did not answer within {timeout} s"
+        assert all(p.poll() is None for p in alive), "a process ended during start-up"
+
+
+def _metrics(lg) -> dict:
+    res = lg.metadata["fleet.result"]
+    return {k: res[k] for k in METRICS}
+
+
+def _offline(off) -> dict:
+    return {k: str(v) for k, v in off.metrics.as_dict().items()}
+
+
+def _listen_ports(pid: int) -> list[int]:
+    """TCP ports process ``pid`` listens on (a robot agent's own Zenoh listener)."""
+    p = psutil.Process(pid)
+    conns = p.net_connections(kind="tcp") if hasattr(p, "net_connections") else p.connections(kind="tcp")
+    return sorted({c.laddr.port for c in conns if c.status == psutil.CONN_LISTEN})
+
+
+@pytest.fixture(scope="module")
+def scenarios(tmp_path_factory):
+    """{label: (yaml path, offline dpa-fmm result)} of the two offices."""
+    d = tmp_path_factory.mktemp("scn")
+    out = {}
+    for label, (g, s) in (("a", SCN_A), ("b", SCN_B)):
+        p = _write_scenario(d / f"{label}.yaml", g, s)
+        out[label] = (p, run_mission(load_scenario(p), "dpa-fmm"))
+    return out
+
+
+# ------------------------------------------------------------------ 1. two missions at once
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("shared", [False, True], ids=["own-ports", "one-network"])
+def test_two_missions_at_once_stay_apart(tmp_path, scenarios, shared):
+    labels = ("a", "b")
+    missions = {k: _unique(k) for k in labels}
+    ports = {k: free_port() for k in labels}
+    logs = {k: tmp_path / f"{missions[k]}.mcap" for k in labels}
+    bases, robots, procs, buses = {}, {k: [] for k in labels}, [], []
+    try:
+        for k in labels:
+            cfg = LaunchConfig(str(scenarios[k][0]), "dpa-fmm", timeout=90.0)
+            extra = ("--quiet",)
+            if shared and k == "b":
+                # Base station b joins a's network: one Zenoh mesh, two missions' key spaces.
+                extra += ("--connect", f"tcp/127.0.0.1:{ports['a']}")
+            bases[k] = spawn_base(cfg, ports[k], missions[k], str(logs[k]), extra=extra)
+            procs.append(bases[k])
+            _wait_listening(ports[k], bases[k], timeout=60)
+        # Every session of the shared variant dials a's port only.
+        dial = {k: ports["a"] if shared else ports[k] for k in labels}
+        for k in labels:
+            bus = Bus(TransportConfig(connect=(f"tcp/127.0.0.1:{dial[k]}",))).__enter__()
+            buses.append(bus)
+            _wait_scenario(bus, missions[k], timeout=30, alive=procs)
+            if shared:
+                bus.subscribe("fleet/**")  # sees both missions if the key spaces meet
+        for k in labels:
+            n = len(load_scenario(scenarios[k][0]).robots)
+            for i in range(n):
+                r = spawn_robot(f"r{i}", dial[k], missions[k])
+                robots[k].append(r)
+                procs.append(r)
+        codes = {k: bases[k].wait(timeout=90) for k in labels}
+        rcodes = {k: [r.wait(timeout=20) for r in robots[k]] for k in labels}
+        seen = set()
+        for bus in buses:
+            item = bus.get(0.0)
+            while item is not None:
+                seen.add(item.key.split("/")[1])
+                item = bus.get(0.0)
+    finally:
+        _reap(procs)
+        for bus in buses:
+            bus.close()
+    assert codes == {"a": 0, "b": 0}, codes
+    assert all(c == [0] * len(c) for c in rcodes.values()), rcodes
+    if shared:
+        assert set(missions.values()) <= seen, f"one network: a session on a's port saw missions {seen}"
+    for k in labels:
+        lg = read_log(logs[k])
+        assert lg.complete, lg.error
+        pfx = f"fleet/{missions[k]}/"
+        foreign = sorted({t for t in lg.topics if not (t.startswith(pfx) or t == "/log")})
+        assert not foreign, f"mission {k}'s log has topics of another mission: {foreign}"
+        assert all(m.topic.startswith(pfx) or m.topic == "/log" for m in lg.messages)
+        other = missions["b" if k == "a" else "a"]
+        assert not any(other.encode() in m.data for m in lg.messages), f"mission {k}'s log mentions mission {other}"
+        assert lg.metadata["fleet.result"]["invalid_messages"] == "0"
+        assert _metrics(lg) == _offline(scenarios[k][1]), k
+    for k in labels:
+        assert not _processes_named(missions[k]), _processes_named(missions[k])
+
+
+# ------------------------------------------------------------------ 2. user/password authentication
+
+
+def _zenoh_file(path: Path, *, listen=(), connect=(), user=None, password=None, dictionary=None) -> Path:
+    """A Zenoh JSON5 config: peer mode, multicast scouting off, 2 s lease, optional usrpwd."""
+    usrpwd = {}
+    if user is not None:
+        usrpwd.update(user=user, password=password)
+    if dictionary is not None:
+        usrpwd["dictionary_file"] = str(dictionary)
+    cfg = {
+        "mode": "peer",
+        "listen": {"endpoints": list(listen)},
+        "connect": {"endpoints": list(connect)},
+        "scouting": {"multicast": {"enabled": False}},
+        "transport": {"link": {"tx": {"lease": 2000}}, **({"auth": {"usrpwd": usrpwd}} if usrpwd else {})},
+    }
+    path.write_text("// written by tests/test_isolation_auth.py\n" + json.dumps(cfg, indent=2) + "\n")
+    return path
+
+
+def _credentials(tmp_path: Path) -> dict:
+    """The dictionary and the configs: base (listener, checks the dictionary), robot
+    (right credentials, its own listener checks the dictionary too), rogues."""
+    d = tmp_path / "zenoh"
+    d.mkdir(exist_ok=True)
+    dic = d / "credentials.txt"
+    dic.write_text(f"{USER}:{PASSWORD}\n")
+    dic.chmod(0o600)
+    return dict(
+        dictionary=dic,
+        base=_zenoh_file(d / "base.json5", user=USER, password=PASSWORD, dictionary=dic),
+        robot=_zenoh_file(d / "robot.json5", listen=["tcp/127.0.0.1:0"], user=USER, password=PASSWORD, dictionary=dic),
+        watch=_zenoh_file(d / "watch.json5", user=USER, password=PASSWORD, dictionary=dic),
+        wrong=_zenoh_file(d / "wrong.json5", user=USER, password="guessed"),
+        none=_zenoh_file(d / "none.json5"),
+    )
+
+
+def test_usrpwd_is_supported_by_the_zenoh_wheel(tmp_path):
+    """Right credentials connect and a put arrives; a wrong password or none is refused
+    (zenoh.open does not raise: the link is closed in the handshake, no peer, no sample)."""
+    c = _credentials(tmp_path)
+    port = free_port()
+    got = []
+    with Bus(TransportConfig(config_file=str(c["base"]), listen=(f"tcp/127.0.0.1:{port}",))) as server:
+        server.session.declare_subscriber("auth/**", lambda s: got.append((str(s.key_expr), s.payload.to_bytes())))
+        results = {}
+        for name in ("robot", "wrong", "none"):
+            with Bus(TransportConfig(config_file=str(c[name]), connect=(f"tcp/127.0.0.1:{port}",))) as client:
+                deadline = time.monotonic() + (5.0 if name == "robot" else 2.0)
+                while not list(client.session.info.peers_zid()) and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                peers = list(client.session.info.peers_zid())
+                client.put(f"auth/{name}", name.encode())
+                deadline = time.monotonic() + (5.0 if name == "robot" else 3.0)
+                while time.monotonic() < deadline and not any(k == f"auth/{name}" for k, _ in got):
+                    time.sleep(0.05)
+                results[name] = (len(peers), any(k == f"auth/{name}" for k, _ in got))
+    assert results["robot"] == (1, True), f"right credentials: (peers, put received) = {results['robot']}"
+    assert results["wrong"] == (0, False), f"wrong password: (peers, put received) = {results['wrong']}"
+    assert results["none"] == (0, False), f"no credentials: (peers, put received) = {results['none']}"
+
+
+def _rogue_messages(scn, mission: str, marker: str) -> list[tuple[str, bytes]]:
+    """What a rogue would send: a stop clock (any robot that gets it leaves the mission),
+    a schema-valid plan for r0 (r1's real plan, readdressed), a schema-valid pose of r7
+    at a distinctive spot, and marked garbage on keys the base station records."""
+    node = BaseStation(scn, "dpa-fmm", mission)
+    for i in range(node.n):
+        node.on_alive(i)
+    plans = {robot: obj for kind, robot, obj in node.plan_round("forged") if kind == "plan"}
+    out = [
+        (key_for(mission, "clock"), encode("fleet.Clock", {"mission": mission, "tick": 1, "sim_time": 0.5, "dt": 0.5, "stop": True})),
+        (key_for(mission, "plan", "r0"), encode("fleet.Plan", dict(plans["r1"], robot="r0"))),
+        (key_for(mission, "pose", "r7"), _pose(mission, "r7", 6.789)),
+    ]
+    for robot in ("r0", "r7"):
+        for kind in ("pose", "rss", "obstacle", "path"):
+            out.append((key_for(mission, kind, robot), marker.encode()))
+    out.append((key_for(mission, "plan", "r0"), marker.encode()))
+    return out
+
+
+def _pose(mission: str, robot: str, x: float) -> bytes:
+    return encode("foxglove.PoseInFrame", {
+        "timestamp": {"sec": 1, "nsec": 0}, "frame_id": "map",
+        "pose": {"position": {"x": x, "y": 2.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+        "mission": mission, "robot": robot, "tick": 1, "sim_time": 0.5, "state": "moving", "trail": [[0.5, x, 2.0]],
+    })
+
+
+def _wait_robot_ports(robots, timeout: float) -> list[int]:
+    """The robots' own Zenoh listener ports, once every robot has one."""
+    deadline = time.monotonic() + timeout
+    while True:
+        ports = [_listen_ports(r.pid) for r in robots]
+        if all(ports):
+            return [p for ps in ports for p in ps]
+        assert time.monotonic() < deadline, f"robots without a listener after {timeout} s: {ports}"
+        assert all(r.poll() is None for r in robots), "a robot ended during start-up"
+        time.sleep(0.1)
+
+
+@pytest.mark.slow
+def test_mission_with_authentication_refuses_rogues(tmp_path, scenarios):
+    """The base station waits for its last robot while rogues (wrong password, none)
+    dial it and the other robots' listeners and keep publishing until the end."""
+    scn_path, off = scenarios["a"]
+    scn = load_scenario(scn_path)
+    n = len(scn.robots)
+    c = _credentials(tmp_path)
+    port = free_port()
+    mission = _unique("auth")
+    log = tmp_path / f"{mission}.mcap"
+    marker = f"ROGUE-{uuid.uuid4().hex}"
+    msgs = _rogue_messages(scn, mission, marker)
+    cfg = LaunchConfig(str(scn_path), "dpa-fmm", timeout=90.0)
+    robot_extra = ("--zenoh-config", str(c["robot"]))
+    procs, buses, rogues, watched = [], [], {}, []
+    stop = threading.Event()
+    sent = collections.Counter()
+
+    def flood():
+        while not stop.is_set():
+            for name, rogue in rogues.items():
+                for key, data in msgs:
+                    rogue.put(key, data)
+                    sent[name] += 1
+            stop.wait(0.1)
+
+    flooder = threading.Thread(target=flood, daemon=True)
+    try:
+        base = spawn_base(cfg, port, mission, str(log), extra=("--quiet", "--zenoh-config", str(c["base"])))
+        procs.append(base)
+        _wait_listening(port, base, timeout=60)
+        watch = Bus(TransportConfig(config_file=str(c["watch"]), connect=(f"tcp/127.0.0.1:{port}",))).__enter__()
+        buses.append(watch)
+        _wait_scenario(watch, mission, timeout=30, alive=procs)
+        watch.subscribe(f"fleet/{mission}/**")
+        # All robots but the last: the mission cannot start yet.
+        robots = [spawn_robot(f"r{i}", port, mission, extra=robot_extra) for i in range(n - 1)]
+        procs += robots
+        endpoints = [f"tcp/127.0.0.1:{port}"] + [f"tcp/127.0.0.1:{p}" for p in _wait_robot_ports(robots, timeout=60)]
+        for name in ("wrong", "none"):
+            rogues[name] = Bus(TransportConfig(config_file=str(c[name]), connect=tuple(endpoints))).__enter__()
+            buses.append(rogues[name])
+        flooder.start()
+        # The positive control: an authenticated session's valid pose of r7 is recorded.
+        watch.put(key_for(mission, "pose", "r7"), _pose(mission, "r7", 4.321))
+        t_flood = time.monotonic() + 2.0
+        while time.monotonic() < t_flood:
+            assert all(p.poll() is None for p in procs), "a process ended while the rogues published"
+            time.sleep(0.1)
+        robots.append(spawn_robot(f"r{n - 1}", port, mission, extra=robot_extra))
+        procs.append(robots[-1])
+        code = base.wait(timeout=90)
+        rcodes = [r.wait(timeout=20) for r in robots]
+        stop.set()
+        flooder.join(timeout=10)
+        rogue_peers = {name: len(list(r.session.info.peers_zid())) for name, r in rogues.items()}
+        item = watch.get(0.0)
+        while item is not None:
+            watched.append(item)
+            item = watch.get(0.0)
+    finally:
+        stop.set()
+        _reap(procs)
+        for bus in buses:
+            bus.close()
+    assert min(sent.values()) > 10 * len(msgs), sent
+    assert rogue_peers == {"wrong": 0, "none": 0}, f"rogue sessions were accepted by {rogue_peers} peers"
+    assert code == 0, "the authenticated mission did not complete"
+    assert rcodes == [0] * n, rcodes
+    lg = read_log(log)
+    assert lg.complete, lg.error
+    assert not [m.topic for m in lg.messages if marker.encode() in m.data], "a rogue's payload reached the base station"
+    r7 = [decode(m.topic, m.data)["pose"]["position"]["x"] for m in lg.messages if m.topic == key_for(mission, "pose", "r7")]
+    assert r7 == [4.321], f"r7 poses in the log (4.321 the authenticated control, 6.789 the rogues'): {r7}"
+    # No rogue message reached the authenticated watcher either (it saw the mission's own).
+    forged = {d for _, d in msgs}
+    assert any(it.key == key_for(mission, "clock") for it in watched)
+    assert not [it.key for it in watched if it.payload in forged], "a rogue's message reached an authenticated peer"
+    assert lg.metadata["fleet.result"]["invalid_messages"] == "0"
+    assert _metrics(lg) == _offline(off)
+    assert not _processes_named(mission), _processes_named(mission)
