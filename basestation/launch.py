@@ -43,6 +43,7 @@ class LaunchConfig:
     mission: str | None = None
     timeout: float = 3600.0
     quiet_robots: bool = True
+    zenoh_config: str | None = None  # a Zenoh JSON5 file for every process (auth, TLS)
 
 
 def spawn_base(cfg: LaunchConfig, port: int, mission: str, log: str, extra=()) -> subprocess.Popen:
@@ -91,13 +92,14 @@ def launch(cfg: LaunchConfig) -> int:
     log = cfg.log or str(Path("logs") / f"{mission}.mcap")
     Path(log).parent.mkdir(parents=True, exist_ok=True)
     port = free_port()
-    base = spawn_base(cfg, port, mission, log)
+    zc = ("--zenoh-config", cfg.zenoh_config) if cfg.zenoh_config else ()
+    base = spawn_base(cfg, port, mission, log, extra=zc)
     robots = []
     procs = [base]
     try:
         # Robots that dial before the base station listens back off for seconds.
         wait_listening(port, base, timeout=120.0)
-        robots = [spawn_robot(f"r{i}", port, mission, cfg.seed, cfg.quiet_robots) for i in range(len(scn.robots))]
+        robots = [spawn_robot(f"r{i}", port, mission, cfg.seed, cfg.quiet_robots, extra=zc) for i in range(len(scn.robots))]
         procs += robots
         code = base.wait()
     except KeyboardInterrupt:

@@ -253,7 +253,9 @@ def cmd_mission(a) -> int:
     from .scenario import load_scenario
 
     load_scenario(a.scenario)  # bad input is reported here, before any process starts
-    return launch(LaunchConfig(a.scenario, a.algorithm, a.log, a.seed, a.mission, a.timeout, quiet_robots=not a.verbose))
+    if a.zenoh_config and not Path(a.zenoh_config).is_file():
+        raise FleetError(f"{a.zenoh_config}: no such Zenoh config file")
+    return launch(LaunchConfig(a.scenario, a.algorithm, a.log, a.seed, a.mission, a.timeout, quiet_robots=not a.verbose, zenoh_config=a.zenoh_config))
 
 
 # ------------------------------------------------------------------ parser
@@ -326,6 +328,8 @@ def build_parser() -> argparse.ArgumentParser:
     ms.add_argument("--seed", type=int, default=0, help="seeds the robots' multipath draws (default 0)")
     ms.add_argument("--timeout", type=float, default=3600.0, help="wall-time limit of the mission [s] (default 3600)")
     ms.add_argument("--verbose", action="store_true", help="show the robot processes' output")
+    ms.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config for every process (user/password, TLS; see docs/security.md); "
+                    "it should listen on tcp/127.0.0.1:0 so robots can link to each other")
     ms.set_defaults(func=cmd_mission)
 
     bs = sub.add_parser("basestation", help="the base-station process (field set-up)", description="Plan centrally, "

@@ -3,7 +3,8 @@
 Defaults follow DESIGN.md: peer mode, multicast scouting off, explicit loopback
 endpoints, a 2 s link lease (a hung peer is noticed after ~2 s, a killed one at once).
 Any Zenoh JSON5 config file can replace the defaults (client mode to a zenohd router,
-TLS, user/password), given with ``config_file``; ``listen``/``connect`` then only add.
+TLS, user/password), given with ``config_file``; ``listen``/``connect``, when given,
+replace the file's endpoints.
 
 Zenoh callbacks never block and never call Zenoh: they put ``Inbound`` records on a
 ``queue.Queue`` that the node's thread drains. Sessions are context managers and are

@@ -23,6 +23,7 @@ import sys
 import tempfile
 from collections import Counter
 from pathlib import Path
+from pathlib import Path
 
 import pytest
 import yaml
@@ -46,7 +47,7 @@ from fleet.messages import (
 from fleet.scenario import Scenario, scenario_from_dict, scenario_to_dict
 
 CASES: Counter = Counter()
-FUZZ = settings(deadline=None, suppress_health_check=list(HealthCheck), derandomize=False)
+FUZZ = settings(deadline=None, suppress_health_check=list(HealthCheck), database=None)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -328,7 +329,7 @@ JSON_VALUES = st.recursive(
 
 @st.composite
 def mutated_message(draw, mission, kind, robot):
-    obj = examples(mission, robot if robot is not None else "r3")[kind]
+    obj = copy.deepcopy(examples(mission, robot if robot is not None else "r3")[kind])
     for _ in range(draw(st.integers(0, 4))):
         op = draw(st.sampled_from(["junk", "drop", "add", "mission", "robot", "nothing"]))
         paths = _paths(obj)
@@ -415,6 +416,11 @@ IN_MAP = st.floats(min_value=0.0, max_value=W, allow_nan=False)
 TIME = st.one_of(st.floats(min_value=0.0, max_value=100.0, allow_nan=False), st.floats(min_value=0.0, max_value=1e10, allow_nan=False), st.sampled_from([0.0, 1e10, 2.0**32, 2.0**32 - 1e-3]))
 COUNT = st.one_of(st.integers(0, 100), st.integers(0, 2**53 - 1))
 POINT = st.tuples(ANY_COORD, ANY_COORD).map(list)
+# Planning targets/sources for the robot agent: in the map or up to 50 m outside it. Far
+# away (schema allows +-1e7 m) is its own test below: the agent then allocates
+# unbounded memory (see test_robot_agent_plan_with_a_far_source_is_bounded).
+NEAR = st.floats(min_value=-50.0, max_value=W + 50.0, allow_nan=False)
+NEAR_POINT = st.tuples(NEAR, NEAR).map(list)
 IN_POINT = st.tuples(IN_MAP, IN_MAP).map(list)
 ROBOT_NAMES = st.one_of(st.sampled_from(["r0", "r1", "r2", "r3", "r99", "r999999", "base_", "x", "R" * 64, "r01"]), st.from_regex(r"\A[A-Za-z0-9_-]{1,64}\Z").filter(lambda s: s != "base"))
 WALL = st.fixed_dictionaries({"from": IN_POINT, "to": IN_POINT, "material": st.sampled_from(["concrete", "glass"])})
@@ -518,10 +524,10 @@ LEG = st.fixed_dictionaries(
     {
         "kind": st.sampled_from(["visit", "relay"]),
         "goal": st.one_of(st.none(), st.integers(0, 5), st.integers(0, 2**31 - 1)),
-        "target": st.one_of(IN_POINT, POINT),
+        "target": st.one_of(IN_POINT, NEAR_POINT),
         "depart": TIME,
-        "sources": st.lists(st.one_of(IN_POINT, POINT), max_size=3),
-        "standing": st.lists(st.one_of(IN_POINT, POINT), max_size=3),
+        "sources": st.lists(st.one_of(IN_POINT, NEAR_POINT), max_size=3),
+        "standing": st.lists(st.one_of(IN_POINT, NEAR_POINT), max_size=3),
         "planner": st.sampled_from(["fmm", "ca-fmm"]),
     }
 )
@@ -531,7 +537,7 @@ def plan_msg(robot):
     return st.fixed_dictionaries(
         {
             "mission": st.just(NODE_MISSION), "robot": st.just(robot), "seq": COUNT, "sim_time": TIME,
-            "algorithm": st.sampled_from(["fmm", "ca-fmm", "dp-fmm", "dpa-fmm"]), "start": st.one_of(IN_POINT, POINT),
+            "algorithm": st.sampled_from(["fmm", "ca-fmm", "dp-fmm", "dpa-fmm"]), "start": st.one_of(IN_POINT, NEAR_POINT),
             "legs": st.lists(LEG, max_size=3), "relay_at": st.one_of(st.none(), POINT),
         },
         optional={"walls": st.lists(WALL, max_size=3)},
@@ -587,6 +593,35 @@ def test_robot_agent_under_adversarial_messages(data):
             _agent_call(agent.on_obstacle, _checked("obstacle", data.draw(obstacle_msg(robot)), robot))
         elif action == "peer_gone":
             agent.on_peer_gone(data.draw(st.sampled_from(["r1", "r2", "r7"])))
+
+
+_FAR_SOURCE = r"""
+import resource, sys
+resource.setrlimit(resource.RLIMIT_AS, (3 * 2**30, 3 * 2**30))
+sys.path.insert(0, "tests")
+import test_fuzz as F
+agent = F._fresh_agent("r0")
+msg = {"mission": "fuzz", "robot": "r0", "seq": 0, "sim_time": 0.0, "algorithm": "fmm", "start": [0.0, 19.92282582077668],
+       "legs": [{"kind": "visit", "goal": None, "target": [0.0, 0.0], "depart": 0.0,
+                 "sources": [[0.0, 13546.0]], "standing": [], "planner": "ca-fmm"}], "relay_at": None}
+try:
+    agent.on_plan(F._checked("plan", msg, "r0"))
+except MemoryError as e:
+    print("MemoryError", type(e).__name__, str(e)[:200]); sys.exit(3)
+except (F.FleetError, ValueError) as e:
+    print("refused", type(e).__name__, e)
+print("ok")
+"""
+
+
+def test_robot_agent_plan_with_a_far_source_is_bounded():
+    """A schema-valid plan (coordinates within +-1e7 m) whose coverage source lies 13.5 km
+    off a 20 m map must not make the agent allocate unbounded memory (run under a 3 GiB
+    address-space limit in a subprocess, so a failure cannot exhaust the machine)."""
+    import subprocess
+
+    r = subprocess.run([sys.executable, "-c", _FAR_SOURCE], capture_output=True, text=True, timeout=120, cwd=str(Path(__file__).parent.parent))
+    assert r.returncode == 0, f"exit {r.returncode}: {r.stdout[-500:]} {r.stderr[-1500:]}"
 
 
 def test_zz_agent_refusals_seen():
