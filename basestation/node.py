@@ -137,9 +137,10 @@ class BaseStation:
             cache = self.cache if grid is self.grid else None
             try:
                 p = plan(prob, self.algorithm, cache)
-            except FleetError as e:
+            except Exception as e:  # a node must not die of a plan: report it and end
                 self.unserved.update(remaining)
-                return [("event", None, self.event("mission_aborted", None, remaining, f"{reason}: {e}"))]
+                what = str(e) if isinstance(e, FleetError) else f"{type(e).__name__}: {e}"
+                return [("event", None, self.event("mission_aborted", None, remaining, f"{reason}: planning failed: {what}"))]
             self.last_plan = p
             self.unserved = {remaining[g] for g in p.unserved}
             for k, i in enumerate(live):
@@ -196,8 +197,11 @@ class BaseStation:
         i = _index(msg["robot"], self.n)
         if i is None or msg["seq"] != self.seq or (i, msg["leg"]) not in self.pending_paths:
             return
-        self.pending_paths.discard((i, msg["leg"]))
         path = np.array([[p["position"]["x"], p["position"]["y"]] for p in msg["poses"]], dtype=float).reshape(-1, 2)
+        if len(path) == 0 or not self.grid.inside(path).all():
+            self.invalid += 1  # a path off the map is no path: the tick waits for a valid one
+            return
+        self.pending_paths.discard((i, msg["leg"]))
         self.paths[i][msg["leg"]] = (float(msg["depart"]), path)
         if len(self.paths[i]) == len(self.legs[i]):
             legs = [Leg(self.paths[i][k][1], self.paths[i][k][0], "visit" if g is not None else "relay", g) for k, g in enumerate(self.legs[i])]

@@ -118,12 +118,16 @@ def run(cfg: BaseConfig, out=sys.stdout) -> int:
                     node.invalid += 1
                     log(3, f"dropped invalid message: {e}")
                     return
-                if kind == "pose":
-                    publish(node.on_pose(msg))
-                elif kind == "path":
-                    node.on_path(msg)
-                elif kind == "obstacle":
-                    publish(node.on_obstacle(msg))
+                try:
+                    if kind == "pose":
+                        publish(node.on_pose(msg))
+                    elif kind == "path":
+                        node.on_path(msg)
+                    elif kind == "obstacle":
+                        publish(node.on_obstacle(msg))
+                except (FleetError, ValueError) as e:
+                    node.invalid += 1
+                    log(3, f"dropped {kind} message it cannot act on: {e}")
 
             # Start-up: every robot alive (its subscriptions are declared before its token).
             t0 = time.monotonic()

@@ -40,6 +40,8 @@ def _load_signal(path: str | None):
 
     p = Path(path)
     d = read_yaml_file(p, "signal file")
+    if d is None:
+        raise ScenarioError(f"{p}: empty signal file (expected a signal: mapping)")
     if isinstance(d, dict) and "signal" in d:
         d = d["signal"]
     try:
@@ -138,6 +140,8 @@ def cmd_experiment(a) -> int:
 
     if a.runs < 1:
         raise FleetError(f"--runs: must be >= 1, got {a.runs}")
+    if a.jobs < 0:
+        raise FleetError(f"--jobs: must be >= 1 (or 0 for all cores), got {a.jobs}")
     if any(g < 1 for g in a.goals):
         raise FleetError(f"--goals: every count must be >= 1, got {a.goals}")
     for out in (a.csv, a.json):
@@ -224,8 +228,10 @@ def cmd_basestation(a) -> int:
     from basestation.run import BaseConfig, run
 
     _check_mission(a.mission)
-    if a.dt <= 0:
-        raise FleetError(f"--dt: must be > 0, got {a.dt}")
+    import math
+
+    if not math.isfinite(a.dt) or a.dt <= 0:
+        raise FleetError(f"--dt: must be a finite number > 0, got {a.dt}")
     load_check = Path(a.scenario)
     if not load_check.exists():
         raise ScenarioError(f"{load_check}: no such file")

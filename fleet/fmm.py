@@ -60,6 +60,8 @@ def travel_time_field(grid: Grid, source, speed: np.ndarray | float = 1.0, block
     r0 = SOURCE_RADIUS_CELLS * r
     if dw.size:
         r0 = float(np.clip(dw.min() - 0.25 * r, 0.4 * r, r0))
+    # The disc must hold the source's own cell centre, or there is no zero contour.
+    r0 = max(r0, float(d[si, sj]) + 1e-9 * r)
     phi = d - r0
     if np.isscalar(speed):
         F = np.full((ny, nx), float(speed))
@@ -72,7 +74,10 @@ def travel_time_field(grid: Grid, source, speed: np.ndarray | float = 1.0, block
     mask[inner & walls] = True
     phi_m = np.ma.MaskedArray(phi, mask)
     _calls[0] += 1
-    T = skfmm.travel_time(phi_m, F, dx=r, order=2)
+    try:
+        T = skfmm.travel_time(phi_m, F, dx=r, order=2)
+    except ValueError as e:  # scikit-fmm's own complaints (no zero contour, ...)
+        raise NoPathError(f"no travel-time field from ({src[0]:g}, {src[1]:g}): {e}") from None
     out = np.full((ny, nx), np.inf)
     if isinstance(T, np.ma.MaskedArray):
         good = ~np.ma.getmaskarray(T)

@@ -213,7 +213,7 @@ _MAX_INT = 2**53 - 1  # integers exact in every JSON reader
 
 # Bounded, finite numbers (non-finite numbers are refused before validation too).
 _COORD = {"type": "number", "minimum": -1e7, "maximum": 1e7}  # [m]
-_TIME = {"type": "number", "minimum": 0, "maximum": 1e10}  # simulation seconds
+_TIME = {"type": "number", "minimum": 0, "maximum": 2**32 - 1}  # simulation seconds (Foxglove time range)
 _NUMBER = {"type": "number", "minimum": -1e12, "maximum": 1e12}
 _DBM = {"type": "number", "minimum": -1000, "maximum": 1000}
 _COUNT = {"type": "integer", "minimum": 0, "maximum": _MAX_INT}

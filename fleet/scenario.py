@@ -126,7 +126,8 @@ def _keys(d, allowed: set[str], where: str) -> None:
         raise ScenarioError(f"{where}: expected a mapping, got {type(d).__name__}")
     for k in d:
         if k not in allowed:
-            raise ScenarioError(f"{where + '.' if where else ''}{k}: unknown key (allowed: {', '.join(sorted(allowed))})")
+            name = k if isinstance(k, str) and k.isprintable() else repr(k)
+            raise ScenarioError(f"{where + '.' if where else ''}{name}: unknown key (allowed: {', '.join(sorted(allowed))})")
 
 
 def _wall(v, where: str) -> Wall:
@@ -136,7 +137,7 @@ def _wall(v, where: str) -> Wall:
             if k not in v:
                 raise ScenarioError(f"{where}.{k}: missing")
         mat = v.get("material", "concrete")
-        if mat not in _MATERIALS:
+        if not isinstance(mat, str) or mat not in _MATERIALS:
             raise ScenarioError(f"{where}.material: unknown material {mat!r} (known: {', '.join(_MATERIALS)})")
         return Wall(_point(v["from"], f"{where}.from"), _point(v["to"], f"{where}.to"), mat)
     if isinstance(v, (list, tuple)) and len(v) == 2:

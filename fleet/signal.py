@@ -36,6 +36,19 @@ __all__ = [
 ]
 
 
+_BOUNDS = (
+    ("tx_power_dbm", -100.0, 100.0),
+    ("l0_db", -100.0, 200.0),
+    ("n_los", 0.5, 10.0),
+    ("n_nlos", 0.5, 10.0),
+    ("wall_db", 0.0, 200.0),
+    ("glass_db", 0.0, 200.0),
+    ("sigma2_los", 0.0, 1000.0),
+    ("sigma2_nlos", 0.0, 1000.0),
+    ("gamma_dbm", -200.0, 100.0),
+)
+
+
 @dataclass(frozen=True)
 class SignalParams:
     """Parameters of eq. 1. Powers in [dBm], losses in [dB], variances in [dB^2].
@@ -62,12 +75,11 @@ class SignalParams:
             v = getattr(self, f.name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
                 raise ScenarioError(f"signal.{f.name}: expected a finite number, got {v!r}")
-        for name in ("sigma2_los", "sigma2_nlos", "wall_db", "glass_db"):
-            if getattr(self, name) < 0:
-                raise ScenarioError(f"signal.{name}: must be >= 0, got {getattr(self, name)}")
-        for name in ("n_los", "n_nlos"):
-            if getattr(self, name) <= 0:
-                raise ScenarioError(f"signal.{name}: must be > 0, got {getattr(self, name)}")
+        # Physically meaningful ranges (and no overflow in 10 ** (budget / 10 n)).
+        for name, lo, hi in _BOUNDS:
+            v = getattr(self, name)
+            if not lo <= v <= hi:
+                raise ScenarioError(f"signal.{name}: must be in [{lo:g}, {hi:g}], got {v:g}")
 
     def to_dict(self) -> dict:
         return {k: float(v) for k, v in asdict(self).items()}

@@ -90,6 +90,9 @@ class RobotAgent:
             self.extra_walls = tuple(Wall(tuple(w["from"]), tuple(w["to"]), w["material"]) for w in walls)
             self.grid = build_grid(self.scenario.map, extra_walls=self.extra_walls)
             self.cache = FieldCache(self.grid, self.signal)
+        pts = [msg["start"]] + [leg["target"] for leg in msg["legs"]] + [s for leg in msg["legs"] for s in leg["sources"] + leg["standing"]]
+        if not self.grid.inside(np.asarray(pts, float).reshape(-1, 2)).all():
+            raise ValueError(f"plan {msg['seq']}: a start, target, source or standing point lies outside the map")
         self.seq = msg["seq"]
         t0 = float(msg["sim_time"])
         start = np.asarray(msg["start"], float)
@@ -141,10 +144,12 @@ class RobotAgent:
             return  # not a robot of any mission: ignored
         if msg["robot"] == self.cfg.robot or k >= len(self.scenario.robots) or msg["robot"] in self.gone:
             return
+        path = np.array([[p["position"]["x"], p["position"]["y"]] for p in msg["poses"]], dtype=float).reshape(-1, 2)
+        if len(path) == 0 or not self.grid.inside(path).all():
+            raise ValueError(f"{msg['robot']}: path leg {msg['leg']} is empty or leaves the map")
         peer = self.peers.setdefault(msg["robot"], {"seq": -1, "legs": {}, "t0": 0.0, "base_rows": None, "rows": None})
         if msg["seq"] < peer["seq"]:
             return
-        path = np.array([[p["position"]["x"], p["position"]["y"]] for p in msg["poses"]], dtype=float).reshape(-1, 2)
         t0 = float(msg["sim_time"])
         if msg["seq"] > peer["seq"]:
             old = peer["rows"]

@@ -9,6 +9,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 
+from fleet.errors import FleetError
 from fleet.messages import MessageError, decode, encode, key_for, parse_key, schema_for_kind
 from fleet.transport import Bus, TransportConfig
 
@@ -117,15 +118,20 @@ def run(cfg: RobotConfig) -> int:
             except MessageError:
                 invalid += 1  # counted and dropped, never a crash
                 continue
-            if kind == "plan" and who == me:
-                publish(agent.on_plan(msg))
-            elif kind == "clock":
-                last_clock = time.monotonic()
-                if msg["stop"]:
-                    return EXIT_OK
-                publish(agent.on_clock(msg))
-            elif kind == "path":
-                agent.on_peer_path(msg)
-            elif kind == "obstacle":
-                agent.on_obstacle(msg)
+            try:
+                if kind == "plan" and who == me:
+                    publish(agent.on_plan(msg))
+                elif kind == "clock":
+                    last_clock = time.monotonic()
+                    if msg["stop"]:
+                        return EXIT_OK
+                    publish(agent.on_clock(msg))
+                elif kind == "path":
+                    agent.on_peer_path(msg)
+                elif kind == "obstacle":
+                    agent.on_obstacle(msg)
+            except (FleetError, ValueError) as e:
+                # A well-formed message the robot cannot act on: counted, said, dropped.
+                invalid += 1
+                print(f"{me}: dropped {kind} message: {e}", file=sys.stderr)
     return EXIT_OK

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, example, given, settings
 from hypothesis import strategies as st
 
 from fleet.cli import main
@@ -47,7 +47,15 @@ from fleet.messages import (
 from fleet.scenario import Scenario, scenario_from_dict, scenario_to_dict
 
 CASES: Counter = Counter()
-FUZZ = settings(deadline=None, suppress_health_check=list(HealthCheck), database=None)
+# No example database (nothing written to .hypothesis/) and no shrinking: a failure is
+# reported as first found, which keeps the module's run time bounded (< 60 s) even when a
+# property fails. The bugs found so far also have explicit @example / fixed tests below.
+FUZZ = settings(
+    deadline=None,
+    suppress_health_check=list(HealthCheck),
+    database=None,
+    phases=(Phase.explicit, Phase.generate),
+)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -217,8 +225,14 @@ def _check_scenario_outcome(d):
     return "ok"
 
 
+_MAT_LIST = copy.deepcopy(BASE_DICT)
+_MAT_LIST["map"]["walls"].append({"from": [1.0, 1.0], "to": [2.0, 1.0], "material": []})
+
+
 @settings(FUZZ, max_examples=400)
 @given(mutated_scenario())
+@example(_MAT_LIST)  # wall material [] (unhashable): TypeError from scenario_from_dict
+@example(dict(BASE_DICT, **{"x\ny": 1}))  # unknown key with a newline: two-line error
 def test_scenario_from_dict_mutations(d):
     CASES["scenario_from_dict/mutations"] += 1
     CASES["scenario_from_dict/" + _check_scenario_outcome(d)] += 1
@@ -226,6 +240,7 @@ def test_scenario_from_dict_mutations(d):
 
 @settings(FUZZ, max_examples=150)
 @given(JUNK)
+@example({"\n": None})
 def test_scenario_from_dict_junk(d):
     CASES["scenario_from_dict/junk"] += 1
     _check_scenario_outcome(d)
@@ -243,6 +258,7 @@ def _plan_payload():
 
 @settings(FUZZ, max_examples=60)
 @given(_plan_payload())
+@example(yaml.safe_dump(_MAT_LIST).encode())
 def test_plan_cli_on_fuzzed_files(payload):
     CASES["plan_cli/files"] += 1
     with tempfile.TemporaryDirectory() as td:
@@ -413,7 +429,8 @@ ANY_COORD = st.one_of(
     st.sampled_from([0.0, W, -0.0, 1e7, -1e7, 1e-300]),
 )
 IN_MAP = st.floats(min_value=0.0, max_value=W, allow_nan=False)
-TIME = st.one_of(st.floats(min_value=0.0, max_value=100.0, allow_nan=False), st.floats(min_value=0.0, max_value=1e10, allow_nan=False), st.sampled_from([0.0, 1e10, 2.0**32, 2.0**32 - 1e-3]))
+# The schemas' simulation-time range is Foxglove's: [0, 2**32 - 1] s.
+TIME = st.one_of(st.floats(min_value=0.0, max_value=100.0, allow_nan=False), st.floats(min_value=0.0, max_value=2.0**32 - 1, allow_nan=False), st.sampled_from([0.0, 2.0**32 - 1, 2.0**32 - 1.5]))
 COUNT = st.one_of(st.integers(0, 100), st.integers(0, 2**53 - 1))
 POINT = st.tuples(ANY_COORD, ANY_COORD).map(list)
 # Planning targets/sources for the robot agent: in the map or up to 50 m outside it. Far
@@ -425,6 +442,10 @@ IN_POINT = st.tuples(IN_MAP, IN_MAP).map(list)
 ROBOT_NAMES = st.one_of(st.sampled_from(["r0", "r1", "r2", "r3", "r99", "r999999", "base_", "x", "R" * 64, "r01"]), st.from_regex(r"\A[A-Za-z0-9_-]{1,64}\Z").filter(lambda s: s != "base"))
 WALL = st.fixed_dictionaries({"from": IN_POINT, "to": IN_POINT, "material": st.sampled_from(["concrete", "glass"])})
 POSE_ST = st.builds(lambda x, y: {"position": {"x": x, "y": y, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}, ANY_COORD, ANY_COORD)
+_NEAR_C = st.floats(min_value=-50.0, max_value=W + 50.0, allow_nan=False)
+# Path poses stay within 50 m of the map here: a path segment of 1e7 m (schema-valid) is
+# resampled every 0.5 m into ~3e7 rows (see test_far_coordinates_are_bounded below).
+PATH_POSE_ST = st.builds(lambda x, y: {"position": {"x": x, "y": y, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}, _NEAR_C, _NEAR_C)
 
 
 def _checked(kind: str, obj: dict, robot: str | None) -> dict:
@@ -443,7 +464,7 @@ def pose_msg(robot):
 def path_msg(robot, seq, leg):
     return st.builds(
         lambda poses, s, lg, depart, t: {"timestamp": timestamp(min(t, 2.0**32 - 1)), "frame_id": "map", "poses": poses, "mission": NODE_MISSION, "robot": robot, "seq": s, "leg": lg, "depart": depart, "sim_time": t},
-        st.lists(POSE_ST, max_size=6), st.one_of(st.just(seq), COUNT), st.one_of(st.just(leg), st.integers(0, 5), st.integers(0, 2**31 - 1)), TIME, TIME,
+        st.lists(PATH_POSE_ST, max_size=6), st.one_of(st.just(seq), COUNT), st.one_of(st.just(leg), st.integers(0, 5), st.integers(0, 2**31 - 1)), TIME, TIME,
     )
 
 
@@ -595,32 +616,90 @@ def test_robot_agent_under_adversarial_messages(data):
             agent.on_peer_gone(data.draw(st.sampled_from(["r1", "r2", "r7"])))
 
 
-_FAR_SOURCE = r"""
+def test_basestation_obstacle_near_the_base_station():
+    """Found by the fuzz: one reported wall passing 0.8 m from the base station (8.5, 9.5)
+    makes the replan raise scikit-fmm's ValueError out of BaseStation.next()."""
+    base = _fresh_base()
+    ob = {"mission": NODE_MISSION, "robot": "r0", "sim_time": 0.0, "walls": [{"from": [7.0, 4.0], "to": [12.5, 17.0], "material": "concrete"}]}
+    _check_out(base.on_obstacle(_checked("obstacle", ob, "r0")))
+    out = base.next()
+    _check_out(out)
+    assert any(k == "clock" for k, _, _ in out)
+
+
+def test_robot_agent_peer_path_without_poses():
+    """Found by the fuzz: a schema-valid peer path with no poses -> IndexError."""
+    agent = _fresh_agent("r0")
+    msg = {"timestamp": timestamp(0.0), "frame_id": "map", "poses": [], "mission": NODE_MISSION, "robot": "r1", "seq": 0, "leg": 0, "depart": 0.0, "sim_time": 0.0}
+    _agent_call(agent.on_peer_path, _checked("path", msg, "r1"))
+
+
+def test_robot_agent_ca_fmm_leg_without_sources():
+    """Found by the fuzz: a ca-fmm leg with an empty sources list -> TypeError (None - float)."""
+    agent = _fresh_agent("r0")
+    msg = {"mission": NODE_MISSION, "robot": "r0", "seq": 0, "sim_time": 0.0, "algorithm": "fmm", "start": [19.92282582077668, 0.0],
+           "legs": [{"kind": "visit", "goal": None, "target": [0.0, 0.0], "depart": 0.0, "sources": [], "standing": [], "planner": "ca-fmm"}], "relay_at": None}
+    _agent_call(agent.on_plan, _checked("plan", msg, "r0"))
+
+
+_FAR_PRELUDE = r"""
 import resource, sys
 resource.setrlimit(resource.RLIMIT_AS, (3 * 2**30, 3 * 2**30))
 sys.path.insert(0, "tests")
 import test_fuzz as F
+from fleet.messages import timestamp
+P = lambda x, y: {"position": {"x": x, "y": y, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+far_path = {"timestamp": timestamp(0.0), "frame_id": "map", "poses": [P(1.0, 1.0), P(1e7, 1e7)], "mission": "fuzz",
+            "robot": "r1", "seq": 0, "leg": 0, "depart": 0.0, "sim_time": 0.0}
+def attempt(fn):
+    import time
+    t = time.perf_counter()
+    try:
+        fn()
+    except MemoryError as e:
+        print("MemoryError", str(e)[:200]); sys.exit(3)
+    except (F.FleetError, ValueError) as e:
+        print("refused", type(e).__name__, e)
+    dt = time.perf_counter() - t
+    if dt > 2.0:
+        print(f"one message took {dt:.1f} s"); sys.exit(4)
+    print("ok")
+"""
+
+FAR_CASES = {
+    # a ca-fmm coverage source 13.5 km off the 20 m map: rss_field allocates (226975, 54188) float32
+    "agent-plan-far-source": """
 agent = F._fresh_agent("r0")
 msg = {"mission": "fuzz", "robot": "r0", "seq": 0, "sim_time": 0.0, "algorithm": "fmm", "start": [0.0, 19.92282582077668],
        "legs": [{"kind": "visit", "goal": None, "target": [0.0, 0.0], "depart": 0.0,
                  "sources": [[0.0, 13546.0]], "standing": [], "planner": "ca-fmm"}], "relay_at": None}
-try:
-    agent.on_plan(F._checked("plan", msg, "r0"))
-except MemoryError as e:
-    print("MemoryError", type(e).__name__, str(e)[:200]); sys.exit(3)
-except (F.FleetError, ValueError) as e:
-    print("refused", type(e).__name__, e)
-print("ok")
-"""
+attempt(lambda: agent.on_plan(F._checked("plan", msg, "r0")))
+""",
+    # a peer path with a 1.4e7 m segment: robot_rows resamples it every 0.5 m (~2.8e7 rows)
+    "agent-peer-path-far-pose": """
+agent = F._fresh_agent("r0")
+attempt(lambda: agent.on_peer_path(F._checked("path", far_path, "r1")))
+""",
+    "basestation-path-far-pose": """
+base = F._fresh_base()
+legs = sorted(l for (i, l) in base.pending_paths if i == 0)
+def go():
+    for l in legs:
+        base.on_path(F._checked("path", dict(far_path, robot="r0", seq=base.seq, leg=l), "r0"))
+attempt(go)
+""",
+}
 
 
-def test_robot_agent_plan_with_a_far_source_is_bounded():
-    """A schema-valid plan (coordinates within +-1e7 m) whose coverage source lies 13.5 km
-    off a 20 m map must not make the agent allocate unbounded memory (run under a 3 GiB
-    address-space limit in a subprocess, so a failure cannot exhaust the machine)."""
+@pytest.mark.parametrize("case", sorted(FAR_CASES))
+def test_far_coordinates_are_bounded(case):
+    """Schema-valid coordinates (within +-1e7 m) far off the map must not make a node
+    allocate unbounded memory or time. Run in a subprocess under a 3 GiB address-space limit,
+    so a failure cannot exhaust the machine; exit 3 means MemoryError, exit 4 that the
+    one message took over 2 s."""
     import subprocess
 
-    r = subprocess.run([sys.executable, "-c", _FAR_SOURCE], capture_output=True, text=True, timeout=120, cwd=str(Path(__file__).parent.parent))
+    r = subprocess.run([sys.executable, "-c", _FAR_PRELUDE + FAR_CASES[case]], capture_output=True, text=True, timeout=120, cwd=str(Path(__file__).parent.parent))
     assert r.returncode == 0, f"exit {r.returncode}: {r.stdout[-500:]} {r.stderr[-1500:]}"
 
 

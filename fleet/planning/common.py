@@ -199,8 +199,12 @@ class Planner:
         coverage of any source, 0 outside."""
         best = None
         for s in sources:
+            if not self.grid.inside(np.asarray(s, float)):
+                continue  # no robot stands outside the map
             f = self.field(s)
             best = f if best is None else np.maximum(best, f)
+        if best is None:
+            return np.ones(self.grid.shape)
         g = self.p.signal.gamma_dbm
         f = np.clip((best - g) / self._norm, 0.0, 1.0)
         f[best < g] = 0.0
