@@ -32,6 +32,7 @@ import psutil
 import pytest
 import yaml
 
+from procs import processes_named, reap
 from basestation.launch import LaunchConfig, spawn_base, spawn_robot
 from basestation.node import BaseStation
 from fleet.cli import main as cli_main
@@ -77,32 +78,8 @@ def fault_scenario(tmp_path_factory):
     return p, scn, run_mission(scn, "dpa-fmm")
 
 
-def _reap(procs) -> None:
-    """Kill every process of ``procs`` still running (stopped ones too) and wait for it."""
-    for p in procs:
-        if p.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                p.kill()
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(p.pid, signal.SIGCONT)
-    for p in procs:
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            p.wait(timeout=10)
-
-
-def _processes_named(text: str) -> list[tuple[int, str]]:
-    """Live (non-zombie) processes whose command line contains ``text``."""
-    out = []
-    for pr in psutil.process_iter(["pid", "cmdline", "status"]):
-        try:
-            if pr.info["status"] == psutil.STATUS_ZOMBIE:
-                continue
-            cmd = " ".join(pr.info["cmdline"] or ())
-        except (psutil.NoSuchProcess, psutil.AccessDenied):
-            continue
-        if text in cmd and pr.info["pid"] != os.getpid():
-            out.append((pr.info["pid"], cmd))
-    return out
+_reap = reap
+_processes_named = processes_named
 
 
 def _kill_named(text: str) -> None:
