@@ -335,45 +335,37 @@ def test_decode_on_the_wrong_key_is_refused():
         decode(key_for(MISSION, "event"), encode("fleet.Clock", obj))
 
 
-try:  # hypothesis is not in the project's [test] extra; the seeded test below covers the same
-    from hypothesis import HealthCheck, given, settings
-    from hypothesis import strategies as st
-except ImportError:  # pragma: no cover
-    st = None
+from hypothesis import HealthCheck, given, settings  # noqa: E402 (in the [test] extra)
+from hypothesis import strategies as st  # noqa: E402
 
-if st is not None:
-    _fuzz = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+_fuzz = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
-    @_fuzz
-    @given(st.binary(max_size=2048))
-    def test_decode_random_bytes_raise_only_message_error(data):
-        for key in (key_for(MISSION, "clock"), key_for(MISSION, "pose", "r3")):
-            try:
-                decode(key, data)
-            except MessageError:
-                pass
+@_fuzz
+@given(st.binary(max_size=2048))
+def test_decode_random_bytes_raise_only_message_error(data):
+    for key in (key_for(MISSION, "clock"), key_for(MISSION, "pose", "r3")):
+        try:
+            decode(key, data)
+        except MessageError:
+            pass
 
-    _json_values = st.recursive(
-        st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=20),
-        lambda children: st.lists(children, max_size=5) | st.dictionaries(st.text(max_size=10), children, max_size=5),
-        max_leaves=30,
-    )
+_json_values = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=20),
+    lambda children: st.lists(children, max_size=5) | st.dictionaries(st.text(max_size=10), children, max_size=5),
+    max_leaves=30,
+)
 
-    @_fuzz
-    @given(st.dictionaries(st.sampled_from(["mission", "robot", "tick", "sim_time", "dt", "stop", "x"]), _json_values))
-    def test_decode_random_json_objects_raise_only_message_error(obj):
-        payload = json.dumps(obj).encode()  # may hold NaN / Infinity
-        for key in (key_for(MISSION, "clock"), key_for(MISSION, "rss", "r3")):
-            try:
-                out = decode(key, payload)
-            except MessageError:
-                continue
-            assert out["mission"] == MISSION
+@_fuzz
+@given(st.dictionaries(st.sampled_from(["mission", "robot", "tick", "sim_time", "dt", "stop", "x"]), _json_values))
+def test_decode_random_json_objects_raise_only_message_error(obj):
+    payload = json.dumps(obj).encode()  # may hold NaN / Infinity
+    for key in (key_for(MISSION, "clock"), key_for(MISSION, "rss", "r3")):
+        try:
+            out = decode(key, payload)
+        except MessageError:
+            continue
+        assert out["mission"] == MISSION
 
-else:  # pragma: no cover
-
-    def test_decode_fuzz_with_hypothesis():
-        pytest.skip("hypothesis is not installed")
 
 
 def test_decode_seeded_random_and_mutated_bytes():
