@@ -26,9 +26,9 @@ def _write_atomic(path: Path, text: str) -> None:
         raise FleetError(f"{path}: is a directory")
     if not path.parent.exists():
         raise FleetError(f"{path}: folder {path.parent} does not exist")
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    from .files import write_atomic
+
+    write_atomic(path, text)
 
 
 def _load_signal(path: str | None):

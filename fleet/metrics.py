@@ -143,7 +143,6 @@ def mission_metrics(
     epochs: [(t_from, grid), ...] sorted, the first at t = 0.
     """
     N = len(rows)
-    starts = np.array([r[0, 1:] for r in rows])
     d = np.array([float(np.hypot(*np.diff(r[:, 1:], axis=0).T).sum()) if len(r) > 1 else 0.0 for r in rows])
     moved = np.array([bool(np.any(np.hypot(*(r[:, 1:] - r[0, 1:]).T) > 1e-9)) for r in rows])
     visitors = {v.robot for v in visits}

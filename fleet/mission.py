@@ -8,12 +8,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import FleetError
 from .grid import Grid, free_components
 from .metrics import MissionMetrics, mission_metrics
 from .planning import FieldCache, Plan, Problem, plan
-from .scenario import Scenario, _wall_arrays, build_grid
-from .simulate import Trajectories, Visit, position_at, simulate
+from .scenario import Scenario, build_grid
+from .simulate import Visit, position_at, simulate
 
 __all__ = ["Part", "MissionResult", "run_mission", "problem_of", "field_cache"]
 
@@ -88,7 +87,6 @@ def run_mission(scn: Scenario, algorithm: str, cache: FieldCache | None = None) 
         if t_e >= end and len(done_before) == len({v.goal for v in visits}):
             continue  # the mission was over before the event
         extra.extend(ev.walls)
-        seg, mats = _wall_arrays(tuple(extra))
         grid = build_grid(scn.map, extra_walls=tuple(extra))
         epochs.append((t_e, grid))
         remaining = [g for g in range(len(scn.goals)) if g not in done_before]

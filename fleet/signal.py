@@ -111,14 +111,6 @@ def _loss(d, n_concrete, n_glass, p: SignalParams):
     return p.l0_db + 10.0 * n * np.log10(d) + n_concrete * p.wall_db + n_glass * p.glass_db
 
 
-def _runs(codes: np.ndarray, material: int) -> np.ndarray:
-    """Count runs of ``material`` along the last axis of ``codes``."""
-    hit = codes == material
-    starts = hit.copy()
-    starts[..., 1:] &= ~hit[..., :-1]
-    return starts.sum(axis=-1)
-
-
 _CHUNK = 2_000_000  # samples per vectorised block: bounds memory to ~50 MB
 
 

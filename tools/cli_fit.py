@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fleet.files import write_atomic as _write_atomic
 from fleet.errors import FleetError, ScenarioError
 from fleet.fit import (
     DEFAULT_WINDOW,
@@ -398,16 +399,6 @@ def _is_mcap(path: Path) -> bool:
 
 
 # --------------------------------------------------------------------------- output
-
-
-def _write_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    except OSError as e:
-        tmp.unlink(missing_ok=True)
-        raise FleetError(f"{path}: cannot write: {e.strerror or e}") from None
 
 
 def _check_output(opt: str, out: str | None, inputs: list[Path]) -> Path | None:

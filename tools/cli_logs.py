@@ -14,7 +14,6 @@ import csv
 import io
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -381,14 +380,12 @@ def cmd_recover(a) -> int:
     mission, _, _ = mission_of(log)
     if src.resolve() == dst.resolve():
         raise FleetError(f"{dst}: is the source log")
-    tmp = dst.with_name(f".{dst.name}.tmp{os.getpid()}")
-    try:
+    from fleet.files import atomic_path
+
+    with atomic_path(dst) as tmp:
         n = recover(src, tmp)
         if dst.exists():
             raise FleetError(f"{dst}: appeared while recovering (recover never overwrites)")
-        os.replace(tmp, dst)
-    finally:
-        tmp.unlink(missing_ok=True)
     print(f"recovered {n} messages of mission {mission} from {src} into {dst}")
     if log.complete:
         print("nothing lost: the log was already complete")

@@ -13,7 +13,6 @@ station through links and dashed where it does not, the link state sampled every
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -273,9 +272,7 @@ def render(panels: list[Panel], out, *, fmt: str = "png", dpi: int = 150) -> Non
     for k, p in enumerate(panels):
         _draw_map(fig.add_subplot(gs[k, 0]), p, legend=True)
         _draw_bars(fig.add_subplot(gs[k, 1]), p)
-    tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
-    try:
+    from fleet.files import atomic_path
+
+    with atomic_path(out) as tmp:
         fig.savefig(tmp, format=fmt, dpi=dpi, bbox_inches="tight")
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
