@@ -6,8 +6,9 @@
   robot has reported its pose for tick k, so results never depend on OS scheduling.
 - Rebuilds every robot's trajectory from the rows its poses carry, detects goal visits,
   and ends the mission when every goal is visited and every robot has stopped.
-- Replans when a robot is lost or an obstacle is reported: goals already reached leave
-  the list and the planner runs again from the current positions (paper Sect. 5.2).
+- Replans when a robot is lost, a lost robot rejoins, or an obstacle is reported: goals
+  already reached leave the list and the planner runs again from the current positions
+  (paper Sect. 5.2).
 
 Methods return ``[(kind, robot_or_None, obj)]`` to publish; the process in
 ``basestation.run`` wires them to the transport and the recorder.
@@ -58,7 +59,8 @@ class BaseStation:
     # --- state
     tick: int = -1
     alive: set = field(default_factory=set)
-    lost: dict = field(default_factory=dict)  # robot index -> sim time lost
+    lost: dict = field(default_factory=dict)  # robot index -> sim time lost (while lost)
+    rejoined: list = field(default_factory=list)  # (robot index, sim time lost, sim time back)
     seq: int = -1
     rows: dict = field(default_factory=dict)  # robot index -> list of [t, x, y]
     reported: dict = field(default_factory=dict)  # robot index -> last tick reported
@@ -210,9 +212,23 @@ class BaseStation:
             self.expected[i] = visits
 
     # ------------------------------------------------------------- robots
-    def on_alive(self, i: int) -> None:
+    def on_alive(self, i: int) -> list:
+        """A robot's liveliness token appeared. Before the mission starts that is a robot
+        joining; a robot lost earlier (its link was cut, it was hung) that comes back
+        rejoins: it holds where it last reported, counts as having reported the current
+        tick, and the next tick brings a plan that uses it again."""
         if i not in self.lost:
             self.alive.add(i)
+            return []
+        if self.done or self.tick < 0:
+            return []
+        t = max(self.tick, 0) * self.dt
+        t_lost = self.lost.pop(i)
+        self.rejoined.append((i, t_lost, t))
+        self.alive.add(i)
+        self.reported[i] = max(self.reported.get(i, -1), self.tick)
+        self.pending_replan.append(f"r{i} rejoined")
+        return [("event", None, self.event("robot_rejoined", i, [], f"r{i} rejoined at t = {t:g} s (lost at t = {t_lost:g} s)"))]
 
     def on_gone(self, i: int) -> list:
         if i not in self.alive:

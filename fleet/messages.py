@@ -258,7 +258,7 @@ _SIGNAL_NAMES = (
     "sigma2_los", "sigma2_nlos", "gamma_dbm",
 )
 _EVENT_TYPES = (
-    "mission_start", "plan", "replan", "robot_lost", "obstacle",
+    "mission_start", "plan", "replan", "robot_lost", "robot_rejoined", "obstacle",
     "goal_reached", "mission_done", "mission_aborted",
 )
 _POSE_STATES = ("moving", "waiting", "idle", "lost")

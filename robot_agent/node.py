@@ -53,6 +53,7 @@ class RobotAgent:
     seq: int = -1
     last_t: float = -1.0
     tick: int = -1
+    synced_t: float = -1.0  # sim time up to which the rows follow the base station's clock or plan
     peers: dict = field(default_factory=dict)  # robot -> its planned trajectory
     gone: set = field(default_factory=set)  # peers whose liveliness token went away
     reported: set = field(default_factory=set)  # walls keys already reported by anyone
@@ -95,6 +96,9 @@ class RobotAgent:
             raise ValueError(f"plan {msg['seq']}: a start, target, source or standing point lies outside the map")
         self.seq = msg["seq"]
         t0 = float(msg["sim_time"])
+        if 0.0 <= self.last_t < t0 - 1e-9:
+            self._hold(t0)  # a plan for a robot that missed ticks: it rejoined
+        self.synced_t = max(self.synced_t, t0)
         start = np.asarray(msg["start"], float)
         prob = problem_of(self.scenario, self.grid)
         pl = Planner(prob, self.cache)
@@ -171,12 +175,26 @@ class RobotAgent:
         self.peers.pop(robot, None)
         self.gone.add(robot)
 
+    def on_peer_alive(self, robot: str) -> None:
+        """A peer lost earlier is back: its paths of the next plan count again."""
+        self.gone.discard(robot)
+
+    def _hold(self, t: float) -> None:
+        """The clock went on without this robot (its link was cut, it was hung): it stood
+        where it was at its last tick, and the rest of its old plan is void."""
+        r = self.rows
+        here = self.position(self.last_t)
+        self.rows = np.vstack([r[r[:, 0] <= self.last_t], [[t, here[0], here[1]]]])
+
     def on_obstacle(self, msg: dict) -> None:
         self.reported.add(_walls_key(msg["walls"]))
 
     # ------------------------------------------------------------- tick
     def on_clock(self, msg: dict) -> list[tuple[str, dict]]:
         t = float(msg["sim_time"])
+        if self.last_t >= 0.0 and t > max(self.last_t, self.synced_t) + 1.5 * float(msg["dt"]):
+            self._hold(t)  # ticks missed while cut off; a new plan follows
+        self.synced_t = max(self.synced_t, t)
         self.tick = int(msg["tick"])
         r = self.rows
         trail = r[(r[:, 0] > self.last_t) & (r[:, 0] <= t)] if self.last_t >= 0 else r[r[:, 0] <= t]

@@ -28,6 +28,7 @@ import time
 import uuid
 from pathlib import Path
 
+import numpy as np
 import psutil
 import pytest
 import yaml
@@ -160,7 +161,7 @@ def _wait_listening(port: int, proc, timeout: float) -> None:
 
 
 @contextlib.contextmanager
-def _mission(tmp_path, scn_path, n_robots, algorithm="dpa-fmm", base_extra=()):
+def _mission(tmp_path, scn_path, n_robots, algorithm="dpa-fmm", base_extra=(), robot_extra=()):
     """A base station, a Watch on it, then ``n_robots`` robot agents, on a free loopback port.
     Everything is killed on the way out, before the Watch closes (a Zenoh session close
     waits for a stopped peer)."""
@@ -176,7 +177,7 @@ def _mission(tmp_path, scn_path, n_robots, algorithm="dpa-fmm", base_extra=()):
         try:
             watch.wait_connected(timeout=30, alive=procs)
             for i in range(n_robots):
-                procs.append(spawn_robot(f"r{i}", port, mission))
+                procs.append(spawn_robot(f"r{i}", port, mission, extra=robot_extra))
             yield dict(port=port, mission=mission, log=log, base=procs[0], robots=procs[1:], procs=procs, watch=watch)
         finally:
             _reap(procs)
@@ -303,6 +304,89 @@ def test_nodes_equal_offline_when_a_robot_starts_on_a_goal():
         off = run_mission(scn, algorithm)
         _assert_same_visits(base, off, algorithm)
         assert base.metrics().as_dict() == off.metrics.as_dict(), algorithm
+
+
+class _CutBus(_LoopbackBus):
+    """A loopback bus on which the robots in ``cut`` neither send nor receive anything."""
+
+    def __init__(self, *a):
+        super().__init__(*a)
+        self.cut: set[str] = set()
+
+    def from_robot(self, robot, items):
+        if robot not in self.cut:
+            super().from_robot(robot, items)
+
+    def pump(self):
+        saved = self.agents
+        self.agents = {k: v for k, v in saved.items() if k not in self.cut}
+        try:
+            super().pump()
+        finally:
+            self.agents = saved
+
+
+@pytest.mark.parametrize("cut_at,back_at", [(2.0, 6.0), (10.0, 10.5), (20.0, 45.0)])
+def test_a_robot_cut_off_and_back_rejoins_the_mission(fault_scenario, cut_at, back_at):
+    """Node level: r1's link is cut at t = cut_at (the base station sees its token go)
+    and restored at back_at. While cut r1 stands still; back, it is planned for again,
+    the two copies of its trajectory (its own, the base station's) agree, and the
+    mission ends with every goal visited."""
+    _, scn, _ = fault_scenario
+    mission = "rejoin"
+    base = BaseStation(scn, "dpa-fmm", mission)
+    agents = {f"r{i}": RobotAgent(AgentConfig(f"r{i}", mission, 0)) for i in range(base.n)}
+    scen = encode("fleet.Scenario", base.scenario_msg())
+    for agent in agents.values():
+        agent.on_scenario(decode(key_for(mission, "scenario"), scen))
+    for i in range(base.n):
+        assert base.on_alive(i) == []
+    bus = _CutBus(base, agents, mission)
+    bus.from_base(base.plan_round("initial plan"))
+    bus.from_base(base.next())
+    bus.pump()
+    events = []
+    seq_at_back = None
+    for _ in range(10_000):
+        if base.done:
+            break
+        t = base.tick * base.dt
+        if t == cut_at:
+            bus.cut.add("r1")
+            out = base.on_gone(1)
+            events += out
+            bus.from_base(out)
+        if t == back_at:
+            bus.cut.discard("r1")
+            for a in agents.values():
+                a.on_peer_alive("r1")
+            out = base.on_alive(1)
+            events += out
+            bus.from_base(out)
+            seq_at_back = base.seq
+        assert base.tick_complete(), f"tick {base.tick} incomplete"
+        out = base.next()
+        events += out
+        bus.from_base(out)
+        bus.pump()
+    assert base.done, "the mission did not end"
+    types = [(o["type"], o["robot"]) for k, _, o in events if k == "event"]
+    assert ("robot_lost", "r1") in types and ("robot_rejoined", "r1") in types, types
+    assert base.rejoined == [(1, cut_at, back_at)] and base.lost == {}
+    replans = [o["detail"] for k, _, o in events if k == "event" and o["type"] == "replan"]
+    assert any(d.startswith("r1 rejoined") for d in replans), replans
+    # back in the plan: the first plan after the rejoin has a message for r1
+    assert any(k == "plan" and who == "r1" and o["seq"] > seq_at_back for k, who, o in events), "r1 got no plan after rejoining"
+    assert base.visited == set(range(len(scn.goals))), base.visited
+    rows = np.asarray(base.rows[1])
+    during = rows[(rows[:, 0] >= cut_at - 1e-9) & (rows[:, 0] <= back_at + 1e-9)]
+    assert len(during) >= 1 and np.ptp(during[:, 1:], axis=0).max() == 0.0, during
+    assert rows[:, 0].min() == 0.0 and (np.diff(rows[:, 0]) >= 0).all()
+    own = agents["r1"].rows
+    own = own[own[:, 0] <= base.tick * base.dt]
+    assert np.array_equal(np.unique(own, axis=0), np.unique(rows, axis=0)), "the base station's copy of r1's trajectory differs from r1's own"
+    m = base.metrics()
+    assert 0.0 <= m.C_min <= m.C_mean <= 1.0
 
 
 # ------------------------------------------------------------------ 2. fleet mission end to end
@@ -447,7 +531,7 @@ def test_base_station_killed_robots_leave_and_log_is_salvaged(tmp_path, fault_sc
     scn_path, scn, _ = fault_scenario
     # dt 0.1 s: five times the ticks, so the mission runs for seconds and the kill finds
     # the recorder in full flow.
-    with _mission(tmp_path, scn_path, len(scn.robots), base_extra=("--dt", "0.1")) as m:
+    with _mission(tmp_path, scn_path, len(scn.robots), base_extra=("--dt", "0.1"), robot_extra=("--base-timeout", "5")) as m:
         w = m["watch"]
         w.wait_sim_time(0.0, timeout=60, alive=m["procs"])
         t_start = time.monotonic()
