@@ -1,7 +1,8 @@
 """``fleet mission``: a whole mission as real OS processes on this machine.
 
-One base-station process and one robot-agent process per robot, talking only over
-Zenoh on loopback (a free port, multicast scouting off). Children die with the
+One base-station process (the mission's Zenoh router) and one robot-agent process per
+robot (its clients), talking only over Zenoh on loopback (a free port, multicast
+scouting off). Children die with the
 launcher (PR_SET_PDEATHSIG); Ctrl-C stops every child (SIGINT, then SIGKILL) and the
 base station still closes its log.
 """
@@ -47,12 +48,15 @@ class LaunchConfig:
 
 
 def spawn_base(cfg: LaunchConfig, port: int, mission: str, log: str, extra=()) -> subprocess.Popen:
-    args = [sys.executable, "-m", "basestation", cfg.scenario, "--algorithm", cfg.algorithm, "--listen", f"tcp/127.0.0.1:{port}", "--mission", mission, "--log", log, "--seed", str(cfg.seed), "--timeout", str(cfg.timeout), *extra]
+    # The base station is the mission's Zenoh router and the robots are its clients: a
+    # star, as in the field with zenohd. (Robots as peers would also dial each other:
+    # N^2 links whose keep-alives alone take a core at 50 robots.)
+    args = [sys.executable, "-m", "basestation", cfg.scenario, "--algorithm", cfg.algorithm, "--mode", "router", "--listen", f"tcp/127.0.0.1:{port}", "--mission", mission, "--log", log, "--seed", str(cfg.seed), "--timeout", str(cfg.timeout), *extra]
     return subprocess.Popen(args, preexec_fn=_die_with_parent)
 
 
 def spawn_robot(robot: str, port: int, mission: str, seed: int = 0, quiet: bool = True, extra=()) -> subprocess.Popen:
-    args = [sys.executable, "-m", "robot_agent", "--id", robot, "--connect", f"tcp/127.0.0.1:{port}", "--mission", mission, "--seed", str(seed), *extra]
+    args = [sys.executable, "-m", "robot_agent", "--id", robot, "--mode", "client", "--connect", f"tcp/127.0.0.1:{port}", "--mission", mission, "--seed", str(seed), *extra]
     return subprocess.Popen(args, preexec_fn=_die_with_parent, stdout=subprocess.DEVNULL if quiet else None)
 
 

@@ -36,9 +36,10 @@ class BaseConfig:
     seed: int = 0
     dt: float = DT
     startup_timeout: float = 120.0  # [s] wall time to wait for every robot
-    stall_timeout: float = 30.0  # [s] wall time a tick may take before the mission is aborted
+    stall_timeout: float = 30.0  # [s] wall time without a pose or path from any robot before the mission is aborted
     timeout: float = 3600.0  # [s] wall time of the whole mission
     progress: bool = True
+    pace: float = 0.0  # simulated seconds per wall-clock second; 0: as fast as the robots go
 
 
 class _Stop(Exception):
@@ -78,6 +79,13 @@ def run(cfg: BaseConfig, out=sys.stdout) -> int:
                 obj = {"timestamp": {"sec": now // 10**9, "nsec": now % 10**9}, "level": level, "message": text[:4000], "name": "basestation", "file": "basestation/run.py", "line": 0}
                 rec.write("/log", "foxglove.Log", encode("foxglove.Log", obj), now)
 
+            def aborted_in_log(why: str) -> None:
+                try:
+                    publish([("event", None, node.event("mission_aborted", None, sorted(set(range(len(scn.goals))) - node.visited), why))])
+                    log(4, f"mission aborted: {why}")
+                except Exception:
+                    pass  # the transport may be gone: the stderr line still says it
+
             scen = encode("fleet.Scenario", node.scenario_msg())
             bus.subscribe(pfx + "robot/**")
             bus.watch_liveliness(pfx + "alive/*")
@@ -86,6 +94,8 @@ def run(cfg: BaseConfig, out=sys.stdout) -> int:
             bus.put(key_for(mission, "scenario"), scen)
             rec.write(key_for(mission, "scenario"), "fleet.Scenario", scen, time.time_ns())
             print(f"base station: mission {mission}, {node.n} robots expected, {cfg.algorithm}, log {log_path}", file=out, flush=True)
+
+            progress = {"t": time.monotonic()}  # last pose or path from a robot
 
             def handle(item) -> None:
                 if item.kind in ("alive", "gone"):
@@ -96,13 +106,10 @@ def run(cfg: BaseConfig, out=sys.stdout) -> int:
                     i = None if who is None else _index(who, node.n)
                     if i is None:
                         return
-                    if item.kind == "alive":
-                        node.on_alive(i)
-                    else:
-                        items = node.on_gone(i)
-                        for _, _, ev in items:
-                            log(3, ev["detail"])
-                        publish(items)
+                    items = node.on_alive(i) if item.kind == "alive" else node.on_gone(i)
+                    for _, _, ev in items:
+                        log(3 if item.kind == "gone" else 2, ev["detail"])
+                    publish(items)
                     return
                 try:
                     _, kind, who = parse_key(item.key)
@@ -121,62 +128,73 @@ def run(cfg: BaseConfig, out=sys.stdout) -> int:
                 try:
                     if kind == "pose":
                         publish(node.on_pose(msg))
+                        progress["t"] = time.monotonic()
                     elif kind == "path":
                         node.on_path(msg)
+                        progress["t"] = time.monotonic()
                     elif kind == "obstacle":
                         publish(node.on_obstacle(msg))
                 except (FleetError, ValueError) as e:
                     node.invalid += 1
                     log(3, f"dropped {kind} message it cannot act on: {e}")
 
-            # Start-up: every robot alive (its subscriptions are declared before its token).
-            t0 = time.monotonic()
-            while len(node.alive) < node.n:
-                if stop["flag"]:
-                    raise _Stop("interrupted during start-up")
-                if time.monotonic() - t0 > cfg.startup_timeout:
-                    missing = sorted(set(range(node.n)) - node.alive)
-                    raise _Stop(f"robots {['r%d' % i for i in missing]} did not join within {cfg.startup_timeout:g} s")
-                item = bus.get(0.2)
-                if item is not None:
-                    handle(item)
-            startup = time.monotonic() - t0
-            print(f"base station: all {node.n} robots joined in {startup:.1f} s", file=out, flush=True)
-            publish([("event", None, node.event("mission_start", None, [], f"{node.n} robots, {len(scn.goals)} goals"))])
-            publish(node.plan_round("initial plan"))
-            publish(node.next())
-            t_start = time.monotonic()
-            t_tick = t_start
-            last_print = 0.0
-            while not node.done:
-                if stop["flag"]:
-                    raise _Stop("interrupted")
-                now = time.monotonic()
-                if now - t_start > cfg.timeout:
-                    raise _Stop(f"mission ran past its {cfg.timeout:g} s wall-time limit")
-                if now - t_tick > cfg.stall_timeout:
-                    late = sorted(i for i in node.alive if node.reported.get(i, -1) < node.tick)
-                    raise _Stop(f"tick {node.tick} stalled for {cfg.stall_timeout:g} s waiting for {['r%d' % i for i in late]}")
-                item = bus.get(0.05)
-                if item is not None:
-                    handle(item)
-                    # Drain what is queued before deciding on the tick.
-                    while True:
-                        more = bus.get(0.0)
-                        if more is None:
-                            break
-                        handle(more)
-                if node.tick_complete():
-                    publish(node.next())
-                    t_tick = time.monotonic()
-                if cfg.progress and (time.monotonic() - last_print > 1.0 or node.done):
-                    last_print = time.monotonic()
-                    c, n = node.connected_now()
-                    print(f"  t = {node.tick * node.dt:7.1f} s   goals {len(node.visited)}/{len(scn.goals)}   connected {c}/{n}   lost {len(node.lost)}", file=out, flush=True)
-            wall = time.monotonic() - t_start
-            m = node.metrics()
-            log(2, f"mission done: {m.as_dict()}")
-            rec.add_metadata("fleet.result", {k: str(v) for k, v in m.as_dict().items()} | {"wall_s": f"{wall:.3f}", "startup_s": f"{startup:.3f}", "invalid_messages": str(node.invalid)})
+            try:
+                # Start-up: every robot alive (its subscriptions are declared before its token).
+                t0 = time.monotonic()
+                while len(node.alive) < node.n:
+                    if stop["flag"]:
+                        raise _Stop("interrupted during start-up")
+                    if time.monotonic() - t0 > cfg.startup_timeout:
+                        missing = sorted(set(range(node.n)) - node.alive)
+                        raise _Stop(f"robots {['r%d' % i for i in missing]} did not join within {cfg.startup_timeout:g} s")
+                    item = bus.get(0.2)
+                    if item is not None:
+                        handle(item)
+                startup = time.monotonic() - t0
+                print(f"base station: all {node.n} robots joined in {startup:.1f} s", file=out, flush=True)
+                publish([("event", None, node.event("mission_start", None, [], f"{node.n} robots, {len(scn.goals)} goals"))])
+                publish(node.plan_round("initial plan"))
+                publish(node.next())
+                t_start = time.monotonic()
+                t_tick = t_start
+                last_print = 0.0
+                while not node.done:
+                    if stop["flag"]:
+                        raise _Stop("interrupted")
+                    now = time.monotonic()
+                    if now - t_start > cfg.timeout:
+                        raise _Stop(f"mission ran past its {cfg.timeout:g} s wall-time limit")
+                    if now - max(t_tick, progress["t"]) > cfg.stall_timeout:
+                        late = sorted(i for i in node.alive if node.reported.get(i, -1) < node.tick)
+                        raise _Stop(f"tick {node.tick} stalled for {cfg.stall_timeout:g} s waiting for {['r%d' % i for i in late]}")
+                    item = bus.get(0.05)
+                    if item is not None:
+                        handle(item)
+                        # Drain what is queued before deciding on the tick.
+                        while True:
+                            more = bus.get(0.0)
+                            if more is None:
+                                break
+                            handle(more)
+                    if node.tick_complete():
+                        # --pace: a tick no sooner than dt / pace after the previous one
+                        due = t_tick + node.dt / cfg.pace if cfg.pace > 0 else 0.0
+                        if time.monotonic() >= due:
+                            publish(node.next())
+                            t_tick = time.monotonic()
+                        else:
+                            time.sleep(min(0.01, due - time.monotonic()))
+                    if cfg.progress and (time.monotonic() - last_print > 1.0 or node.done):
+                        last_print = time.monotonic()
+                        c, n = node.connected_now()
+                        print(f"  t = {node.tick * node.dt:7.1f} s   goals {len(node.visited)}/{len(scn.goals)}   connected {c}/{n}   lost {len(node.lost)}", file=out, flush=True)
+                wall = time.monotonic() - t_start
+                m = node.metrics()
+                log(2, f"mission done: {m.as_dict()}")
+                rec.add_metadata("fleet.result", {k: str(v) for k, v in m.as_dict().items()} | {"wall_s": f"{wall:.3f}", "startup_s": f"{startup:.3f}", "invalid_messages": str(node.invalid)})
+            except _Stop as e:
+                aborted_in_log(str(e))
+                raise
     except _Stop as e:
         print(f"base station: mission aborted: {e}", file=sys.stderr, flush=True)
         status = EXIT_ABORTED
@@ -191,6 +209,9 @@ def run(cfg: BaseConfig, out=sys.stdout) -> int:
         lost = ", ".join(f"r{i} at t = {t:g} s" for i, t in sorted(node.lost.items()))
         if lost:
             print(f"robots lost: {lost}", file=out)
+        back = ", ".join(f"r{i} lost at t = {a:g} s, back at t = {b:g} s" for i, a, b in node.rejoined)
+        if back:
+            print(f"robots rejoined: {back}", file=out)
         left = sorted(set(range(len(scn.goals))) - node.visited)
         if left:
             print(f"goals not visited: {left}", file=out)

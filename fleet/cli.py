@@ -8,6 +8,7 @@ import argparse
 import csv
 import io
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -228,14 +229,17 @@ def cmd_basestation(a) -> int:
     from basestation.run import BaseConfig, run
 
     _check_mission(a.mission)
-    import math
-
     if not math.isfinite(a.dt) or a.dt <= 0:
         raise FleetError(f"--dt: must be a finite number > 0, got {a.dt}")
     load_check = Path(a.scenario)
     if not load_check.exists():
         raise ScenarioError(f"{load_check}: no such file")
-    return run(BaseConfig(a.scenario, a.algorithm, a.mission, _transport(a), a.log, a.seed, a.dt, timeout=a.timeout, progress=not a.quiet))
+    for name in ("pace", "stall_timeout"):
+        v = getattr(a, name)
+        if not math.isfinite(v) or v < 0 or (name == "stall_timeout" and v == 0):
+            raise FleetError(f"--{name.replace('_', '-')}: must be a finite number {'> 0' if name == 'stall_timeout' else '>= 0'}, got {v}")
+    return run(BaseConfig(a.scenario, a.algorithm, a.mission, _transport(a), a.log, a.seed, a.dt, timeout=a.timeout, progress=not a.quiet,
+                          pace=a.pace, stall_timeout=a.stall_timeout))
 
 
 def cmd_robot(a) -> int:
@@ -247,7 +251,33 @@ def cmd_robot(a) -> int:
         robot_index(a.id)
     except ValueError as e:
         raise FleetError(f"--id: {e}") from None
-    return run(RobotConfig(a.id, a.mission, _transport(a), a.seed))
+    if not math.isfinite(a.base_timeout) or a.base_timeout <= 0:
+        raise FleetError(f"--base-timeout: must be a finite number > 0, got {a.base_timeout}")
+    return run(RobotConfig(a.id, a.mission, _transport(a), a.seed, base_timeout=a.base_timeout))
+
+
+def cmd_router(a) -> int:
+    import signal
+    import threading
+
+    from .transport import Bus, TransportConfig
+
+    if not a.listen and not a.zenoh_config:
+        raise FleetError("--listen: give the endpoint(s) to serve, e.g. --listen tcp/0.0.0.0:7447 (or a --zenoh-config)")
+    stop = threading.Event()
+    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    cfg = TransportConfig(mode="router", listen=tuple(a.listen or ()), connect=tuple(a.connect or ()), config_file=a.zenoh_config, lease_ms=a.lease_ms)
+    try:
+        with Bus(cfg):
+            where = ", ".join(a.listen) if a.listen else a.zenoh_config
+            print(f"router: serving {where}; Ctrl-C stops it", flush=True)
+            while not stop.wait(0.5):
+                pass
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+    print("router: stopped", flush=True)
+    return 0
 
 
 def cmd_mission(a) -> int:
@@ -349,6 +379,10 @@ def build_parser() -> argparse.ArgumentParser:
     bs.add_argument("--dt", type=float, default=0.5, help="simulation time per clock tick [s] (default 0.5)")
     bs.add_argument("--timeout", type=float, default=3600.0, help="wall-time limit [s] (default 3600)")
     bs.add_argument("--quiet", action="store_true", help="no progress lines")
+    bs.add_argument("--pace", type=float, default=0.0, metavar="X", help="simulated seconds per wall-clock second "
+                    "(e.g. 1 for real time); default 0: as fast as the robots report")
+    bs.add_argument("--stall-timeout", type=float, default=30.0, metavar="S", help="abort the mission after S seconds "
+                    "without a pose or path from any robot (default 30)")
     _add_transport(bs, "Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (default tcp/127.0.0.1:<any>)", "Zenoh endpoint to connect to, e.g. a zenohd router")
     bs.set_defaults(func=cmd_basestation)
 
@@ -358,8 +392,21 @@ def build_parser() -> argparse.ArgumentParser:
     rb.add_argument("--id", required=True, help="robot id, r0 .. rN-1 (its index in the scenario's robots)")
     rb.add_argument("--mission", help="mission name (default: the only base station found)")
     rb.add_argument("--seed", type=int, default=0, help="mission seed for the multipath draws (default 0)")
+    rb.add_argument("--base-timeout", type=float, default=30.0, metavar="S", help="seconds to hold position after losing "
+                    "the base station before giving up (exit status 4); if the link comes back sooner the robot rejoins "
+                    "the mission (default 30)")
     _add_transport(rb, "Zenoh endpoint to listen on (default tcp/127.0.0.1:<any>)", "Zenoh endpoint of the base station or router, e.g. tcp/HOST:7447")
     rb.set_defaults(func=cmd_robot)
+
+    ro = sub.add_parser("router", help="a Zenoh router (stand-in for zenohd, field set-up)", description="Run a Zenoh "
+                        "session in router mode: base station and robots connect to it in client mode (--mode client "
+                        "--connect tcp/ROUTER:7447). In the field zenohd does the same job; this one needs nothing but "
+                        "this package. Multicast scouting is off; it serves only the endpoints given.")
+    ro.add_argument("--listen", action="append", metavar="ENDPOINT", help="endpoint to serve, e.g. tcp/0.0.0.0:7447 (repeatable)")
+    ro.add_argument("--connect", action="append", metavar="ENDPOINT", help="another router to join (repeatable)")
+    ro.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config used instead of the defaults (user/password, TLS)")
+    ro.add_argument("--lease-ms", type=int, default=2000, help="Zenoh link lease [ms]: a silent client is dropped after it (default 2000)")
+    ro.set_defaults(func=cmd_router)
 
     from tools.commands import register
 

@@ -103,8 +103,12 @@ class Bus:
         self._pubs = {}
 
     def __enter__(self) -> "Bus":
+        import os
+
         import zenoh
 
+        if os.environ.get("RUST_LOG"):
+            zenoh.try_init_log_from_env()  # Zenoh's own log on stderr, e.g. RUST_LOG=zenoh=debug
         try:
             self._session = zenoh.open(self.config.zenoh_config())
         except TransportError:

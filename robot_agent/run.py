@@ -29,7 +29,7 @@ class RobotConfig:
     transport: TransportConfig = field(default_factory=TransportConfig)
     seed: int = 0
     join_timeout: float = 120.0  # [s] to find the mission and its scenario
-    base_timeout: float = 5.0  # [s] holding position after the base station is lost
+    base_timeout: float = 30.0  # [s] holding position after the base station is lost
     idle_timeout: float = 120.0  # [s] without a clock tick before giving up
 
 
@@ -48,6 +48,16 @@ def _discover(bus: Bus, deadline: float) -> str | None:
     return None
 
 
+def _declare(bus: Bus, mission: str) -> None:
+    pfx = f"fleet/{mission}/"
+    bus.subscribe(pfx + "base/**")
+    # Peers' paths (where they are, for the RSS reports) and obstacle reports only:
+    # every robot decoding every peer's pose and RSS report would cost N^2 a tick.
+    bus.subscribe(pfx + "robot/*/path")
+    bus.subscribe(pfx + "robot/*/obstacle")
+    bus.watch_liveliness(pfx + "alive/*")
+
+
 def run(cfg: RobotConfig) -> int:
     stop = {"flag": False}
 
@@ -64,13 +74,7 @@ def run(cfg: RobotConfig) -> int:
             print(f"{me}: no base station found within {cfg.join_timeout:g} s", file=sys.stderr)
             return EXIT_NO_MISSION
         agent = RobotAgent(AgentConfig(me, mission, cfg.seed))
-        pfx = f"fleet/{mission}/"
-        bus.subscribe(pfx + "base/**")
-        # Peers' paths (where they are, for the RSS reports) and obstacle reports only:
-        # every robot decoding every peer's pose and RSS report would cost N^2 a tick.
-        bus.subscribe(pfx + "robot/*/path")
-        bus.subscribe(pfx + "robot/*/obstacle")
-        bus.watch_liveliness(pfx + "alive/*")
+        _declare(bus, mission)
         while not agent.ready:
             if stop["flag"] or time.monotonic() > deadline:
                 print(f"{me}: no scenario from mission {mission}", file=sys.stderr)
@@ -88,50 +92,64 @@ def run(cfg: RobotConfig) -> int:
             for kind, obj in items:
                 bus.put(key_for(mission, kind, me), encode(schema_for_kind(kind), obj))
 
-        base_lost_at = None
-        last_clock = time.monotonic()
-        invalid = 0
-        while not stop["flag"]:
-            now = time.monotonic()
-            if base_lost_at is not None and now - base_lost_at > cfg.base_timeout:
-                print(f"{me}: base station lost; held position for {cfg.base_timeout:g} s, exiting", file=sys.stderr)
-                return EXIT_BASE_LOST
-            if now - last_clock > cfg.idle_timeout:
-                print(f"{me}: no clock for {cfg.idle_timeout:g} s, exiting", file=sys.stderr)
-                return EXIT_BASE_LOST
-            item = bus.get(0.2)
-            if item is None:
-                continue
-            try:
-                _, kind, who = parse_key(item.key)
-            except MessageError:
-                invalid += 1
-                continue
-            if item.kind in ("alive", "gone"):
-                if kind == "alive" and who is None:
-                    base_lost_at = None if item.kind == "alive" else time.monotonic()
-                elif item.kind == "gone" and who is not None:
-                    agent.on_peer_gone(who)
-                continue
-            try:
-                msg = decode(item.key, item.payload)
-            except MessageError:
-                invalid += 1  # counted and dropped, never a crash
-                continue
-            try:
-                if kind == "plan" and who == me:
-                    publish(agent.on_plan(msg))
-                elif kind == "clock":
-                    last_clock = time.monotonic()
-                    if msg["stop"]:
-                        return EXIT_OK
-                    publish(agent.on_clock(msg))
-                elif kind == "path":
-                    agent.on_peer_path(msg)
-                elif kind == "obstacle":
-                    agent.on_obstacle(msg)
-            except (FleetError, ValueError) as e:
-                # A well-formed message the robot cannot act on: counted, said, dropped.
-                invalid += 1
-                print(f"{me}: dropped {kind} message: {e}", file=sys.stderr)
+        # A link that drops and comes back is Zenoh's business: the session reconnects
+        # by itself (to the router, or to the base station's peer) and re-declares its
+        # token, subscriptions and liveliness interest, so the base station sees this
+        # robot rejoin and this robot sees the base station again.
+        return _loop(cfg, agent, bus, publish, stop)
+
+
+def _loop(cfg: RobotConfig, agent: RobotAgent, bus: Bus, publish, stop) -> int:
+    me = cfg.robot
+    base_lost_at = None
+    last_clock = time.monotonic()
+    invalid = 0
+    while not stop["flag"]:
+        now = time.monotonic()
+        if base_lost_at is not None and now - base_lost_at > cfg.base_timeout:
+            print(f"{me}: base station lost; held position for {cfg.base_timeout:g} s, exiting", file=sys.stderr)
+            return EXIT_BASE_LOST
+        if now - last_clock > cfg.idle_timeout:
+            print(f"{me}: no clock for {cfg.idle_timeout:g} s, exiting", file=sys.stderr)
+            return EXIT_BASE_LOST
+        item = bus.get(0.2)
+        if item is None:
+            continue
+        try:
+            _, kind, who = parse_key(item.key)
+        except MessageError:
+            invalid += 1
+            continue
+        if item.kind in ("alive", "gone"):
+            if kind == "alive" and who is None:
+                if item.kind == "gone" and base_lost_at is None:
+                    base_lost_at = time.monotonic()
+                    print(f"{me}: base station lost at {time.time():.3f}; holding position for up to {cfg.base_timeout:g} s", file=sys.stderr, flush=True)
+                elif item.kind == "alive" and base_lost_at is not None:
+                    base_lost_at = None
+                    print(f"{me}: base station back at {time.time():.3f}", file=sys.stderr, flush=True)
+            elif kind == "alive" and who != me:
+                (agent.on_peer_gone if item.kind == "gone" else agent.on_peer_alive)(who)
+            continue
+        try:
+            msg = decode(item.key, item.payload)
+        except MessageError:
+            invalid += 1  # counted and dropped, never a crash
+            continue
+        try:
+            if kind == "plan" and who == me:
+                publish(agent.on_plan(msg))
+            elif kind == "clock":
+                last_clock = time.monotonic()
+                if msg["stop"]:
+                    return EXIT_OK
+                publish(agent.on_clock(msg))
+            elif kind == "path":
+                agent.on_peer_path(msg)
+            elif kind == "obstacle":
+                agent.on_obstacle(msg)
+        except (FleetError, ValueError) as e:
+            # A well-formed message the robot cannot act on: counted, said, dropped.
+            invalid += 1
+            print(f"{me}: dropped {kind} message: {e}", file=sys.stderr)
     return EXIT_OK

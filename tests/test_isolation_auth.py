@@ -1,8 +1,8 @@
 """Mission isolation and Zenoh user/password authentication, with real processes.
 
 - two missions at once on one machine, each on its own port, and both on ONE Zenoh
-  network (the second base station and its robots connect to the first base station's
-  port): both complete, each log holds only its own mission's topics, each mission's
+  network (a ``fleet router`` that both base stations and all robots are clients of,
+  as with one zenohd in the field): both complete, each log holds only its own mission's topics, each mission's
   metrics are the offline ``run_mission`` metrics of its scenario;
 - Zenoh 1.x ``transport/auth/usrpwd`` in the installed zenoh-python wheel: matching
   credentials connect and a put arrives, a wrong password or no credentials are refused;
@@ -25,6 +25,7 @@ import os
 import signal
 import socket
 import subprocess
+import sys
 import threading
 import time
 import uuid
@@ -128,17 +129,24 @@ def test_two_missions_at_once_stay_apart(tmp_path, scenarios, shared):
     logs = {k: tmp_path / f"{missions[k]}.mcap" for k in labels}
     bases, robots, procs, buses = {}, {k: [] for k in labels}, [], []
     try:
+        hub = free_port()
+        if shared:
+            # One network: a Zenoh router (fleet router, as zenohd in the field) that both
+            # base stations and all robots are clients of.
+            router = subprocess.Popen([sys.executable, "-m", "fleet", "router", "--listen", f"tcp/127.0.0.1:{hub}"], stdout=subprocess.DEVNULL)
+            procs.append(router)
+            _wait_listening(hub, router, timeout=60)
         for k in labels:
             cfg = LaunchConfig(str(scenarios[k][0]), "dpa-fmm", timeout=90.0)
             extra = ("--quiet",)
-            if shared and k == "b":
-                # Base station b joins a's network: one Zenoh mesh, two missions' key spaces.
-                extra += ("--connect", f"tcp/127.0.0.1:{ports['a']}")
+            if shared:
+                extra += ("--mode", "client", "--connect", f"tcp/127.0.0.1:{hub}")
             bases[k] = spawn_base(cfg, ports[k], missions[k], str(logs[k]), extra=extra)
             procs.append(bases[k])
-            _wait_listening(ports[k], bases[k], timeout=60)
-        # Every session of the shared variant dials a's port only.
-        dial = {k: ports["a"] if shared else ports[k] for k in labels}
+            if not shared:
+                _wait_listening(ports[k], bases[k], timeout=60)
+        # Every session of the shared variant dials the router only.
+        dial = {k: hub if shared else ports[k] for k in labels}
         for k in labels:
             bus = Bus(TransportConfig(connect=(f"tcp/127.0.0.1:{dial[k]}",))).__enter__()
             buses.append(bus)
