@@ -343,15 +343,13 @@ CHILD = textwrap.dedent(
 )
 
 
-@pytest.mark.slow
-def test_kill_9_loses_at_most_the_last_second(tmp_path):
-    script = tmp_path / "child.py"
-    script.write_text(CHILD)
-    path = tmp_path / "crash.mcap"
-    proc = subprocess.Popen([sys.executable, str(script), str(path)], stdout=subprocess.PIPE, text=True)
+def kill_9_after(argv, delay: float) -> int:
+    """Run ``argv`` (a recording child that prints "ready" once its recorder is open),
+    SIGKILL it ``delay`` seconds after that; returns the kill time [ns]."""
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
     try:
         assert proc.stdout.readline().strip() == "ready"
-        time.sleep(2.5)
+        time.sleep(delay)
         kill_ns = time.time_ns()
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
@@ -359,7 +357,17 @@ def test_kill_9_loses_at_most_the_last_second(tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+        proc.stdout.close()
     assert proc.returncode == -signal.SIGKILL
+    return kill_ns
+
+
+@pytest.mark.slow
+def test_kill_9_loses_at_most_the_last_second(tmp_path):
+    script = tmp_path / "child.py"
+    script.write_text(CHILD)
+    path = tmp_path / "crash.mcap"
+    kill_ns = kill_9_after([sys.executable, str(script), str(path)], 2.5)
     log = read_log(path)
     assert not log.complete
     ticks = [m.obj["tick"] for m in log.messages]
