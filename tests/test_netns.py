@@ -1,0 +1,101 @@
+"""Multi-host missions and faults, with real processes in network namespaces.
+
+The base station, a Zenoh router (``fleet router``, standing in for zenohd) and every
+robot run in network namespaces of their own, joined by veth pairs; base station and
+robots are Zenoh clients of the router. Over several seeds, each fault of
+``tests/faultlab.py`` is injected once at a random time of the mission: a robot killed
+(``kill -9``), hung (SIGSTOP), its link cut for good, its link cut and restored (the
+robot rejoins), the base station killed. Each run checks: detection within the lease,
+the fault in the log, the mission replanned and completed, no message seen on the
+network missing from the log, no process left behind. The figures table of
+docs/robustness.md comes from ``python bench/faults.py`` (the same harness, more seeds).
+
+Needs root (network namespaces); CI runs as root. Marked slow.
+"""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+import netlab
+from faultlab import FAULTS, LEASE_S, run_fault
+
+SEEDS = (0, 1, 2)
+
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(netlab.available() is not None, reason=str(netlab.available())),
+]
+
+
+def test_star_network_links_cut_and_restore(tmp_path):
+    """The lab itself: hosts reach the router only over their own link; a cut link
+    carries nothing, a restored one carries again."""
+
+    probe = "import socket,sys; s=socket.socket(); s.settimeout(1.0); sys.exit(s.connect_ex((sys.argv[1], int(sys.argv[2]))))"
+    with netlab.Star(["a", "b", "obs"], root_hosts=("obs",)) as net:
+        srv = subprocess.Popen(net.exec_args("router") + [sys.executable, "-c", "import socket,time; s=socket.socket(); s.bind(('0.0.0.0', 7001)); s.listen(); time.sleep(30)"])
+        try:
+            def reach(host, ip):
+                return subprocess.run(net.exec_args(host) + [sys.executable, "-c", probe, ip, "7001"], timeout=10).returncode == 0
+
+            deadline = time.monotonic() + 10
+            while not reach("a", net.router_ip("a")):
+                assert time.monotonic() < deadline, "the router host is not reachable from a"
+            assert reach("b", net.router_ip("b"))
+            assert not reach("a", net.router_ip("b")), "a reaches the router over b's link"
+            net.cut("a")
+            assert not reach("a", net.router_ip("a"))
+            assert reach("b", net.router_ip("b"))
+            net.restore("a")
+            assert reach("a", net.router_ip("a"))
+            # the test's own namespace reaches the router over the obs link
+            with socket.create_connection((net.router_ip("obs"), 7001), timeout=2):
+                pass
+        finally:
+            srv.kill()
+            srv.wait()
+    out = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+    assert net.tag not in out, out
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("fault", FAULTS)
+def test_fault_on_a_multi_host_mission(tmp_path, fault, seed):
+    r = run_fault(fault, seed, tmp_path)
+    story = "\n".join(f"  {typ} {who or ''} {d[:120]}" for _, typ, who, d in r.events)
+    assert not r.left_behind, r.left_behind
+    assert r.detect_s is not None, f"{fault} of {r.victim} never detected\n{story}"
+    # killed: the TCP connection closes at once; hung or cut: the link lease runs out
+    bound = 1.0 if fault == "kill" else LEASE_S + 1.5
+    assert 0.0 <= r.detect_s < bound, f"detected after {r.detect_s:.3f} s (bound {bound} s)\n{story}"
+    assert r.lost == 0, f"{r.lost} of {r.observed} messages seen on the network are not in the log"
+    assert r.observed > 0
+    if fault == "base-kill":
+        assert all(c == 4 for c in r.robot_codes.values()), r.robot_codes
+        assert not r.log_complete  # salvaged, not closed
+        return
+    assert r.base_code == 0, f"base station exit {r.base_code}: {r.outcome}\n{story}"
+    assert r.log_complete
+    assert r.completed, f"{r.outcome}\n{story}"
+    types = [(typ, who) for _, typ, who, _ in r.events]
+    assert ("robot_lost", r.victim) in types
+    i = types.index(("robot_lost", r.victim))
+    assert any(typ == "replan" for typ, _ in types[i:]), "no replan after the loss"
+    assert types[-1][0] == "mission_done"
+    others = {k: c for k, c in r.robot_codes.items() if k != r.victim}
+    assert set(others.values()) == {0}, r.robot_codes
+    if fault == "cut-restore":
+        assert ("robot_rejoined", r.victim) in types[i:], story
+        assert r.rejoin_s is not None and r.rejoin_s < 15.0, r.rejoin_s
+        assert r.robot_codes[r.victim] == 0, r.robot_codes  # it finished the mission
+    elif fault == "cut":
+        assert r.robot_codes[r.victim] == 4, r.robot_codes  # it gave up waiting for the base
+    elif fault == "kill":
+        assert r.robot_codes[r.victim] == -9
+
