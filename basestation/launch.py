@@ -45,13 +45,16 @@ class LaunchConfig:
     timeout: float = 3600.0
     quiet_robots: bool = True
     zenoh_config: str | None = None  # a Zenoh JSON5 file for every process (auth, TLS)
+    pace: float = 0.0  # simulated s per wall s (0: as fast as the robots report)
+    stall_timeout: float = 30.0  # [s] without a pose or path before the base station aborts
 
 
 def spawn_base(cfg: LaunchConfig, port: int, mission: str, log: str, extra=()) -> subprocess.Popen:
     # The base station is the mission's Zenoh router and the robots are its clients: a
     # star, as in the field with zenohd. (Robots as peers would also dial each other:
     # N^2 links whose keep-alives alone take a core at 50 robots.)
-    args = [sys.executable, "-m", "basestation", cfg.scenario, "--algorithm", cfg.algorithm, "--mode", "router", "--listen", f"tcp/127.0.0.1:{port}", "--mission", mission, "--log", log, "--seed", str(cfg.seed), "--timeout", str(cfg.timeout), *extra]
+    args = [sys.executable, "-m", "basestation", cfg.scenario, "--algorithm", cfg.algorithm, "--mode", "router", "--listen", f"tcp/127.0.0.1:{port}", "--mission", mission, "--log", log, "--seed", str(cfg.seed), "--timeout", str(cfg.timeout),
+            "--pace", str(cfg.pace), "--stall-timeout", str(cfg.stall_timeout), *extra]
     return subprocess.Popen(args, preexec_fn=_die_with_parent)
 
 

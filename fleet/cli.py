@@ -225,6 +225,13 @@ def _check_mission(name):
         check_name(name, "mission name")
 
 
+def _check_pace(a) -> None:
+    for name in ("pace", "stall_timeout"):
+        v = getattr(a, name)
+        if not math.isfinite(v) or v < 0 or (name == "stall_timeout" and v == 0):
+            raise FleetError(f"--{name.replace('_', '-')}: must be a finite number {'> 0' if name == 'stall_timeout' else '>= 0'}, got {v}")
+
+
 def cmd_basestation(a) -> int:
     from basestation.run import BaseConfig, run
 
@@ -234,10 +241,7 @@ def cmd_basestation(a) -> int:
     load_check = Path(a.scenario)
     if not load_check.exists():
         raise ScenarioError(f"{load_check}: no such file")
-    for name in ("pace", "stall_timeout"):
-        v = getattr(a, name)
-        if not math.isfinite(v) or v < 0 or (name == "stall_timeout" and v == 0):
-            raise FleetError(f"--{name.replace('_', '-')}: must be a finite number {'> 0' if name == 'stall_timeout' else '>= 0'}, got {v}")
+    _check_pace(a)
     return run(BaseConfig(a.scenario, a.algorithm, a.mission, _transport(a), a.log, a.seed, a.dt, timeout=a.timeout, progress=not a.quiet,
                           pace=a.pace, stall_timeout=a.stall_timeout))
 
@@ -291,7 +295,9 @@ def cmd_mission(a) -> int:
     load_scenario(a.scenario)  # bad input is reported here, before any process starts
     if a.zenoh_config and not Path(a.zenoh_config).is_file():
         raise FleetError(f"{a.zenoh_config}: no such Zenoh config file")
-    return launch(LaunchConfig(a.scenario, a.algorithm, a.log, a.seed, a.mission, a.timeout, quiet_robots=not a.verbose, zenoh_config=a.zenoh_config))
+    _check_pace(a)
+    return launch(LaunchConfig(a.scenario, a.algorithm, a.log, a.seed, a.mission, a.timeout, quiet_robots=not a.verbose, zenoh_config=a.zenoh_config,
+                               pace=a.pace, stall_timeout=a.stall_timeout))
 
 
 # ------------------------------------------------------------------ parser
@@ -364,8 +370,13 @@ def build_parser() -> argparse.ArgumentParser:
     ms.add_argument("--seed", type=int, default=0, help="seeds the robots' multipath draws (default 0)")
     ms.add_argument("--timeout", type=float, default=3600.0, help="wall-time limit of the mission [s] (default 3600)")
     ms.add_argument("--verbose", action="store_true", help="show the robot processes' output")
+    ms.add_argument("--pace", type=float, default=0.0, metavar="X", help="simulated seconds per wall-clock second "
+                    "(1: real time; default 0: as fast as the robots report)")
+    ms.add_argument("--stall-timeout", type=float, default=30.0, metavar="S", help="abort after S seconds without a "
+                    "pose or path from any robot (default 30)")
     ms.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config for every process (user/password, TLS; see docs/security.md); "
-                    "it should listen on tcp/127.0.0.1:0 so robots can link to each other")
+                    "its mode then applies to every process (peer mode: each should listen on tcp/127.0.0.1:0 so robots can link "
+                    "to each other; without a file the base station is the router and the robots its clients)")
     ms.set_defaults(func=cmd_mission)
 
     bs = sub.add_parser("basestation", help="the base-station process (field set-up)", description="Plan centrally, "
