@@ -155,7 +155,10 @@ def run_fault(fault: str, seed: int, workdir: Path, timeout: float = 150.0) -> F
     rng = random.Random(f"{fault}-{seed}")
     scn = random_office(*SCENARIO)
     robots = [f"r{i}" for i in range(len(scn.robots))]
-    run = FaultRun(fault, seed, rng.choice(robots) if fault != "base-kill" else "base", round(rng.uniform(1.0, 40.0) * 2) / 2)
+    # Robot faults early enough that goals are left to replan; the base station late
+    # enough that over a second of mission is on the wire before it dies.
+    lo, hi = (15.0, 60.0) if fault == "base-kill" else (1.0, 40.0)
+    run = FaultRun(fault, seed, rng.choice(robots) if fault != "base-kill" else "base", round(rng.uniform(lo, hi) * 2) / 2)
     workdir.mkdir(parents=True, exist_ok=True)
     scn_path = workdir / "scenario.yaml"
     scn_path.write_text(yaml.safe_dump(scenario_to_dict(scn)))
