@@ -113,7 +113,9 @@ class RobotAgent:
             pos = target
         new_rows, _ = robot_rows(start, legs, self.scenario.speed, t0)
         # Keep what was travelled up to t0, then the new plan (as fleet.mission does).
-        if t0 <= 0.0 or self.rows is None:
+        # A process that joins a mission under way (restarted mid-mission) has no past:
+        # it is where the base station last saw it, the plan's start.
+        if t0 <= 0.0 or self.rows is None or self.last_t < 0.0:
             self.rows = new_rows
         else:
             # The row at t0 goes out with the next pose, so that the base station's
@@ -191,6 +193,8 @@ class RobotAgent:
 
     # ------------------------------------------------------------- tick
     def on_clock(self, msg: dict) -> list[tuple[str, dict]]:
+        if self.seq < 0:
+            return []  # no plan yet (joined a mission under way): nothing true to report
         t = float(msg["sim_time"])
         if self.last_t >= 0.0 and t > max(self.last_t, self.synced_t) + 1.5 * float(msg["dt"]):
             self._hold(t)  # ticks missed while cut off; a new plan follows

@@ -326,12 +326,13 @@ class _CutBus(_LoopbackBus):
             self.agents = saved
 
 
-@pytest.mark.parametrize("cut_at,back_at", [(2.0, 6.0), (10.0, 10.5), (20.0, 45.0)])
-def test_a_robot_cut_off_and_back_rejoins_the_mission(fault_scenario, cut_at, back_at):
+@pytest.mark.parametrize("cut_at,back_at,restart", [(2.0, 6.0, False), (10.0, 10.5, False), (20.0, 45.0, False), (10.0, 20.0, True)])
+def test_a_robot_cut_off_and_back_rejoins_the_mission(fault_scenario, cut_at, back_at, restart):
     """Node level: r1's link is cut at t = cut_at (the base station sees its token go)
     and restored at back_at. While cut r1 stands still; back, it is planned for again,
     the two copies of its trajectory (its own, the base station's) agree, and the
-    mission ends with every goal visited."""
+    mission ends with every goal visited. ``restart``: r1 comes back as a new process
+    (no memory of its past), which starts where the base station last saw it."""
     _, scn, _ = fault_scenario
     mission = "rejoin"
     base = BaseStation(scn, "dpa-fmm", mission)
@@ -357,6 +358,10 @@ def test_a_robot_cut_off_and_back_rejoins_the_mission(fault_scenario, cut_at, ba
             events += out
             bus.from_base(out)
         if t == back_at:
+            if restart:
+                agents["r1"] = RobotAgent(AgentConfig("r1", mission, 0))
+                agents["r1"].on_scenario(decode(key_for(mission, "scenario"), scen))
+                before = np.asarray(base.rows[1])
             bus.cut.discard("r1")
             for a in agents.values():
                 a.on_peer_alive("r1")
@@ -384,7 +389,13 @@ def test_a_robot_cut_off_and_back_rejoins_the_mission(fault_scenario, cut_at, ba
     assert rows[:, 0].min() == 0.0 and (np.diff(rows[:, 0]) >= 0).all()
     own = agents["r1"].rows
     own = own[own[:, 0] <= base.tick * base.dt]
-    assert np.array_equal(np.unique(own, axis=0), np.unique(rows, axis=0)), "the base station's copy of r1's trajectory differs from r1's own"
+    if restart:
+        # the new process knows only its life since back_at; before, the old one's rows
+        assert own[0, 0] == back_at and np.array_equal(own[0, 1:], before[-1, 1:]), (own[:2], before[-1])
+        assert np.array_equal(np.unique(own, axis=0), np.unique(rows[rows[:, 0] >= back_at], axis=0))
+        assert np.array_equal(rows[rows[:, 0] < back_at], before[before[:, 0] < back_at])
+    else:
+        assert np.array_equal(np.unique(own, axis=0), np.unique(rows, axis=0)), "the base station's copy of r1's trajectory differs from r1's own"
     m = base.metrics()
     assert 0.0 <= m.C_min <= m.C_mean <= 1.0
 
