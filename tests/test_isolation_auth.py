@@ -19,11 +19,8 @@ All traffic on 127.0.0.1. Every subprocess is bounded by timeouts and killed in 
 from __future__ import annotations
 
 import collections
-import contextlib
 import json
 import os
-import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -35,7 +32,7 @@ import psutil
 import pytest
 import yaml
 
-from procs import processes_named, reap
+from procs import processes_named, reap, wait_listening as _wait_listening, wait_scenario as _wait_scenario
 from basestation.launch import LaunchConfig, spawn_base, spawn_robot
 from basestation.node import BaseStation
 from fleet.generate import random_office
@@ -65,29 +62,6 @@ def _write_scenario(path: Path, n_goals: int, seed: int) -> Path:
 
 _reap = reap
 _processes_named = processes_named
-
-
-def _wait_listening(port: int, proc, timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    while True:
-        assert proc.poll() is None, f"{proc.args[:3]} ended with {proc.returncode} during start-up"
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
-                return
-        except OSError:
-            assert time.monotonic() < deadline, f"nothing listens on port {port} after {timeout} s"
-            time.sleep(0.05)
-
-
-def _wait_scenario(bus: Bus, mission: str, timeout: float, alive=()) -> bytes:
-    """Until the mission's base station answers the scenario query over ``bus``."""
-    deadline = time.monotonic() + timeout
-    while True:
-        data = bus.query(key_for(mission, "scenario"), timeout=0.5)
-        if data is not None:
-            return data
-        assert time.monotonic() < deadline, f"the base station of {mission} did not answer within {timeout} s"
-        assert all(p.poll() is None for p in alive), "a process ended during start-up"
 
 
 def _metrics(lg) -> dict:

@@ -21,7 +21,6 @@ import os
 import random
 import re
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -29,11 +28,10 @@ import uuid
 from pathlib import Path
 
 import numpy as np
-import psutil
 import pytest
 import yaml
 
-from procs import processes_named, reap
+from procs import processes_named, reap, wait_listening as _wait_listening
 from basestation.launch import LaunchConfig, spawn_base, spawn_robot
 from basestation.node import BaseStation
 from fleet.cli import main as cli_main
@@ -144,20 +142,6 @@ class Watch:
             assert not dead, f"processes ended before the mission reached t = {t} s: {dead}"
             self.pump(0.05)
         return self.sim_time
-
-
-def _wait_listening(port: int, proc, timeout: float) -> None:
-    """Until ``proc`` accepts TCP connections on ``port`` (a Zenoh peer that connects
-    before the listener is up retries only after a back-off of seconds)."""
-    deadline = time.monotonic() + timeout
-    while True:
-        assert proc.poll() is None, f"{proc.args[:3]} ended with {proc.returncode} during start-up"
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
-                return
-        except OSError:
-            assert time.monotonic() < deadline, f"nothing listens on port {port} after {timeout} s"
-            time.sleep(0.05)
 
 
 @contextlib.contextmanager
@@ -289,7 +273,7 @@ def test_nodes_in_process_equal_offline_mission(equiv_scenarios, which, algorith
     _assert_same_visits(base, off)
     # every kind of message went through the codec
     assert {"plan", "clock", "event", "pose", "rss"} <= set(bus.decoded)
-    assert bus.decoded["path"] > 0 or not want
+    assert bus.decoded["path"] > 0
 
 
 def test_nodes_equal_offline_when_a_robot_starts_on_a_goal():
