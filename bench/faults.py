@@ -1,7 +1,7 @@
 """Fault campaign on multi-host missions (network namespaces; needs root).
 
 Every fault of tests/faultlab.py (robot killed, hung, link cut, link cut and restored,
-base station killed), injected once per seed at a random mission time, on a mission
+robot killed and restarted, base station killed), injected once per seed at a random mission time, on a mission
 whose base station, router and robots each run in a network namespace of their own.
 Prints one line per run and the faults table of docs/robustness.md.
 
@@ -42,7 +42,7 @@ def main(argv=None) -> int:
                 r = run_fault(f, seed, Path(tmp) / f"{f}-{seed}")
                 runs.append(r)
                 det = "-" if r.detect_s is None else f"{r.detect_s:.3f} s"
-                rej = "" if r.rejoin_s is None else f", rejoined {r.rejoin_s:.2f} s after restore"
+                rej = "" if r.rejoin_s is None else f", rejoined {r.rejoin_s:.2f} s after the {'restart' if f == 'kill-restart' else 'restore'}"
                 print(f"{f:<12} seed {seed}  {r.victim:<4} at t = {r.t_fault_sim:5.1f} s  detected {det}{rej}; "
                       f"{r.outcome}; lost {r.lost}/{r.observed} msgs; {r.wall_s:.0f} s", flush=True)
     print()

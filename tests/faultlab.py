@@ -12,6 +12,8 @@ One run = one mission with one fault at a random time of the mission (seeded):
 - ``kill``: ``kill -9`` of a robot;            ``stop``: SIGSTOP of a robot (never resumed);
 - ``cut``: the robot's link goes down for good; ``cut-restore``: down, then up again
   once the base station has declared the robot lost (the robot rejoins);
+- ``kill-restart``: ``kill -9`` of a robot, then, once it is declared lost, a new
+  process for the same robot (it rejoins where the base station last saw it);
 - ``base-kill``: ``kill -9`` of the base station (the recording process).
 
 What a run measures: the detection time (robot faults: the ``robot_lost`` event's log
@@ -52,7 +54,7 @@ from fleet.transport import Bus, TransportConfig
 
 __all__ = ["FAULTS", "FaultRun", "run_fault", "table"]
 
-FAULTS = ("kill", "stop", "cut", "cut-restore", "base-kill")
+FAULTS = ("kill", "stop", "cut", "cut-restore", "kill-restart", "base-kill")
 PORT = 7447
 LEASE_S = 2.0  # the lease every process runs with (transport default, fleet router default)
 SCENARIO = (3, 4)  # a small office (goals, seed): 3 robots, ~110 s of mission
@@ -69,7 +71,7 @@ class FaultRun:
     completed: bool = False  # mission_done and every servable goal visited
     outcome: str = ""
     detect_s: float | None = None
-    rejoin_s: float | None = None  # restore -> robot_rejoined
+    rejoin_s: float | None = None  # restore (or restart) -> robot_rejoined
     observed: int = 0  # messages the observer saw that the log must hold
     lost: int = 0  # of those, missing from the log
     base_code: int | None = None
@@ -189,17 +191,21 @@ def run_fault(fault: str, seed: int, workdir: Path, timeout: float = 150.0) -> F
             if time.monotonic() > deadline or base.poll() is not None:
                 raise AssertionError("the base station did not answer through the router")
         agents = {}
-        for r in robots:
+
+        def start_robot(r: str, out: str) -> None:
             agents[r] = _spawn(
                 net.exec_args(r) + [PY, "-m", "robot_agent", "--id", r, "--mode", "client", "--connect", f"tcp/{net.router_ip(r)}:{PORT}",
                                     "--mission", mission, "--base-timeout", str(base_timeout)],
-                workdir / f"{r}.txt",
+                workdir / out,
             )
             procs.append(agents[r])
+
+        for r in robots:
+            start_robot(r, f"{r}.txt")
         obs.wait(lambda: obs.sim_time >= run.t_fault_sim, 90, procs, f"mission time {run.t_fault_sim} s")
         t_fault = time.time_ns()
         t_restore = None
-        if fault == "kill":
+        if fault in ("kill", "kill-restart"):
             agents[run.victim].kill()
         elif fault == "stop":
             os.kill(agents[run.victim].pid, signal.SIGSTOP)
@@ -207,14 +213,17 @@ def run_fault(fault: str, seed: int, workdir: Path, timeout: float = 150.0) -> F
             net.cut(run.victim)
         elif fault == "base-kill":
             base.kill()
-        if fault == "cut-restore":
+        if fault in ("cut-restore", "kill-restart"):
             others = [p for r, p in agents.items() if r != run.victim] + [base]
             obs.wait(lambda: run.victim in obs.lost_robots, 15, others, f"{run.victim} declared lost")
             t_end = time.monotonic() + 1.0  # the mission goes on without it for a second
             while time.monotonic() < t_end:
                 obs.pump(0.05)
-            net.restore(run.victim)
             t_restore = time.time_ns()
+            if fault == "cut-restore":
+                net.restore(run.victim)
+            else:
+                start_robot(run.victim, f"{run.victim}-restarted.txt")  # a new process, same robot
         # The end: the base station finishes (or, killed, the robots leave by themselves).
         end = time.monotonic() + timeout
         while time.monotonic() < end:

@@ -72,7 +72,7 @@ def test_fault_on_a_multi_host_mission(tmp_path, fault, seed):
     assert not r.left_behind, r.left_behind
     assert r.detect_s is not None, f"{fault} of {r.victim} never detected\n{story}"
     # killed: the TCP connection closes at once; hung or cut: the link lease runs out
-    bound = 1.0 if fault == "kill" else LEASE_S + 1.5
+    bound = 1.0 if fault in ("kill", "kill-restart") else LEASE_S + 1.5
     assert 0.0 <= r.detect_s < bound, f"detected after {r.detect_s:.3f} s (bound {bound} s)\n{story}"
     assert r.lost == 0, f"{r.lost} of {r.observed} messages seen on the network are not in the log"
     assert r.observed > 0
@@ -94,6 +94,10 @@ def test_fault_on_a_multi_host_mission(tmp_path, fault, seed):
         assert ("robot_rejoined", r.victim) in types[i:], story
         assert r.rejoin_s is not None and r.rejoin_s < 15.0, r.rejoin_s
         assert r.robot_codes[r.victim] == 0, r.robot_codes  # it finished the mission
+    elif fault == "kill-restart":
+        assert ("robot_rejoined", r.victim) in types[i:], story
+        assert r.rejoin_s is not None and r.rejoin_s < 30.0, r.rejoin_s  # includes the new process's start-up
+        assert r.robot_codes[r.victim] == 0, r.robot_codes  # the new process finished the mission
     elif fault == "cut":
         assert r.robot_codes[r.victim] == 4, r.robot_codes  # it gave up waiting for the base
     elif fault == "kill":
