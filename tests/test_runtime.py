@@ -720,3 +720,42 @@ def test_ctrl_c_stops_every_process_and_leaves_a_readable_log(tmp_path, fault_sc
     types = [e["type"] for _, e in _events(lg)]
     assert "mission_start" in types and "mission_done" not in types, types
     assert proc.returncode is not None
+
+
+# ------------------------------------------------------------------ 8. a robot alive but silent
+
+
+@pytest.mark.slow
+def test_a_silent_robot_stalls_the_mission_which_ends_with_a_clear_report(tmp_path, fault_scenario):
+    """r2 is 'alive' (its liveliness token is there) but never reports: an impostor
+    session holds the token instead of a robot agent. Nothing detects it as lost, so the
+    base station aborts after --stall-timeout, says why on stderr and records a
+    mission_aborted event and a /log line before it closes the log."""
+    scn_path, scn, _ = fault_scenario
+    with _mission(tmp_path, scn_path, 0, base_extra=("--stall-timeout", "3")) as m:
+        w = m["watch"]
+        impostor = Bus(TransportConfig(connect=(f"tcp/127.0.0.1:{m['port']}",))).__enter__()
+        try:
+            impostor.token(key_for(m["mission"], "alive", "r2"))
+            for i in (0, 1):
+                m["procs"].append(spawn_robot(f"r{i}", m["port"], m["mission"]))
+            t0 = time.monotonic()
+            code = m["base"].wait(timeout=60)
+            took = time.monotonic() - t0
+        finally:
+            _reap(m["procs"])
+            impostor.close()
+        w.pump(0.0)
+    assert code == 1, code
+    lg = read_log(m["log"])
+    assert lg.complete, lg.error  # closed properly, not salvaged
+    ev = _events(lg)
+    assert ev[-1][1]["type"] == "mission_aborted", [e["type"] for _, e in ev]
+    detail = ev[-1][1]["detail"]
+    assert "stalled for 3 s" in detail and "'r2'" in detail, detail
+    assert "r0" not in detail and "r1" not in detail, detail
+    assert set(ev[-1][1]["goals"]) == set(range(len(scn.goals))) - {e["goals"][0] for _, e in ev if e["type"] == "goal_reached"}
+    logs = [msg.obj["message"] for msg in lg.messages if msg.topic == "/log"]
+    assert any(t.startswith("mission aborted: tick") for t in logs), logs
+    assert took < 30, took
+    _assert_all_ended(m["procs"], m["mission"])
