@@ -222,7 +222,7 @@ class BaseStation:
             return []
         if self.done or self.tick < 0:
             return []
-        t = max(self.tick, 0) * self.dt
+        t = self.tick * self.dt
         t_lost = self.lost.pop(i)
         self.rejoined.append((i, t_lost, t))
         self.alive.add(i)

@@ -225,11 +225,11 @@ def _check_mission(name):
         check_name(name, "mission name")
 
 
-def _check_pace(a) -> None:
-    for name in ("pace", "stall_timeout"):
-        v = getattr(a, name)
-        if not math.isfinite(v) or v < 0 or (name == "stall_timeout" and v == 0):
-            raise FleetError(f"--{name.replace('_', '-')}: must be a finite number {'> 0' if name == 'stall_timeout' else '>= 0'}, got {v}")
+def _check_clock(a) -> None:
+    if not math.isfinite(a.pace) or a.pace < 0:
+        raise FleetError(f"--pace: must be a finite number >= 0, got {a.pace}")
+    if not math.isfinite(a.stall_timeout) or a.stall_timeout <= 0:
+        raise FleetError(f"--stall-timeout: must be a finite number > 0, got {a.stall_timeout}")
 
 
 def cmd_basestation(a) -> int:
@@ -241,7 +241,7 @@ def cmd_basestation(a) -> int:
     load_check = Path(a.scenario)
     if not load_check.exists():
         raise ScenarioError(f"{load_check}: no such file")
-    _check_pace(a)
+    _check_clock(a)
     return run(BaseConfig(a.scenario, a.algorithm, a.mission, _transport(a), a.log, a.seed, a.dt, timeout=a.timeout, progress=not a.quiet,
                           pace=a.pace, stall_timeout=a.stall_timeout))
 
@@ -295,7 +295,7 @@ def cmd_mission(a) -> int:
     load_scenario(a.scenario)  # bad input is reported here, before any process starts
     if a.zenoh_config and not Path(a.zenoh_config).is_file():
         raise FleetError(f"{a.zenoh_config}: no such Zenoh config file")
-    _check_pace(a)
+    _check_clock(a)
     return launch(LaunchConfig(a.scenario, a.algorithm, a.log, a.seed, a.mission, a.timeout, quiet_robots=not a.verbose, zenoh_config=a.zenoh_config,
                                pace=a.pace, stall_timeout=a.stall_timeout))
 
@@ -309,6 +309,13 @@ def _add_transport(p, listen_help: str, connect_help: str):
     p.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config file used instead of the defaults (client mode to a zenohd router, TLS, user/password)")
     p.add_argument("--mode", default="peer", choices=("peer", "client", "router"), help="Zenoh mode without --zenoh-config (default peer)")
     p.add_argument("--lease-ms", type=int, default=2000, help="Zenoh link lease [ms]: a hung peer is dropped after it (default 2000)")
+
+
+def _add_clock(p):
+    p.add_argument("--pace", type=float, default=0.0, metavar="X", help="simulated seconds per wall-clock second "
+                   "(1: real time; default 0: as fast as the robots report)")
+    p.add_argument("--stall-timeout", type=float, default=30.0, metavar="S", help="abort the mission after S seconds "
+                   "without a pose or path from any robot (default 30)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -370,10 +377,7 @@ def build_parser() -> argparse.ArgumentParser:
     ms.add_argument("--seed", type=int, default=0, help="seeds the robots' multipath draws (default 0)")
     ms.add_argument("--timeout", type=float, default=3600.0, help="wall-time limit of the mission [s] (default 3600)")
     ms.add_argument("--verbose", action="store_true", help="show the robot processes' output")
-    ms.add_argument("--pace", type=float, default=0.0, metavar="X", help="simulated seconds per wall-clock second "
-                    "(1: real time; default 0: as fast as the robots report)")
-    ms.add_argument("--stall-timeout", type=float, default=30.0, metavar="S", help="abort after S seconds without a "
-                    "pose or path from any robot (default 30)")
+    _add_clock(ms)
     ms.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config for every process (user/password, TLS; see docs/security.md); "
                     "its mode then applies to every process (peer mode: each should listen on tcp/127.0.0.1:0 so robots can link "
                     "to each other; without a file the base station is the router and the robots its clients)")
@@ -390,10 +394,7 @@ def build_parser() -> argparse.ArgumentParser:
     bs.add_argument("--dt", type=float, default=0.5, help="simulation time per clock tick [s] (default 0.5)")
     bs.add_argument("--timeout", type=float, default=3600.0, help="wall-time limit [s] (default 3600)")
     bs.add_argument("--quiet", action="store_true", help="no progress lines")
-    bs.add_argument("--pace", type=float, default=0.0, metavar="X", help="simulated seconds per wall-clock second "
-                    "(e.g. 1 for real time); default 0: as fast as the robots report")
-    bs.add_argument("--stall-timeout", type=float, default=30.0, metavar="S", help="abort the mission after S seconds "
-                    "without a pose or path from any robot (default 30)")
+    _add_clock(bs)
     _add_transport(bs, "Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (default tcp/127.0.0.1:<any>)", "Zenoh endpoint to connect to, e.g. a zenohd router")
     bs.set_defaults(func=cmd_basestation)
 

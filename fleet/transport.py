@@ -14,6 +14,7 @@ always closed.
 from __future__ import annotations
 
 import json
+import os
 import queue
 import socket
 import time
@@ -103,8 +104,6 @@ class Bus:
         self._pubs = {}
 
     def __enter__(self) -> "Bus":
-        import os
-
         import zenoh
 
         if os.environ.get("RUST_LOG"):

@@ -48,16 +48,6 @@ def _discover(bus: Bus, deadline: float) -> str | None:
     return None
 
 
-def _declare(bus: Bus, mission: str) -> None:
-    pfx = f"fleet/{mission}/"
-    bus.subscribe(pfx + "base/**")
-    # Peers' paths (where they are, for the RSS reports) and obstacle reports only:
-    # every robot decoding every peer's pose and RSS report would cost N^2 a tick.
-    bus.subscribe(pfx + "robot/*/path")
-    bus.subscribe(pfx + "robot/*/obstacle")
-    bus.watch_liveliness(pfx + "alive/*")
-
-
 def run(cfg: RobotConfig) -> int:
     stop = {"flag": False}
 
@@ -74,7 +64,13 @@ def run(cfg: RobotConfig) -> int:
             print(f"{me}: no base station found within {cfg.join_timeout:g} s", file=sys.stderr)
             return EXIT_NO_MISSION
         agent = RobotAgent(AgentConfig(me, mission, cfg.seed))
-        _declare(bus, mission)
+        pfx = f"fleet/{mission}/"
+        bus.subscribe(pfx + "base/**")
+        # Peers' paths (where they are, for the RSS reports) and obstacle reports only:
+        # every robot decoding every peer's pose and RSS report would cost N^2 a tick.
+        bus.subscribe(pfx + "robot/*/path")
+        bus.subscribe(pfx + "robot/*/obstacle")
+        bus.watch_liveliness(pfx + "alive/*")
         while not agent.ready:
             if stop["flag"] or time.monotonic() > deadline:
                 print(f"{me}: no scenario from mission {mission}", file=sys.stderr)

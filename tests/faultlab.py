@@ -31,7 +31,6 @@ import os
 import random
 import re
 import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -43,14 +42,13 @@ from pathlib import Path
 import yaml
 
 from netlab import Star
-from procs import processes_named, reap
+from procs import Watch, event_goals, processes_named, reap, wait_listening, wait_scenario
 
 from basestation.launch import _die_with_parent
 from fleet.generate import random_office
-from fleet.messages import decode, key_for
+from fleet.messages import decode
 from fleet.recording import read_log
 from fleet.scenario import scenario_to_dict
-from fleet.transport import Bus, TransportConfig
 
 __all__ = ["FAULTS", "FaultRun", "run_fault", "table"]
 
@@ -82,72 +80,12 @@ class FaultRun:
     log_complete: bool = False
 
 
-class Observer:
-    """A Zenoh client of the router that records every mission message it sees."""
-
-    def __init__(self, endpoint: str, mission: str):
-        self.mission = mission
-        self.bus = Bus(TransportConfig(mode="client", connect=(endpoint,)))
-        self.seen: list[tuple[int, str, bytes]] = []
-        self.sim_time = -1.0
-        self.lost_robots: set[str] = set()
-
-    def __enter__(self):
-        self.bus.__enter__()
-        self.bus.subscribe(f"fleet/{self.mission}/**")
-        return self
-
-    def __exit__(self, *exc):
-        self.bus.close()
-
-    def pump(self, timeout: float) -> None:
-        item = self.bus.get(timeout)
-        while item is not None:
-            self.seen.append((item.recv_ns, item.key, item.payload))
-            if item.key.endswith("/base/clock"):
-                self.sim_time = max(self.sim_time, decode(item.key, item.payload)["sim_time"])
-            elif item.key.endswith("/base/event"):
-                ev = decode(item.key, item.payload)
-                if ev["type"] == "robot_lost":
-                    self.lost_robots.add(ev["robot"])
-            item = self.bus.get(0.0)
-
-    def wait(self, cond, timeout: float, procs, what: str) -> None:
-        deadline = time.monotonic() + timeout
-        while not cond():
-            if time.monotonic() > deadline:
-                raise AssertionError(f"{what}: not within {timeout:g} s")
-            dead = [p.args[-1] for p in procs if p.poll() is not None]
-            if dead:
-                raise AssertionError(f"{what}: processes ended first")
-            self.pump(0.05)
-
-
-def _wait_tcp(host: str, port: int, proc, timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    while True:
-        if proc.poll() is not None:
-            raise AssertionError(f"the router ended with {proc.returncode} during start-up")
-        try:
-            with socket.create_connection((host, port), timeout=0.2):
-                return
-        except OSError:
-            if time.monotonic() > deadline:
-                raise AssertionError(f"nothing listens on {host}:{port} after {timeout:g} s")
-            time.sleep(0.05)
-
-
 def _spawn(args, out: Path) -> subprocess.Popen:
     f = open(out, "w")
     try:
         return subprocess.Popen(args, stdout=f, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent)
     finally:
         f.close()
-
-
-def _ints(detail: str, label: str) -> set[int]:
-    m = re.search(re.escape(label) + r": \[([0-9, ]*)\]", detail)
-    return {int(x) for x in m.group(1).split(",") if x.strip()} if m else set()
 
 
 def run_fault(fault: str, seed: int, workdir: Path, timeout: float = 150.0) -> FaultRun:
@@ -177,19 +115,17 @@ def run_fault(fault: str, seed: int, workdir: Path, timeout: float = 150.0) -> F
         router = _spawn(net.exec_args("router") + [PY, "-m", "fleet", "router", *listen], workdir / "router.txt")
         procs.append(router)
         stack.callback(reap, procs)
-        _wait_tcp(net.router_ip("obs"), PORT, router, 30)
+        wait_listening(PORT, router, 30, host=net.router_ip("obs"))
         base = _spawn(
             net.exec_args("base") + [PY, "-m", "basestation", str(scn_path), "--mode", "client", "--connect", f"tcp/{net.router_ip('base')}:{PORT}",
                                      "--mission", mission, "--log", str(log), "--quiet", "--timeout", str(timeout), "--pace", str(PACE)],
             workdir / "base.txt",
         )
         procs.append(base)
-        obs = stack.enter_context(Observer(f"tcp/{net.router_ip('obs')}:{PORT}", mission))
+        # The observer: a client of the router that sees every message of the mission.
+        obs = stack.enter_context(Watch(f"tcp/{net.router_ip('obs')}:{PORT}", mission, keys="**", mode="client"))
         stack.callback(reap, procs)  # (runs before the observer closes: a close waits for stopped peers)
-        deadline = time.monotonic() + 60
-        while obs.bus.query(key_for(mission, "scenario"), timeout=0.5) is None:
-            if time.monotonic() > deadline or base.poll() is not None:
-                raise AssertionError("the base station did not answer through the router")
+        wait_scenario(obs.bus, mission, 60, alive=[base])
         agents = {}
 
         def start_robot(r: str, out: str) -> None:
@@ -202,7 +138,7 @@ def run_fault(fault: str, seed: int, workdir: Path, timeout: float = 150.0) -> F
 
         for r in robots:
             start_robot(r, f"{r}.txt")
-        obs.wait(lambda: obs.sim_time >= run.t_fault_sim, 90, procs, f"mission time {run.t_fault_sim} s")
+        obs.wait_for(lambda: obs.sim_time >= run.t_fault_sim, 90, procs, f"mission time {run.t_fault_sim} s")
         t_fault = time.time_ns()
         t_restore = None
         if fault in ("kill", "kill-restart"):
@@ -215,7 +151,7 @@ def run_fault(fault: str, seed: int, workdir: Path, timeout: float = 150.0) -> F
             base.kill()
         if fault in ("cut-restore", "kill-restart"):
             others = [p for r, p in agents.items() if r != run.victim] + [base]
-            obs.wait(lambda: run.victim in obs.lost_robots, 15, others, f"{run.victim} declared lost")
+            obs.wait_for(lambda: run.victim in obs.lost_robots, 15, others, f"{run.victim} declared lost")
             t_end = time.monotonic() + 1.0  # the mission goes on without it for a second
             while time.monotonic() < t_end:
                 obs.pump(0.05)
@@ -271,8 +207,8 @@ def run_fault(fault: str, seed: int, workdir: Path, timeout: float = 150.0) -> F
         run.completed = False
         run.outcome = "base station killed: robots left by themselves" if all(c == 4 for c in run.robot_codes.values()) else f"robots ended {run.robot_codes}"
     elif "mission_done" in types:
-        replans = [e for _, e in ev if e["type"] == "replan"]
-        unserv = set().union(*(_ints(e["detail"], "goals that cannot be served connected") | _ints(e["detail"], "goals shut off by walls") for e in replans[-1:]))
+        last = [e["detail"] for _, e in ev if e["type"] == "replan"][-1:] or [""]
+        unserv = event_goals(last[0], "goals that cannot be served connected") | event_goals(last[0], "goals shut off by walls")
         reached = {e["goals"][0] for _, e in ev if e["type"] == "goal_reached"}
         run.completed = set(range(len(scn.goals))) - unserv <= reached
         run.outcome = "completed" if not unserv else f"completed; goals {sorted(unserv)} reported unservable"

@@ -71,3 +71,76 @@ def wait_scenario(bus, mission: str, timeout: float, alive=()) -> bytes:
             return data
         assert time.monotonic() < deadline, f"the base station of {mission} did not answer within {timeout} s"
         assert all(p.poll() is None for p in alive), "a process ended during start-up"
+
+
+def event_goals(detail: str, label: str) -> set[int]:
+    """The goal list after ``label: [..]`` in an event's detail text (empty if absent)."""
+    import re
+
+    m = re.search(re.escape(label) + r": \[([0-9, ]*)\]", detail)
+    return {int(x) for x in m.group(1).split(",") if x.strip()} if m else set()
+
+
+class Watch:
+    """A passive Zenoh session on a mission (no liveliness token) that keeps what it
+    sees on ``fleet/<mission>/<keys>``: the latest clock time and the robots the base
+    station declared lost, to know how far the mission really is."""
+
+    def __init__(self, endpoint: str, mission: str, keys: str = "base/**", mode: str = "peer"):
+        from fleet.transport import Bus, TransportConfig
+
+        self.mission, self.keys = mission, keys
+        self.bus = Bus(TransportConfig(mode=mode, connect=(endpoint,)))
+        self.seen: list[tuple[int, str, bytes]] = []  # (recv_ns, key, payload)
+        self.sim_time = -1.0
+        self.lost_robots: set[str] = set()
+
+    def __enter__(self) -> "Watch":
+        self.bus.__enter__()
+        self.bus.subscribe(f"fleet/{self.mission}/{self.keys}")
+        return self
+
+    def __exit__(self, *exc):
+        self.bus.close()
+
+    def wait_connected(self, timeout: float, alive=()) -> None:
+        """Until the base station answers the scenario query (so the link is up and the
+        subscription declared on it)."""
+        wait_scenario(self.bus, self.mission, timeout, alive)
+
+    def pump(self, timeout: float) -> None:
+        from fleet.messages import decode
+
+        item = self.bus.get(timeout)
+        while item is not None:
+            self.seen.append((item.recv_ns, item.key, item.payload))
+            if item.key.endswith("/base/clock"):
+                self.sim_time = max(self.sim_time, decode(item.key, item.payload)["sim_time"])
+            elif item.key.endswith("/base/event"):
+                ev = decode(item.key, item.payload)
+                if ev["type"] == "robot_lost":
+                    self.lost_robots.add(ev["robot"])
+            item = self.bus.get(0.0)
+
+    def wait_for(self, cond, timeout: float, alive, what: str) -> None:
+        """Pump until ``cond()``; fail after ``timeout`` s or when a process of ``alive`` ends."""
+        import time
+
+        deadline = time.monotonic() + timeout
+        while not cond():
+            assert time.monotonic() < deadline, f"{what}: not within {timeout:g} s"
+            assert all(p.poll() is None for p in alive), f"{what}: processes ended first"
+            self.pump(0.05)
+
+    def wait_sim_time(self, t: float, timeout: float, alive=()) -> float:
+        """Wait until a clock tick with sim_time >= t is out; fail on timeout or when a
+        process of ``alive`` ends first."""
+        import time
+
+        deadline = time.monotonic() + timeout
+        while self.sim_time < t:
+            assert time.monotonic() < deadline, f"no clock tick with sim_time >= {t} within {timeout} s (last {self.sim_time})"
+            dead = [p.args[2:5] for p in alive if p.poll() is not None]
+            assert not dead, f"processes ended before the mission reached t = {t} s: {dead}"
+            self.pump(0.05)
+        return self.sim_time

@@ -31,7 +31,7 @@ import numpy as np
 import pytest
 import yaml
 
-from procs import processes_named, reap, wait_listening as _wait_listening
+from procs import Watch, event_goals, processes_named, reap, wait_listening as _wait_listening
 from basestation.launch import LaunchConfig, spawn_base, spawn_robot
 from basestation.node import BaseStation
 from fleet.cli import main as cli_main
@@ -93,57 +93,6 @@ def _events(log) -> list:
     return sorted(out, key=lambda e: e[0])
 
 
-def _ints(detail: str, label: str) -> set[int]:
-    m = re.search(re.escape(label) + r": \[([0-9, ]*)\]", detail)
-    return {int(x) for x in m.group(1).split(",") if x.strip()} if m else set()
-
-
-class Watch:
-    """A passive Zenoh session on the mission (no liveliness token): sees what the base
-    station publishes, to know when the mission is really running."""
-
-    def __init__(self, port: int, mission: str):
-        self.port, self.mission = port, mission
-        self.bus = Bus(TransportConfig(connect=(f"tcp/127.0.0.1:{port}",)))
-        self.seen: list[tuple[int, str, bytes]] = []  # (recv_ns, key, payload)
-        self.sim_time = -1.0
-
-    def __enter__(self) -> "Watch":
-        self.bus.__enter__()
-        self.bus.subscribe(f"fleet/{self.mission}/base/**")
-        return self
-
-    def __exit__(self, *exc):
-        self.bus.close()
-
-    def wait_connected(self, timeout: float, alive=()) -> None:
-        """Until the base station answers the scenario query (so the link is up and the
-        subscription declared on it)."""
-        deadline = time.monotonic() + timeout
-        while self.bus.query(key_for(self.mission, "scenario"), timeout=0.5) is None:
-            assert time.monotonic() < deadline, f"the base station did not answer within {timeout} s"
-            assert all(p.poll() is None for p in alive), "the base station ended during start-up"
-
-    def pump(self, timeout: float) -> None:
-        item = self.bus.get(timeout)
-        while item is not None:
-            self.seen.append((item.recv_ns, item.key, item.payload))
-            if item.key.endswith("/base/clock"):
-                self.sim_time = max(self.sim_time, decode(item.key, item.payload)["sim_time"])
-            item = self.bus.get(0.0)
-
-    def wait_sim_time(self, t: float, timeout: float, alive=()) -> float:
-        """Wait until a clock tick with sim_time >= t is out; fail on timeout or when a
-        process of ``alive`` ends first."""
-        deadline = time.monotonic() + timeout
-        while self.sim_time < t:
-            assert time.monotonic() < deadline, f"no clock tick with sim_time >= {t} within {timeout} s (last {self.sim_time})"
-            dead = [p.args[2:5] for p in alive if p.poll() is not None]
-            assert not dead, f"processes ended before the mission reached t = {t} s: {dead}"
-            self.pump(0.05)
-        return self.sim_time
-
-
 @contextlib.contextmanager
 def _mission(tmp_path, scn_path, n_robots, algorithm="dpa-fmm", base_extra=(), robot_extra=()):
     """A base station, a Watch on it, then ``n_robots`` robot agents, on a free loopback port.
@@ -157,7 +106,7 @@ def _mission(tmp_path, scn_path, n_robots, algorithm="dpa-fmm", base_extra=(), r
     try:
         procs.append(spawn_base(cfg, port, mission, str(log), extra=("--quiet", *base_extra)))
         _wait_listening(port, procs[0], timeout=60)
-        watch = Watch(port, mission).__enter__()
+        watch = Watch(f"tcp/127.0.0.1:{port}", mission).__enter__()
         try:
             watch.wait_connected(timeout=30, alive=procs)
             for i in range(n_robots):
@@ -477,8 +426,8 @@ def _robot_lost_checks(lg, victim: str, t_fault_ns: int, bound_s: float):
     assert ev[-1][1]["type"] == "mission_done"
     lost_goals = set(e_lost["goals"])
     assert lost_goals, f"{victim} had no unvisited goal when it was lost: the fault came too late"
-    unserved = _ints(e_re["detail"], "goals that cannot be served connected")
-    cut = _ints(e_re["detail"], "goals shut off by walls")
+    unserved = event_goals(e_re["detail"], "goals that cannot be served connected")
+    cut = event_goals(e_re["detail"], "goals shut off by walls")
     feasible = (set(e_re["goals"]) - unserved - cut) & lost_goals
     # In this office the two remaining robots can serve every goal (see FAULT_SCN).
     assert feasible == lost_goals, e_re["detail"]
@@ -701,7 +650,7 @@ def test_ctrl_c_stops_every_process_and_leaves_a_readable_log(tmp_path, fault_sc
                     port = int(mm.group(1))
             time.sleep(0.05)
         _wait_listening(port, proc, timeout=60)
-        with Watch(port, mission) as w:
+        with Watch(f"tcp/127.0.0.1:{port}", mission) as w:
             w.wait_sim_time(5.0, timeout=60, alive=[proc])
             os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
             t0 = time.monotonic()
