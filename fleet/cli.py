@@ -60,7 +60,7 @@ def cmd_scenario_new(a) -> int:
     from .generate import random_office
     from .scenario import scenario_to_dict
 
-    scn = random_office(a.goals, a.seed, width=a.width, height=a.height, resolution=a.resolution, name=a.name)
+    scn = random_office(a.goals, a.seed, width=a.width, height=a.height, resolution=a.resolution, name=a.name, layout=a.layout)
     text = yaml.safe_dump(scenario_to_dict(scn), sort_keys=False, default_flow_style=None, width=120)
     if a.output == "-":
         sys.stdout.write(text)
@@ -136,7 +136,7 @@ def cmd_experiment(a) -> int:
 
     from tqdm import tqdm
 
-    from .experiment import ROW_FIELDS, Case, aggregate, case_seed
+    from .experiment import NORMALISED, ROW_FIELDS, Case, aggregate, case_seed
     from .report import metrics_table
 
     if a.runs < 1:
@@ -148,7 +148,7 @@ def cmd_experiment(a) -> int:
     for out in (a.csv, a.json):
         if out and not Path(out).parent.exists():
             raise FleetError(f"{out}: folder {Path(out).parent} does not exist")
-    cases = [Case(n, k, case_seed(a.seed, n, k)) for n in a.goals for k in range(a.runs)]
+    cases = [Case(n, k, case_seed(a.seed, n, k), a.layout) for n in a.goals for k in range(a.runs)]
     jobs = a.jobs or os.cpu_count() or 1
     rows = []
     bar = tqdm(total=len(cases), desc="scenarios", unit="scn", disable=a.quiet, file=sys.stderr)
@@ -167,8 +167,9 @@ def cmd_experiment(a) -> int:
     rows.sort(key=lambda r: (r["goals"], r["run"], order[r["algorithm"]]))
     agg = aggregate(rows)
     for n in a.goals:
-        sub = [(alg, dict(m, T=m["T_norm"])) for (g, alg, m, k) in agg if g == n]
-        print(metrics_table(sub, title=f"N = {n} goals, {a.runs} runs (T normalised per scenario)", t_norm=False))
+        sub = [(alg, dict(m, **{k: m[f"{k}_norm"] for k in NORMALISED})) for (g, alg, m, k) in agg if g == n]
+        print(metrics_table(sub, title=f"N = {n} goals, {a.runs} runs ({a.layout} offices; T, C and O normalised per scenario "
+                            "to the largest of the four planners, as in the paper; raw values in --csv/--json)", t_norm=False))
         print()
     errors = [r for r in rows if r.get("error")]
     if errors:
@@ -326,6 +327,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Communication-aware deployment of robot teams: plan (FMM, CA-FMM, DP-FMM, DPA-FMM), "
         "compare on the paper's metrics, sweep random offices.",
     )
+    from .generate import LAYOUTS
+
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
@@ -340,7 +343,10 @@ def build_parser() -> argparse.ArgumentParser:
     new.add_argument("--width", type=float, default=70.0, help="map width [m] (default 70)")
     new.add_argument("--height", type=float, default=50.0, help="map height [m] (default 50)")
     new.add_argument("--resolution", type=float, default=0.25, help="cell size [m] (default 0.25)")
-    new.add_argument("--name", default=None, help="scenario name (default office-s<seed>-g<goals>)")
+    new.add_argument("--name", default=None, help="scenario name (default <layout>-s<seed>-g<goals>)")
+    new.add_argument("--layout", choices=LAYOUTS, default="office", help="office (default): a central passage crossed by two "
+                     "corridors, rooms with two doors, open-plan areas, robots at an entrance apart from the base station; "
+                     "tree: the layout of fleet 0.1, rooms with one door each and robots at the base station")
     new.add_argument("-o", "--output", required=True, help="output YAML file, or - for stdout")
     new.set_defaults(func=cmd_scenario_new)
 
@@ -364,6 +370,8 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--csv", metavar="FILE", help="write per-run rows as CSV")
     ex.add_argument("--json", metavar="FILE", help="write per-run rows as JSON")
     ex.add_argument("--quiet", action="store_true", help="no progress bar")
+    ex.add_argument("--layout", choices=LAYOUTS, default="office", help="generated floor family (default office; tree: the layout "
+                    "of fleet 0.1, rooms with one door and robots at the base station)")
     ex.set_defaults(func=cmd_experiment)
 
     ms = sub.add_parser("mission", help="run a mission as real processes over Zenoh, recorded to MCAP", description="Start one "

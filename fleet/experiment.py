@@ -1,8 +1,9 @@
 """The paper's Table 3 sweep: random offices x goal counts x the four planners.
 
 ``run_case`` is one scenario with every algorithm (pure; a worker process runs it);
-``aggregate`` averages the rows the way Table 3 does, T normalised per scenario to the
-largest T among the algorithms.
+``aggregate`` averages the rows the way Table 3 does: T, C and O are normalised per
+scenario to the largest value among the algorithms (Sect. 6, "normalized to the maximum
+value of all the algorithms"); the rows keep the raw values too.
 """
 
 from __future__ import annotations
@@ -13,9 +14,11 @@ from .errors import FleetError
 from .mission import field_cache, run_mission
 from .planning import ALGORITHMS
 
-__all__ = ["Case", "case_seed", "run_case", "aggregate", "ROW_FIELDS"]
+__all__ = ["Case", "case_seed", "run_case", "aggregate", "ROW_FIELDS", "NORMALISED"]
 
-ROW_FIELDS = ("goals", "run", "seed", "algorithm", "d_max", "d_tot", "T", "T_norm", "C_mean", "C_min", "O_mean", "R", "goal_link", "error")
+NORMALISED = ("T", "C_mean", "C_min", "O_mean")  # normalised per scenario, as the paper does
+ROW_FIELDS = ("goals", "run", "seed", "layout", "algorithm", "d_max", "d_tot", "T", "C_mean", "C_min", "O_mean", "R", "goal_link",
+              *(f"{k}_norm" for k in NORMALISED), "error")
 
 
 @dataclass(frozen=True)
@@ -23,6 +26,7 @@ class Case:
     goals: int
     run: int
     seed: int
+    layout: str = "office"
 
 
 def case_seed(base_seed: int, goals: int, run: int) -> int:
@@ -33,27 +37,28 @@ def case_seed(base_seed: int, goals: int, run: int) -> int:
 def run_case(case: Case, algorithms=ALGORITHMS) -> list[dict]:
     from .generate import random_office
 
-    scn = random_office(case.goals, case.seed)
+    scn = random_office(case.goals, case.seed, layout=case.layout)
     cache = field_cache(scn)
     rows = []
     for alg in algorithms:
-        row = {"goals": case.goals, "run": case.run, "seed": case.seed, "algorithm": alg, "error": ""}
+        row = {"goals": case.goals, "run": case.run, "seed": case.seed, "layout": case.layout, "algorithm": alg, "error": ""}
         try:
             row.update(run_mission(scn, alg, cache).metrics.as_dict())
         except FleetError as e:
             row["error"] = str(e)
         rows.append(row)
-    tmax = max([r["T"] for r in rows if "T" in r] + [0.0])
-    for r in rows:
-        if "T" in r:
-            r["T_norm"] = round(r["T"] / tmax, 4) if tmax > 0 else 1.0
+    for k in NORMALISED:
+        top = max([r[k] for r in rows if k in r] + [0.0])
+        for r in rows:
+            if k in r:
+                r[f"{k}_norm"] = round(r[k] / top, 4) if top > 0 else 1.0
     return rows
 
 
 def aggregate(rows: list[dict]) -> list[tuple[int, str, dict, int]]:
     """Mean metrics per (goals, algorithm): [(goals, algorithm, means, n_ok)]."""
     out = []
-    keys = ("d_max", "d_tot", "T_norm", "C_mean", "C_min", "O_mean", "R", "goal_link")
+    keys = ("d_max", "d_tot", "T", "C_mean", "C_min", "O_mean", "R", "goal_link", *(f"{k}_norm" for k in NORMALISED))
     for n in sorted({r["goals"] for r in rows}):
         for alg in ALGORITHMS:
             sel = [r for r in rows if r["goals"] == n and r["algorithm"] == alg and not r.get("error")]

@@ -26,7 +26,9 @@ from .errors import ScenarioError
 from .grid import free_components
 from .scenario import SCENARIO_VERSION, Scenario, build_grid, scenario_from_dict
 
-__all__ = ["random_office"]
+__all__ = ["random_office", "LAYOUTS"]
+
+LAYOUTS = ("office", "tree")
 
 _SNAP = 0.25  # wall coordinates are multiples of this [m]
 _GOAL_CLEARANCE = 0.75  # [m] from a goal to the centre of any wall cell
@@ -44,6 +46,10 @@ _P_SIDE_DOOR = 0.5  # a back room next to the vertical corridor has a door onto 
 _P_SPLIT2 = 0.5  # a deep room is split into three rooms in series
 _P_SPLIT1 = 0.5  # ... into two (else it stays one deep room)
 _ROOM_WIDTH = (5.0, 10.0)  # [m] range of room widths along the corridor
+# ``office`` layout only:
+_P_DIVIDER_DOOR = 0.6  # a wall between neighbouring rooms has a door (per room in series)
+_P_SIDE_DOOR_OFFICE = 0.6  # a room next to a vertical corridor has a door onto it
+_ROBOT_SPACING = 1.0  # [m] between robots' start positions at the entrance
 
 
 def _snap(v: float) -> float:
@@ -105,12 +111,17 @@ def _columns(rng: np.random.Generator, a: float, b: float) -> list[float]:
     return cuts
 
 
-def _block(rng, walls: _Walls, u_a, u_b, y_corr, side, depth, open_plan: bool, side_corridor: str | None, extra: float):
+def _block(rng, walls: _Walls, u_a, u_b, y_corr, side, depth, open_plan: bool, side_corridor: str | None, extra: float,
+           divider_door: float = 0.0, side_door: float = _P_SIDE_DOOR, front_side_door: bool = False):
     """Rooms between a corridor wall (v = 0, world y = y_corr) and the outer wall
     (v = depth), for u in [u_a, u_b]. ``side`` is +1 when the block lies above the
-    corridor, -1 below. ``side_corridor`` ('a' or 'b') marks the end of the block that
-    borders the vertical corridor: its wall is emitted here, with doors. ``extra`` [m]
-    widens every door (see :func:`_door`)."""
+    corridor, -1 below. ``side_corridor`` ('a', 'b' or 'ab') marks the ends of the block
+    that border a vertical corridor: their walls are emitted here, with doors (each
+    room in series with probability ``side_door``; the front room too when
+    ``front_side_door``). ``divider_door`` is the probability that a wall between two
+    neighbouring rooms has a door at each room of the series (a second way out: the
+    ``office`` layout's rooms with two doors). ``extra`` [m] widens every door (see
+    :func:`_door`)."""
 
     def to_world(u, v):
         return (u, y_corr + side * v)
@@ -130,7 +141,8 @@ def _block(rng, walls: _Walls, u_a, u_b, y_corr, side, depth, open_plan: bool, s
             continue
         rooms.append((cuts[start], cuts[c], any(m in merged for m in range(start + 1, c))))
         start = c
-    side_rooms = []  # (v0, v1) of the rooms in series that touch the side corridor
+    side_corridor = side_corridor or ""
+    side_rooms: dict[str, list] = {}  # end -> (v0, v1) of the rooms in series that touch it
     for r, (u0, u1, is_open) in enumerate(rooms):
         # Corridor front with one door (two for an open-plan area).
         if is_open:
@@ -155,29 +167,32 @@ def _block(rng, walls: _Walls, u_a, u_b, y_corr, side, depth, open_plan: bool, s
                 mat = "glass" if rng.random() < _P_SPLIT_GLASS else "concrete"
                 walls.add_line(to_world, v, u0, u1, True, [_door(rng, u0, u1, extra)], mat)
         splits.append(depth)
-        if side_corridor == "a" and r == 0 or side_corridor == "b" and r == len(rooms) - 1:
-            side_rooms = [(splits[k], splits[k + 1]) for k in range(len(splits) - 1)]
+        series = [(splits[k], splits[k + 1]) for k in range(len(splits) - 1)]
+        for end, last in (("a", 0), ("b", len(rooms) - 1)):
+            if end in side_corridor and r == last:
+                side_rooms[end] = series
         # Wall to the next room (full depth).
         if r < len(rooms) - 1:
             mat = "glass" if rng.random() < _P_DIVIDER_GLASS else "concrete"
-            walls.add_line(to_world, u1, 0.0, depth, False, [], mat)
-    if side_corridor is not None:
-        u_side = u_a if side_corridor == "a" else u_b
-        doors = [_door(rng, v0, v1, extra) for k, (v0, v1) in enumerate(side_rooms) if k > 0 and rng.random() < _P_SIDE_DOOR]
+            doors = []
+            if divider_door > 0.0:
+                doors = [_door(rng, v0, v1, extra) for v0, v1 in series if v1 - v0 >= 3.5 and rng.random() < divider_door]
+            walls.add_line(to_world, u1, 0.0, depth, False, doors, mat)
+    for end in ("a", "b"):
+        if end not in side_corridor:
+            continue
+        u_side = u_a if end == "a" else u_b
+        first = 0 if front_side_door else 1
+        doors = [_door(rng, v0, v1, extra) for k, (v0, v1) in enumerate(side_rooms.get(end, [])) if k >= first and rng.random() < side_door]
         walls.add_line(to_world, u_side, 0.0, depth, False, doors, "concrete")
 
 
-def _layout(rng: np.random.Generator, width: float, height: float, resolution: float):
-    """Wall list and base station of one random floor."""
+def _layout_tree(rng: np.random.Generator, width: float, height: float, resolution: float):
+    """Walls and base station of one ``tree`` floor (the layout before ``office``)."""
     walls = _Walls()
-    # Outer walls one cell in from the boundary: they cover the boundary cells, so no
-    # free strip is left outside them.
-    inset = round(resolution, 2)
     # Rasterised walls reach one cell past their ends: keep doors >= ~0.75 m clear.
     extra = _snap(max(0.0, 2.0 * resolution - 0.5))
-    x0, y0, x1, y1 = inset, inset, round(width - inset, 2), round(height - inset, 2)
-    for p, q in (((x0, y0), (x1, y0)), ((x1, y0), (x1, y1)), ((x1, y1), (x0, y1)), ((x0, y1), (x0, y0))):
-        walls.add(p, q, "concrete")
+    x0, y0, x1, y1 = _outer(walls, width, height, resolution)
 
     cw = float(rng.choice([2.5, 3.0, 3.5]))
     cy = _snap(height / 2.0 + rng.uniform(-0.05, 0.05) * height)
@@ -197,14 +212,79 @@ def _layout(rng: np.random.Generator, width: float, height: float, resolution: f
     open_blocks = set(rng.choice(len(blocks), size=n_open, replace=False).tolist()) if n_open else set()
     for b, (ua, ub, sc, yc, side, d) in enumerate(blocks):
         _block(rng, walls, ua, ub, yc, side, d, b in open_blocks, sc, extra)
+    _ensure_glass(rng, walls)
+    base = (round(cx, 2), round(cy, 2))
+    return walls.items, base
+
+
+def _ensure_glass(rng: np.random.Generator, walls: _Walls) -> None:
+    """Keep at least one glass partition on every floor: turn a room divider to glass."""
     if not any(m == "glass" for *_, m in walls.items):
-        # Keep at least one glass partition on every floor: turn a room divider to glass.
         dividers = [k for k, (ax, ay, bx, by, m) in enumerate(walls.items[4:], start=4) if ax == bx and m == "concrete"]
         if dividers:
             k = dividers[int(rng.integers(len(dividers)))]
             walls.items[k] = walls.items[k][:4] + ("glass",)
-    base = (round(cx, 2), round(cy, 2))
-    return walls.items, base
+
+
+def _outer(walls: _Walls, width: float, height: float, resolution: float):
+    """Outer walls one cell in from the boundary (they cover the boundary cells, so no
+    free strip is left outside them); returns the inner rectangle."""
+    inset = round(resolution, 2)
+    x0, y0, x1, y1 = inset, inset, round(width - inset, 2), round(height - inset, 2)
+    for p, q in (((x0, y0), (x1, y0)), ((x1, y0), (x1, y1)), ((x1, y1), (x0, y1)), ((x0, y1), (x0, y0))):
+        walls.add(p, q, "concrete")
+    return x0, y0, x1, y1
+
+
+def _layout_office(rng: np.random.Generator, width: float, height: float, resolution: float):
+    """Walls, base station and robot entrance of one ``office`` floor.
+
+    A central passage (a horizontal corridor across the middle) crossed by two vertical
+    corridors at about a third and two thirds of the width, so a wall across the
+    central passage (the paper's Fig. 7 obstacle) leaves ways round. The six blocks
+    between the corridors hold rooms with two doors (one onto a corridor, one onto a
+    neighbouring room or the vertical corridor) or, for one to three of them, open-plan
+    areas. The base station stands in the central passage at the middle of the floor;
+    the robots start at an entrance in a vertical corridor next to the central passage.
+    """
+    walls = _Walls()
+    extra = _snap(max(0.0, 2.0 * resolution - 0.5))
+    x0, y0, x1, y1 = _outer(walls, width, height, resolution)
+    cw = float(rng.choice([2.5, 3.0, 3.5]))
+    cy = _snap(height / 2.0 + rng.uniform(-0.05, 0.05) * height)
+    ylo, yhi = round(cy - cw / 2.0, 2), round(cy + cw / 2.0, 2)
+    vw = float(rng.choice([2.5, 3.0]))
+    xs = [_snap(width * f + rng.uniform(-0.04, 0.04) * width) for f in (1.0 / 3.0, 2.0 / 3.0)]
+    (xa_lo, xa_hi), (xb_lo, xb_hi) = [(round(x - vw / 2.0, 2), round(x + vw / 2.0, 2)) for x in xs]
+    spans = [(x0, xa_lo, "b"), (xa_hi, xb_lo, "ab"), (xb_hi, x1, "a")]
+    blocks = [(ua, ub, sc, yc, side, d) for (ua, ub, sc) in spans
+              for (yc, side, d) in ((ylo, -1, ylo - y0), (yhi, +1, y1 - yhi))]
+    n_open = int(rng.integers(1, 4))
+    open_blocks = set(rng.choice(len(blocks), size=n_open, replace=False).tolist())
+    for b, (ua, ub, sc, yc, side, d) in enumerate(blocks):
+        _block(rng, walls, ua, ub, yc, side, d, b in open_blocks, sc, extra,
+               divider_door=_P_DIVIDER_DOOR, side_door=_P_SIDE_DOOR_OFFICE, front_side_door=True)
+    _ensure_glass(rng, walls)
+    base = (_snap((xa_hi + xb_lo) / 2.0), cy)
+    # The entrance: one vertical corridor, just off its crossing with the central
+    # passage (the stairs and lifts of the floor); robots line up away from the crossing.
+    k = int(rng.integers(4))
+    xc = xs[k % 2]
+    y_end, inward = (yhi, 1.0) if k < 2 else (ylo, -1.0)
+    return walls.items, base, (xc, y_end, inward, vw)
+
+
+def _entrance_robots(entrance, n: int) -> list[tuple[float, float]]:
+    """Start positions of ``n`` robots at the entrance of an ``office`` floor: rows of
+    robots across the vertical corridor, ``_ROBOT_SPACING`` apart, from its end inwards."""
+    xc, y_end, inward, vw = entrance
+    cols = [0.0] if vw < 2.0 else [-(vw / 2.0 - 0.8), vw / 2.0 - 0.8]
+    out = []
+    for k in range(n):
+        row, col = divmod(k, len(cols))
+        y = y_end + inward * (1.0 + row * _ROBOT_SPACING)
+        out.append((round(xc + cols[col], 2), round(y, 2)))
+    return out
 
 
 def _map_dict(items, width, height, resolution) -> dict:
@@ -217,11 +297,14 @@ def _map_dict(items, width, height, resolution) -> dict:
     return {"width": float(width), "height": float(height), "resolution": float(resolution), "walls": wl}
 
 
-def _place_goals(rng, grid, base, n_goals: int) -> list[tuple[float, float]]:
+def _place_goals(rng, grid, avoid, n_goals: int) -> list[tuple[float, float]]:
+    """Goals in the base station's free region, ``_GOAL_SPACING`` from each other and
+    from the points ``avoid`` (the base station first, then the robots' starts)."""
     from scipy import ndimage
 
     free = ~grid.walls
     labels = free_components(grid)
+    base = avoid[0]
     bi, bj = grid.cell_of(base)
     region = labels == labels[bi, bj]
     # Distance from a cell centre to the nearest wall-cell centre [m]; any point of the
@@ -232,15 +315,16 @@ def _place_goals(rng, grid, base, n_goals: int) -> list[tuple[float, float]]:
     max_tries = _GOAL_TRIES_PER_GOAL * n_goals
     if cand_i.size == 0:
         raise ScenarioError(f"random_office: no free space at least {_GOAL_CLEARANCE} m from walls for goals")
-    # Row 0 is the base station; goals follow. Each try is one candidate point.
-    pts = np.empty((n_goals + 1, 2))
-    pts[0] = base
-    count = 0
+    # The first rows are the points to avoid; goals follow. Each try is one candidate point.
+    n_avoid = len(avoid)
+    pts = np.empty((n_goals + n_avoid, 2))
+    pts[:n_avoid] = avoid
+    count = n_avoid - 1
     tries = 0
     r = grid.resolution
     ox, oy = grid.origin
-    while count < n_goals and tries < max_tries:
-        batch = min(max(4 * (n_goals - count), 16), max_tries - tries)
+    while count - n_avoid + 1 < n_goals and tries < max_tries:
+        batch = min(max(4 * (n_goals - count + n_avoid - 1), 16), max_tries - tries)
         k = rng.integers(0, cand_i.size, size=batch)
         jit = rng.uniform(0.05, 0.95, size=(batch, 2))
         xs = np.round(ox + (cand_j[k] + jit[:, 0]) * r, 2)
@@ -256,14 +340,14 @@ def _place_goals(rng, grid, base, n_goals: int) -> list[tuple[float, float]]:
                 continue
             count += 1
             pts[count] = (x, y)
-            if count == n_goals:
+            if count - n_avoid + 1 == n_goals:
                 break
-    if count < n_goals:
+    if count - n_avoid + 1 < n_goals:
         raise ScenarioError(
-            f"random_office: the free space holds only {count} of {n_goals} goals "
+            f"random_office: the free space holds only {count - n_avoid + 1} of {n_goals} goals "
             f"{_GOAL_SPACING} m apart (gave up after {max_tries} tries)"
         )
-    return [(float(x), float(y)) for x, y in pts[1:]]
+    return [(float(x), float(y)) for x, y in pts[n_avoid:]]
 
 
 def random_office(
@@ -274,14 +358,17 @@ def random_office(
     height: float = 50.0,
     resolution: float = 0.25,
     name: str | None = None,
+    layout: str = "office",
 ) -> Scenario:
     """A random office floor scenario with ``n_goals`` goals.
 
     width, height: map size [m] (at least 20 x 20); resolution: cell size [m]
-    (0 < resolution <= 0.5). The base station is in the corridor near the map centre;
-    goals are at least 0.75 m from any wall cell, 2 m from each other and from the base
-    station, and reachable from it. Robots are not listed (one per goal at the base
-    station); signal parameters are the defaults. Coordinates are multiples of 0.01 m.
+    (0 < resolution <= 0.5); layout: one of :data:`LAYOUTS` (see the module docstring).
+    The base station is in the corridor near the map centre; goals are at least 0.75 m
+    from any wall cell, 2 m from each other, from the base station and from the robots'
+    start positions, and reachable from it. ``office``: one robot per goal, listed, at
+    the entrance; ``tree``: robots not listed (one per goal at the base station). Signal
+    parameters are the defaults. Coordinates are multiples of 0.01 m.
 
     The scenario is built as a mapping and validated by
     :func:`~fleet.scenario.scenario_from_dict`, exactly like a file, so
@@ -300,23 +387,33 @@ def random_office(
         raise ScenarioError(f"random_office: the map must be at least 20 x 20 m, got {width} x {height} m")
     if not 0.0 < resolution <= 0.5:
         raise ScenarioError(f"random_office: resolution must be in (0, 0.5] m, got {resolution}")
+    if layout not in LAYOUTS:
+        raise ScenarioError(f"random_office: unknown layout {layout!r} (known: {', '.join(LAYOUTS)})")
     n_goals = int(n_goals)
     if name is None:
-        name = f"office-s{int(seed)}-g{n_goals}"
+        name = f"{layout}-s{int(seed)}-g{n_goals}"
     rng = np.random.default_rng(int(seed))
+    robots: list[tuple[float, float]] = []
     for _ in range(_LAYOUT_TRIES):
-        items, base = _layout(rng, float(width), float(height), float(resolution))
+        if layout == "office":
+            items, base, entrance = _layout_office(rng, float(width), float(height), float(resolution))
+            robots = _entrance_robots(entrance, n_goals)
+        else:
+            items, base = _layout_tree(rng, float(width), float(height), float(resolution))
         mp = _map_dict(items, width, height, resolution)
         d = {"version": SCENARIO_VERSION, "name": name, "map": mp, "base_station": list(base), "goals": [list(base)]}
         grid = build_grid(scenario_from_dict(d, check=False).map)
         labels = free_components(grid)
-        if labels.max() == 1 and grid.is_free(base):
+        bl = labels[grid.cell_of(base)]
+        if labels.max() == 1 and grid.is_free(base) and all(grid.is_free(r) and labels[grid.cell_of(r)] == bl for r in robots):
             break
     else:
         raise ScenarioError(
             f"random_office: no connected layout of a {width} x {height} m floor at {resolution} m "
             f"in {_LAYOUT_TRIES} tries"
         )
-    goals = _place_goals(rng, grid, base, n_goals)
+    goals = _place_goals(rng, grid, [base, *robots], n_goals)
     d["goals"] = [[x, y] for x, y in goals]
+    if robots:
+        d["robots"] = [[x, y] for x, y in robots]
     return scenario_from_dict(d)

@@ -54,14 +54,14 @@ class SignalParams:
     """Parameters of eq. 1. Powers in [dBm], losses in [dB], variances in [dB^2].
 
     Defaults follow the paper (Sect. 3, Fig. 4) where it gives a value. It leaves P_tx
-    and L0 open: P_tx = 0 dBm and L0 = 44 dB make the base station of a generated
-    70 x 50 m office cover about a fifth of the goals, and give the FMM baseline about
-    the connectivity of the paper's Table 3 (20 goals: C_mean 0.83, C_min 0.50 over six
-    offices, against the paper's 0.84 and 0.55).
+    and L0 open: P_tx = 0 dBm, and L0 = 40 dB, the free-space path loss at 1 m of
+    2.4 GHz WiFi (20 log10(4 pi / 0.125 m) = 40.05 dB), the technology the paper
+    emulates. Under them the base station of a generated 70 x 50 m office links to
+    about a fifth of the goals.
     """
 
     tx_power_dbm: float = 0.0
-    l0_db: float = 44.0
+    l0_db: float = 40.0
     n_los: float = 1.7
     n_nlos: float = 1.4
     wall_db: float = 10.0

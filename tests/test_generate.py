@@ -55,12 +55,12 @@ def test_no_global_randomness():
 def test_shape_of_scenario(offices):
     for scn, grid in offices:
         assert len(scn.goals) == N_GOALS
-        assert not scn.robots_given
-        assert scn.robots == tuple(scn.base_station for _ in scn.goals)
+        assert scn.robots_given and len(scn.robots) == N_GOALS  # office: robots at the entrance
+        assert grid.is_free(scn.robot_array).all()
         assert scn.signal == SignalParams()
         assert (scn.map.width, scn.map.height, scn.map.resolution) == (70.0, 50.0, 0.25)
         assert grid.shape == (200, 280)
-        assert "goals" in scenario_to_dict(scn) and "robots" not in scenario_to_dict(scn)
+        assert "goals" in scenario_to_dict(scn) and "robots" in scenario_to_dict(scn)
         bx, by = scn.base_station
         assert abs(bx - 35.0) < 6.0 and abs(by - 25.0) < 3.0
         assert grid.is_free(scn.base_station)
@@ -152,3 +152,28 @@ def test_too_many_goals_rejected():
         random_office(150, 0, width=20.0, height=20.0)
     msg = str(ei.value)
     assert "150" in msg and "tries" in msg
+
+
+def test_tree_layout_is_the_old_family():
+    scn = random_office(10, 4, layout="tree")
+    assert scn.name == "tree-s4-g10"
+    assert not scn.robots_given
+    assert scn.robots == tuple(scn.base_station for _ in scn.goals)
+
+
+def test_unknown_layout_rejected():
+    with pytest.raises(ScenarioError, match="layout"):
+        random_office(5, 0, layout="castle")
+
+
+def test_office_fmm_distances_as_calibrated():
+    """The office family is calibrated to the paper's FMM distances (mean path per
+    robot about 35 m, d_max about 60 m on 70 x 50 m): each robot's shortest path to
+    goal in the FMM plan, over a few seeds, stays in a band around them."""
+    from fleet.mission import run_mission
+
+    m = [run_mission(random_office(15, 1000 + s), "fmm").metrics for s in range(3)]
+    mean_path = np.mean([x.d_tot / x.R for x in m])
+    d_max = np.mean([x.d_max for x in m])
+    assert 25.0 <= mean_path <= 42.0, mean_path
+    assert 45.0 <= d_max <= 75.0, d_max

@@ -95,20 +95,42 @@ def test_paths_never_cross_a_wall(missions, alg):
 # ------------------------------------------------------------------ CA-FMM coverage
 
 
-def _coverage_fraction(grid, params, base, path, step=0.05):
-    """Fraction of the path length where the RSS from the base station is >= gamma."""
-    pts, w = [], []
+def _in_map_fraction(grid, F, path, step=0.02):
+    """Fraction of a polyline's length inside the coverage of the speed map F (F > 1)."""
+    inside = total = 0.0
     for a, b in zip(path[:-1], path[1:]):
         L = math.hypot(*(b - a))
-        if L == 0:
-            continue
         k = max(int(math.ceil(L / step)), 1)
         t = (np.arange(k) + 0.5) / k
-        pts.append(a + (b - a) * t[:, None])
-        w.append(np.full(k, L / k))
-    pts, w = np.vstack(pts), np.concatenate(w)
-    cov = rss(grid, params, np.broadcast_to(base, pts.shape), pts) >= params.gamma_dbm
-    return float((w * cov).sum() / w.sum())
+        i, j = grid.cell_of(a + (b - a) * t[:, None])
+        inside += float((F[i, j] > 1.0).sum()) * L / k
+        total += L
+    return inside / total if total else 1.0
+
+
+def test_ca_fmm_uses_the_coverage_of_teammates_trajectories():
+    """Alg. 1: each robot's CA-FMM leg is planned over the coverage of the robots
+    planned before it, along their trajectories; it keeps at least as much of its path
+    in that coverage as the FMM path from the same start (1 % of the path as
+    discretisation noise)."""
+    from fleet.planning import plan_ca_fmm
+
+    checked = worse = 0
+    for seed in range(2):
+        scn = random_office(8, 40 + seed)
+        prob = problem_of(scn)
+        p = plan_ca_fmm(prob)
+        pl = Planner(prob)
+        counts = sorted(len(rp.legs[0].sources) for rp in p.robots)
+        assert counts[0] == 1 and counts[-1] > 8, counts  # the first robot has the base only
+        for rp in p.robots:
+            leg = rp.legs[0]
+            F = pl.coverage_speed([np.asarray(s) for s in leg.sources])
+            fm = pl.fmm_path(rp.start, prob.goals[leg.goal])
+            ca, fmc = _in_map_fraction(prob.grid, F, leg.path), _in_map_fraction(prob.grid, F, fm)
+            worse += ca < fmc - 0.01
+            checked += 1
+    assert checked == 16 and worse == 0
 
 
 def _time_under(grid, F, path, step=0.02):
@@ -140,8 +162,8 @@ def ca_vs_fmm():
                 dict(
                     seed=seed,
                     goal=gi,
-                    ca_cov=_coverage_fraction(prob.grid, prob.signal, prob.base, ca),
-                    fmm_cov=_coverage_fraction(prob.grid, prob.signal, prob.base, fm),
+                    ca_cov=_in_map_fraction(prob.grid, F, ca),
+                    fmm_cov=_in_map_fraction(prob.grid, F, fm),
                     ca_len=path_length(ca),
                     fmm_len=path_length(fm),
                     ca_time=_time_under(prob.grid, F, ca),
@@ -157,7 +179,7 @@ def test_ca_fmm_keeps_at_least_fmm_coverage(ca_vs_fmm):
     # Per goal, a CA path that runs almost on the FMM path may differ from it by a
     # fraction of a cell in or out of coverage: 1 % of the path is the noise allowed.
     worse = [(r["seed"], r["goal"], round(r["ca_cov"], 4), round(r["fmm_cov"], 4)) for r in ca_vs_fmm if r["ca_cov"] < r["fmm_cov"] - 0.01]
-    assert not worse, f"CA-FMM path less in base coverage than FMM (seed, goal, ca, fmm): {worse}"
+    assert not worse, f"CA-FMM path less in the coverage of its speed map than FMM (seed, goal, ca, fmm): {worse}"
     assert any(r["ca_cov"] > r["fmm_cov"] + 1e-9 for r in ca_vs_fmm)
     assert np.mean([r["ca_cov"] for r in ca_vs_fmm]) > np.mean([r["fmm_cov"] for r in ca_vs_fmm])
 
@@ -552,3 +574,71 @@ def test_best_order_above_the_limit_no_worse_than_nearest_neighbour(k, with_end)
         assert got <= nn + 1e-9
         better += got < nn - 1e-9
     assert better >= 1  # the local search does improve on nearest neighbour
+
+
+# ------------------------------------------------------------------ DP-FMM: dual use (Sect. 1, 5.1)
+
+
+def _base_links_a_goal(scn) -> bool:
+    grid = build_grid(scn.map)
+    return bool(linked(grid, scn.signal, np.asarray(scn.base_station, float), scn.goal_array).any())
+
+
+@pytest.mark.slow
+def test_dp_every_robot_visits_exactly_one_goal_first(missions):
+    """With N robots for N goals, every robot visits exactly one goal, and that goal is
+    its first task: relays come only after ("the priority of the robots is to reach the
+    goals first")."""
+    checked = 0
+    for key, by_alg in missions.items():
+        res = by_alg["dp-fmm"]
+        if not _base_links_a_goal(res.scenario):
+            continue  # the one documented exception: the first relay goes ahead
+        plan = res.parts[0].plan
+        assert len(plan.robots) == len(res.scenario.goals)
+        for ri, rp in enumerate(plan.robots):
+            kinds = [leg.kind for leg in rp.legs]
+            assert kinds and kinds[0] == "visit", (key, ri, kinds)
+            assert kinds.count("visit") == 1, (key, ri, kinds)
+        checked += 1
+    assert checked >= len(SCENARIOS) - 1
+
+
+@pytest.mark.slow
+def test_dp_relays_only_by_robots_that_finished_their_goal(missions):
+    relays = 0
+    for key, by_alg in missions.items():
+        plan = by_alg["dp-fmm"].parts[0].plan
+        if not _base_links_a_goal(by_alg["dp-fmm"].scenario):
+            continue
+        for ri, rp in enumerate(plan.robots):
+            t_goal = None
+            t = 0.0
+            for leg in rp.legs:
+                depart = max(leg.depart, t)
+                t = depart + leg.length / by_alg["dp-fmm"].scenario.speed
+                if leg.kind == "visit":
+                    t_goal = t
+                else:
+                    relays += 1
+                    assert t_goal is not None and depart >= t_goal - 1e-9, (key, ri)
+    assert relays >= 1
+
+
+@pytest.mark.slow
+def test_dpa_travels_no_more_than_dp(missions):
+    """DPA-FMM clusters goals so that fewer robots travel: its d_tot is never above
+    DP-FMM's, and it never uses more robots."""
+    for key, by_alg in missions.items():
+        dp, dpa = by_alg["dp-fmm"].metrics, by_alg["dpa-fmm"].metrics
+        assert dpa.d_tot <= dp.d_tot + 1e-6, (key, dpa.d_tot, dp.d_tot)
+        assert dpa.R <= dp.R, key
+
+
+def test_office_layout_robots_start_apart_from_the_base_station():
+    scn = random_office(12, 5)
+    assert scn.robots_given and len(scn.robots) == 12
+    d = np.hypot(*(scn.robot_array - np.asarray(scn.base_station)).T)
+    assert d.min() > 5.0
+    grid = build_grid(scn.map)
+    assert grid.is_free(scn.robot_array).all()

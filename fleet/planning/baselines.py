@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InfeasibleDeployment
-from .common import FieldCache, Leg, Plan, Planner, Problem, RobotPlan, eq4_cost, hungarian, link_matrix
+from .common import FieldCache, Leg, Plan, Planner, Problem, RobotPlan, eq4_cost, hungarian, swept_sources
 
 __all__ = ["plan_fmm", "plan_ca_fmm"]
 
@@ -37,12 +37,14 @@ def plan_fmm(problem: Problem, cache: FieldCache | None = None) -> Plan:
 
 
 def plan_ca_fmm(problem: Problem, cache: FieldCache | None = None) -> Plan:
-    """CA-FMM for every robot, without a deployment planner.
+    """CA-FMM for every robot (Alg. 1), without a deployment planner.
 
     Robots are planned in order of their goal's cost from the base station; each uses
-    the coverage of the base station and of the goals of robots planned before it that
-    are connected to the base station through each other ("independent relays
-    accomplishing their own task", Sect. 6), and treats those robots as obstacles.
+    the coverage of the base station and of the trajectories of every robot planned
+    before it (Alg. 1's tau_l, swept along the path: see
+    :func:`~fleet.planning.common.swept_sources`), connected or not: "independent
+    relays accomplishing their own task" (Sect. 6), which is what can lead a robot out
+    of coverage. Robots planned before it stand at their goals as obstacles.
     """
     pl = Planner(problem, cache)
     robots = [RobotPlan(start=r.copy()) for r in problem.robots]
@@ -50,22 +52,13 @@ def plan_ca_fmm(problem: Problem, cache: FieldCache | None = None) -> Plan:
     c_base = eq4_cost(problem.grid, problem.base[None, :], problem.goals)[0]
     alloc.sort(key=lambda rg: (c_base[rg[1]], rg[1]))
     goals = problem.goals
-    A = link_matrix(problem.grid, problem.signal, np.vstack([problem.base[None, :], goals]))
+    swept: set[tuple[float, float]] = set()
     placed: list[int] = []
     for ri, gi in alloc:
-        # Goals planned so far that reach the base station through each other.
-        conn = {0}
-        frontier = [0]
-        nodes = [0] + [g + 1 for g in placed]
-        while frontier:
-            u = frontier.pop()
-            for v in nodes:
-                if v not in conn and A[u, v]:
-                    conn.add(v)
-                    frontier.append(v)
-        sources = [problem.base] + [goals[v - 1] for v in sorted(conn) if v]
+        sources = [problem.base] + [np.asarray(s) for s in sorted(swept)]
         standing = [goals[g] for g in placed]
         path = pl.ca_path(problem.robots[ri], goals[gi], sources, standing)
         robots[ri].legs.append(Leg(path, 0.0, "visit", gi, "ca-fmm", _pts(sources), _pts(standing)))
+        swept |= swept_sources(pl, path)
         placed.append(gi)
     return Plan("ca-fmm", robots)

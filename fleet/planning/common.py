@@ -10,10 +10,11 @@ import numpy as np
 
 from ..errors import NoPathError
 from ..fmm import descend, path_length, simplify_path, travel_time_field
-from ..grid import Grid, free_components
+from ..grid import Grid, Material, free_components
 from ..signal import SignalParams, linked, rss_field, wall_crossings
 
 __all__ = [
+    "swept_sources",
     "Problem",
     "Leg",
     "RobotPlan",
@@ -28,6 +29,8 @@ ALGORITHMS = ("fmm", "ca-fmm", "dp-fmm", "dpa-fmm")
 BLOCK_RADIUS = 0.5  # [m] disc around a standing robot that CA-FMM treats as an obstacle
 UNREACHABLE = 1e12  # eq. 4 cost of a pair that no path joins
 CA_GAIN = 1.0  # F_c = 1 + CA_GAIN * f: speed gain at full signal (eq. 3)
+COVERAGE_CELL = 1.0  # [m] cell of the RSS fields that make CA-FMM's speed map
+SWEEP_SPACING = 2.0  # [m] lattice on which teammates' trajectories are sampled as sources
 
 
 @dataclass(frozen=True, eq=False)
@@ -142,8 +145,10 @@ class FieldCache:
         self.signal = signal
         self.source = source  # what the grid was built from (a MapSpec), for checks
         self.rss: dict[tuple[float, float], np.ndarray] = {}
+        self.coverage: dict[tuple[float, float], np.ndarray] = {}
         self.plain: dict[tuple[float, float], np.ndarray] = {}
         self.labels: np.ndarray | None = None
+        self.coarse: tuple[Grid, np.ndarray, np.ndarray] | None = None
 
     def fits(self, problem: Problem) -> bool:
         return self.grid is problem.grid and self.signal == problem.signal
@@ -194,6 +199,34 @@ class Planner:
             self._fields[key] = f
         return f
 
+    def _coarse(self) -> tuple[Grid, np.ndarray, np.ndarray]:
+        """The map at COVERAGE_CELL (a coarse cell is a wall of the strongest material
+        under it) and the coarse row / column of every fine cell."""
+        if self.cache.coarse is None:
+            g = self.grid
+            k = max(int(round(COVERAGE_CELL / g.resolution)), 1)
+            ny, nx = g.shape
+            cy, cx = -(-ny // k), -(-nx // k)
+            mat = np.zeros((cy * k, cx * k), dtype=g.material.dtype)
+            mat[:ny, :nx] = g.material
+            blocks = mat.reshape(cy, k, cx, k)
+            concrete = (blocks == Material.CONCRETE).any(axis=(1, 3))
+            glass = (blocks == Material.GLASS).any(axis=(1, 3))
+            coarse = np.where(concrete, Material.CONCRETE, np.where(glass, Material.GLASS, Material.FREE)).astype(g.material.dtype)
+            self.cache.coarse = (Grid(coarse, g.resolution * k, g.origin), np.arange(ny) // k, np.arange(nx) // k)
+        return self.cache.coarse
+
+    def coverage_field(self, src) -> np.ndarray:
+        """Mean RSS [dBm] of a transmitter at ``src`` on the fine grid, computed on the
+        COVERAGE_CELL grid (it only steers CA-FMM; links use the pairwise model)."""
+        key = (round(float(src[0]), 6), round(float(src[1]), 6))
+        f = self.cache.coverage.get(key)
+        if f is None:
+            cg, ii, jj = self._coarse()
+            f = rss_field(cg, self.p.signal, np.asarray(key))[np.ix_(ii, jj)]
+            self.cache.coverage[key] = f
+        return f
+
     def coverage_speed(self, sources) -> np.ndarray:
         """F_c of eq. 3: 1 + f, f the RSS above gamma normalised to [0, 1] inside the
         coverage of any source, 0 outside."""
@@ -201,8 +234,8 @@ class Planner:
         for s in sources:
             if not self.grid.inside(np.asarray(s, float)):
                 continue  # no robot stands outside the map
-            f = self.field(s)
-            best = f if best is None else np.maximum(best, f)
+            f = self.coverage_field(s)
+            best = f.copy() if best is None else np.maximum(best, f, out=best)
         if best is None:
             return np.ones(self.grid.shape)
         g = self.p.signal.gamma_dbm
@@ -269,3 +302,25 @@ class Planner:
 
     def _finish(self, path, walls=None) -> np.ndarray:
         return simplify_path(self.grid, path, tol=0.25 * self.grid.resolution, walls=walls)
+
+
+def swept_sources(planner: Planner, path: np.ndarray) -> set[tuple[float, float]]:
+    """Points of a teammate's trajectory as CA-FMM coverage sources (Alg. 1's tau_l):
+    the path sampled every SWEEP_SPACING / 2 and snapped to a SWEEP_SPACING lattice, so
+    that neighbouring robots share fields. Free points only (a transmitter in a wall
+    cell would see every wall around it)."""
+    path = np.asarray(path, dtype=float)
+    seg = np.hypot(*np.diff(path, axis=0).T)
+    pts = [path[:1]]
+    for a, b, L in zip(path[:-1], path[1:], seg):
+        k = max(int(np.ceil(L / (0.5 * SWEEP_SPACING))), 1)
+        t = np.arange(1, k + 1) / k
+        pts.append(a + (b - a) * t[:, None])
+    P = np.vstack(pts)
+    x0, y0 = planner.grid.origin
+    snap = np.column_stack([
+        x0 + (np.floor((P[:, 0] - x0) / SWEEP_SPACING) + 0.5) * SWEEP_SPACING,
+        y0 + (np.floor((P[:, 1] - y0) / SWEEP_SPACING) + 0.5) * SWEEP_SPACING,
+    ])
+    snap = snap[planner.grid.inside(snap) & planner.grid.is_free(snap)]
+    return {(round(float(x), 6), round(float(y), 6)) for x, y in snap}

@@ -1,38 +1,54 @@
 """Deployment planning: DP-FMM (Sect. 2.2, 5.1) and DPA-FMM (Sect. 5.2, eq. 5, Alg. 2).
 
-Our reading of the paper, step by step:
+Our reading of the paper, step by step. Both planners run the same rounds:
 
-1. Link graph over the base station and the goals (both directions >= gamma); goals
-   not connected to the base station through it need relays.
-2. Relay positions, greedily (fewest relays): among candidate points (a lattice of free
-   points with clearance) linked to what is already connected, take the one that
-   connects the most unconnected goals (counting goals it reaches through each other);
-   when none connects any, extend a chain: take the linked candidate nearest (FMM
-   distance) to an unconnected goal. The paper's condition d(tau_f) / d_cov <= N is
-   computed and reported.
-3. Min-hop tree over base station + goals + relay positions (BFS). Among the nodes one
-   hop nearer, parents are chosen to make as few goals relays as possible (greedy set
-   cover; the base station and relay positions first). A node's depth n(g) is its
-   hop count.
-4. Depth by depth, tasks are handed to robots with the Hungarian method on the cost of
-   eq. 4 (plus the time a robot still has to wait, as distance). DP-FMM: one node per
-   task, and goals prefer robots that have not visited a goal (one robot per goal).
-   DPA-FMM: goals of a depth are clustered by least detour (eq. 5) to the destinations
-   of that depth (relay positions and goals that other goals hang from); the waypoints
-   of a cluster are visited in the order of least eq. 4 cost, exact up to
-   ``EXACT_ORDER_LIMIT`` waypoints, nearest-neighbour + 2-opt above.
-5. A robot arrives at a node no earlier than the node's parent is in place (it waits
-   where it is: "robots wait where their relay is late"). A robot on a node that other
-   nodes hang from stays there for the rest of the mission, so that the robots that
-   stop below it stay connected; a robot on a leaf is free for a new task (DP-FMM:
-   "after visiting g1 the robot is free and moves to g1'"). Only when no robot is
-   free (fewer robots than the plan needs) a relay whose whole subtree is in place is
-   taken back. Paths
-   are CA-FMM (eq. 3) over the coverage of the base station and the nodes held, with
-   the robots standing there as obstacles.
+1. Link graph over the base station, the goals and the relay positions placed so far
+   (both directions >= gamma). A min-hop tree (BFS) is grown from the nodes that are in
+   place (the base station and every node a robot stands on) through the goals not yet
+   visited; among the nodes one hop nearer, parents are chosen so that as few goals as
+   possible must keep a robot standing (greedy set cover; nodes already occupied first).
+   A node's depth n(g) is its hop count. Nodes a robot has left cannot be parents.
+2. Every goal the tree reaches is visited in this round (DP-FMM: by its own robot;
+   DPA-FMM: by clusters, below). A robot arrives at a node no earlier than the node's
+   tree parent is in place: it waits where it is ("robots wait where their relay is
+   late"). A robot on a node that later nodes hang from stays there for the rest of
+   the mission; the others are free once their task is done.
+3. When no goal left is reachable, relay positions are placed (Alg. 2 l.11, "tree
+   update for new relay positions"): among candidate points (a 1 m lattice of free
+   points with clearance) linked to a node in place, greedily the one that links the
+   most unreachable goals (counting goals it reaches through each other), ties broken
+   by the hops it saves the goals it links and then by the distance of the nearest
+   available robot; when none links any, a chain is extended: the linked candidate
+   nearest (FMM distance) to an unreachable goal. The available robots are allocated
+   to the relay positions with the Hungarian method on the cost of eq. 4 (plus the
+   time a robot still has to wait, as distance). Then the next round.
 
-Hence at each goal's visit instant the chain of tree links to the base station is in
-place, which is what ``goal_link`` measures.
+DP-FMM: every robot is first allocated exactly one primary goal (Hungarian method on
+eq. 4 from the start positions; with N robots for N goals, each visits one goal). Relay
+positions are served only by robots that have finished their primary goal (or have
+none, when robots outnumber goals); only when none is free a relay whose dependants are
+all in place is taken back. The paper's condition d(tau_f) / d_cov <= N is computed and
+reported.
+
+DPA-FMM: the goals a round reaches are clustered (eq. 5). Destinations are the nodes
+that must stay occupied (goals other goals hang from); every other goal is a waypoint
+and joins the destination i of least detour (c_lp + c_pi) - c_li anywhere in the subtree
+of its link l (its tree parent), so waypoints lie on the way to a destination (Fig. 5).
+Waypoints with no destination below their link are split into open tours from l: a
+tour takes waypoints (nearest first) while its length stays within ``OPEN_DETOUR``
+times the direct cost from l to its farthest member. Clusters are allocated with the
+Hungarian method from where the robots are, and each cluster's visit order is then the
+best from its robot's own position (exact up to ``EXACT_ORDER_LIMIT`` waypoints,
+nearest neighbour + 2-opt above). A robot that has done a task takes another only
+while its route (straight-line lengths) stays within ``REUSE_BOUND`` times the longest
+straight-line trip from a start position to a goal; past that a fresh robot is used,
+if one is left.
+
+Paths are CA-FMM (eq. 3, Alg. 1) over the coverage of the base station, of the nodes
+in place and of every teammate's trajectory already planned (see
+:func:`~fleet.planning.common.swept_sources`), with the robots standing at nodes as
+obstacles. Hence at each goal's visit instant the chain of tree links to the base
+station is in place, which is what ``goal_link`` measures.
 """
 
 from __future__ import annotations
@@ -44,13 +60,17 @@ import numpy as np
 
 from ..errors import InfeasibleDeployment
 from ..signal import linked, los_range, rss
-from .common import UNREACHABLE, FieldCache, Leg, Plan, Planner, Problem, RobotPlan, hungarian
+from .common import UNREACHABLE, FieldCache, Leg, Plan, Planner, Problem, RobotPlan, hungarian, swept_sources
 
-__all__ = ["relay_positions", "deployment_tree", "dp_condition", "plan_dp_fmm", "plan_dpa_fmm", "EXACT_ORDER_LIMIT"]
+__all__ = ["dp_condition", "plan_dp_fmm", "plan_dpa_fmm", "best_order", "EXACT_ORDER_LIMIT", "OPEN_DETOUR", "REUSE_BOUND"]
 
 EXACT_ORDER_LIMIT = 8  # 8! = 40320 orders, evaluated at once with numpy in a few ms
 CANDIDATE_SPACING = 1.0  # [m] lattice of candidate relay positions
 CANDIDATE_CLEARANCE = 0.5  # [m] distance a candidate keeps from any wall cell
+OPEN_DETOUR = 1.5  # open tour length <= OPEN_DETOUR x direct cost to its farthest member
+REUSE_BOUND = 1.5  # DPA: a used robot's route <= REUSE_BOUND x the longest direct trip
+_FRESH_TIE = 1e-3  # [m] DPA: ties go to robots already in use
+_OVER_BOUND = 1e9  # [m] cost of a task past REUSE_BOUND (taken only when nothing else can)
 
 
 def _candidates(problem: Problem) -> np.ndarray:
@@ -87,137 +107,23 @@ def _components(adj: np.ndarray) -> list[list[int]]:
     return comps
 
 
-def _link_matrix(problem: Problem, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    n = len(pts)
-    iu, ju = np.triu_indices(n, 1)
-    R = np.full((n, n), -np.inf)
-    if len(iu):
-        v = rss(problem.grid, problem.signal, pts[iu], pts[ju])
-        R[iu, ju] = v
-        R[ju, iu] = v
-    return R >= problem.signal.gamma_dbm, R
-
-
-def relay_positions(problem: Problem, planner: Planner) -> tuple[np.ndarray, tuple[int, ...]]:
-    """Relay positions (M, 2) [m] that connect every goal the map allows, and the goals
-    (indices) that no chain of relays can connect."""
-    base, goals = problem.base, problem.goals
-    nodes = np.vstack([base[None, :], goals])
-    A, _ = _link_matrix(problem, nodes)
-    conn_comp = [c for c in _components(A) if 0 in c][0]
-    U = sorted(set(range(1, len(nodes))) - set(conn_comp))
-    if not U:
-        return np.zeros((0, 2)), ()
-    K = _candidates(problem)
-    lab_ok = planner._labels_of(K) == planner._labels_of(base[None, :])[0]
-    K = K[lab_ok]
-    S = [nodes[v] for v in conn_comp]
-    linkS = np.zeros(len(K), bool)
-    for s in S:
-        linkS |= linked(problem.grid, problem.signal, K, np.broadcast_to(s, K.shape))
-    LU = np.zeros((len(K), len(U)), bool)
-    for c, u in enumerate(U):
-        LU[:, c] = linked(problem.grid, problem.signal, K, np.broadcast_to(nodes[u], K.shape))
-    chosen: list[np.ndarray] = []
-    dist_to_U = None
-    dbase = np.hypot(*(K - base).T)
-    for _ in range(len(goals) + 200):
-        if not U:
-            break
-        sub = A[np.ix_(U, U)]
-        comps = _components(sub)
-        M = np.zeros((len(U), len(comps)), bool)
-        for ci, comp in enumerate(comps):
-            M[comp, ci] = True
-        touched = (LU.astype(np.int32) @ M.astype(np.int32)) > 0
-        gain = touched.astype(np.int32) @ np.array([len(c) for c in comps])
-        gain = np.where(linkS, gain, -1)
-        if gain.max() > 0:
-            best = np.flatnonzero(gain == gain.max())
-            k = int(best[np.argmin(dbase[best])])
-            newly = set()
-            for ci in np.flatnonzero(touched[k]):
-                newly.update(U[i] for i in comps[ci])
-        else:
-            # Chain extension towards the nearest unconnected goal.
-            if dist_to_U is None or dist_to_U[1] != tuple(U):
-                fields = [planner.plain_field(nodes[u]) for u in U]
-                dmin = np.min(fields, axis=0)
-                i, j = problem.grid.cell_of(K)
-                dist_to_U = (dmin[i, j], tuple(U))
-            d = np.where(linkS, dist_to_U[0], np.inf)
-            k = int(np.argmin(d))
-            current = min([float(dist_to_U[0][int(np.argmin(np.hypot(*(K - s).T)))]) for s in S])
-            if not np.isfinite(d[k]) or d[k] >= current - 1e-6:
-                break
-            newly = set()
-        chosen.append(K[k])
-        S.append(K[k])
-        linkS |= linked(problem.grid, problem.signal, K, np.broadcast_to(K[k], K.shape))
-        keep = [c for c, u in enumerate(U) if u not in newly]
-        U = [U[c] for c in keep]
-        LU = LU[:, keep]
-    unserved = tuple(u - 1 for u in U)
-    return np.asarray(chosen, dtype=float).reshape(-1, 2), unserved
-
-
-def deployment_tree(problem: Problem, relays: np.ndarray) -> tuple[np.ndarray, list[int], list[int]]:
-    """Min-hop tree over [base] + goals + relays.
-
-    Returns node positions (1 + G + M, 2), parent (base: -1, unconnected: -2) and depth
-    (base 0, unconnected -1).
-    """
-    nodes = np.vstack([problem.base[None, :], problem.goals, relays.reshape(-1, 2)])
-    A, R = _link_matrix(problem, nodes)
-    n = len(nodes)
-    depth = [-1] * n
-    parent = [-2] * n
-    depth[0] = 0
-    parent[0] = -1
-    frontier = [0]
-    d = 0
-    n_goals = len(problem.goals)
-    while frontier:
-        d += 1
-        nxt = [int(v) for v in np.flatnonzero(A[frontier].any(axis=0)) if depth[int(v)] == -1]
-        for v in nxt:
-            depth[v] = d
-        # Parents by greedy set cover: every goal that becomes a parent must keep a
-        # robot standing (a relay), so use as few as possible. The base station and
-        # relay positions are occupied anyway and come first; then the goal that takes
-        # the most children; a child's link to its parent is its strongest among them.
-        todo = set(nxt)
-        free_parents = [u for u in frontier if u == 0 or u > n_goals]
-        goal_parents = [u for u in frontier if 0 < u <= n_goals]
-        for v in sorted(todo):
-            ups = [u for u in free_parents if A[u, v]]
-            if ups:
-                parent[v] = max(ups, key=lambda u: (R[u, v], -u))
-        todo = {v for v in todo if parent[v] == -2}
-        while todo:
-            u = max(goal_parents, key=lambda u: (sum(1 for v in todo if A[u, v]), -u))
-            mine = sorted(v for v in todo if A[u, v])
-            for v in mine:
-                parent[v] = u
-            todo -= set(mine)
-        frontier = sorted(nxt)
-    return nodes, parent, depth
-
-
-def dp_condition(problem: Problem, planner: Planner) -> dict:
-    """The paper's condition d(tau_f) / d_cov <= N (Sect. 5.1).
-
-    tau_f: shortest (FMM) path from the base station to the farthest goal; d_cov: the
-    line-of-sight link range, the distance at which a link always holds in free space.
-    """
-    T = planner.plain_field(problem.base)
-    i, j = problem.grid.cell_of(problem.goals)
-    d = T[i, j]
-    d_f = float(np.max(d)) if len(d) else 0.0
-    d_cov = los_range(problem.signal)
-    n = len(problem.robots)
-    ratio = d_f / d_cov if d_cov > 0 else math.inf
-    return {"d_tau_f": round(d_f, 3), "d_cov": round(d_cov, 3), "N": n, "ratio": round(ratio, 4), "holds": bool(ratio <= n)}
+def _hops(adj: np.ndarray) -> np.ndarray:
+    """(n, n) hop distances of a boolean adjacency matrix (inf where unreachable)."""
+    n = len(adj)
+    H = np.full((n, n), np.inf)
+    for s in range(n):
+        H[s, s] = 0.0
+        front = np.zeros(n, bool)
+        front[s] = True
+        seen = front.copy()
+        d = 0
+        while front.any():
+            d += 1
+            nxt = adj[front].any(axis=0) & ~seen
+            H[s, nxt] = d
+            seen |= nxt
+            front = nxt
+    return H
 
 
 # ----------------------------------------------------------------- visit order
@@ -268,213 +174,560 @@ def best_order(C: np.ndarray, start: int, way: list[int], end: int | None) -> li
     return order
 
 
-# ----------------------------------------------------------------- scheduling
+# ----------------------------------------------------------------- the rounds
 
 
-class _Schedule:
-    def __init__(self, problem: Problem, planner: Planner, nodes, parent, depth, n_goals, mode):
+def _pt(p) -> tuple[float, float]:
+    return (float(p[0]), float(p[1]))
+
+
+class _Deploy:
+    """State of one deployment plan while its rounds run (see the module docstring).
+
+    Nodes: 0 the base station, 1..G the goals, then the relay positions in the order
+    they are placed. ``t_in[v]``: time [s] node v is in place (its robot arrived).
+    """
+
+    def __init__(self, problem: Problem, planner: Planner, mode: str):
         self.p = problem
         self.pl = planner
-        self.nodes = nodes
-        self.parent = parent
-        self.depth = depth
-        self.n_goals = n_goals
         self.mode = mode
-        n = len(nodes)
-        self.children = [[] for _ in range(n)]
-        for v in range(1, n):
-            if parent[v] >= 0:
-                self.children[parent[v]].append(v)
-        self.subtree = [self._sub(v) for v in range(n)]
-        self.t_in = [None] * n
-        self.t_in[0] = 0.0
-        self.occupant = [None] * n
-        self.unserved: set[int] = {v for v in range(1, n) if depth[v] < 0}
+        self.G = len(problem.goals)
         N = len(problem.robots)
+        self.nodes: list[np.ndarray] = [problem.base] + [g for g in problem.goals]
+        self.A, self.R = self._links(np.asarray(self.nodes))
+        self.t_in: dict[int, float] = {0: 0.0}
+        self.occupant: dict[int, int] = {}  # node -> robot standing on it
+        self.held: set[int] = set()  # occupied nodes whose robot must stay
+        self.visited: set[int] = set()  # goal nodes done
+        self.unserved: set[int] = set()
+        self.parent_of: dict[int, int] = {}  # node -> tree parent when it was reached
         self.robots = [RobotPlan(start=problem.robots[r].copy()) for r in range(N)]
         self.pos = [problem.robots[r].copy() for r in range(N)]
-        self.free_at: list[float | None] = [0.0] * N
-        self.held: list[int | None] = [None] * N
-        self.visited_goal = [False] * N
+        self.free_at: list[float | None] = [0.0] * N  # None: standing as a relay
+        self.node_of: list[int | None] = [None] * N
+        self.route = [0.0] * N  # straight-line length of the route so far [m]
+        self.primary: dict[int, int] = {}  # DP: goal node -> its robot
+        self._hold: set[int] = set()  # nodes of this round that others hang from
+        self.swept: set[tuple[float, float]] = set()
+        d = np.hypot(problem.goals[:, None, 0] - problem.robots[None, :, 0], problem.goals[:, None, 1] - problem.robots[None, :, 1])
+        self.d_ref = float(d.min(axis=1).max()) if d.size else 0.0
 
-    def _sub(self, v):
-        out, stack = [], list(self.children[v])
-        while stack:
-            u = stack.pop()
-            out.append(u)
-            stack.extend(self.children[u])
-        return out
+    # -- links ----------------------------------------------------------------
+    def _links(self, pts: np.ndarray):
+        n = len(pts)
+        iu, ju = np.triu_indices(n, 1)
+        R = np.full((n, n), -np.inf)
+        if len(iu):
+            v = rss(self.p.grid, self.p.signal, pts[iu], pts[ju])
+            R[iu, ju] = v
+            R[ju, iu] = v
+        return R >= self.p.signal.gamma_dbm, R
 
-    def is_goal(self, v):
-        return 1 <= v <= self.n_goals
+    def add_node(self, xy) -> int:
+        xy = np.asarray(xy, dtype=float)
+        old = np.asarray(self.nodes)
+        r = np.full(len(old), -np.inf)
+        r[:] = rss(self.p.grid, self.p.signal, old, np.broadcast_to(xy, old.shape))
+        n = len(old)
+        R = np.full((n + 1, n + 1), -np.inf)
+        R[:n, :n] = self.R
+        R[n, :n] = r
+        R[:n, n] = r
+        self.R = R
+        self.A = R >= self.p.signal.gamma_dbm
+        self.nodes.append(xy)
+        return n
 
-    def _release(self):
-        for r, v in enumerate(self.held):
-            if v is None:
-                continue
-            sub = [u for u in self.subtree[v] if u not in self.unserved]
-            if all(self.t_in[u] is not None for u in sub):
-                self.free_at[r] = max([self.t_in[v]] + [self.t_in[u] for u in sub])
-                self.held[r] = None
-                self.occupant[v] = None
+    def is_goal(self, v: int) -> bool:
+        return 1 <= v <= self.G
 
+    def todo(self) -> list[int]:
+        return [v for v in range(1, self.G + 1) if v not in self.visited and v not in self.unserved]
+
+    # -- the tree ---------------------------------------------------------------
+    def tree(self) -> tuple[dict[int, int], dict[int, int]]:
+        """Min-hop tree from the nodes in place through the goals still to visit:
+        (parent, depth) of each goal it reaches."""
+        in_place = sorted({0} | set(self.occupant))
+        todo = self.todo()
+        depth = {v: 0 for v in in_place}
+        parent: dict[int, int] = {}
+        frontier = in_place
+        d = 0
+        left = set(todo)
+        while frontier and left:
+            d += 1
+            nxt = sorted(v for v in left if self.A[frontier, v].any())
+            if not nxt:
+                break
+            for v in nxt:
+                depth[v] = d
+            # Parents by greedy set cover: every goal that becomes a parent must keep a
+            # robot standing, so use as few as possible. Nodes already occupied come
+            # first (held ones before free ones); a child's link to its parent is its
+            # strongest among them.
+            todo_v = set(nxt)
+            occupied = [u for u in frontier if u == 0 or u in self.occupant]
+            for v in sorted(todo_v):
+                ups = [u for u in occupied if self.A[u, v]]
+                if ups:
+                    parent[v] = max(ups, key=lambda u: (u == 0 or u in self.held, self.R[u, v], -u))
+            todo_v = {v for v in todo_v if v not in parent}
+            goal_parents = [u for u in frontier if u not in occupied]
+            while todo_v:
+                u = max(goal_parents, key=lambda u: (sum(1 for v in todo_v if self.A[u, v]), -u))
+                mine = sorted(v for v in todo_v if self.A[u, v])
+                for v in mine:
+                    parent[v] = u
+                todo_v -= set(mine)
+            left -= set(nxt)
+            frontier = nxt
+        return parent, {v: depth[v] for v in todo if v in depth}
+
+    # -- legs -------------------------------------------------------------------
     def _sources(self):
-        return [self.p.base] + [self.nodes[v] for v in range(1, len(self.nodes)) if self.occupant[v] is not None]
+        standing = [self.nodes[v] for v in sorted(self.occupant)]
+        return [self.p.base] + standing + [np.asarray(s) for s in sorted(self.swept)], standing
 
-    def _standing(self):
-        return [self.nodes[v] for v in range(1, len(self.nodes)) if self.occupant[v] is not None]
-
-    def run_task(self, r: int, seq: list[int]):
+    def run_task(self, r: int, seq: list[int], parent: dict[int, int]) -> None:
+        """Robot r visits the nodes ``seq`` in order, each no earlier than its parent is
+        in place, and stays on the last one."""
         t = self.free_at[r]
+        assert t is not None
         pos = self.pos[r]
         speed = self.p.speed
+        if self.node_of[r] is not None:
+            self.occupant.pop(self.node_of[r], None)
+            self.node_of[r] = None
         for v in seq:
             target = self.nodes[v]
-            sources = tuple((float(p[0]), float(p[1])) for p in self._sources())
-            standing = tuple((float(p[0]), float(p[1])) for p in self._standing())
+            src, stand = self._sources()
+            sources = tuple(_pt(s) for s in src)
+            standing = tuple(_pt(s) for s in stand)
             path = self.pl.leg_path(pos, target, "ca-fmm", sources, standing)
             travel = float(np.hypot(*np.diff(path, axis=0).T).sum()) / speed
-            ready = self.t_in[self.parent[v]]
-            depart = max(t, ready - travel)
+            up = parent[v]
+            depart = max(t, self.t_in[up] - travel)
             kind = "visit" if self.is_goal(v) else "relay"
             self.robots[r].legs.append(Leg(path, depart, kind, v - 1 if kind == "visit" else None, "ca-fmm", sources, standing))
+            self.swept.update(swept_sources(self.pl, path))
+            self.route[r] += float(np.hypot(*(target - pos)))
             t = depart + travel
             self.t_in[v] = t
-            pos = target
+            self.parent_of[v] = up
+            if up != 0:
+                self.held.add(up)
             if kind == "visit":
-                self.visited_goal[r] = True
+                self.visited.add(v)
+            pos = target
         last = seq[-1]
+        if last in self._hold:
+            self.held.add(last)
         self.pos[r] = pos.copy()
-        live_children = [u for u in self.children[last] if u not in self.unserved]
-        if live_children:
-            self.held[r] = last
-            self.occupant[last] = r
-            self.free_at[r] = None
-            self.robots[r].relay_at = self.nodes[last].copy()
-        else:
-            self.free_at[r] = t
-            self.robots[r].relay_at = None
+        self.node_of[r] = last
+        self.occupant[last] = r
+        self.free_at[r] = t
+        self.refresh()
 
-    def assign(self, tasks: list[list[int]]):
+    def refresh(self) -> None:
+        """Robots on held nodes stand as relays; the others are free."""
+        for v, r in self.occupant.items():
+            if v in self.held:
+                self.free_at[r] = None
+                self.robots[r].relay_at = self.nodes[v].copy()
+            else:
+                self.robots[r].relay_at = None
+
+    def release(self) -> bool:
+        """Out of robots: take back relays whose dependants are all in place (the nodes
+        below them lose their link once they leave, so only now)."""
+        done = False
+        kids: dict[int, list[int]] = {}
+        for v, u in self.parent_of.items():
+            kids.setdefault(u, []).append(v)
+        for v in sorted(self.held):
+            r = self.occupant.get(v)
+            if r is None or not self.is_goal(v) and not kids.get(v):
+                continue
+            sub, stack = [], list(kids.get(v, []))
+            while stack:
+                u = stack.pop()
+                sub.append(u)
+                stack.extend(kids.get(u, []))
+            if all(u in self.t_in for u in sub):
+                self.held.discard(v)
+                self.free_at[r] = max([self.t_in[v]] + [self.t_in[u] for u in sub])
+                self.robots[r].relay_at = None
+                done = True
+        return done
+
+    def _waiting(self) -> set[int]:
+        """DP-FMM: robots whose primary goal is still to visit."""
+        return {r for g, r in self.primary.items() if g not in self.visited}
+
+    def pool(self) -> list[int]:
+        """Robots free for a task now."""
+        out = []
+        for r in range(len(self.robots)):
+            if self.free_at[r] is None:
+                continue
+            if self.mode == "dp" and r in self._waiting():
+                continue  # DP-FMM: its primary goal comes first
+            out.append(r)
+        return out
+
+    # -- a round's goals ---------------------------------------------------------
+    def visit_dp(self, reached: list[int], parent: dict[int, int], depth: dict[int, int]) -> None:
+        self._hold = {parent[v] for v in reached}
+        for v in sorted(reached, key=lambda v: (depth[v], v)):
+            r = self.primary.get(v)
+            if r is None:
+                # Its robot went ahead as the first relay (see place_relays): the
+                # nearest free robot takes the goal instead.
+                pool = self.pool() or (self.pool() if self.release() else [])
+                if not pool:
+                    self.give_up([v])
+                    continue
+                C = self.task_costs(pool, [[v]], parent)
+                r = pool[int(np.argmin(C[:, 0]))]
+            self.run_task(r, [v], parent)
+
+    def visit_dpa(self, reached: list[int], parent: dict[int, int]) -> None:
+        tasks = self.clusters(reached, parent)
         pending = list(tasks)
         for _ in range(len(tasks) + len(self.robots) + 2):
             if not pending:
                 return
-            pool = [r for r in range(len(self.robots)) if self.free_at[r] is not None]
+            ready = [s for s in pending if all(parent[v] in self.t_in or v_prev_in(s, parent[v], v) for v in s)]
+            if not ready:
+                break
+            pool = self.pool() or (self.pool() if self.release() else [])
             if not pool:
-                # Out of robots: take back relays whose whole subtree is in place. The
-                # nodes below them lose their link once they leave, so only now.
-                self._release()
-                pool = [r for r in range(len(self.robots)) if self.free_at[r] is not None]
-            if not pool:
-                self._give_up(pending)
-                return
-            firsts = np.array([self.nodes[seq[0]] for seq in pending])
-            C = self.pl.cost(np.array([self.pos[r] for r in pool]), firsts)
-            for a, r in enumerate(pool):
-                for b, seq in enumerate(pending):
-                    ready = self.t_in[self.parent[seq[0]]]
-                    C[a, b] += self.p.speed * max(0.0, self.free_at[r] - ready)
-                    goal_task = any(self.is_goal(v) for v in seq)
-                    if self.mode == "dp" and goal_task and self.visited_goal[r]:
-                        C[a, b] += 1e6  # one robot per goal while unused robots remain
-                    if self.mode == "dpa" and not self.robots[r].legs:
-                        C[a, b] += 1e-3  # ties go to robots already in use
+                break
+            C = self.task_costs(pool, ready, parent)
             done = []
             for a, b in hungarian(C):
                 if C[a, b] >= UNREACHABLE:
                     continue
-                self.run_task(pool[a], pending[b])
-                done.append(b)
+                r = pool[a]
+                self.run_task(r, self.ordered(r, ready[b]), parent)
+                done.append(id(ready[b]))
             if not done:
-                self._give_up(pending)
-                return
-            pending = [s for b, s in enumerate(pending) if b not in done]
+                break
+            pending = [s for s in pending if id(s) not in done]
+        self.give_up([v for s in pending for v in s])
 
-    def _give_up(self, pending):
-        """No robot can take these tasks: their nodes and everything below are unserved."""
-        for seq in pending:
-            for v in seq:
+    def ordered(self, r: int, seq: list[int]) -> list[int]:
+        """The cluster's visit order of least eq. 4 cost from robot r's position."""
+        dest = seq[-1] if seq[-1] in self._hold else None
+        way = seq[:-1] if dest is not None else list(seq)
+        if len(way) <= 1:
+            return seq
+        tail = [dest] if dest is not None else []
+        pts = np.vstack([self.pos[r][None, :], self.nodes_of(way + tail)])
+        C = self.pl.cost(pts, pts)
+        idx = best_order(C, 0, list(range(1, len(way) + 1)), len(way) + 1 if tail else None)
+        return [way[i - 1] for i in idx] + tail
+
+    def nodes_of(self, vs) -> np.ndarray:
+        return np.asarray([self.nodes[v] for v in vs], dtype=float).reshape(-1, 2)
+
+    def task_costs(self, pool: list[int], tasks: list[list[int]], parent: dict[int, int]) -> np.ndarray:
+        firsts = self.nodes_of([s[0] for s in tasks])
+        C = self.pl.cost(np.asarray([self.pos[r] for r in pool]), firsts)
+        lengths = [float(np.hypot(*np.diff(self.nodes_of(s), axis=0).T).sum()) if len(s) > 1 else 0.0 for s in tasks]
+        for a, r in enumerate(pool):
+            used = bool(self.robots[r].legs)
+            for b, s in enumerate(tasks):
+                ready = self.t_in.get(parent[s[0]], 0.0)
+                C[a, b] += self.p.speed * max(0.0, self.free_at[r] - ready)
+                if not used:
+                    C[a, b] += _FRESH_TIE
+                elif self.route[r] + float(np.hypot(*(firsts[b] - self.pos[r]))) + lengths[b] > REUSE_BOUND * self.d_ref:
+                    C[a, b] += _OVER_BOUND
+        return C
+
+    def clusters(self, reached: list[int], parent: dict[int, int]) -> list[list[int]]:
+        """Eq. 5 clustering of the goals a round reaches into visit sequences."""
+        kids: dict[int, list[int]] = {}
+        for v in reached:
+            kids.setdefault(parent[v], []).append(v)
+
+        def below(u):
+            out, stack = [], list(kids.get(u, []))
+            while stack:
+                w = stack.pop()
+                out.append(w)
+                stack.extend(kids.get(w, []))
+            return out
+
+        dests = [v for v in reached if kids.get(v)]
+        self._hold = set(dests)
+        way = [v for v in reached if v not in self._hold]
+        ids = sorted(set(reached) | {parent[v] for v in reached})
+        pos = {v: i for i, v in enumerate(ids)}
+        C = self.pl.cost(self.nodes_of(ids), self.nodes_of(ids))
+        P = self.nodes_of(ids)
+        E = np.hypot(P[:, None, 0] - P[None, :, 0], P[:, None, 1] - P[None, :, 1])
+        starts = self.p.robots
+        reach = np.hypot(P[:, None, 0] - starts[None, :, 0], P[:, None, 1] - starts[None, :, 1]).min(axis=1)
+        budget = REUSE_BOUND * self.d_ref
+
+        def route(l, seq, end):
+            """Straight-line route from the nearest start through l, seq (in the
+            order of least eq. 4 cost) and end: what REUSE_BOUND bounds."""
+            order = best_order(C, pos[l], [pos[u] for u in seq], None if end is None else pos[end])
+            chain = [pos[l]] + order + ([] if end is None else [pos[end]])
+            return reach[pos[l]] + float(sum(E[a, b] for a, b in zip(chain[:-1], chain[1:]))), order
+
+        members: dict[int, list[int]] = {i: [] for i in dests}
+        open_groups: dict[int, list[int]] = {}
+        joins = []
+        for p in way:
+            l = parent[p]
+            cand = [i for i in below(l) if i in self._hold]
+            if cand:
+                det = [C[pos[l], pos[p]] + C[pos[p], pos[i]] - C[pos[l], pos[i]] for i in cand]
+                joins.append((float(min(det)), p, cand[int(np.argmin(det))]))
+            else:
+                open_groups.setdefault(l, []).append(p)
+        # Least detour first; a waypoint that would take its destination's route past
+        # the bound goes to the open tours of its link instead.
+        for _, p, i in sorted(joins):
+            if route(parent[i], members[i] + [p], i)[0] <= budget or not members[i] and route(parent[i], [p], i)[0] <= route(parent[p], [p], None)[0]:
+                members[i].append(p)
+            else:
+                open_groups.setdefault(parent[p], []).append(p)
+        tasks = []
+        for i in sorted(dests, key=lambda i: (len(below(i)) == 0, i)):
+            order = route(parent[i], members[i], i)[1]
+            tasks.append([ids[k] for k in order] + [i])
+        for l in sorted(open_groups):
+            tasks.extend(self._open_tours(C, pos, ids, l, open_groups[l], route, budget))
+        return tasks
+
+    @staticmethod
+    def _open_tours(C, pos, ids, l, group, route, budget) -> list[list[int]]:
+        """Split the waypoints of link l that have no destination into open tours from
+        l: each within OPEN_DETOUR x the direct cost to its farthest member, and its
+        straight-line route within the REUSE_BOUND budget."""
+        rest = sorted(group, key=lambda v: (-C[pos[l], pos[v]], v))
+        tours = []
+        while rest:
+            anchor = rest.pop(0)
+            tour = [anchor]
+            limit = OPEN_DETOUR * C[pos[l], pos[anchor]]
+            while rest:
+                best = None
+                for v in rest:
+                    length, order = route(l, tour + [v], None)
+                    c = _order_cost(C, pos[l], order, None)
+                    if c <= limit and length <= budget and (best is None or c < best[0]):
+                        best = (c, v)
+                if best is None:
+                    break
+                tour.append(best[1])
+                rest.remove(best[1])
+            tours.append([ids[k] for k in route(l, tour, None)[1]])
+        return tours
+
+    def give_up(self, vs) -> None:
+        for v in vs:
+            if self.is_goal(v):
                 self.unserved.add(v)
-                self.unserved.update(self.subtree[v])
 
-    def level_nodes(self, L):
-        return [v for v in range(1, len(self.nodes)) if self.depth[v] == L and v not in self.unserved]
+    # -- relays -------------------------------------------------------------------
+    def place_relays(self, U: list[int]) -> bool:
+        """Relay positions for the goals ``U`` no node in place reaches, served by the
+        robots free now; False when none could be placed."""
+        pool = self.pool()
+        if not pool and self.release():
+            pool = self.pool()
+        if not pool and self.mode == "dp":
+            # No goal is reachable and no robot has visited one (the base station
+            # links to no goal): the only exception to "primary goal first". The robot
+            # of the goal nearest to the base station goes ahead as the first relay and
+            # its goal passes to a robot freed later.
+            waiting = sorted((g for g, r in self.primary.items() if not self.robots[r].legs),
+                             key=lambda g: (float(np.hypot(*(self.nodes[g] - self.p.base))), g))
+            if waiting:
+                r = self.primary.pop(waiting[0])
+                pool = [r]
+        if not pool:
+            return False
+        prob, pl = self.p, self.pl
+        K = _candidates(prob)
+        K = K[pl._labels_of(K) == pl._labels_of(prob.base[None, :])[0]]
+        if not len(K):
+            return False
+        S = sorted({0} | {v for v in self.occupant if self.occupant[v] not in pool or v in self.held})
+        movers = set(pool)
+        linkS = np.zeros(len(K), bool)
+        par = np.full(len(K), -1)
+        best_r = np.full(len(K), -np.inf)
+        for s in S:
+            rs = rss(prob.grid, prob.signal, K, np.broadcast_to(self.nodes[s], K.shape))
+            ok = rs >= prob.signal.gamma_dbm
+            pref = rs + np.where(s == 0 or s in self.held, 1e3, 0.0)
+            better = ok & (pref > best_r)
+            par[better] = s
+            best_r[better] = pref[better]
+            linkS |= ok
+        LU = np.zeros((len(K), len(U)), bool)
+        for c, u in enumerate(U):
+            LU[:, c] = linked(prob.grid, prob.signal, K, np.broadcast_to(self.nodes[u], K.shape))
+        AU = self.A[np.ix_(U, U)]
+        H = _hops(AU)
+        near = np.array([min(float(np.hypot(*(self.pos[r] - k))) for r in pool) for k in K])
+        chosen: list[tuple[np.ndarray, int]] = []  # (position, parent: node id or -1 - index in chosen)
+        left = list(range(len(U)))
+        dist_to_U = None
+        for _ in range(len(pool)):
+            if not left:
+                break
+            comps = _components(AU[np.ix_(left, left)])
+            M = np.zeros((len(left), len(comps)), bool)
+            for ci, comp in enumerate(comps):
+                M[comp, ci] = True
+            touched = (LU[:, left].astype(np.int32) @ M.astype(np.int32)) > 0
+            gain = touched.astype(np.int32) @ np.array([len(c) for c in comps])
+            gain = np.where(linkS, gain, -1)
+            if gain.max() > 0:
+                # Among the candidates of most gain: most hops saved (a goal it links
+                # directly is one hop from a node in place, the others of its group as
+                # many hops further as they are from those), then the nearest robot.
+                best = np.flatnonzero(gain == gain.max())
+                Hl = H[np.ix_(left, left)]
+                direct = LU[np.ix_(best, left)]
+                hop = np.where(direct[:, :, None], Hl[None, :, :], np.inf).min(axis=1) + 1.0
+                saved = np.where(np.isfinite(hop), len(left) + 1.0 - hop, 0.0).sum(axis=1)
+                k = int(best[np.lexsort((near[best], -saved))[0]])
+                newly = set()
+                for ci in np.flatnonzero(touched[k]):
+                    newly.update(left[i] for i in comps[ci])
+            else:
+                # Chain extension towards the nearest unreachable goal.
+                if dist_to_U is None or dist_to_U[1] != tuple(left):
+                    fields = [pl.plain_field(self.nodes[U[c]]) for c in left]
+                    dmin = np.min(fields, axis=0)
+                    i, j = prob.grid.cell_of(K)
+                    dist_to_U = (dmin[i, j], tuple(left))
+                d = np.where(linkS, dist_to_U[0], np.inf)
+                k = int(np.argmin(d))
+                placed = [self.nodes[s] for s in S] + [c[0] for c in chosen]
+                current = min(float(dist_to_U[0][int(np.argmin(np.hypot(*(K - s).T)))]) for s in placed)
+                if not np.isfinite(d[k]) or d[k] >= current - 1e-6:
+                    break
+                newly = set()
+            chosen.append((K[k].copy(), int(par[k])))
+            if par[k] >= 0 and par[k] != 0:
+                movers.discard(self.occupant.get(int(par[k]), -1))
+            lk = linked(prob.grid, prob.signal, K, np.broadcast_to(K[k], K.shape))
+            fresh = lk & ~linkS
+            par[fresh] = -len(chosen)
+            linkS |= lk
+            left = [c for c in left if c not in newly]
+        movers = [r for r in pool if r in movers]
+        if not chosen or not movers:
+            return False
+        chosen = chosen[: len(movers)]
+        C = self.pl.cost(np.asarray([self.pos[r] for r in movers]), np.asarray([c[0] for c in chosen]))
+        for a, r in enumerate(movers):
+            C[a] += self.p.speed * self.free_at[r]
+        take = {b: movers[a] for a, b in hungarian(C) if C[a, b] < UNREACHABLE}
+        ids = []
+        for b, (xy, up) in enumerate(chosen):
+            if b not in take or (up < 0 and -up - 1 >= len(ids)):
+                break
+            v = self.add_node(xy)
+            ids.append(v)
+            parent = {v: up if up >= 0 else ids[-up - 1]}
+            self.run_task(take[b], [v], parent)
+            self.held.add(v)
+            self.refresh()
+        return bool(ids)
+
+
+def v_prev_in(seq: list[int], u: int, v: int) -> bool:
+    """Node u comes before node v in the visit sequence ``seq``."""
+    return u in seq and seq.index(u) < seq.index(v)
 
 
 def _plan(problem: Problem, mode: str, cache: FieldCache | None = None) -> Plan:
     pl = Planner(problem, cache)
-    n_goals = len(problem.goals)
+    G = len(problem.goals)
     algorithm = "dp-fmm" if mode == "dp" else "dpa-fmm"
-    if mode == "dp" and len(problem.robots) < n_goals:
+    if mode == "dp" and len(problem.robots) < G:
         raise InfeasibleDeployment(
-            f"dp-fmm needs one robot per goal: {len(problem.robots)} robots for {n_goals} goals (use dpa-fmm)",
-            unserved=tuple(range(n_goals)),
+            f"dp-fmm needs one robot per goal: {len(problem.robots)} robots for {G} goals (use dpa-fmm)",
+            unserved=tuple(range(G)),
         )
-    relays, cut_off = relay_positions(problem, pl)
-    nodes, parent, depth = deployment_tree(problem, relays)
-    sch = _Schedule(problem, pl, nodes, parent, depth, n_goals, mode)
-    max_depth = max(depth)
-    for L in range(1, max_depth + 1):
-        level = sch.level_nodes(L)
-        if not level:
-            continue
-        if mode == "dp":
-            tasks = [[v] for v in level]
-        else:
-            tasks = _clusters(sch, level)
-        sch.assign(tasks)
-    unserved = tuple(sorted(v - 1 for v in sch.unserved if 1 <= v <= n_goals))
+    dep = _Deploy(problem, pl, mode)
+    if mode == "dp":
+        for r, g in hungarian(pl.cost(problem.robots, problem.goals)):
+            dep.primary[g + 1] = r
+    rounds = 0
+    max_depth = 0
+    for rounds in range(1, 3 * G + 200):
+        U = dep.todo()
+        if not U:
+            break
+        parent, depth = dep.tree()
+        reached = [v for v in U if v in depth]
+        if reached:
+            max_depth = max(max_depth, max(depth[v] for v in reached))
+            if mode == "dp":
+                dep.visit_dp(reached, parent, depth)
+            else:
+                dep.visit_dpa(reached, parent)
+        elif not dep.place_relays(U):
+            dep.give_up(U)
+            break
+    unserved = tuple(sorted(v - 1 for v in dep.unserved))
+    n = len(dep.nodes)
+    parent = [-1] + [dep.parent_of.get(v, -2) for v in range(1, n)]
+    tdepth = [0] * n
+    for v in range(1, n):
+        d, u, guard = 0, v, 0
+        while u > 0 and u in dep.parent_of and guard < n:
+            u = dep.parent_of[u]
+            d += 1
+            guard += 1
+        tdepth[v] = d if v in dep.parent_of else -1
+    relays = np.asarray(dep.nodes[G + 1 :], dtype=float).reshape(-1, 2)
     diag = {
         "dp_condition": dp_condition(problem, pl),
         "relay_positions": int(len(relays)),
-        "tree_depth_max": int(max_depth),
-        "goal_depth": [int(d) for d in depth[1 : n_goals + 1]],
+        "tree_depth_max": int(max(tdepth)),
+        "goal_depth": [int(d) for d in tdepth[1 : G + 1]],
         "unserved_goals": list(unserved),
+        "rounds": int(rounds),
     }
-    return Plan(algorithm, sch.robots, relays, parent, depth, unserved, diag)
-
-
-def _clusters(sch: _Schedule, level: list[int]) -> list[list[int]]:
-    """Eq. 5 clustering of one depth's nodes into visit sequences.
-
-    Nodes are grouped by their link l (tree parent): the robots come from l's
-    direction, following its signal. Within a group, destinations are the nodes that
-    must stay occupied (relay positions and goals other nodes hang from); every other
-    goal is a waypoint, put in the cluster of the destination i with the least detour
-    (c_lp + c_pi) - c_li. A group without destinations is one open cluster from l.
-    Each cluster is (ordered waypoints..., destination).
-    """
-    by_link: dict[int, list[int]] = {}
-    for v in level:
-        by_link.setdefault(sch.parent[v], []).append(v)
-    tasks = []
-    for l in sorted(by_link):
-        group = by_link[l]
-        dests = [v for v in group if not sch.is_goal(v) or any(u not in sch.unserved for u in sch.children[v])]
-        way = [v for v in group if v not in dests]
-        ids = [l] + group
-        pos = {v: i for i, v in enumerate(ids)}
-        C = sch.pl.cost(sch.nodes[ids], sch.nodes[ids])
-        if not dests:
-            order = best_order(C, 0, [pos[v] for v in way], None)
-            tasks.append([ids[k] for k in order])
-            continue
-        members: dict[int, list[int]] = {i: [] for i in dests}
-        for p in way:
-            det = [C[0, pos[p]] + C[pos[p], pos[i]] - C[0, pos[i]] for i in dests]
-            members[dests[int(np.argmin(det))]].append(p)
-        for i in dests:
-            order = best_order(C, 0, [pos[v] for v in members[i]], pos[i])
-            tasks.append([ids[k] for k in order] + [i])
-    return tasks
+    return Plan(algorithm, dep.robots, relays, parent, tdepth, unserved, diag)
 
 
 def plan_dp_fmm(problem: Problem, cache: FieldCache | None = None) -> Plan:
-    """DP-FMM: the deployment planner with CA-FMM paths, one robot per goal."""
+    """DP-FMM: the deployment planner with CA-FMM paths, one primary goal per robot."""
     return _plan(problem, "dp", cache)
 
 
 def plan_dpa_fmm(problem: Problem, cache: FieldCache | None = None) -> Plan:
     """DPA-FMM: DP-FMM plus eq. 5 clustering, so fewer robots serve the goals."""
     return _plan(problem, "dpa", cache)
+
+
+def dp_condition(problem: Problem, planner: Planner) -> dict:
+    """The paper's condition d(tau_f) / d_cov <= N (Sect. 5.1).
+
+    tau_f: shortest (FMM) path from the base station to the farthest goal; d_cov: the
+    line-of-sight link range, the distance at which a link always holds in free space.
+    """
+    T = planner.plain_field(problem.base)
+    i, j = problem.grid.cell_of(problem.goals)
+    d = T[i, j]
+    d_f = float(np.max(d)) if len(d) else 0.0
+    d_cov = los_range(problem.signal)
+    n = len(problem.robots)
+    ratio = d_f / d_cov if d_cov > 0 else math.inf
+    return {"d_tau_f": round(d_f, 3), "d_cov": round(d_cov, 3), "N": n, "ratio": round(ratio, 4), "holds": bool(ratio <= n)}
