@@ -202,8 +202,16 @@ def cmd_demo(a) -> int:
     print(f"generated {scn_path} ({a.goals} goals, seed {a.seed})")
     ns = argparse.Namespace(scenario=str(scn_path), algorithm="all", json=str(out / "demo-plan.json"), seed=a.seed, signal=None)
     code = cmd_plan(ns)
-    if code or a.no_mission:
+    if code:
         return code
+    from .report import paper_trends
+
+    doc = json.loads(Path(ns.json).read_text())
+    print("\nthe paper's trends (Sect. 6) on this office:")
+    for ok, text in paper_trends({r["algorithm"]: r["metrics"] for r in doc["results"]}):
+        print(f"  {'yes' if ok else 'NO '}  {text}" + ("" if ok else "  (not on this office)"))
+    if a.no_mission:
+        return 0
     import time
 
     from basestation.launch import LaunchConfig, launch

@@ -50,6 +50,7 @@ _ROOM_WIDTH = (5.0, 10.0)  # [m] range of room widths along the corridor
 _P_DIVIDER_DOOR = 0.6  # a wall between neighbouring rooms has a door (per room in series)
 _P_SIDE_DOOR_OFFICE = 0.6  # a room next to a vertical corridor has a door onto it
 _ROBOT_SPACING = 1.0  # [m] between robots' start positions at the entrance
+_ENTRANCE_DEPTH = 3.0  # [m] from a crossing along the central passage to the entrance
 
 
 def _snap(v: float) -> float:
@@ -245,7 +246,7 @@ def _layout_office(rng: np.random.Generator, width: float, height: float, resolu
     between the corridors hold rooms with two doors (one onto a corridor, one onto a
     neighbouring room or the vertical corridor) or, for one to three of them, open-plan
     areas. The base station stands in the central passage at the middle of the floor;
-    the robots start at an entrance in a vertical corridor next to the central passage.
+    the robots start at an entrance in the central passage beyond one crossing.
     """
     walls = _Walls()
     extra = _snap(max(0.0, 2.0 * resolution - 0.5))
@@ -266,25 +267,35 @@ def _layout_office(rng: np.random.Generator, width: float, height: float, resolu
                divider_door=_P_DIVIDER_DOOR, side_door=_P_SIDE_DOOR_OFFICE, front_side_door=True)
     _ensure_glass(rng, walls)
     base = (_snap((xa_hi + xb_lo) / 2.0), cy)
-    # The entrance: one vertical corridor, just off its crossing with the central
-    # passage (the stairs and lifts of the floor); robots line up away from the crossing.
-    k = int(rng.integers(4))
-    xc = xs[k % 2]
-    y_end, inward = (yhi, 1.0) if k < 2 else (ylo, -1.0)
-    return walls.items, base, (xc, y_end, inward, vw)
+    # The entrance: the central passage just beyond one of its crossings, on the far
+    # side from the base station (the stairs and lifts of the floor, where the team is
+    # brought in: in sight of the base station down the passage).
+    west = rng.random() < 0.5
+    door = (round(xa_lo - _ENTRANCE_DEPTH, 2) if west else round(xb_hi + _ENTRANCE_DEPTH, 2), cy)
+    return walls.items, base, door
 
 
-def _entrance_robots(entrance, n: int) -> list[tuple[float, float]]:
-    """Start positions of ``n`` robots at the entrance of an ``office`` floor: rows of
-    robots across the vertical corridor, ``_ROBOT_SPACING`` apart, from its end inwards."""
-    xc, y_end, inward, vw = entrance
-    cols = [0.0] if vw < 2.0 else [-(vw / 2.0 - 0.8), vw / 2.0 - 0.8]
-    out = []
-    for k in range(n):
-        row, col = divmod(k, len(cols))
-        y = y_end + inward * (1.0 + row * _ROBOT_SPACING)
-        out.append((round(xc + cols[col], 2), round(y, 2)))
-    return out
+def _entrance_robots(grid, door, n: int) -> list[tuple[float, float]]:
+    """Start positions of ``n`` robots at the entrance ``door`` of an ``office`` floor:
+    the free points of a ``_ROBOT_SPACING`` lattice, clear of walls, nearest to it along
+    free space."""
+    from scipy import ndimage
+
+    from .fmm import travel_time_field
+
+    door = np.asarray(door, dtype=float)
+    xc = float(door[0])
+    r = grid.resolution
+    clear = ndimage.distance_transform_edt(~grid.walls) * r - r * math.sqrt(0.5)
+    T = travel_time_field(grid, door, 1.0)
+    k = max(int(round(_ROBOT_SPACING / r)), 1)
+    ox = int(round((xc - grid.origin[0]) / r - 0.5)) % k
+    ii, jj = np.mgrid[0 : grid.shape[0] : k, ox : grid.shape[1] : k]
+    ok = (clear[ii, jj] >= 0.5) & np.isfinite(T[ii, jj])
+    pts = np.round(grid.center_of(ii[ok], jj[ok]), 2)
+    d = T[ii[ok], jj[ok]]
+    order = np.lexsort((pts[:, 0], pts[:, 1], np.round(d, 6)))[:n]
+    return [(float(x), float(y)) for x, y in pts[order]]
 
 
 def _map_dict(items, width, height, resolution) -> dict:
@@ -394,24 +405,27 @@ def random_office(
         name = f"{layout}-s{int(seed)}-g{n_goals}"
     rng = np.random.default_rng(int(seed))
     robots: list[tuple[float, float]] = []
+    entrance = None
     for _ in range(_LAYOUT_TRIES):
         if layout == "office":
             items, base, entrance = _layout_office(rng, float(width), float(height), float(resolution))
-            robots = _entrance_robots(entrance, n_goals)
         else:
             items, base = _layout_tree(rng, float(width), float(height), float(resolution))
         mp = _map_dict(items, width, height, resolution)
         d = {"version": SCENARIO_VERSION, "name": name, "map": mp, "base_station": list(base), "goals": [list(base)]}
         grid = build_grid(scenario_from_dict(d, check=False).map)
         labels = free_components(grid)
-        bl = labels[grid.cell_of(base)]
-        if labels.max() == 1 and grid.is_free(base) and all(grid.is_free(r) and labels[grid.cell_of(r)] == bl for r in robots):
+        if labels.max() == 1 and grid.is_free(base):
             break
     else:
         raise ScenarioError(
             f"random_office: no connected layout of a {width} x {height} m floor at {resolution} m "
             f"in {_LAYOUT_TRIES} tries"
         )
+    if entrance is not None:
+        robots = _entrance_robots(grid, entrance, n_goals)
+        if len(robots) < n_goals:
+            raise ScenarioError(f"random_office: the floor holds only {len(robots)} of {n_goals} robots {_ROBOT_SPACING} m apart")
     goals = _place_goals(rng, grid, [base, *robots], n_goals)
     d["goals"] = [[x, y] for x, y in goals]
     if robots:

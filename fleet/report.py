@@ -12,7 +12,7 @@ import numpy as np
 
 from .mission import MissionResult
 
-__all__ = ["RESULT_VERSION", "result_to_dict", "results_document", "dumps", "metrics_table", "METRIC_COLUMNS"]
+__all__ = ["RESULT_VERSION", "result_to_dict", "results_document", "dumps", "metrics_table", "METRIC_COLUMNS", "paper_trends"]
 
 RESULT_VERSION = 1
 METRIC_COLUMNS = ("d_max", "d_tot", "T", "C_mean", "C_min", "O_mean", "R", "goal_link")
@@ -117,3 +117,32 @@ def metrics_table(rows: list[tuple[str, dict]], title: str | None = None, t_norm
     for r in table:
         out.append("  ".join(str(v).ljust(w[0]) if k == 0 else str(v).rjust(w[k]) for k, v in enumerate(r)))
     return "\n".join(out)
+
+
+def paper_trends(metrics: dict[str, dict]) -> list[tuple[bool, str]]:
+    """The trends of the paper's Sect. 6 (Tables 1 and 3) checked on one comparison.
+
+    metrics: algorithm -> metrics dict (as in the plan JSON) for the four planners.
+    Returns (holds, sentence) per trend, with the figures that decide it.
+    """
+    m = metrics
+    need = ("fmm", "ca-fmm", "dp-fmm", "dpa-fmm")
+    if any(a not in m or m[a] is None for a in need):
+        return [(False, "the four planners are needed to compare trends (" + ", ".join(a for a in need if not m.get(a)) + " missing)")]
+    fmm, ca, dp, dpa = (m[a] for a in need)
+    others = (fmm, ca, dp)
+    return [
+        (all(dpa["d_tot"] < o["d_tot"] for o in others),
+         f"DPA-FMM travels the least in total: d_tot {dpa['d_tot']:.1f} m against FMM {fmm['d_tot']:.1f}, CA-FMM {ca['d_tot']:.1f}, DP-FMM {dp['d_tot']:.1f}"),
+        (all(dpa["R"] < o["R"] for o in others),
+         f"DPA-FMM uses the fewest robots: R {dpa['R']} against {fmm['R']} / {ca['R']} / {dp['R']}"),
+        (dpa["d_max"] > fmm["d_max"] and dpa["T"] >= max(o["T"] for o in others),
+         f"DPA-FMM pays with d_max and T: d_max {dpa['d_max']:.1f} m against FMM {fmm['d_max']:.1f}, T {dpa['T']:.1f} s the longest"),
+        (dp["C_mean"] >= max(fmm["C_mean"], ca["C_mean"]) and dp["C_min"] >= max(fmm["C_min"], ca["C_min"]) and dp["goal_link"] == 1.0,
+         f"DP-FMM keeps the team connected: C_mean {dp['C_mean']:.3f}, C_min {dp['C_min']:.3f}, goal_link {dp['goal_link']:.2f} "
+         f"against FMM {fmm['C_mean']:.3f} / {fmm['C_min']:.3f} / {fmm['goal_link']:.2f}"),
+        (dp["d_tot"] > fmm["d_tot"] and dp["d_tot"] <= 1.3 * fmm["d_tot"],
+         f"... for a little more distance than FMM: d_tot {dp['d_tot']:.1f} m, {dp['d_tot'] / fmm['d_tot']:.2f} x FMM's"),
+        (fmm["d_max"] <= min(o["d_max"] for o in (ca, dp, dpa)),
+         f"FMM has the shortest longest trip: d_max {fmm['d_max']:.1f} m against {ca['d_max']:.1f} / {dp['d_max']:.1f} / {dpa['d_max']:.1f}"),
+    ]

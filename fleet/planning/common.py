@@ -30,7 +30,7 @@ BLOCK_RADIUS = 0.5  # [m] disc around a standing robot that CA-FMM treats as an 
 UNREACHABLE = 1e12  # eq. 4 cost of a pair that no path joins
 CA_GAIN = 1.0  # F_c = 1 + CA_GAIN * f: speed gain at full signal (eq. 3)
 COVERAGE_CELL = 1.0  # [m] cell of the RSS fields that make CA-FMM's speed map
-SWEEP_SPACING = 2.0  # [m] lattice on which teammates' trajectories are sampled as sources
+SWEEP_SPACING = 3.0  # [m] lattice on which teammates' trajectories are sampled as sources
 
 
 @dataclass(frozen=True, eq=False)
@@ -170,6 +170,7 @@ class Planner:
         self._plain = cache.plain
         ref = problem.signal.tx_power_dbm - problem.signal.l0_db
         self._norm = max(ref - problem.signal.gamma_dbm, 1e-6)
+        self._best: tuple[frozenset, np.ndarray] | None = None  # see coverage_speed
         ny, nx = self.grid.shape
         r = self.grid.resolution
         self._cx = self.grid.origin[0] + (np.arange(nx) + 0.5) * r
@@ -229,15 +230,25 @@ class Planner:
 
     def coverage_speed(self, sources) -> np.ndarray:
         """F_c of eq. 3: 1 + f, f the RSS above gamma normalised to [0, 1] inside the
-        coverage of any source, 0 outside."""
-        best = None
-        for s in sources:
-            if not self.grid.inside(np.asarray(s, float)):
-                continue  # no robot stands outside the map
-            f = self.coverage_field(s)
-            best = f.copy() if best is None else np.maximum(best, f, out=best)
-        if best is None:
+        coverage of any source, 0 outside.
+
+        The strongest field over the sources is kept between calls: a call whose
+        sources include the previous call's only adds the new ones (a plan's sources
+        mostly grow leg after leg). The maximum does not depend on the order, so the
+        result is the same as from scratch."""
+        keys = {(round(float(s[0]), 6), round(float(s[1]), 6)) for s in sources}
+        keys = {k for k in keys if self.grid.inside(np.asarray(k))}  # no robot stands outside the map
+        if not keys:
             return np.ones(self.grid.shape)
+        last = self._best
+        if last is not None and last[0] <= keys:
+            done, best = last[0], last[1].copy()
+        else:
+            done, best = frozenset(), None
+        for k in sorted(keys - done):
+            f = self.coverage_field(k)
+            best = f.copy() if best is None else np.maximum(best, f, out=best)
+        self._best = (frozenset(keys), best)
         g = self.p.signal.gamma_dbm
         f = np.clip((best - g) / self._norm, 0.0, 1.0)
         f[best < g] = 0.0

@@ -14,7 +14,7 @@ Our reading of the paper, step by step. Both planners run the same rounds:
    late"). A robot on a node that later nodes hang from stays there for the rest of
    the mission; the others are free once their task is done.
 3. When no goal left is reachable, relay positions are placed (Alg. 2 l.11, "tree
-   update for new relay positions"): among candidate points (a 1 m lattice of free
+   update for new relay positions"): among candidate points (a 2 m lattice of free
    points with clearance) linked to a node in place, greedily the one that links the
    most unreachable goals (counting goals it reaches through each other), ties broken
    by the hops it saves the goals it links and then by the distance of the nearest
@@ -45,9 +45,11 @@ straight-line trip from a start position to a goal; past that a fresh robot is u
 if one is left.
 
 Paths are CA-FMM (eq. 3, Alg. 1) over the coverage of the base station, of the nodes
-in place and of every teammate's trajectory already planned (see
+in place and of the trajectories of the robots that relay the target's link to the base
+station (Alg. 2 l.8: "r_l is the relay of the goals of s_i"; see
 :func:`~fleet.planning.common.swept_sources`), with the robots standing at nodes as
-obstacles. Hence at each goal's visit instant the chain of tree links to the base
+obstacles. The baseline CA-FMM, without a deployment planner, uses every teammate's
+trajectory instead. Hence at each goal's visit instant the chain of tree links to the base
 station is in place, which is what ``goal_link`` measures.
 """
 
@@ -65,7 +67,7 @@ from .common import UNREACHABLE, FieldCache, Leg, Plan, Planner, Problem, RobotP
 __all__ = ["dp_condition", "plan_dp_fmm", "plan_dpa_fmm", "best_order", "EXACT_ORDER_LIMIT", "OPEN_DETOUR", "REUSE_BOUND"]
 
 EXACT_ORDER_LIMIT = 8  # 8! = 40320 orders, evaluated at once with numpy in a few ms
-CANDIDATE_SPACING = 1.0  # [m] lattice of candidate relay positions
+CANDIDATE_SPACING = 2.0  # [m] lattice of candidate relay positions
 CANDIDATE_CLEARANCE = 0.5  # [m] distance a candidate keeps from any wall cell
 OPEN_DETOUR = 1.5  # open tour length <= OPEN_DETOUR x direct cost to its farthest member
 REUSE_BOUND = 1.5  # DPA: a used robot's route <= REUSE_BOUND x the longest direct trip
@@ -209,7 +211,7 @@ class _Deploy:
         self.route = [0.0] * N  # straight-line length of the route so far [m]
         self.primary: dict[int, int] = {}  # DP: goal node -> its robot
         self._hold: set[int] = set()  # nodes of this round that others hang from
-        self.swept: set[tuple[float, float]] = set()
+        self.swept: list[set[tuple[float, float]]] = [set() for _ in range(N)]  # per robot, its trajectory
         d = np.hypot(problem.goals[:, None, 0] - problem.robots[None, :, 0], problem.goals[:, None, 1] - problem.robots[None, :, 1])
         self.d_ref = float(d.min(axis=1).max()) if d.size else 0.0
 
@@ -286,9 +288,20 @@ class _Deploy:
         return parent, {v: depth[v] for v in todo if v in depth}
 
     # -- legs -------------------------------------------------------------------
-    def _sources(self):
-        standing = [self.nodes[v] for v in sorted(self.occupant)]
-        return [self.p.base] + standing + [np.asarray(s) for s in sorted(self.swept)], standing
+    def _sources(self, v: int, parent: dict[int, int]):
+        """CA-FMM sources of a leg to node v (Alg. 2 l.8, CA-FMM(x_j, x_j+1, tau_rl)):
+        the base station, every node a robot stands on, and the trajectories of the
+        robots on v's chain of links to the base station (its relays r_l)."""
+        standing = [self.nodes[u] for u in sorted(self.occupant)]
+        chain: set[tuple[float, float]] = set()
+        u, guard = parent.get(v, self.parent_of.get(v, 0)), 0
+        while u > 0 and guard <= len(self.nodes):
+            r = self.occupant.get(u)
+            if r is not None:
+                chain |= self.swept[r]
+            u = parent.get(u, self.parent_of.get(u, 0))
+            guard += 1
+        return [self.p.base] + standing + [np.asarray(s) for s in sorted(chain)], standing
 
     def run_task(self, r: int, seq: list[int], parent: dict[int, int]) -> None:
         """Robot r visits the nodes ``seq`` in order, each no earlier than its parent is
@@ -302,7 +315,7 @@ class _Deploy:
             self.node_of[r] = None
         for v in seq:
             target = self.nodes[v]
-            src, stand = self._sources()
+            src, stand = self._sources(v, parent)
             sources = tuple(_pt(s) for s in src)
             standing = tuple(_pt(s) for s in stand)
             path = self.pl.leg_path(pos, target, "ca-fmm", sources, standing)
@@ -311,7 +324,7 @@ class _Deploy:
             depart = max(t, self.t_in[up] - travel)
             kind = "visit" if self.is_goal(v) else "relay"
             self.robots[r].legs.append(Leg(path, depart, kind, v - 1 if kind == "visit" else None, "ca-fmm", sources, standing))
-            self.swept.update(swept_sources(self.pl, path))
+            self.swept[r] |= swept_sources(self.pl, path)
             self.route[r] += float(np.hypot(*(target - pos)))
             t = depart + travel
             self.t_in[v] = t
@@ -440,8 +453,10 @@ class _Deploy:
         for a, r in enumerate(pool):
             used = bool(self.robots[r].legs)
             for b, s in enumerate(tasks):
-                ready = self.t_in.get(parent[s[0]], 0.0)
-                C[a, b] += self.p.speed * max(0.0, self.free_at[r] - ready)
+                if self.mode == "dp":
+                    # DP-FMM minimises time: waiting counts, as distance.
+                    ready = self.t_in.get(parent[s[0]], 0.0)
+                    C[a, b] += self.p.speed * max(0.0, self.free_at[r] - ready)
                 if not used:
                     C[a, b] += _FRESH_TIE
                 elif self.route[r] + float(np.hypot(*(firsts[b] - self.pos[r]))) + lengths[b] > REUSE_BOUND * self.d_ref:
