@@ -359,6 +359,7 @@ class _Deploy:
         kids: dict[int, list[int]] = {}
         for v, u in self.parent_of.items():
             kids.setdefault(u, []).append(v)
+        todo = self.todo()
         for v in sorted(self.held):
             r = self.occupant.get(v)
             if r is None or not self.is_goal(v) and not kids.get(v):
@@ -368,6 +369,8 @@ class _Deploy:
                 u = stack.pop()
                 sub.append(u)
                 stack.extend(kids.get(u, []))
+            if todo and self.A[np.ix_([v, *sub], todo)].any():
+                continue  # goals still to visit may hang from it or from below it
             if all(u in self.t_in for u in sub):
                 self.held.discard(v)
                 self.free_at[r] = max([self.t_in[v]] + [self.t_in[u] for u in sub])
@@ -406,8 +409,20 @@ class _Deploy:
                 r = pool[int(np.argmin(C[:, 0]))]
             self.run_task(r, [v], parent)
 
-    def visit_dpa(self, reached: list[int], parent: dict[int, int]) -> None:
-        tasks = self.clusters(reached, parent)
+    def visit_dpa(self, reached: list[int], parent: dict[int, int], unreached: list[int]) -> None:
+        """DPA-FMM's round: the relay positions that the goals still out of reach need
+        are chosen first, linked to the nodes in place or to goals of this round, so
+        that they are destinations of clusters like the goals that others hang from
+        (Fig. 2(f): {g4, g3, g2, g2'}); then the round's nodes are clustered (eq. 5) and
+        served wave by wave."""
+        relays: list[int] = []
+        if unreached:
+            S = sorted({0} | self.held | set(reached))
+            for xy, up in self.choose_relays(S, unreached, list(self.pos), len(unreached)):
+                v = self.add_node(xy)
+                parent[v] = up if up >= 0 else relays[-up - 1]
+                relays.append(v)
+        tasks = self.clusters(reached + relays, parent)
         pending = list(tasks)
         for _ in range(len(tasks) + len(self.robots) + 2):
             if not pending:
@@ -477,7 +492,7 @@ class _Deploy:
                 stack.extend(kids.get(w, []))
             return out
 
-        dests = [v for v in reached if kids.get(v)]
+        dests = [v for v in reached if kids.get(v) or not self.is_goal(v)]
         self._hold = set(dests)
         way = [v for v in reached if v not in self._hold]
         ids = sorted(set(reached) | {parent[v] for v in reached})
@@ -553,31 +568,15 @@ class _Deploy:
                 self.unserved.add(v)
 
     # -- relays -------------------------------------------------------------------
-    def place_relays(self, U: list[int]) -> bool:
-        """Relay positions for the goals ``U`` no node in place reaches, served by the
-        robots free now; False when none could be placed."""
-        pool = self.pool()
-        if not pool and self.release():
-            pool = self.pool()
-        if not pool and self.mode == "dp":
-            # No goal is reachable and no robot has visited one (the base station
-            # links to no goal): the only exception to "primary goal first". The robot
-            # of the goal nearest to the base station goes ahead as the first relay and
-            # its goal passes to a robot freed later.
-            waiting = sorted((g for g, r in self.primary.items() if not self.robots[r].legs),
-                             key=lambda g: (float(np.hypot(*(self.nodes[g] - self.p.base))), g))
-            if waiting:
-                r = self.primary.pop(waiting[0])
-                pool = [r]
-        if not pool:
-            return False
+    def choose_relays(self, S: list[int], U: list[int], robots_at: list, limit: int) -> list[tuple[np.ndarray, int]]:
+        """Relay positions for the goals ``U``, greedily, linked to the nodes ``S`` (or
+        to relays chosen before them): [(position, parent)], parent a node id, or
+        -1 - k for the k-th position of the list. See the module docstring, step 3."""
         prob, pl = self.p, self.pl
         K = _candidates(prob)
         K = K[pl._labels_of(K) == pl._labels_of(prob.base[None, :])[0]]
-        if not len(K):
-            return False
-        S = sorted({0} | {v for v in self.occupant if self.occupant[v] not in pool or v in self.held})
-        movers = set(pool)
+        if not len(K) or not U or limit < 1:
+            return []
         linkS = np.zeros(len(K), bool)
         par = np.full(len(K), -1)
         best_r = np.full(len(K), -np.inf)
@@ -594,11 +593,11 @@ class _Deploy:
             LU[:, c] = linked(prob.grid, prob.signal, K, np.broadcast_to(self.nodes[u], K.shape))
         AU = self.A[np.ix_(U, U)]
         H = _hops(AU)
-        near = np.array([min(float(np.hypot(*(self.pos[r] - k))) for r in pool) for k in K])
-        chosen: list[tuple[np.ndarray, int]] = []  # (position, parent: node id or -1 - index in chosen)
+        near = np.min([np.hypot(*(K - np.asarray(p)).T) for p in robots_at], axis=0)
+        chosen: list[tuple[np.ndarray, int]] = []
         left = list(range(len(U)))
         dist_to_U = None
-        for _ in range(len(pool)):
+        for _ in range(limit):
             if not left:
                 break
             comps = _components(AU[np.ix_(left, left)])
@@ -636,14 +635,35 @@ class _Deploy:
                     break
                 newly = set()
             chosen.append((K[k].copy(), int(par[k])))
-            if par[k] >= 0 and par[k] != 0:
-                movers.discard(self.occupant.get(int(par[k]), -1))
             lk = linked(prob.grid, prob.signal, K, np.broadcast_to(K[k], K.shape))
             fresh = lk & ~linkS
             par[fresh] = -len(chosen)
             linkS |= lk
             left = [c for c in left if c not in newly]
-        movers = [r for r in pool if r in movers]
+        return chosen
+
+    def place_relays(self, U: list[int]) -> bool:
+        """Relay positions for the goals ``U`` no node in place reaches, served by the
+        robots free now; False when none could be placed."""
+        pool = self.pool()
+        if not pool and self.release():
+            pool = self.pool()
+        if not pool and self.mode == "dp":
+            # No goal is reachable and no robot has visited one (the base station
+            # links to no goal): the only exception to "primary goal first". The robot
+            # of the goal nearest to the base station goes ahead as the first relay and
+            # its goal passes to a robot freed later.
+            waiting = sorted((g for g, r in self.primary.items() if not self.robots[r].legs),
+                             key=lambda g: (float(np.hypot(*(self.nodes[g] - self.p.base))), g))
+            if waiting:
+                r = self.primary.pop(waiting[0])
+                pool = [r]
+        if not pool:
+            return False
+        S = sorted({0} | {v for v in self.occupant if self.occupant[v] not in pool or v in self.held})
+        chosen = self.choose_relays(S, U, [self.pos[r] for r in pool], len(pool))
+        held_parents = {self.occupant.get(up) for _, up in chosen if up > 0}
+        movers = [r for r in pool if r not in held_parents]
         if not chosen or not movers:
             return False
         chosen = chosen[: len(movers)]
@@ -690,12 +710,16 @@ def _plan(problem: Problem, mode: str, cache: FieldCache | None = None) -> Plan:
             break
         parent, depth = dep.tree()
         reached = [v for v in U if v in depth]
+        # A robot standing where this round's goals hang from stays there: it must not
+        # take another task of the round and leave before they are visited.
+        dep.held |= {u for v, u in parent.items() if v in depth and u in dep.occupant}
+        dep.refresh()
         if reached:
             max_depth = max(max_depth, max(depth[v] for v in reached))
             if mode == "dp":
                 dep.visit_dp(reached, parent, depth)
             else:
-                dep.visit_dpa(reached, parent)
+                dep.visit_dpa(reached, parent, [v for v in U if v not in depth])
         elif not dep.place_relays(U):
             dep.give_up(U)
             break
@@ -710,7 +734,8 @@ def _plan(problem: Problem, mode: str, cache: FieldCache | None = None) -> Plan:
             d += 1
             guard += 1
         tdepth[v] = d if v in dep.parent_of else -1
-    relays = np.asarray(dep.nodes[G + 1 :], dtype=float).reshape(-1, 2)
+    # Relay positions a robot reached (a DPA-FMM proposal no robot was left for is not one).
+    relays = np.asarray([dep.nodes[v] for v in range(G + 1, n) if v in dep.t_in], dtype=float).reshape(-1, 2)
     diag = {
         "dp_condition": dp_condition(problem, pl),
         "relay_positions": int(len(relays)),
