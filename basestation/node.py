@@ -26,7 +26,7 @@ from fleet.metrics import MissionMetrics, mission_metrics
 from fleet.mission import _snap_free
 from fleet.planning import Problem, plan
 from fleet.planning.common import FieldCache
-from fleet.scenario import Scenario, Wall, build_grid, scenario_message_fields
+from fleet.scenario import Scenario, build_grid, scenario_message_fields, wall_from_message, wall_message
 from fleet.planning.common import Leg
 from fleet.simulate import Visit, robot_rows
 from fleet.grid import free_components
@@ -172,7 +172,7 @@ class BaseStation:
                     "start": [float(here[i][0]), float(here[i][1])],
                     "legs": legs,
                     "relay_at": None if rp.relay_at is None else [float(rp.relay_at[0]), float(rp.relay_at[1])],
-                    "walls": [{"from": list(w.start), "to": list(w.end), "material": w.material} for w in self.walls],
+                    "walls": [wall_message(w) for w in self.walls],
                 }
                 out.append(("plan", _r(i), msg))
             diag = p.diagnostics
@@ -271,12 +271,12 @@ class BaseStation:
         if who is None:
             return []
         new = []
-        known = {(w.start, w.end, w.material) for w in self.walls}
+        known = set(self.walls)
         for w in msg["walls"]:
-            key = (tuple(w["from"]), tuple(w["to"]), w["material"])
-            if key not in known:
-                new.append(Wall(key[0], key[1], key[2]))
-                known.add(key)
+            wall = wall_from_message(w)
+            if wall not in known:
+                new.append(wall)
+                known.add(wall)
         if not new:
             return []
         self.walls.extend(new)

@@ -1,10 +1,12 @@
 """Occupancy / material grid of a map, and world <-> cell conversion.
 
-Walls are straight segments with a material; a cell is a wall cell of that material
-when its centre lies within one cell size of the segment, so that every rasterised wall
-is 4-connected and at least one cell thick (a straight line sampled every half cell
-cannot hop over it, and neither can an FMM front). Cell (i, j) is row i (y) and column
-j (x); its centre is ``origin + ((j + 0.5) * res, (i + 0.5) * res)``.
+The material grid is the motion raster that FMM plans on. A map drawn with vector walls
+also keeps the walls themselves (:class:`~fleet.walls.WallSet`, ``Grid.vector``): the
+signal model counts crossings on those bodies, exactly, whatever the cell size; the
+raster only decides where a robot may go (:func:`~fleet.walls.rasterize_bodies` states
+how it relates to the wall thickness). A map from an occupancy image has no vector
+walls and its cells are the only geometry. Cell (i, j) is row i (y) and column j (x);
+its centre is ``origin + ((j + 0.5) * res, (i + 0.5) * res)``.
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
+
+from .walls import WallSet, rasterize_bodies
 
 __all__ = ["Material", "Grid", "rasterize_walls", "free_components"]
 
@@ -27,13 +31,16 @@ class Material(IntEnum):
 class Grid:
     """A map as a material grid.
 
-    material: (ny, nx) uint8 of :class:`Material` codes.
+    material: (ny, nx) uint8 of :class:`Material` codes (the motion raster).
     resolution: cell size [m]; origin: world position of the lower-left corner [m].
+    vector: the vector walls the raster was made from, or None for an image map (whose
+    cells are then also what the signal model counts).
     """
 
     material: np.ndarray
     resolution: float
     origin: tuple[float, float] = (0.0, 0.0)
+    vector: WallSet | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -95,50 +102,33 @@ class Grid:
         out[ok] = self.material[i[ok], j[ok]] == Material.FREE
         return out
 
-    def with_walls(self, segments, materials) -> "Grid":
-        """A new grid with extra wall segments (N, 2, 2) [m] burnt in."""
+    def with_walls(self, segments, materials, thickness=None) -> "Grid":
+        """A new grid with extra wall segments (N, 2, 2) [m] of ``materials`` (N,) and
+        ``thickness`` (N,) [m] (default 0.2) added.
+
+        A grid with vector walls, or with no wall at all (an empty map), keeps them as
+        vector walls; on an image map they are burnt into the cells only.
+        """
+        walls = WallSet.of(segments, materials, thickness)
         mat = self.material.copy()
-        rasterize_walls(mat, self.resolution, self.origin, segments, materials)
-        return Grid(mat, self.resolution, self.origin)
+        rasterize_bodies(mat, self.resolution, self.origin, walls)
+        vec = self.vector
+        if vec is None and not self.material.any():
+            vec = walls
+        elif vec is not None:
+            vec = vec.extended(walls.segments, walls.materials, walls.thickness)
+        return Grid(mat, self.resolution, self.origin, vec)
 
     def with_material(self, material: np.ndarray) -> "Grid":
+        """A raster-only grid of these cells (its vector walls, if any, are dropped)."""
         return Grid(material, self.resolution, self.origin)
 
 
-def rasterize_walls(material: np.ndarray, resolution: float, origin, segments, materials) -> None:
-    """Burn wall segments into ``material`` in place.
-
-    segments: (N, 2, 2) float [m]; materials: (N,) Material codes. Concrete wins over
-    glass where both cover a cell.
-    """
-    segments = np.asarray(segments, dtype=float).reshape(-1, 2, 2)
-    ny, nx = material.shape
-    r = resolution
-    for (p, q), m in zip(segments, materials):
-        lo = np.minimum(p, q) - r
-        hi = np.maximum(p, q) + r
-        j0 = max(int(np.floor((lo[0] - origin[0]) / r)), 0)
-        j1 = min(int(np.ceil((hi[0] - origin[0]) / r)), nx)
-        i0 = max(int(np.floor((lo[1] - origin[1]) / r)), 0)
-        i1 = min(int(np.ceil((hi[1] - origin[1]) / r)), ny)
-        if j0 >= j1 or i0 >= i1:
-            continue
-        jj, ii = np.meshgrid(np.arange(j0, j1), np.arange(i0, i1))
-        cx = origin[0] + (jj + 0.5) * r
-        cy = origin[1] + (ii + 0.5) * r
-        d = q - p
-        L2 = float(d @ d)
-        if L2 == 0.0:
-            t = np.zeros_like(cx)
-        else:
-            t = np.clip(((cx - p[0]) * d[0] + (cy - p[1]) * d[1]) / L2, 0.0, 1.0)
-        dist2 = (cx - p[0] - t * d[0]) ** 2 + (cy - p[1] - t * d[1]) ** 2
-        hit = dist2 <= r * r * (1.0 + 1e-9)
-        sub = material[i0:i1, j0:j1]
-        if int(m) == Material.CONCRETE:
-            sub[hit] = Material.CONCRETE
-        else:
-            sub[hit & (sub == Material.FREE)] = int(m)
+def rasterize_walls(material: np.ndarray, resolution: float, origin, segments, materials, thickness=None) -> None:
+    """Burn wall segments (N, 2, 2) [m] of ``materials`` (N,) and ``thickness`` (N,) [m]
+    (default 0.2) into the motion raster ``material`` in place; see
+    :func:`~fleet.walls.rasterize_bodies` for the rule."""
+    rasterize_bodies(material, resolution, origin, WallSet.of(segments, materials, thickness))
 
 
 def free_components(grid: Grid) -> np.ndarray:

@@ -14,6 +14,9 @@ Only ``image`` and ``resolution`` are required; the others default to the values
 (origin ``[0, 0, 0]``, ``negate: 0``, ``mode: trinary``). A map is reduced to a boolean
 occupancy grid: occupied cells, and unknown cells too, are walls. Every failure is a
 :class:`~fleet.errors.ScenarioError` whose one-line message names the file.
+
+A fine map can be planned on a coarser grid (:func:`downsample`, the scenario's
+``map: {image: ..., resolution: 0.1}``).
 """
 
 from __future__ import annotations
@@ -25,7 +28,9 @@ import numpy as np
 
 from .errors import ScenarioError
 
-__all__ = ["load_ros_map"]
+__all__ = ["load_ros_map", "downsample", "ROBOT_WIDTH"]
+
+ROBOT_WIDTH = 0.5  # [m] narrowest passage a robot goes through, kept open by downsample()
 
 _MODES = ("trinary", "scale", "raw")
 _DEFAULT_OCCUPIED = 0.65
@@ -167,3 +172,44 @@ def load_ros_map(path) -> tuple[np.ndarray, float, tuple[float, float]]:
     # Occupied (p > occupied_thresh) and unknown (in between) are both walls.
     occupancy = np.ascontiguousarray(~free[::-1, :])
     return occupancy, res, (ox, oy)
+
+
+def downsample(occupancy: np.ndarray, resolution: float, planning_resolution: float, robot_width: float = ROBOT_WIDTH) -> np.ndarray:
+    """Occupancy (ny, nx) bool at ``resolution`` [m] seen on a coarser grid of
+    ``planning_resolution`` [m] with the same lower-left corner.
+
+    Conservative: a coarse cell is occupied if any fine cell under it (even partly) is
+    occupied, or lies outside the image, unless that closes a passage at least
+    ``robot_width`` wide: a coarse cell stays free when it covers a fine cell of the
+    passage's core, a free cell whose centre is at least ``robot_width / 2`` from every
+    occupied cell centre (the core grown by one fine cell, so that it stays 4-connected
+    along diagonal passages). Passages narrower than that may close; none wider does.
+    """
+    from scipy import ndimage
+
+    occ = np.asarray(occupancy, dtype=bool)
+    rf, rc = float(resolution), float(planning_resolution)
+    ny, nx = occ.shape
+    NY = int(np.ceil(ny * rf / rc - 1e-9))
+    NX = int(np.ceil(nx * rf / rc - 1e-9))
+    clearance = ndimage.distance_transform_edt(~occ) * rf
+    core = ndimage.binary_dilation(clearance >= 0.5 * robot_width, structure=np.ones((3, 3), bool))
+    core &= ~occ
+
+    def any_under(mask: np.ndarray, outside: bool) -> np.ndarray:
+        # Summed-area table; coarse cell I spans fine rows [floor(I rc / rf), ceil((I + 1) rc / rf)).
+        S = np.zeros((ny + 1, nx + 1), dtype=np.int64)
+        S[1:, 1:] = np.cumsum(np.cumsum(mask, axis=0, dtype=np.int64), axis=1)
+        i0 = np.floor(np.arange(NY) * rc / rf + 1e-9).astype(np.int64)
+        i1 = np.ceil((np.arange(NY) + 1) * rc / rf - 1e-9).astype(np.int64)
+        j0 = np.floor(np.arange(NX) * rc / rf + 1e-9).astype(np.int64)
+        j1 = np.ceil((np.arange(NX) + 1) * rc / rf - 1e-9).astype(np.int64)
+        out_i, out_j = i1 > ny, j1 > nx
+        i0, i1, j0, j1 = (np.minimum(v, n) for v, n in ((i0, ny), (i1, ny), (j0, nx), (j1, nx)))
+        cnt = S[i1][:, j1] - S[i0][:, j1] - S[i1][:, j0] + S[i0][:, j0]
+        res = cnt > 0
+        if outside:
+            res |= out_i[:, None] | out_j[None, :]
+        return res
+
+    return any_under(occ, True) & ~any_under(core, False)

@@ -275,7 +275,11 @@ _LEG = _obj(
     }
 )
 
-_WALL = _obj({"from": _POINT, "to": _POINT, "material": {"enum": ["concrete", "glass"]}})
+_WALL = _obj(
+    {"from": _POINT, "to": _POINT, "material": {"enum": ["concrete", "glass"]},
+     "thickness": {"type": "number", "exclusiveMinimum": 0, "maximum": 10.0}},
+    required=["from", "to", "material"],
+)
 
 _BODIES: dict[str, tuple[str, dict]] = {
     "fleet.Plan": (

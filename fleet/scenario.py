@@ -17,6 +17,7 @@ import numpy as np
 from .errors import ScenarioError
 from .grid import Grid, Material, free_components, rasterize_walls
 from .signal import SignalParams, signal_from_mapping
+from .walls import DEFAULT_THICKNESS, WallSet
 
 __all__ = [
     "Wall",
@@ -27,6 +28,10 @@ __all__ = [
     "scenario_to_dict",
     "load_scenario",
     "build_grid",
+    "wall_set",
+    "wall_to_obj",
+    "wall_message",
+    "wall_from_message",
     "check_positions",
     "read_yaml_file",
     "scenario_message_fields",
@@ -39,11 +44,13 @@ _MATERIALS = {"concrete": Material.CONCRETE, "glass": Material.GLASS}
 
 @dataclass(frozen=True)
 class Wall:
-    """A straight wall segment [m] of a material ('concrete' or 'glass')."""
+    """A straight wall [m] of a material ('concrete' or 'glass'): a body of
+    ``thickness`` [m] around the centre line start -> end, with square caps."""
 
     start: tuple[float, float]
     end: tuple[float, float]
     material: str = "concrete"
+    thickness: float = DEFAULT_THICKNESS
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,7 +58,9 @@ class MapSpec:
     """The map: either a rectangle with wall segments, or an occupancy image.
 
     ``occupancy`` (ny, nx) bool, row 0 at the lowest y, is set when the map came from a
-    ROS map_server image; its occupied cells are concrete walls.
+    ROS map_server image; its occupied cells are concrete walls. ``resolution`` is the
+    planning grid's; ``image_resolution`` the image's own when the file named it
+    (planning on a coarser grid than the image: :func:`fleet.mapimage.downsample`).
     """
 
     width: float
@@ -61,6 +70,7 @@ class MapSpec:
     origin: tuple[float, float] = (0.0, 0.0)
     image: str | None = None
     occupancy: np.ndarray | None = None
+    image_resolution: float | None = None
 
 
 @dataclass(frozen=True)
@@ -130,16 +140,22 @@ def _keys(d, allowed: set[str], where: str) -> None:
             raise ScenarioError(f"{where + '.' if where else ''}{name}: unknown key (allowed: {', '.join(sorted(allowed))})")
 
 
+MAX_THICKNESS = 10.0  # [m]: a thicker "wall" is a drawing error, not a wall
+
+
 def _wall(v, where: str) -> Wall:
     if isinstance(v, dict):
-        _keys(v, {"from", "to", "material"}, where)
+        _keys(v, {"from", "to", "material", "thickness"}, where)
         for k in ("from", "to"):
             if k not in v:
                 raise ScenarioError(f"{where}.{k}: missing")
         mat = v.get("material", "concrete")
         if not isinstance(mat, str) or mat not in _MATERIALS:
             raise ScenarioError(f"{where}.material: unknown material {mat!r} (known: {', '.join(_MATERIALS)})")
-        return Wall(_point(v["from"], f"{where}.from"), _point(v["to"], f"{where}.to"), mat)
+        th = _number(v.get("thickness", DEFAULT_THICKNESS), f"{where}.thickness", positive=True)
+        if th > MAX_THICKNESS:
+            raise ScenarioError(f"{where}.thickness: {th} m is over the {MAX_THICKNESS:g} m limit")
+        return Wall(_point(v["from"], f"{where}.from"), _point(v["to"], f"{where}.to"), mat, th)
     if isinstance(v, (list, tuple)) and len(v) == 2:
         return Wall(_point(v[0], f"{where}[0]"), _point(v[1], f"{where}[1]"), "concrete")
     raise ScenarioError(f"{where}: expected [[x0, y0], [x1, y1]] or {{from, to, material}}, got {v!r}")
@@ -159,7 +175,7 @@ def _map(d, base_dir: Path | None) -> MapSpec:
         for k in ("width", "height", "walls"):
             if k in d:
                 raise ScenarioError(f"map.{k}: not allowed together with map.image (the image defines the map)")
-        from .mapimage import load_ros_map
+        from .mapimage import downsample, load_ros_map
 
         img = d["image"]
         if not isinstance(img, str) or not img:
@@ -168,12 +184,17 @@ def _map(d, base_dir: Path | None) -> MapSpec:
         if not path.is_absolute() and base_dir is not None:
             path = base_dir / path
         occ, res, origin = load_ros_map(path)
+        r = res
         if "resolution" in d:
             r = _number(d["resolution"], "map.resolution", positive=True)
-            if abs(r - res) > 1e-9:
-                raise ScenarioError(f"map.resolution: {r} differs from the image's resolution {res} ({path})")
+            if r < res - 1e-9:
+                raise ScenarioError(f"map.resolution: {r} m is finer than the image's {res} m ({path}); plan at {res} m or coarser")
+            if abs(r - res) <= 1e-9:
+                r = res
+            else:
+                occ = downsample(occ, res, r)
         ny, nx = occ.shape
-        return MapSpec(nx * res, ny * res, res, (), origin, img, occ)
+        return MapSpec(nx * r, ny * r, r, (), origin, img, occ, res)
     for k in ("width", "height", "resolution"):
         if k not in d:
             raise ScenarioError(f"map.{k}: missing")
@@ -238,23 +259,30 @@ def scenario_from_dict(d, base_dir: Path | None = None, check: bool = True) -> S
     return scn
 
 
-def _wall_arrays(walls) -> tuple[np.ndarray, np.ndarray]:
+def wall_set(walls) -> WallSet:
+    """The :class:`~fleet.walls.WallSet` of a sequence of :class:`Wall`."""
     seg = np.array([[w.start, w.end] for w in walls], dtype=float).reshape(-1, 2, 2)
     mats = np.array([_MATERIALS[w.material] for w in walls], dtype=np.uint8)
-    return seg, mats
+    return WallSet.of(seg, mats, [w.thickness for w in walls])
 
 
 def build_grid(mp: MapSpec, extra_walls=()) -> Grid:
-    """The material grid of a map, with optional extra walls (events) burnt in."""
+    """The grid of a map, with optional extra walls (events) added.
+
+    A map drawn with walls gives a grid that carries them as vector walls (the signal
+    model counts on them) and their motion raster; an image map gives its cells, with
+    extra walls burnt in.
+    """
     ny = int(round(mp.height / mp.resolution))
     nx = int(round(mp.width / mp.resolution))
+    ws = wall_set(tuple(mp.walls) + tuple(extra_walls))
     if mp.occupancy is not None:
         material = np.where(mp.occupancy, Material.CONCRETE, Material.FREE).astype(np.uint8)
-    else:
-        material = np.zeros((ny, nx), dtype=np.uint8)
-    seg, mats = _wall_arrays(tuple(mp.walls) + tuple(extra_walls))
-    rasterize_walls(material, mp.resolution, mp.origin, seg, mats)
-    return Grid(material, mp.resolution, tuple(mp.origin))
+        rasterize_walls(material, mp.resolution, mp.origin, ws.segments, ws.materials, ws.thickness)
+        return Grid(material, mp.resolution, tuple(mp.origin))
+    material = np.zeros((ny, nx), dtype=np.uint8)
+    rasterize_walls(material, mp.resolution, mp.origin, ws.segments, ws.materials, ws.thickness)
+    return Grid(material, mp.resolution, tuple(mp.origin), ws)
 
 
 def check_positions(scn: Scenario, grid: Grid) -> None:
@@ -285,22 +313,47 @@ def check_positions(scn: Scenario, grid: Grid) -> None:
             raise ScenarioError(f"goal {k} at ({g[0]:g}, {g[1]:g}) is enclosed: no path from any robot reaches it")
 
 
-def _wall_to_obj(w: Wall):
-    if w.material == "concrete":
+def wall_to_obj(w: Wall):
+    """A wall as the scenario file and the messages write it (inverse of parsing)."""
+    if w.material == "concrete" and w.thickness == DEFAULT_THICKNESS:
         return [list(w.start), list(w.end)]
-    return {"from": list(w.start), "to": list(w.end), "material": w.material}
+    out = {"from": list(w.start), "to": list(w.end), "material": w.material}
+    if w.thickness != DEFAULT_THICKNESS:
+        out["thickness"] = w.thickness
+    return out
+
+
+def wall_message(w: Wall) -> dict:
+    """A wall as messages carry it (``fleet.Plan`` / ``fleet.Obstacle`` walls);
+    ``thickness`` only when it is not the default."""
+    out = {"from": [float(w.start[0]), float(w.start[1])], "to": [float(w.end[0]), float(w.end[1])], "material": w.material}
+    if w.thickness != DEFAULT_THICKNESS:
+        out["thickness"] = float(w.thickness)
+    return out
+
+
+def wall_from_message(obj: dict) -> Wall:
+    """Inverse of :func:`wall_message` (the message was validated by its schema)."""
+    return Wall(
+        (float(obj["from"][0]), float(obj["from"][1])),
+        (float(obj["to"][0]), float(obj["to"][1])),
+        obj.get("material", "concrete"),
+        float(obj.get("thickness", DEFAULT_THICKNESS)),
+    )
 
 
 def scenario_to_dict(scn: Scenario) -> dict:
     """The mapping that :func:`scenario_from_dict` reads back to an equal scenario."""
     if scn.map.image is not None:
         m = {"image": scn.map.image}
+        if scn.map.image_resolution is None or scn.map.resolution != scn.map.image_resolution:
+            m["resolution"] = scn.map.resolution
     else:
         m = {
             "width": scn.map.width,
             "height": scn.map.height,
             "resolution": scn.map.resolution,
-            "walls": [_wall_to_obj(w) for w in scn.map.walls],
+            "walls": [wall_to_obj(w) for w in scn.map.walls],
         }
     d = {"version": SCENARIO_VERSION, "name": scn.name, "map": m, "base_station": list(scn.base_station), "goals": [list(g) for g in scn.goals]}
     if scn.robots_given:
@@ -312,7 +365,7 @@ def scenario_to_dict(scn: Scenario) -> dict:
     if scn.speed != 1.0:
         d["motion"] = {"speed": scn.speed}
     if scn.events:
-        d["events"] = [{"time": e.time, "type": e.type, "walls": [_wall_to_obj(w) for w in e.walls]} for e in scn.events]
+        d["events"] = [{"time": e.time, "type": e.type, "walls": [wall_to_obj(w) for w in e.walls]} for e in scn.events]
     return d
 
 

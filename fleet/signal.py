@@ -6,11 +6,15 @@ n is n_LoS when the straight segment crosses nothing and n_NLoS otherwise. M is
 multipath fading, M ~ N(0, sigma^2), drawn only by :func:`measure_rss` (simulated
 measurements) through an explicit generator, never in the planner's mean model.
 
-Wall crossings are counted as separate stretches of wall, not cells: the segment is
-sampled every half cell or finer and each run of consecutive samples in a wall of one
-material counts once (a thick wall, or walls that touch into one solid piece, count
-once; the two walls of a room count two). Distances below 1 m are clamped to 1 m, the
-reference distance of L0.
+Wall crossings are counted as separate stretches of wall, not cells: each separate
+stretch of the segment inside walls of one material counts once (a thick wall, or walls
+that touch or overlap into one solid piece, count once; the two walls of a room count
+two), concrete and glass apart. Where the map has vector walls (``Grid.vector``) the
+count comes from the wall bodies themselves, exactly (:mod:`fleet.walls`), so it does
+not depend on the cell size. An image map has only cells: its connected occupied cells
+are the bodies, and the segment is sampled at most a quarter cell apart, each run of
+consecutive samples in cells of one material counting once. Distances below 1 m are
+clamped to 1 m, the reference distance of L0.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import numpy as np
 
 from .errors import ScenarioError
 from .grid import Grid, Material
+from .walls import field_crossings, segment_crossings
 
 __all__ = [
     "SignalParams",
@@ -112,6 +117,7 @@ def _loss(d, n_concrete, n_glass, p: SignalParams):
 
 
 _CHUNK = 2_000_000  # samples per vectorised block: bounds memory to ~50 MB
+SAMPLES_PER_CELL = 4.0  # image maps: samples at most a quarter cell apart
 
 
 def _padded(grid: Grid) -> np.ndarray:
@@ -127,9 +133,10 @@ def wall_crossings(grid: Grid, p, q) -> tuple[np.ndarray, np.ndarray]:
     """Concrete and glass wall stretches crossed by segments p -> q.
 
     p, q: (M, 2) or (2,) [m]. Returns two (M,) int arrays (or ints for (2,) input).
-    Each segment is sampled on its own (the count never depends on other segments in
+    Each segment is counted on its own (the count never depends on other segments in
     the call) from its lexicographically smaller end point, so the count is exactly
-    symmetric in p and q.
+    symmetric in p and q. Exact on the wall bodies when the grid has vector walls; on
+    the cells, sampled every quarter cell, for an image map.
     """
     p = np.asarray(p, dtype=float)
     q = np.asarray(q, dtype=float)
@@ -143,6 +150,11 @@ def wall_crossings(grid: Grid, p, q) -> tuple[np.ndarray, np.ndarray]:
     swap = (p[:, 0] > q[:, 0]) | ((p[:, 0] == q[:, 0]) & (p[:, 1] > q[:, 1]))
     a = np.where(swap[:, None], q, p)
     b = np.where(swap[:, None], p, q)
+    if grid.vector is not None:
+        nc, ng = segment_crossings(grid.vector, a, b, (Material.CONCRETE, Material.GLASS))
+        if scalar:
+            return int(nc[0]), int(ng[0])
+        return nc, ng
     r = grid.resolution
     ny, nx = grid.shape
     x0, y0 = grid.origin
@@ -153,7 +165,7 @@ def wall_crossings(grid: Grid, p, q) -> tuple[np.ndarray, np.ndarray]:
     dx = (b[:, 0] - x0) / r + 1.0 - ax
     dy = (b[:, 1] - y0) / r + 1.0 - ay
     length = np.hypot(dx, dy)  # in cells
-    nsamp = np.maximum(np.ceil(length * 2.0).astype(np.int64), 1) + 1  # every half cell
+    nsamp = np.maximum(np.ceil(length * SAMPLES_PER_CELL).astype(np.int64), 1) + 1
     order = np.argsort(nsamp, kind="stable")
     pad = _padded(grid)
     W = nx + 2
@@ -235,32 +247,40 @@ def max_link_range(params: SignalParams) -> float:
     return max(r, 1.0) * (1.0 + 1e-9)
 
 
-RAY_SPACING = 0.75  # [cells] largest gap between neighbouring rays, at the far corner
+RAY_SPACING = 0.75  # [cells] image maps: largest gap between neighbouring rays, at the far corner
 
 
 def rss_field(grid: Grid, params: SignalParams, tx) -> np.ndarray:
     """Mean RSS [dBm] of a transmitter at ``tx`` (2,) [m] over every cell centre, (ny, nx).
 
-    Vectorised ray casting: rays leave ``tx`` at most 0.75 cell apart at the far
-    corner and are sampled every half cell; each cell reads the wall runs counted along
-    its nearest ray up to its own distance. It gives exactly :func:`rss` on about 97.5 %
-    of the free cells of a generated office, and the same link decision (>= gamma) on
-    99.8 %; the rest are rays grazing a wall-cell corner, counted one wall off. Planning decisions use :func:`rss` / :func:`linked`; this field
-    feeds CA-FMM's speed map and the pictures.
+    With vector walls it is exactly :func:`rss` from ``tx`` to each cell centre: the
+    cells whose segment meets a wall body (or an overlap of bodies) form a convex
+    region, filled row by row (:func:`fleet.walls.field_crossings`). On an image map it
+    casts rays from ``tx`` at most 0.75 cell apart at the far corner, sampled every
+    quarter cell like :func:`wall_crossings`, and each cell reads the runs counted
+    along its nearest ray up to its own distance (a ray grazing a cell corner can count
+    one wall off). Feeds CA-FMM's speed map and the pictures; planning decisions use
+    :func:`rss` / :func:`linked`.
     """
     tx = np.asarray(tx, dtype=float)
     ny, nx = grid.shape
     r = grid.resolution
     x0, y0 = grid.origin
+    if grid.vector is not None:
+        xs = x0 + (np.arange(nx) + 0.5) * r
+        ys = y0 + (np.arange(ny) + 0.5) * r
+        nc, ng = field_crossings(grid.vector, tx, xs, ys, (Material.CONCRETE, Material.GLASS))
+        d = np.hypot(xs[None, :] - tx[0], ys[:, None] - tx[1])
+        return params.tx_power_dbm - _loss(d, nc, ng, params)
     # Work in cell units of the padded grid.
     tj = (tx[0] - x0) / r + 1.0
     ti = (tx[1] - y0) / r + 1.0
     corners = np.array([[1.0, 1.0], [nx + 1.0, 1.0], [1.0, ny + 1.0], [nx + 1.0, ny + 1.0]])
     rmax = float(np.hypot(corners[:, 0] - tj, corners[:, 1] - ti).max()) + 1.0
-    nsamp = int(np.ceil(rmax * 2.0)) + 1
+    nsamp = int(np.ceil(rmax * SAMPLES_PER_CELL)) + 1
     nrays = max(int(np.ceil(2.0 * np.pi * rmax / RAY_SPACING)), 8)
     theta = (np.arange(nrays, dtype=np.float64) * (2.0 * np.pi / nrays))
-    dist = (np.arange(nsamp, dtype=np.float32) * 0.5)
+    dist = (np.arange(nsamp, dtype=np.float32) / np.float32(SAMPLES_PER_CELL))
     c = np.cos(theta).astype(np.float32)[:, None]
     s_ = np.sin(theta).astype(np.float32)[:, None]
     fj = np.float32(tj) + c * dist
@@ -279,7 +299,7 @@ def rss_field(grid: Grid, params: SignalParams, tx) -> np.ndarray:
     dxc, dyc = np.meshgrid(cj, ci)
     dcell = np.hypot(dxc, dyc)
     ray = np.rint(np.arctan2(dyc, dxc) * (nrays / (2.0 * np.pi))).astype(np.int64) % nrays
-    k = np.minimum(np.rint(dcell * 2.0).astype(np.int64), nsamp - 1)
+    k = np.minimum(np.rint(dcell * SAMPLES_PER_CELL).astype(np.int64), nsamp - 1)
     flat = ray * nsamp + k
     # Run starts of both materials in one int32 (glass in the high half): one cumsum.
     start = np.zeros(codes.shape, dtype=np.int32)

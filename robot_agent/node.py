@@ -24,7 +24,7 @@ import numpy as np
 from fleet.messages import robot_index, timestamp
 from fleet.mission import problem_of
 from fleet.planning.common import FieldCache, Leg, Planner
-from fleet.scenario import Wall, build_grid, scenario_from_message
+from fleet.scenario import build_grid, scenario_from_message, wall_from_message, wall_message
 from fleet.signal import SignalParams, measure_rss
 from fleet.simulate import robot_rows
 
@@ -42,7 +42,7 @@ class AgentConfig:
 
 
 def _walls_key(walls) -> tuple:
-    return tuple(sorted((tuple(w["from"]), tuple(w["to"]), w.get("material", "concrete")) for w in walls))
+    return tuple(sorted((w.start, w.end, w.material, w.thickness) for w in map(wall_from_message, walls)))
 
 
 @dataclass
@@ -87,8 +87,8 @@ class RobotAgent:
         if msg["seq"] <= self.seq:
             return []  # a repeat or an old plan
         walls = msg.get("walls", [])
-        if _walls_key(walls) != _walls_key([{"from": w.start, "to": w.end, "material": w.material} for w in self.extra_walls]):
-            self.extra_walls = tuple(Wall(tuple(w["from"]), tuple(w["to"]), w["material"]) for w in walls)
+        if _walls_key(walls) != _walls_key([wall_message(w) for w in self.extra_walls]):
+            self.extra_walls = tuple(wall_from_message(w) for w in walls)
             self.grid = build_grid(self.scenario.map, extra_walls=self.extra_walls)
             self.cache = FieldCache(self.grid, self.signal)
         pts = [msg["start"]] + [leg["target"] for leg in msg["legs"]] + [s for leg in msg["legs"] for s in leg["sources"] + leg["standing"]]
@@ -249,7 +249,7 @@ class RobotAgent:
         for ev in self.scenario.events:
             if ev.time > t:
                 continue
-            walls = [{"from": list(w.start), "to": list(w.end), "material": w.material} for w in ev.walls]
+            walls = [wall_message(w) for w in ev.walls]
             key = _walls_key(walls)
             if key in self.reported:
                 continue

@@ -8,7 +8,7 @@ import yaml
 from PIL import Image
 
 from fleet.errors import ScenarioError
-from fleet.mapimage import load_ros_map
+from fleet.mapimage import ROBOT_WIDTH, downsample, load_ros_map
 from fleet.scenario import build_grid, load_scenario
 
 WHITE, BLACK = 254, 0
@@ -224,3 +224,69 @@ def test_scenario_with_missing_map_image(tmp_path):
     with pytest.raises(ScenarioError) as ei:
         load_scenario(write_scenario(tmp_path, [[1.0, 2.0]]))
     assert "floor.yaml" in str(ei.value)
+
+
+# ------------------------------------------------------------------ planning resolution
+
+
+def _corridor_map(width_m, fine=0.05, x0=0.65):
+    """6 x 3 m at ``fine`` m: solid except a vertical corridor of ``width_m`` from x0,
+    and free bands at the top and bottom that it joins (occupancy, row 0 = low y)."""
+    ny, nx = int(round(3.0 / fine)), int(round(6.0 / fine))
+    occ = np.ones((ny, nx), bool)
+    occ[: int(0.8 / fine)] = False
+    occ[-int(0.8 / fine) :] = False
+    j0, j1 = int(round(x0 / fine)), int(round((x0 + width_m) / fine))
+    occ[:, j0:j1] = False
+    return occ
+
+
+def _joined(occ):
+    from scipy import ndimage
+
+    lab, _ = ndimage.label(~occ)
+    return lab[0, 0] != 0 and lab[0, 0] == lab[-1, 0]
+
+
+@pytest.mark.parametrize("coarse", [0.1, 0.3])
+def test_downsample_keeps_a_robot_wide_corridor_open(coarse):
+    # 0.5 m (= ROBOT_WIDTH) between x = 0.65 and 1.15: at 0.3 m no coarse column lies
+    # wholly inside it, so "any fine cell occupied" alone would close it.
+    fine = _corridor_map(ROBOT_WIDTH)
+    assert _joined(fine)
+    occ = downsample(fine, 0.05, coarse)
+    assert occ.shape == (int(np.ceil(3.0 / coarse - 1e-9)), int(np.ceil(6.0 / coarse - 1e-9)))
+    assert _joined(occ)
+    if coarse == 0.3:
+        plain = downsample(fine, 0.05, coarse, robot_width=100.0)  # no passage counts as robot-wide
+        assert not _joined(plain)
+
+
+def test_downsample_is_conservative_elsewhere():
+    # A 0.2 m gap (narrower than a robot) closes at 0.3 m, and every coarse cell over an
+    # occupied fine cell is occupied unless it holds a robot-wide passage's core.
+    fine = _corridor_map(0.2)
+    occ = downsample(fine, 0.05, 0.3)
+    assert not _joined(occ)
+    # walls never vanish: a solid block stays occupied
+    assert occ[int(1.5 / 0.3), int(4.0 / 0.3)]
+
+
+def test_scenario_planning_resolution(tmp_path):
+    fine = _corridor_map(ROBOT_WIDTH, fine=0.05)
+    px = np.where(fine[::-1], BLACK, WHITE).astype(np.uint8)
+    write_map(tmp_path, px, resolution=0.05)
+    d = {"version": 1, "name": "img", "map": {"image": "floor.yaml", "resolution": 0.3}, "base_station": [3.0, 0.3], "goals": [[3.0, 2.7]]}
+    p = tmp_path / "scn.yaml"
+    p.write_text(yaml.safe_dump(d))
+    scn = load_scenario(p)
+    assert scn.map.resolution == 0.3 and scn.map.image_resolution == 0.05
+    g = build_grid(scn.map)
+    assert g.shape == (10, 20) and g.vector is None
+    from fleet.scenario import scenario_to_dict
+
+    assert scenario_to_dict(scn)["map"] == {"image": "floor.yaml", "resolution": 0.3}
+    d["map"]["resolution"] = 0.01
+    p.write_text(yaml.safe_dump(d))
+    with pytest.raises(ScenarioError, match="map.resolution"):
+        load_scenario(p)

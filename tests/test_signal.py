@@ -92,11 +92,15 @@ def test_thick_wall_counts_once():
     assert wall_crossings(g, (10.0, 3.0), (30.0, 17.0)) == (1, 0)
 
 
-def test_thick_wall_from_parallel_segments_counts_once():
-    # five adjacent parallel segments rasterise into one solid wall
+def test_parallel_segments_count_as_one_wall_only_where_their_bodies_overlap():
+    # five parallel segments 0.25 m apart: 0.3 m thick they overlap into one solid
+    # wall; 0.2 m thick they are five walls with 5 cm gaps, whatever the cell size
     segs = [[[20.0 + 0.25 * k, 1.0], [20.0 + 0.25 * k, 19.0]] for k in range(5)]
-    g = grid_with(segs, [Material.CONCRETE] * 5)
-    assert wall_crossings(g, (10.0, 10.0), (30.0, 10.0)) == (1, 0)
+    g = empty_grid(40.0, 20.0)
+    thick = g.with_walls(np.asarray(segs), [Material.CONCRETE] * 5, [0.3] * 5)
+    assert wall_crossings(thick, (10.0, 10.0), (30.0, 10.0)) == (1, 0)
+    thin = g.with_walls(np.asarray(segs), [Material.CONCRETE] * 5)
+    assert wall_crossings(thin, (10.0, 10.0), (30.0, 10.0)) == (5, 0)
 
 
 def test_two_walls_of_a_room_count_two():
@@ -221,8 +225,12 @@ def test_los_range_by_hand():
 
 
 @pytest.mark.parametrize("which", ["base", "room"])
-def test_rss_field_agrees_with_rss(office, which):
+@pytest.mark.parametrize("kind", ["vector", "image"])
+def test_rss_field_agrees_with_rss(office, which, kind):
     scn, g = office
+    if kind == "image":
+        g = g.with_material(g.material)  # the same cells, no vector walls: raster rule
+        assert g.vector is None
     rng = np.random.default_rng(15)
     if which == "base":
         tx = np.asarray(scn.base_station, float)
@@ -236,11 +244,15 @@ def test_rss_field_agrees_with_rss(office, which):
     exact = rss(g, P, np.broadcast_to(tx, c.shape), c)
     field = F[pick[:, 0], pick[:, 1]]
     same = np.isclose(field, exact, rtol=0.0, atol=1e-6)
-    # Measured 97.5 % on generated offices: the rest are rays grazing a wall-cell
-    # corner, counted one wall off. The link decision is what planning depends on.
-    assert same.mean() >= 0.95, same.mean()
     link_same = (field >= P.gamma_dbm) == (exact >= P.gamma_dbm)
-    assert link_same.mean() >= 0.995, link_same.mean()
+    if kind == "vector":
+        # The field is the pairwise model itself: every cell, not most.
+        assert same.all(), np.flatnonzero(~same)[:10]
+    else:
+        # Rays, not each cell's own segment: a ray grazing a cell corner can count one
+        # wall off (measured 97-99 % on generated offices).
+        assert same.mean() >= 0.95, same.mean()
+        assert link_same.mean() >= 0.995, link_same.mean()
     # both outcomes occur (the test is not vacuous)
     assert 0.02 < (exact >= P.gamma_dbm).mean() < 0.98
 

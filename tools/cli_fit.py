@@ -250,7 +250,7 @@ def _read_csv(path: Path, a) -> _Data:
 def _read_mcap(path: Path, a) -> _Data:
     from fleet.messages import MessageError
     from fleet.recording import LogError, read_log
-    from fleet.scenario import Wall, build_grid, scenario_from_message
+    from fleet.scenario import build_grid, scenario_from_message, wall_from_message
 
     log = read_log(path)  # LogError: not an MCAP file at all
     wanted = {"fleet.Scenario", "fleet.RssReport", "fleet.Plan"}
@@ -317,9 +317,9 @@ def _read_mcap(path: Path, a) -> _Data:
     for t, ws in walls_at:
         new = False
         for w in ws:
-            key = (tuple(w["from"]), tuple(w["to"]), w["material"])
+            key = wall_from_message(w)
             if key not in known:
-                known[key] = Wall((float(w["from"][0]), float(w["from"][1])), (float(w["to"][0]), float(w["to"][1])), w["material"])
+                known[key] = key
                 new = True
         if new:
             if epoch_times and epoch_times[-1] == t:

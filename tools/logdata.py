@@ -40,7 +40,7 @@ from fleet.grid import Grid
 from fleet.messages import MessageError, decode, parse_key
 from fleet.metrics import MissionMetrics, _adjacency, connectivity, mission_metrics
 from fleet.recording import LogRead, read_log
-from fleet.scenario import Scenario, Wall, build_grid, scenario_from_message
+from fleet.scenario import Scenario, Wall, build_grid, scenario_from_message, wall_from_message
 from fleet.signal import SignalParams
 from fleet.simulate import Visit
 
@@ -252,7 +252,7 @@ def _index(name) -> int | None:
 
 
 def _wall_of(w) -> Wall:
-    return Wall((float(w["from"][0]), float(w["from"][1])), (float(w["to"][0]), float(w["to"][1])), w.get("material", "concrete"))
+    return wall_from_message(w)
 
 
 _VISIT_AT = re.compile(r"at t = ([0-9.eE+-]+) s")
@@ -354,7 +354,7 @@ def mission_log(log: LogRead, *, rss: bool = True) -> MissionLog:
                     obstacle_reports.append((now, i, walls))
                     new = False
                     for w in walls:
-                        key = (w.start, w.end, w.material)
+                        key = w
                         if key not in known_keys:
                             known_keys.add(key)
                             known_walls.append(w)

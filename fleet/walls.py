@@ -1,0 +1,431 @@
+"""Vector walls as bodies, and exact wall crossings of straight segments (eq. 1's n_walls).
+
+A wall is a body: the rectangle of its ``thickness`` around its centre line, with square
+caps (it reaches thickness / 2 past each end), so walls meeting at a corner are one
+solid body. A segment crosses a wall stretch each time it enters and leaves the union of
+the bodies of one material: the separate stretches of the segment inside that union are
+counted, concrete and glass apart (DESIGN's signal notes). Bodies that touch or overlap
+are one stretch; the two walls of a room are two.
+
+How it is counted, without sorting or sampling: the segment meets each body in a closed
+interval, and the number of separate stretches of a union of closed intervals is its
+Euler characteristic, which the nerve theorem gives from the intersections of the
+bodies themselves::
+
+    n = sum over sets S of bodies of one material with a common point
+        (-1) ** (|S| + 1) * [segment meets the convex polygon  B_S = intersection of S]
+
+The pieces B_S (the bodies, the overlap of two bodies at a corner or a T, of three at a
+crossing, ...) are convex polygons computed once per wall set. A segment meets a convex
+polygon unless a separating axis exists (an edge normal of the polygon, or the segment's
+own normal): exact closed tests, no tolerance. For one transmitter and every cell centre
+(:func:`field_crossings`) the cells whose segment meets a piece form a convex region
+(the wedge the piece subtends, beyond its front edges), which is filled row by row.
+
+Every body is grown by ``EPS`` (1 um) so that walls drawn to touch exactly (a corner
+drawn end to end, two walls exactly one thickness apart) overlap and count once.
+
+The motion raster (:func:`rasterize_bodies`) is a separate, coarser object for FMM; see
+there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["DEFAULT_THICKNESS", "WallSet", "segment_crossings", "field_crossings", "rasterize_bodies"]
+
+DEFAULT_THICKNESS = 0.2  # [m] of a wall whose scenario entry gives none
+EPS = 1e-6  # [m] every body is grown by this, so that walls drawn to touch overlap
+MAX_OVERLAP = 12  # bodies of one material through one point: more is a drawing error
+_CHUNK = 65_536  # segments per block in segment_crossings
+
+
+@dataclass(frozen=True, eq=False)
+class WallSet:
+    """Vector walls: segments (N, 2, 2) [m], materials (N,) uint8 Material codes,
+    thickness (N,) [m] > 0."""
+
+    segments: np.ndarray
+    materials: np.ndarray
+    thickness: np.ndarray
+
+    @staticmethod
+    def of(segments, materials, thickness=None) -> "WallSet":
+        seg = np.asarray(segments, dtype=float).reshape(-1, 2, 2)
+        mat = np.asarray(materials, dtype=np.uint8).reshape(-1)
+        if thickness is None:
+            th = np.full(len(seg), DEFAULT_THICKNESS)
+        else:
+            th = np.broadcast_to(np.asarray(thickness, dtype=float), (len(seg),)).copy()
+        if len(mat) != len(seg):
+            raise ValueError(f"WallSet: {len(seg)} segments but {len(mat)} materials")
+        bad = np.flatnonzero(~(th > 0) | ~np.isfinite(th))
+        if bad.size:
+            raise ValueError(f"WallSet: wall {int(bad[0])} has thickness {th[bad[0]]!r}, expected > 0")
+        return WallSet(seg, mat, th)
+
+    def __len__(self) -> int:
+        return len(self.segments)
+
+    def extended(self, segments, materials, thickness=None) -> "WallSet":
+        """This set plus more walls (a new object; this one is unchanged)."""
+        more = WallSet.of(segments, materials, thickness)
+        return WallSet(
+            np.concatenate([self.segments, more.segments]),
+            np.concatenate([self.materials, more.materials]),
+            np.concatenate([self.thickness, more.thickness]),
+        )
+
+    @property
+    def pieces(self) -> "_Pieces":
+        """The bodies and their overlaps (computed once, cached on the object)."""
+        pc = getattr(self, "_pieces", None)
+        if pc is None:
+            pc = _Pieces(self)
+            object.__setattr__(self, "_pieces", pc)
+        return pc
+
+
+# ------------------------------------------------------------------ convex polygons
+
+
+def _clip(poly: np.ndarray, clipper: np.ndarray) -> np.ndarray:
+    """Convex polygon ``poly`` (k, 2) ccw clipped by convex ``clipper`` (ccw)."""
+    out = poly
+    n = len(clipper)
+    for i in range(n):
+        if len(out) == 0:
+            break
+        a, b = clipper[i], clipper[(i + 1) % n]
+        e = b - a
+        side = e[0] * (out[:, 1] - a[1]) - e[1] * (out[:, 0] - a[0])  # >= 0: inside
+        nxt = np.roll(out, -1, axis=0)
+        snx = np.roll(side, -1)
+        pts = []
+        for k in range(len(out)):
+            if side[k] >= 0:
+                pts.append(out[k])
+            if (side[k] >= 0) != (snx[k] >= 0):
+                t = side[k] / (side[k] - snx[k])
+                pts.append(out[k] + t * (nxt[k] - out[k]))
+        out = np.array(pts).reshape(-1, 2)
+    return out
+
+
+def _area(poly: np.ndarray) -> float:
+    if len(poly) < 3:
+        return 0.0
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+class _Pieces:
+    """Bodies as rectangles, and the nerve pieces B_S with their signs, per material."""
+
+    def __init__(self, ws: WallSet):
+        seg = ws.segments
+        a, b = seg[:, 0], seg[:, 1]
+        d = b - a
+        L = np.hypot(d[:, 0], d[:, 1])
+        u = np.where(L[:, None] > 0, d / np.where(L > 0, L, 1.0)[:, None], [1.0, 0.0])
+        self.c = 0.5 * (a + b)
+        self.u = u
+        self.n = np.stack([-u[:, 1], u[:, 0]], axis=1)
+        self.hl = 0.5 * L + 0.5 * ws.thickness + EPS
+        self.hw = 0.5 * ws.thickness + EPS
+        self.material = ws.materials
+        self.corners = np.stack(
+            [
+                self.c - self.hl[:, None] * u - self.hw[:, None] * self.n,
+                self.c + self.hl[:, None] * u - self.hw[:, None] * self.n,
+                self.c + self.hl[:, None] * u + self.hw[:, None] * self.n,
+                self.c - self.hl[:, None] * u + self.hw[:, None] * self.n,
+            ],
+            axis=1,
+        )  # (N, 4, 2), counter-clockwise
+        self.bbox = np.concatenate([self.corners.min(axis=1), self.corners.max(axis=1)], axis=1)  # (N, 4)
+        # Axis-aligned bodies are their bounding box: the box test is half the exact test.
+        self.aligned = (np.abs(u[:, 0]) < 1e-12) | (np.abs(u[:, 1]) < 1e-12)
+        self.clusters = _clusters(self.bbox)
+        # Overlap pieces: (bodies S, polygon, sign, material), |S| >= 2.
+        self.overlaps: list[tuple[tuple[int, ...], np.ndarray, int, int]] = []
+        n = len(seg)
+        if n < 2:
+            return
+        bb = self.bbox
+        touch = (
+            (bb[:, None, 0] <= bb[None, :, 2]) & (bb[:, None, 2] >= bb[None, :, 0])
+            & (bb[:, None, 1] <= bb[None, :, 3]) & (bb[:, None, 3] >= bb[None, :, 1])
+            & (self.material[:, None] == self.material[None, :])
+        )
+        np.fill_diagonal(touch, False)
+        level = []
+        for i, j in zip(*np.nonzero(np.triu(touch))):
+            poly = _clip(self.corners[i], self.corners[j])
+            if _area(poly) > 0:
+                level.append(((int(i), int(j)), poly))
+        size = 2
+        while level:
+            if size > MAX_OVERLAP:
+                raise ValueError(f"walls {', '.join(map(str, level[0][0]))} overlap at one place: more than {MAX_OVERLAP} bodies")
+            sign = 1 if size % 2 else -1
+            nxt = []
+            for S, poly in level:
+                self.overlaps.append((S, poly, sign, int(self.material[S[0]])))
+                common = np.logical_and.reduce(touch[list(S)], axis=0)
+                for k in np.flatnonzero(common[S[-1] + 1 :]) + S[-1] + 1:
+                    p2 = _clip(poly, self.corners[k])
+                    if _area(p2) > 0:
+                        nxt.append((S + (int(k),), p2))
+            level = nxt
+            size += 1
+
+
+def _clusters(bbox: np.ndarray, size: int = 8) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Bodies grouped by position (k-d split on their centres, about ``size`` each):
+    (indices, bounding box of the group). A segment is tested against a group's box
+    before its members' (the spatial index of :func:`segment_crossings`)."""
+    out = []
+    stack = [np.arange(len(bbox))]
+    while stack:
+        idx = stack.pop()
+        if len(idx) == 0:
+            continue
+        box = np.concatenate([bbox[idx, :2].min(axis=0), bbox[idx, 2:].max(axis=0)])
+        if len(idx) <= size:
+            out.append((idx, box))
+            continue
+        cen = 0.5 * (bbox[idx, :2] + bbox[idx, 2:])
+        ax = int(np.argmax(box[2:] - box[:2]))
+        order = idx[np.argsort(cen[:, ax], kind="stable")]
+        half = len(order) // 2
+        stack += [order[:half], order[half:]]
+    return out
+
+
+# ------------------------------------------------------------------ segments
+
+
+def _rect_hit(pc: _Pieces, k: int, px, py, dx, dy) -> np.ndarray:
+    """Bool: segments p -> p + d meet body k (closed), by its two axes and the
+    segment's normal."""
+    cx, cy = pc.c[k]
+    ux, uy = pc.u[k]
+    nx, ny = pc.n[k]
+    hl, hw = pc.hl[k], pc.hw[k]
+    rx = px - cx
+    ry = py - cy
+    s0 = rx * ux + ry * uy
+    ds = dx * ux + dy * uy
+    w0 = rx * nx + ry * ny
+    dw = dx * nx + dy * ny
+    s1 = s0 + ds
+    w1 = w0 + dw
+    ok = (np.minimum(s0, s1) <= hl) & (np.maximum(s0, s1) >= -hl)
+    ok &= (np.minimum(w0, w1) <= hw) & (np.maximum(w0, w1) >= -hw)
+    # The four corners relative to the segment's line are A +- hl |dw| +- hw |ds|.
+    ok &= np.abs(dy * rx - dx * ry) <= hl * np.abs(dw) + hw * np.abs(ds)
+    return ok
+
+
+def _poly_hit(poly: np.ndarray, px, py, dx, dy) -> np.ndarray:
+    """Bool: segments meet convex polygon ``poly`` (k, 2) ccw (closed)."""
+    qx, qy = px + dx, py + dy
+    ok = np.ones(px.shape, dtype=bool)
+    k = len(poly)
+    pos = np.zeros(px.shape, dtype=bool)
+    neg = np.zeros(px.shape, dtype=bool)
+    for i in range(k):
+        a, b = poly[i], poly[(i + 1) % k]
+        ex, ey = b - a
+        h = ey * a[0] - ex * a[1]  # outward normal (ey, -ex)
+        ok &= ~((ey * px - ex * py > h) & (ey * qx - ex * qy > h))
+        cr = dx * (a[1] - py) - dy * (a[0] - px)
+        pos |= cr >= 0
+        neg |= cr <= 0
+    return ok & pos & neg
+
+
+def _box(b, xlo, xhi, ylo, yhi) -> np.ndarray:
+    return (xlo <= b[2]) & (xhi >= b[0]) & (ylo <= b[3]) & (yhi >= b[1])
+
+
+def segment_crossings(ws: WallSet, p: np.ndarray, q: np.ndarray, codes=(1, 2)) -> list[np.ndarray]:
+    """Separate wall stretches of each material in ``codes`` crossed by segments p -> q.
+
+    p, q: (M, 2) [m]. Returns one (M,) int64 array per material code. Segments are
+    culled against groups of nearby bodies, then against each body's bounding box,
+    before the exact test; the overlap pieces are tested only on segments that meet
+    every body of the piece.
+    """
+    pc = ws.pieces
+    m = len(p)
+    out = [np.zeros(m, dtype=np.int64) for _ in codes]
+    slot = {c: i for i, c in enumerate(codes)}
+    mat = [slot.get(int(x), -1) for x in pc.material]
+    for s in range(0, m, _CHUNK):
+        px, py = p[s : s + _CHUNK, 0], p[s : s + _CHUNK, 1]
+        dx, dy = q[s : s + _CHUNK, 0] - px, q[s : s + _CHUNK, 1] - py
+        xlo, xhi = np.minimum(px, px + dx), np.maximum(px, px + dx)
+        ylo, yhi = np.minimum(py, py + dy), np.maximum(py, py + dy)
+        hits: dict[int, np.ndarray] = {}
+        for members, gbox in pc.clusters:
+            g = np.flatnonzero(_box(gbox, xlo, xhi, ylo, yhi))
+            if g.size == 0:
+                continue
+            gx, gy, gdx, gdy = px[g], py[g], dx[g], dy[g]
+            gxlo, gxhi, gylo, gyhi = xlo[g], xhi[g], ylo[g], yhi[g]
+            for k in members:
+                if mat[k] < 0:
+                    continue
+                c = np.flatnonzero(_box(pc.bbox[k], gxlo, gxhi, gylo, gyhi))
+                if c.size == 0:
+                    continue
+                if pc.aligned[k]:
+                    # The box test was the two axes; what is left is the segment's normal.
+                    cx, cy = pc.c[k]
+                    hx = 0.5 * (pc.bbox[k, 2] - pc.bbox[k, 0])
+                    hy = 0.5 * (pc.bbox[k, 3] - pc.bbox[k, 1])
+                    ddx, ddy = gdx[c], gdy[c]
+                    ok = np.abs(ddy * (gx[c] - cx) - ddx * (gy[c] - cy)) <= hx * np.abs(ddy) + hy * np.abs(ddx)
+                else:
+                    ok = _rect_hit(pc, k, gx[c], gy[c], gdx[c], gdy[c])
+                idx = g[c[ok]]
+                if idx.size:
+                    hits[int(k)] = idx
+                    out[mat[k]][s + idx] += 1
+        for S, poly, sign, mt in pc.overlaps:
+            if mt not in slot or S[0] not in hits:
+                continue
+            idx = hits[S[0]]
+            for j in S[1:]:
+                if j not in hits:
+                    idx = idx[:0]
+                    break
+                idx = np.intersect1d(idx, hits[j], assume_unique=True)
+            if idx.size:
+                idx = idx[_poly_hit(poly, px[idx], py[idx], dx[idx], dy[idx])]
+                out[slot[mt]][s + idx] += sign
+    return out
+
+
+# ------------------------------------------------------------------ one transmitter, every cell
+
+
+def _region(poly: np.ndarray, tx: np.ndarray):
+    """Half-planes (a, b, c): a x + b y <= c whose intersection holds exactly the
+    points q for which segment tx -> q meets convex ``poly`` (closed). None: all q."""
+    k = len(poly)
+    planes = []
+    for i in range(k):
+        a, b = poly[i], poly[(i + 1) % k]
+        ex, ey = b - a
+        h = ey * a[0] - ex * a[1]
+        if ey * tx[0] - ex * tx[1] > h:  # a front edge: q must not lie beyond it too
+            planes.append((ey, -ex, h))
+    if not planes:
+        return None  # tx inside (or on) the piece
+    # The wedge the piece subtends from tx: between its extreme vertices.
+    v = poly - tx
+    mid = v.mean(axis=0)
+    ang = np.arctan2(mid[0] * v[:, 1] - mid[1] * v[:, 0], mid @ v.T)
+    for w, sgn in ((v[int(np.argmin(ang))], 1.0), (v[int(np.argmax(ang))], -1.0)):
+        # sgn * cross(w, q - tx) >= 0
+        planes.append((sgn * w[1], -sgn * w[0], sgn * (w[1] * tx[0] - w[0] * tx[1])))
+    return np.array(planes)
+
+
+def _fill(acc: np.ndarray, planes, sign: int, xs0: float, ys: np.ndarray, r: float) -> None:
+    """Add ``sign`` to the cells of ``acc`` (ny, nx + 1 difference array) whose centre
+    satisfies every half-plane; centre x of column j is xs0 + j r."""
+    ny, nx1 = acc.shape
+    nx = nx1 - 1
+    if planes is None:
+        acc[:, 0] += sign
+        acc[:, nx] -= sign
+        return
+    a, b, c = planes[:, 0:1], planes[:, 1:2], planes[:, 2:3]
+    rhs = c - b * ys[None, :]  # (k, ny): a x <= rhs
+    tiny = np.abs(a) < 1e-15
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bound = rhs / np.where(tiny, 1.0, a)
+    lo = np.max(np.where((a < 0) & ~tiny, bound, -np.inf), axis=0)
+    hi = np.min(np.where((a > 0) & ~tiny, bound, np.inf), axis=0)
+    ok = np.all(~tiny | (rhs >= 0), axis=0)
+    jlo = np.ceil(np.clip((lo - xs0) / r, -1.0, nx + 1.0) - 1e-9).astype(np.int64)
+    jhi = np.floor(np.clip((hi - xs0) / r, -1.0, nx + 1.0) + 1e-9).astype(np.int64)
+    jlo = np.maximum(jlo, 0)
+    jhi = np.minimum(jhi, nx - 1)
+    ok &= jlo <= jhi
+    rows = np.flatnonzero(ok)
+    np.add.at(acc, (rows, jlo[rows]), sign)
+    np.add.at(acc, (rows, jhi[rows] + 1), -sign)
+
+
+def field_crossings(ws: WallSet, tx, xs: np.ndarray, ys: np.ndarray, codes=(1, 2)) -> list[np.ndarray]:
+    """Crossings of segments from ``tx`` (2,) [m] to every point of the lattice
+    ``xs`` (nx,) x ``ys`` (ny,) [m], evenly spaced: one (ny, nx) int array per material,
+    equal to :func:`segment_crossings` on each point."""
+    pc = ws.pieces
+    tx = np.asarray(tx, dtype=float)
+    nx, ny = len(xs), len(ys)
+    r = float(xs[1] - xs[0]) if nx > 1 else 1.0
+    accs = {c: np.zeros((ny, nx + 1), dtype=np.int32) for c in codes}
+    for k in range(len(ws)):
+        mat = int(pc.material[k])
+        if mat in accs:
+            _fill(accs[mat], _region(pc.corners[k], tx), 1, float(xs[0]), ys, r)
+    for _, poly, sign, mat in pc.overlaps:
+        if mat in accs:
+            _fill(accs[mat], _region(poly, tx), sign, float(xs[0]), ys, r)
+    return [np.cumsum(accs[c], axis=1)[:, :nx] for c in codes]
+
+
+# ------------------------------------------------------------------ motion raster
+
+
+def rasterize_bodies(material: np.ndarray, resolution: float, origin, ws: WallSet) -> None:
+    """Burn wall bodies into the motion raster ``material`` (ny, nx) in place.
+
+    A cell is a wall cell of a body's material when its centre lies in the body grown
+    to ``e = max(thickness / 2, r (|cos a| + |sin a|) / 2)`` on every side of the centre
+    line and past each end (a: the wall's direction, r: the cell size). For a wall at
+    least a cell thick that is the body itself, rounded to cell centres; a thinner wall
+    is raised to the cells its centre line passes through, so every point of every
+    centre line lies in a wall cell: an FMM front (4-connected) never crosses a wall,
+    and a path that keeps out of wall cells never crosses a body. Walls are not
+    lengthened beyond that: a doorway of width w between two wall ends keeps
+    ``w - 2 e`` of free cell centres (0.9 m leaves 0.65 m at 0.25 m, 0.7 m at 0.1 m).
+    Concrete wins over glass where both cover a cell.
+    """
+    pc = ws.pieces
+    ny, nx = material.shape
+    r = float(resolution)
+    x0, y0 = float(origin[0]), float(origin[1])
+    for k in range(len(ws)):
+        ux, uy = pc.u[k]
+        e = max(float(ws.thickness[k]) / 2.0, r * (abs(ux) + abs(uy)) / 2.0) * (1.0 + 1e-9)
+        L2 = float(pc.hl[k] - ws.thickness[k] / 2.0 - EPS) + e  # half-length grown by e
+        W2 = e
+        ext = abs(ux) * L2 + abs(uy) * W2, abs(uy) * L2 + abs(ux) * W2
+        cx, cy = pc.c[k]
+        j0 = max(int(np.floor((cx - ext[0] - x0) / r)), 0)
+        j1 = min(int(np.ceil((cx + ext[0] - x0) / r)) + 1, nx)
+        i0 = max(int(np.floor((cy - ext[1] - y0) / r)), 0)
+        i1 = min(int(np.ceil((cy + ext[1] - y0) / r)) + 1, ny)
+        if j0 >= j1 or i0 >= i1:
+            continue
+        X = x0 + (np.arange(j0, j1) + 0.5) * r - cx
+        Y = y0 + (np.arange(i0, i1) + 0.5) * r - cy
+        s = np.abs(X[None, :] * ux + Y[:, None] * uy)
+        w = np.abs(X[None, :] * -uy + Y[:, None] * ux)
+        hit = (s <= L2) & (w <= W2)
+        sub = material[i0:i1, j0:j1]
+        m = int(ws.materials[k])
+        if m == 1:
+            sub[hit] = m
+        else:
+            sub[hit & (sub == 0)] = m
