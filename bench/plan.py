@@ -19,7 +19,7 @@ import skfmm
 
 from fleet.fmm import count_fmm_calls
 from fleet.generate import random_office
-from fleet.grid import Grid, rasterize_walls
+from fleet.grid import Grid
 from fleet.mission import problem_of
 from fleet.planning import plan
 from fleet.scenario import build_grid
@@ -67,11 +67,10 @@ def bench_plan(goal_counts, repeat):
             print(f"{alg}: {b} / {a} goals = {b / a:.1f} x the goals, {out[(b, alg)] / out[(a, alg)]:.1f} x the time")
 
 
-def bench_field():
-    print("== coverage: one RSS field, 700 x 500 cells at 0.1 m, 60 walls")
+def field_grid() -> Grid:
+    """700 x 500 cells at 0.1 m with 60 random walls (vector walls, default thickness)."""
     rng = np.random.default_rng(0)
     res, ny, nx = 0.1, 500, 700
-    mat = np.zeros((ny, nx), np.uint8)
     segs = []
     for k in range(60):
         if k % 2:
@@ -80,19 +79,25 @@ def bench_field():
         else:
             y, x0 = rng.uniform(0, 50), rng.uniform(0, 60)
             segs.append([[x0, y], [x0 + rng.uniform(3, 15), y]])
-    rasterize_walls(mat, res, (0.0, 0.0), np.array(segs), rng.choice([1, 2], 60, p=[0.7, 0.3]))
-    g = Grid(mat, res)
+    return Grid(np.zeros((ny, nx), np.uint8), res).with_walls(np.array(segs), rng.choice([1, 2], 60, p=[0.7, 0.3]))
+
+
+def bench_field():
+    print("== coverage: one RSS field, 700 x 500 cells at 0.1 m, 60 walls")
+    g = field_grid()
     p = SignalParams()
     tx = np.array([35.05, 25.03])
-    rss_field(g, p, tx)
-    ts = []
-    for _ in range(5):
-        t = time.perf_counter()
-        rss_field(g, p, tx)
-        ts.append(time.perf_counter() - t)
-    tf = t_fmm((ny, nx), res, repeat=5)
-    s = statistics.median(ts)
-    print(f"t_fmm = {tf * 1e3:.1f} ms, field = {s * 1e3:.1f} ms = {s / tf:.2f} x t_fmm (target <= 1)")
+    tf = t_fmm(g.shape, g.resolution, repeat=5)
+    # The same cells as an image map (no vector walls): the ray-casting raster rule.
+    for name, grid in (("exact (vector walls)", g), ("raster (image map)", g.with_material(g.material))):
+        rss_field(grid, p, tx)
+        ts = []
+        for _ in range(5):
+            t = time.perf_counter()
+            rss_field(grid, p, tx)
+            ts.append(time.perf_counter() - t)
+        s = statistics.median(ts)
+        print(f"{name}: t_fmm = {tf * 1e3:.1f} ms, field = {s * 1e3:.1f} ms = {s / tf:.2f} x t_fmm (target <= 1)")
 
 
 def main():
