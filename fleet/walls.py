@@ -315,73 +315,93 @@ def segment_crossings(ws: WallSet, p: np.ndarray, q: np.ndarray, codes=(1, 2)) -
 # ------------------------------------------------------------------ one transmitter, every cell
 
 
-def _region(poly: np.ndarray, tx: np.ndarray):
-    """Half-planes (a, b, c): a x + b y <= c whose intersection holds exactly the
-    points q for which segment tx -> q meets convex ``poly`` (closed). None: all q."""
-    k = len(poly)
-    planes = []
-    for i in range(k):
-        a, b = poly[i], poly[(i + 1) % k]
-        ex, ey = b - a
-        h = ey * a[0] - ex * a[1]
-        if ey * tx[0] - ex * tx[1] > h:  # a front edge: q must not lie beyond it too
-            planes.append((ey, -ex, h))
-    if not planes:
-        return None  # tx inside (or on) the piece
-    # The wedge the piece subtends from tx: between its extreme vertices.
-    v = poly - tx
-    mid = v.mean(axis=0)
-    ang = np.arctan2(mid[0] * v[:, 1] - mid[1] * v[:, 0], mid @ v.T)
-    for w, sgn in ((v[int(np.argmin(ang))], 1.0), (v[int(np.argmax(ang))], -1.0)):
-        # sgn * cross(w, q - tx) >= 0
-        planes.append((sgn * w[1], -sgn * w[0], sgn * (w[1] * tx[0] - w[0] * tx[1])))
-    return np.array(planes)
-
-
-def _fill(acc: np.ndarray, planes, sign: int, xs0: float, ys: np.ndarray, r: float) -> None:
-    """Add ``sign`` to the cells of ``acc`` (ny, nx + 1 difference array) whose centre
-    satisfies every half-plane; centre x of column j is xs0 + j r."""
-    ny, nx1 = acc.shape
-    nx = nx1 - 1
-    if planes is None:
-        acc[:, 0] += sign
-        acc[:, nx] -= sign
-        return
-    a, b, c = planes[:, 0:1], planes[:, 1:2], planes[:, 2:3]
-    rhs = c - b * ys[None, :]  # (k, ny): a x <= rhs
-    tiny = np.abs(a) < 1e-15
-    with np.errstate(divide="ignore", invalid="ignore"):
-        bound = rhs / np.where(tiny, 1.0, a)
-    lo = np.max(np.where((a < 0) & ~tiny, bound, -np.inf), axis=0)
-    hi = np.min(np.where((a > 0) & ~tiny, bound, np.inf), axis=0)
-    ok = np.all(~tiny | (rhs >= 0), axis=0)
-    jlo = np.ceil(np.clip((lo - xs0) / r, -1.0, nx + 1.0) - 1e-9).astype(np.int64)
-    jhi = np.floor(np.clip((hi - xs0) / r, -1.0, nx + 1.0) + 1e-9).astype(np.int64)
-    jlo = np.maximum(jlo, 0)
-    jhi = np.minimum(jhi, nx - 1)
-    ok &= jlo <= jhi
-    rows = np.flatnonzero(ok)
-    np.add.at(acc, (rows, jlo[rows]), sign)
-    np.add.at(acc, (rows, jhi[rows] + 1), -sign)
+def _padded_pieces(pc: "_Pieces"):
+    """Every piece (bodies, then overlaps) as a polygon padded to the same vertex count
+    by repeating its last vertex: vertices (P, K, 2), edge normals (P, K, 2) (zero on
+    padding edges), offsets (P, K), signs (P,), materials (P,). Cached."""
+    got = getattr(pc, "_padded", None)
+    if got is not None:
+        return got
+    polys = list(pc.corners) + [poly for _, poly, _, _ in pc.overlaps]
+    K = max((len(v) for v in polys), default=4)
+    V = np.array([np.concatenate([v, np.repeat(v[-1:], K - len(v), axis=0)]) for v in polys]).reshape(-1, K, 2)
+    E = np.roll(V, -1, axis=1) - V
+    for row, v in zip(E, polys):
+        row[len(v) - 1] = v[0] - v[-1]  # the closing edge of a padded polygon
+        row[len(v) :] = 0.0
+    nrm = np.stack([E[..., 1], -E[..., 0]], axis=-1)  # outward for counter-clockwise
+    h = np.einsum("pkd,pkd->pk", nrm, V)
+    sign = np.concatenate([np.ones(len(pc.corners), np.int32), np.array([sg for _, _, sg, _ in pc.overlaps], np.int32)])
+    mat = np.concatenate([pc.material.astype(np.int32), np.array([mt for _, _, _, mt in pc.overlaps], np.int32)])
+    got = (V, nrm, h, sign, mat)
+    pc._padded = got
+    return got
 
 
 def field_crossings(ws: WallSet, tx, xs: np.ndarray, ys: np.ndarray, codes=(1, 2)) -> list[np.ndarray]:
     """Crossings of segments from ``tx`` (2,) [m] to every point of the lattice
     ``xs`` (nx,) x ``ys`` (ny,) [m], evenly spaced: one (ny, nx) int array per material,
-    equal to :func:`segment_crossings` on each point."""
-    pc = ws.pieces
+    equal to :func:`segment_crossings` on each point.
+
+    For each piece, the points q whose segment tx -> q meets it (closed) are the wedge
+    the piece subtends from tx, beyond its front edges (those tx lies beyond): a convex
+    region, or everything when tx is inside the piece. Each region is filled row by
+    row into a difference array, all pieces at once.
+    """
     tx = np.asarray(tx, dtype=float)
     nx, ny = len(xs), len(ys)
+    out = [np.zeros((ny, nx), dtype=np.int64) for _ in codes]
+    if len(ws) == 0 or nx == 0 or ny == 0:
+        return out
+    V, nrm, h, sign, mat = _padded_pieces(ws.pieces)
+    slot = np.full(max(int(mat.max()), max(codes)) + 1, -1)
+    for i, c in enumerate(codes):
+        slot[c] = i
+    keep = slot[mat] >= 0
+    V, nrm, h, sign, mat = V[keep], nrm[keep], h[keep], sign[keep], slot[mat[keep]]
+    P = len(V)
+    front = nrm @ tx > h  # (P, K)
+    inside = ~front.any(axis=1)
+    # Front edges: q must not lie beyond them either (a x + b y <= c); other edges: no
+    # constraint (0 <= 1).
+    a = np.where(front, nrm[..., 0], 0.0)
+    b = np.where(front, nrm[..., 1], 0.0)
+    c = np.where(front, h, 1.0)
+    # The wedge between the extreme vertices seen from tx.
+    v = V - tx
+    mid = v.mean(axis=1, keepdims=True)
+    ang = np.arctan2(mid[..., 0] * v[..., 1] - mid[..., 1] * v[..., 0], np.einsum("pkd,pkd->pk", np.broadcast_to(mid, v.shape), v))
+    ar = np.arange(P)
+    wr, wl = v[ar, np.argmin(ang, axis=1)], v[ar, np.argmax(ang, axis=1)]
+    # sgn * cross(w, q - tx) >= 0  <=>  sgn w_y x - sgn w_x y <= sgn (w_y tx_x - w_x tx_y)
+    wa = np.stack([wr[:, 1], -wl[:, 1]], axis=1)
+    wb = np.stack([-wr[:, 0], wl[:, 0]], axis=1)
+    wc = np.stack([wr[:, 1] * tx[0] - wr[:, 0] * tx[1], -(wl[:, 1] * tx[0] - wl[:, 0] * tx[1])], axis=1)
+    A = np.concatenate([a, wa], axis=1)[:, :, None]  # (P, K + 2, 1)
+    B = np.concatenate([b, wb], axis=1)[:, :, None]
+    Cc = np.concatenate([c, wc], axis=1)[:, :, None]
+    A[inside], B[inside], Cc[inside] = 0.0, 0.0, 1.0
+    rhs = Cc - B * ys[None, None, :]  # (P, K + 2, ny): A x <= rhs
+    tiny = np.abs(A) < 1e-15
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bound = rhs / np.where(tiny, 1.0, A)
+    lo = np.max(np.where(~tiny & (A < 0), bound, -np.inf), axis=1)  # (P, ny)
+    hi = np.min(np.where(~tiny & (A > 0), bound, np.inf), axis=1)
+    ok = np.all(~tiny | (rhs >= 0), axis=1)
+    x0 = float(xs[0])
     r = float(xs[1] - xs[0]) if nx > 1 else 1.0
-    accs = {c: np.zeros((ny, nx + 1), dtype=np.int32) for c in codes}
-    for k in range(len(ws)):
-        mat = int(pc.material[k])
-        if mat in accs:
-            _fill(accs[mat], _region(pc.corners[k], tx), 1, float(xs[0]), ys, r)
-    for _, poly, sign, mat in pc.overlaps:
-        if mat in accs:
-            _fill(accs[mat], _region(poly, tx), sign, float(xs[0]), ys, r)
-    return [np.cumsum(accs[c], axis=1)[:, :nx] for c in codes]
+    jlo = np.maximum(np.ceil(np.clip((lo - x0) / r, -1.0, nx + 1.0) - 1e-9).astype(np.int64), 0)
+    jhi = np.minimum(np.floor(np.clip((hi - x0) / r, -1.0, nx + 1.0) + 1e-9).astype(np.int64), nx - 1)
+    ok &= jlo <= jhi
+    pi, ri = np.nonzero(ok)
+    W = nx + 1
+    base = (mat[pi] * ny + ri) * W
+    wts = sign[pi].astype(np.float64)
+    size = len(codes) * ny * W
+    acc = np.bincount(base + jlo[pi, ri], wts, size) - np.bincount(base + jhi[pi, ri] + 1, wts, size)
+    acc = np.rint(acc).astype(np.int64).reshape(len(codes), ny, W)
+    cum = np.cumsum(acc, axis=2)[:, :, :nx]
+    return [cum[i] for i in range(len(codes))]
 
 
 # ------------------------------------------------------------------ motion raster
