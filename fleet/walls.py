@@ -35,6 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import ScenarioError
+
 __all__ = ["DEFAULT_THICKNESS", "WallSet", "segment_crossings", "field_crossings", "rasterize_bodies"]
 
 DEFAULT_THICKNESS = 0.2  # [m] of a wall whose scenario entry gives none
@@ -61,10 +63,10 @@ class WallSet:
         else:
             th = np.broadcast_to(np.asarray(thickness, dtype=float), (len(seg),)).copy()
         if len(mat) != len(seg):
-            raise ValueError(f"WallSet: {len(seg)} segments but {len(mat)} materials")
+            raise ScenarioError(f"walls: {len(seg)} segments but {len(mat)} materials")
         bad = np.flatnonzero(~(th > 0) | ~np.isfinite(th))
         if bad.size:
-            raise ValueError(f"WallSet: wall {int(bad[0])} has thickness {th[bad[0]]!r}, expected > 0")
+            raise ScenarioError(f"wall {int(bad[0])}: thickness {float(th[bad[0]])!r}, expected > 0")
         return WallSet(seg, mat, th)
 
     def __len__(self) -> int:
@@ -170,7 +172,7 @@ class _Pieces:
         size = 2
         while level:
             if size > MAX_OVERLAP:
-                raise ValueError(f"walls {', '.join(map(str, level[0][0]))} overlap at one place: more than {MAX_OVERLAP} bodies")
+                raise ScenarioError(f"walls {', '.join(map(str, level[0][0]))} overlap at one place: more than {MAX_OVERLAP} bodies")
             sign = 1 if size % 2 else -1
             nxt = []
             for S, poly in level:
