@@ -191,7 +191,8 @@ def _block(rng, walls: _Walls, u_a, u_b, y_corr, side, depth, open_plan: bool, s
 def _layout_tree(rng: np.random.Generator, width: float, height: float, resolution: float):
     """Walls and base station of one ``tree`` floor (the layout before ``office``)."""
     walls = _Walls()
-    # Rasterised walls reach one cell past their ends: keep doors >= ~0.75 m clear.
+    # Doors wider on grids coarser than 0.25 m (kept so generated floors stay as they were;
+    # the motion raster keeps a doorway open without it).
     extra = _snap(max(0.0, 2.0 * resolution - 0.5))
     x0, y0, x1, y1 = _outer(walls, width, height, resolution)
 

@@ -202,7 +202,8 @@ class Planner:
 
     def _coarse(self) -> tuple[Grid, np.ndarray, np.ndarray]:
         """The map at COVERAGE_CELL (a coarse cell is a wall of the strongest material
-        under it) and the coarse row / column of every fine cell."""
+        under it), with the same vector walls, and the coarse row / column of every
+        fine cell."""
         if self.cache.coarse is None:
             g = self.grid
             k = max(int(round(COVERAGE_CELL / g.resolution)), 1)
@@ -214,7 +215,9 @@ class Planner:
             concrete = (blocks == Material.CONCRETE).any(axis=(1, 3))
             glass = (blocks == Material.GLASS).any(axis=(1, 3))
             coarse = np.where(concrete, Material.CONCRETE, np.where(glass, Material.GLASS, Material.FREE)).astype(g.material.dtype)
-            self.cache.coarse = (Grid(coarse, g.resolution * k, g.origin), np.arange(ny) // k, np.arange(nx) // k)
+            # With vector walls the coarse field is exact at its cell centres (the walls
+            # are counted from their bodies); on an image map the coarse raster counts.
+            self.cache.coarse = (Grid(coarse, g.resolution * k, g.origin, g.vector), np.arange(ny) // k, np.arange(nx) // k)
         return self.cache.coarse
 
     def coverage_field(self, src) -> np.ndarray:
