@@ -188,17 +188,23 @@ def _block(rng, walls: _Walls, u_a, u_b, y_corr, side, depth, open_plan: bool, s
         walls.add_line(to_world, u_side, 0.0, depth, False, doors, "concrete")
 
 
-def _layout_tree(rng: np.random.Generator, width: float, height: float, resolution: float):
-    """Walls and base station of one ``tree`` floor (the layout before ``office``)."""
-    walls = _Walls()
+def _frame(rng: np.random.Generator, walls: _Walls, width: float, height: float, resolution: float):
+    """What both layouts start with: the outer walls and the horizontal corridor across
+    the middle. Returns the door widening, the inner rectangle, the corridor's width,
+    centre line and two sides."""
     # Doors wider on grids coarser than 0.25 m (kept so generated floors stay as they were;
     # the motion raster keeps a doorway open without it).
     extra = _snap(max(0.0, 2.0 * resolution - 0.5))
-    x0, y0, x1, y1 = _outer(walls, width, height, resolution)
-
+    inner = _outer(walls, width, height, resolution)
     cw = float(rng.choice([2.5, 3.0, 3.5]))
     cy = _snap(height / 2.0 + rng.uniform(-0.05, 0.05) * height)
-    ylo, yhi = round(cy - cw / 2.0, 2), round(cy + cw / 2.0, 2)
+    return extra, inner, cw, cy, (round(cy - cw / 2.0, 2), round(cy + cw / 2.0, 2))
+
+
+def _layout_tree(rng: np.random.Generator, width: float, height: float, resolution: float):
+    """Walls and base station of one ``tree`` floor (the layout before ``office``)."""
+    walls = _Walls()
+    extra, (x0, y0, x1, y1), cw, cy, (ylo, yhi) = _frame(rng, walls, width, height, resolution)
     vertical = rng.random() < _P_VERTICAL
     if vertical:
         vw = float(rng.choice([2.5, 3.0]))
@@ -250,11 +256,7 @@ def _layout_office(rng: np.random.Generator, width: float, height: float, resolu
     the robots start at an entrance in the central passage beyond one crossing.
     """
     walls = _Walls()
-    extra = _snap(max(0.0, 2.0 * resolution - 0.5))
-    x0, y0, x1, y1 = _outer(walls, width, height, resolution)
-    cw = float(rng.choice([2.5, 3.0, 3.5]))
-    cy = _snap(height / 2.0 + rng.uniform(-0.05, 0.05) * height)
-    ylo, yhi = round(cy - cw / 2.0, 2), round(cy + cw / 2.0, 2)
+    extra, (x0, y0, x1, y1), cw, cy, (ylo, yhi) = _frame(rng, walls, width, height, resolution)
     vw = float(rng.choice([2.5, 3.0]))
     xs = [_snap(width * f + rng.uniform(-0.04, 0.04) * width) for f in (1.0 / 3.0, 2.0 / 3.0)]
     (xa_lo, xa_hi), (xb_lo, xb_hi) = [(round(x - vw / 2.0, 2), round(x + vw / 2.0, 2)) for x in xs]

@@ -20,7 +20,7 @@ from fleet.planning.common import Planner, eq4_cost
 from fleet.planning.deploy import EXACT_ORDER_LIMIT, best_order
 from fleet.report import dumps, result_to_dict
 from fleet.scenario import build_grid, scenario_from_dict, scenario_to_dict
-from fleet.signal import linked, rss
+from fleet.signal import linked
 from fleet.simulate import MAX_STEP, position_at
 
 # (goals, seed): 8-15 goals, several seeds

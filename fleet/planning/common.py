@@ -11,7 +11,7 @@ import numpy as np
 from ..errors import NoPathError
 from ..fmm import descend, path_length, simplify_path, travel_time_field
 from ..grid import Grid, Material, free_components
-from ..signal import SignalParams, linked, rss_field, wall_crossings
+from ..signal import SignalParams, rss_field, wall_crossings
 
 __all__ = [
     "swept_sources",
@@ -120,17 +120,6 @@ def hungarian(cost: np.ndarray) -> list[tuple[int, int]]:
 
     r, c = linear_sum_assignment(cost)
     return sorted(zip(r.tolist(), c.tolist()))
-
-
-def link_matrix(grid: Grid, signal: SignalParams, pts: np.ndarray) -> np.ndarray:
-    """(P, P) bool: pairs of points that are linked (diagonal False)."""
-    n = len(pts)
-    iu, ju = np.triu_indices(n, 1)
-    lk = linked(grid, signal, pts[iu], pts[ju]) if len(iu) else np.zeros(0, bool)
-    A = np.zeros((n, n), dtype=bool)
-    A[iu, ju] = lk
-    A[ju, iu] = lk
-    return A
 
 
 class FieldCache:

@@ -427,7 +427,7 @@ class _Deploy:
         for _ in range(len(tasks) + len(self.robots) + 2):
             if not pending:
                 return
-            ready = [s for s in pending if all(parent[v] in self.t_in or v_prev_in(s, parent[v], v) for v in s)]
+            ready = [s for s in pending if all(parent[v] in self.t_in or _before(s, parent[v], v) for v in s)]
             if not ready:
                 break
             pool = self.pool() or (self.pool() if self.release() else [])
@@ -684,7 +684,7 @@ class _Deploy:
         return bool(ids)
 
 
-def v_prev_in(seq: list[int], u: int, v: int) -> bool:
+def _before(seq: list[int], u: int, v: int) -> bool:
     """Node u comes before node v in the visit sequence ``seq``."""
     return u in seq and seq.index(u) < seq.index(v)
 
