@@ -18,6 +18,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from basestation.run import EXIT_ABORTED, EXIT_INTERRUPTED
 from fleet.scenario import load_scenario
 from fleet.transport import free_port
 
@@ -47,6 +48,7 @@ class LaunchConfig:
     zenoh_config: str | None = None  # a Zenoh JSON5 file for every process (auth, TLS)
     pace: float = 0.0  # simulated s per wall s (0: as fast as the robots report)
     stall_timeout: float = 30.0  # [s] without a pose or path before the base station aborts
+    recover: str = "back"  # every robot's --recover
 
 
 def spawn_base(cfg: LaunchConfig, port: int, mission: str, log: str, extra=()) -> subprocess.Popen:
@@ -106,14 +108,17 @@ def launch(cfg: LaunchConfig) -> int:
     try:
         # Robots that dial before the base station listens back off for seconds.
         wait_listening(port, base, timeout=120.0)
-        robots = [spawn_robot(f"r{i}", port, mission, cfg.seed, cfg.quiet_robots, extra=zc) for i in range(len(scn.robots))]
+        robots = [spawn_robot(f"r{i}", port, mission, cfg.seed, cfg.quiet_robots, extra=(*zc, "--recover", cfg.recover)) for i in range(len(scn.robots))]
         procs += robots
         code = base.wait()
     except KeyboardInterrupt:
         stop_all([base], grace=10.0)
         stop_all(robots)
         print("mission interrupted; log:", log, file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     finally:
         stop_all(procs)
+    if code < 0:  # the base station died of a signal: the mission did not end
+        print(f"mission aborted: the base station was killed by signal {-code}; log (salvage it with fleet recover): {log}", file=sys.stderr)
+        return EXIT_ABORTED
     return code

@@ -20,11 +20,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fleet.errors import FleetError
+from fleet.errors import FleetError, InfeasibleDeployment
 from fleet.messages import robot_index
 from fleet.metrics import MissionMetrics, mission_metrics
 from fleet.mission import _snap_free
 from fleet.planning import Problem, plan
+from fleet.replan import Replan, replan
 from fleet.planning.common import FieldCache
 from fleet.scenario import Scenario, Wall, build_grid, scenario_message_fields
 from fleet.planning.common import Leg
@@ -80,6 +81,13 @@ class BaseStation:
     expected: dict = field(default_factory=dict)  # robot -> [(goal, visit time)]
     plan_start: dict = field(default_factory=dict)
     plan_t0: float = 0.0
+    aborted: str | None = None  # why the mission was aborted (a base-station error)
+    awaiting: set = field(default_factory=set)  # rejoined robots not heard from yet (the clock does not wait for them)
+    rejoining: set = field(default_factory=set)  # rejoined robots whose first pose since is not in yet
+    stash: dict = field(default_factory=dict)  # robot -> a rejoin pose that came before its token
+    recovering: dict = field(default_factory=dict)  # robot -> goals it had when it started to drive back
+    recoveries: dict = field(default_factory=dict)  # goal -> times a robot sent to it had to drive back
+    modes: dict = field(default_factory=dict)  # robot -> its --recover mode, as its poses say
 
     def __post_init__(self):
         self.n = len(self.scn.robots)
@@ -101,8 +109,10 @@ class BaseStation:
             "seed": int(self.seed),
         }
 
-    def event(self, type_: str, robot: int | None = None, goals=(), detail: str = "") -> dict:
-        return {
+    def event(self, type_: str, robot: int | None = None, goals=(), detail: str = "", method: str | None = None, unserved=None) -> dict:
+        """A fleet.Event; ``method`` (the planning method) and ``unserved`` (goals left
+        unvisited) are optional fields, set on plan, replan and mission_done events."""
+        out = {
             "mission": self.mission,
             "sim_time": max(self.tick, 0) * self.dt,
             "type": type_,
@@ -110,13 +120,18 @@ class BaseStation:
             "goals": [int(g) for g in goals],
             "detail": detail[:4000],
         }
+        if method is not None:
+            out["method"] = method
+        if unserved is not None:
+            out["unserved"] = [int(g) for g in unserved]
+        return out
 
     # ------------------------------------------------------------- planning
     def plan_round(self, reason: str) -> list:
         """Plan the goals not yet visited with the live robots from where they are."""
         t_now = max(self.tick, 0) * self.dt
-        live = sorted(self.alive)
-        remaining = [g for g in range(len(self.scn.goals)) if g not in self.visited and g not in self.cut_off]
+        live = sorted(self.alive - self.awaiting)
+        remaining = [g for g in range(len(self.scn.goals)) if g not in self.visited and g not in self.cut_off and g not in self.shadowed()]
         grid = self.epochs[-1][1]
         here = {i: _snap_free(grid, self.pos[i]) for i in live}
         labels = free_components(grid)
@@ -134,15 +149,21 @@ class BaseStation:
         self.plan_start = {i: here[i] for i in live}
         self.plan_t0 = t_now
         self.ends = {i: t_now for i in live}
+        method = None
         if remaining and live:
             prob = Problem(grid, self.scn.signal, self.base, self.scn.goal_array[remaining], np.array([here[i] for i in live]), self.scn.speed)
             cache = self.cache if grid is self.grid else None
             try:
-                p = plan(prob, self.algorithm, cache)
-            except Exception as e:  # a node must not die of a plan: report it and end
+                # The first plan is the mission's planner as asked; a replan uses the
+                # robots left, with DPA-FMM's clustering when the planner cannot.
+                r = Replan(plan(prob, self.algorithm, cache), self.algorithm) if self.seq == 0 else replan(prob, self.algorithm, cache)
+            except InfeasibleDeployment as e:  # too few robots for the first plan: nothing to do
                 self.unserved.update(remaining)
-                what = str(e) if isinstance(e, FleetError) else f"{type(e).__name__}: {e}"
-                return [("event", None, self.event("mission_aborted", None, remaining, f"{reason}: planning failed: {what}"))]
+                return [("event", None, self.event("plan", None, remaining, f"{reason}: infeasible: {e}", method=self.algorithm, unserved=remaining))]
+            except Exception as e:  # a node must not die of a plan: report it and end
+                self.aborted = f"{reason}: planning failed: " + (str(e) if isinstance(e, FleetError) else f"{type(e).__name__}: {e}")
+                return [("event", None, self.event("mission_aborted", None, remaining, self.aborted))]
+            p, method = r.plan, r.method
             self.last_plan = p
             self.unserved = {remaining[g] for g in p.unserved}
             for k, i in enumerate(live):
@@ -177,6 +198,8 @@ class BaseStation:
                 out.append(("plan", _r(i), msg))
             diag = p.diagnostics
             detail = f"{reason}: {len(remaining)} goals, {len(live)} robots"
+            if r.why:
+                detail += f", {method} ({r.why})"
             if diag.get("dp_condition"):
                 c = diag["dp_condition"]
                 detail += f", d(tau_f)/d_cov = {c['ratio']} (N = {c['N']}, {'holds' if c['holds'] else 'does not hold'})"
@@ -189,7 +212,12 @@ class BaseStation:
             detail = f"{reason}: nothing left to plan"
         if cut:
             detail += f", goals shut off by walls: {cut}"
-        out.insert(0, ("event", None, self.event("plan" if self.seq == 0 else "replan", None, remaining, detail)))
+        shadow = self.shadowed()
+        if shadow:
+            self.unserved |= shadow
+            detail += f", goals whose robots drove back out of coverage twice (an obstacle the map lacks shadows them): {sorted(shadow)}"
+        left = sorted(set(cut) | (self.unserved & set(remaining)) | shadow)
+        out.insert(0, ("event", None, self.event("plan" if self.seq == 0 else "replan", None, remaining, detail, method=method, unserved=left)))
         return out
 
     def on_path(self, msg: dict) -> None:
@@ -215,8 +243,12 @@ class BaseStation:
     def on_alive(self, i: int) -> list:
         """A robot's liveliness token appeared. Before the mission starts that is a robot
         joining; a robot lost earlier (its link was cut, it was hung) that comes back
-        rejoins: it holds where it last reported, counts as having reported the current
-        tick, and the next tick brings a plan that uses it again."""
+        rejoins. It may have moved while cut off (``--recover back``: it drove back into
+        coverage), so it is planned for again only from a pose it sent since: it says
+        hello when it sees the base station again (a pose with ``rejoin``; until then
+        the clock does not wait for it), the next tick's pose says where it is, and the
+        replan follows. A hello in state ``lost`` is a new process with no past: it is
+        where it was last seen and is replanned at once."""
         if i not in self.lost:
             self.alive.add(i)
             return []
@@ -226,14 +258,34 @@ class BaseStation:
         t_lost = self.lost.pop(i)
         self.rejoined.append((i, t_lost, t))
         self.alive.add(i)
+        self.awaiting.add(i)
         self.reported[i] = max(self.reported.get(i, -1), self.tick)
-        self.pending_replan.append(f"r{i} rejoined")
+        if i in self.stash:
+            self._hello(i, self.stash.pop(i))
         return [("event", None, self.event("robot_rejoined", i, [], f"r{i} rejoined at t = {t:g} s (lost at t = {t_lost:g} s)"))]
+
+    def _hello(self, i: int, msg: dict) -> None:
+        if i in self.lost:
+            if not self.done:
+                self.stash[i] = msg  # ahead of its token
+            return
+        if i not in self.awaiting:
+            return
+        self.awaiting.discard(i)
+        # The tick under way may have gone out before it was back: its next one counts.
+        self.reported[i] = max(self.reported.get(i, -1), self.tick)
+        if msg["state"] == "lost":
+            self.pending_replan.append(f"r{i} rejoined")
+        else:
+            self.rejoining.add(i)
 
     def on_gone(self, i: int) -> list:
         if i not in self.alive:
             return []
         self.alive.discard(i)
+        self.awaiting.discard(i)
+        self.rejoining.discard(i)
+        self.recovering.pop(i, None)
         t = max(self.tick, 0) * self.dt
         self.lost[i] = t
         out = [("event", None, self.event("robot_lost", i, [g for g in self.legs.get(i, []) if g is not None and g not in self.visited], f"r{i} lost at t = {t:g} s"))]
@@ -243,8 +295,16 @@ class BaseStation:
 
     def on_pose(self, msg: dict) -> list:
         i = _index(msg["robot"], self.n)
+        if i is not None and msg.get("rejoin"):
+            self._hello(i, msg)
+            return []
         if i is None or i not in self.alive:
             return []
+        if "recover" in msg:
+            self.modes[i] = msg["recover"]
+        if i in self.rejoining:
+            self.rejoining.discard(i)
+            self.pending_replan.append(f"r{i} rejoined")
         out = []
         rows = self.rows.setdefault(i, [])
         for t, x, y in msg["trail"]:
@@ -264,7 +324,33 @@ class BaseStation:
         p = msg["pose"]["position"]
         self.pos[i] = np.array([p["x"], p["y"]])
         self.reported[i] = max(self.reported.get(i, -1), int(msg["tick"]))
-        return out
+        return out + self._recovery(i, msg)
+
+    def _recovery(self, i: int, msg: dict) -> list:
+        """A robot out of coverage drives back to its last connected point (its poses say
+        ``recovering`` with the point); once there, its remaining goals are replanned. A
+        goal whose robots had to drive back twice is shadowed by something the map
+        lacks: it leaves the plan (unserved)."""
+        t = float(msg["sim_time"])
+        if msg["state"] == "recovering" and i not in self.recovering:
+            goals = [g for g in self.legs.get(i, []) if g is not None and g not in self.visited]
+            self.recovering[i] = goals
+            for g in goals:
+                self.recoveries[g] = self.recoveries.get(g, 0) + 1
+            self.expected[i] = []  # its old plan is void
+            x, y = msg["back_to"]
+            return [("event", None, self.event("recovery", i, goals, f"r{i} out of coverage at t = {t:g} s: drives back to its last connected point "
+                                               f"({x:.2f}, {y:.2f}) (--recover {self.modes.get(i, 'back')})"))]
+        if msg["state"] != "recovering" and i in self.recovering:
+            goals = self.recovering.pop(i)
+            self.pending_replan.append(f"r{i} back in coverage")
+            p = msg["pose"]["position"]
+            return [("event", None, self.event("recovery", i, goals, f"r{i} back in coverage at t = {t:g} s at ({p['x']:.2f}, {p['y']:.2f})"))]
+        return []
+
+    def shadowed(self) -> set[int]:
+        """Goals whose robots had to drive back out of the shadow twice: unservable."""
+        return {g for g, k in self.recoveries.items() if k >= 2 and g not in self.visited}
 
     def on_obstacle(self, msg: dict) -> list:
         who = _index(msg["robot"], self.n)
@@ -288,12 +374,13 @@ class BaseStation:
     # ------------------------------------------------------------- clock
     def tick_complete(self) -> bool:
         """Every live robot has reported the current tick."""
-        return all(self.reported.get(i, -1) >= self.tick for i in self.alive) and not any(i in self.alive for i, _ in self.pending_paths)
+        live = self.alive - self.awaiting
+        return all(self.reported.get(i, -1) >= self.tick for i in live) and not any(i in live for i, _ in self.pending_paths)
 
     def finished(self) -> bool:
         t = max(self.tick, 0) * self.dt
         goals_done = all(g in self.visited or g in self.cut_off or g in self.unserved for g in range(len(self.scn.goals)))
-        stopped = all(self.ends.get(i, 0.0) <= t + 1e-9 for i in self.alive)
+        stopped = all(self.ends.get(i, 0.0) <= t + 1e-9 for i in self.alive) and not self.recovering
         return goals_done and stopped
 
     def next(self) -> list:
@@ -303,9 +390,19 @@ class BaseStation:
             reason = "; ".join(self.pending_replan)
             self.pending_replan = []
             out += self.plan_round(reason)
+        if self.aborted is not None:  # the mission_aborted event is out: stop every robot
+            self.done = True
+            out.append(("clock", None, {"mission": self.mission, "tick": max(self.tick, 0), "sim_time": max(self.tick, 0) * self.dt, "dt": self.dt, "stop": True}))
+            return out
         if self.tick >= 0 and self.finished():
             self.done = True
-            out.append(("event", None, self.event("mission_done", None, sorted(self.visited), f"{len(self.visited)} of {len(self.scn.goals)} goals visited")))
+            left = self.unvisited()
+            detail = f"{len(self.visited)} of {len(self.scn.goals)} goals visited"
+            if left:
+                why = [f"{name}: {g}" for name, g in (("cannot be served connected by the robots left", sorted(self.unserved - self.visited)),
+                                                     ("shut off by walls", sorted(self.cut_off - self.visited))) if g]
+                detail += f"; goals not visited: {left} ({'; '.join(why)})"
+            out.append(("event", None, self.event("mission_done", None, sorted(self.visited), detail, unserved=left)))
             out.append(("clock", None, {"mission": self.mission, "tick": self.tick, "sim_time": self.tick * self.dt, "dt": self.dt, "stop": True}))
             return out
         self.tick += 1
@@ -313,6 +410,10 @@ class BaseStation:
         return out
 
     # ------------------------------------------------------------- result
+    def unvisited(self) -> list[int]:
+        """Goals (scenario indices) no robot has visited."""
+        return sorted(set(range(len(self.scn.goals))) - self.visited)
+
     def trajectories(self) -> list[np.ndarray]:
         out = []
         for i in range(self.n):

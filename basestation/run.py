@@ -20,10 +20,17 @@ from fleet.transport import Bus, TransportConfig
 
 from .node import DT, BaseStation, _index
 
-__all__ = ["BaseConfig", "run", "EXIT_OK", "EXIT_ABORTED"]
+__all__ = ["BaseConfig", "run", "EXIT_OK", "EXIT_ABORTED", "EXIT_UNVISITED", "EXIT_INTERRUPTED", "EXIT_CODES"]
 
-EXIT_OK = 0
-EXIT_ABORTED = 1  # interrupted, or robots never came
+# The exit status of `fleet basestation` and of `fleet mission` (which returns the base
+# station's). A robot agent has its own: 3 no mission found, 4 base station lost.
+EXIT_OK = 0  # the mission ended with every goal visited
+EXIT_ABORTED = 1  # aborted: robots never came, a stalled tick, the wall-time limit, a base-station error
+EXIT_UNVISITED = 5  # the mission ended with goals unvisited (no robot left can serve them connected, or walls shut them off)
+EXIT_INTERRUPTED = 130  # Ctrl-C (SIGINT) or SIGTERM
+EXIT_CODES = {EXIT_OK: "every goal visited", EXIT_ABORTED: "aborted (robots did not join, a stall, the wall-time limit, a base-station error)",
+              2: "usage error (bad arguments or input file)", EXIT_UNVISITED: "ended with goals unvisited (the output and the log name them and say why)",
+              EXIT_INTERRUPTED: "interrupted (Ctrl-C)"}
 
 
 @dataclass(frozen=True)
@@ -43,7 +50,9 @@ class BaseConfig:
 
 
 class _Stop(Exception):
-    pass
+    def __init__(self, why: str, code: int = EXIT_ABORTED):
+        super().__init__(why)
+        self.code = code
 
 
 def run(cfg: BaseConfig, out=sys.stdout) -> int:
@@ -143,7 +152,7 @@ def run(cfg: BaseConfig, out=sys.stdout) -> int:
                 t0 = time.monotonic()
                 while len(node.alive) < node.n:
                     if stop["flag"]:
-                        raise _Stop("interrupted during start-up")
+                        raise _Stop("interrupted during start-up", EXIT_INTERRUPTED)
                     if time.monotonic() - t0 > cfg.startup_timeout:
                         missing = sorted(set(range(node.n)) - node.alive)
                         raise _Stop(f"robots {['r%d' % i for i in missing]} did not join within {cfg.startup_timeout:g} s")
@@ -160,7 +169,7 @@ def run(cfg: BaseConfig, out=sys.stdout) -> int:
                 last_print = 0.0
                 while not node.done:
                     if stop["flag"]:
-                        raise _Stop("interrupted")
+                        raise _Stop("interrupted", EXIT_INTERRUPTED)
                     now = time.monotonic()
                     if now - t_start > cfg.timeout:
                         raise _Stop(f"mission ran past its {cfg.timeout:g} s wall-time limit")
@@ -188,16 +197,20 @@ def run(cfg: BaseConfig, out=sys.stdout) -> int:
                         last_print = time.monotonic()
                         c, n = node.connected_now()
                         print(f"  t = {node.tick * node.dt:7.1f} s   goals {len(node.visited)}/{len(scn.goals)}   connected {c}/{n}   lost {len(node.lost)}", file=out, flush=True)
+                if node.aborted is not None:  # its mission_aborted event is out already
+                    log(4, f"mission aborted: {node.aborted}")
+                    raise _Stop(node.aborted)
                 wall = time.monotonic() - t_start
                 m = node.metrics()
                 log(2, f"mission done: {m.as_dict()}")
                 rec.add_metadata("fleet.result", {k: str(v) for k, v in m.as_dict().items()} | {"wall_s": f"{wall:.3f}", "startup_s": f"{startup:.3f}", "invalid_messages": str(node.invalid)})
             except _Stop as e:
-                aborted_in_log(str(e))
+                if node.aborted is None:
+                    aborted_in_log(str(e))
                 raise
     except _Stop as e:
         print(f"base station: mission aborted: {e}", file=sys.stderr, flush=True)
-        status = EXIT_ABORTED
+        status = e.code
         m = None
     finally:
         for s, h in old.items():
@@ -212,9 +225,13 @@ def run(cfg: BaseConfig, out=sys.stdout) -> int:
         back = ", ".join(f"r{i} lost at t = {a:g} s, back at t = {b:g} s" for i, a, b in node.rejoined)
         if back:
             print(f"robots rejoined: {back}", file=out)
-        left = sorted(set(range(len(scn.goals))) - node.visited)
+        left = node.unvisited()
         if left:
             print(f"goals not visited: {left}", file=out)
+            for name, goals in (("cannot be served connected by the robots left", node.unserved), ("shut off by walls", node.cut_off)):
+                if goals - node.visited:
+                    print(f"  {name}: {sorted(goals - node.visited)}", file=out)
+            status = EXIT_UNVISITED
         if node.invalid:
             print(f"invalid messages dropped: {node.invalid}", file=out)
     print(f"log: {log_path}", file=out, flush=True)

@@ -257,7 +257,7 @@ def cmd_robot(a) -> int:
         raise FleetError(f"--id: {e}") from None
     if not math.isfinite(a.base_timeout) or a.base_timeout <= 0:
         raise FleetError(f"--base-timeout: must be a finite number > 0, got {a.base_timeout}")
-    return run(RobotConfig(a.id, a.mission, _transport(a), a.seed, base_timeout=a.base_timeout))
+    return run(RobotConfig(a.id, a.mission, _transport(a), a.seed, base_timeout=a.base_timeout, recover=a.recover))
 
 
 def cmd_router(a) -> int:
@@ -297,7 +297,7 @@ def cmd_mission(a) -> int:
         raise FleetError(f"{a.zenoh_config}: no such Zenoh config file")
     _check_clock(a)
     return launch(LaunchConfig(a.scenario, a.algorithm, a.log, a.seed, a.mission, a.timeout, quiet_robots=not a.verbose, zenoh_config=a.zenoh_config,
-                               pace=a.pace, stall_timeout=a.stall_timeout))
+                               pace=a.pace, stall_timeout=a.stall_timeout, recover=a.recover))
 
 
 # ------------------------------------------------------------------ parser
@@ -316,6 +316,17 @@ def _add_clock(p):
                    "(1: real time; default 0: as fast as the robots report)")
     p.add_argument("--stall-timeout", type=float, default=30.0, metavar="S", help="abort the mission after S seconds "
                    "without a pose or path from any robot (default 30)")
+
+
+def _exit_codes_help() -> str:
+    from basestation.run import EXIT_CODES
+
+    return "exit status: " + "; ".join(f"{code} {what}" for code, what in sorted(EXIT_CODES.items())) + "."
+
+
+_RECOVER_HELP = ("what a robot does when it loses its link (the base station's liveliness gone, or its own RSS reports "
+                 "say it is out of coverage): back = drive back along its own path to the last point where it was "
+                 "connected, rejoin there and get its remaining goals replanned; hold = stand where it is (default back)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -369,7 +380,7 @@ def build_parser() -> argparse.ArgumentParser:
     ms = sub.add_parser("mission", help="run a mission as real processes over Zenoh, recorded to MCAP", description="Start one "
                         "base-station process and one robot-agent process per robot on loopback (a free port, multicast "
                         "scouting off), run the mission to the end, print the metrics and the path of the MCAP log. "
-                        "Ctrl-C stops every process and still leaves a readable log.")
+                        "Ctrl-C stops every process and still leaves a readable log.", epilog=_exit_codes_help())
     ms.add_argument("scenario", help="scenario YAML (format v1)")
     ms.add_argument("--algorithm", "-a", default="dpa-fmm", choices=tuple(ALGORITHMS), help="planner (default dpa-fmm)")
     ms.add_argument("--log", metavar="FILE", help="MCAP log to write (default logs/<mission>.mcap)")
@@ -377,6 +388,7 @@ def build_parser() -> argparse.ArgumentParser:
     ms.add_argument("--seed", type=int, default=0, help="seeds the robots' multipath draws (default 0)")
     ms.add_argument("--timeout", type=float, default=3600.0, help="wall-time limit of the mission [s] (default 3600)")
     ms.add_argument("--verbose", action="store_true", help="show the robot processes' output")
+    ms.add_argument("--recover", choices=("back", "hold"), default="back", help=_RECOVER_HELP)
     _add_clock(ms)
     ms.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config for every process (user/password, TLS; see docs/security.md); "
                     "its mode then applies to every process (peer mode: each should listen on tcp/127.0.0.1:0 so robots can link "
@@ -385,7 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     bs = sub.add_parser("basestation", help="the base-station process (field set-up)", description="Plan centrally, "
                         "send tasks, drive the clock, watch liveliness, replan on a lost robot or a new obstacle, and "
-                        "record every message of the mission to MCAP. Robots join with `fleet robot`.")
+                        "record every message of the mission to MCAP. Robots join with `fleet robot`.", epilog=_exit_codes_help())
     bs.add_argument("scenario", help="scenario YAML (format v1); robots r0..rN-1 are expected, N from the scenario")
     bs.add_argument("--algorithm", "-a", default="dpa-fmm", choices=tuple(ALGORITHMS), help="planner (default dpa-fmm)")
     bs.add_argument("--mission", help="mission name, the Zenoh namespace (default: the scenario name)")
@@ -407,6 +419,7 @@ def build_parser() -> argparse.ArgumentParser:
     rb.add_argument("--base-timeout", type=float, default=30.0, metavar="S", help="seconds to hold position after losing "
                     "the base station before giving up (exit status 4); if the link comes back sooner the robot rejoins "
                     "the mission (default 30)")
+    rb.add_argument("--recover", choices=("back", "hold"), default="back", help=_RECOVER_HELP)
     _add_transport(rb, "Zenoh endpoint to listen on (default tcp/127.0.0.1:<any>)", "Zenoh endpoint of the base station or router, e.g. tcp/HOST:7447")
     rb.set_defaults(func=cmd_robot)
 

@@ -259,9 +259,10 @@ _SIGNAL_NAMES = (
 )
 _EVENT_TYPES = (
     "mission_start", "plan", "replan", "robot_lost", "robot_rejoined", "obstacle",
-    "goal_reached", "mission_done", "mission_aborted",
+    "goal_reached", "mission_done", "mission_aborted", "recovery",
 )
-_POSE_STATES = ("moving", "waiting", "idle", "lost")
+_POSE_STATES = ("moving", "waiting", "idle", "lost", "recovering")
+_RECOVER_MODES = ("back", "hold")
 
 _LEG = _obj(
     {
@@ -317,7 +318,12 @@ _BODIES: dict[str, tuple[str, dict]] = {
                 "robot": {"anyOf": [_ROBOT, {"type": "null"}]},
                 "goals": _array(_INDEX),
                 "detail": {"type": "string", "maxLength": _MAX_TEXT},
-            }
+                # optional (added in v1, readers ignore what they lack): the planning
+                # method of a plan/replan; the goals a plan or the mission leaves unvisited
+                "method": {"type": "string", "maxLength": _MAX_SHORT},
+                "unserved": _array(_INDEX),
+            },
+            required=["mission", "sim_time", "type", "robot", "goals", "detail"],
         ),
     ),
     "foxglove.PosesInFrame": (
@@ -357,7 +363,15 @@ _BODIES: dict[str, tuple[str, dict]] = {
                         "minItems": 3,
                     }
                 ),
-            }
+                # optional: the robot's recovery mode (--recover), and while it recovers
+                # the point it drives back to (its last connected point)
+                "recover": {"enum": list(_RECOVER_MODES)},
+                "back_to": _POINT,
+                # optional: true on the hello a robot sends when it sees the base station
+                # again (it rejoins; state "lost": a new process without a past)
+                "rejoin": {"type": "boolean"},
+            },
+            required=["timestamp", "frame_id", "pose", "mission", "robot", "tick", "sim_time", "state", "trail"],
         ),
     ),
     "fleet.RssReport": (

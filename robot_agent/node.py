@@ -12,7 +12,15 @@ What the agent does (paper Alg. 1 and 2, distributed part):
   to the base station and to every live peer, at the peer's position on its published
   legs, with multipath drawn from its own seeded generator;
 - it reports a scripted obstacle (scenario ``events``) once the obstacle exists and it
-  comes within sensing range.
+  comes within sensing range;
+- recovery (paper Sect. 7, ``recover="back"``): it keeps the last point of its path
+  where it was in coverage (linked to the base station, directly or through peers, by
+  the signal model of the walls that exist, scripted obstacles included). When it finds
+  itself out of coverage where its plan's map says it should be in (an obstacle the
+  map lacks shadows it) for ``coverage_ticks`` ticks, or when it loses the base station
+  (``begin_recovery``, from the process), it drives back along its own path to that
+  point; its poses say ``recovering`` until it is there, and the base station then
+  replans its goals. ``recover="hold"``: it stands where it is.
 """
 
 from __future__ import annotations
@@ -31,6 +39,7 @@ from fleet.simulate import robot_rows
 __all__ = ["AgentConfig", "RobotAgent", "robot_index"]
 
 SENSING_RANGE = 3.0  # [m] distance at which a robot notices a new wall
+RECOVER_MODES = ("back", "hold")
 
 
 @dataclass(frozen=True)
@@ -39,6 +48,12 @@ class AgentConfig:
     mission: str
     seed: int = 0
     sensing_range: float = SENSING_RANGE
+    recover: str = "back"  # one of RECOVER_MODES
+    coverage_ticks: int = 2  # ticks out of coverage (unexpectedly) before it drives back
+
+    def __post_init__(self):
+        if self.recover not in RECOVER_MODES:
+            raise ValueError(f"recover: {self.recover!r} is not one of {RECOVER_MODES}")
 
 
 def _walls_key(walls) -> tuple:
@@ -58,6 +73,12 @@ class RobotAgent:
     gone: set = field(default_factory=set)  # peers whose liveliness token went away
     reported: set = field(default_factory=set)  # walls keys already reported by anyone
     extra_walls: tuple = ()
+    last_connected: tuple | None = None  # (t, x, y): the last tick it was in coverage
+    out_ticks: int = 0  # consecutive ticks out of coverage where its map says it is in
+    recovery: dict | None = None  # while driving back: {"since", "end", "to", "why"}
+    drove_back: bool = False  # its rows are a drive back, not its plan (until the next plan)
+    recovered_seqs: set = field(default_factory=set)  # plans it already drove back from
+    _true: tuple = (None, None)  # (walls key, grid) of the world as it is
 
     # ------------------------------------------------------------- set-up
     def on_scenario(self, msg: dict) -> None:
@@ -96,8 +117,10 @@ class RobotAgent:
             raise ValueError(f"plan {msg['seq']}: a start, target, source or standing point lies outside the map")
         self.seq = msg["seq"]
         t0 = float(msg["sim_time"])
-        if 0.0 <= self.last_t < t0 - 1e-9:
+        if 0.0 <= self.last_t < t0 - 1e-9 and not self.drove_back:
             self._hold(t0)  # a plan for a robot that missed ticks: it rejoined
+        self.drove_back = False
+        self.recovery = None
         self.synced_t = max(self.synced_t, t0)
         start = np.asarray(msg["start"], float)
         prob = problem_of(self.scenario, self.grid)
@@ -196,7 +219,7 @@ class RobotAgent:
         if self.seq < 0:
             return []  # no plan yet (joined a mission under way): nothing true to report
         t = float(msg["sim_time"])
-        if self.last_t >= 0.0 and t > max(self.last_t, self.synced_t) + 1.5 * float(msg["dt"]):
+        if self.last_t >= 0.0 and t > max(self.last_t, self.synced_t) + 1.5 * float(msg["dt"]) and not self.drove_back:
             self._hold(t)  # ticks missed while cut off; a new plan follows
         self.synced_t = max(self.synced_t, t)
         self.tick = int(msg["tick"])
@@ -204,31 +227,102 @@ class RobotAgent:
         trail = r[(r[:, 0] > self.last_t) & (r[:, 0] <= t)] if self.last_t >= 0 else r[r[:, 0] <= t]
         self.last_t = t
         pos = self.position(t)
-        end = float(r[-1, 0])
-        if t >= end:
-            state = "idle"
-        else:
-            nxt = r[r[:, 0] > t][0]
-            state = "moving" if np.hypot(nxt[1] - pos[0], nxt[2] - pos[1]) > 1e-12 else "waiting"
+        self._watch_coverage(t, pos)
+        state = self._state(t, pos)
+        extra = {"back_to": [float(v) for v in self.recovery["to"]]} if state == "recovering" else {}
         out = [
-            (
-                "pose",
-                {
-                    "timestamp": timestamp(t),
-                    "frame_id": "map",
-                    "pose": {"position": {"x": float(pos[0]), "y": float(pos[1]), "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
-                    "mission": self.cfg.mission,
-                    "robot": self.cfg.robot,
-                    "tick": self.tick,
-                    "sim_time": t,
-                    "state": state,
-                    "trail": [[float(a), float(b), float(c)] for a, b, c in trail],
-                },
-            ),
+            ("pose", self._pose_msg(t, pos, state, trail, **extra)),
             ("rss", self._rss(t, pos)),
         ]
         out += self._sense(t, pos)
         return out
+
+    def _state(self, t: float, pos: np.ndarray) -> str:
+        if self.recovery is not None:
+            if t < self.recovery["end"] - 1e-9:
+                return "recovering"
+            self.recovery = None  # back at its last connected point: it waits for a plan
+        r = self.rows
+        if t >= float(r[-1, 0]):
+            return "idle"
+        nxt = r[r[:, 0] > t][0]
+        return "moving" if np.hypot(nxt[1] - pos[0], nxt[2] - pos[1]) > 1e-12 else "waiting"
+
+    # ------------------------------------------------------------- recovery
+    def _true_grid(self, t: float):
+        """The map with every wall that exists at ``t``: the plan's and the scripted
+        obstacles' (what the radio sees, whether reported or not)."""
+        walls = tuple(self.extra_walls) + tuple(w for ev in self.scenario.events if ev.time <= t for w in ev.walls)
+        key = _walls_key([{"from": w.start, "to": w.end, "material": w.material} for w in walls])
+        if self._true[0] != key:
+            self._true = (key, build_grid(self.scenario.map, extra_walls=walls))
+        return self._true[1]
+
+    def in_coverage(self, t: float, pos: np.ndarray, grid) -> bool:
+        """Linked to the base station at ``t``, directly or through live peers (at their
+        planned positions), on ``grid`` by the signal model (no multipath draw)."""
+        from fleet.metrics import _adjacency, connectivity
+
+        P = np.array([[pos] + [self.peer_position(n, t) for n in sorted(self.peers, key=robot_index)]], float)
+        reached, _ = connectivity(_adjacency(grid, self.signal, self.base, P))
+        return bool(reached[0, 1])
+
+    def _watch_coverage(self, t: float, pos: np.ndarray) -> None:
+        if self.recovery is not None:
+            return
+        if self.in_coverage(t, pos, self._true_grid(t)):
+            self.last_connected = (t, float(pos[0]), float(pos[1]))
+            self.out_ticks = 0
+            return
+        # Out of coverage where the plan's map says it is in: something the map lacks.
+        self.out_ticks = self.out_ticks + 1 if self.in_coverage(t, pos, self.grid) else 0
+        if self.cfg.recover == "back" and self.out_ticks >= self.cfg.coverage_ticks and self.seq not in self.recovered_seqs:
+            self.begin_recovery(t, "out of coverage")
+
+    def begin_recovery(self, t: float, why: str) -> float:
+        """Drive back from where it is at ``t`` along its own path to its last connected
+        point, at its speed; returns the drive's sim duration [s] (0: it is there, or
+        ``recover="hold"``, or it never was connected: it holds)."""
+        if self.cfg.recover != "back" or self.last_connected is None or self.recovery is not None:
+            return 0.0
+        t_c, xc, yc = self.last_connected
+        r = self.rows
+        here = self.position(t)
+        past = r[(r[:, 0] > t_c) & (r[:, 0] < t)]
+        pts = np.vstack([[here], past[::-1, 1:], [[xc, yc]]])
+        keep = np.r_[True, np.hypot(*np.diff(pts, axis=0).T) > 1e-9]
+        pts = pts[keep]
+        if len(pts) < 2:
+            return 0.0
+        s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(pts, axis=0).T))]
+        back = np.column_stack([t + s / self.scenario.speed, pts])
+        self.rows = np.vstack([r[r[:, 0] < t], back])
+        self.recovery = {"since": t, "end": float(back[-1, 0]), "to": (xc, yc), "why": why, "distance": float(s[-1])}
+        self.drove_back = True
+        self.recovered_seqs.add(self.seq)
+        return float(back[-1, 0] - t)
+
+    def hello(self) -> tuple[str, dict]:
+        """The pose it sends on seeing the base station (again): ``rejoin`` set, no trail;
+        state ``lost`` when it has no plan (a new process: no past to tell)."""
+        t = max(self.last_t, 0.0)
+        pos = self.position(t) if self.rows is not None else np.zeros(2)
+        return ("pose", self._pose_msg(t, pos, "lost" if self.seq < 0 else "waiting", [], rejoin=True))
+
+    def _pose_msg(self, t: float, pos: np.ndarray, state: str, trail, **extra) -> dict:
+        return {
+            "timestamp": timestamp(t),
+            "frame_id": "map",
+            "pose": {"position": {"x": float(pos[0]), "y": float(pos[1]), "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+            "mission": self.cfg.mission,
+            "robot": self.cfg.robot,
+            "tick": max(self.tick, 0),
+            "sim_time": t,
+            "state": state,
+            "trail": [[float(a), float(b), float(c)] for a, b, c in trail],
+            "recover": self.cfg.recover,
+            **extra,
+        }
 
     def _rss(self, t: float, pos: np.ndarray) -> dict:
         names = ["base"] + sorted(self.peers, key=robot_index)

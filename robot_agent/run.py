@@ -31,6 +31,7 @@ class RobotConfig:
     join_timeout: float = 120.0  # [s] to find the mission and its scenario
     base_timeout: float = 30.0  # [s] holding position after the base station is lost
     idle_timeout: float = 120.0  # [s] without a clock tick before giving up
+    recover: str = "back"  # on losing the link: "back" drives back to its last connected point, "hold" stands
 
 
 def _discover(bus: Bus, deadline: float) -> str | None:
@@ -63,7 +64,7 @@ def run(cfg: RobotConfig) -> int:
         if mission is None:
             print(f"{me}: no base station found within {cfg.join_timeout:g} s", file=sys.stderr)
             return EXIT_NO_MISSION
-        agent = RobotAgent(AgentConfig(me, mission, cfg.seed))
+        agent = RobotAgent(AgentConfig(me, mission, cfg.seed, recover=cfg.recover))
         pfx = f"fleet/{mission}/"
         bus.subscribe(pfx + "base/**")
         # Peers' paths (where they are, for the RSS reports) and obstacle reports only:
@@ -95,14 +96,39 @@ def run(cfg: RobotConfig) -> int:
         return _loop(cfg, agent, bus, publish, stop)
 
 
+class _Pace:
+    """Simulated seconds per wall second of the base station's clock, from the last ticks:
+    a robot cut off from the clock drives back on its own wall clock at this rate."""
+
+    def __init__(self, n: int = 20):
+        self.ticks: list[tuple[float, float]] = []  # (wall, sim)
+        self.n = n
+
+    def tick(self, sim_t: float) -> None:
+        self.ticks = (self.ticks + [(time.monotonic(), sim_t)])[-self.n :]
+
+    def rate(self) -> float:
+        if len(self.ticks) < 2 or self.ticks[-1][0] <= self.ticks[0][0]:
+            return 1.0
+        return max((self.ticks[-1][1] - self.ticks[0][1]) / (self.ticks[-1][0] - self.ticks[0][0]), 1e-3)
+
+
 def _loop(cfg: RobotConfig, agent: RobotAgent, bus: Bus, publish, stop) -> int:
     me = cfg.robot
     base_lost_at = None
     last_clock = time.monotonic()
     invalid = 0
+    pace = _Pace()
+    # Driving back while cut off from the clock: (wall time it is there, sim time it is there)
+    back = None
     while not stop["flag"]:
         now = time.monotonic()
-        if base_lost_at is not None and now - base_lost_at > cfg.base_timeout:
+        if back is not None and now >= back[0]:
+            x, y = agent.recovery["to"] if agent.recovery else agent.position(back[1])
+            print(f"{me}: back at its last connected point ({x:.2f}, {y:.2f}) at {time.time():.3f}; waiting for the base station", file=sys.stderr, flush=True)
+            back = None
+            base_lost_at = now  # --base-timeout counts from here
+        if base_lost_at is not None and back is None and now - base_lost_at > cfg.base_timeout:
             print(f"{me}: base station lost; held position for {cfg.base_timeout:g} s, exiting", file=sys.stderr)
             return EXIT_BASE_LOST
         if now - last_clock > cfg.idle_timeout:
@@ -121,9 +147,18 @@ def _loop(cfg: RobotConfig, agent: RobotAgent, bus: Bus, publish, stop) -> int:
                 if item.kind == "gone" and base_lost_at is None:
                     base_lost_at = time.monotonic()
                     print(f"{me}: base station lost at {time.time():.3f}; holding position for up to {cfg.base_timeout:g} s", file=sys.stderr, flush=True)
-                elif item.kind == "alive" and base_lost_at is not None:
-                    base_lost_at = None
-                    print(f"{me}: base station back at {time.time():.3f}", file=sys.stderr, flush=True)
+                    if agent.seq >= 0:
+                        # No clock while cut off: it drives back on its own wall clock at
+                        # the mission's pace (the sim time of the drive is its own motion).
+                        d = agent.recovery["end"] - agent.last_t if agent.recovery else agent.begin_recovery(agent.last_t, "base station lost")
+                        if d > 0:
+                            back = (time.monotonic() + d / pace.rate(), agent.last_t + d)
+                            print(f"{me}: driving back {agent.recovery['distance']:.1f} m to its last connected point ({d:.1f} s at pace {pace.rate():.1f})", file=sys.stderr, flush=True)
+                elif item.kind == "alive":
+                    if base_lost_at is not None or back is not None:
+                        print(f"{me}: base station back at {time.time():.3f}", file=sys.stderr, flush=True)
+                    base_lost_at = back = None
+                    publish([agent.hello()])  # (ignored by a base station that did not miss it)
             elif kind == "alive" and who != me:
                 (agent.on_peer_gone if item.kind == "gone" else agent.on_peer_alive)(who)
             continue
@@ -139,6 +174,7 @@ def _loop(cfg: RobotConfig, agent: RobotAgent, bus: Bus, publish, stop) -> int:
                 last_clock = time.monotonic()
                 if msg["stop"]:
                     return EXIT_OK
+                pace.tick(float(msg["sim_time"]))
                 publish(agent.on_clock(msg))
             elif kind == "path":
                 agent.on_peer_path(msg)

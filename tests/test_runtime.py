@@ -301,6 +301,7 @@ def test_a_robot_cut_off_and_back_rejoins_the_mission(fault_scenario, cut_at, ba
             out = base.on_alive(1)
             events += out
             bus.from_base(out)
+            bus.from_robot("r1", [agents["r1"].hello()])  # as robot_agent.run does on seeing the base station again
             seq_at_back = base.seq
         assert base.tick_complete(), f"tick {base.tick} incomplete"
         out = base.next()
@@ -317,15 +318,18 @@ def test_a_robot_cut_off_and_back_rejoins_the_mission(fault_scenario, cut_at, ba
     assert any(k == "plan" and who == "r1" and o["seq"] > seq_at_back for k, who, o in events), "r1 got no plan after rejoining"
     assert base.visited == set(range(len(scn.goals))), base.visited
     rows = np.asarray(base.rows[1])
-    during = rows[(rows[:, 0] >= cut_at - 1e-9) & (rows[:, 0] <= back_at + 1e-9)]
+    # (replanned from the pose of the first tick after its hello: one tick after back_at)
+    during = rows[(rows[:, 0] >= cut_at - 1e-9) & (rows[:, 0] <= back_at + base.dt + 1e-9)]
     assert len(during) >= 1 and np.ptp(during[:, 1:], axis=0).max() == 0.0, during
     assert rows[:, 0].min() == 0.0 and (np.diff(rows[:, 0]) >= 0).all()
     own = agents["r1"].rows
     own = own[own[:, 0] <= base.tick * base.dt]
     if restart:
         # the new process knows only its life since back_at; before, the old one's rows
-        assert own[0, 0] == back_at and np.array_equal(own[0, 1:], before[-1, 1:]), (own[:2], before[-1])
-        assert np.array_equal(np.unique(own, axis=0), np.unique(rows[rows[:, 0] >= back_at], axis=0))
+        # (its first plan comes with the tick after its hello)
+        t_new = own[0, 0]
+        assert back_at <= t_new <= back_at + base.dt and np.array_equal(own[0, 1:], before[-1, 1:]), (own[:2], before[-1])
+        assert np.array_equal(np.unique(own, axis=0), np.unique(rows[rows[:, 0] >= t_new], axis=0))
         assert np.array_equal(rows[rows[:, 0] < back_at], before[before[:, 0] < back_at])
     else:
         assert np.array_equal(np.unique(own, axis=0), np.unique(rows, axis=0)), "the base station's copy of r1's trajectory differs from r1's own"
