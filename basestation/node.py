@@ -149,6 +149,7 @@ class BaseStation:
         self.plan_start = {i: here[i] for i in live}
         self.plan_t0 = t_now
         self.ends = {i: t_now for i in live}
+        self.recovering = {i: g for i, g in self.recovering.items() if i not in live}  # a new plan ends a drive back
         method = None
         if remaining and live:
             prob = Problem(grid, self.scn.signal, self.base, self.scn.goal_array[remaining], np.array([here[i] for i in live]), self.scn.speed)
@@ -399,8 +400,10 @@ class BaseStation:
             left = self.unvisited()
             detail = f"{len(self.visited)} of {len(self.scn.goals)} goals visited"
             if left:
-                why = [f"{name}: {g}" for name, g in (("cannot be served connected by the robots left", sorted(self.unserved - self.visited)),
-                                                     ("shut off by walls", sorted(self.cut_off - self.visited))) if g]
+                shadow = self.shadowed()
+                why = [f"{name}: {g}" for name, g in (("cannot be served connected by the robots left", sorted(self.unserved - self.visited - shadow)),
+                                                     ("shut off by walls", sorted(self.cut_off - self.visited)),
+                                                     ("shadowed: its robots drove back out of coverage twice", sorted(shadow))) if g]
                 detail += f"; goals not visited: {left} ({'; '.join(why)})"
             out.append(("event", None, self.event("mission_done", None, sorted(self.visited), detail, unserved=left)))
             out.append(("clock", None, {"mission": self.mission, "tick": self.tick, "sim_time": self.tick * self.dt, "dt": self.dt, "stop": True}))

@@ -228,7 +228,9 @@ def run(cfg: BaseConfig, out=sys.stdout) -> int:
         left = node.unvisited()
         if left:
             print(f"goals not visited: {left}", file=out)
-            for name, goals in (("cannot be served connected by the robots left", node.unserved), ("shut off by walls", node.cut_off)):
+            shadow = node.shadowed()
+            for name, goals in (("cannot be served connected by the robots left", node.unserved - shadow), ("shut off by walls", node.cut_off),
+                                ("shadowed (its robots drove back out of coverage twice)", shadow)):
                 if goals - node.visited:
                     print(f"  {name}: {sorted(goals - node.visited)}", file=out)
             status = EXIT_UNVISITED

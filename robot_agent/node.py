@@ -299,6 +299,7 @@ class RobotAgent:
         self.rows = np.vstack([r[r[:, 0] < t], back])
         self.recovery = {"since": t, "end": float(back[-1, 0]), "to": (xc, yc), "why": why, "distance": float(s[-1])}
         self.drove_back = True
+        self.out_ticks = 0
         self.recovered_seqs.add(self.seq)
         return float(back[-1, 0] - t)
 

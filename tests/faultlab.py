@@ -16,6 +16,18 @@ One run = one mission with one fault at a random time of the mission (seeded):
   process for the same robot (it rejoins where the base station last saw it);
 - ``base-kill``: ``kill -9`` of the base station (the recording process).
 
+Issue 11's cases, each with the planner of the seed (``ALGORITHMS[seed % 4]``), so the
+replan after the loss must use the robots left whatever the planner:
+
+- ``kill-early``: ``kill -9`` of a robot before the first visit (2 robots for 3 goals);
+- ``kill-two``: ``kill -9`` of two robots at once (a 5-goal office, 3 robots left);
+- ``cut-early``: a robot's link cut for good before the first visit;
+- ``shadow-cut``: a robot recovers (``--recover back``): a scripted obstacle, never
+  sensed, shadows it out of coverage on its way (:data:`SHADOW`); when its poses say
+  it drives back, its link goes down as its radio would, and comes back up when it
+  says it is back at its last connected point. What is measured: from the cut to
+  "back" (the lease, then the drive back at the mission's pace) and to its rejoin.
+
 What a run measures: the detection time (robot faults: the ``robot_lost`` event's log
 time minus the fault's wall time; base kill: the robots' own "base station lost" lines),
 the rejoin time, whether the mission completed (every goal visited that the replan did
@@ -42,20 +54,28 @@ from pathlib import Path
 import yaml
 
 from netlab import Star
-from procs import Watch, event_goals, processes_named, reap, wait_listening, wait_scenario
+from procs import Watch, processes_named, reap, wait_listening, wait_scenario
 
 from basestation.launch import _die_with_parent
 from fleet.generate import random_office
 from fleet.messages import decode
 from fleet.recording import read_log
-from fleet.scenario import scenario_to_dict
+from fleet.planning import ALGORITHMS
+from fleet.scenario import scenario_from_dict, scenario_to_dict
 
 __all__ = ["FAULTS", "FaultRun", "run_fault", "table"]
 
-FAULTS = ("kill", "stop", "cut", "cut-restore", "kill-restart", "base-kill")
+FAULTS = ("kill", "stop", "cut", "cut-restore", "kill-restart", "base-kill", "kill-early", "kill-two", "cut-early", "shadow-cut")
+ROTATE = ("kill-early", "kill-two", "cut-early", "shadow-cut")  # the planner of the seed
 PORT = 7447
 LEASE_S = 2.0  # the lease every process runs with (transport default, fleet router default)
-SCENARIO = (3, 4)  # a small office (goals, seed): 3 robots, ~110 s of mission
+SCENARIO = (3, 4)  # a small office (goals, seed): 3 robots, ~110 s of mission, first visit at t > 22 s
+SCENARIO_TWO = (5, 0)  # 5 robots, first visit at t = 10.6 s
+# One robot, one goal 27 m from the base station in line of sight; at t = 12 s a concrete
+# wall appears 3.4 m off the robot's path (never sensed: 3 m range) and shadows the goal.
+SHADOW = {"version": 1, "name": "shadow", "map": {"width": 32.0, "height": 11.0, "resolution": 0.25, "walls": []},
+          "base_station": [2.0, 9.0], "goals": [[28.0, 1.0]], "robots": [[4.0, 1.0]],
+          "events": [{"time": 12.0, "type": "obstacle", "walls": [[[14.0, 3.8], [14.0, 10.5]]]}]}
 PY = sys.executable
 PACE = 10.0  # simulated s per wall s: the mission lasts long enough for a cut link to come back
 
@@ -70,6 +90,11 @@ class FaultRun:
     outcome: str = ""
     detect_s: float | None = None
     rejoin_s: float | None = None  # restore (or restart) -> robot_rejoined
+    algorithm: str = "dpa-fmm"
+    back_s: float | None = None  # shadow-cut: cut -> the robot says it is back at its last connected point
+    drive_s: float | None = None  # shadow-cut: the drive back's sim duration / the pace (wall s)
+    recoveries: int = 0  # "recovery" events in the log
+    unserved: list = field(default_factory=list)  # goals the mission_done event names unvisited
     observed: int = 0  # messages the observer saw that the log must hold
     lost: int = 0  # of those, missing from the log
     base_code: int | None = None
@@ -78,6 +103,11 @@ class FaultRun:
     wall_s: float = 0.0
     events: list = field(default_factory=list)  # (log_time_ns, type, robot, detail)
     log_complete: bool = False
+
+
+def _recovering(obs: Watch, robot: str) -> bool:
+    """Whether the observer has seen a pose of ``robot`` that says it drives back."""
+    return any(k.endswith(f"/robot/{robot}/pose") and decode(k, p)["state"] == "recovering" for _, k, p in obs.seen[-400:])
 
 
 def _spawn(args, out: Path) -> subprocess.Popen:
@@ -93,12 +123,19 @@ def run_fault(fault: str, seed: int, workdir: Path, timeout: float = 150.0) -> F
     if fault not in FAULTS:
         raise ValueError(f"fault {fault!r}: not one of {FAULTS}")
     rng = random.Random(f"{fault}-{seed}")
-    scn = random_office(*SCENARIO)
+    if fault == "shadow-cut":
+        d = dict(SHADOW, robots=[[4.0, 1.0], [3.0, 1.0]])  # r1 is left to try again
+        scn = scenario_from_dict(d)
+    else:
+        scn = random_office(*(SCENARIO_TWO if fault == "kill-two" else SCENARIO))
     robots = [f"r{i}" for i in range(len(scn.robots))]
     # Robot faults early enough that goals are left to replan; the base station late
-    # enough that over a second of mission is on the wire before it dies.
-    lo, hi = (15.0, 60.0) if fault == "base-kill" else (1.0, 40.0)
-    run = FaultRun(fault, seed, rng.choice(robots) if fault != "base-kill" else "base", round(rng.uniform(lo, hi) * 2) / 2)
+    # enough that over a second of mission is on the wire before it dies; issue 11's
+    # before the first visit.
+    lo, hi = {"base-kill": (15.0, 60.0), "kill-early": (1.0, 5.0), "cut-early": (1.0, 5.0), "kill-two": (1.0, 8.0)}.get(fault, (1.0, 40.0))
+    victim = "base" if fault == "base-kill" else "r0" if fault == "shadow-cut" else ",".join(sorted(rng.sample(robots, 2))) if fault == "kill-two" else rng.choice(robots)
+    run = FaultRun(fault, seed, victim, round(rng.uniform(lo, hi) * 2) / 2, algorithm=ALGORITHMS[seed % len(ALGORITHMS)] if fault in ROTATE else "dpa-fmm")
+    victims = run.victim.split(",")
     workdir.mkdir(parents=True, exist_ok=True)
     scn_path = workdir / "scenario.yaml"
     scn_path.write_text(yaml.safe_dump(scenario_to_dict(scn)))
@@ -106,7 +143,7 @@ def run_fault(fault: str, seed: int, workdir: Path, timeout: float = 150.0) -> F
     log = workdir / f"{mission}.mcap"
     # A robot whose link is cut for good gives up after base_timeout; one that will be
     # restored must hold on longer than detection + restore + reconnection.
-    base_timeout = {"cut": 4.0, "base-kill": 4.0}.get(fault, 60.0)
+    base_timeout = {"cut": 4.0, "base-kill": 4.0, "cut-early": 4.0, "shadow-cut": 10.0}.get(fault, 60.0)
     t_wall = time.monotonic()
     procs: list[subprocess.Popen] = []
     with contextlib.ExitStack() as stack:
@@ -118,7 +155,8 @@ def run_fault(fault: str, seed: int, workdir: Path, timeout: float = 150.0) -> F
         wait_listening(PORT, router, 30, host=net.router_ip("obs"))
         base = _spawn(
             net.exec_args("base") + [PY, "-m", "basestation", str(scn_path), "--mode", "client", "--connect", f"tcp/{net.router_ip('base')}:{PORT}",
-                                     "--mission", mission, "--log", str(log), "--quiet", "--timeout", str(timeout), "--pace", str(PACE)],
+                                     "--mission", mission, "--log", str(log), "--quiet", "--timeout", str(timeout), "--pace", str(PACE),
+                                     "--algorithm", run.algorithm],
             workdir / "base.txt",
         )
         procs.append(base)
@@ -138,17 +176,29 @@ def run_fault(fault: str, seed: int, workdir: Path, timeout: float = 150.0) -> F
 
         for r in robots:
             start_robot(r, f"{r}.txt")
-        obs.wait_for(lambda: obs.sim_time >= run.t_fault_sim, 90, procs, f"mission time {run.t_fault_sim} s")
+        if fault == "shadow-cut":
+            # the fault is the robot's own: its first pose that says it drives back
+            obs.wait_for(lambda: _recovering(obs, run.victim), 90, procs, f"{run.victim} driving back")
+            run.t_fault_sim = obs.sim_time
+        else:
+            obs.wait_for(lambda: obs.sim_time >= run.t_fault_sim, 90, procs, f"mission time {run.t_fault_sim} s")
         t_fault = time.time_ns()
         t_restore = None
-        if fault in ("kill", "kill-restart"):
-            agents[run.victim].kill()
+        if fault in ("kill", "kill-restart", "kill-early", "kill-two"):
+            for v in victims:
+                agents[v].kill()
         elif fault == "stop":
             os.kill(agents[run.victim].pid, signal.SIGSTOP)
-        elif fault in ("cut", "cut-restore"):
+        elif fault in ("cut", "cut-restore", "cut-early", "shadow-cut"):
             net.cut(run.victim)
         elif fault == "base-kill":
             base.kill()
+        if fault == "shadow-cut":
+            # its radio is back once it is back where it was connected
+            said = workdir / f"{run.victim}.txt"
+            obs.wait_for(lambda: "back at its last connected point" in said.read_text(), 30, [base], f"{run.victim} back")
+            t_restore = time.time_ns()
+            net.restore(run.victim)
         if fault in ("cut-restore", "kill-restart"):
             others = [p for r, p in agents.items() if r != run.victim] + [base]
             obs.wait_for(lambda: run.victim in obs.lost_robots, 15, others, f"{run.victim} declared lost")
@@ -189,12 +239,19 @@ def run_fault(fault: str, seed: int, workdir: Path, timeout: float = 150.0) -> F
         run.detect_s = max(lost_at) if len(lost_at) == len(robots) else None
         cutoff = t_fault - 1_000_000_000
     else:
-        lost = [t for t, e in ev if e["type"] == "robot_lost" and e["robot"] == run.victim]
-        run.detect_s = (lost[0] - t_fault) / 1e9 if lost else None
+        lost = {e["robot"]: t for t, e in reversed(ev) if e["type"] == "robot_lost" and e["robot"] in victims}
+        run.detect_s = (max(lost.values()) - t_fault) / 1e9 if len(lost) == len(victims) else None
         back = [t for t, e in ev if e["type"] == "robot_rejoined" and e["robot"] == run.victim]
         if t_restore is not None and back:
             run.rejoin_s = (back[0] - t_restore) / 1e9
         cutoff = None
+    run.recoveries = sum(1 for _, e in ev if e["type"] == "recovery")
+    if fault == "shadow-cut":
+        said = (workdir / f"{run.victim}.txt").read_text()
+        m = re.search(r"back at its last connected point .* at ([0-9.]+);", said)
+        run.back_s = float(m.group(1)) - t_fault / 1e9 if m else None
+        m = re.search(r"driving back [0-9.]+ m to its last connected point \(([0-9.]+) s at pace ([0-9.]+)\)", said)
+        run.drive_s = float(m.group(1)) / float(m.group(2)) if m else None
     # Messages lost from the log: seen by the observer, the base station records them.
     recorded = collections.Counter((m.topic, m.data) for m in lg.messages)
     want = collections.Counter((k, p) for ns, k, p in seen if cutoff is None or ns < cutoff)
@@ -207,8 +264,8 @@ def run_fault(fault: str, seed: int, workdir: Path, timeout: float = 150.0) -> F
         run.completed = False
         run.outcome = "base station killed: robots left by themselves" if all(c == 4 for c in run.robot_codes.values()) else f"robots ended {run.robot_codes}"
     elif "mission_done" in types:
-        last = [e["detail"] for _, e in ev if e["type"] == "replan"][-1:] or [""]
-        unserv = event_goals(last[0], "goals that cannot be served connected") | event_goals(last[0], "goals shut off by walls")
+        unserv = set([e for _, e in ev if e["type"] == "mission_done"][-1].get("unserved", ()))
+        run.unserved = sorted(unserv)
         reached = {e["goals"][0] for _, e in ev if e["type"] == "goal_reached"}
         run.completed = set(range(len(scn.goals))) - unserv <= reached
         run.outcome = "completed" if not unserv else f"completed; goals {sorted(unserv)} reported unservable"
@@ -224,7 +281,7 @@ def run_fault(fault: str, seed: int, workdir: Path, timeout: float = 150.0) -> F
 def table(runs: list[FaultRun]) -> str:
     """The faults table: one row per fault kind."""
     lines = [
-        f"{'fault':<12} {'runs':>4} {'completed':>9} {'detect median':>13} {'detect max':>10} {'rejoin max':>10} {'msgs lost':>14} {'left':>4}",
+        f"{'fault':<12} {'runs':>4} {'completed':>9} {'detect median':>13} {'detect max':>10} {'rejoin max':>10} {'msgs lost':>14} {'left':>4} {'back max (bound)':>17}",
     ]
     for f in FAULTS:
         rs = [r for r in runs if r.fault == f]
@@ -238,6 +295,15 @@ def table(runs: list[FaultRun]) -> str:
             f"{f:<12} {len(rs):>4} {comp:>9} "
             f"{(f'{statistics.median(det):.3f} s' if det else '-'):>13} {(f'{max(det):.3f} s' if det else '-'):>10} "
             f"{(f'{max(rej):.2f} s' if rej else '-'):>10} "
-            f"{f'{sum(r.lost for r in rs)} / {sum(r.observed for r in rs)}':>14} {sum(len(r.left_behind) for r in rs):>4}"
+            f"{f'{sum(r.lost for r in rs)} / {sum(r.observed for r in rs)}':>14} {sum(len(r.left_behind) for r in rs):>4} {_back(rs):>17}"
         )
     return "\n".join(lines)
+
+
+def _back(rs: list[FaultRun]) -> str:
+    """shadow-cut: the longest cut -> "back" time, and its bound (lease + drive back)."""
+    b = [(r.back_s, r.drive_s) for r in rs if r.back_s is not None and r.drive_s is not None]
+    if not b:
+        return "-"
+    worst = max(b)
+    return f"{worst[0]:.2f} s ({LEASE_S + worst[1]:.2f} s)"

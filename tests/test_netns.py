@@ -64,8 +64,13 @@ def test_star_network_links_cut_and_restore(tmp_path):
     assert net.tag not in out, out
 
 
-@pytest.mark.parametrize("seed", SEEDS)
-@pytest.mark.parametrize("fault", FAULTS)
+# Issue 11's faults: every planner once (kill and cut before the first visit), two
+# robots at once twice, the recovery once.
+ISSUE11 = {"kill-early": (0, 1, 2, 3), "cut-early": (0, 1, 2, 3), "kill-two": (0, 2), "shadow-cut": (0,)}
+CASES = [(f, s) for f in FAULTS for s in ISSUE11.get(f, SEEDS)]
+
+
+@pytest.mark.parametrize("fault,seed", CASES)
 def test_fault_on_a_multi_host_mission(tmp_path, fault, seed):
     r = run_fault(fault, seed, tmp_path)
     story = "\n".join(f"  {typ} {who or ''} {d[:120]}" for _, typ, who, d in r.events)
@@ -80,15 +85,22 @@ def test_fault_on_a_multi_host_mission(tmp_path, fault, seed):
         assert all(c == 4 for c in r.robot_codes.values()), r.robot_codes
         assert not r.log_complete  # salvaged, not closed
         return
-    assert r.base_code == 0, f"base station exit {r.base_code}: {r.outcome}\n{story}"
+    # 0: every goal visited; 5: goals left, named in mission_done (none but the shadowed goal here)
+    assert r.base_code == (5 if r.unserved else 0), f"base station exit {r.base_code}: {r.outcome}\n{story}"
     assert r.log_complete
     assert r.completed, f"{r.outcome}\n{story}"
+    if fault != "shadow-cut":  # (the shadowed goal is served once the wall is known, or named unservable)
+        assert r.unserved == [], f"{r.outcome}\n{story}"
     types = [(typ, who) for _, typ, who, _ in r.events]
-    assert ("robot_lost", r.victim) in types
-    i = types.index(("robot_lost", r.victim))
+    victims = r.victim.split(",")
+    for v in victims:
+        assert ("robot_lost", v) in types, story
+    i = min(types.index(("robot_lost", v)) for v in victims)
     assert any(typ == "replan" for typ, _ in types[i:]), "no replan after the loss"
+    if r.algorithm != "dpa-fmm" and fault in ("kill-early", "cut-early", "kill-two"):
+        assert any(typ == "replan" and "dpa-fmm clustering" in d for _, typ, _, d in r.events), story
     assert types[-1][0] == "mission_done"
-    others = {k: c for k, c in r.robot_codes.items() if k != r.victim}
+    others = {k: c for k, c in r.robot_codes.items() if k not in victims}
     assert set(others.values()) == {0}, r.robot_codes
     if fault == "cut-restore":
         assert ("robot_rejoined", r.victim) in types[i:], story
@@ -98,8 +110,13 @@ def test_fault_on_a_multi_host_mission(tmp_path, fault, seed):
         assert ("robot_rejoined", r.victim) in types[i:], story
         assert r.rejoin_s is not None and r.rejoin_s < 30.0, r.rejoin_s  # includes the new process's start-up
         assert r.robot_codes[r.victim] == 0, r.robot_codes  # the new process finished the mission
-    elif fault == "cut":
+    elif fault in ("cut", "cut-early"):
         assert r.robot_codes[r.victim] == 4, r.robot_codes  # it gave up waiting for the base
-    elif fault == "kill":
-        assert r.robot_codes[r.victim] == -9
+    elif fault in ("kill", "kill-early", "kill-two"):
+        assert all(r.robot_codes[v] == -9 for v in victims), r.robot_codes
+    elif fault == "shadow-cut":
+        # it drove back, its link came back: back within the lease plus the drive
+        assert r.recoveries >= 1 and ("recovery", r.victim) in types, story
+        assert r.back_s is not None and r.back_s < LEASE_S + 0.5 + r.drive_s, (r.back_s, r.drive_s)
+        assert r.robot_codes[r.victim] in (0, 4), r.robot_codes
 
