@@ -297,6 +297,7 @@ class RobotAgent:
         s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(pts, axis=0).T))]
         back = np.column_stack([t + s / self.scenario.speed, pts])
         self.rows = np.vstack([r[r[:, 0] < t], back])
+        self.last_t = min(self.last_t, t - 1e-9)  # its first row goes out with the next pose
         self.recovery = {"since": t, "end": float(back[-1, 0]), "to": (xc, yc), "why": why, "distance": float(s[-1])}
         self.drove_back = True
         self.out_ticks = 0

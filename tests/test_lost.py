@@ -6,19 +6,28 @@
   before the first visit (each planner), two robots killed at once, the robot holding a
   relay that deeper goals depend on. Each: every goal visited, exit 0, the events in
   the log, no process left;
-- exit codes: a mission that ends with goals unvisited exits 5 and names them.
+- exit codes: a mission that ends with goals unvisited exits 5 and names them;
+- recovery, signal only (the network stays up): a scripted obstacle that no robot senses
+  shadows the robot on its way to its goal; with ``--recover back`` it drives back to its
+  last connected point, twice, and the goal is named shadowed (exit 5); with ``hold`` it
+  goes on out of coverage and visits it (exit 0). The cut link (namespaces) is
+  ``shadow-cut`` in tests/test_netns.py.
 """
 
 from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
 import time
 
 import numpy as np
 import pytest
 
-from test_runtime import FAULT_SCN, _assert_all_ended, _events, _mission, _write_scenario
+from faultlab import SHADOW
+from procs import processes_named, reap
+from test_runtime import FAULT_SCN, _LoopbackBus, _assert_all_ended, _events, _mission, _unique, _write_scenario
 
 from basestation.node import BaseStation
 from basestation.run import EXIT_OK, EXIT_UNVISITED
@@ -26,7 +35,10 @@ from fleet.generate import random_office
 from fleet.mission import problem_of, run_mission
 from fleet.planning import ALGORITHMS
 from fleet.recording import read_log
+from fleet.messages import decode, encode, key_for
 from fleet.replan import FALLBACK_METHOD, replan
+from fleet.scenario import scenario_from_dict
+from robot_agent.node import AgentConfig, RobotAgent, _dist_to_segment
 
 PACE = "20"  # simulated s per wall s: a kill at t = 1 s lands well before the first visit (t > 20 s)
 TWO_SCN = (5, 0)  # dpa-fmm: r0 is a pure relay (at t = 22.9 s) for the depth-2 goals 0, 2, 3 (t >= 30.3 s)
@@ -181,3 +193,100 @@ def test_every_robot_killed_exits_goals_unvisited(tmp_path, scenarios, capfd):
     ev = _events(read_log(m["log"]))
     assert ev[-1][1]["type"] == "mission_done" and ev[-1][1]["unserved"] == [0, 1, 2]
     _assert_all_ended(m["procs"], m["mission"])
+
+
+# ------------------------------------------------------------------ recovery, signal only
+
+
+def _shadow_nodes(recover: str):
+    """The SHADOW mission in process (robots and base station on a loopback bus)."""
+    scn = scenario_from_dict(SHADOW)
+    base = BaseStation(scn, "dpa-fmm", "s")
+    agent = RobotAgent(AgentConfig("r0", "s", 0, recover=recover))
+    agent.on_scenario(decode(key_for("s", "scenario"), encode("fleet.Scenario", base.scenario_msg())))
+    base.on_alive(0)
+    bus = _LoopbackBus(base, {"r0": agent}, "s")
+    events = []
+    send = bus.from_base
+
+    def from_base(items):
+        events.extend(o for k, _, o in items if k == "event")
+        send(items)
+
+    bus.from_base = from_base
+    bus.from_base(base.plan_round("initial plan"))
+    bus.from_base(base.next())
+    bus.pump()
+    for _ in range(2000):
+        if base.done:
+            break
+        bus.from_base(base.next())
+        bus.pump()
+    assert base.done
+    return scn, base, agent, events
+
+
+def test_a_shadowed_robot_drives_back_to_its_last_connected_point():
+    scn, base, agent, events = _shadow_nodes("back")
+    rec = [e for e in events if e["type"] == "recovery"]
+    assert [e["detail"].split(":")[0].split(" at t")[0] for e in rec] == ["r0 out of coverage", "r0 back in coverage"] * 2, rec
+    # it was in coverage at its last connected point (by the walls that exist), and it
+    # ended there; the true map with the shadow, its plan's map without
+    t_c, xc, yc = agent.last_connected
+    end = agent.rows[-1]
+    assert np.allclose(end[1:], [xc, yc]) and agent.in_coverage(end[0], end[1:], agent._true_grid(end[0]))
+    assert not agent.in_coverage(40.0, np.asarray(scn.goals[0]), agent._true_grid(40.0))
+    assert agent.in_coverage(40.0, np.asarray(scn.goals[0]), agent.grid)
+    # the drive back retraces its own path: every point of it is a point it passed
+    rows = np.asarray(base.rows[0])
+    t0 = rec[0]["sim_time"]
+    out = rows[rows[:, 0] <= t0 + 1e-9]
+    back = rows[(rows[:, 0] > t0) & (rows[:, 0] <= rec[1]["sim_time"] + 1e-9)]
+    def on_path(p):
+        return min(_dist_to_segment(p, a, b) for a, b in zip(out[:-1, 1:], out[1:, 1:])) < 1e-6
+
+    assert len(back) and all(on_path(p) for p in back[:, 1:])
+    assert np.array_equal(np.unique(rows, axis=0), np.unique(agent.rows, axis=0))
+    done = events[-1]
+    assert done["type"] == "mission_done" and done["unserved"] == [0] and "shadowed" in done["detail"], done
+    assert base.shadowed() == {0} and base.unvisited() == [0]
+
+
+def test_a_shadowed_robot_that_holds_goes_on_out_of_coverage():
+    _, base, agent, events = _shadow_nodes("hold")
+    assert not [e for e in events if e["type"] == "recovery"]
+    assert base.visited == {0} and events[-1]["unserved"] == []
+    assert agent.last_connected is not None and agent.recovery is None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("recover,code", [("back", EXIT_UNVISITED), ("hold", EXIT_OK)])
+def test_fleet_mission_recover_flag(tmp_path, recover, code):
+    """``fleet mission --recover``: passed to every robot, in every pose of the log, and
+    the drive back in the log's events."""
+    import yaml
+
+    scn_path = tmp_path / "shadow.yaml"
+    scn_path.write_text(yaml.safe_dump(SHADOW))
+    mission = _unique("rec")
+    log = tmp_path / "m.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "fleet", "mission", str(scn_path), "--log", str(log), "--mission", mission, "--timeout", "60",
+                             "--recover", recover], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    try:
+        out, err = proc.communicate(timeout=90)
+    finally:
+        reap([proc])
+    assert proc.returncode == code, out + err
+    assert not processes_named(mission)
+    lg = read_log(log)
+    assert lg.complete, lg.error
+    poses = [m.obj for m in lg.messages if m.topic.endswith("/robot/r0/pose")]
+    assert poses and {p["recover"] for p in poses} == {recover}
+    ev = [e for _, e in _events(lg)]
+    rec = [e for e in ev if e["type"] == "recovery"]
+    if recover == "back":
+        assert len(rec) == 4 and "--recover back" in rec[0]["detail"], rec
+        assert any(p["state"] == "recovering" for p in poses)
+        assert "goals not visited: [0]" in out and "shadowed" in out, out
+    else:
+        assert not rec and "goals not visited" not in out, out
