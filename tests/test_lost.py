@@ -27,7 +27,7 @@ import pytest
 
 from faultlab import SHADOW
 from procs import processes_named, reap
-from test_runtime import FAULT_SCN, _LoopbackBus, _assert_all_ended, _events, _mission, _unique, _write_scenario
+from test_runtime import FAULT_SCN, _assert_all_ended, _events, _mission, _run_nodes, _unique, _write_scenario
 
 from basestation.node import BaseStation
 from basestation.run import EXIT_OK, EXIT_UNVISITED
@@ -35,10 +35,9 @@ from fleet.generate import random_office
 from fleet.mission import problem_of, run_mission
 from fleet.planning import ALGORITHMS
 from fleet.recording import read_log
-from fleet.messages import decode, encode, key_for
 from fleet.replan import FALLBACK_METHOD, replan
 from fleet.scenario import scenario_from_dict
-from robot_agent.node import AgentConfig, RobotAgent, _dist_to_segment
+from robot_agent.node import _dist_to_segment
 
 PACE = "20"  # simulated s per wall s: a kill at t = 1 s lands well before the first visit (t > 20 s)
 TWO_SCN = (5, 0)  # dpa-fmm: r0 is a pure relay (at t = 22.9 s) for the depth-2 goals 0, 2, 3 (t >= 30.3 s)
@@ -199,31 +198,9 @@ def test_every_robot_killed_exits_goals_unvisited(tmp_path, scenarios, capfd):
 
 
 def _shadow_nodes(recover: str):
-    """The SHADOW mission in process (robots and base station on a loopback bus)."""
-    scn = scenario_from_dict(SHADOW)
-    base = BaseStation(scn, "dpa-fmm", "s")
-    agent = RobotAgent(AgentConfig("r0", "s", 0, recover=recover))
-    agent.on_scenario(decode(key_for("s", "scenario"), encode("fleet.Scenario", base.scenario_msg())))
-    base.on_alive(0)
-    bus = _LoopbackBus(base, {"r0": agent}, "s")
-    events = []
-    send = bus.from_base
-
-    def from_base(items):
-        events.extend(o for k, _, o in items if k == "event")
-        send(items)
-
-    bus.from_base = from_base
-    bus.from_base(base.plan_round("initial plan"))
-    bus.from_base(base.next())
-    bus.pump()
-    for _ in range(2000):
-        if base.done:
-            break
-        bus.from_base(base.next())
-        bus.pump()
-    assert base.done
-    return scn, base, agent, events
+    """The SHADOW mission in process (robot and base station on a loopback bus)."""
+    base, bus = _run_nodes(scenario_from_dict(SHADOW), "dpa-fmm", "s", recover)
+    return base.scn, base, bus.agents["r0"], bus.events
 
 
 def test_a_shadowed_robot_drives_back_to_its_last_connected_point():

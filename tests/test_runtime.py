@@ -136,9 +136,12 @@ class _LoopbackBus:
         self.base, self.agents, self.mission = base, agents, mission
         self.q = collections.deque()
         self.decoded = collections.Counter()
+        self.events: list[dict] = []  # every fleet.Event the base station sent
 
     def from_base(self, items) -> None:
         for kind, robot, obj in items:
+            if kind == "event":
+                self.events.append(obj)
             self.q.append((key_for(self.mission, kind, robot), encode(schema_for_kind(kind), obj)))
 
     def from_robot(self, robot: str, items) -> None:
@@ -174,9 +177,9 @@ class _LoopbackBus:
             # event, rss: recorded by the base station, acted on by nobody
 
 
-def _run_nodes(scn, algorithm: str, mission: str = "equiv"):
+def _run_nodes(scn, algorithm: str, mission: str = "equiv", recover: str = "back"):
     base = BaseStation(scn, algorithm, mission)
-    agents = {f"r{i}": RobotAgent(AgentConfig(f"r{i}", mission, 0)) for i in range(base.n)}
+    agents = {f"r{i}": RobotAgent(AgentConfig(f"r{i}", mission, 0, recover=recover)) for i in range(base.n)}
     scen_key = key_for(mission, "scenario")
     scen = encode("fleet.Scenario", base.scenario_msg())
     for agent in agents.values():
