@@ -33,7 +33,7 @@ from fleet.messages import robot_index, timestamp
 from fleet.mission import problem_of
 from fleet.planning.common import FieldCache, Leg, Planner
 from fleet.scenario import Wall, build_grid, scenario_from_message
-from fleet.signal import SignalParams, measure_rss
+from fleet.signal import SignalParams, linked, measure_rss
 from fleet.simulate import robot_rows
 
 __all__ = ["AgentConfig", "RobotAgent", "robot_index"]
@@ -260,12 +260,23 @@ class RobotAgent:
 
     def in_coverage(self, t: float, pos: np.ndarray, grid) -> bool:
         """Linked to the base station at ``t``, directly or through live peers (at their
-        planned positions), on ``grid`` by the signal model (no multipath draw)."""
-        from fleet.metrics import _adjacency, connectivity
+        planned positions), on ``grid`` by the signal model (no multipath draw).
 
-        P = np.array([[pos] + [self.peer_position(n, t) for n in sorted(self.peers, key=robot_index)]], float)
-        reached, _ = connectivity(_adjacency(grid, self.signal, self.base, P))
-        return bool(reached[0, 1])
+        A search outwards from this robot, one vectorised link test per hop: most ticks
+        end at the first (a direct link), so 50 peers cost little more than one."""
+        nodes = np.array([self.base] + [self.peer_position(n, t) for n in sorted(self.peers, key=robot_index)], float).reshape(-1, 2)
+        todo = np.ones(len(nodes), bool)  # not reached yet; node 0 is the base station
+        frontier = np.asarray(pos, float).reshape(1, 2)
+        while len(frontier) and todo.any():
+            idx = np.flatnonzero(todo)
+            a = np.repeat(frontier, len(idx), axis=0)
+            b = np.tile(nodes[idx], (len(frontier), 1))
+            hit = linked(grid, self.signal, a, b).reshape(len(frontier), len(idx)).any(axis=0)
+            if hit[0] and idx[0] == 0:
+                return True
+            todo[idx[hit]] = False
+            frontier = nodes[idx[hit]]
+        return False
 
     def _watch_coverage(self, t: float, pos: np.ndarray) -> None:
         if self.recovery is not None:
