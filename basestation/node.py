@@ -130,7 +130,7 @@ class BaseStation:
     def plan_round(self, reason: str) -> list:
         """Plan the goals not yet visited with the live robots from where they are."""
         t_now = max(self.tick, 0) * self.dt
-        live = sorted(self.alive - self.awaiting)
+        live = sorted(self.alive - self.awaiting - self.rejoining)  # (a rejoining robot: from its next pose)
         remaining = [g for g in range(len(self.scn.goals)) if g not in self.visited and g not in self.cut_off and g not in self.shadowed()]
         grid = self.epochs[-1][1]
         here = {i: _snap_free(grid, self.pos[i]) for i in live}

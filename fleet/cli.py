@@ -324,8 +324,8 @@ def _exit_codes_help() -> str:
     return "exit status: " + "; ".join(f"{code} {what}" for code, what in sorted(EXIT_CODES.items())) + "."
 
 
-_RECOVER_HELP = ("what a robot does when it loses its link (the base station's liveliness gone, or its own RSS reports "
-                 "say it is out of coverage): back = drive back along its own path to the last point where it was "
+_RECOVER_HELP = ("what a robot does when it loses its link (the base station's liveliness gone, or its own coverage "
+                 "check says it is out of coverage where its map says it is in): back = drive back along its own path to the last point where it was "
                  "connected, rejoin there and get its remaining goals replanned; hold = stand where it is (default back)")
 
 
@@ -416,9 +416,9 @@ def build_parser() -> argparse.ArgumentParser:
     rb.add_argument("--id", required=True, help="robot id, r0 .. rN-1 (its index in the scenario's robots)")
     rb.add_argument("--mission", help="mission name (default: the only base station found)")
     rb.add_argument("--seed", type=int, default=0, help="mission seed for the multipath draws (default 0)")
-    rb.add_argument("--base-timeout", type=float, default=30.0, metavar="S", help="seconds to hold position after losing "
-                    "the base station before giving up (exit status 4); if the link comes back sooner the robot rejoins "
-                    "the mission (default 30)")
+    rb.add_argument("--base-timeout", type=float, default=30.0, metavar="S", help="seconds to wait for the base station after "
+                    "losing it (with --recover back: once back at its last connected point) before giving up (exit status 4); "
+                    "if the link comes back sooner the robot rejoins the mission (default 30)")
     rb.add_argument("--recover", choices=("back", "hold"), default="back", help=_RECOVER_HELP)
     _add_transport(rb, "Zenoh endpoint to listen on (default tcp/127.0.0.1:<any>)", "Zenoh endpoint of the base station or router, e.g. tcp/HOST:7447")
     rb.set_defaults(func=cmd_robot)
