@@ -1,7 +1,9 @@
 """Fault campaign on multi-host missions (network namespaces; needs root).
 
 Every fault of tests/faultlab.py (robot killed, hung, link cut, link cut and restored,
-robot killed and restarted, base station killed), injected once per seed at a random mission time, on a mission
+robot killed and restarted, base station killed; issue 11's: a robot killed or cut
+before the first visit, two robots killed at once, a robot that drives back into
+coverage), injected once per seed at a random mission time, on a mission
 whose base station, router and robots each run in a network namespace of their own.
 Prints one line per run and the faults table of docs/robustness.md.
 

@@ -134,7 +134,8 @@ def _loop(cfg: RobotConfig, agent: RobotAgent, bus: Bus, publish, stop) -> int:
         if now - last_clock > cfg.idle_timeout:
             print(f"{me}: no clock for {cfg.idle_timeout:g} s, exiting", file=sys.stderr)
             return EXIT_BASE_LOST
-        item = bus.get(0.2)
+        # (driving back on its own clock: wake up when it is there, not up to 0.2 s later)
+        item = bus.get(0.2 if back is None else max(0.0, min(0.2, back[0] - now)))
         if item is None:
             continue
         try:

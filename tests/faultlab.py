@@ -254,7 +254,10 @@ def run_fault(fault: str, seed: int, workdir: Path, timeout: float = 150.0) -> F
         run.drive_s = float(m.group(1)) / float(m.group(2)) if m else None
     # Messages lost from the log: seen by the observer, the base station records them.
     recorded = collections.Counter((m.topic, m.data) for m in lg.messages)
-    want = collections.Counter((k, p) for ns, k, p in seen if cutoff is None or ns < cutoff)
+    # (not what came after the log's last record: the base station had stopped, e.g. the
+    # hello of a robot whose link came back after the mission's end)
+    last = max((m.log_time_ns for m in lg.messages), default=0)
+    want = collections.Counter((k, p) for ns, k, p in seen if (cutoff is None or ns < cutoff) and ns <= last)
     run.observed = sum(want.values())
     run.lost = sum((want - recorded).values())
 
