@@ -267,3 +267,37 @@ def test_fleet_mission_recover_flag(tmp_path, recover, code):
         assert "goals not visited: [0]" in out and "shadowed" in out, out
     else:
         assert not rec and "goals not visited" not in out, out
+
+
+# ------------------------------------------------------------------ exit codes
+
+
+@pytest.mark.parametrize("command", ["mission", "basestation"])
+def test_exit_codes_are_in_the_help(command):
+    from fleet.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command").choices[command]
+    text = " ".join(sub.format_help().split())
+    for part in ("0 every goal visited", "1 aborted", "2 usage error", "5 ended with goals unvisited", "130 interrupted"):
+        assert part in text, text
+
+
+def test_basestation_interrupted_exits_130(tmp_path):
+    """`fleet basestation` Ctrl-C'd while it waits for its robots: 130, not 'aborted'."""
+    from basestation.launch import wait_listening
+    from fleet.transport import free_port
+
+    scn_path = _write_scenario(tmp_path / "s.yaml", *FAULT_SCN)
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "basestation", str(scn_path), "--mode", "router", "--listen", f"tcp/127.0.0.1:{port}",
+                             "--mission", _unique("int"), "--log", str(tmp_path / "b.mcap"), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_listening(port, proc, timeout=60)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+    finally:
+        reap([proc])
+    assert proc.returncode == 130, err
+    assert "interrupted" in err
+    assert read_log(tmp_path / "b.mcap").complete
