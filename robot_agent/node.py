@@ -227,12 +227,13 @@ class RobotAgent:
         trail = r[(r[:, 0] > self.last_t) & (r[:, 0] <= t)] if self.last_t >= 0 else r[r[:, 0] <= t]
         self.last_t = t
         pos = self.position(t)
-        self._watch_coverage(t, pos)
+        rss = self._rss(t, pos)
+        self._watch_coverage(t, pos, rss)
         state = self._state(t, pos)
         extra = {"back_to": [float(v) for v in self.recovery["to"]]} if state == "recovering" else {}
         out = [
             ("pose", self._pose_msg(t, pos, state, trail, **extra)),
-            ("rss", self._rss(t, pos)),
+            ("rss", rss),
         ]
         out += self._sense(t, pos)
         return out
@@ -251,11 +252,14 @@ class RobotAgent:
     # ------------------------------------------------------------- recovery
     def _true_grid(self, t: float):
         """The map with every wall that exists at ``t``: the plan's and the scripted
-        obstacles' (what the radio sees, whether reported or not)."""
-        walls = tuple(self.extra_walls) + tuple(w for ev in self.scenario.events if ev.time <= t for w in ev.walls)
-        key = _walls_key([{"from": w.start, "to": w.end, "material": w.material} for w in walls])
+        obstacles' (what the radio sees, whether reported or not); the plan's grid
+        itself when that is all."""
+        walls = set(self.extra_walls) | {w for ev in self.scenario.events if ev.time <= t for w in ev.walls}
+        if walls == set(self.extra_walls):
+            return self.grid
+        key = frozenset(walls)
         if self._true[0] != key:
-            self._true = (key, build_grid(self.scenario.map, extra_walls=walls))
+            self._true = (key, build_grid(self.scenario.map, extra_walls=tuple(sorted(walls, key=lambda w: (w.start, w.end, w.material)))))
         return self._true[1]
 
     def in_coverage(self, t: float, pos: np.ndarray, grid) -> bool:
@@ -278,10 +282,19 @@ class RobotAgent:
             frontier = nodes[idx[hit]]
         return False
 
-    def _watch_coverage(self, t: float, pos: np.ndarray) -> None:
+    def _watch_coverage(self, t: float, pos: np.ndarray, rss: dict) -> None:
         if self.recovery is not None:
             return
-        if self.in_coverage(t, pos, self._true_grid(t)):
+        grid = self._true_grid(t)
+        if grid is self.grid:
+            # Nothing the plan's map lacks: it cannot be out of coverage unexpectedly, and
+            # the search (4x an RSS report's cost with 50 peers) is not needed each tick;
+            # its RSS report says whether it is linked to the base station or a peer.
+            if any(m["rss_dbm"] >= self.signal.gamma_dbm for m in rss["measurements"]):
+                self.last_connected = (t, float(pos[0]), float(pos[1]))
+            self.out_ticks = 0
+            return
+        if self.in_coverage(t, pos, grid):
             self.last_connected = (t, float(pos[0]), float(pos[1]))
             self.out_ticks = 0
             return
