@@ -15,7 +15,9 @@ What the agent does (paper Alg. 1 and 2, distributed part):
   comes within sensing range;
 - recovery (paper Sect. 7, ``recover="back"``): it keeps the last point of its path
   where it was in coverage (linked to the base station, directly or through peers, by
-  the signal model of the walls that exist, scripted obstacles included). When it finds
+  the signal model of the walls that exist, scripted obstacles included; while no
+  scripted obstacle the plan's map lacks exists, its RSS report decides: a link to the
+  base station or to a peer). When it finds
   itself out of coverage where its plan's map says it should be in (an obstacle the
   map lacks shadows it) for ``coverage_ticks`` ticks, or when it loses the base station
   (``begin_recovery``, from the process), it drives back along its own path to that
