@@ -80,6 +80,7 @@ class RobotAgent:
     recovery: dict | None = None  # while driving back: {"since", "end", "to", "why"}
     drove_back: bool = False  # its rows are a drive back, not its plan (until the next plan)
     recovered_seqs: set = field(default_factory=set)  # plans it already drove back from
+    said_hello: bool = False  # (a process without a plan says hello on its first tick)
     _true: tuple = (None, None)  # (walls key, grid) of the world as it is
 
     # ------------------------------------------------------------- set-up
@@ -219,7 +220,12 @@ class RobotAgent:
     # ------------------------------------------------------------- tick
     def on_clock(self, msg: dict) -> list[tuple[str, dict]]:
         if self.seq < 0:
-            return []  # no plan yet (joined a mission under way): nothing true to report
+            # No plan yet (a new process joining a mission under way): nothing true to
+            # report, but a hello once, so that the base station plans for it.
+            if self.said_hello:
+                return []
+            self.said_hello = True
+            return [self.hello()]
         t = float(msg["sim_time"])
         if self.last_t >= 0.0 and t > max(self.last_t, self.synced_t) + 1.5 * float(msg["dt"]) and not self.drove_back:
             self._hold(t)  # ticks missed while cut off; a new plan follows

@@ -155,9 +155,8 @@ def _loop(cfg: RobotConfig, agent: RobotAgent, bus: Bus, publish, stop) -> int:
                         if d > 0:
                             back = (time.monotonic() + d / pace.rate(), agent.last_t + d)
                             print(f"{me}: driving back {agent.recovery['distance']:.1f} m to its last connected point ({d:.1f} s at pace {pace.rate():.1f})", file=sys.stderr, flush=True)
-                elif item.kind == "alive":
-                    if base_lost_at is not None or back is not None:
-                        print(f"{me}: base station back at {time.time():.3f}", file=sys.stderr, flush=True)
+                elif item.kind == "alive" and (base_lost_at is not None or back is not None):
+                    print(f"{me}: base station back at {time.time():.3f}", file=sys.stderr, flush=True)
                     base_lost_at = back = None
                     publish([agent.hello()])  # (ignored by a base station that did not miss it)
             elif kind == "alive" and who != me:
