@@ -12,7 +12,17 @@ What the agent does (paper Alg. 1 and 2, distributed part):
   to the base station and to every live peer, at the peer's position on its published
   legs, with multipath drawn from its own seeded generator;
 - it reports a scripted obstacle (scenario ``events``) once the obstacle exists and it
-  comes within sensing range.
+  comes within sensing range;
+- recovery (paper Sect. 7, ``recover="back"``): it keeps the last point of its path
+  where it was in coverage (linked to the base station, directly or through peers, by
+  the signal model of the walls that exist, scripted obstacles included; while no
+  scripted obstacle the plan's map lacks exists, its RSS report decides: a link to the
+  base station or to a peer). When it finds
+  itself out of coverage where its plan's map says it should be in (an obstacle the
+  map lacks shadows it) for ``coverage_ticks`` ticks, or when it loses the base station
+  (``begin_recovery``, from the process), it drives back along its own path to that
+  point; its poses say ``recovering`` until it is there, and the base station then
+  replans its goals. ``recover="hold"``: it stands where it is.
 """
 
 from __future__ import annotations
@@ -25,12 +35,13 @@ from fleet.messages import robot_index, timestamp
 from fleet.mission import problem_of
 from fleet.planning.common import FieldCache, Leg, Planner
 from fleet.scenario import build_grid, scenario_from_message, wall_from_message, wall_message
-from fleet.signal import SignalParams, measure_rss
+from fleet.signal import SignalParams, linked, measure_rss
 from fleet.simulate import robot_rows
 
 __all__ = ["AgentConfig", "RobotAgent", "robot_index"]
 
 SENSING_RANGE = 3.0  # [m] distance at which a robot notices a new wall
+RECOVER_MODES = ("back", "hold")
 
 
 @dataclass(frozen=True)
@@ -39,6 +50,12 @@ class AgentConfig:
     mission: str
     seed: int = 0
     sensing_range: float = SENSING_RANGE
+    recover: str = "back"  # one of RECOVER_MODES
+    coverage_ticks: int = 2  # ticks out of coverage (unexpectedly) before it drives back
+
+    def __post_init__(self):
+        if self.recover not in RECOVER_MODES:
+            raise ValueError(f"recover: {self.recover!r} is not one of {RECOVER_MODES}")
 
 
 def _walls_key(walls) -> tuple:
@@ -58,6 +75,13 @@ class RobotAgent:
     gone: set = field(default_factory=set)  # peers whose liveliness token went away
     reported: set = field(default_factory=set)  # walls keys already reported by anyone
     extra_walls: tuple = ()
+    last_connected: tuple | None = None  # (t, x, y): the last tick it was in coverage
+    out_ticks: int = 0  # consecutive ticks out of coverage where its map says it is in
+    recovery: dict | None = None  # while driving back: {"since", "end", "to", "why"}
+    drove_back: bool = False  # its rows are a drive back, not its plan (until the next plan)
+    recovered_seqs: set = field(default_factory=set)  # plans it already drove back from
+    said_hello: bool = False  # (a process without a plan says hello on its first tick)
+    _true: tuple = (None, None)  # (walls key, grid) of the world as it is
 
     # ------------------------------------------------------------- set-up
     def on_scenario(self, msg: dict) -> None:
@@ -96,8 +120,10 @@ class RobotAgent:
             raise ValueError(f"plan {msg['seq']}: a start, target, source or standing point lies outside the map")
         self.seq = msg["seq"]
         t0 = float(msg["sim_time"])
-        if 0.0 <= self.last_t < t0 - 1e-9:
+        if 0.0 <= self.last_t < t0 - 1e-9 and not self.drove_back:
             self._hold(t0)  # a plan for a robot that missed ticks: it rejoined
+        self.drove_back = False
+        self.recovery = None
         self.synced_t = max(self.synced_t, t0)
         start = np.asarray(msg["start"], float)
         prob = problem_of(self.scenario, self.grid)
@@ -194,9 +220,14 @@ class RobotAgent:
     # ------------------------------------------------------------- tick
     def on_clock(self, msg: dict) -> list[tuple[str, dict]]:
         if self.seq < 0:
-            return []  # no plan yet (joined a mission under way): nothing true to report
+            # No plan yet (a new process joining a mission under way): nothing true to
+            # report, but a hello once, so that the base station plans for it.
+            if self.said_hello:
+                return []
+            self.said_hello = True
+            return [self.hello()]
         t = float(msg["sim_time"])
-        if self.last_t >= 0.0 and t > max(self.last_t, self.synced_t) + 1.5 * float(msg["dt"]):
+        if self.last_t >= 0.0 and t > max(self.last_t, self.synced_t) + 1.5 * float(msg["dt"]) and not self.drove_back:
             self._hold(t)  # ticks missed while cut off; a new plan follows
         self.synced_t = max(self.synced_t, t)
         self.tick = int(msg["tick"])
@@ -204,31 +235,128 @@ class RobotAgent:
         trail = r[(r[:, 0] > self.last_t) & (r[:, 0] <= t)] if self.last_t >= 0 else r[r[:, 0] <= t]
         self.last_t = t
         pos = self.position(t)
-        end = float(r[-1, 0])
-        if t >= end:
-            state = "idle"
-        else:
-            nxt = r[r[:, 0] > t][0]
-            state = "moving" if np.hypot(nxt[1] - pos[0], nxt[2] - pos[1]) > 1e-12 else "waiting"
+        rss = self._rss(t, pos)
+        self._watch_coverage(t, pos, rss)
+        state = self._state(t, pos)
+        extra = {"back_to": [float(v) for v in self.recovery["to"]]} if state == "recovering" else {}
         out = [
-            (
-                "pose",
-                {
-                    "timestamp": timestamp(t),
-                    "frame_id": "map",
-                    "pose": {"position": {"x": float(pos[0]), "y": float(pos[1]), "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
-                    "mission": self.cfg.mission,
-                    "robot": self.cfg.robot,
-                    "tick": self.tick,
-                    "sim_time": t,
-                    "state": state,
-                    "trail": [[float(a), float(b), float(c)] for a, b, c in trail],
-                },
-            ),
-            ("rss", self._rss(t, pos)),
+            ("pose", self._pose_msg(t, pos, state, trail, **extra)),
+            ("rss", rss),
         ]
         out += self._sense(t, pos)
         return out
+
+    def _state(self, t: float, pos: np.ndarray) -> str:
+        if self.recovery is not None:
+            if t < self.recovery["end"] - 1e-9:
+                return "recovering"
+            self.recovery = None  # back at its last connected point: it waits for a plan
+        r = self.rows
+        if t >= float(r[-1, 0]):
+            return "idle"
+        nxt = r[r[:, 0] > t][0]
+        return "moving" if np.hypot(nxt[1] - pos[0], nxt[2] - pos[1]) > 1e-12 else "waiting"
+
+    # ------------------------------------------------------------- recovery
+    def _true_grid(self, t: float):
+        """The map with every wall that exists at ``t``: the plan's and the scripted
+        obstacles' (what the radio sees, whether reported or not); the plan's grid
+        itself when that is all."""
+        walls = set(self.extra_walls) | {w for ev in self.scenario.events if ev.time <= t for w in ev.walls}
+        if walls == set(self.extra_walls):
+            return self.grid
+        key = frozenset(walls)
+        if self._true[0] != key:
+            self._true = (key, build_grid(self.scenario.map, extra_walls=tuple(sorted(walls, key=lambda w: (w.start, w.end, w.material)))))
+        return self._true[1]
+
+    def in_coverage(self, t: float, pos: np.ndarray, grid) -> bool:
+        """Linked to the base station at ``t``, directly or through live peers (at their
+        planned positions), on ``grid`` by the signal model (no multipath draw).
+
+        A search outwards from this robot, one vectorised link test per hop: most ticks
+        end at the first (a direct link), so 50 peers cost little more than one."""
+        nodes = np.array([self.base] + [self.peer_position(n, t) for n in sorted(self.peers, key=robot_index)], float).reshape(-1, 2)
+        todo = np.ones(len(nodes), bool)  # not reached yet; node 0 is the base station
+        frontier = np.asarray(pos, float).reshape(1, 2)
+        while len(frontier) and todo.any():
+            idx = np.flatnonzero(todo)
+            a = np.repeat(frontier, len(idx), axis=0)
+            b = np.tile(nodes[idx], (len(frontier), 1))
+            hit = linked(grid, self.signal, a, b).reshape(len(frontier), len(idx)).any(axis=0)
+            if hit[0] and idx[0] == 0:
+                return True
+            todo[idx[hit]] = False
+            frontier = nodes[idx[hit]]
+        return False
+
+    def _watch_coverage(self, t: float, pos: np.ndarray, rss: dict) -> None:
+        if self.recovery is not None:
+            return
+        grid = self._true_grid(t)
+        if grid is self.grid:
+            # Nothing the plan's map lacks: it cannot be out of coverage unexpectedly, and
+            # the search (4x an RSS report's cost with 50 peers) is not needed each tick;
+            # its RSS report says whether it is linked to the base station or a peer.
+            if any(m["rss_dbm"] >= self.signal.gamma_dbm for m in rss["measurements"]):
+                self.last_connected = (t, float(pos[0]), float(pos[1]))
+            self.out_ticks = 0
+            return
+        if self.in_coverage(t, pos, grid):
+            self.last_connected = (t, float(pos[0]), float(pos[1]))
+            self.out_ticks = 0
+            return
+        # Out of coverage where the plan's map says it is in: something the map lacks.
+        self.out_ticks = self.out_ticks + 1 if self.in_coverage(t, pos, self.grid) else 0
+        if self.cfg.recover == "back" and self.out_ticks >= self.cfg.coverage_ticks and self.seq not in self.recovered_seqs:
+            self.begin_recovery(t, "out of coverage")
+
+    def begin_recovery(self, t: float, why: str) -> float:
+        """Drive back from where it is at ``t`` along its own path to its last connected
+        point, at its speed; returns the drive's sim duration [s] (0: it is there, or
+        ``recover="hold"``, or it never was connected: it holds)."""
+        if self.cfg.recover != "back" or self.last_connected is None or self.recovery is not None:
+            return 0.0
+        t_c, xc, yc = self.last_connected
+        r = self.rows
+        here = self.position(t)
+        past = r[(r[:, 0] > t_c) & (r[:, 0] < t)]
+        pts = np.vstack([[here], past[::-1, 1:], [[xc, yc]]])
+        keep = np.r_[True, np.hypot(*np.diff(pts, axis=0).T) > 1e-9]
+        pts = pts[keep]
+        if len(pts) < 2:
+            return 0.0
+        s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(pts, axis=0).T))]
+        back = np.column_stack([t + s / self.scenario.speed, pts])
+        self.rows = np.vstack([r[r[:, 0] < t], back])
+        self.last_t = min(self.last_t, t - 1e-9)  # its first row goes out with the next pose
+        self.recovery = {"since": t, "end": float(back[-1, 0]), "to": (xc, yc), "why": why, "distance": float(s[-1])}
+        self.drove_back = True
+        self.out_ticks = 0
+        self.recovered_seqs.add(self.seq)
+        return float(back[-1, 0] - t)
+
+    def hello(self) -> tuple[str, dict]:
+        """The pose it sends on seeing the base station (again): ``rejoin`` set, no trail;
+        state ``lost`` when it has no plan (a new process: no past to tell)."""
+        t = max(self.last_t, 0.0)
+        pos = self.position(t) if self.rows is not None else np.zeros(2)
+        return ("pose", self._pose_msg(t, pos, "lost" if self.seq < 0 else "waiting", [], rejoin=True))
+
+    def _pose_msg(self, t: float, pos: np.ndarray, state: str, trail, **extra) -> dict:
+        return {
+            "timestamp": timestamp(t),
+            "frame_id": "map",
+            "pose": {"position": {"x": float(pos[0]), "y": float(pos[1]), "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+            "mission": self.cfg.mission,
+            "robot": self.cfg.robot,
+            "tick": max(self.tick, 0),
+            "sim_time": t,
+            "state": state,
+            "trail": [[float(a), float(b), float(c)] for a, b, c in trail],
+            "recover": self.cfg.recover,
+            **extra,
+        }
 
     def _rss(self, t: float, pos: np.ndarray) -> dict:
         names = ["base"] + sorted(self.peers, key=robot_index)

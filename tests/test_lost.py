@@ -1,0 +1,303 @@
+"""A lost robot never ends a feasible mission (issue 11).
+
+- fleet.replan: with fewer robots than goals FMM, CA-FMM and DP-FMM give way to DPA-FMM's
+  clustering, and the replan says so;
+- real processes (base station, robot agents over Zenoh on loopback): a robot killed
+  before the first visit (each planner), two robots killed at once, the robot holding a
+  relay that deeper goals depend on. Each: every goal visited, exit 0, the events in
+  the log, no process left;
+- exit codes: a mission that ends with goals unvisited exits 5 and names them;
+- recovery, signal only (the network stays up): a scripted obstacle that no robot senses
+  shadows the robot on its way to its goal; with ``--recover back`` it drives back to its
+  last connected point, twice, and the goal is named shadowed (exit 5); with ``hold`` it
+  goes on out of coverage and visits it (exit 0). The cut link (namespaces) is
+  ``shadow-cut`` in tests/test_netns.py.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from faultlab import SHADOW
+from procs import processes_named, reap
+from test_runtime import FAULT_SCN, _assert_all_ended, _events, _mission, _run_nodes, _unique, _write_scenario
+
+from basestation.node import BaseStation
+from basestation.run import EXIT_OK, EXIT_UNVISITED
+from fleet.generate import random_office
+from fleet.mission import problem_of, run_mission
+from fleet.planning import ALGORITHMS
+from fleet.recording import read_log
+from fleet.replan import FALLBACK_METHOD, replan
+from fleet.scenario import scenario_from_dict
+from robot_agent.node import _dist_to_segment
+
+PACE = "20"  # simulated s per wall s: a kill at t = 1 s lands well before the first visit (t > 20 s)
+TWO_SCN = (5, 0)  # dpa-fmm: r0 is a pure relay (at t = 22.9 s) for the depth-2 goals 0, 2, 3 (t >= 30.3 s)
+
+
+# ------------------------------------------------------------------ pure
+
+
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+def test_replan_with_fewer_robots_than_goals_uses_dpa_clustering(algorithm):
+    scn = random_office(*FAULT_SCN)
+    prob = problem_of(scn)
+    full = replan(prob, algorithm)
+    assert full.method == algorithm and full.why == "" and not full.plan.unserved
+    fewer = type(prob)(prob.grid, prob.signal, prob.base, prob.goals, prob.robots[:2], prob.speed)
+    r = replan(fewer, algorithm)
+    if algorithm == "dpa-fmm":
+        assert r.method == "dpa-fmm" and r.why == ""
+    else:
+        assert r.method == FALLBACK_METHOD and f"{algorithm} needs one robot per goal: 2 robots for 3 goals" in r.why
+    assert r.plan.algorithm == "dpa-fmm" and len(r.plan.robots) == 2
+    visited = sorted(leg.goal for rp in r.plan.robots for leg in rp.legs if leg.goal is not None)
+    assert visited == [0, 1, 2] and not r.plan.unserved
+
+
+def test_no_robot_left_ends_with_goals_unvisited_named():
+    """Node level: every robot lost before a visit: the mission ends, the last event names
+    the goals left in ``unserved`` and says why."""
+    scn = random_office(*FAULT_SCN)
+    base = BaseStation(scn, "dp-fmm", "m")
+    for i in range(base.n):
+        base.on_alive(i)
+    base.plan_round("initial plan")
+    base.next()
+    for i in range(base.n):
+        base.on_gone(i)
+    out = base.next()
+    ev = [o for k, _, o in out if k == "event"]
+    assert [e["type"] for e in ev] == ["replan", "mission_done"], ev
+    assert ev[0]["unserved"] == [0, 1, 2] and "no robot left" in ev[0]["detail"]
+    assert ev[1]["unserved"] == [0, 1, 2] and "goals not visited: [0, 1, 2]" in ev[1]["detail"]
+    assert base.unvisited() == [0, 1, 2]
+
+
+# ------------------------------------------------------------------ real processes
+
+
+@pytest.fixture(scope="module")
+def scenarios(tmp_path_factory):
+    d = tmp_path_factory.mktemp("lost")
+    return {"fault": _write_scenario(d / "fault.yaml", *FAULT_SCN), "two": _write_scenario(d / "two.yaml", *TWO_SCN)}
+
+
+def _kill_and_finish(m, victims, at: float):
+    """Kill ``victims`` (robot indices) once the clock passes ``at``; the base station's
+    exit code and the others'."""
+    w = m["watch"]
+    w.wait_sim_time(at, timeout=60, alive=m["procs"])
+    for v in victims:
+        os.kill(m["robots"][v].pid, signal.SIGKILL)
+    code = m["base"].wait(timeout=90)
+    others = [p.wait(timeout=20) for k, p in enumerate(m["robots"]) if k not in victims]
+    return code, others
+
+
+def _check_completed(m, n_goals: int, victims, method: str | None):
+    """The log: each victim lost before any goal it had was visited, a replan after the
+    losses naming ``method``, every goal reached, mission_done last with nothing unserved."""
+    lg = read_log(m["log"])
+    assert lg.complete, lg.error
+    ev = _events(lg)
+    story = "\n".join(f"  {e['type']} {e['robot']} {e['detail'][:140]}" for _, e in ev)
+    lost = {e["robot"]: t for t, e in ev if e["type"] == "robot_lost"}
+    assert set(lost) == {f"r{v}" for v in victims}, story
+    t_lost = max(lost.values())
+    replans = [e for t, e in ev if e["type"] == "replan" and t >= t_lost]
+    assert replans, story
+    if method is not None:
+        assert replans[0]["method"] == method, story
+    reached = {e["goals"][0]: (t, e["robot"]) for t, e in ev if e["type"] == "goal_reached"}
+    assert set(reached) == set(range(n_goals)), story
+    assert all(who not in lost for _, who in reached.values()), story
+    assert ev[-1][1]["type"] == "mission_done" and ev[-1][1]["unserved"] == [], story
+    return ev, reached, lost
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+def test_kill_before_the_first_visit_completes_with_the_robots_left(tmp_path, scenarios, algorithm, capfd):
+    """Issue 11's report: r1 killed at t ~ 1 s, before any visit; 2 robots for 3 goals."""
+    scn = random_office(*FAULT_SCN)
+    with _mission(tmp_path, scenarios["fault"], len(scn.robots), algorithm, base_extra=("--pace", PACE)) as m:
+        code, others = _kill_and_finish(m, [1], 1.0)
+    out = capfd.readouterr().out
+    assert code == EXIT_OK, out
+    assert others == [0, 0]
+    assert "goals not visited" not in out, out
+    ev, reached, lost = _check_completed(m, len(scn.goals), [1], "dpa-fmm" if algorithm == "dpa-fmm" else FALLBACK_METHOD)
+    assert min(t for t, _ in reached.values()) > lost["r1"], "a goal was visited before the kill: it came too late"
+    _assert_all_ended(m["procs"], m["mission"])
+
+
+@pytest.mark.slow
+def test_two_robots_killed_at_once(tmp_path, scenarios):
+    scn = random_office(*TWO_SCN)
+    with _mission(tmp_path, scenarios["two"], len(scn.robots), "dp-fmm", base_extra=("--pace", PACE)) as m:
+        code, others = _kill_and_finish(m, [0, 1], 1.0)
+    assert code == EXIT_OK
+    assert others == [0, 0, 0]
+    _check_completed(m, len(scn.goals), [0, 1], FALLBACK_METHOD)
+    _assert_all_ended(m["procs"], m["mission"])
+
+
+@pytest.mark.slow
+def test_the_robot_holding_a_relay_is_killed(tmp_path, scenarios):
+    """dpa-fmm on TWO_SCN: r0 stands as the relay of goals 0, 2, 3 (depth 2) from t = 22.9 s;
+    killed at t = 25 s, before any of them is visited: the replan puts another robot there."""
+    scn = random_office(*TWO_SCN)
+    off = run_mission(scn, "dpa-fmm")
+    r0 = off.parts[0].plan.robots[0]
+    assert r0.relay_at is not None and all(leg.kind == "relay" for leg in r0.legs)
+    deep = [g for g, d in enumerate(off.parts[0].plan.diagnostics["goal_depth"]) if d == 2]
+    assert min(v.time for v in off.visits if v.goal in deep) > 26.0
+    with _mission(tmp_path, scenarios["two"], len(scn.robots), "dpa-fmm", base_extra=("--pace", PACE)) as m:
+        code, others = _kill_and_finish(m, [0], 25.0)
+    assert code == EXIT_OK
+    assert others == [0] * 4
+    ev, reached, lost = _check_completed(m, len(scn.goals), [0], "dpa-fmm")
+    assert all(reached[g][0] > lost["r0"] for g in deep), "a deep goal was visited before the relay was lost"
+    # the relay was lost while in place: its last pose was at its relay position
+    lg = read_log(m["log"])
+    poses = [msg.obj for msg in lg.messages if msg.topic.endswith("/robot/r0/pose")]
+    last = poses[-1]["pose"]["position"]
+    assert np.hypot(last["x"] - r0.relay_at[0], last["y"] - r0.relay_at[1]) < 1e-6, (last, r0.relay_at)
+    _assert_all_ended(m["procs"], m["mission"])
+
+
+@pytest.mark.slow
+def test_every_robot_killed_exits_goals_unvisited(tmp_path, scenarios, capfd):
+    """Nothing left to serve the goals: exit 5, the output and the log name them."""
+    scn = random_office(*FAULT_SCN)
+    with _mission(tmp_path, scenarios["fault"], len(scn.robots), "fmm", base_extra=("--pace", PACE)) as m:
+        m["watch"].wait_sim_time(1.0, timeout=60, alive=m["procs"])
+        for p in m["robots"]:
+            p.kill()
+        t0 = time.monotonic()
+        code = m["base"].wait(timeout=60)
+    out = capfd.readouterr().out
+    assert code == EXIT_UNVISITED, out
+    assert time.monotonic() - t0 < 20
+    assert "goals not visited: [0, 1, 2]" in out and "cannot be served connected by the robots left: [0, 1, 2]" in out, out
+    ev = _events(read_log(m["log"]))
+    assert ev[-1][1]["type"] == "mission_done" and ev[-1][1]["unserved"] == [0, 1, 2]
+    _assert_all_ended(m["procs"], m["mission"])
+
+
+# ------------------------------------------------------------------ recovery, signal only
+
+
+def _shadow_nodes(recover: str):
+    """The SHADOW mission in process (robot and base station on a loopback bus)."""
+    base, bus = _run_nodes(scenario_from_dict(SHADOW), "dpa-fmm", "s", recover)
+    return base.scn, base, bus.agents["r0"], bus.events
+
+
+def test_a_shadowed_robot_drives_back_to_its_last_connected_point():
+    scn, base, agent, events = _shadow_nodes("back")
+    rec = [e for e in events if e["type"] == "recovery"]
+    assert [e["detail"].split(":")[0].split(" at t")[0] for e in rec] == ["r0 out of coverage", "r0 back in coverage"] * 2, rec
+    # it was in coverage at its last connected point (by the walls that exist), and it
+    # ended there; the true map with the shadow, its plan's map without
+    t_c, xc, yc = agent.last_connected
+    end = agent.rows[-1]
+    assert np.allclose(end[1:], [xc, yc]) and agent.in_coverage(end[0], end[1:], agent._true_grid(end[0]))
+    assert not agent.in_coverage(40.0, np.asarray(scn.goals[0]), agent._true_grid(40.0))
+    assert agent.in_coverage(40.0, np.asarray(scn.goals[0]), agent.grid)
+    # the drive back retraces its own path: every point of it is a point it passed
+    rows = np.asarray(base.rows[0])
+    t0 = rec[0]["sim_time"]
+    out = rows[rows[:, 0] <= t0 + 1e-9]
+    back = rows[(rows[:, 0] > t0) & (rows[:, 0] <= rec[1]["sim_time"] + 1e-9)]
+    def on_path(p):
+        return min(_dist_to_segment(p, a, b) for a, b in zip(out[:-1, 1:], out[1:, 1:])) < 1e-6
+
+    assert len(back) and all(on_path(p) for p in back[:, 1:])
+    assert np.array_equal(np.unique(rows, axis=0), np.unique(agent.rows, axis=0))
+    done = events[-1]
+    assert done["type"] == "mission_done" and done["unserved"] == [0] and "shadowed" in done["detail"], done
+    assert base.shadowed() == {0} and base.unvisited() == [0]
+
+
+def test_a_shadowed_robot_that_holds_goes_on_out_of_coverage():
+    _, base, agent, events = _shadow_nodes("hold")
+    assert not [e for e in events if e["type"] == "recovery"]
+    assert base.visited == {0} and events[-1]["unserved"] == []
+    assert agent.last_connected is not None and agent.recovery is None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("recover,code", [("back", EXIT_UNVISITED), ("hold", EXIT_OK)])
+def test_fleet_mission_recover_flag(tmp_path, recover, code):
+    """``fleet mission --recover``: passed to every robot, in every pose of the log, and
+    the drive back in the log's events."""
+    import yaml
+
+    scn_path = tmp_path / "shadow.yaml"
+    scn_path.write_text(yaml.safe_dump(SHADOW))
+    mission = _unique("rec")
+    log = tmp_path / "m.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "fleet", "mission", str(scn_path), "--log", str(log), "--mission", mission, "--timeout", "60",
+                             "--recover", recover], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    try:
+        out, err = proc.communicate(timeout=90)
+    finally:
+        reap([proc])
+    assert proc.returncode == code, out + err
+    assert not processes_named(mission)
+    lg = read_log(log)
+    assert lg.complete, lg.error
+    poses = [m.obj for m in lg.messages if m.topic.endswith("/robot/r0/pose")]
+    assert poses and {p["recover"] for p in poses} == {recover}
+    ev = [e for _, e in _events(lg)]
+    rec = [e for e in ev if e["type"] == "recovery"]
+    if recover == "back":
+        assert len(rec) == 4 and "--recover back" in rec[0]["detail"], rec
+        assert any(p["state"] == "recovering" for p in poses)
+        assert "goals not visited: [0]" in out and "shadowed" in out, out
+    else:
+        assert not rec and "goals not visited" not in out, out
+
+
+# ------------------------------------------------------------------ exit codes
+
+
+@pytest.mark.parametrize("command", ["mission", "basestation"])
+def test_exit_codes_are_in_the_help(command):
+    from fleet.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command").choices[command]
+    text = " ".join(sub.format_help().split())
+    for part in ("0 every goal visited", "1 aborted", "2 usage error", "5 ended with goals unvisited", "130 interrupted"):
+        assert part in text, text
+
+
+def test_basestation_interrupted_exits_130(tmp_path):
+    """`fleet basestation` Ctrl-C'd while it waits for its robots: 130, not 'aborted'."""
+    from basestation.launch import wait_listening
+    from fleet.transport import free_port
+
+    scn_path = _write_scenario(tmp_path / "s.yaml", *FAULT_SCN)
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "basestation", str(scn_path), "--mode", "router", "--listen", f"tcp/127.0.0.1:{port}",
+                             "--mission", _unique("int"), "--log", str(tmp_path / "b.mcap"), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_listening(port, proc, timeout=60)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+    finally:
+        reap([proc])
+    assert proc.returncode == 130, err
+    assert "interrupted" in err
+    assert read_log(tmp_path / "b.mcap").complete
