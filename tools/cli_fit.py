@@ -19,6 +19,7 @@ import io
 import math
 import os
 from dataclasses import dataclass, field, replace
+from typing import Callable
 from pathlib import Path
 
 import numpy as np
@@ -41,7 +42,6 @@ from fleet.signal import SignalParams
 __all__ = ["register", "cmd_fit"]
 
 CSV_REQUIRED = ("tx_x", "tx_y", "rx_x", "rx_y", "rss_dbm")
-CSV_OPTIONAL = ("time", "link")
 MCAP_MAGIC = bytes((137, 77, 67, 65, 80, 48, 13, 10))
 PLOT_POINTS = 20_000  # per panel at most
 
@@ -62,8 +62,13 @@ their prior value and the output says so.
 INPUT is a mission's MCAP log (the walls and the prior come from the scenario recorded
 in it; obstacle walls from the plans; a truncated log is fitted from what is whole) or
 a CSV file with a header row: tx_x, tx_y, rx_x, rx_y, rss_dbm [m, dBm], optional time
-[s] and link (any label), names in any case, other columns ignored; rows are counted
-as in a spreadsheet (the header is row 1). A CSV needs --map SCENARIO.yaml for the
+[s] and link (any label), names in any case, other columns ignored; the RSS column may
+also be called rss, rssi or rssi_dbm, the time column time_s, timestamp or t (seconds,
+or ISO 8601 wall-clock times: seconds from the first row's); any other names with
+--columns rss=SIGNAL,time=T,... . A UTF-8 byte-order mark and CRLF line ends are fine;
+rows are counted as in a spreadsheet (the header is row 1); the output names the
+columns it used. A .parquet file with the same columns is read too (needs pyarrow;
+records counted from 1). A CSV or Parquet file needs --map SCENARIO.yaml for the
 walls and the prior. Series for the moving average: per link label in time (or file)
 order; with time but no link, per transmitter position in time order, cut where the
 receiver jumps more than 2 m; with neither, the repeated samples of each (transmitter,
@@ -82,13 +87,18 @@ def register(sub) -> None:
         description=_DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("input", metavar="INPUT", help="mission log (.mcap) or CSV of measurements")
+    p.add_argument("input", metavar="INPUT", help="mission log (.mcap), CSV or Parquet file of measurements")
     p.add_argument("--map", metavar="SCENARIO.yaml", help="scenario file with the walls (and the prior signal parameters); required for CSV input, overrides the log's scenario for a log")
     p.add_argument("-o", "--output", metavar="FITTED.yaml", help="write the fitted parameters as a YAML signal: mapping (for fleet plan --signal)")
     p.add_argument("--png", metavar="FIG.png", help="draw measured (smoothed) and model RSS against distance, LoS and NLoS (needs matplotlib)")
     p.add_argument("--window", type=int, default=DEFAULT_WINDOW, metavar="W", help=f"moving-average window in samples, odd, >= 3 (default {DEFAULT_WINDOW})")
     p.add_argument("--tx-power", type=float, metavar="DBM", help="transmit power P_tx [dBm] to report L0 against (default: the prior's)")
     p.add_argument("--mission", help="the mission to fit, when a log holds several")
+    p.add_argument(
+        "--columns", metavar="ROLE=NAME,...",
+        help="CSV/Parquet column names other than the accepted ones, e.g. rss=SIGNAL,time=T "
+        "(roles: tx_x, tx_y, rx_x, rx_y, rss, time, link)",
+    )
     p.set_defaults(func=cmd_fit)
 
 
@@ -148,13 +158,55 @@ def _load_map(path: str):
     return load_scenario(path)
 
 
-def _read_csv(path: Path, a) -> _Data:
-    from fleet.scenario import build_grid
+# Accepted header names of each column (any case, surrounding blanks ignored); the first
+# is the name the fit reports. Anything else is mapped with --columns ROLE=NAME.
+COLUMN_NAMES = {
+    "tx_x": ("tx_x",),
+    "tx_y": ("tx_y",),
+    "rx_x": ("rx_x",),
+    "rx_y": ("rx_y",),
+    "rss_dbm": ("rss_dbm", "rssi_dbm", "rss", "rssi"),
+    "time": ("time", "time_s", "timestamp", "t"),
+    "link": ("link",),
+}
+# --columns roles: the column names above, and the short ones people type.
+COLUMN_ROLES = {**{k: k for k in COLUMN_NAMES}, "rss": "rss_dbm", "rssi": "rss_dbm"}
+PARQUET_MAGIC = b"PAR1"
 
-    if not a.map:
-        raise FleetError(f"{path}: CSV input needs --map SCENARIO.yaml (the walls, and the prior signal parameters)")
-    scn = _load_map(a.map)
+
+@dataclass
+class _Table:
+    """A table of measurements as read: the header and a way to get a column's cells."""
+
+    header: list[str]  # as written, blanks stripped
+    n_rows: int
+    cells: Callable[[int], list]  # header index -> its n_rows cells (str, number, datetime or None)
+    row: Callable[[int], str]  # record index -> the row as the user counts it ("row 12")
+    kind: str  # "CSV" or "Parquet"
+
+
+def parse_columns(spec: str | None) -> dict[str, str]:
+    """``--columns rss=SIGNAL,time=T`` as {canonical role: header name}; FleetError naming the bad item."""
+    if spec is None:
+        return {}
+    out: dict[str, str] = {}
+    for item in spec.split(","):
+        role, eq, name = item.partition("=")
+        role, name = role.strip().lower(), name.strip()
+        if not eq or not role or not name:
+            raise FleetError(f"--columns: expected ROLE=NAME[,ROLE=NAME...], got {item.strip()!r}")
+        if role not in COLUMN_ROLES:
+            raise FleetError(f"--columns {item.strip()}: unknown role {role!r} (roles: {', '.join(k for k in COLUMN_ROLES if k != 'rssi')})")
+        canon = COLUMN_ROLES[role]
+        if canon in out:
+            raise FleetError(f"--columns: role {role} is given twice")
+        out[canon] = name
+    return out
+
+
+def _read_csv_table(path: Path) -> _Table:
     try:
+        # utf-8-sig drops the byte-order mark that spreadsheets write; csv reads CRLF too.
         text = path.read_bytes().decode("utf-8-sig")
     except UnicodeDecodeError as e:
         raise FleetError(f"{path}: not a text CSV file (byte {e.start} is not UTF-8); a mission log must be an MCAP file") from None
@@ -167,17 +219,6 @@ def _read_csv(path: Path, a) -> _Data:
             header = next(reader, None)
         if header is None:
             raise FleetError(f"{path}: empty file, expected a header row ({', '.join(CSV_REQUIRED)}[, time, link])")
-        names = [h.strip().lower() for h in header]
-        dup = sorted({n for n in names if n and names.count(n) > 1})
-        if dup:
-            raise FleetError(f"{path}: column {dup[0]} appears twice in the header")
-        missing = [c for c in CSV_REQUIRED if c not in names]
-        if missing:
-            raise FleetError(
-                f"{path}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
-                f"(the header has {', '.join(h.strip() for h in header) or 'nothing'}; needed: {', '.join(CSV_REQUIRED)}, optional time, link)"
-            )
-        col = {n: names.index(n) for n in CSV_REQUIRED + CSV_OPTIONAL if n in names}
         rows, lines = [], []
         for row in reader:
             if not any(c.strip() for c in row):
@@ -188,34 +229,155 @@ def _read_csv(path: Path, a) -> _Data:
             lines.append(reader.line_num)
     except csv.Error as e:
         raise FleetError(f"{path}: row {reader.line_num}: not valid CSV: {e}") from None
-    if not rows:
-        raise FleetError(f"{path}: no measurements (only a header row)")
-    lines = np.asarray(lines)
+    return _Table(
+        header=[h.strip() for h in header],
+        n_rows=len(rows),
+        cells=lambda k: [r[k] for r in rows],
+        row=lambda i: f"row {lines[i]}",
+        kind="CSV",
+    )
 
-    def numbers(name):
-        k = col[name]
-        cells = [r[k] for r in rows]
-        try:
-            v = np.asarray(cells, dtype=float)
-        except ValueError:
-            v = None
-        if v is None or not np.isfinite(v).all():
-            for i, c in enumerate(cells):
-                try:
-                    x = float(c)
-                except ValueError:
-                    raise FleetError(f"{path}: row {lines[i]}, column {header[k].strip()}: {c.strip()!r} is not a number") from None
-                if not math.isfinite(x):
-                    raise FleetError(f"{path}: row {lines[i]}, column {header[k].strip()}: {c.strip()!r} is not a finite number")
+
+def _read_parquet_table(path: Path) -> _Table:
+    try:
+        import pyarrow.parquet as pq
+    except ImportError:
+        raise FleetError(
+            f"{path}: reading Parquet needs pyarrow, which is not installed: pip install pyarrow "
+            "(or pip install 'fleet-deploy[parquet]'), or save the table as CSV"
+        ) from None
+    try:
+        table = pq.read_table(path)
+    except (OSError, ValueError) as e:  # pyarrow's ArrowInvalid is a ValueError
+        raise FleetError(f"{path}: not a readable Parquet file: {e}") from None
+    return _Table(
+        header=[str(n).strip() for n in table.column_names],
+        n_rows=table.num_rows,
+        cells=lambda k: table.column(k).to_pylist(),
+        row=lambda i: f"row {i + 1}",  # records counted from 1, no header row in Parquet
+        kind="Parquet",
+    )
+
+
+def _is_parquet(path: Path) -> bool:
+    return _is_kind(path, (".parquet", ".pq"), PARQUET_MAGIC)
+
+
+def _pick_columns(path: Path, tab: _Table, given: dict[str, str]) -> dict[str, int]:
+    """{canonical role: header index} from the accepted names and ``--columns``."""
+    names = [h.lower() for h in tab.header]
+    dup = sorted({n for n in names if n and names.count(n) > 1})
+    if dup:
+        raise FleetError(f"{path}: column {dup[0]} appears twice in the header")
+    shown = ", ".join(tab.header) or "nothing"
+    col: dict[str, int] = {}
+    for role, name in given.items():
+        if name.lower() not in names:
+            raise FleetError(f"--columns {role if role != 'rss_dbm' else 'rss'}={name}: no column {name} in {path} (the header has {shown})")
+        col[role] = names.index(name.lower())
+    for role, accepted in COLUMN_NAMES.items():
+        if role in col:
+            continue
+        found = sorted((n for n in accepted if n in names and names.index(n) not in col.values()), key=names.index)
+        if len(found) > 1:
+            short = "rss" if role == "rss_dbm" else role
+            raise FleetError(
+                f"{path}: columns {' and '.join(tab.header[names.index(n)] for n in found)} could each be the {role} column; "
+                f"pick one with --columns {short}=NAME"
+            )
+        if found:
+            col[role] = names.index(found[0])
+    missing = [c for c in CSV_REQUIRED if c not in col]
+    if missing:
+        alias = {c: "/".join(COLUMN_NAMES[c]) for c in missing if len(COLUMN_NAMES[c]) > 1}
+        raise FleetError(
+            f"{path}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
+            f"(the header has {shown}; needed: {', '.join(CSV_REQUIRED)}, optional time, link"
+            + "".join(f"; {c} may be called {v}" for c, v in alias.items())
+            + "; map other names with --columns rss=NAME,time=NAME,...)"
+        )
+    taken = [r for r in col if list(col.values()).count(col[r]) > 1]
+    if taken:
+        raise FleetError(f"{path}: column {tab.header[col[taken[0]]]} is mapped to both {taken[0]} and {taken[1]}")
+    return col
+
+
+def _columns_line(tab: _Table, col: dict[str, int]) -> str:
+    def name(role):
+        return tab.header[col[role]] if role in col else "none"
+
+    return (
+        f"columns used: transmitter {name('tx_x')}, {name('tx_y')}; receiver {name('rx_x')}, {name('rx_y')}; "
+        f"RSS [dBm] {name('rss_dbm')}; time [s] {name('time')}; link {name('link')}"
+    )
+
+
+def _numbers(path: Path, tab: _Table, col: dict[str, int], role: str) -> np.ndarray:
+    """The column of ``role`` as (n,) float; FleetError naming the row and the column."""
+    k = col[role]
+    cells = tab.cells(k)
+    try:
+        v = np.asarray(cells, dtype=float)
+    except (ValueError, TypeError):
+        v = None
+    if v is not None and np.isfinite(v).all():
         return v
+    for i, c in enumerate(cells):
+        where = f"{path}: {tab.row(i)}, column {tab.header[k]}"
+        if c is None:
+            raise FleetError(f"{where}: empty, expected a number")
+        try:
+            x = float(c)
+        except (ValueError, TypeError):
+            raise FleetError(f"{where}: {str(c).strip()!r} is not a number") from None
+        if not math.isfinite(x):
+            raise FleetError(f"{where}: {str(c).strip()!r} is not a finite number")
+    raise AssertionError("unreachable: a non-finite cell was not found")
 
-    vals = {n: numbers(n) for n in CSV_REQUIRED + ("time",) if n in col}
+
+def _clock_times(cells) -> np.ndarray | None:
+    """Wall-clock timestamps (ISO 8601 text or datetimes) as seconds from the first; None if they are not."""
+    from datetime import datetime, timezone
+
+    out = []
+    for c in cells:
+        if isinstance(c, str):
+            try:
+                c = datetime.fromisoformat(c.strip().replace("Z", "+00:00"))
+            except ValueError:
+                return None
+        if not isinstance(c, datetime):
+            return None
+        out.append(c if c.tzinfo else c.replace(tzinfo=timezone.utc))
+    return np.asarray([(d - out[0]).total_seconds() for d in out], float)
+
+
+def _read_csv(path: Path, a) -> _Data:
+    from fleet.scenario import build_grid
+
+    if not a.map:
+        raise FleetError(f"{path}: {'Parquet' if _is_parquet(path) else 'CSV'} input needs --map SCENARIO.yaml (the walls, and the prior signal parameters)")
+    given = parse_columns(a.columns)
+    scn = _load_map(a.map)
+    tab = _read_parquet_table(path) if _is_parquet(path) else _read_csv_table(path)
+    col = _pick_columns(path, tab, given)
+    if tab.n_rows == 0:
+        raise FleetError(f"{path}: no measurements (only a header row)")
+    lines = [_columns_line(tab, col)]
+    vals = {n: _numbers(path, tab, col, n) for n in CSV_REQUIRED if n in col}
+    if "time" in col:
+        clock = _clock_times(tab.cells(col["time"]))
+        if clock is None:
+            vals["time"] = _numbers(path, tab, col, "time")
+        else:
+            vals["time"] = clock
+            lines.append(f"time: wall-clock timestamps in {tab.header[col['time']]}, as seconds from the first row's")
     tx = np.column_stack([vals["tx_x"], vals["tx_y"]])
     rx = np.column_stack([vals["rx_x"], vals["rx_y"]])
-    _outside_error(scn.map, tx, rx, lambda k: f"row {lines[k]}", str(path))
+    _outside_error(scn.map, tx, rx, tab.row, str(path))
     time = vals.get("time")
     if "link" in col:
-        labels = [r[col["link"]].strip() for r in rows]
+        labels = [str(c).strip() for c in tab.cells(col["link"])]
         ids = {}
         link = np.asarray([ids.setdefault(s, len(ids)) for s in labels], np.int64)
         order = time
@@ -240,10 +402,11 @@ def _read_csv(path: Path, a) -> _Data:
         order=order,
         symmetric=symmetric,
         grids=[build_grid(scn.map)],
-        epoch=np.zeros(len(rows), np.int64),
+        epoch=np.zeros(tab.n_rows, np.int64),
         prior=scn.signal,
         prior_from=f"the scenario {a.map}",
         series=series,
+        lines=lines,
     )
 
 
@@ -388,14 +551,19 @@ def _read_mcap(path: Path, a) -> _Data:
     )
 
 
-def _is_mcap(path: Path) -> bool:
-    if path.suffix.lower() == ".mcap":
+def _is_kind(path: Path, suffixes: tuple[str, ...], magic: bytes) -> bool:
+    """Whether ``path`` has one of the ``suffixes`` or starts with the ``magic`` bytes."""
+    if path.suffix.lower() in suffixes:
         return True
     try:
         with open(path, "rb") as f:
-            return f.read(len(MCAP_MAGIC)) == MCAP_MAGIC
+            return f.read(len(magic)) == magic
     except OSError:
         return False
+
+
+def _is_mcap(path: Path) -> bool:
+    return _is_kind(path, (".mcap",), MCAP_MAGIC)
 
 
 # --------------------------------------------------------------------------- output
@@ -531,7 +699,13 @@ def cmd_fit(a) -> int:
         raise FleetError(f"-o and --png: both name {a.output}")
     if png is not None:
         _need_matplotlib()
-    data = _read_mcap(src, a) if _is_mcap(src) else _read_csv(src, a)
+    given = parse_columns(a.columns)  # a bad --columns is an error before anything is read
+    if _is_mcap(src):
+        if given:
+            raise FleetError(f"--columns: applies to CSV and Parquet input; {src} is a mission log")
+        data = _read_mcap(src, a)
+    else:
+        data = _read_csv(src, a)
     prior = data.prior
     if a.tx_power is not None:
         prior = replace(prior, tx_power_dbm=float(a.tx_power))
