@@ -125,16 +125,8 @@ def cmd_plan(a) -> int:
     return 0
 
 
-def _run_case(case):
-    from .experiment import run_case
-
-    return run_case(case)
-
-
 def cmd_experiment(a) -> int:
-    import multiprocessing as mp
-
-    from tqdm import tqdm
+    from tools.sweep import run_cases
 
     from .experiment import ROW_FIELDS, Case, aggregate, case_seed
     from .report import metrics_table
@@ -148,23 +140,11 @@ def cmd_experiment(a) -> int:
     for out in (a.csv, a.json):
         if out and not Path(out).parent.exists():
             raise FleetError(f"{out}: folder {Path(out).parent} does not exist")
+    if a.scheduler is not None and a.jobs:
+        raise FleetError("--jobs: counts local processes; with --scheduler the cluster's workers run the cases")
     cases = [Case(n, k, case_seed(a.seed, n, k)) for n in a.goals for k in range(a.runs)]
-    jobs = a.jobs or os.cpu_count() or 1
-    rows = []
-    bar = tqdm(total=len(cases), desc="scenarios", unit="scn", disable=a.quiet, file=sys.stderr)
-    if jobs == 1:
-        for c in cases:
-            rows.extend(_run_case(c))
-            bar.update()
-    else:
-        ctx = mp.get_context("spawn" if sys.platform == "darwin" else "fork")
-        with ctx.Pool(jobs) as pool:
-            for r in pool.imap_unordered(_run_case, cases):
-                rows.extend(r)
-                bar.update()
-    bar.close()
-    order = {a: i for i, a in enumerate(("fmm", "ca-fmm", "dp-fmm", "dpa-fmm"))}
-    rows.sort(key=lambda r: (r["goals"], r["run"], order[r["algorithm"]]))
+    # In case order whatever ran them, so the same seed gives the same table.
+    rows = run_cases(cases, jobs=a.jobs or os.cpu_count() or 1, scheduler=a.scheduler, quiet=a.quiet)
     agg = aggregate(rows)
     for n in a.goals:
         sub = [(alg, dict(m, T=m["T_norm"])) for (g, alg, m, k) in agg if g == n]
@@ -356,11 +336,14 @@ def build_parser() -> argparse.ArgumentParser:
     pl.set_defaults(func=cmd_plan)
 
     ex = sub.add_parser("experiment", help="the paper's Table 3 sweep", description="Random offices x goal counts x the four "
-                        "planners, in parallel over the cores, averaged as in the paper's Table 3.")
+                        "planners, in parallel over the cores (or on a Dask cluster: --scheduler), averaged as in the paper's Table 3; "
+                        "the same --seed gives the same table whatever ran it.")
     ex.add_argument("--goals", type=int, nargs="+", default=[15, 20, 30], help="goal counts (default 15 20 30)")
     ex.add_argument("--runs", type=int, default=50, help="scenarios per goal count (default 50)")
     ex.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     ex.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
+    ex.add_argument("--scheduler", metavar="tcp://HOST:8786", help="run the cases on the workers of this Dask scheduler instead "
+                    "(needs pip install 'fleet-deploy[cluster]' here and fleet-deploy on every worker)")
     ex.add_argument("--csv", metavar="FILE", help="write per-run rows as CSV")
     ex.add_argument("--json", metavar="FILE", help="write per-run rows as JSON")
     ex.add_argument("--quiet", action="store_true", help="no progress bar")
