@@ -47,6 +47,7 @@ class LaunchConfig:
     zenoh_config: str | None = None  # a Zenoh JSON5 file for every process (auth, TLS)
     pace: float = 0.0  # simulated s per wall s (0: as fast as the robots report)
     stall_timeout: float = 30.0  # [s] without a pose or path before the base station aborts
+    foxglove: str | None = None  # [HOST:]PORT: the base station serves a live view there
 
 
 def spawn_base(cfg: LaunchConfig, port: int, mission: str, log: str, extra=()) -> subprocess.Popen:
@@ -100,7 +101,8 @@ def launch(cfg: LaunchConfig) -> int:
     Path(log).parent.mkdir(parents=True, exist_ok=True)
     port = free_port()
     zc = ("--zenoh-config", cfg.zenoh_config) if cfg.zenoh_config else ()
-    base = spawn_base(cfg, port, mission, log, extra=zc)
+    fg = ("--foxglove", cfg.foxglove) if cfg.foxglove else ()
+    base = spawn_base(cfg, port, mission, log, extra=zc + fg)
     robots = []
     procs = [base]
     try:

@@ -13,6 +13,7 @@ from pathlib import Path
 import yaml
 
 from fleet.errors import FleetError
+from fleet.live import live_view, tee
 from fleet.messages import MessageError, decode, encode, key_for, parse_key, schema_for_kind
 from fleet.recording import Recorder
 from fleet.scenario import load_scenario, scenario_to_dict
@@ -40,6 +41,7 @@ class BaseConfig:
     timeout: float = 3600.0  # [s] wall time of the whole mission
     progress: bool = True
     pace: float = 0.0  # simulated seconds per wall-clock second; 0: as fast as the robots go
+    foxglove: tuple[str, int] | None = None  # (host, port) of a live view, fed what the log gets
 
 
 class _Stop(Exception):
@@ -61,7 +63,8 @@ def run(cfg: BaseConfig, out=sys.stdout) -> int:
     pfx = f"fleet/{mission}/"
     status = EXIT_OK
     try:
-        with Recorder(log_path) as rec, Bus(cfg.transport) as bus:
+        with live_view(cfg.foxglove, out) as live, Recorder(log_path) as rec, Bus(cfg.transport) as bus:
+            rec = tee(rec, live)  # the live view (if any) is fed every message the log gets
             rec.add_metadata(
                 "fleet.scenario",
                 {"yaml": yaml.safe_dump(scenario_to_dict(scn), sort_keys=False), "mission": mission, "algorithm": cfg.algorithm, "seed": str(cfg.seed)},

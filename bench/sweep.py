@@ -14,18 +14,12 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
-import socket
 import tempfile
 import time
 from pathlib import Path
 
 from fleet.cli import main
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from fleet.transport import free_port
 
 
 def timed(argv: list[str]) -> tuple[float, str]:

@@ -223,7 +223,7 @@ def cmd_basestation(a) -> int:
         raise ScenarioError(f"{load_check}: no such file")
     _check_clock(a)
     return run(BaseConfig(a.scenario, a.algorithm, a.mission, _transport(a), a.log, a.seed, a.dt, timeout=a.timeout, progress=not a.quiet,
-                          pace=a.pace, stall_timeout=a.stall_timeout))
+                          pace=a.pace, stall_timeout=a.stall_timeout, foxglove=_foxglove(a)))
 
 
 def cmd_robot(a) -> int:
@@ -276,8 +276,9 @@ def cmd_mission(a) -> int:
     if a.zenoh_config and not Path(a.zenoh_config).is_file():
         raise FleetError(f"{a.zenoh_config}: no such Zenoh config file")
     _check_clock(a)
+    _foxglove(a)  # a bad address or a missing foxglove-sdk is reported before any process starts
     return launch(LaunchConfig(a.scenario, a.algorithm, a.log, a.seed, a.mission, a.timeout, quiet_robots=not a.verbose, zenoh_config=a.zenoh_config,
-                               pace=a.pace, stall_timeout=a.stall_timeout))
+                               pace=a.pace, stall_timeout=a.stall_timeout, foxglove=a.foxglove))
 
 
 # ------------------------------------------------------------------ parser
@@ -289,6 +290,25 @@ def _add_transport(p, listen_help: str, connect_help: str):
     p.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config file used instead of the defaults (client mode to a zenohd router, TLS, user/password)")
     p.add_argument("--mode", default="peer", choices=("peer", "client", "router"), help="Zenoh mode without --zenoh-config (default peer)")
     p.add_argument("--lease-ms", type=int, default=2000, help="Zenoh link lease [ms]: a hung peer is dropped after it (default 2000)")
+
+
+def _foxglove(a):
+    """(host, port) of ``--foxglove [HOST:]PORT``, or None; FleetError if foxglove-sdk is missing."""
+    if a.foxglove is None:
+        return None
+    from .live import INSTALL_HINT, parse_address
+
+    address = parse_address(a.foxglove)
+    try:
+        import foxglove  # noqa: F401
+    except ImportError:
+        raise FleetError(f"--foxglove needs foxglove-sdk, which is not installed: {INSTALL_HINT}") from None
+    return address
+
+
+def _add_foxglove(p, what: str):
+    p.add_argument("--foxglove", metavar="[HOST:]PORT", help=f"serve {what} live over the Foxglove WebSocket protocol on PORT "
+                   "(127.0.0.1 unless HOST is given, e.g. 0.0.0.0:8765); open ws://HOST:PORT in the Foxglove app")
 
 
 def _add_clock(p):
@@ -361,6 +381,7 @@ def build_parser() -> argparse.ArgumentParser:
     ms.add_argument("--timeout", type=float, default=3600.0, help="wall-time limit of the mission [s] (default 3600)")
     ms.add_argument("--verbose", action="store_true", help="show the robot processes' output")
     _add_clock(ms)
+    _add_foxglove(ms, "the mission (map, robots, paths, links, goals, relays, events)")
     ms.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config for every process (user/password, TLS; see docs/security.md); "
                     "its mode then applies to every process (peer mode: each should listen on tcp/127.0.0.1:0 so robots can link "
                     "to each other; without a file the base station is the router and the robots its clients)")
@@ -378,6 +399,7 @@ def build_parser() -> argparse.ArgumentParser:
     bs.add_argument("--timeout", type=float, default=3600.0, help="wall-time limit [s] (default 3600)")
     bs.add_argument("--quiet", action="store_true", help="no progress lines")
     _add_clock(bs)
+    _add_foxglove(bs, "the mission (map, robots, paths, links, goals, relays, events)")
     _add_transport(bs, "Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (default tcp/127.0.0.1:<any>)", "Zenoh endpoint to connect to, e.g. a zenohd router")
     bs.set_defaults(func=cmd_basestation)
 

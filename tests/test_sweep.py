@@ -6,21 +6,15 @@ run of the same seed; a scheduler that is not there is a one-line error.
 from __future__ import annotations
 
 import csv
-import socket
 
 import pytest
 
 from fleet.cli import main
+from fleet.transport import free_port
 
 distributed = pytest.importorskip("distributed")
 
 SWEEP = ["experiment", "--goals", "5", "--runs", "2", "--seed", "3", "--quiet"]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")

@@ -237,7 +237,10 @@ def cmd_replay(a) -> int:
             raise FleetError("--mission: renames the mission of a --zenoh replay; add --zenoh")
         check_name(a.mission, "--mission name")
     speed = _speed(a.speed)
-    if a.wait < 0:
+    from fleet.cli import _foxglove
+
+    foxglove = _foxglove(a)
+    if a.wait is not None and a.wait < 0:
         raise FleetError(f"--wait: must be >= 0, got {a.wait}")
     if a.rss and rerun_out is None:
         raise FleetError("--rss: adds the measured RSS to a --rerun recording; add --rerun OUT.rrd")
@@ -253,10 +256,14 @@ def cmd_replay(a) -> int:
 
         stats = export_rerun(ml, rerun_out, epochs=epochs, links=links)
         print(f"wrote {rerun_out}: {ml.n_robots} robots over {len(times)} ticks, {stats['links']} links, {stats['plans']} plans, {stats['events']} events" + (f", {stats['rss']} RSS samples" if a.rss else "") + " (timeline sim_time)")
+    if foxglove is not None:
+        served, came, dropped = serve_foxglove(ml, foxglove, speed=speed, wait=60.0 if a.wait is None else a.wait)
+        pace = "as fast as possible" if math.isinf(speed) else f"at {speed:g}x the logged pace"
+        print(f"served {served} messages to Foxglove {pace}" + (f"; {dropped} dropped (the server fell behind)" if dropped else ""))
     if a.zenoh:
         from fleet.cli import _transport
 
-        sent, skipped, matched = republish(ml, _transport(a), mission=a.mission, speed=speed, wait=a.wait)
+        sent, skipped, matched = republish(ml, _transport(a), mission=a.mission, speed=speed, wait=2.0 if a.wait is None else a.wait)
         target = f"fleet/{a.mission or ml.mission}/**"
         pace = "as fast as possible" if math.isinf(speed) else f"at {speed:g}x the logged pace"
         note = f"; {skipped} skipped (/log and other topics outside the fleet key space)" if skipped else ""
@@ -294,6 +301,40 @@ def _republish_items(ml, mission: str | None):
     return items, skipped
 
 
+def paced(items, speed: float, clock=time.monotonic, sleep=time.sleep):
+    """Yield ``items`` (tuples whose last field is a log time [ns]) no sooner than their
+    log time divided by ``speed`` after the first one (``inf``: no pacing)."""
+    t0_wall = clock()
+    t0_log = items[0][-1] if items else 0
+    for item in items:
+        if not math.isinf(speed):
+            ahead = (item[-1] - t0_log) / 1e9 / speed - (clock() - t0_wall)
+            if ahead > 0:
+                sleep(ahead)
+        yield item
+
+
+def serve_foxglove(ml, address, *, speed: float = 1.0, wait: float = 60.0, out=None) -> tuple[int, bool, int]:
+    """Serve every logged message to Foxglove viewers at ``address`` (host, port),
+    paced by ``speed``, stamped with the time it is served (a live view of the past).
+
+    Waits up to ``wait`` seconds for a viewer to subscribe first. Returns (messages
+    served, whether a viewer came, messages dropped because the server fell behind).
+    """
+    from fleet.live import live_view
+
+    items = [(m.topic, m.schema_name, m.data, m.log_time_ns) for m in ml.messages]
+    with live_view(address, out, what=f"the log of mission {ml.mission}") as live:
+        live.advertise(dict.fromkeys((topic, schema_name) for topic, schema_name, _, _ in items))
+        print(f"waiting up to {wait:g} s for a Foxglove viewer to subscribe (--wait)", file=out, flush=True)
+        came = live.wait_for_viewer(wait)
+        if not came:
+            print("no Foxglove viewer subscribed; serving anyway", file=out, flush=True)
+        for topic, schema_name, data, _ in paced(items, speed):
+            live.write(topic, schema_name, data, time.time_ns())
+    return live.served, came, live.dropped
+
+
 def republish(ml, transport, *, mission: str | None = None, speed: float = 1.0, wait: float = 2.0, clock=time.monotonic, sleep=time.sleep):
     """Put every logged message back on its Zenoh key (renamed to ``mission`` if given),
     paced by ``log_time_ns`` divided by ``speed`` (``inf``: no pacing).
@@ -325,13 +366,7 @@ def republish(ml, transport, *, mission: str | None = None, speed: float = 1.0, 
                 sleep(0.02)
             if matched:
                 sleep(0.05)  # let the remaining subscriptions' declarations arrive too
-            t0_wall = clock()
-            t0_log = items[0][2] if items else 0
-            for key, data, t_ns in items:
-                if not math.isinf(speed):
-                    ahead = (t_ns - t0_log) / 1e9 / speed - (clock() - t0_wall)
-                    if ahead > 0:
-                        sleep(ahead)
+            for key, data, _ in paced(items, speed, clock, sleep):
                 pubs[key].put(data)
                 sent += 1
             if items:
@@ -427,8 +462,11 @@ def register(sub) -> None:
     rp.add_argument("--rss", action="store_true", help="with --rerun: also the RSS each robot measured to the base station, over time (parses every RSS report: slower)")
     rp.add_argument("--zenoh", action="store_true", help="republish every logged message on its Zenoh key")
     rp.add_argument("--mission", metavar="NEW", help="with --zenoh: republish under this mission name (keys and mission fields rewritten)")
-    rp.add_argument("--speed", default="1", metavar="1|10|max", help="with --zenoh: pace factor on the logged receive times, or max (default 1)")
-    rp.add_argument("--wait", type=float, default=2.0, metavar="S", help="with --zenoh: wait up to S seconds for a subscriber before publishing (default 2)")
+    rp.add_argument("--foxglove", metavar="[HOST:]PORT", help="serve the log live over the Foxglove WebSocket protocol on PORT, at --speed "
+                    "(127.0.0.1 unless HOST is given); open ws://HOST:PORT in the Foxglove app")
+    rp.add_argument("--speed", default="1", metavar="1|10|max", help="with --zenoh or --foxglove: pace factor on the logged receive times, or max (default 1)")
+    rp.add_argument("--wait", type=float, default=None, metavar="S", help="wait up to S seconds for a subscriber before publishing "
+                    "(default 2 with --zenoh, 60 for a Foxglove viewer with --foxglove)")
     _add_transport(rp, "Zenoh endpoint to listen on (default tcp/127.0.0.1:<any>)", "Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 or a router")
     rp.set_defaults(func=cmd_replay)
 

@@ -1,0 +1,208 @@
+"""The live view (``--foxglove``): a real WebSocket client speaking the Foxglove
+protocol (tests/foxglove_watch.py, on ``websockets``) subscribes to the channels and
+checks what arrives: from a :class:`fleet.live.LiveView` fed by hand, during a running
+``fleet mission`` (real processes over Zenoh), and during a ``fleet replay --foxglove``
+of that mission's log, whose poses must arrive byte for byte as logged.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+from fleet.cli import main
+from fleet.errors import FleetError
+from fleet.live import LiveView, parse_address, rss_color
+from fleet.messages import encode, key_for
+from fleet.recording import read_log
+from fleet.transport import free_port
+from foxglove_watch import Watch
+from procs import reap
+
+pytest.importorskip("foxglove")
+pytest.importorskip("websockets")
+
+MISSION_TIMEOUT = 240.0  # [s] a 4-goal mission takes about 30 s here, alone
+
+
+def wait_for(cond, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        assert time.monotonic() < deadline, f"timed out after {timeout} s waiting for {what}"
+        time.sleep(0.05)
+
+
+def fleet_cmd(*args) -> list[str]:
+    return [sys.executable, "-m", "fleet", *map(str, args)]
+
+
+# --------------------------------------------------------------------------- in process
+
+
+@pytest.mark.parametrize(
+    "text, expected",
+    [("8765", ("127.0.0.1", 8765)), ("0.0.0.0:9000", ("0.0.0.0", 9000)), ("[::1]:0", ("::1", 0)), ("localhost:1", ("localhost", 1))],
+)
+def test_address_defaults_to_loopback(text, expected):
+    assert parse_address(text) == expected
+
+
+@pytest.mark.parametrize("text", ["", "http", "host:", "70000", "-1", "a:b"])
+def test_bad_address_names_the_option(text):
+    with pytest.raises(FleetError, match=r"--foxglove .*expected \[HOST:\]PORT"):
+        parse_address(text)
+
+
+def test_link_colour_goes_from_red_below_gamma_to_green():
+    assert rss_color(-80.0, -70.0) == (0.9, 0.1, 0.1)
+    assert rss_color(-70.0, -70.0)[0] == 1.0 and rss_color(-50.0, -70.0)[0] == 0.0
+    assert rss_color(-40.0, -70.0) == rss_color(-50.0, -70.0)
+
+
+def _scenario_msg():
+    from fleet.generate import random_office
+    from fleet.scenario import scenario_message_fields
+
+    scn = random_office(3, 4)
+    return scn, dict(scenario_message_fields(scn), mission="m1", sim_time=0.0, signal=scn.signal.to_dict(), algorithm="dpa-fmm", seed=0)
+
+
+def _pose(k: int) -> dict:
+    return {"timestamp": {"sec": 0, "nsec": 0}, "frame_id": "map", "pose": {"position": {"x": 1.0 + k, "y": 2.0, "z": 0.0},
+            "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}, "mission": "m1", "robot": "r0", "tick": k,
+            "sim_time": 0.5 * k, "state": "moving", "trail": [[0.5 * k, 1.0 + k, 2.0]]}
+
+
+def test_a_viewer_gets_poses_the_scene_the_map_and_events(tmp_path):
+    scn, smsg = _scenario_msg()
+    with LiveView("127.0.0.1", 0) as live:
+        assert live.url == f"ws://127.0.0.1:{live.port}" and live.port > 0
+        # Sent before anyone watches: a late viewer still gets the scenario, map and scene.
+        live.write(key_for("m1", "scenario"), "fleet.Scenario", encode("fleet.Scenario", smsg), time.time_ns())
+        watch = Watch(live.url, timeout=30).start()
+        wait_for(lambda: "fleet/m1/base/scenario" in watch.topics() and "/fleet/map" in watch.topics(), 15, "the scenario and the map")
+        poses = [encode("foxglove.PoseInFrame", _pose(k)) for k in range(5)]
+        for k, data in enumerate(poses):
+            live.write(key_for("m1", "pose", "r0"), "foxglove.PoseInFrame", data, time.time_ns())
+            wait_for(lambda: len([m for m in watch.messages if m.topic.endswith("/pose")]) > k, 10, f"pose {k}")
+        rss = {"mission": "m1", "robot": "r0", "tick": 1, "sim_time": 0.5, "position": [1.0, 2.0],
+               "measurements": [{"peer": "base", "position": list(scn.base_station), "rss_dbm": -55.0}]}
+        live.write(key_for("m1", "rss", "r0"), "fleet.RssReport", encode("fleet.RssReport", rss), time.time_ns())
+        ev = {"mission": "m1", "sim_time": 3.0, "type": "goal_reached", "robot": "r0", "goals": [1], "detail": "goal 1"}
+        live.write(key_for("m1", "event"), "fleet.Event", encode("fleet.Event", ev), time.time_ns())
+        wait_for(lambda: "/fleet/events" in watch.topics(), 10, "the event as a log line")
+        n_scene = len([m for m in watch.messages if m.topic == "/fleet/scene"])
+        wait_for(lambda: len([m for m in watch.messages if m.topic == "/fleet/scene"]) > n_scene, 10, "a scene update")
+        watch.stop()
+    got = [m for m in watch.messages if m.topic == "fleet/m1/robot/r0/pose"]
+    assert [m.payload for m in got] == poses  # the logged bytes, in order
+    assert got[0].schema_name == "foxglove.PoseInFrame"
+    ch = {c["topic"]: c for c in watch.channels.values()}
+    assert ch["fleet/m1/robot/r0/pose"]["encoding"] == "json" and ch["fleet/m1/robot/r0/pose"]["schemaEncoding"] == "jsonschema"
+    assert ch["/fleet/scene"]["schemaName"] == "foxglove.SceneUpdate" and ch["/fleet/map"]["schemaName"] == "foxglove.Grid"
+    assert ch["/fleet/events"]["schemaName"] == "foxglove.Log"
+    event_log = [m for m in watch.messages if m.topic == "/fleet/events"][0].payload
+    assert b"goal_reached r0 goals [1]" in event_log
+    assert live.dropped == 0 and live.invalid == 0
+
+
+def test_writing_never_blocks_it_drops_when_the_queue_is_full():
+    _, smsg = _scenario_msg()
+    data = encode("fleet.Scenario", smsg)
+    with LiveView("127.0.0.1", 0, queue_size=4) as live:
+        t = time.perf_counter()
+        for _ in range(2000):
+            live.write("fleet/m1/base/scenario", "fleet.Scenario", data, time.time_ns())
+        elapsed = time.perf_counter() - t
+    assert live.dropped > 0 and live.served + live.dropped == 2000
+    assert elapsed < 0.5, elapsed  # 2000 puts; the server thread's work is not the caller's
+
+
+def test_an_address_in_use_is_one_line(tmp_path, capsys):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        with pytest.raises(FleetError, match=f"--foxglove 127.0.0.1:{port}: cannot serve there"):
+            LiveView("127.0.0.1", port)
+
+
+def test_without_foxglove_sdk_the_cli_says_what_to_install(tmp_path, monkeypatch, capsys):
+    scn = tmp_path / "s.yaml"
+    assert main(["scenario", "new", "--goals", "2", "--seed", "1", "-o", str(scn)]) == 0
+    monkeypatch.setitem(sys.modules, "foxglove", None)
+    capsys.readouterr()
+    rc = main(["mission", str(scn), "--foxglove", "0", "--log", str(tmp_path / "m.mcap")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--foxglove needs foxglove-sdk, which is not installed: pip install 'fleet-deploy[live]'" in err
+    assert not (tmp_path / "m.mcap").exists()
+
+
+# --------------------------------------------------------------------------- processes
+
+
+@pytest.fixture(scope="module")
+def mission(tmp_path_factory):
+    """A 4-goal mission as processes with --foxglove, watched while it runs."""
+    d = tmp_path_factory.mktemp("live")
+    scn = d / "s4.yaml"
+    subprocess.run(fleet_cmd("scenario", "new", "--goals", 4, "--seed", 1, "-o", scn), check=True, capture_output=True, timeout=60)
+    log, port = d / "m.mcap", free_port()
+    p = subprocess.Popen(fleet_cmd("mission", scn, "--log", log, "--mission", "live1", "--foxglove", port),
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    watch = Watch(f"ws://127.0.0.1:{port}", wanted=lambda t: t.endswith("/pose"), timeout=MISSION_TIMEOUT).start()
+    try:
+        first_pose_while_running = None
+        deadline = time.monotonic() + MISSION_TIMEOUT
+        while p.poll() is None and time.monotonic() < deadline:
+            if first_pose_while_running is None and watch.messages:
+                first_pose_while_running = len(watch.messages)
+            time.sleep(0.05)
+        out, err = p.communicate(timeout=30)
+    finally:
+        reap([p])
+        watch.stop()
+    return dict(p=p, out=out, err=err, log=log, watch=watch, during=first_pose_while_running, port=port)
+
+
+def test_poses_arrive_while_the_mission_runs(mission):
+    assert mission["p"].returncode == 0, mission["err"][-2000:]
+    assert f"live view of the mission: open ws://127.0.0.1:{mission['port']} in Foxglove" in mission["out"]
+    assert "this machine only (127.0.0.1)" in mission["out"]
+    assert mission["during"], "no pose arrived while the mission ran"
+    logged = [m for m in read_log(mission["log"]).messages if m.topic.endswith("/pose")]
+    got = mission["watch"].messages
+    assert {m.topic for m in got} == {f"fleet/live1/robot/r{i}/pose" for i in range(4)}
+    # The viewer joined during start-up: at most the first pose of each robot came before
+    # its subscription, and each one it got is a logged message, byte for byte.
+    assert len(got) >= len(logged) - 4
+    assert {m.payload for m in got} <= {m.data for m in logged}
+
+
+def test_poses_arrive_during_a_replay_as_logged(mission):
+    port = free_port()
+    p = subprocess.Popen(fleet_cmd("replay", mission["log"], "--foxglove", port, "--speed", "20", "--wait", "60"),
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    watch = Watch(f"ws://127.0.0.1:{port}", wanted=lambda t: t.endswith("/pose"), timeout=120).start()
+    try:
+        wait_for(lambda: watch.messages or p.poll() is not None, 120, "a replayed pose")
+        assert p.poll() is None, "the replay ended before any pose arrived"
+        out, err = p.communicate(timeout=120)
+    finally:
+        reap([p])
+        watch.stop()
+    assert p.returncode == 0, err[-2000:]
+    assert f"live view of the log of mission live1: open ws://127.0.0.1:{port}" in out
+    logged = [m for m in read_log(mission["log"]).messages if m.topic.endswith("/pose")]
+    served = int(out.split("served ")[1].split()[0])
+    assert served == len(read_log(mission["log"]).messages)
+    # The replay waited for the viewer: every pose, in the logged order per robot.
+    for i in range(4):
+        topic = f"fleet/live1/robot/r{i}/pose"
+        assert [m.payload for m in watch.messages if m.topic == topic] == [m.data for m in logged if m.topic == topic]
+    assert json.loads(watch.messages[0].payload)["frame_id"] == "map"
