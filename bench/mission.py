@@ -7,7 +7,13 @@
   encode/decode with schema validation) against a bare zenoh-python ping-pong on the
   same loopback in the same run. Target: <= 1.5 x the bare round trip.
 
+- live view (``--foxglove``): the same mission with and without ``fleet mission
+  --foxglove PORT``, a Foxglove protocol client (tests/foxglove_watch.py) subscribed to
+  every channel, runs alternating; median wall times and their ratio. Target: the
+  live view adds <= 10 % to the 30-robot mission's wall time.
+
 Usage: python bench/mission.py [--robots 10 30] [--pings 2000]
+       python bench/mission.py --foxglove [--robots 30] [--repeat 2]
 """
 
 from __future__ import annotations
@@ -53,6 +59,51 @@ def bench_missions(counts):
             print(f"{n:>6} {t_in:>12.2f} {t_proc:>11.2f} {float(m.group(1)) if m else float('nan'):>9.1f} {float(w.group(1)) if w else float('nan'):>9.1f} {t_proc / t_in:>6.1f} {str(same):>12}")
             if p.returncode != 0:
                 print(p.stdout[-2000:], p.stderr[-2000:])
+
+
+def _mission_walls(path: Path, log: Path, port: int | None) -> tuple[float, float, int]:
+    """(end-to-end s, mission-loop s, messages a viewer got) of one ``fleet mission``."""
+    watch = None
+    argv = [sys.executable, "-m", "fleet", "mission", str(path), "-a", "dpa-fmm", "--log", str(log)]
+    if port is not None:
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+        from foxglove_watch import Watch
+
+        argv += ["--foxglove", str(port)]
+        watch = Watch(f"ws://127.0.0.1:{port}", timeout=900).start()
+    t = time.perf_counter()
+    p = subprocess.run(argv, capture_output=True, text=True, timeout=900)
+    total = time.perf_counter() - t
+    if watch is not None:
+        watch.stop()
+    w = re.search(r"robots, ([0-9.]+) s wall time", p.stdout)
+    if p.returncode != 0 or not w:
+        raise SystemExit(f"mission failed ({p.returncode}):\n{p.stdout[-2000:]}\n{p.stderr[-2000:]}")
+    return total, float(w.group(1)), len(watch.messages) if watch is not None else 0
+
+
+def bench_live(counts, repeat):
+    from fleet.generate import random_office
+    from fleet.scenario import scenario_to_dict
+    from fleet.transport import free_port
+
+    print("== live view: fleet mission with and without --foxglove (a viewer subscribed to every channel), alternating")
+    print(f"{'robots':>6} {'runs':>4} {'without s':>9} {'with s':>7} {'ratio':>6} {'loop without':>12} {'loop with':>9} {'loop ratio':>10} {'viewer got':>10}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in counts:
+            scn = random_office(n, 2)
+            path = Path(tmp) / f"b{n}.yaml"
+            path.write_text(yaml.safe_dump(scenario_to_dict(scn), sort_keys=False))
+            off, on, got = [], [], []
+            for k in range(repeat):
+                off.append(_mission_walls(path, Path(tmp) / f"off{n}-{k}.mcap", None))
+                r = _mission_walls(path, Path(tmp) / f"on{n}-{k}.mcap", free_port())
+                on.append(r)
+                got.append(r[2])
+            t_off, t_on = statistics.median(x[0] for x in off), statistics.median(x[0] for x in on)
+            l_off, l_on = statistics.median(x[1] for x in off), statistics.median(x[1] for x in on)
+            print(f"{n:>6} {repeat:>4} {t_off:>9.1f} {t_on:>7.1f} {t_on / t_off:>6.2f} {l_off:>12.1f} {l_on:>9.1f} {l_on / l_off:>10.2f} {min(got):>10}")
+    print("target: ratio <= 1.10")
 
 
 def _pingpong_bare(port, n):
@@ -158,7 +209,12 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robots", type=int, nargs="+", default=[10, 30])
     ap.add_argument("--pings", type=int, default=2000)
+    ap.add_argument("--foxglove", action="store_true", help="only the live-view overhead (default --robots 30)")
+    ap.add_argument("--repeat", type=int, default=2, help="with --foxglove: runs of each, alternating (default 2)")
     a = ap.parse_args()
+    if a.foxglove:
+        bench_live(a.robots if a.robots != [10, 30] else [30], a.repeat)
+        return
     bench_roundtrip(a.pings)
     bench_missions(a.robots)
 

@@ -41,6 +41,7 @@ __all__ = ["LiveView", "live_view", "tee", "parse_address", "DEFAULT_HOST", "rss
 DEFAULT_HOST = "127.0.0.1"
 QUEUE_SIZE = 8192  # messages waiting for the server thread; more are dropped
 SCENE_INTERVAL = 0.5  # [s] wall time between scene updates while messages arrive
+BATCH_INTERVAL = 0.05  # [s] the server thread wakes this often and serves all that is queued
 REFRESH_INTERVAL = 3.0  # [s] the scene is sent again at least this often
 LINK_SPAN_DB = 20.0  # [dB] above γ at which a link is drawn fully green
 INSTALL_HINT = "pip install 'fleet-deploy[live]' (or pip install foxglove-sdk)"
@@ -80,6 +81,7 @@ class _Scene:
     reached: set = field(default_factory=set)
     relays: dict = field(default_factory=dict)  # robot -> (x, y) or None
     links: dict = field(default_factory=dict)  # robot -> [((x, y), (x, y), rss)]
+    rss_pending: dict = field(default_factory=dict)  # topic -> the latest RSS report not parsed yet
     gamma: float = -70.0
     grid: object = None  # fleet.grid.Grid of the scenario
     changed: bool = False
@@ -94,9 +96,6 @@ class _Scene:
             for w in obj.get("walls") or ():
                 key = (tuple(w["from"]), tuple(w["to"]), w["material"])
                 self.extra_walls.setdefault(key, key)
-        elif schema_name == "fleet.RssReport":
-            p = obj["position"]
-            self.links[obj["robot"]] = [(p, m["position"], float(m["rss_dbm"])) for m in obj["measurements"]]
         elif schema_name == "fleet.Event":
             if obj["type"] == "goal_reached":
                 self.reached.update(obj.get("goals") or ())
@@ -108,6 +107,15 @@ class _Scene:
             return None
         self.changed = True
         return None
+
+    def parse_rss(self) -> None:
+        """The links of the RSS reports kept since the last scene (parsed only now: a
+        scene every SCENE_INTERVAL, not every report, costs the CPU)."""
+        pending, self.rss_pending = self.rss_pending, {}
+        for payload in pending.values():
+            obj = json.loads(payload)
+            p = obj["position"]
+            self.links[obj["robot"]] = [(p, m["position"], float(m["rss_dbm"])) for m in obj["measurements"]]
 
     def _scenario(self, obj: dict) -> None:
         from .scenario import build_grid, scenario_from_message
@@ -182,9 +190,6 @@ def _scene_message(s: _Scene, stamp):
     return fm.SceneUpdate(entities=ents)
 
 
-_STOP = object()
-
-
 def _listener(viewer: threading.Event, subscribed: queue.SimpleQueue):
     """Server callbacks: note that a viewer came and which topic it subscribed to (the
     server thread then sends that topic's latest message: never work in a callback)."""
@@ -226,6 +231,7 @@ class LiveView:
         self.served = 0  # messages handed to the server
         self.invalid = 0  # messages that could not be decoded for the scene
         self._queue: queue.Queue = queue.Queue(maxsize=queue_size)
+        self._stop = threading.Event()
         self._channels: dict[str, object] = {}
         self._lock = threading.Lock()  # the channels, created by the caller (advertise) or the server thread
         for topic, kind in (("/fleet/map", "GridChannel"), ("/fleet/scene", "SceneUpdateChannel"), ("/fleet/events", "LogChannel")):
@@ -262,27 +268,27 @@ class LiveView:
         """Serve what is queued (for up to ``timeout`` seconds), then stop the server."""
         if not self._thread.is_alive():
             return
-        try:
-            self._queue.put(_STOP, timeout=timeout)
-        except queue.Full:
-            pass
+        self._stop.set()
         self._thread.join(timeout)
         self._server.stop()
 
     # -- the server thread
 
     def _loop(self) -> None:
+        # Woken by a timer, not by each message: waking per message would hand the GIL
+        # back and forth with the base station's loop at every write.
         last_scene = 0.0
         while True:
-            try:
-                item = self._queue.get(timeout=0.1)
-            except queue.Empty:
-                item = None
-            if item is _STOP:
+            stopping = self._stop.wait(BATCH_INTERVAL)
+            for _ in range(self._queue.maxsize or QUEUE_SIZE):
+                try:
+                    item = self._queue.get_nowait()
+                except queue.Empty:
+                    break
+                self._serve(*item)
+            if stopping:
                 self._send_scene(time.time_ns(), with_map=False)
                 return
-            if item is not None:
-                self._serve(*item)
             self._catch_up()
             now = time.monotonic()
             if self._scene.map_changed or (self._scene.changed and now - last_scene >= SCENE_INTERVAL) or now - last_scene >= REFRESH_INTERVAL:
@@ -333,7 +339,10 @@ class LiveView:
             self._channel(topic, schema_name).log(payload, log_time=log_time_ns)
             self._latest[topic] = (schema_name, payload)
             self.served += 1
-            if schema_name in ("fleet.Scenario", "fleet.Plan", "fleet.RssReport", "fleet.Event"):
+            if schema_name == "fleet.RssReport":
+                self._scene.rss_pending[topic] = payload
+                self._scene.changed = True
+            elif schema_name in ("fleet.Scenario", "fleet.Plan", "fleet.Event"):
                 line = self._scene.update(schema_name, json.loads(payload))
                 if line is not None:
                     self._log_event(line, log_time_ns)
@@ -356,6 +365,10 @@ class LiveView:
             self._typed("/fleet/map", "GridChannel").log(_grid_message(s.grid, stamp), log_time=now_ns)
             s.map_changed = False
         if with_scene and (s.grid is not None or s.changed):
+            try:
+                s.parse_rss()
+            except (ValueError, KeyError, TypeError, IndexError):
+                self.invalid += 1
             self._typed("/fleet/scene", "SceneUpdateChannel").log(_scene_message(s, stamp), log_time=now_ns)
             s.changed = False
 

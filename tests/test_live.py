@@ -206,3 +206,21 @@ def test_poses_arrive_during_a_replay_as_logged(mission):
         topic = f"fleet/live1/robot/r{i}/pose"
         assert [m.payload for m in watch.messages if m.topic == topic] == [m.data for m in logged if m.topic == topic]
     assert json.loads(watch.messages[0].payload)["frame_id"] == "map"
+
+
+@pytest.mark.parametrize("cmd", ["mission", "basestation", "replay"])
+def test_a_bad_address_is_one_line_before_anything_starts(cmd, tmp_path, capsys):
+    scn = tmp_path / "s.yaml"
+    assert main(["scenario", "new", "--goals", "2", "--seed", "1", "-o", str(scn)]) == 0
+    src = scn
+    if cmd == "replay":
+        src = tmp_path / "m.mcap"
+        from fleet.recording import Recorder
+
+        with Recorder(src) as rec:
+            rec.write("/log", "foxglove.Log", encode("foxglove.Log", {"timestamp": {"sec": 0, "nsec": 0}, "level": 2, "message": "x", "name": "t", "file": "", "line": 0}), 1)
+    capsys.readouterr()
+    rc = main([cmd, str(src), "--foxglove", "localhost:99999"])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    assert "--foxglove localhost:99999: expected [HOST:]PORT with a port in 0..65535" in err
