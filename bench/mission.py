@@ -32,19 +32,26 @@ from pathlib import Path
 import yaml
 
 
-def bench_missions(counts):
+def _office_file(tmp: str, n: int):
+    """The benchmark office with ``n`` goals (seed 2) and its scenario file in ``tmp``."""
     from fleet.generate import random_office
+    from fleet.scenario import scenario_to_dict
+
+    scn = random_office(n, 2)
+    path = Path(tmp) / f"b{n}.yaml"
+    path.write_text(yaml.safe_dump(scenario_to_dict(scn), sort_keys=False))
+    return scn, path
+
+
+def bench_missions(counts):
     from fleet.mission import run_mission
     from fleet.recording import read_log
-    from fleet.scenario import scenario_to_dict
 
     print("== mission: DPA-FMM, processes over Zenoh vs in-process")
     print(f"{'robots':>6} {'in-process s':>12} {'processes s':>11} {'startup s':>9} {'mission s':>9} {'ratio':>6} {'same metrics':>12}")
     with tempfile.TemporaryDirectory() as tmp:
         for n in counts:
-            scn = random_office(n, 2)
-            path = Path(tmp) / f"b{n}.yaml"
-            path.write_text(yaml.safe_dump(scenario_to_dict(scn), sort_keys=False))
+            scn, path = _office_file(tmp, n)
             t = time.perf_counter()
             off = run_mission(scn, "dpa-fmm").metrics.as_dict()
             t_in = time.perf_counter() - t
@@ -83,17 +90,13 @@ def _mission_walls(path: Path, log: Path, port: int | None) -> tuple[float, floa
 
 
 def bench_live(counts, repeat):
-    from fleet.generate import random_office
-    from fleet.scenario import scenario_to_dict
     from fleet.transport import free_port
 
     print("== live view: fleet mission with and without --foxglove (a viewer subscribed to every channel), alternating")
     print(f"{'robots':>6} {'runs':>4} {'without s':>9} {'with s':>7} {'ratio':>6} {'loop without':>12} {'loop with':>9} {'loop ratio':>10} {'viewer got':>10}")
     with tempfile.TemporaryDirectory() as tmp:
         for n in counts:
-            scn = random_office(n, 2)
-            path = Path(tmp) / f"b{n}.yaml"
-            path.write_text(yaml.safe_dump(scenario_to_dict(scn), sort_keys=False))
+            _, path = _office_file(tmp, n)
             off, on, got = [], [], []
             for k in range(repeat):
                 off.append(_mission_walls(path, Path(tmp) / f"off{n}-{k}.mcap", None))
