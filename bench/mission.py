@@ -68,8 +68,11 @@ def bench_missions(counts):
                 print(p.stdout[-2000:], p.stderr[-2000:])
 
 
-def _mission_walls(path: Path, log: Path, port: int | None) -> tuple[float, float, int]:
-    """(end-to-end s, mission-loop s, messages a viewer got) of one ``fleet mission``."""
+def _mission_walls(path: Path, log: Path, port: int | None) -> tuple[float, float, int, float]:
+    """(end-to-end s, mission-loop s, messages a viewer got, CPU s of all the mission's
+    processes) of one ``fleet mission``."""
+    import resource
+
     watch = None
     argv = [sys.executable, "-m", "fleet", "mission", str(path), "-a", "dpa-fmm", "--log", str(log)]
     if port is not None:
@@ -78,22 +81,51 @@ def _mission_walls(path: Path, log: Path, port: int | None) -> tuple[float, floa
 
         argv += ["--foxglove", str(port)]
         watch = Watch(f"ws://127.0.0.1:{port}", timeout=900).start()
+    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     p = subprocess.run(argv, capture_output=True, text=True, timeout=900)
     total = time.perf_counter() - t
+    ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)  # the launcher waited for its children: all included
+    cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
     if watch is not None:
         watch.stop()
     w = re.search(r"robots, ([0-9.]+) s wall time", p.stdout)
     if p.returncode != 0 or not w:
         raise SystemExit(f"mission failed ({p.returncode}):\n{p.stdout[-2000:]}\n{p.stderr[-2000:]}")
-    return total, float(w.group(1)), len(watch.messages) if watch is not None else 0
+    return total, float(w.group(1)), len(watch.messages) if watch is not None else 0, cpu
+
+
+def _live_cpu(log: Path) -> tuple[float, int, int]:
+    """CPU s this process spends serving every message of ``log`` through a LiveView to
+    a viewer in another process (all threads: ours and the SDK's), the messages, and
+    how many the viewer got. Insensitive to the machine's load, unlike wall times."""
+    from fleet.live import LiveView
+    from fleet.recording import read_log
+
+    msgs = [(m.topic, m.schema_name, m.data) for m in read_log(log).messages]
+    tests = Path(__file__).resolve().parents[1] / "tests"
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); from foxglove_watch import Watch; "
+            "w = Watch(sys.argv[2], timeout=120).start(); w.join(float(sys.argv[3])); w.stop(); print(len(w.messages))")
+    with LiveView("127.0.0.1", 0) as live:
+        viewer = subprocess.Popen([sys.executable, "-c", code, str(tests), live.url, "20"], stdout=subprocess.PIPE, text=True)
+        live.wait_for_viewer(30)
+        time.sleep(0.5)  # its other subscriptions
+        c0 = time.process_time()
+        for k, (topic, schema, data) in enumerate(msgs):
+            live.write(topic, schema, data, time.time_ns())
+            if k % 61 == 0:
+                time.sleep(0.005)  # about one tick's worth at a time, as a mission sends them
+    cpu = time.process_time() - c0  # close() above served what was queued
+    out, _ = viewer.communicate(timeout=60)
+    return cpu, len(msgs), int(out.strip() or 0)
 
 
 def bench_live(counts, repeat):
     from fleet.transport import free_port
 
     print("== live view: fleet mission with and without --foxglove (a viewer subscribed to every channel), alternating")
-    print(f"{'robots':>6} {'runs':>4} {'without s':>9} {'with s':>7} {'ratio':>6} {'loop without':>12} {'loop with':>9} {'loop ratio':>10} {'viewer got':>10}")
+    print(f"{'robots':>6} {'runs':>4} {'without s':>9} {'with s':>7} {'ratio':>6} {'loop without':>12} {'loop with':>9} {'loop ratio':>10} "
+          f"{'CPU without':>11} {'CPU with':>8} {'CPU ratio':>9} {'viewer got':>10}")
     with tempfile.TemporaryDirectory() as tmp:
         for n in counts:
             _, path = _office_file(tmp, n)
@@ -105,8 +137,13 @@ def bench_live(counts, repeat):
                 got.append(r[2])
             t_off, t_on = statistics.median(x[0] for x in off), statistics.median(x[0] for x in on)
             l_off, l_on = statistics.median(x[1] for x in off), statistics.median(x[1] for x in on)
-            print(f"{n:>6} {repeat:>4} {t_off:>9.1f} {t_on:>7.1f} {t_on / t_off:>6.2f} {l_off:>12.1f} {l_on:>9.1f} {l_on / l_off:>10.2f} {min(got):>10}")
-    print("target: ratio <= 1.10")
+            c_off, c_on = statistics.median(x[3] for x in off), statistics.median(x[3] for x in on)
+            print(f"{n:>6} {repeat:>4} {t_off:>9.1f} {t_on:>7.1f} {t_on / t_off:>6.2f} {l_off:>12.1f} {l_on:>9.1f} {l_on / l_off:>10.2f} "
+                  f"{c_off:>11.1f} {c_on:>8.1f} {c_on / c_off:>9.2f} {min(got):>10}")
+            cpu, n_msgs, n_got = _live_cpu(Path(tmp) / f"on{n}-0.mcap")
+            print(f"       serving that mission's {n_msgs} messages to a viewer in another process (it got {n_got}): "
+                  f"{cpu:.2f} CPU s = {100 * cpu / c_off:.1f} % of the mission's processes' CPU")
+    print("medians; target: the live view adds <= 10 % (ratio <= 1.10). CPU: user + system seconds of all the mission's processes")
 
 
 def _pingpong_bare(port, n):
