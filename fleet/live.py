@@ -247,6 +247,13 @@ class LiveView:
         host = "127.0.0.1" if self.host in ("0.0.0.0", "::", "") else self.host
         return f"ws://{host}:{self.port}"
 
+    @property
+    def app_url(self) -> str:
+        """A link that opens this connection in the Foxglove web app."""
+        from urllib.parse import quote
+
+        return f"https://app.foxglove.dev/?ds=foxglove-websocket&ds.url={quote(self.url, safe='')}"
+
     def wait_for_viewer(self, timeout: float) -> bool:
         """Whether a viewer subscribed to a channel within ``timeout`` seconds."""
         return self._viewer.wait(timeout)
@@ -402,5 +409,6 @@ def live_view(address: tuple[str, int] | None, out=None, *, what: str = "the mis
         return
     with LiveView(*address) as live:
         where = "this machine only (127.0.0.1); --foxglove HOST:PORT serves elsewhere" if live.host == DEFAULT_HOST else f"{live.host}"
-        print(f"live view of {what}: open {live.url} in Foxglove (Open connection > Foxglove WebSocket); serving on {where}", file=out, flush=True)
+        print(f"live view of {what}: open {live.url} in Foxglove (Open connection > Foxglove WebSocket), or {live.app_url}; "
+              f"serving on {where}", file=out, flush=True)
         yield live

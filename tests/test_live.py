@@ -82,6 +82,7 @@ def test_a_viewer_gets_poses_the_scene_the_map_and_events(tmp_path):
     scn, smsg = _scenario_msg()
     with LiveView("127.0.0.1", 0) as live:
         assert live.url == f"ws://127.0.0.1:{live.port}" and live.port > 0
+        assert live.app_url == f"https://app.foxglove.dev/?ds=foxglove-websocket&ds.url=ws%3A%2F%2F127.0.0.1%3A{live.port}"
         # Sent before anyone watches: a late viewer still gets the scenario, map and scene.
         live.write(key_for("m1", "scenario"), "fleet.Scenario", encode("fleet.Scenario", smsg), time.time_ns())
         watch = Watch(live.url, timeout=30).start()
