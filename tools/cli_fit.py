@@ -19,8 +19,8 @@ import io
 import math
 import os
 from dataclasses import dataclass, field, replace
-from typing import Callable
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -182,7 +182,6 @@ class _Table:
     n_rows: int
     cells: Callable[[int], list]  # header index -> its n_rows cells (str, number, datetime or None)
     row: Callable[[int], str]  # record index -> the row as the user counts it ("row 12")
-    kind: str  # "CSV" or "Parquet"
 
 
 def parse_columns(spec: str | None) -> dict[str, str]:
@@ -234,7 +233,6 @@ def _read_csv_table(path: Path) -> _Table:
         n_rows=len(rows),
         cells=lambda k: [r[k] for r in rows],
         row=lambda i: f"row {lines[i]}",
-        kind="CSV",
     )
 
 
@@ -255,7 +253,6 @@ def _read_parquet_table(path: Path) -> _Table:
         n_rows=table.num_rows,
         cells=lambda k: table.column(k).to_pylist(),
         row=lambda i: f"row {i + 1}",  # records counted from 1, no header row in Parquet
-        kind="Parquet",
     )
 
 
