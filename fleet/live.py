@@ -42,6 +42,7 @@ DEFAULT_HOST = "127.0.0.1"
 QUEUE_SIZE = 8192  # messages waiting for the server thread; more are dropped
 SCENE_INTERVAL = 0.5  # [s] wall time between scene updates while messages arrive
 BATCH_INTERVAL = 0.05  # [s] the server thread wakes this often and serves all that is queued
+CATCH_UP_DELAY = 0.2  # [s] after a subscription, before its topic's latest message is sent again
 REFRESH_INTERVAL = 3.0  # [s] the scene is sent again at least this often
 LINK_SPAN_DB = 20.0  # [dB] above γ at which a link is drawn fully green
 INSTALL_HINT = "pip install 'fleet-deploy[live]' (or pip install foxglove-sdk)"
@@ -198,7 +199,7 @@ def _listener(viewer: threading.Event, subscribed: queue.SimpleQueue):
     class _Listener(ServerListener):
         def on_subscribe(self, client, channel) -> None:
             viewer.set()
-            subscribed.put(channel.topic)
+            subscribed.put((channel.topic, time.monotonic()))
 
     return _Listener()
 
@@ -219,7 +220,8 @@ class LiveView:
         self._fg = foxglove
         self._ctx = foxglove.Context()  # our own channels, not the SDK's global ones
         self._viewer = threading.Event()
-        self._subscribed: queue.SimpleQueue = queue.SimpleQueue()  # topics a viewer just subscribed to
+        self._subscribed: queue.SimpleQueue = queue.SimpleQueue()  # (topic, when) a viewer just subscribed to
+        self._catching_up: list[tuple[str, float]] = []
         try:
             listener = _listener(self._viewer, self._subscribed)
             self._server = foxglove.start_server(name=name, host=host, port=port, context=self._ctx, server_listener=listener)
@@ -307,9 +309,14 @@ class LiveView:
         scene, or the topic's latest message (a plan, a path, the scenario sent once)."""
         while True:
             try:
-                topic = self._subscribed.get_nowait()
+                self._catching_up.append(self._subscribed.get_nowait())
             except queue.Empty:
-                return
+                break
+        # The callback may come before the SDK routes the channel to that viewer: wait a little.
+        settled = time.monotonic() - CATCH_UP_DELAY
+        due = [t for t, when in self._catching_up if when <= settled]
+        self._catching_up = [(t, when) for t, when in self._catching_up if when > settled]
+        for topic in dict.fromkeys(due):
             now = time.time_ns()
             if topic == "/fleet/map":
                 self._send_scene(now, with_map=True, with_scene=False)

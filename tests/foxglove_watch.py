@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 MESSAGE_DATA = 0x01
+RESUBSCRIBE_TRIES = 20
 
 
 @dataclass
@@ -80,6 +81,7 @@ class Watch:
         self.subprotocol = ws.subprotocol
         self.connected.set()
         subs: dict[int, dict] = {}
+        retries: dict[int, int] = {}  # channel id -> subscriptions sent again
         try:
             while not self._stop.is_set() and time.monotonic() < deadline:
                 if self.stop_after is not None and len(self.messages) >= self.stop_after:
@@ -92,6 +94,15 @@ class Watch:
                     msg = json.loads(frame)
                     if msg.get("op") == "serverInfo":
                         self.server_info = msg
+                    elif msg.get("op") == "status" and str(msg.get("message", "")).startswith("Unknown channel ID: "):
+                        # The SDK can advertise a new channel a moment before it accepts
+                        # subscriptions to it (seen under load): subscribe again, a few times.
+                        cid = int(msg["message"].rsplit(":", 1)[1])
+                        sid = next((k for k, ch in subs.items() if ch["id"] == cid), None)
+                        if sid is not None and retries.get(cid, 0) < RESUBSCRIBE_TRIES:
+                            retries[cid] = retries.get(cid, 0) + 1
+                            await asyncio.sleep(0.1)
+                            await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": sid, "channelId": cid}]}))
                     elif msg.get("op") == "advertise":
                         new = []
                         for ch in msg["channels"]:

@@ -87,6 +87,10 @@ def test_a_viewer_gets_poses_the_scene_the_map_and_events(tmp_path):
         live.write(key_for("m1", "scenario"), "fleet.Scenario", encode("fleet.Scenario", smsg), time.time_ns())
         watch = Watch(live.url, timeout=30).start()
         wait_for(lambda: "fleet/m1/base/scenario" in watch.topics() and "/fleet/map" in watch.topics(), 15, "the scenario and the map")
+        # The pose channel offered first, so the viewer is subscribed before the first pose.
+        live.advertise([(key_for("m1", "pose", "r0"), "foxglove.PoseInFrame")])
+        wait_for(lambda: any(c["topic"] == "fleet/m1/robot/r0/pose" for c in watch.channels.values()), 10, "the pose channel")
+        time.sleep(0.5)
         poses = [encode("foxglove.PoseInFrame", _pose(k)) for k in range(5)]
         for k, data in enumerate(poses):
             live.write(key_for("m1", "pose", "r0"), "foxglove.PoseInFrame", data, time.time_ns())
