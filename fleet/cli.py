@@ -125,16 +125,8 @@ def cmd_plan(a) -> int:
     return 0
 
 
-def _run_case(case):
-    from .experiment import run_case
-
-    return run_case(case)
-
-
 def cmd_experiment(a) -> int:
-    import multiprocessing as mp
-
-    from tqdm import tqdm
+    from tools.sweep import run_cases
 
     from .experiment import NORMALISED, ROW_FIELDS, Case, aggregate, case_seed
     from .report import metrics_table
@@ -148,23 +140,11 @@ def cmd_experiment(a) -> int:
     for out in (a.csv, a.json):
         if out and not Path(out).parent.exists():
             raise FleetError(f"{out}: folder {Path(out).parent} does not exist")
+    if a.scheduler is not None and a.jobs:
+        raise FleetError("--jobs: counts local processes; with --scheduler the cluster's workers run the cases")
     cases = [Case(n, k, case_seed(a.seed, n, k), a.layout) for n in a.goals for k in range(a.runs)]
-    jobs = a.jobs or os.cpu_count() or 1
-    rows = []
-    bar = tqdm(total=len(cases), desc="scenarios", unit="scn", disable=a.quiet, file=sys.stderr)
-    if jobs == 1:
-        for c in cases:
-            rows.extend(_run_case(c))
-            bar.update()
-    else:
-        ctx = mp.get_context("spawn" if sys.platform == "darwin" else "fork")
-        with ctx.Pool(jobs) as pool:
-            for r in pool.imap_unordered(_run_case, cases):
-                rows.extend(r)
-                bar.update()
-    bar.close()
-    order = {a: i for i, a in enumerate(("fmm", "ca-fmm", "dp-fmm", "dpa-fmm"))}
-    rows.sort(key=lambda r: (r["goals"], r["run"], order[r["algorithm"]]))
+    # In case order whatever ran them, so the same seed gives the same table.
+    rows = run_cases(cases, jobs=a.jobs or os.cpu_count() or 1, scheduler=a.scheduler, quiet=a.quiet)
     agg = aggregate(rows)
     for n in a.goals:
         sub = [(alg, dict(m, **{k: m[f"{k}_norm"] for k in NORMALISED})) for (g, alg, m, k) in agg if g == n]
@@ -252,7 +232,7 @@ def cmd_basestation(a) -> int:
         raise ScenarioError(f"{load_check}: no such file")
     _check_clock(a)
     return run(BaseConfig(a.scenario, a.algorithm, a.mission, _transport(a), a.log, a.seed, a.dt, timeout=a.timeout, progress=not a.quiet,
-                          pace=a.pace, stall_timeout=a.stall_timeout))
+                          pace=a.pace, stall_timeout=a.stall_timeout, foxglove=_foxglove(a)))
 
 
 def cmd_robot(a) -> int:
@@ -305,8 +285,9 @@ def cmd_mission(a) -> int:
     if a.zenoh_config and not Path(a.zenoh_config).is_file():
         raise FleetError(f"{a.zenoh_config}: no such Zenoh config file")
     _check_clock(a)
+    _foxglove(a)  # a bad address or a missing foxglove-sdk is reported before any process starts
     return launch(LaunchConfig(a.scenario, a.algorithm, a.log, a.seed, a.mission, a.timeout, quiet_robots=not a.verbose, zenoh_config=a.zenoh_config,
-                               pace=a.pace, stall_timeout=a.stall_timeout, recover=a.recover))
+                               pace=a.pace, stall_timeout=a.stall_timeout, recover=a.recover, foxglove=a.foxglove))
 
 
 # ------------------------------------------------------------------ parser
@@ -318,6 +299,25 @@ def _add_transport(p, listen_help: str, connect_help: str):
     p.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config file used instead of the defaults (client mode to a zenohd router, TLS, user/password)")
     p.add_argument("--mode", default="peer", choices=("peer", "client", "router"), help="Zenoh mode without --zenoh-config (default peer)")
     p.add_argument("--lease-ms", type=int, default=2000, help="Zenoh link lease [ms]: a hung peer is dropped after it (default 2000)")
+
+
+def _foxglove(a):
+    """(host, port) of ``--foxglove [HOST:]PORT``, or None; FleetError if foxglove-sdk is missing."""
+    if a.foxglove is None:
+        return None
+    from .live import INSTALL_HINT, parse_address
+
+    address = parse_address(a.foxglove)
+    try:
+        import foxglove  # noqa: F401
+    except ImportError:
+        raise FleetError(f"--foxglove needs foxglove-sdk, which is not installed: {INSTALL_HINT}") from None
+    return address
+
+
+def _add_foxglove(p, what: str):
+    p.add_argument("--foxglove", metavar="[HOST:]PORT", help=f"serve {what} live over the Foxglove WebSocket protocol on PORT "
+                   "(127.0.0.1 unless HOST is given, e.g. 0.0.0.0:8765); open ws://HOST:PORT in the Foxglove app")
 
 
 def _add_clock(p):
@@ -381,11 +381,14 @@ def build_parser() -> argparse.ArgumentParser:
     pl.set_defaults(func=cmd_plan)
 
     ex = sub.add_parser("experiment", help="the paper's Table 3 sweep", description="Random offices x goal counts x the four "
-                        "planners, in parallel over the cores, averaged as in the paper's Table 3.")
+                        "planners, in parallel over the cores (or on a Dask cluster: --scheduler), averaged as in the paper's Table 3; "
+                        "the same --seed gives the same table whatever ran it.")
     ex.add_argument("--goals", type=int, nargs="+", default=[15, 20, 30], help="goal counts (default 15 20 30)")
     ex.add_argument("--runs", type=int, default=50, help="scenarios per goal count (default 50)")
     ex.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     ex.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
+    ex.add_argument("--scheduler", metavar="tcp://HOST:8786", help="run the cases on the workers of this Dask scheduler instead "
+                    "(needs pip install 'fleet-deploy[cluster]' here and fleet-deploy on every worker)")
     ex.add_argument("--csv", metavar="FILE", help="write per-run rows as CSV")
     ex.add_argument("--json", metavar="FILE", help="write per-run rows as JSON")
     ex.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -406,6 +409,7 @@ def build_parser() -> argparse.ArgumentParser:
     ms.add_argument("--verbose", action="store_true", help="show the robot processes' output")
     ms.add_argument("--recover", choices=("back", "hold"), default="back", help=_RECOVER_HELP)
     _add_clock(ms)
+    _add_foxglove(ms, "the mission (map, robots, paths, links, goals, relays, events)")
     ms.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config for every process (user/password, TLS; see docs/security.md); "
                     "its mode then applies to every process (peer mode: each should listen on tcp/127.0.0.1:0 so robots can link "
                     "to each other; without a file the base station is the router and the robots its clients)")
@@ -423,6 +427,7 @@ def build_parser() -> argparse.ArgumentParser:
     bs.add_argument("--timeout", type=float, default=3600.0, help="wall-time limit [s] (default 3600)")
     bs.add_argument("--quiet", action="store_true", help="no progress lines")
     _add_clock(bs)
+    _add_foxglove(bs, "the mission (map, robots, paths, links, goals, relays, events)")
     _add_transport(bs, "Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (default tcp/127.0.0.1:<any>)", "Zenoh endpoint to connect to, e.g. a zenohd router")
     bs.set_defaults(func=cmd_basestation)
 

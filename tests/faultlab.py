@@ -127,7 +127,8 @@ def run_fault(fault: str, seed: int, workdir: Path, timeout: float = 150.0) -> F
         d = dict(SHADOW, robots=[[4.0, 1.0], [3.0, 1.0]])  # r1 is left to try again
         scn = scenario_from_dict(d)
     else:
-        scn = random_office(*(SCENARIO_TWO if fault == "kill-two" else SCENARIO))
+        # Fault timings were laid out on the tree layout's offices (see test_runtime.FAULT_LAYOUT).
+        scn = random_office(*(SCENARIO_TWO if fault == "kill-two" else SCENARIO), layout="tree")
     robots = [f"r{i}" for i in range(len(scn.robots))]
     # Robot faults early enough that goals are left to replan; the base station late
     # enough that over a second of mission is on the wire before it dies; issue 11's

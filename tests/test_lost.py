@@ -27,7 +27,7 @@ import pytest
 
 from faultlab import SHADOW
 from procs import processes_named, reap
-from test_runtime import FAULT_SCN, _assert_all_ended, _events, _mission, _run_nodes, _unique, _write_scenario
+from test_runtime import FAULT_LAYOUT, FAULT_SCN, _assert_all_ended, _events, _mission, _run_nodes, _unique, _write_scenario
 
 from basestation.node import BaseStation
 from basestation.run import EXIT_OK, EXIT_UNVISITED
@@ -48,7 +48,7 @@ TWO_SCN = (5, 0)  # dpa-fmm: r0 is a pure relay (at t = 22.9 s) for the depth-2 
 
 @pytest.mark.parametrize("algorithm", ALGORITHMS)
 def test_replan_with_fewer_robots_than_goals_uses_dpa_clustering(algorithm):
-    scn = random_office(*FAULT_SCN)
+    scn = random_office(*FAULT_SCN, layout=FAULT_LAYOUT)
     prob = problem_of(scn)
     full = replan(prob, algorithm)
     assert full.method == algorithm and full.why == "" and not full.plan.unserved
@@ -66,7 +66,7 @@ def test_replan_with_fewer_robots_than_goals_uses_dpa_clustering(algorithm):
 def test_no_robot_left_ends_with_goals_unvisited_named():
     """Node level: every robot lost before a visit: the mission ends, the last event names
     the goals left in ``unserved`` and says why."""
-    scn = random_office(*FAULT_SCN)
+    scn = random_office(*FAULT_SCN, layout=FAULT_LAYOUT)
     base = BaseStation(scn, "dp-fmm", "m")
     for i in range(base.n):
         base.on_alive(i)
@@ -88,7 +88,7 @@ def test_no_robot_left_ends_with_goals_unvisited_named():
 @pytest.fixture(scope="module")
 def scenarios(tmp_path_factory):
     d = tmp_path_factory.mktemp("lost")
-    return {"fault": _write_scenario(d / "fault.yaml", *FAULT_SCN), "two": _write_scenario(d / "two.yaml", *TWO_SCN)}
+    return {"fault": _write_scenario(d / "fault.yaml", *FAULT_SCN, layout=FAULT_LAYOUT), "two": _write_scenario(d / "two.yaml", *TWO_SCN, layout=FAULT_LAYOUT)}
 
 
 def _kill_and_finish(m, victims, at: float):
@@ -128,7 +128,7 @@ def _check_completed(m, n_goals: int, victims, method: str | None):
 @pytest.mark.parametrize("algorithm", ALGORITHMS)
 def test_kill_before_the_first_visit_completes_with_the_robots_left(tmp_path, scenarios, algorithm, capfd):
     """Issue 11's report: r1 killed at t ~ 1 s, before any visit; 2 robots for 3 goals."""
-    scn = random_office(*FAULT_SCN)
+    scn = random_office(*FAULT_SCN, layout=FAULT_LAYOUT)
     with _mission(tmp_path, scenarios["fault"], len(scn.robots), algorithm, base_extra=("--pace", PACE)) as m:
         code, others = _kill_and_finish(m, [1], 1.0)
     out = capfd.readouterr().out
@@ -142,7 +142,7 @@ def test_kill_before_the_first_visit_completes_with_the_robots_left(tmp_path, sc
 
 @pytest.mark.slow
 def test_two_robots_killed_at_once(tmp_path, scenarios):
-    scn = random_office(*TWO_SCN)
+    scn = random_office(*TWO_SCN, layout=FAULT_LAYOUT)
     with _mission(tmp_path, scenarios["two"], len(scn.robots), "dp-fmm", base_extra=("--pace", PACE)) as m:
         code, others = _kill_and_finish(m, [0, 1], 1.0)
     assert code == EXIT_OK
@@ -155,7 +155,7 @@ def test_two_robots_killed_at_once(tmp_path, scenarios):
 def test_the_robot_holding_a_relay_is_killed(tmp_path, scenarios):
     """dpa-fmm on TWO_SCN: r0 stands as the relay of goals 0, 2, 3 (depth 2) from t = 22.9 s;
     killed at t = 25 s, before any of them is visited: the replan puts another robot there."""
-    scn = random_office(*TWO_SCN)
+    scn = random_office(*TWO_SCN, layout=FAULT_LAYOUT)
     off = run_mission(scn, "dpa-fmm")
     r0 = off.parts[0].plan.robots[0]
     assert r0.relay_at is not None and all(leg.kind == "relay" for leg in r0.legs)
@@ -178,7 +178,7 @@ def test_the_robot_holding_a_relay_is_killed(tmp_path, scenarios):
 @pytest.mark.slow
 def test_every_robot_killed_exits_goals_unvisited(tmp_path, scenarios, capfd):
     """Nothing left to serve the goals: exit 5, the output and the log name them."""
-    scn = random_office(*FAULT_SCN)
+    scn = random_office(*FAULT_SCN, layout=FAULT_LAYOUT)
     with _mission(tmp_path, scenarios["fault"], len(scn.robots), "fmm", base_extra=("--pace", PACE)) as m:
         m["watch"].wait_sim_time(1.0, timeout=60, alive=m["procs"])
         for p in m["robots"]:
@@ -287,7 +287,7 @@ def test_basestation_interrupted_exits_130(tmp_path):
     from basestation.launch import wait_listening
     from fleet.transport import free_port
 
-    scn_path = _write_scenario(tmp_path / "s.yaml", *FAULT_SCN)
+    scn_path = _write_scenario(tmp_path / "s.yaml", *FAULT_SCN, layout=FAULT_LAYOUT)
     port = free_port()
     proc = subprocess.Popen([sys.executable, "-m", "basestation", str(scn_path), "--mode", "router", "--listen", f"tcp/127.0.0.1:{port}",
                              "--mission", _unique("int"), "--log", str(tmp_path / "b.mcap"), "--quiet"],

@@ -52,6 +52,10 @@ METRICS = ("d_max", "d_tot", "T", "C_mean", "C_min", "O_mean", "R", "goal_link")
 # robots can still serve every goal connected (checked in-process for kills between
 # t = 1 s and t = 60 s), so the fault tests can demand that the replan completes.
 FAULT_SCN = (3, 4)
+# The fault tests' timings (cut at 20 s, back at 45 s, ...) were laid out on this
+# office of the tree layout, where the mission runs 64 s; the equivalence tests use
+# the default office layout.
+FAULT_LAYOUT = "tree"
 FAULT_ROBOT = 1
 EQUIV_SCNS = [(4, 1), (3, 4)]
 
@@ -63,8 +67,8 @@ def _unique(tag: str) -> str:
     return f"rt-{tag}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
 
 
-def _write_scenario(path: Path, n_goals: int, seed: int) -> Path:
-    scn = random_office(n_goals, seed)
+def _write_scenario(path: Path, n_goals: int, seed: int, layout: str = "office") -> Path:
+    scn = random_office(n_goals, seed, layout=layout)
     path.write_text(yaml.safe_dump(scenario_to_dict(scn)))
     return path
 
@@ -72,7 +76,7 @@ def _write_scenario(path: Path, n_goals: int, seed: int) -> Path:
 @pytest.fixture(scope="module")
 def fault_scenario(tmp_path_factory):
     """(yaml path, scenario, offline dpa-fmm result) of the fault-test office."""
-    p = _write_scenario(tmp_path_factory.mktemp("scn") / "fault.yaml", *FAULT_SCN)
+    p = _write_scenario(tmp_path_factory.mktemp("scn") / "fault.yaml", *FAULT_SCN, layout=FAULT_LAYOUT)
     scn = load_scenario(p)
     return p, scn, run_mission(scn, "dpa-fmm")
 
