@@ -50,7 +50,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .errors import FleetError
+from .errors import FleetError, ScenarioError
 from .grid import Grid
 from .signal import SignalParams, wall_crossings
 
@@ -534,7 +534,12 @@ def fit_path_loss(
         sigma2_nlos=float(sigma2["nlos"]),
         gamma_dbm=prior.gamma_dbm,
     )
-    params = SignalParams(**vals)
+    try:
+        params = SignalParams(**vals)
+    except ScenarioError as e:
+        # A salvaged or short log can identify a model no building has (an exponent
+        # near 0): say so as a fit failure, which the tools report with the file.
+        raise FitError(f"the fitted model is outside the physical range ({e}): the data cannot identify it") from None
     stderr: dict[str, float | None] = {k: None for k in PARAM_NAMES}
     fitted = []
     for c, name in enumerate(_COLS):

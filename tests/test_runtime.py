@@ -293,12 +293,14 @@ def test_a_robot_cut_off_and_back_rejoins_the_mission(fault_scenario, cut_at, ba
             break
         t = base.tick * base.dt
         if t == cut_at:
+            seen = base.pos[1].copy()  # its pose of this tick: where the base station last saw it
             bus.cut.add("r1")
             out = base.on_gone(1)
             events += out
             bus.from_base(out)
         if t == back_at:
             if restart:
+                old = agents["r1"]
                 agents["r1"] = RobotAgent(AgentConfig("r1", mission, 0))
                 agents["r1"].on_scenario(decode(key_for(mission, "scenario"), scen))
                 before = np.asarray(base.rows[1])
@@ -333,9 +335,13 @@ def test_a_robot_cut_off_and_back_rejoins_the_mission(fault_scenario, cut_at, ba
     own = own[own[:, 0] <= base.tick * base.dt]
     if restart:
         # the new process knows only its life since back_at; before, the old one's rows
-        # (its first plan comes with the tick after its hello)
+        # (its first plan comes with the tick after its hello). It starts at the pose the
+        # base station last saw (the old process's position at cut_at), which need not
+        # be a row of the trajectory: rows are the path's vertices, and at cut_at the
+        # robot may be between two.
         t_new = own[0, 0]
-        assert back_at <= t_new <= back_at + base.dt and np.array_equal(own[0, 1:], before[-1, 1:]), (own[:2], before[-1])
+        assert np.allclose(seen, old.position(cut_at), atol=1e-9), (seen, old.position(cut_at))
+        assert back_at <= t_new <= back_at + base.dt and np.array_equal(own[0, 1:], seen), (own[:2], seen, before[-1])
         assert np.array_equal(np.unique(own, axis=0), np.unique(rows[rows[:, 0] >= t_new], axis=0))
         assert np.array_equal(rows[rows[:, 0] < back_at], before[before[:, 0] < back_at])
     else:
