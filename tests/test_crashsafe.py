@@ -55,7 +55,10 @@ MAGIC_LEN = 8
 def _scenario():
     from fleet.generate import random_office
 
-    return random_office(ROBOTS, 1)
+    # The tree layout's robots start at the base station and spread out at once, so
+    # half a log is enough for the fit; from the office entrance half a log is mostly
+    # robots a metre or two apart, where the fit rightly says it cannot identify n_LoS.
+    return random_office(ROBOTS, 1, layout="tree")
 
 
 @functools.lru_cache(maxsize=1)
