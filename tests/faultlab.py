@@ -71,10 +71,13 @@ PORT = 7447
 LEASE_S = 2.0  # the lease every process runs with (transport default, fleet router default)
 SCENARIO = (3, 4)  # a small office (goals, seed): 3 robots, ~110 s of mission, first visit at t > 22 s
 SCENARIO_TWO = (5, 0)  # 5 robots, first visit at t = 10.6 s
-# One robot, one goal 27 m from the base station in line of sight; at t = 12 s a concrete
-# wall appears 3.4 m off the robot's path (never sensed: 3 m range) and shadows the goal.
-SHADOW = {"version": 1, "name": "shadow", "map": {"width": 32.0, "height": 11.0, "resolution": 0.25, "walls": []},
-          "base_station": [2.0, 9.0], "goals": [[28.0, 1.0]], "robots": [[4.0, 1.0]],
+# One robot, one goal 35 m from the base station in line of sight (LoS range ~58 m); at
+# t = 12 s a concrete wall appears 3.4 m off the robot's path (never sensed: 3 m range)
+# and shadows the goal: behind one wall the range is ~27 m, so the robot is out of
+# coverage from x = 28 m on, the last 8 m of its way (fleet.signal.linked on the grid
+# with the wall; at 28 m, the old goal, it was only just out under the exact geometry).
+SHADOW = {"version": 1, "name": "shadow", "map": {"width": 40.0, "height": 11.0, "resolution": 0.25, "walls": []},
+          "base_station": [2.0, 9.0], "goals": [[36.0, 1.0]], "robots": [[4.0, 1.0]],
           "events": [{"time": 12.0, "type": "obstacle", "walls": [[[14.0, 3.8], [14.0, 10.5]]]}]}
 PY = sys.executable
 PACE = 10.0  # simulated s per wall s: the mission lasts long enough for a cut link to come back
