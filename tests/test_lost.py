@@ -37,10 +37,11 @@ from fleet.planning import ALGORITHMS
 from fleet.recording import read_log
 from fleet.replan import FALLBACK_METHOD, replan
 from fleet.scenario import scenario_from_dict
+from fleet.simulate import robot_rows, simulate
 from robot_agent.node import _dist_to_segment
 
 PACE = "20"  # simulated s per wall s: a kill at t = 1 s lands well before the first visit (t > 20 s)
-TWO_SCN = (5, 0)  # dpa-fmm: r0 is a pure relay (at t = 22.9 s) for the depth-2 goals 0, 2, 3 (t >= 30.3 s)
+TWO_SCN = (5, 0)  # 5 goals, 5 robots; dpa-fmm puts a robot at a relay that deeper goals hang from (see _relay_victim)
 
 
 # ------------------------------------------------------------------ pure
@@ -151,27 +152,67 @@ def test_two_robots_killed_at_once(tmp_path, scenarios):
     _assert_all_ended(m["procs"], m["mission"])
 
 
+def _relay_victim(scn):
+    """From the offline dpa-fmm plan of ``scn``: (robot, kill time, relay position, goals
+    that hang from the relay) for a robot that ends at a relay of the tree (a leg of kind
+    'relay' to a point of ``plan.relays``) with goals below that relay node
+    (``plan.tree_parent``), and visits nothing itself before the kill. The kill comes
+    once it stands there, well before the first of those goals is visited (pace 20:
+    a few simulated s of slack between the clock and the kill)."""
+    plan = run_mission(scn, "dpa-fmm").parts[0].plan
+    n_goals = len(scn.goals)
+    off_visits = {v.goal: v.time for v in simulate(plan, scn.speed).visits}
+
+    def below(node):  # the goals whose path to the base station passes through node
+        out = []
+        for g in range(n_goals):
+            k = g + 1
+            while k > 0:
+                k = plan.tree_parent[k]
+                if k == node:
+                    out.append(g)
+                    break
+        return out
+
+    for ri, rp in enumerate(plan.robots):
+        if not rp.legs or rp.legs[-1].kind != "relay":
+            continue
+        at = rp.legs[-1].path[-1]
+        js = [j for j, q in enumerate(plan.relays) if np.allclose(q, at)]
+        if not js:
+            continue
+        deep = below(1 + n_goals + js[0])
+        if not deep:
+            continue
+        rows, own = robot_rows(rp.start, rp.legs, scn.speed)
+        t_there, t_deep = float(rows[-1, 0]), min(off_visits[g] for g in deep)
+        t_kill = float(np.ceil(t_there)) + 2.0
+        if t_deep - t_kill < 8.0 or any(t <= t_kill for _, t in own):
+            continue
+        return ri, t_kill, np.asarray(at, float), deep
+    return None
+
+
 @pytest.mark.slow
 def test_the_robot_holding_a_relay_is_killed(tmp_path, scenarios):
-    """dpa-fmm on TWO_SCN: r0 stands as the relay of goals 0, 2, 3 (depth 2) from t = 22.9 s;
-    killed at t = 25 s, before any of them is visited: the replan puts another robot there."""
+    """dpa-fmm on TWO_SCN: a robot stands as the relay that deeper goals hang from (chosen
+    from the offline plan); killed once there, before any of them is visited: the replan
+    puts another robot there."""
     scn = random_office(*TWO_SCN, layout=FAULT_LAYOUT)
-    off = run_mission(scn, "dpa-fmm")
-    r0 = off.parts[0].plan.robots[0]
-    assert r0.relay_at is not None and all(leg.kind == "relay" for leg in r0.legs)
-    deep = [g for g, d in enumerate(off.parts[0].plan.diagnostics["goal_depth"]) if d == 2]
-    assert min(v.time for v in off.visits if v.goal in deep) > 26.0
+    found = _relay_victim(scn)
+    assert found is not None, f"TWO_SCN {TWO_SCN}: the dpa-fmm plan has no robot at a relay with goals below it (choose another office)"
+    v, t_kill, relay_at, deep = found
     with _mission(tmp_path, scenarios["two"], len(scn.robots), "dpa-fmm", base_extra=("--pace", PACE)) as m:
-        code, others = _kill_and_finish(m, [0], 25.0)
+        code, others = _kill_and_finish(m, [v], t_kill)
     assert code == EXIT_OK
-    assert others == [0] * 4
-    ev, reached, lost = _check_completed(m, len(scn.goals), [0], "dpa-fmm")
-    assert all(reached[g][0] > lost["r0"] for g in deep), "a deep goal was visited before the relay was lost"
+    assert others == [0] * (len(scn.robots) - 1)
+    ev, reached, lost = _check_completed(m, len(scn.goals), [v], "dpa-fmm")
+    assert all(reached[g][0] > lost[f"r{v}"] for g in deep), "a goal below the relay was visited before the relay was lost"
     # the relay was lost while in place: its last pose was at its relay position
     lg = read_log(m["log"])
-    poses = [msg.obj for msg in lg.messages if msg.topic.endswith("/robot/r0/pose")]
+    poses = [msg.obj for msg in lg.messages if msg.topic.endswith(f"/robot/r{v}/pose")]
     last = poses[-1]["pose"]["position"]
-    assert np.hypot(last["x"] - r0.relay_at[0], last["y"] - r0.relay_at[1]) < 1e-6, (last, r0.relay_at)
+    assert np.hypot(last["x"] - relay_at[0], last["y"] - relay_at[1]) < 1e-6, (last, relay_at)
     _assert_all_ended(m["procs"], m["mission"])
 
 
