@@ -240,6 +240,7 @@ class LiveView:
             self._typed(topic, kind)
         self._scene = _Scene()
         self._latest: dict[str, tuple[str, bytes]] = {}  # topic -> its last (schema name, payload)
+        self._latest_at: dict[str, float] = {}  # topic -> when (monotonic) its last message was served
         self._thread = threading.Thread(target=self._loop, name="fleet-live-view", daemon=True)
         self._thread.start()
 
@@ -314,15 +315,18 @@ class LiveView:
                 break
         # The callback may come before the SDK routes the channel to that viewer: wait a little.
         settled = time.monotonic() - CATCH_UP_DELAY
-        due = [t for t, when in self._catching_up if when <= settled]
+        due = [(t, when) for t, when in self._catching_up if when <= settled]
         self._catching_up = [(t, when) for t, when in self._catching_up if when > settled]
-        for topic in dict.fromkeys(due):
+        since = {t: when for t, when in due}
+        for topic in dict.fromkeys(t for t, _ in due):
             now = time.time_ns()
             if topic == "/fleet/map":
                 self._send_scene(now, with_map=True, with_scene=False)
             elif topic == "/fleet/scene":
                 self._send_scene(now, with_map=False)
             elif topic in self._latest:
+                if self._latest_at[topic] > since[topic] + CATCH_UP_DELAY:
+                    continue  # served since the channel reached the viewer: it has it
                 schema_name, payload = self._latest[topic]
                 self._channel(topic, schema_name).log(payload, log_time=now)
 
@@ -352,6 +356,7 @@ class LiveView:
         try:
             self._channel(topic, schema_name).log(payload, log_time=log_time_ns)
             self._latest[topic] = (schema_name, payload)
+            self._latest_at[topic] = time.monotonic()
             self.served += 1
             if schema_name == "fleet.RssReport":
                 self._scene.rss_pending[topic] = payload
