@@ -646,3 +646,18 @@ def test_office_layout_robots_start_apart_from_the_base_station():
     assert d.min() > 5.0
     grid = build_grid(scn.map)
     assert grid.is_free(scn.robot_array).all()
+
+
+def test_dp_serves_every_goal_when_the_base_station_links_none():
+    """The one exception to "primary goal first": no goal is in reach of the base
+    station, so one robot goes ahead as the first relay; its goal passes to a robot
+    freed later, and every goal is still visited connected (office seed 150110 of the
+    Table 3 sweep, where a goal was left unserved before)."""
+    scn = random_office(15, 150110)
+    assert not _base_links_a_goal(scn)
+    res = run_mission(scn, "dp-fmm")
+    plan = res.parts[0].plan
+    assert plan.unserved == ()
+    assert res.metrics.goal_link == 1.0
+    firsts = [rp.legs[0].kind for rp in plan.robots if rp.legs]
+    assert firsts.count("relay") == 1 and len(firsts) == 15

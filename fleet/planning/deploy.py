@@ -394,20 +394,24 @@ class _Deploy:
         return out
 
     # -- a round's goals ---------------------------------------------------------
-    def visit_dp(self, reached: list[int], parent: dict[int, int], depth: dict[int, int]) -> None:
+    def visit_dp(self, reached: list[int], parent: dict[int, int], depth: dict[int, int]) -> int:
         self._hold = {parent[v] for v in reached}
-        for v in sorted(reached, key=lambda v: (depth[v], v)):
+        ran = 0
+        # Goals whose robot went ahead as the first relay (see place_relays) come last,
+        # when this round's robots are free: the nearest free robot takes each.
+        for v in sorted(reached, key=lambda v: (v not in self.primary, depth[v], v)):
+            if parent[v] not in self.t_in:
+                continue  # it hangs from one of those: a later round
             r = self.primary.get(v)
             if r is None:
-                # Its robot went ahead as the first relay (see place_relays): the
-                # nearest free robot takes the goal instead.
                 pool = self.pool() or (self.pool() if self.release() else [])
                 if not pool:
-                    self.give_up([v])
-                    continue
+                    continue  # a later round, when a robot is free
                 C = self.task_costs(pool, [[v]], parent)
                 r = pool[int(np.argmin(C[:, 0]))]
             self.run_task(r, [v], parent)
+            ran += 1
+        return ran
 
     def visit_dpa(self, reached: list[int], parent: dict[int, int], unreached: list[int]) -> None:
         """DPA-FMM's round: the relay positions that the goals still out of reach need
@@ -717,7 +721,8 @@ def _plan(problem: Problem, mode: str, cache: FieldCache | None = None) -> Plan:
         if reached:
             max_depth = max(max_depth, max(depth[v] for v in reached))
             if mode == "dp":
-                dep.visit_dp(reached, parent, depth)
+                if not dep.visit_dp(reached, parent, depth):
+                    dep.give_up(reached)  # no robot can come for them: nothing would change
             else:
                 dep.visit_dpa(reached, parent, [v for v in U if v not in depth])
         elif not dep.place_relays(U):
