@@ -30,8 +30,10 @@ none, when robots outnumber goals); only when none is free a relay whose dependa
 all in place is taken back. The paper's condition d(tau_f) / d_cov <= N is computed and
 reported.
 
-DPA-FMM: the goals a round reaches are clustered (eq. 5). Destinations are the nodes
-that must stay occupied (goals other goals hang from); every other goal is a waypoint
+DPA-FMM: the goals a round reaches are clustered (eq. 5), together with the relay
+positions that the goals still out of reach need (chosen as in step 3, linked to the
+nodes in place or to the round's goals). Destinations are the nodes that must stay
+occupied (those relay positions and goals other goals hang from); every other goal is a waypoint
 and joins the destination i of least detour (c_lp + c_pi) - c_li anywhere in the subtree
 of its link l (its tree parent), so waypoints lie on the way to a destination (Fig. 5).
 Waypoints with no destination below their link are split into open tours from l: a
