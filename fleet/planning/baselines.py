@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InfeasibleDeployment
-from .common import FieldCache, Leg, Plan, Planner, Problem, RobotPlan, eq4_cost, hungarian, swept_sources
+from .common import FieldCache, Leg, Plan, Planner, Problem, RobotPlan, eq4_cost, hungarian, point_tuples, swept_sources
 
 __all__ = ["plan_fmm", "plan_ca_fmm"]
 
@@ -20,10 +20,6 @@ def _allocate(problem: Problem, algorithm: str, pl: Planner) -> list[tuple[int, 
             unserved=tuple(range(n_goals)),
         )
     return hungarian(pl.cost(problem.robots, problem.goals))
-
-
-def _pts(points) -> tuple:
-    return tuple((float(p[0]), float(p[1])) for p in points)
 
 
 def plan_fmm(problem: Problem, cache: FieldCache | None = None) -> Plan:
@@ -58,7 +54,7 @@ def plan_ca_fmm(problem: Problem, cache: FieldCache | None = None) -> Plan:
         sources = [problem.base] + [np.asarray(s) for s in sorted(swept)]
         standing = [goals[g] for g in placed]
         path = pl.ca_path(problem.robots[ri], goals[gi], sources, standing)
-        robots[ri].legs.append(Leg(path, 0.0, "visit", gi, "ca-fmm", _pts(sources), _pts(standing)))
+        robots[ri].legs.append(Leg(path, 0.0, "visit", gi, "ca-fmm", point_tuples(sources), point_tuples(standing)))
         swept |= swept_sources(pl, path)
         placed.append(gi)
     return Plan("ca-fmm", robots)

@@ -15,6 +15,7 @@ from ..signal import SignalParams, rss_field, wall_crossings
 
 __all__ = [
     "swept_sources",
+    "point_tuples",
     "Problem",
     "Leg",
     "RobotPlan",
@@ -327,3 +328,8 @@ def swept_sources(planner: Planner, path: np.ndarray) -> set[tuple[float, float]
     ])
     snap = snap[planner.grid.inside(snap) & planner.grid.is_free(snap)]
     return {(round(float(x), 6), round(float(y), 6)) for x, y in snap}
+
+
+def point_tuples(points) -> tuple:
+    """Points as a tuple of (x, y) floats [m], the form a :class:`Leg` records."""
+    return tuple((float(p[0]), float(p[1])) for p in points)

@@ -64,7 +64,7 @@ import numpy as np
 
 from ..errors import InfeasibleDeployment
 from ..signal import linked, los_range, rss
-from .common import UNREACHABLE, FieldCache, Leg, Plan, Planner, Problem, RobotPlan, hungarian, swept_sources
+from .common import UNREACHABLE, FieldCache, Leg, Plan, Planner, Problem, RobotPlan, hungarian, point_tuples, swept_sources
 
 __all__ = ["dp_condition", "plan_dp_fmm", "plan_dpa_fmm", "best_order", "EXACT_ORDER_LIMIT", "OPEN_DETOUR", "REUSE_BOUND"]
 
@@ -181,10 +181,6 @@ def best_order(C: np.ndarray, start: int, way: list[int], end: int | None) -> li
 # ----------------------------------------------------------------- the rounds
 
 
-def _pt(p) -> tuple[float, float]:
-    return (float(p[0]), float(p[1]))
-
-
 class _Deploy:
     """State of one deployment plan while its rounds run (see the module docstring).
 
@@ -213,6 +209,7 @@ class _Deploy:
         self.route = [0.0] * N  # straight-line length of the route so far [m]
         self.primary: dict[int, int] = {}  # DP: goal node -> its robot
         self._hold: set[int] = set()  # nodes of this round that others hang from
+        self._K: np.ndarray | None = None  # candidate relay positions (choose_relays)
         self.swept: list[set[tuple[float, float]]] = [set() for _ in range(N)]  # per robot, its trajectory
         d = np.hypot(problem.goals[:, None, 0] - problem.robots[None, :, 0], problem.goals[:, None, 1] - problem.robots[None, :, 1])
         self.d_ref = float(d.min(axis=1).max()) if d.size else 0.0
@@ -318,8 +315,8 @@ class _Deploy:
         for v in seq:
             target = self.nodes[v]
             src, stand = self._sources(v, parent)
-            sources = tuple(_pt(s) for s in src)
-            standing = tuple(_pt(s) for s in stand)
+            sources = point_tuples(src)
+            standing = point_tuples(stand)
             path = self.pl.leg_path(pos, target, "ca-fmm", sources, standing)
             travel = float(np.hypot(*np.diff(path, axis=0).T).sum()) / speed
             up = parent[v]
@@ -579,8 +576,10 @@ class _Deploy:
         to relays chosen before them): [(position, parent)], parent a node id, or
         -1 - k for the k-th position of the list. See the module docstring, step 3."""
         prob, pl = self.p, self.pl
-        K = _candidates(prob)
-        K = K[pl._labels_of(K) == pl._labels_of(prob.base[None, :])[0]]
+        if self._K is None:
+            K = _candidates(prob)
+            self._K = K[pl._labels_of(K) == pl._labels_of(prob.base[None, :])[0]]
+        K = self._K
         if not len(K) or not U or limit < 1:
             return []
         linkS = np.zeros(len(K), bool)
