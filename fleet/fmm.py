@@ -36,11 +36,15 @@ def count_fmm_calls() -> int:
     return _calls[0]
 
 
-def travel_time_field(grid: Grid, source, speed: np.ndarray | float = 1.0, blocked: np.ndarray | None = None) -> np.ndarray:
+def travel_time_field(grid: Grid, source, speed: np.ndarray | float = 1.0, blocked: np.ndarray | None = None,
+                      limit: float = 0.0) -> np.ndarray:
     """Travel time [s] (or distance [m] at unit speed) from ``source`` (2,) [m] to every cell.
 
     speed: (ny, nx) float > 0 [m/s] or a scalar. blocked: extra (ny, nx) bool cells to
     treat as walls (other robots, for CA-FMM). Wall and unreachable cells are ``inf``.
+    limit: when > 0 [s], the march stops there (scikit-fmm's narrow band): cells
+    whose time is below ``limit`` hold exactly the values of a full solve (Fast
+    Marching accepts cells in order of time), the rest are ``inf``.
     """
     ny, nx = grid.shape
     r = grid.resolution
@@ -75,7 +79,7 @@ def travel_time_field(grid: Grid, source, speed: np.ndarray | float = 1.0, block
     phi_m = np.ma.MaskedArray(phi, mask)
     _calls[0] += 1
     try:
-        T = skfmm.travel_time(phi_m, F, dx=r, order=2)
+        T = skfmm.travel_time(phi_m, F, dx=r, order=2, narrow=float(limit))
     except ValueError as e:  # scikit-fmm's own complaints (no zero contour, ...)
         raise NoPathError(f"no travel-time field from ({src[0]:g}, {src[1]:g}): {e}") from None
     out = np.full((ny, nx), np.inf)
@@ -148,6 +152,21 @@ def path_length(path: np.ndarray) -> float:
     return float(np.hypot(*np.diff(path, axis=0).T).sum())
 
 
+def _cropped_gradient(T: np.ndarray, res: float):
+    """:func:`_gradient` computed only on the box of finite cells plus one cell (a
+    narrow-band field is mostly inf): a cell's gradient reads only its 4 neighbours,
+    so the values are those of the whole array; zero elsewhere, as there."""
+    rows = np.flatnonzero(np.isfinite(T).any(axis=1))
+    gx = np.zeros(T.shape)
+    gy = np.zeros(T.shape)
+    if rows.size == 0:
+        return gx, gy
+    cols = np.flatnonzero(np.isfinite(T[rows[0] : rows[-1] + 1]).any(axis=0))
+    box = (slice(max(rows[0] - 1, 0), rows[-1] + 2), slice(max(cols[0] - 1, 0), cols[-1] + 2))
+    gx[box], gy[box] = _gradient(T[box], res)
+    return gx, gy
+
+
 def _gradient(T: np.ndarray, res: float):
     """Gradient of T with one-sided differences next to inf cells (walls, unreachable)."""
     fin = np.isfinite(T)
@@ -195,7 +214,7 @@ def descend(grid: Grid, T: np.ndarray, start, source, walls: np.ndarray | None =
     si, sj = grid.cell_of(start)
     if not (0 <= si < ny and 0 <= sj < nx) or not np.isfinite(T[si, sj]):
         raise NoPathError(f"no path from ({start[0]:g}, {start[1]:g}) to ({source[0]:g}, {source[1]:g})")
-    gx, gy = _gradient(T, r)
+    gx, gy = _cropped_gradient(T, r)
     # Flat memoryviews: scalar reads from Python without converting whole arrays.
     Tf = memoryview(np.ascontiguousarray(T, dtype=np.float64).ravel())
     gxf = memoryview(np.ascontiguousarray(gx, dtype=np.float64).ravel())

@@ -232,3 +232,32 @@ def test_segment_cells_match_brute_force(kind):
         # the walk starts in p's cell and ends in q's cell
         assert got[0] == tuple(int(v) for v in g.cell_of(p))
         assert got[-1] == tuple(int(v) for v in g.cell_of(q))
+
+
+# ------------------------------------------------------------------ narrow band
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_narrow_band_field_is_the_full_field_below_its_limit(seed):
+    """A field marched to ``limit`` holds the full solve's values bit for bit where it
+    is finite, covers every cell of the full field below the limit, and the descent
+    from a start well inside the band gives the same path (what CA-FMM relies on)."""
+    from fleet.fmm import _cropped_gradient, _gradient
+
+    scn = random_office(10, seed)
+    g = build_grid(scn.map)
+    rng = np.random.default_rng(seed)
+    speed = 1.0 + rng.random(g.shape)  # an uneven speed map, as CA-FMM's
+    target = np.asarray(scn.goals[0], float)
+    full = travel_time_field(g, target, speed)
+    limit = float(np.nanpercentile(full[np.isfinite(full)], 30))
+    band = travel_time_field(g, target, speed, limit=limit)
+    fin = np.isfinite(band)
+    assert 0 < fin.sum() < np.isfinite(full).sum()
+    assert np.array_equal(band[fin], full[fin])
+    assert fin[full < limit].all()
+    for a, b in zip(_cropped_gradient(band, g.resolution), _gradient(band, g.resolution)):
+        assert np.array_equal(a, b)
+    inside = np.flatnonzero((full.ravel() < limit - 3.0) & (full.ravel() > 5.0))
+    start = g.center_of(*np.unravel_index(inside[len(inside) // 2], g.shape))
+    assert np.array_equal(descend(g, band, start, target), descend(g, full, start, target))

@@ -32,6 +32,11 @@ UNREACHABLE = 1e12  # eq. 4 cost of a pair that no path joins
 CA_GAIN = 1.0  # F_c = 1 + CA_GAIN * f: speed gain at full signal (eq. 3)
 COVERAGE_CELL = 1.0  # [m] cell of the RSS fields that make CA-FMM's speed map
 SWEEP_SPACING = 3.0  # [m] lattice on which teammates' trajectories are sampled as sources
+# CA-FMM's first narrow band [s] = LIMIT_STRETCH * straight line + LIMIT_SLACK (see ca_path);
+# only speed, never the path, depends on these.
+LIMIT_STRETCH = 1.0
+LIMIT_SLACK = 5.0
+LIMIT_MARGIN_CELLS = 8  # band kept beyond T(start): the descent's stencil reads <= 3 cells out
 
 
 @dataclass(frozen=True, eq=False)
@@ -211,24 +216,26 @@ class Planner:
         return self.cache.coarse
 
     def coverage_field(self, src) -> np.ndarray:
-        """Mean RSS [dBm] of a transmitter at ``src`` on the fine grid, computed on the
-        COVERAGE_CELL grid (it only steers CA-FMM; links use the pairwise model)."""
+        """Mean RSS [dBm] of a transmitter at ``src`` on the COVERAGE_CELL grid (it only
+        steers CA-FMM; links use the pairwise model). :meth:`coverage_speed` brings it
+        to the fine grid."""
         key = (round(float(src[0]), 6), round(float(src[1]), 6))
         f = self.cache.coverage.get(key)
         if f is None:
-            cg, ii, jj = self._coarse()
-            f = rss_field(cg, self.p.signal, np.asarray(key))[np.ix_(ii, jj)]
+            cg, _, _ = self._coarse()
+            f = rss_field(cg, self.p.signal, np.asarray(key))
             self.cache.coverage[key] = f
         return f
 
     def coverage_speed(self, sources) -> np.ndarray:
-        """F_c of eq. 3: 1 + f, f the RSS above gamma normalised to [0, 1] inside the
-        coverage of any source, 0 outside.
+        """F_c of eq. 3 on the fine grid: 1 + f, f the RSS above gamma normalised to
+        [0, 1] inside the coverage of any source, 0 outside.
 
-        The strongest field over the sources is kept between calls: a call whose
-        sources include the previous call's only adds the new ones (a plan's sources
-        mostly grow leg after leg). The maximum does not depend on the order, so the
-        result is the same as from scratch."""
+        The strongest field over the sources is kept between calls, on the coarse
+        grid: a call whose sources include the previous call's only adds the new ones
+        (a plan's sources mostly grow leg after leg). The maximum does not depend on
+        the order, and a fine cell takes its coarse cell's value, so the result is the
+        same as from scratch on the fine grid."""
         keys = {(round(float(s[0]), 6), round(float(s[1]), 6)) for s in sources}
         keys = {k for k in keys if self.grid.inside(np.asarray(k))}  # no robot stands outside the map
         if not keys:
@@ -245,7 +252,8 @@ class Planner:
         g = self.p.signal.gamma_dbm
         f = np.clip((best - g) / self._norm, 0.0, 1.0)
         f[best < g] = 0.0
-        return 1.0 + CA_GAIN * f
+        _, ii, jj = self._coarse()
+        return 1.0 + CA_GAIN * f[np.ix_(ii, jj)]
 
     def blocked(self, standing, keep) -> np.ndarray | None:
         """Discs around standing robots, except those that cover a point in ``keep``."""
@@ -294,8 +302,20 @@ class Planner:
             return np.array([start, target])
         F = self.coverage_speed(sources)
         blk = self.blocked(standing, keep=(start, target))
+        si, sj = self.grid.cell_of(start)
+        inside = 0 <= si < F.shape[0] and 0 <= sj < F.shape[1]
+        # The march stops a little past the start (scikit-fmm's narrow band): the
+        # descent reads T only at cells a few cells around the path, all below
+        # T(start) + margin, and those hold exactly the full solve's values. The first
+        # band is a guess (F >= 1, so T is at most the geodesic length, and the
+        # geodesic is mostly within straight line + a few metres); when the start falls
+        # outside it, the full field is solved. Same paths, about half the marching.
+        margin = LIMIT_MARGIN_CELLS * self.grid.resolution / float(F.min())
+        guess = LIMIT_STRETCH * float(np.hypot(*(start - target))) + LIMIT_SLACK
         for b in (blk, None) if blk is not None else (None,):
-            T = travel_time_field(self.grid, target, F, blocked=b)
+            T = travel_time_field(self.grid, target, F, blocked=b, limit=guess)
+            if not (inside and T[si, sj] + margin < guess):
+                T = travel_time_field(self.grid, target, F, blocked=b)
             walls = self.grid.walls if b is None else (self.grid.walls | b)
             try:
                 return self._finish(descend(self.grid, T, start, target, walls=walls), walls)
