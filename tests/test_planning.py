@@ -661,3 +661,29 @@ def test_dp_serves_every_goal_when_the_base_station_links_none():
     assert res.metrics.goal_link == 1.0
     firsts = [rp.legs[0].kind for rp in plan.robots if rp.legs]
     assert firsts.count("relay") == 1 and len(firsts) == 15
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n, seed", [(15, 100), (20, 101), (30, 102)])
+def test_dp_relays_between_depths_shorten_the_chains(n, seed, monkeypatch):
+    """Fig. 2(d), g1': between depths, robots done with their goal move to relay
+    positions that bring goals fewer hops from the base station. On seeded offices the
+    hops of the goals (summed) and the deepest goal are no more than when relays come
+    only for goals out of reach, and fewer in sum; every goal is still visited
+    connected."""
+    from fleet.planning import deploy, plan
+    from fleet.mission import field_cache, problem_of
+
+    scn = random_office(n, seed)
+    cache = field_cache(scn)
+    prob = problem_of(scn, cache.grid)
+    with_hops = plan(prob, "dp-fmm", cache)
+    monkeypatch.setattr(deploy, "HOP_SAVING_MIN", 10**9)  # relays only where a goal is newly linked
+    without = plan(prob, "dp-fmm", cache)
+    a, b = with_hops.diagnostics["goal_depth"], without.diagnostics["goal_depth"]
+    assert min(a) >= 1 and min(b) >= 1
+    assert sum(a) < sum(b), (sum(a), sum(b))
+    assert max(a) <= max(b), (max(a), max(b))
+    assert with_hops.diagnostics["hop_relays"] > without.diagnostics["hop_relays"] >= 0
+    assert with_hops.unserved == ()
+    assert run_mission(scn, "dp-fmm", cache).metrics.goal_link == 1.0

@@ -24,11 +24,17 @@ Our reading of the paper, step by step. Both planners run the same rounds:
    time a robot still has to wait, as distance). Then the next round.
 
 DP-FMM: every robot is first allocated exactly one primary goal (Hungarian method on
-eq. 4 from the start positions; with N robots for N goals, each visits one goal). Relay
-positions are served only by robots that have finished their primary goal (or have
-none, when robots outnumber goals); only when none is free a relay whose dependants are
-all in place is taken back. The paper's condition d(tau_f) / d_cov <= N is computed and
-reported.
+eq. 4 from the start positions; with N robots for N goals, each visits one goal). Its
+rounds go depth by depth: a round visits the goals one hop from the nodes in place, and
+before each round the robots that have finished their primary goal may move to relay
+positions (Sect. 2.2, Fig. 2(d), g1'): a candidate (position, robot) is scored by the
+goals it newly links, then by the hops to the base station it saves the goals already
+linked (the robot's own node stops being a link, and no goal may lose its link), then
+by the robot's displacement; one relay at a time, the tree recomputed after each, while
+one saves at least ``HOP_SAVING_MIN`` hops. Relay positions are served only by robots
+that have finished their primary goal (or have none, when robots outnumber goals); only
+when none is free a relay whose dependants are all in place is taken back. The paper's
+condition d(tau_f) / d_cov <= N is computed and reported.
 
 DPA-FMM: the goals a round reaches are clustered (eq. 5), together with the relay
 positions that the goals still out of reach need (chosen as in step 3, linked to the
@@ -66,13 +72,14 @@ from ..errors import InfeasibleDeployment
 from ..signal import linked, los_range, rss
 from .common import UNREACHABLE, FieldCache, Leg, Plan, Planner, Problem, RobotPlan, hungarian, point_tuples, swept_sources
 
-__all__ = ["dp_condition", "plan_dp_fmm", "plan_dpa_fmm", "best_order", "EXACT_ORDER_LIMIT", "OPEN_DETOUR", "REUSE_BOUND"]
+__all__ = ["dp_condition", "plan_dp_fmm", "plan_dpa_fmm", "best_order", "EXACT_ORDER_LIMIT", "OPEN_DETOUR", "REUSE_BOUND", "HOP_SAVING_MIN"]
 
 EXACT_ORDER_LIMIT = 8  # 8! = 40320 orders, evaluated at once with numpy in a few ms
 CANDIDATE_SPACING = 2.0  # [m] lattice of candidate relay positions
 CANDIDATE_CLEARANCE = 0.5  # [m] distance a candidate keeps from any wall cell
 OPEN_DETOUR = 1.5  # open tour length <= OPEN_DETOUR x direct cost to its farthest member
 REUSE_BOUND = 1.5  # DPA: a used robot's route <= REUSE_BOUND x the longest direct trip
+HOP_SAVING_MIN = 1  # DP: hops a relay between depths must save, summed over the goals it brings nearer
 _FRESH_TIE = 1e-3  # [m] DPA: ties go to robots already in use
 _OVER_BOUND = 1e9  # [m] cost of a task past REUSE_BOUND (taken only when nothing else can)
 
@@ -209,7 +216,9 @@ class _Deploy:
         self.route = [0.0] * N  # straight-line length of the route so far [m]
         self.primary: dict[int, int] = {}  # DP: goal node -> its robot
         self._hold: set[int] = set()  # nodes of this round that others hang from
-        self._K: np.ndarray | None = None  # candidate relay positions (choose_relays)
+        self._K: np.ndarray | None = None  # candidate relay positions (candidates)
+        self._krss: dict[int, np.ndarray] = {}  # node -> RSS to every candidate (cand_rss)
+        self.hop_relays = 0  # DP: relays placed between depths (hop_relay)
         self.swept: list[set[tuple[float, float]]] = [set() for _ in range(N)]  # per robot, its trajectory
         d = np.hypot(problem.goals[:, None, 0] - problem.robots[None, :, 0], problem.goals[:, None, 1] - problem.robots[None, :, 1])
         self.d_ref = float(d.min(axis=1).max()) if d.size else 0.0
@@ -239,6 +248,15 @@ class _Deploy:
         self.A = R >= self.p.signal.gamma_dbm
         self.nodes.append(xy)
         return n
+
+    def hops_to_base(self, v: int) -> int:
+        """Hops from node v in place to the base station along its tree parents."""
+        d, guard = 0, 0
+        while v > 0 and v in self.parent_of and guard <= len(self.nodes):
+            v = self.parent_of[v]
+            d += 1
+            guard += 1
+        return d
 
     def is_goal(self, v: int) -> bool:
         return 1 <= v <= self.G
@@ -571,22 +589,105 @@ class _Deploy:
                 self.unserved.add(v)
 
     # -- relays -------------------------------------------------------------------
+    def candidates(self) -> np.ndarray:
+        """(K, 2) [m] candidate relay positions reachable from the base station."""
+        if self._K is None:
+            K = _candidates(self.p)
+            self._K = K[self.pl._labels_of(K) == self.pl._labels_of(self.p.base[None, :])[0]]
+        return self._K
+
+    def cand_rss(self, v: int) -> np.ndarray:
+        """(K,) mean RSS [dBm] between every candidate and node v (cached per plan)."""
+        got = self._krss.get(v)
+        if got is None:
+            K = self.candidates()
+            got = rss(self.p.grid, self.p.signal, K, np.broadcast_to(self.nodes[v], K.shape))
+            self._krss[v] = got
+        return got
+
+    def hop_relay(self, depth: dict[int, int]) -> bool:
+        """DP-FMM, between depths (Sect. 2.2, Fig. 2(d), g1'): a robot that has done its
+        primary goal moves to a relay position that links goals out of reach, or that
+        brings goals already linked fewer hops from the nodes in place. Candidates
+        (position, robot) are scored by goals newly linked, then hops saved, then the
+        robot's displacement; the robot's own node stops being a link, so no goal
+        may lose its link. One relay per call (the tree is then recomputed). False
+        when no candidate links a new goal or saves HOP_SAVING_MIN hops."""
+        pool = self.pool()  # DP: robots that have done their primary goal (or have none)
+        todo = self.todo()
+        if not pool or not todo or not any(d >= 2 for d in depth.values()) and len(depth) == len(todo):
+            return False
+        K = self.candidates()
+        if not len(K):
+            return False
+        g = self.p.signal.gamma_dbm
+        n = len(todo)
+        H = _hops(self.A[np.ix_(todo, todo)])  # hops among the goals still to visit
+
+        def via(L: np.ndarray) -> np.ndarray:
+            """Depth of each todo goal through sources that link the goals L (.., n)."""
+            Hm = np.where(L[..., :, None], H, np.inf)
+            return 1.0 + Hm.min(axis=-2)
+
+        # Hops counted from the base station (n(x_g) of Sect. 2.2): a node in place is
+        # as many hops from it as its chain of tree parents.
+        placed = sorted({0} | set(self.occupant))
+        da = np.array([self.hops_to_base(u) for u in placed], dtype=float)
+        D = {u: da[i] + via(self.A[u, todo]) for i, u in enumerate(placed)}
+        d_old = np.min([D[u] for u in placed], axis=0)
+        LK = np.column_stack([self.cand_rss(v) >= g for v in todo])  # (K, n)
+        DK = via(LK)  # (K, n): hops from the candidate
+        KP = np.column_stack([self.cand_rss(u) >= g for u in placed])  # (K, |placed|)
+        best = None
+        for r in pool:
+            q = self.node_of[r]
+            rest = [i for i, u in enumerate(placed) if u != q]
+            if not rest:
+                continue
+            d_rest = np.min([D[placed[i]] for i in rest], axis=0)
+            dk = np.where(KP[:, rest], da[rest][None, :], np.inf).min(axis=1) + 1.0  # (K,) the candidate's own hops
+            ok = np.isfinite(dk)
+            d_new = np.where(ok[:, None], np.minimum(d_rest[None, :], np.where(ok, dk, 0.0)[:, None] + DK), d_rest[None, :])
+            fin_old = np.isfinite(d_old)[None, :]
+            fin_new = np.isfinite(d_new)
+            lost = (fin_old & ~fin_new).any(axis=1)
+            newly = (~fin_old & fin_new).sum(axis=1)
+            both = fin_old & fin_new
+            saved = np.where(both, np.where(both, d_old[None, :], 0.0) - np.where(both, d_new, 0.0), 0.0).sum(axis=1)
+            good = ok & ~lost & ((newly > 0) | (saved >= HOP_SAVING_MIN))
+            if not good.any():
+                continue
+            disp = np.hypot(*(K - self.pos[r]).T)
+            for k in np.flatnonzero(good):
+                key = (-int(newly[k]), -float(saved[k]), float(disp[k]), r, int(k))
+                if best is None or key < best[0]:
+                    best = (key, r, int(k), rest)
+        if best is None:
+            return False
+        _, r, k, rest = best
+        ups = [placed[i] for i in rest if KP[k, i]]
+        low = min(self.hops_to_base(u) for u in ups)
+        up = max((u for u in ups if self.hops_to_base(u) == low), key=lambda u: (u == 0 or u in self.held, float(self.cand_rss(u)[k]), -u))
+        v = self.add_node(K[k])
+        self.run_task(r, [v], {v: up})
+        self.held.add(v)
+        self.refresh()
+        self.hop_relays += 1
+        return True
+
     def choose_relays(self, S: list[int], U: list[int], robots_at: list, limit: int) -> list[tuple[np.ndarray, int]]:
         """Relay positions for the goals ``U``, greedily, linked to the nodes ``S`` (or
         to relays chosen before them): [(position, parent)], parent a node id, or
         -1 - k for the k-th position of the list. See the module docstring, step 3."""
         prob, pl = self.p, self.pl
-        if self._K is None:
-            K = _candidates(prob)
-            self._K = K[pl._labels_of(K) == pl._labels_of(prob.base[None, :])[0]]
-        K = self._K
+        K = self.candidates()
         if not len(K) or not U or limit < 1:
             return []
         linkS = np.zeros(len(K), bool)
         par = np.full(len(K), -1)
         best_r = np.full(len(K), -np.inf)
         for s in S:
-            rs = rss(prob.grid, prob.signal, K, np.broadcast_to(self.nodes[s], K.shape))
+            rs = self.cand_rss(s)
             ok = rs >= prob.signal.gamma_dbm
             pref = rs + np.where(s == 0 or s in self.held, 1e3, 0.0)
             better = ok & (pref > best_r)
@@ -595,7 +696,7 @@ class _Deploy:
             linkS |= ok
         LU = np.zeros((len(K), len(U)), bool)
         for c, u in enumerate(U):
-            LU[:, c] = linked(prob.grid, prob.signal, K, np.broadcast_to(self.nodes[u], K.shape))
+            LU[:, c] = self.cand_rss(u) >= prob.signal.gamma_dbm
         AU = self.A[np.ix_(U, U)]
         H = _hops(AU)
         near = np.min([np.hypot(*(K - np.asarray(p)).T) for p in robots_at], axis=0)
@@ -714,7 +815,11 @@ def _plan(problem: Problem, mode: str, cache: FieldCache | None = None) -> Plan:
         if not U:
             break
         parent, depth = dep.tree()
+        if mode == "dp" and dep.hop_relay(depth):
+            continue  # a relay moved in: the tree changes
         reached = [v for v in U if v in depth]
+        if mode == "dp":
+            reached = [v for v in reached if depth[v] == 1]  # depth by depth (hop_relay between)
         # A robot standing where this round's goals hang from stays there: it must not
         # take another task of the round and leave before they are visited.
         dep.held |= {u for v, u in parent.items() if v in depth and u in dep.occupant}
@@ -745,6 +850,7 @@ def _plan(problem: Problem, mode: str, cache: FieldCache | None = None) -> Plan:
     diag = {
         "dp_condition": dp_condition(problem, pl),
         "relay_positions": int(len(relays)),
+        "hop_relays": int(dep.hop_relays),
         "tree_depth_max": int(max(tdepth)),
         "goal_depth": [int(d) for d in tdepth[1 : G + 1]],
         "unserved_goals": list(unserved),
