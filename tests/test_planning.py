@@ -687,3 +687,15 @@ def test_dp_relays_between_depths_shorten_the_chains(n, seed, monkeypatch):
     assert with_hops.diagnostics["hop_relays"] > without.diagnostics["hop_relays"] >= 0
     assert with_hops.unserved == ()
     assert run_mission(scn, "dp-fmm", cache).metrics.goal_link == 1.0
+
+
+def test_ca_fmm_leg_to_a_target_next_to_a_standing_robot():
+    """A robot standing 0.5-0.7 m from a leg's target: its disc misses the target point
+    but covers the target cell's centre, which must stay free (the field's source).
+    Office of the Table 3 sweep (goals 20, run 24), where DP-FMM failed on this."""
+    from fleet.experiment import case_seed
+
+    scn = random_office(20, case_seed(0, 20, 24))
+    res = run_mission(scn, "dp-fmm")
+    assert res.parts[0].plan.unserved == ()
+    assert res.metrics.goal_link == 1.0

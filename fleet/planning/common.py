@@ -302,6 +302,12 @@ class Planner:
             return np.array([start, target])
         F = self.coverage_speed(sources)
         blk = self.blocked(standing, keep=(start, target))
+        if blk is not None:
+            # A disc that misses the target point may still cover its cell's centre;
+            # the target is the field's source and must stay free.
+            ti, tj = self.grid.cell_of(target)
+            if 0 <= ti < blk.shape[0] and 0 <= tj < blk.shape[1]:
+                blk[ti, tj] = False
         si, sj = self.grid.cell_of(start)
         inside = 0 <= si < F.shape[0] and 0 <= sj < F.shape[1]
         # The march stops a little past the start (scikit-fmm's narrow band): the
