@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InfeasibleDeployment
-from .common import FieldCache, Leg, Plan, Planner, Problem, RobotPlan, eq4_cost, hungarian, point_tuples, swept_sources
+from .common import FieldCache, Leg, Plan, Planner, Problem, RobotPlan, eq4_cost, hungarian, leg_coverage, peer_leg, point_tuples
 
 __all__ = ["plan_fmm", "plan_ca_fmm"]
 
@@ -26,9 +26,9 @@ def plan_fmm(problem: Problem, cache: FieldCache | None = None) -> Plan:
     """Shortest paths, no communication awareness, all robots leave at t = 0."""
     pl = Planner(problem, cache)
     robots = [RobotPlan(start=r.copy()) for r in problem.robots]
-    for ri, gi in _allocate(problem, "fmm", pl):
+    for k, (ri, gi) in enumerate(_allocate(problem, "fmm", pl)):
         path = pl.fmm_path(problem.robots[ri], problem.goals[gi])
-        robots[ri].legs.append(Leg(path, 0.0, "visit", gi, planner="fmm"))
+        robots[ri].legs.append(Leg(path, 0.0, "visit", gi, planner="fmm", priority=k))
     return Plan("fmm", robots)
 
 
@@ -37,8 +37,9 @@ def plan_ca_fmm(problem: Problem, cache: FieldCache | None = None) -> Plan:
 
     Robots are planned in order of their goal's cost from the base station; each uses
     the coverage of the base station and of the trajectories of every robot planned
-    before it (Alg. 1's tau_l, swept along the path: see
-    :func:`~fleet.planning.common.swept_sources`), connected or not: "independent
+    before it (Alg. 1's tau_l, swept along the path: the rule of
+    :func:`~fleet.planning.common.leg_coverage`, which the robot agents apply to the
+    paths their peers publish), connected or not: "independent
     relays accomplishing their own task" (Sect. 6), which is what can lead a robot out
     of coverage. Robots planned before it stand at their goals as obstacles.
     """
@@ -47,14 +48,10 @@ def plan_ca_fmm(problem: Problem, cache: FieldCache | None = None) -> Plan:
     alloc = _allocate(problem, "ca-fmm", pl)
     c_base = eq4_cost(problem.grid, problem.base[None, :], problem.goals)[0]
     alloc.sort(key=lambda rg: (c_base[rg[1]], rg[1]))
-    goals = problem.goals
-    swept: set[tuple[float, float]] = set()
-    placed: list[int] = []
-    for ri, gi in alloc:
-        sources = [problem.base] + [np.asarray(s) for s in sorted(swept)]
-        standing = [goals[g] for g in placed]
-        path = pl.ca_path(problem.robots[ri], goals[gi], sources, standing)
-        robots[ri].legs.append(Leg(path, 0.0, "visit", gi, "ca-fmm", point_tuples(sources), point_tuples(standing)))
-        swept |= swept_sources(pl, path)
-        placed.append(gi)
+    before = []
+    for k, (ri, gi) in enumerate(alloc):
+        sources, standing = leg_coverage(problem.base, before, ri)
+        path = pl.ca_path(problem.robots[ri], problem.goals[gi], sources, standing)
+        robots[ri].legs.append(Leg(path, 0.0, "visit", gi, "ca-fmm", point_tuples(sources), point_tuples(standing), k))
+        before.append(peer_leg(pl, ri, k, path))
     return Plan("ca-fmm", robots)

@@ -15,6 +15,9 @@ from ..signal import SignalParams, rss_field, wall_crossings
 
 __all__ = [
     "swept_sources",
+    "PeerLeg",
+    "peer_leg",
+    "leg_coverage",
     "point_tuples",
     "Problem",
     "Leg",
@@ -72,6 +75,13 @@ class Leg:
     planner: str = "ca-fmm"
     sources: tuple = ()
     standing: tuple = ()
+    # What a robot agent needs to find ``sources`` and ``standing`` itself, from the
+    # paths its peers publish (:func:`leg_coverage`): the leg's place in the plan's
+    # planning order (every leg of the plan, all robots, 0, 1, ...), and ``relays``:
+    # None for "every teammate planned before" (CA-FMM), else the robots (plan
+    # indices) whose trajectories relay the target (DP-FMM, DPA-FMM).
+    priority: int = 0
+    relays: tuple | None = None
 
     @property
     def length(self) -> float:
@@ -359,3 +369,51 @@ def swept_sources(planner: Planner, path: np.ndarray) -> set[tuple[float, float]
 def point_tuples(points) -> tuple:
     """Points as a tuple of (x, y) floats [m], the form a :class:`Leg` records."""
     return tuple((float(p[0]), float(p[1])) for p in points)
+
+
+@dataclass(frozen=True, eq=False)
+class PeerLeg:
+    """A leg planned earlier in a plan's order, as :func:`leg_coverage` needs it: its
+    robot (any hashable name), its priority, its path (K, 2) [m] and the path's
+    :func:`swept_sources`."""
+
+    robot: object
+    priority: int
+    path: np.ndarray
+    swept: frozenset
+
+
+def peer_leg(planner: Planner, robot, priority: int, path) -> PeerLeg:
+    path = np.asarray(path, dtype=float).reshape(-1, 2)
+    return PeerLeg(robot, int(priority), path, frozenset(swept_sources(planner, path)))
+
+
+def leg_coverage(base, before, me, relays=None) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """The CA-FMM sources and standing robots of a leg of robot ``me``, from the legs
+    planned before it (``before``: :class:`PeerLeg`, any order): the one rule that the
+    offline planners and the robot agents share, so that an agent fed with its peers'
+    published paths plans what the offline planner plans.
+
+    standing: where every other robot with a leg before this one stands, the end of its
+    latest such leg (Alg. 1: robots planned before stand at their targets as obstacles).
+    sources: the base station and the swept trajectories (Alg. 1's tau_l) of the legs
+    before this one: of every teammate when ``relays`` is None (CA-FMM), of the robots
+    in ``relays`` only, with the standing robots as sources too, otherwise (DP-FMM and
+    DPA-FMM: the robots that relay the target's link to the base station, Alg. 2 l.8).
+    Legs of ``me`` itself give no coverage and no obstacle. Returns (sources, standing),
+    each sorted, so the result does not depend on the order of ``before``.
+    """
+    latest: dict = {}
+    swept: set[tuple[float, float]] = set()
+    use = None if relays is None else set(relays)
+    for leg in sorted(before, key=lambda l: l.priority):
+        if leg.robot == me:
+            continue
+        latest[leg.robot] = leg
+        if use is None or leg.robot in use:
+            swept |= leg.swept
+    standing = sorted({(float(l.path[-1][0]), float(l.path[-1][1])) for l in latest.values()})
+    pts = {(round(float(base[0]), 6), round(float(base[1]), 6))} | swept
+    if use is not None:
+        pts |= set(standing)
+    return [np.asarray(s) for s in sorted(pts)], [np.asarray(s) for s in standing]

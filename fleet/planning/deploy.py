@@ -55,8 +55,8 @@ if one is left.
 Paths are CA-FMM (eq. 3, Alg. 1) over the coverage of the base station, of the nodes
 in place and of the trajectories of the robots that relay the target's link to the base
 station (Alg. 2 l.8: "r_l is the relay of the goals of s_i"; see
-:func:`~fleet.planning.common.swept_sources`), with the robots standing at nodes as
-obstacles. The baseline CA-FMM, without a deployment planner, uses every teammate's
+:func:`~fleet.planning.common.leg_coverage`, the rule the robot agents share), with
+the robots standing at nodes as obstacles. The baseline CA-FMM, without a deployment planner, uses every teammate's
 trajectory instead. Hence at each goal's visit instant the chain of tree links to the base
 station is in place, which is what ``goal_link`` measures.
 """
@@ -70,7 +70,7 @@ import numpy as np
 
 from ..errors import InfeasibleDeployment
 from ..signal import linked, los_range, rss
-from .common import UNREACHABLE, FieldCache, Leg, Plan, Planner, Problem, RobotPlan, hungarian, point_tuples, swept_sources
+from .common import UNREACHABLE, FieldCache, Leg, PeerLeg, Plan, Planner, Problem, RobotPlan, hungarian, leg_coverage, peer_leg, point_tuples
 
 __all__ = ["dp_condition", "plan_dp_fmm", "plan_dpa_fmm", "best_order", "EXACT_ORDER_LIMIT", "OPEN_DETOUR", "REUSE_BOUND", "HOP_SAVING_MIN"]
 
@@ -219,7 +219,7 @@ class _Deploy:
         self._K: np.ndarray | None = None  # candidate relay positions (candidates)
         self._krss: dict[int, np.ndarray] = {}  # node -> RSS to every candidate (cand_rss)
         self.hop_relays = 0  # DP: relays placed between depths (hop_relay)
-        self.swept: list[set[tuple[float, float]]] = [set() for _ in range(N)]  # per robot, its trajectory
+        self.before: list[PeerLeg] = []  # every leg planned so far, in planning order
         d = np.hypot(problem.goals[:, None, 0] - problem.robots[None, :, 0], problem.goals[:, None, 1] - problem.robots[None, :, 1])
         self.d_ref = float(d.min(axis=1).max()) if d.size else 0.0
 
@@ -305,20 +305,20 @@ class _Deploy:
         return parent, {v: depth[v] for v in todo if v in depth}
 
     # -- legs -------------------------------------------------------------------
-    def _sources(self, v: int, parent: dict[int, int]):
-        """CA-FMM sources of a leg to node v (Alg. 2 l.8, CA-FMM(x_j, x_j+1, tau_rl)):
-        the base station, every node a robot stands on, and the trajectories of the
-        robots on v's chain of links to the base station (its relays r_l)."""
-        standing = [self.nodes[u] for u in sorted(self.occupant)]
-        chain: set[tuple[float, float]] = set()
+    def _relays(self, v: int, parent: dict[int, int]) -> tuple[int, ...]:
+        """The robots on node v's chain of links to the base station (its relays r_l of
+        Alg. 2 l.8, CA-FMM(x_j, x_j+1, tau_rl)): whose trajectories, with the base
+        station and every node a robot stands on, cover a leg to v (the rule of
+        :func:`~fleet.planning.common.leg_coverage`)."""
+        chain: list[int] = []
         u, guard = parent.get(v, self.parent_of.get(v, 0)), 0
         while u > 0 and guard <= len(self.nodes):
             r = self.occupant.get(u)
-            if r is not None:
-                chain |= self.swept[r]
+            if r is not None and r not in chain:
+                chain.append(r)
             u = parent.get(u, self.parent_of.get(u, 0))
             guard += 1
-        return [self.p.base] + standing + [np.asarray(s) for s in sorted(chain)], standing
+        return tuple(sorted(chain))
 
     def run_task(self, r: int, seq: list[int], parent: dict[int, int]) -> None:
         """Robot r visits the nodes ``seq`` in order, each no earlier than its parent is
@@ -332,7 +332,8 @@ class _Deploy:
             self.node_of[r] = None
         for v in seq:
             target = self.nodes[v]
-            src, stand = self._sources(v, parent)
+            relays = self._relays(v, parent)
+            src, stand = leg_coverage(self.p.base, self.before, r, relays)
             sources = point_tuples(src)
             standing = point_tuples(stand)
             path = self.pl.leg_path(pos, target, "ca-fmm", sources, standing)
@@ -340,8 +341,9 @@ class _Deploy:
             up = parent[v]
             depart = max(t, self.t_in[up] - travel)
             kind = "visit" if self.is_goal(v) else "relay"
-            self.robots[r].legs.append(Leg(path, depart, kind, v - 1 if kind == "visit" else None, "ca-fmm", sources, standing))
-            self.swept[r] |= swept_sources(self.pl, path)
+            k = len(self.before)
+            self.robots[r].legs.append(Leg(path, depart, kind, v - 1 if kind == "visit" else None, "ca-fmm", sources, standing, k, relays))
+            self.before.append(peer_leg(self.pl, r, k, path))
             self.route[r] += float(np.hypot(*(target - pos)))
             t = depart + travel
             self.t_in[v] = t
