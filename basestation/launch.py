@@ -61,9 +61,10 @@ def spawn_base(cfg: LaunchConfig, port: int, mission: str, log: str, extra=()) -
     return subprocess.Popen(args, preexec_fn=_die_with_parent)
 
 
-def spawn_robot(robot: str, port: int, mission: str, seed: int = 0, quiet: bool = True, extra=()) -> subprocess.Popen:
+def spawn_robot(robot: str, port: int, mission: str, seed: int = 0, quiet: bool = True, extra=(), env=None) -> subprocess.Popen:
+    """A robot-agent process; ``env``: its environment (default: this one's)."""
     args = [sys.executable, "-m", "robot_agent", "--id", robot, "--mode", "client", "--connect", f"tcp/127.0.0.1:{port}", "--mission", mission, "--seed", str(seed), *extra]
-    return subprocess.Popen(args, preexec_fn=_die_with_parent, stdout=subprocess.DEVNULL if quiet else None)
+    return subprocess.Popen(args, preexec_fn=_die_with_parent, stdout=subprocess.DEVNULL if quiet else None, env=env)
 
 
 def wait_listening(port: int, proc: subprocess.Popen, timeout: float, host: str = "127.0.0.1") -> None:

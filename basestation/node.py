@@ -1,7 +1,9 @@
 """The base station's state machine, without Zenoh: messages (dicts) in, messages out.
 
 - Plans centrally with the chosen planner (DP tree, relay positions, allocation, DPA
-  clustering) and sends each robot its tasks (``fleet.Plan``).
+  clustering) and sends each robot its tasks (``fleet.Plan``): targets, departure
+  times, each leg's planning priority and relays, no paths and no coverage; the robots
+  plan their CA-FMM paths from each other's published paths.
 - Drives the simulation clock in lockstep: tick k+1 goes out only once every live
   robot has reported its pose for tick k, so results never depend on OS scheduling.
 - Rebuilds every robot's trajectory from the rows its poses carry, detects goal visits,
@@ -178,9 +180,10 @@ class BaseStation:
                             "goal": goal,
                             "target": [float(leg.path[-1][0]), float(leg.path[-1][1])],
                             "depart": t_now + float(leg.depart),
-                            "sources": [list(s) for s in leg.sources],
-                            "standing": [list(s) for s in leg.standing],
+                            # no coverage: the robot plans it from its peers' paths
                             "planner": leg.planner,
+                            "priority": int(leg.priority),
+                            "relays": None if leg.relays is None else [_r(live[k]) for k in leg.relays],
                         }
                     )
                     self.legs[i].append(goal)
@@ -226,8 +229,9 @@ class BaseStation:
         known here as the robot computes it: when it stops, and when it visits each goal
         (the end of each visit leg, as fleet.simulate counts it)."""
         i = _index(msg["robot"], self.n)
-        if i is None or msg["seq"] != self.seq or (i, msg["leg"]) not in self.pending_paths:
+        if i is None or msg["seq"] != self.seq or not 0 <= msg["leg"] < len(self.legs.get(i, [])):
             return
+        # (a leg heard before again: the robot replanned it, a peer's path came late)
         path = np.array([[p["position"]["x"], p["position"]["y"]] for p in msg["poses"]], dtype=float).reshape(-1, 2)
         if len(path) == 0 or not self.grid.inside(path).all():
             self.invalid += 1  # a path off the map is no path: the tick waits for a valid one

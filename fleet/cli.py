@@ -246,7 +246,9 @@ def cmd_robot(a) -> int:
         raise FleetError(f"--id: {e}") from None
     if not math.isfinite(a.base_timeout) or a.base_timeout <= 0:
         raise FleetError(f"--base-timeout: must be a finite number > 0, got {a.base_timeout}")
-    return run(RobotConfig(a.id, a.mission, _transport(a), a.seed, base_timeout=a.base_timeout, recover=a.recover))
+    if not math.isfinite(a.peer_wait) or a.peer_wait < 0:
+        raise FleetError(f"--peer-wait: must be a finite number >= 0, got {a.peer_wait}")
+    return run(RobotConfig(a.id, a.mission, _transport(a), a.seed, base_timeout=a.base_timeout, recover=a.recover, peer_wait=a.peer_wait))
 
 
 def cmd_router(a) -> int:
@@ -432,7 +434,8 @@ def build_parser() -> argparse.ArgumentParser:
     bs.set_defaults(func=cmd_basestation)
 
     rb = sub.add_parser("robot", help="one robot-agent process (field set-up)", description="Join a mission: fetch the "
-                        "scenario from the base station, compute its own CA-FMM paths from the tasks it gets, move on the "
+                        "scenario from the base station, compute its own CA-FMM paths from the tasks it gets and its peers' "
+                        "published paths (in the plan's priority order), move on the "
                         "base station's clock, publish pose, path and RSS reports, report new obstacles.")
     rb.add_argument("--id", required=True, help="robot id, r0 .. rN-1 (its index in the scenario's robots)")
     rb.add_argument("--mission", help="mission name (default: the only base station found)")
@@ -441,6 +444,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "losing it (with --recover back: once back at its last connected point) before giving up (exit status 4); "
                     "if the link comes back sooner the robot rejoins the mission (default 30)")
     rb.add_argument("--recover", choices=("back", "hold"), default="back", help=_RECOVER_HELP)
+    rb.add_argument("--peer-wait", type=float, default=5.0, metavar="S", help="seconds without a new path from a peer that a "
+                    "CA-FMM leg waits for the paths of the peers' legs planned before it (the plan's priority order); past "
+                    "that it is planned from the paths it has, and the robot says so on stderr (default 5)")
     _add_transport(rb, "Zenoh endpoint to listen on (default tcp/127.0.0.1:<any>)", "Zenoh endpoint of the base station or router, e.g. tcp/HOST:7447")
     rb.set_defaults(func=cmd_robot)
 

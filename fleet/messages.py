@@ -61,7 +61,10 @@ __all__ = [
     "robot_index",
 ]
 
-MESSAGE_VERSION = 1
+MESSAGE_VERSION = 2
+"""2: a plan's legs carry no coverage (``sources``, ``standing``) but a ``priority`` and
+``relays``, and a path says its leg's ``priority``: the robot agents plan CA-FMM from
+their peers' published paths (:func:`fleet.planning.common.leg_coverage`)."""
 MAX_PAYLOAD_BYTES = 4 * 1024 * 1024
 """Largest payload :func:`encode` produces and :func:`decode` accepts (4 MiB)."""
 
@@ -270,9 +273,13 @@ _LEG = _obj(
         "goal": {"anyOf": [_INDEX, {"type": "null"}]},
         "target": _POINT,
         "depart": _TIME,
-        "sources": _array(_POINT),
-        "standing": _array(_POINT),
         "planner": {"enum": ["fmm", "ca-fmm"]},
+        # the leg's place in the plan's planning order (all robots' legs: 0, 1, ...); a
+        # CA-FMM leg is planned from the paths of every leg before it
+        "priority": _INDEX,
+        # whose trajectories cover it: null, every teammate (CA-FMM); else these
+        # robots, the relays of its target (DP-FMM, DPA-FMM)
+        "relays": {"anyOf": [_array(_ROBOT), {"type": "null"}]},
     }
 )
 
@@ -341,6 +348,7 @@ _BODIES: dict[str, tuple[str, dict]] = {
                 "robot": _ROBOT,
                 "seq": _COUNT,
                 "leg": _INDEX,
+                "priority": _INDEX,
                 "depart": _TIME,
                 "sim_time": _TIME,
             }

@@ -13,6 +13,7 @@ always closed.
 
 from __future__ import annotations
 
+import fnmatch
 import json
 import os
 import queue
@@ -23,7 +24,9 @@ from pathlib import Path
 
 from .errors import FleetError
 
-__all__ = ["TransportConfig", "Inbound", "Bus", "free_port", "TransportError"]
+__all__ = ["TransportConfig", "Inbound", "Bus", "free_port", "TransportError", "DROP_ENV"]
+
+DROP_ENV = "FLEET_TEST_DROP"  # test hook: key patterns whose samples a process drops (Bus)
 
 
 class TransportError(FleetError):
@@ -102,6 +105,11 @@ class Bus:
         self._session = None
         self._decls = []
         self._pubs = {}
+        # Test hook: samples on keys matching a pattern of $FLEET_TEST_DROP (comma-separated,
+        # fnmatch: `*` matches across `/` too) are dropped on arrival and counted, as a
+        # lost message would be. Set only by tests, on the one process they aim at.
+        self.drop_patterns = tuple(p for p in os.environ.get(DROP_ENV, "").split(",") if p)
+        self.dropped_by_hook = 0
 
     def __enter__(self) -> "Bus":
         import zenoh
@@ -142,9 +150,15 @@ class Bus:
     def subscribe(self, key_expr: str) -> None:
         q = self.inbox
 
+        drop = self.drop_patterns
+
         def cb(sample):
             # No Zenoh calls and no blocking here: copy out and queue.
-            q.put(Inbound("put", str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+            key = str(sample.key_expr)
+            if drop and any(fnmatch.fnmatchcase(key, p) for p in drop):
+                self.dropped_by_hook += 1
+                return
+            q.put(Inbound("put", key, sample.payload.to_bytes(), time.time_ns()))
 
         self._decls.append(self._session.declare_subscriber(key_expr, cb))
 

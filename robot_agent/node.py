@@ -5,8 +5,14 @@ Each method takes one decoded message and returns the messages to publish as
 ``robot_agent.run`` wires it to the transport; tests drive it directly.
 
 What the agent does (paper Alg. 1 and 2, distributed part):
-- from its plan (tasks: targets, departure times, coverage sources, standing robots) it
-  computes each leg's path itself, CA-FMM or FMM, and publishes it;
+- from its plan (tasks: targets, departure times, each leg's planning priority and
+  relays) it computes each leg's path itself, CA-FMM or FMM, and publishes it. A CA-FMM
+  leg is planned once the paths of every leg before it in the plan's priority order have
+  come from the peers (Alg. 1): the speed map is the coverage of the base station and of
+  those paths by :func:`fleet.planning.common.leg_coverage`, the offline planners' own
+  rule. The process bounds the wait; past it the leg is planned from the paths it has,
+  and its log says so. A peer's leg that comes late or changes makes it replan the legs
+  after it that have not begun, each at most once per plan round;
 - on each clock tick it moves along its timed trajectory, publishes its pose with the
   exact trajectory rows passed since the last tick, and an RSS report: the signal model
   to the base station and to every live peer, at the peer's position on its published
@@ -27,13 +33,14 @@ What the agent does (paper Alg. 1 and 2, distributed part):
 
 from __future__ import annotations
 
+import collections
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from fleet.messages import robot_index, timestamp
 from fleet.mission import problem_of
-from fleet.planning.common import FieldCache, Leg, Planner
+from fleet.planning.common import FieldCache, Leg, Planner, leg_coverage, peer_leg, point_tuples
 from fleet.scenario import build_grid, scenario_from_message, wall_from_message, wall_message
 from fleet.signal import SignalParams, linked, measure_rss
 from fleet.simulate import robot_rows
@@ -81,6 +88,13 @@ class RobotAgent:
     drove_back: bool = False  # its rows are a drive back, not its plan (until the next plan)
     recovered_seqs: set = field(default_factory=set)  # plans it already drove back from
     said_hello: bool = False  # (a process without a plan says hello on its first tick)
+    round: dict = field(default_factory=dict)  # the current plan's legs as planned so far (on_plan)
+    heard: dict = field(default_factory=dict)  # (seq, priority) -> PeerLeg: the peers' legs of the plans
+    held_clock: list = field(default_factory=list)  # ticks that came while its legs were being planned
+    notes: list = field(default_factory=list)  # log lines for the process to print (how it planned)
+    dropped: collections.Counter = field(default_factory=collections.Counter)  # peers' paths dropped, by reason
+    revisions: int = 0  # legs replanned because a peer's leg changed
+    _planner: object = None
     _true: tuple = (None, None)  # (walls key, grid) of the world as it is
 
     # ------------------------------------------------------------- set-up
@@ -97,6 +111,7 @@ class RobotAgent:
         self.rows = np.array([[0.0, self.start[0], self.start[1]]])
         # One generator per robot, seeded from the mission seed and the robot index.
         self.rng = np.random.default_rng([int(msg.get("seed", self.cfg.seed)), idx])
+        self._planner = Planner(problem_of(self.scenario, self.grid), self.cache)
 
     @property
     def ready(self) -> bool:
@@ -108,6 +123,10 @@ class RobotAgent:
 
     # ------------------------------------------------------------- plan
     def on_plan(self, msg: dict) -> list[tuple[str, dict]]:
+        """A new plan: its legs are planned in priority order (Alg. 1), each CA-FMM leg
+        once the paths of every leg before it in the plan have come from the peers
+        (:meth:`on_peer_path`), or when the wait is given up (:meth:`stop_waiting`).
+        Returns the paths it can plan now; clock ticks wait until every leg is planned."""
         if msg["seq"] <= self.seq:
             return []  # a repeat or an old plan
         walls = msg.get("walls", [])
@@ -115,9 +134,12 @@ class RobotAgent:
             self.extra_walls = tuple(wall_from_message(w) for w in walls)
             self.grid = build_grid(self.scenario.map, extra_walls=self.extra_walls)
             self.cache = FieldCache(self.grid, self.signal)
-        pts = [msg["start"]] + [leg["target"] for leg in msg["legs"]] + [s for leg in msg["legs"] for s in leg["sources"] + leg["standing"]]
+        pts = [msg["start"]] + [leg["target"] for leg in msg["legs"]]
         if not self.grid.inside(np.asarray(pts, float).reshape(-1, 2)).all():
-            raise ValueError(f"plan {msg['seq']}: a start, target, source or standing point lies outside the map")
+            raise ValueError(f"plan {msg['seq']}: a start or target point lies outside the map")
+        mine = [leg["priority"] for leg in msg["legs"]]
+        if len(set(mine)) != len(mine):
+            raise ValueError(f"plan {msg['seq']}: two legs with the same priority {mine}")
         self.seq = msg["seq"]
         t0 = float(msg["sim_time"])
         if 0.0 <= self.last_t < t0 - 1e-9 and not self.drove_back:
@@ -125,31 +147,123 @@ class RobotAgent:
         self.drove_back = False
         self.recovery = None
         self.synced_t = max(self.synced_t, t0)
-        start = np.asarray(msg["start"], float)
-        prob = problem_of(self.scenario, self.grid)
-        pl = Planner(prob, self.cache)
-        legs = []
-        pos = start
+        self.round = {"msg": msg, "t0": t0, "start": np.asarray(msg["start"], float), "legs": {}, "used": {}, "revised": set(), "kept": None}
+        self._planner = pl = Planner(problem_of(self.scenario, self.grid), self.cache)
+        # (swept on this plan's map: the paths of this plan that came before it)
+        self.heard = {key: peer_leg(pl, leg.robot, leg.priority, leg.path) for key, leg in self.heard.items() if key[0] >= self.seq}
+        return self._advance()
+
+    @property
+    def waiting(self) -> bool:
+        """Legs of the current plan are not planned yet (waiting for peers' paths)."""
+        return bool(self.round) and len(self.round["legs"]) < len(self.round["msg"]["legs"])
+
+    def missing(self) -> list[int]:
+        """Priorities of the peers' legs the next leg to plan still waits for."""
+        if not self.waiting:
+            return []
+        return self._lacks(self.round["msg"]["legs"][len(self.round["legs"])])
+
+    def _lacks(self, leg: dict) -> list[int]:
+        if leg["planner"] != "ca-fmm":
+            return []
+        mine = {l["priority"] for l in self.round["msg"]["legs"]}
+        return [q for q in range(leg["priority"]) if q not in mine and (self.seq, q) not in self.heard]
+
+    def stop_waiting(self, waited: float) -> list[tuple[str, dict]]:
+        """The wait for peers' paths is over (``waited`` [s], the process's bound): the
+        legs left are planned with the paths it has, and the log says which it lacked."""
+        if not self.waiting:
+            return []
+        lack = self.missing()
+        k = len(self.round["legs"])
+        self.notes.append(f"{self.cfg.robot}: plan {self.seq}: waited {waited:.1f} s for peers' paths; plans legs {k}.. "
+                          f"without the legs of priorities {lack} (from the peers' paths it has)")
+        return self._advance(force=True)
+
+    def _before(self, priority: int) -> list:
+        """The peers' legs of this plan heard so far with a priority below ``priority``."""
+        return [leg for (sq, q), leg in self.heard.items() if sq == self.seq and q < priority]
+
+    def _leg_path(self, k: int) -> tuple[np.ndarray, tuple]:
+        legs = self.round["msg"]["legs"]
+        leg = legs[k]
+        pos = self.round["start"] if k == 0 else np.asarray(legs[k - 1]["target"], float)
+        target = np.asarray(leg["target"], float)
+        if leg["planner"] != "ca-fmm":
+            return self._planner.leg_path(pos, target, leg["planner"]), ()
+        before = self._before(leg["priority"])
+        sources, standing = leg_coverage(self.base, before, self.cfg.robot, leg["relays"])
+        path = self._planner.leg_path(pos, target, "ca-fmm", sources, standing)
+        return path, (point_tuples(sources), point_tuples(standing))
+
+    def _advance(self, force: bool = False) -> list[tuple[str, dict]]:
+        """Plan the legs whose peers' paths are in (all of them when ``force``), in order;
+        with the last one planned, the trajectory and any clock tick that waited."""
         out = []
-        for k, leg in enumerate(msg["legs"]):
-            target = np.asarray(leg["target"], float)
-            path = pl.leg_path(pos, target, leg["planner"], leg["sources"], leg["standing"])
-            legs.append(Leg(path, float(leg["depart"]), leg["kind"], leg["goal"], leg["planner"]))
-            out.append(("path", self._path_msg(k, float(leg["depart"]), path, t0)))
-            pos = target
-        new_rows, _ = robot_rows(start, legs, self.scenario.speed, t0)
+        rd = self.round
+        legs = rd["msg"]["legs"]
+        while len(rd["legs"]) < len(legs):
+            if self.missing() and not force:
+                return out
+            k = len(rd["legs"])
+            path, used = self._leg_path(k)
+            rd["legs"][k], rd["used"][k] = path, used
+            out.append(("path", self._path_msg(k, float(legs[k]["depart"]), path, rd["t0"])))
+        self._set_rows()
+        for msg in self.held_clock:
+            out += self.on_clock(msg)
+        self.held_clock = []
+        return out
+
+    def _set_rows(self) -> None:
+        rd = self.round
+        legs = [Leg(rd["legs"][k], float(l["depart"]), l["kind"], l["goal"], l["planner"]) for k, l in enumerate(rd["msg"]["legs"])]
+        t0 = rd["t0"]
+        new_rows, _ = robot_rows(rd["start"], legs, self.scenario.speed, t0)
         # Keep what was travelled up to t0, then the new plan (as fleet.mission does).
         # A process that joins a mission under way (restarted mid-mission) has no past:
         # it is where the base station last saw it, the plan's start.
-        if t0 <= 0.0 or self.rows is None or self.last_t < 0.0:
-            self.rows = new_rows
-        else:
-            # The row at t0 goes out with the next pose, so that the base station's
-            # copy of the trajectory bends where this one does.
-            self.last_t = min(self.last_t, t0 - 1e-9)
-            keep = self.rows[self.rows[:, 0] < t0]
-            here = self.position(t0)
-            self.rows = np.vstack([keep, [[t0, here[0], here[1]]], new_rows[1:]])
+        if rd["kept"] is None:
+            if t0 <= 0.0 or self.rows is None or self.last_t < 0.0:
+                rd["kept"] = np.zeros((0, 3))
+            else:
+                # The row at t0 goes out with the next pose, so that the base station's
+                # copy of the trajectory bends where this one does.
+                self.last_t = min(self.last_t, t0 - 1e-9)
+                here = self.position(t0)
+                rd["kept"] = np.vstack([self.rows[self.rows[:, 0] < t0], [[t0, here[0], here[1]]]])
+        self.rows = new_rows if not len(rd["kept"]) else np.vstack([rd["kept"], new_rows[1:]])
+
+    def _revise(self, priority: int) -> list[tuple[str, dict]]:
+        """A peer's leg of this plan (``priority``) came late or changed: the legs after
+        it that have not begun, once every leg before them is in, are planned again when
+        their coverage changed, each at most once per plan round (so replans ripple
+        once through the priority order and end)."""
+        rd = self.round
+        if not rd or self.waiting:
+            return []
+        legs = rd["msg"]["legs"]
+        t, out, changed = rd["t0"], [], False
+        for k, leg in enumerate(legs):
+            begin = max(float(leg["depart"]), t)
+            # (and only with every leg before it in: a lost path that comes late is
+            # followed by the others the wait gave up on)
+            if leg["planner"] == "ca-fmm" and leg["priority"] > priority and k not in rd["revised"] and begin >= self.last_t - 1e-9 and not self._lacks(leg):
+                # (a leg begun is not: what it travelled of it is in its poses already)
+                path, used = self._leg_path(k)
+                if used != rd["used"][k]:
+                    rd["revised"].add(k)
+                    rd["used"][k] = used
+                    self.revisions += 1
+                    self.notes.append(f"{self.cfg.robot}: plan {self.seq}: leg {k} replanned once: the peer's leg of priority {priority} changed its coverage")
+                    if not np.array_equal(path, rd["legs"][k]):
+                        rd["legs"][k] = path
+                        changed = True
+                        out.append(("path", self._path_msg(k, float(leg["depart"]), path, max(self.last_t, rd["t0"]))))
+            t = begin + float(np.hypot(*np.diff(rd["legs"][k], axis=0).T).sum()) / self.scenario.speed
+        if changed:
+            self._set_rows()
         return out
 
     def _path_msg(self, k: int, depart: float, path: np.ndarray, t: float) -> dict:
@@ -161,27 +275,39 @@ class RobotAgent:
             "robot": self.cfg.robot,
             "seq": self.seq,
             "leg": k,
+            "priority": int(self.round["msg"]["legs"][k]["priority"]),
             "depart": depart,
             "sim_time": t,
         }
 
     # ------------------------------------------------------------- peers
-    def on_peer_path(self, msg: dict) -> None:
-        """A peer's planned leg: with its legs, this robot knows where the peer is at any
-        tick without hearing its poses (paths are published once per plan, poses every
-        tick by every robot: N^2 messages a tick)."""
+    def on_peer_path(self, msg: dict) -> list[tuple[str, dict]]:
+        """A peer's planned leg. It feeds this robot's CA-FMM (a leg of the current
+        plan, by its priority: :meth:`on_plan`), and with its legs this robot knows
+        where the peer is at any tick without hearing its poses (paths are published
+        once per plan, poses every tick by every robot: N^2 messages a tick).
+
+        A path this robot cannot use is dropped and counted (``dropped``, by reason)
+        with a ValueError: from itself or a robot outside the mission, off the map, of
+        an older plan than the peer's last. Returns the paths it planned (or replanned)
+        because of it."""
         try:
             k = robot_index(msg["robot"])
         except ValueError:
-            return  # not a robot of any mission: ignored
-        if msg["robot"] == self.cfg.robot or k >= len(self.scenario.robots) or msg["robot"] in self.gone:
-            return
+            k = None
+        if k is None or msg["robot"] == self.cfg.robot or k >= len(self.scenario.robots):
+            self.dropped["robot"] += 1
+            raise ValueError(f"{msg['robot']}: a path from a robot that is not a peer of {self.cfg.robot} in this mission")
+        if msg["robot"] in self.gone:
+            return []
         path = np.array([[p["position"]["x"], p["position"]["y"]] for p in msg["poses"]], dtype=float).reshape(-1, 2)
         if len(path) == 0 or not self.grid.inside(path).all():
+            self.dropped["map"] += 1
             raise ValueError(f"{msg['robot']}: path leg {msg['leg']} is empty or leaves the map")
         peer = self.peers.setdefault(msg["robot"], {"seq": -1, "legs": {}, "t0": 0.0, "base_rows": None, "rows": None})
-        if msg["seq"] < peer["seq"]:
-            return
+        if msg["seq"] < peer["seq"] or msg["seq"] < self.seq:
+            self.dropped["stale"] += 1
+            raise ValueError(f"{msg['robot']}: path of plan {msg['seq']}, older than plan {max(peer['seq'], self.seq)}")
         t0 = float(msg["sim_time"])
         if msg["seq"] > peer["seq"]:
             old = peer["rows"]
@@ -194,6 +320,20 @@ class RobotAgent:
         legs = [peer["legs"][i] for i in sorted(peer["legs"])]
         new_rows, _ = robot_rows(legs[0].path[0], legs, self.scenario.speed, peer["t0"])
         peer["rows"] = np.vstack([peer["base_rows"], new_rows]) if len(peer["base_rows"]) else new_rows
+        # For CA-FMM: the leg by its place in the plan's order.
+        key = (int(msg["seq"]), int(msg["priority"]))
+        prev = self.heard.get(key)
+        if prev is not None and prev.robot != msg["robot"]:
+            self.dropped["priority"] += 1
+            raise ValueError(f"{msg['robot']}: path with priority {key[1]}, which is {prev.robot}'s in plan {key[0]}")
+        if prev is not None and np.array_equal(prev.path, path):
+            return []  # a repeat
+        self.heard[key] = peer_leg(self._planner, msg["robot"], key[1], path)
+        if key[0] != self.seq or not self.round:
+            return []
+        if self.waiting:
+            return self._advance()
+        return self._revise(key[1])
 
     def peer_position(self, robot: str, t: float) -> np.ndarray:
         r = self.peers[robot]["rows"]
@@ -219,6 +359,10 @@ class RobotAgent:
 
     # ------------------------------------------------------------- tick
     def on_clock(self, msg: dict) -> list[tuple[str, dict]]:
+        if self.waiting:
+            # Its legs are not all planned (peers' paths to come): the tick waits for them.
+            self.held_clock.append(msg)
+            return []
         if self.seq < 0:
             # No plan yet (a new process joining a mission under way): nothing true to
             # report, but a hello once, so that the base station plans for it.

@@ -32,6 +32,7 @@ class RobotConfig:
     base_timeout: float = 30.0  # [s] holding position after the base station is lost
     idle_timeout: float = 120.0  # [s] without a clock tick before giving up
     recover: str = "back"  # on losing the link: "back" drives back to its last connected point, "hold" stands
+    peer_wait: float = 5.0  # [s] without a new peer's path while a CA-FMM leg waits for some
 
 
 def _discover(bus: Bus, deadline: float) -> str | None:
@@ -93,7 +94,12 @@ def run(cfg: RobotConfig) -> int:
         # by itself (to the router, or to the base station's peer) and re-declares its
         # token, subscriptions and liveliness interest, so the base station sees this
         # robot rejoin and this robot sees the base station again.
-        return _loop(cfg, agent, bus, publish, stop)
+        code = _loop(cfg, agent, bus, publish, stop)
+        if bus.dropped_by_hook:
+            print(f"{me}: the transport's test hook dropped {bus.dropped_by_hook} messages", file=sys.stderr, flush=True)
+        if agent.dropped:
+            print(f"{me}: peers' paths dropped: {dict(sorted(agent.dropped.items()))}", file=sys.stderr, flush=True)
+        return code
 
 
 class _Pace:
@@ -121,8 +127,21 @@ def _loop(cfg: RobotConfig, agent: RobotAgent, bus: Bus, publish, stop) -> int:
     pace = _Pace()
     # Driving back while cut off from the clock: (wall time it is there, sim time it is there)
     back = None
+    waiting_since = None  # wall time its plan began to wait for peers' paths
+
+    def say():
+        for line in agent.notes:
+            print(line, file=sys.stderr, flush=True)
+        agent.notes.clear()
+
     while not stop["flag"]:
         now = time.monotonic()
+        if agent.waiting:
+            waiting_since = now if waiting_since is None else waiting_since
+            if now - waiting_since > cfg.peer_wait:
+                publish(agent.stop_waiting(now - waiting_since))  # and says so (its notes)
+                say()
+        waiting_since = waiting_since if agent.waiting else None
         if back is not None and now >= back[0]:
             x, y = agent.recovery["to"] if agent.recovery else agent.position(back[1])
             print(f"{me}: back at its last connected point ({x:.2f}, {y:.2f}) at {time.time():.3f}; waiting for the base station", file=sys.stderr, flush=True)
@@ -135,7 +154,10 @@ def _loop(cfg: RobotConfig, agent: RobotAgent, bus: Bus, publish, stop) -> int:
             print(f"{me}: no clock for {cfg.idle_timeout:g} s, exiting", file=sys.stderr)
             return EXIT_BASE_LOST
         # (driving back on its own clock: wake up when it is there, not up to 0.2 s later)
-        item = bus.get(0.2 if back is None else max(0.0, min(0.2, back[0] - now)))
+        wait = 0.2 if back is None else max(0.0, min(0.2, back[0] - now))
+        if waiting_since is not None:
+            wait = max(0.0, min(wait, waiting_since + cfg.peer_wait - now + 1e-3))
+        item = bus.get(wait)
         if item is None:
             continue
         try:
@@ -170,18 +192,23 @@ def _loop(cfg: RobotConfig, agent: RobotAgent, bus: Bus, publish, stop) -> int:
         try:
             if kind == "plan" and who == me:
                 publish(agent.on_plan(msg))
+                waiting_since = time.monotonic() if agent.waiting else None
             elif kind == "clock":
                 last_clock = time.monotonic()
                 if msg["stop"]:
                     return EXIT_OK
                 pace.tick(float(msg["sim_time"]))
                 publish(agent.on_clock(msg))
-            elif kind == "path":
-                agent.on_peer_path(msg)
+            elif kind == "path" and who != me:  # (its own come back on robot/*/path)
+                publish(agent.on_peer_path(msg))  # its legs that waited for this one
+                # The bound is on silence: the planning before it is a chain (robot k
+                # waits for k - 1, which waited for k - 2, ...), so each path restarts it.
+                waiting_since = time.monotonic() if agent.waiting else None
             elif kind == "obstacle":
                 agent.on_obstacle(msg)
         except (FleetError, ValueError) as e:
             # A well-formed message the robot cannot act on: counted, said, dropped.
             invalid += 1
             print(f"{me}: dropped {kind} message: {e}", file=sys.stderr)
+        say()
     return EXIT_OK

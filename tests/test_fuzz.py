@@ -292,15 +292,15 @@ def examples(mission: str, robot: str) -> dict[str, dict]:
         "plan": {
             "mission": mission, "robot": robot, "seq": 2, "sim_time": 12.5, "algorithm": "dpa-fmm", "start": [35.0, 24.0],
             "legs": [
-                {"kind": "visit", "goal": 4, "target": [5.0, 45.0], "depart": 0.0, "sources": [[35.0, 25.0]], "standing": [[36.0, 24.0]], "planner": "ca-fmm"},
-                {"kind": "relay", "goal": None, "target": [40.0, 30.0], "depart": 31.25, "sources": [], "standing": [], "planner": "fmm"},
+                {"kind": "visit", "goal": 4, "target": [5.0, 45.0], "depart": 0.0, "planner": "ca-fmm", "priority": 1, "relays": ["r1"]},
+                {"kind": "relay", "goal": None, "target": [40.0, 30.0], "depart": 31.25, "planner": "fmm", "priority": 3, "relays": None},
             ],
             "relay_at": [40.0, 30.0],
             "walls": [{"from": [1.0, 1.0], "to": [2.0, 1.0], "material": "glass"}],
         },
         "clock": {"mission": mission, "tick": 25, "sim_time": 12.5, "dt": 0.5, "stop": False},
         "event": {"mission": mission, "sim_time": 30.0, "type": "robot_lost", "robot": "r1", "goals": [2, 7], "detail": "no pose for 3 s"},
-        "path": {"timestamp": timestamp(12.5), "frame_id": "map", "poses": [POSE, copy.deepcopy(POSE)], "mission": mission, "robot": robot, "seq": 2, "leg": 0, "depart": 0.0, "sim_time": 12.5},
+        "path": {"timestamp": timestamp(12.5), "frame_id": "map", "poses": [POSE, copy.deepcopy(POSE)], "mission": mission, "robot": robot, "seq": 2, "leg": 0, "priority": 0, "depart": 0.0, "sim_time": 12.5},
         "pose": {"timestamp": timestamp(12.5), "frame_id": "map", "pose": copy.deepcopy(POSE), "mission": mission, "robot": robot, "tick": 25, "sim_time": 12.5, "state": "moving", "trail": [[12.0, 34.5, 24.0], [12.5, 35.0, 24.0]]},
         "rss": {"mission": mission, "robot": robot, "tick": 25, "sim_time": 12.5, "position": [35.0, 24.0],
                 "measurements": [{"peer": "base", "position": [35.0, 25.0], "rss_dbm": -48.2}, {"peer": "r1", "position": [10.0, 5.0], "rss_dbm": -77.9}]},
@@ -463,7 +463,7 @@ def pose_msg(robot):
 
 def path_msg(robot, seq, leg):
     return st.builds(
-        lambda poses, s, lg, depart, t: {"timestamp": timestamp(min(t, 2.0**32 - 1)), "frame_id": "map", "poses": poses, "mission": NODE_MISSION, "robot": robot, "seq": s, "leg": lg, "depart": depart, "sim_time": t},
+        lambda poses, s, lg, depart, t: {"timestamp": timestamp(min(t, 2.0**32 - 1)), "frame_id": "map", "poses": poses, "mission": NODE_MISSION, "robot": robot, "seq": s, "leg": lg, "priority": lg, "depart": depart, "sim_time": t},
         st.lists(PATH_POSE_ST, max_size=6), st.one_of(st.just(seq), COUNT), st.one_of(st.just(leg), st.integers(0, 5), st.integers(0, 2**31 - 1)), TIME, TIME,
     )
 
@@ -547,9 +547,9 @@ LEG = st.fixed_dictionaries(
         "goal": st.one_of(st.none(), st.integers(0, 5), st.integers(0, 2**31 - 1)),
         "target": st.one_of(IN_POINT, NEAR_POINT),
         "depart": TIME,
-        "sources": st.lists(st.one_of(IN_POINT, NEAR_POINT), max_size=3),
-        "standing": st.lists(st.one_of(IN_POINT, NEAR_POINT), max_size=3),
         "planner": st.sampled_from(["fmm", "ca-fmm"]),
+        "priority": st.one_of(st.integers(0, 5), st.integers(0, 2**31 - 1)),
+        "relays": st.one_of(st.none(), st.lists(st.sampled_from(["r0", "r1", "r2", "r9", "scout"]), max_size=3)),
     }
 )
 
@@ -630,7 +630,7 @@ def test_basestation_obstacle_near_the_base_station():
 def test_robot_agent_peer_path_without_poses():
     """Found by the fuzz: a schema-valid peer path with no poses -> IndexError."""
     agent = _fresh_agent("r0")
-    msg = {"timestamp": timestamp(0.0), "frame_id": "map", "poses": [], "mission": NODE_MISSION, "robot": "r1", "seq": 0, "leg": 0, "depart": 0.0, "sim_time": 0.0}
+    msg = {"timestamp": timestamp(0.0), "frame_id": "map", "poses": [], "mission": NODE_MISSION, "robot": "r1", "seq": 0, "leg": 0, "priority": 0, "depart": 0.0, "sim_time": 0.0}
     _agent_call(agent.on_peer_path, _checked("path", msg, "r1"))
 
 
@@ -638,7 +638,7 @@ def test_robot_agent_ca_fmm_leg_without_sources():
     """Found by the fuzz: a ca-fmm leg with an empty sources list -> TypeError (None - float)."""
     agent = _fresh_agent("r0")
     msg = {"mission": NODE_MISSION, "robot": "r0", "seq": 0, "sim_time": 0.0, "algorithm": "fmm", "start": [19.92282582077668, 0.0],
-           "legs": [{"kind": "visit", "goal": None, "target": [0.0, 0.0], "depart": 0.0, "sources": [], "standing": [], "planner": "ca-fmm"}], "relay_at": None}
+           "legs": [{"kind": "visit", "goal": None, "target": [0.0, 0.0], "depart": 0.0, "planner": "ca-fmm", "priority": 0, "relays": None}], "relay_at": None}
     _agent_call(agent.on_plan, _checked("plan", msg, "r0"))
 
 
@@ -650,7 +650,7 @@ import test_fuzz as F
 from fleet.messages import timestamp
 P = lambda x, y: {"position": {"x": x, "y": y, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
 far_path = {"timestamp": timestamp(0.0), "frame_id": "map", "poses": [P(1.0, 1.0), P(1e7, 1e7)], "mission": "fuzz",
-            "robot": "r1", "seq": 0, "leg": 0, "depart": 0.0, "sim_time": 0.0}
+            "robot": "r1", "seq": 0, "leg": 0, "priority": 0, "depart": 0.0, "sim_time": 0.0}
 def attempt(fn):
     import time
     t = time.perf_counter()
@@ -672,7 +672,7 @@ FAR_CASES = {
 agent = F._fresh_agent("r0")
 msg = {"mission": "fuzz", "robot": "r0", "seq": 0, "sim_time": 0.0, "algorithm": "fmm", "start": [0.0, 19.92282582077668],
        "legs": [{"kind": "visit", "goal": None, "target": [0.0, 0.0], "depart": 0.0,
-                 "sources": [[0.0, 13546.0]], "standing": [], "planner": "ca-fmm"}], "relay_at": None}
+                 "planner": "ca-fmm", "priority": 0, "relays": None}], "relay_at": None}
 attempt(lambda: agent.on_plan(F._checked("plan", msg, "r0")))
 """,
     # a peer path with a 1.4e7 m segment: robot_rows resamples it every 0.5 m (~2.8e7 rows)

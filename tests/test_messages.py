@@ -41,9 +41,9 @@ def examples() -> dict[str, tuple[str | None, dict]]:
                 "start": [35.0, 24.0],
                 "legs": [
                     {"kind": "visit", "goal": 4, "target": [5.0, 45.0], "depart": 0.0,
-                     "sources": [[35.0, 25.0]], "standing": [[36.0, 24.0]], "planner": "ca-fmm"},
+                     "planner": "ca-fmm", "priority": 1, "relays": ["r1"]},
                     {"kind": "relay", "goal": None, "target": [40.0, 30.0], "depart": 31.25,
-                     "sources": [], "standing": [], "planner": "fmm"},
+                     "planner": "fmm", "priority": 3, "relays": None},
                 ],
                 "relay_at": [40.0, 30.0],
             },
@@ -56,7 +56,7 @@ def examples() -> dict[str, tuple[str | None, dict]]:
         "foxglove.PosesInFrame": (
             key_for(MISSION, "path", "r3"),
             {"timestamp": timestamp(12.5), "frame_id": "map", "poses": [POSE, copy.deepcopy(POSE)],
-             "mission": MISSION, "robot": "r3", "seq": 2, "leg": 0, "depart": 0.0, "sim_time": 12.5},
+             "mission": MISSION, "robot": "r3", "seq": 2, "leg": 0, "priority": 0, "depart": 0.0, "sim_time": 12.5},
         ),
         "foxglove.PoseInFrame": (
             key_for(MISSION, "pose", "r3"),

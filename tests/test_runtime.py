@@ -40,6 +40,7 @@ from fleet.messages import decode, encode, key_for, parse_key, schema_for_kind
 from fleet.mission import run_mission
 from fleet.planning import ALGORITHMS
 from fleet.recording import read_log, recover
+from tools.logdata import read_mission_log
 from fleet.scenario import load_scenario, scenario_from_dict, scenario_to_dict
 from fleet.transport import Bus, TransportConfig, free_port
 from robot_agent.node import AgentConfig, RobotAgent
@@ -98,7 +99,7 @@ def _events(log) -> list:
 
 
 @contextlib.contextmanager
-def _mission(tmp_path, scn_path, n_robots, algorithm="dpa-fmm", base_extra=(), robot_extra=()):
+def _mission(tmp_path, scn_path, n_robots, algorithm="dpa-fmm", base_extra=(), robot_extra=(), robot_env=None):
     """A base station, a Watch on it, then ``n_robots`` robot agents, on a free loopback port.
     Everything is killed on the way out, before the Watch closes (a Zenoh session close
     waits for a stopped peer)."""
@@ -114,7 +115,7 @@ def _mission(tmp_path, scn_path, n_robots, algorithm="dpa-fmm", base_extra=(), r
         try:
             watch.wait_connected(timeout=30, alive=procs)
             for i in range(n_robots):
-                procs.append(spawn_robot(f"r{i}", port, mission, extra=robot_extra))
+                procs.append(spawn_robot(f"r{i}", port, mission, extra=robot_extra, env=(robot_env or {}).get(f"r{i}")))
             yield dict(port=port, mission=mission, log=log, base=procs[0], robots=procs[1:], procs=procs, watch=watch)
         finally:
             _reap(procs)
@@ -142,6 +143,10 @@ class _LoopbackBus:
         self.decoded = collections.Counter()
         self.events: list[dict] = []  # every fleet.Event the base station sent
 
+    def drops(self, to: str, msg: dict) -> bool:
+        """Whether the path ``msg`` is lost on its way to robot ``to`` (none here)."""
+        return False
+
     def from_base(self, items) -> None:
         for kind, robot, obj in items:
             if kind == "event":
@@ -168,9 +173,9 @@ class _LoopbackBus:
                     self.from_robot(name, agent.on_clock(msg))
             elif kind == "path":
                 self.base.on_path(msg)
-                for name, agent in self.agents.items():
-                    if name != who:
-                        agent.on_peer_path(msg)
+                for name, agent in list(self.agents.items()):
+                    if name != who and not self.drops(name, msg):
+                        self.from_robot(name, agent.on_peer_path(msg))
             elif kind == "pose":
                 self.from_base(self.base.on_pose(msg))
             elif kind == "obstacle":
@@ -181,7 +186,10 @@ class _LoopbackBus:
             # event, rss: recorded by the base station, acted on by nobody
 
 
-def _run_nodes(scn, algorithm: str, mission: str = "equiv", recover: str = "back"):
+def _run_nodes(scn, algorithm: str, mission: str = "equiv", recover: str = "back", bus_cls=None):
+    """The mission with the nodes in this process on a loopback bus (``bus_cls``, default
+    :class:`_LoopbackBus`). A tick that cannot complete with every message delivered
+    fails, unless the bus's ``stalled()`` (when it has one) unblocks it."""
     base = BaseStation(scn, algorithm, mission)
     agents = {f"r{i}": RobotAgent(AgentConfig(f"r{i}", mission, 0, recover=recover)) for i in range(base.n)}
     scen_key = key_for(mission, "scenario")
@@ -190,7 +198,7 @@ def _run_nodes(scn, algorithm: str, mission: str = "equiv", recover: str = "back
         agent.on_scenario(decode(scen_key, scen))
     for i in range(base.n):
         base.on_alive(i)
-    bus = _LoopbackBus(base, agents, mission)
+    bus = (bus_cls or _LoopbackBus)(base, agents, mission)
     # As basestation/run.py: the plan round, the first tick, then a tick whenever complete.
     bus.from_base(base.plan_round("initial plan"))
     bus.from_base(base.next())
@@ -198,6 +206,9 @@ def _run_nodes(scn, algorithm: str, mission: str = "equiv", recover: str = "back
     for _ in range(100_000):
         if base.done:
             break
+        if not base.tick_complete() and hasattr(bus, "stalled"):
+            bus.stalled()
+            bus.pump()
         assert base.tick_complete(), f"tick {base.tick} incomplete with every message delivered"
         bus.from_base(base.next())
         bus.pump()
@@ -227,6 +238,8 @@ def test_nodes_in_process_equal_offline_mission(equiv_scenarios, which, algorith
     off = run_mission(scn, algorithm)
     assert base.metrics().as_dict() == off.metrics.as_dict()
     _assert_same_visits(base, off)
+    for i, (got, want) in enumerate(zip(base.trajectories(), off.rows)):
+        assert got.shape == want.shape and np.allclose(got, want, rtol=0, atol=1e-9), f"r{i}: trajectory differs from the offline one"
     # every kind of message went through the codec
     assert {"plan", "clock", "event", "pose", "rss"} <= set(bus.decoded)
     assert bus.decoded["path"] > 0
@@ -368,12 +381,17 @@ def _table(text: str, label: str) -> dict:
 
 
 @pytest.mark.slow
-def test_fleet_mission_end_to_end(tmp_path, fault_scenario, capsys):
-    scn_path, scn, off = fault_scenario
+@pytest.mark.parametrize("algorithm", ["ca-fmm", "dp-fmm", "dpa-fmm"])
+def test_fleet_mission_end_to_end(tmp_path, fault_scenario, capsys, algorithm):
+    """``fleet mission`` gives ``fleet plan``'s trajectories and metrics, with each robot's
+    CA-FMM paths computed in its own process from its peers' published paths, in the
+    plan's priority order (the log's path messages, by receive time)."""
+    scn_path, scn, _ = fault_scenario
+    off = run_mission(scn, algorithm)
     mission = _unique("cli")
     log = tmp_path / "m.mcap"
     proc = subprocess.Popen(
-        [PY, "-m", "fleet", "mission", str(scn_path), "-a", "dpa-fmm", "--log", str(log), "--mission", mission, "--timeout", "90"],
+        [PY, "-m", "fleet", "mission", str(scn_path), "-a", algorithm, "--log", str(log), "--mission", mission, "--timeout", "90"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
     )
     try:
@@ -382,9 +400,13 @@ def test_fleet_mission_end_to_end(tmp_path, fault_scenario, capsys):
         _reap([proc])
         _kill_named(mission)
     assert proc.returncode == 0, err
-    assert cli_main(["plan", str(scn_path), "-a", "dpa-fmm"]) == 0
+    assert cli_main(["plan", str(scn_path), "-a", algorithm]) == 0
     planned = capsys.readouterr().out
-    assert _table(out, "dpa-fmm") == _table(planned, "dpa-fmm"), (out, planned)
+    assert _table(out, algorithm) == _table(planned, algorithm), (out, planned)
+    ml = read_mission_log(log, rss=False)
+    assert len(ml.rows) == len(off.rows)
+    for i, (got, want) in enumerate(zip(ml.rows, off.rows)):
+        assert got.shape == want.shape and np.allclose(got, want, rtol=0, atol=1e-9), f"r{i}: trajectory differs from fleet plan's"
 
     lg = read_log(log)
     assert lg.complete, lg.error
@@ -405,6 +427,16 @@ def test_fleet_mission_end_to_end(tmp_path, fault_scenario, capsys):
             m.decoded()  # /log: foxglove.Log
     movers = [r for r, p in plans.items() if p["legs"]]
     assert movers and all(pfx + f"robot/{r}/path" in topics for r in movers)
+    # Priority order: a CA-FMM leg reached the log after every other robot's leg before it.
+    heard: set[int] = set()
+    for m in sorted((m for m in lg.messages if m.topic.endswith("/path") and m.topic.startswith(pfx)), key=lambda m: m.log_time_ns):
+        p = decode(m.topic, m.data)
+        legs = plans[p["robot"]]["legs"]
+        if legs[p["leg"]]["planner"] == "ca-fmm":
+            lack = set(range(p["priority"])) - heard - {l["priority"] for l in legs}
+            assert not lack, f"{p['robot']}'s leg of priority {p['priority']} logged before those of priorities {sorted(lack)}"
+        heard.add(p["priority"])
+    assert len(heard) == sum(len(p["legs"]) for p in plans.values())
     ev = [e for _, e in _events(lg)]
     types = [e["type"] for e in ev]
     assert types[0] == "mission_start" and "plan" in types and types[-1] == "mission_done", types
@@ -615,7 +647,7 @@ def _foreign_messages(mission: str) -> list[tuple[str, bytes]]:
         }
         path = {
             "timestamp": {"sec": 0, "nsec": 0}, "frame_id": "map", "poses": [pose["pose"], pose["pose"]],
-            "mission": mission, "robot": robot, "seq": 0, "leg": 0, "depart": 0.0, "sim_time": 0.0,
+            "mission": mission, "robot": robot, "seq": 0, "leg": 0, "priority": 0, "depart": 0.0, "sim_time": 0.0,
         }
         out.append((key_for(mission, "pose", robot), encode("foxglove.PoseInFrame", pose)))
         out.append((key_for(mission, "path", robot), encode("foxglove.PosesInFrame", path)))

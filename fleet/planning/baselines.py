@@ -4,8 +4,6 @@ allocated to goals by the Hungarian method on the cost of eq. 4.
 
 from __future__ import annotations
 
-import numpy as np
-
 from ..errors import InfeasibleDeployment
 from .common import FieldCache, Leg, Plan, Planner, Problem, RobotPlan, eq4_cost, hungarian, leg_coverage, peer_leg, point_tuples
 

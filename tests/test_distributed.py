@@ -1,0 +1,246 @@
+"""Distributed CA-FMM (Alg. 1) in the robot agents: each robot plans its legs in the
+plan's priority order from the paths its peers publish (issue 15).
+
+Node level (the state machines of this process, every message through the codec):
+- every robot publishes a CA-FMM leg only after the paths of every leg before it, and
+  the paths are the offline planner's, leg by leg, for every planner;
+- after an obstacle the new plan round is planned once more in priority order: no leg
+  published twice in a round;
+- a peer's path lost on its way: a bounded wait, a plan from the paths it has and a
+  note saying so; the lost path coming late makes the robots after it replan, each leg
+  at most once;
+- fuzzed peer paths (a robot outside the mission, points off the map, a stale plan,
+  another robot's priority) are dropped and counted, and change nothing.
+
+Process level (slow): a path dropped by the transport's test hook in one robot process
+(``FLEET_TEST_DROP``): that robot waits ``--peer-wait`` (a bound on silence: each
+peer's path restarts it), plans from the other paths, says so on stderr, and the
+mission ends.
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import re
+
+import numpy as np
+import pytest
+
+from fleet.generate import random_office
+from fleet.messages import decode, encode, key_for, schema_for_kind
+from fleet.mission import problem_of, run_mission
+from fleet.planning import plan
+from fleet.scenario import build_grid, scenario_from_dict, scenario_to_dict
+from fleet.transport import DROP_ENV
+from test_runtime import _LoopbackBus, _mission, _run_nodes, _write_scenario, FAULT_LAYOUT, FAULT_SCN
+from test_tools_logs import _obstacle_near_path
+
+CA_PLANNERS = ("ca-fmm", "dp-fmm", "dpa-fmm")
+
+
+class _OrderBus(_LoopbackBus):
+    """A loopback bus that keeps every path published, in order: (robot, msg)."""
+
+    def __init__(self, *a):
+        super().__init__(*a)
+        self.paths: list[tuple[str, dict]] = []
+        self.plans: dict[tuple[int, str], dict] = {}
+
+    def from_robot(self, robot, items):
+        items = list(items)
+        for kind, obj in items:
+            if kind == "path":
+                self.paths.append((robot, obj))
+        super().from_robot(robot, items)
+
+    def from_base(self, items):
+        items = list(items)
+        for kind, robot, obj in items:
+            if kind == "plan":
+                self.plans[(obj["seq"], robot)] = obj
+        super().from_base(items)
+
+
+def _assert_priority_order(bus: _OrderBus) -> None:
+    """Each CA-FMM leg went out after every leg before it in its plan round."""
+    seen: dict[int, set[int]] = collections.defaultdict(set)
+    for robot, msg in bus.paths:
+        leg = bus.plans[(msg["seq"], robot)]["legs"][msg["leg"]]
+        assert leg["priority"] == msg["priority"]
+        if leg["planner"] == "ca-fmm":
+            missing = set(range(msg["priority"])) - seen[msg["seq"]] - {l["priority"] for l in bus.plans[(msg["seq"], robot)]["legs"]}
+            assert not missing, f"{robot} published priority {msg['priority']} of plan {msg['seq']} before {sorted(missing)}"
+        seen[msg["seq"]].add(msg["priority"])
+
+
+@pytest.mark.parametrize("algorithm", CA_PLANNERS)
+def test_agents_plan_in_priority_order_the_offline_paths(algorithm):
+    scn = random_office(6, 2)
+    base, bus = _run_nodes(scn, algorithm, bus_cls=_OrderBus)
+    off = plan(problem_of(scn, build_grid(scn.map)), algorithm)
+    _assert_priority_order(bus)
+    got = {(robot, m["leg"]): np.array([[p["position"]["x"], p["position"]["y"]] for p in m["poses"]]) for robot, m in bus.paths if m["seq"] == 0}
+    want = {(f"r{i}", k): leg.path for i, rp in enumerate(off.robots) for k, leg in enumerate(rp.legs)}
+    assert got.keys() == want.keys()
+    for key in want:
+        assert np.array_equal(got[key], want[key]), f"{key}: the agent's path is not the offline one"
+    # the planning order really is a chain: some leg waited for a peer's path
+    assert sum(leg.planner == "ca-fmm" for rp in off.robots for leg in rp.legs) >= 3
+    assert base.metrics().as_dict() == run_mission(scn, algorithm).metrics.as_dict()
+
+
+def _obstacle_office():
+    """random_office(4, 1) with a glass wall beside a path at t = 10 s (sensed, reported,
+    replanned)."""
+    scn = random_office(4, 1)
+    sd = scenario_to_dict(scn)
+    sd["events"] = [{"time": 10.0, "type": "obstacle", "walls": [_obstacle_near_path(scn, run_mission(scn, "dpa-fmm").rows, 10.0)]}]
+    return scenario_from_dict(sd)
+
+
+@pytest.mark.parametrize("algorithm", ["ca-fmm", "dpa-fmm"])
+def test_after_an_obstacle_every_leg_is_planned_once_more_in_priority_order(algorithm):
+    """The obstacle's replan is a new plan round: the robots plan it again, in priority
+    order, from each other's new paths; no leg goes out twice in a round (no cascade)."""
+    scn = _obstacle_office()
+    base, bus = _run_nodes(scn, algorithm, bus_cls=_OrderBus)
+    assert base.seq >= 1 and any(e["type"] == "obstacle" for e in bus.events)
+    _assert_priority_order(bus)
+    sent = collections.Counter((robot, m["seq"], m["leg"]) for robot, m in bus.paths)
+    assert max(sent.values()) == 1, [k for k, n in sent.items() if n > 1]
+    assert sum(a.revisions for a in bus.agents.values()) == 0
+    with_legs = {s for (s, r), p in bus.plans.items() if p["legs"]}
+    assert {s for _, s, _ in sent} == with_legs and len(with_legs) >= 2
+    if algorithm == "dpa-fmm":
+        # (ca-fmm after an obstacle: the runtime's replan differs from run_mission's,
+        # as it did before the robots planned from their peers' paths)
+        assert base.metrics().as_dict() == run_mission(scn, algorithm).metrics.as_dict()
+
+
+def _chain(scn, algorithm):
+    """(first, last): the robot of priority 0 and the robot of the last CA-FMM leg that
+    is not its own, in the offline plan."""
+    off = plan(problem_of(scn, build_grid(scn.map)), algorithm)
+    legs = sorted((leg.priority, f"r{i}") for i, rp in enumerate(off.robots) for leg in rp.legs)
+    first = legs[0][1]
+    last = [r for _, r in legs if r != first][-1]
+    return first, last
+
+
+class _DropBus(_OrderBus):
+    """Loses the paths of plan 0 from ``src`` to ``dst``; on a stall the waiting robots
+    stop waiting (as their process does past --peer-wait), and with ``late`` the lost
+    paths are then delivered."""
+
+    src = dst = None
+    late = False
+
+    def __init__(self, *a):
+        super().__init__(*a)
+        self.lost: list[dict] = []
+        self.stalls = 0
+
+    def drops(self, to, msg):
+        if to == self.dst and msg["robot"] == self.src and msg["seq"] == 0:
+            self.lost.append(msg)
+            return True
+        return False
+
+    def stalled(self):
+        self.stalls += 1
+        for name, agent in self.agents.items():
+            if agent.waiting:
+                self.from_robot(name, agent.stop_waiting(5.0))
+        if self.late:
+            agent = self.agents[self.dst]
+            for msg in self.lost:
+                self.from_robot(self.dst, agent.on_peer_path(msg))
+            self.lost = []
+
+
+@pytest.mark.parametrize("late", [False, True], ids=["lost", "late"])
+@pytest.mark.parametrize("algorithm", ["ca-fmm", "dp-fmm"])
+def test_a_lost_peer_path_gives_a_bounded_wait_and_a_plan_from_the_others(algorithm, late):
+    scn = random_office(6, 2)
+    src, dst = _chain(scn, algorithm)
+    bus_cls = type("Bus", (_DropBus,), {"src": src, "dst": dst, "late": late})
+    base, bus = _run_nodes(scn, algorithm, bus_cls=bus_cls)
+    agent = bus.agents[dst]
+    assert bus.stalls >= 1 and base.done and base.seq == 0
+    said = [n for n in agent.notes if "waited" in n]
+    assert len(said) == 1 and f"{dst}: plan 0" in said[0], agent.notes
+    off = plan(problem_of(scn, build_grid(scn.map)), algorithm)
+    first = min(m["leg"] for r, m in bus.paths if r == dst)
+    leg = off.robots[int(dst[1:])].legs[first]
+    sent = collections.Counter((r, m["leg"]) for r, m in bus.paths)
+    if not late:
+        # planned from the other paths: not the offline coverage (the lost one's is not in it)
+        assert agent.round["used"][first] != (leg.sources, leg.standing)
+        assert agent.revisions == 0 and max(sent.values()) == 1
+    else:
+        # The late path: the legs after it replanned, each at most once, and no more.
+        assert agent.revisions >= 1 and agent.round["used"][first] == (leg.sources, leg.standing)
+        assert max(sent.values()) <= 2, sent
+        assert all(len(a.round["revised"]) <= len(a.round["legs"]) for a in bus.agents.values() if a.round)
+        # It came before the leg began (right after the wait gave up): the mission is
+        # the offline one again.
+        assert base.metrics().as_dict() == run_mission(scn, algorithm).metrics.as_dict()
+
+
+def _path_msg(agent_name, seq, leg, priority, points):
+    pose = lambda x, y: {"position": {"x": x, "y": y, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+    return {"timestamp": {"sec": 0, "nsec": 0}, "frame_id": "map", "poses": [pose(*p) for p in points], "mission": "equiv",
+            "robot": agent_name, "seq": seq, "leg": leg, "priority": priority, "depart": 0.0, "sim_time": 0.0}
+
+
+def test_fuzzed_peer_paths_are_dropped_and_counted():
+    """After a mission with a replan: paths from robots outside the mission or from
+    itself, points off the map, an older plan, another robot's priority are dropped
+    (ValueError) and counted by reason; the peers' legs it holds do not change."""
+    scn = _obstacle_office()
+    base, bus = _run_nodes(scn, "ca-fmm")
+    name, agent = "r0", bus.agents["r0"]
+    seq = agent.seq
+    assert seq >= 1
+    before = {k: v.path.copy() for k, v in agent.heard.items()}
+    peer, q = next((v.robot, k[1]) for k, v in agent.heard.items() if k[0] == seq)
+    other = next(f"r{i}" for i in range(len(scn.robots)) if f"r{i}" not in (peer, name))
+    inside = [list(scn.robots[1]), list(scn.goals[0])]
+    cases = {
+        "robot": [_path_msg(f"r{len(scn.robots)}", seq, 0, q, inside), _path_msg("scout", seq, 0, q, inside), _path_msg(name, seq, 0, q, inside)],
+        "map": [_path_msg(peer, seq, 0, q, [inside[0], [1e5, 1e5]]), _path_msg(peer, seq, 0, q, [])],
+        "stale": [_path_msg(peer, seq - 1, 0, q, inside), _path_msg(other, 0, 0, 0, inside)],
+        "priority": [_path_msg(other, seq, 0, q, inside)],
+    }
+    for reason, msgs in cases.items():
+        for m in msgs:
+            m = decode(key_for("equiv", "path", m["robot"]), encode(schema_for_kind("path"), m))
+            with pytest.raises(ValueError):
+                agent.on_peer_path(m)
+        assert agent.dropped[reason] == len(msgs), (reason, agent.dropped)
+    assert agent.heard.keys() == before.keys()
+    assert all(np.array_equal(agent.heard[k].path, before[k]) for k in before)
+
+
+@pytest.mark.slow
+def test_a_path_dropped_by_the_transport_hook_gives_a_bounded_wait(tmp_path, capfd):
+    """Real processes: the robot of the last CA-FMM leg drops every path of the robot
+    of priority 0 (the transport's test hook); it waits --peer-wait (3 s) past the last
+    path it heard, plans from the paths it has, says so on stderr, and the mission ends."""
+    scn_path = _write_scenario(tmp_path / "s.yaml", *FAULT_SCN, layout=FAULT_LAYOUT)
+    from fleet.scenario import load_scenario
+
+    scn = load_scenario(scn_path)
+    src, dst = _chain(scn, "ca-fmm")
+    env = dict(os.environ, **{DROP_ENV: f"fleet/*/robot/{src}/path"})
+    with _mission(tmp_path, scn_path, len(scn.robots), algorithm="ca-fmm", robot_extra=("--peer-wait", "3"), robot_env={dst: env}) as m:
+        code = m["base"].wait(timeout=120)
+        robots = [p.wait(timeout=30) for p in m["robots"]]
+    err = capfd.readouterr().err
+    assert code in (0, 5) and robots == [0] * len(robots), (code, robots, err[-3000:])
+    said = [line for line in err.splitlines() if line.startswith(f"{dst}: plan 0: waited")]
+    assert len(said) == 1, err[-3000:]
+    m = re.search(r"waited ([0-9.]+) s .* without the legs of priorities \[([0-9, ]*)\]", said[0])
+    assert m and 3.0 <= float(m.group(1)) < 6.0 and 0 in [int(v) for v in m.group(2).split(",")], said
+    assert f"{dst}: the transport's test hook dropped" in err
