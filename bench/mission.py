@@ -12,7 +12,13 @@
   every channel, runs alternating; median wall times and their ratio. Target: the
   live view adds <= 10 % to the 30-robot mission's wall time.
 
+- distributed planning (``--distributed``): the 10- and 30-robot missions with CA-FMM
+  and DPA-FMM; from the first plan message to the last robot's path of that plan (the
+  robots plan in priority order from each other's paths), against the base station
+  planning every path itself (the offline planner, fresh caches) in the same run.
+
 Usage: python bench/mission.py [--robots 10 30] [--pings 2000]
+       python bench/mission.py --distributed [--robots 10 30]
        python bench/mission.py --foxglove [--robots 30] [--repeat 2]
 """
 
@@ -66,6 +72,39 @@ def bench_missions(counts):
             print(f"{n:>6} {t_in:>12.2f} {t_proc:>11.2f} {float(m.group(1)) if m else float('nan'):>9.1f} {float(w.group(1)) if w else float('nan'):>9.1f} {t_proc / t_in:>6.1f} {str(same):>12}")
             if p.returncode != 0:
                 print(p.stdout[-2000:], p.stderr[-2000:])
+
+
+def bench_distributed(counts, algorithms=("ca-fmm", "dpa-fmm")):
+    """The robots' distributed planning: from the first plan message to the last robot's
+    paths of that plan (receive times in the mission's log), against the base station
+    computing every path itself (the offline planner in this process, fresh caches)."""
+    from fleet.mission import problem_of, run_mission
+    from fleet.planning import plan
+    from fleet.recording import read_log
+    from fleet.messages import decode
+    from fleet.scenario import build_grid
+
+    print("== distributed planning: plan message -> last robot's paths (processes over Zenoh) vs the base station planning every path")
+    print(f"{'robots':>6} {'algorithm':>9} {'legs':>4} {'central s':>9} {'distributed s':>13} {'ratio':>6} {'same metrics':>12}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in counts:
+            scn, path = _office_file(tmp, n)
+            for alg in algorithms:
+                t = time.perf_counter()
+                plan(problem_of(scn, build_grid(scn.map)), alg)
+                t_central = time.perf_counter() - t
+                log = Path(tmp) / f"d{n}-{alg}.mcap"
+                p = subprocess.run([sys.executable, "-m", "fleet", "mission", str(path), "-a", alg, "--log", str(log)], capture_output=True, text=True, timeout=900)
+                lg = read_log(log)
+                plans = [m for m in lg.messages if "/base/plan/" in m.topic and decode(m.topic, m.data)["seq"] == 0]
+                paths = [m for m in lg.messages if m.topic.endswith("/path") and decode(m.topic, m.data)["seq"] == 0]
+                t_dist = (max(m.log_time_ns for m in paths) - min(m.log_time_ns for m in plans)) / 1e9 if plans and paths else float("nan")
+                off = run_mission(scn, alg).metrics.as_dict()
+                meta = lg.metadata.get("fleet.result", {})
+                same = all(abs(float(meta.get(k, "nan")) - float(v)) < 1e-9 for k, v in off.items())
+                print(f"{n:>6} {alg:>9} {len(paths):>4} {t_central:>9.2f} {t_dist:>13.2f} {t_dist / t_central:>6.2f} {str(same):>12}", flush=True)
+                if p.returncode not in (0, 5):
+                    print(p.stdout[-2000:], p.stderr[-2000:])
 
 
 def _mission_walls(path: Path, log: Path, port: int | None) -> tuple[float, float, int, float]:
@@ -251,12 +290,17 @@ def main():
     ap.add_argument("--pings", type=int, default=2000)
     ap.add_argument("--foxglove", action="store_true", help="only the live-view overhead (default --robots 30)")
     ap.add_argument("--repeat", type=int, default=2, help="with --foxglove: runs of each, alternating (default 2)")
+    ap.add_argument("--distributed", action="store_true", help="only the distributed-planning figure")
     a = ap.parse_args()
     if a.foxglove:
         bench_live(a.robots if a.robots != [10, 30] else [30], a.repeat)
         return
+    if a.distributed:
+        bench_distributed(a.robots)
+        return
     bench_roundtrip(a.pings)
     bench_missions(a.robots)
+    bench_distributed(a.robots)
 
 
 if __name__ == "__main__":
