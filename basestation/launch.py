@@ -50,6 +50,7 @@ class LaunchConfig:
     stall_timeout: float = 30.0  # [s] without a pose or path before the base station aborts
     recover: str = "back"  # every robot's --recover
     foxglove: str | None = None  # [HOST:]PORT: the base station serves a live view there
+    refit: tuple = ()  # the base station's --refit options (empty: no refit)
 
 
 def spawn_base(cfg: LaunchConfig, port: int, mission: str, log: str, extra=()) -> subprocess.Popen:
@@ -105,7 +106,7 @@ def launch(cfg: LaunchConfig) -> int:
     port = free_port()
     zc = ("--zenoh-config", cfg.zenoh_config) if cfg.zenoh_config else ()
     fg = ("--foxglove", cfg.foxglove) if cfg.foxglove else ()
-    base = spawn_base(cfg, port, mission, log, extra=zc + fg)
+    base = spawn_base(cfg, port, mission, log, extra=zc + fg + tuple(cfg.refit))
     robots = []
     procs = [base]
     try:

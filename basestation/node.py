@@ -11,6 +11,12 @@
 - Replans when a robot is lost, a lost robot rejoins, or an obstacle is reported: goals
   already reached leave the list and the planner runs again from the current positions
   (paper Sect. 5.2).
+- With ``refit`` (``--refit``), refits the path-loss model to the robots' RSS reports
+  (:mod:`fleet.refit`), publishes each fit (``fleet.Refit``), plans with the latest fit
+  from then on, and replans the remaining goals at once when the fit breaks the
+  coverage of a leg the current plan relies on.
+- Judges the mission's links (metrics, the progress line) under the world's radio
+  (scenario ``world.signal``, else the prior).
 
 Methods return ``[(kind, robot_or_None, obj)]`` to publish; the process in
 ``basestation.run`` wires them to the transport and the recorder.
@@ -23,10 +29,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fleet.errors import FleetError, InfeasibleDeployment
+from fleet.fit import FitError, report_samples
 from fleet.messages import robot_index
 from fleet.metrics import MissionMetrics, mission_metrics
 from fleet.mission import _snap_free
 from fleet.planning import Problem, plan
+from fleet.refit import RefitConfig, SampleWindow, broken_legs, refit, refit_due
 from fleet.replan import Replan, replan
 from fleet.planning.common import FieldCache
 from fleet.scenario import Scenario, build_grid, scenario_message_fields, wall_from_message, wall_message
@@ -37,6 +45,7 @@ from fleet.grid import free_components
 __all__ = ["BaseStation", "DT"]
 
 DT = 0.5  # [s] simulation time per clock tick
+_NOTE = 512  # [chars] of a fit note in a fleet.Refit message
 
 
 def _r(i: int) -> str:
@@ -90,12 +99,23 @@ class BaseStation:
     recovering: dict = field(default_factory=dict)  # robot -> goals it had when it started to drive back
     recoveries: dict = field(default_factory=dict)  # goal -> times a robot sent to it had to drive back
     modes: dict = field(default_factory=dict)  # robot -> its --recover mode, as its poses say
+    refit: RefitConfig | None = None  # online refit of the signal model (--refit); None: plan with the prior throughout
+    refits: list = field(default_factory=list)  # the fleet.Refit messages sent
 
     def __post_init__(self):
         self.n = len(self.scn.robots)
         self.grid = build_grid(self.scn.map)
         self.epochs = [(0.0, self.grid)]
         self.cache = FieldCache(self.grid, self.scn.signal, source=self.scn.map)
+        self.signal = self.scn.signal  # the model the next plan uses: the prior, or the latest refit
+        self.plan_signal = self.scn.signal  # the model the current plan was made with
+        self.plan_legs: list = []  # (goal or None, target (2,), sources (S, 2)) of the current plan
+        if self.refit is not None:
+            self.samples = SampleWindow(self.refit.capacity)
+            self.link_ids: dict = {}
+            self.reports_since = 0
+            self.last_refit_t = 0.0
+            self.rss_pending: list = []
         self.base = np.asarray(self.scn.base_station, float)
         self.pos = {i: np.asarray(self.scn.robots[i], float) for i in range(self.n)}
         self.last_plan = None
@@ -152,9 +172,11 @@ class BaseStation:
         self.plan_t0 = t_now
         self.ends = {i: t_now for i in live}
         self.recovering = {i: g for i, g in self.recovering.items() if i not in live}  # a new plan ends a drive back
+        self.plan_signal = self.signal
+        self.plan_legs = []
         method = None
         if remaining and live:
-            prob = Problem(grid, self.scn.signal, self.base, self.scn.goal_array[remaining], np.array([here[i] for i in live]), self.scn.speed)
+            prob = Problem(grid, self.signal, self.base, self.scn.goal_array[remaining], np.array([here[i] for i in live]), self.scn.speed)
             cache = self.cache if grid is self.grid else None
             try:
                 # The first plan is the mission's planner as asked; a replan uses the
@@ -188,6 +210,7 @@ class BaseStation:
                     )
                     self.legs[i].append(goal)
                     self.pending_paths.add((i, len(self.legs[i]) - 1))
+                    self.plan_legs.append((goal, np.asarray(leg.path[-1], float), np.asarray(leg.sources, float).reshape(-1, 2)))
                 msg = {
                     "mission": self.mission,
                     "robot": _r(i),
@@ -199,6 +222,8 @@ class BaseStation:
                     "relay_at": None if rp.relay_at is None else [float(rp.relay_at[0]), float(rp.relay_at[1])],
                     "walls": [wall_message(w) for w in self.walls],
                 }
+                if self.signal != self.scn.signal:  # (a plan made with a refitted model says which)
+                    msg["signal"] = self.signal.to_dict()
                 out.append(("plan", _r(i), msg))
             diag = p.diagnostics
             detail = f"{reason}: {len(remaining)} goals, {len(live)} robots"
@@ -357,6 +382,81 @@ class BaseStation:
         """Goals whose robots had to drive back out of the shadow twice: unservable."""
         return {g for g, k in self.recoveries.items() if k >= 2 and g not in self.visited}
 
+    # ------------------------------------------------------------- refit
+    def on_rss(self, msg: dict) -> None:
+        """A robot's RSS report: its samples join the refit window (with --refit)."""
+        if self.refit is None or _index(msg["robot"], self.n) is None or self.done:
+            return
+        self.rss_pending.append(msg)  # (counted in one batch when a refit may be due)
+        self.reports_since += 1
+
+    def _refit_step(self) -> list:
+        """A refit when one is due: the fleet.Refit message, and a replan of the remaining
+        goals (asked for the next round) when the fit breaks a leg the plan relies on."""
+        t = max(self.tick, 0) * self.dt
+        cfg = self.refit
+        if self.reports_since < cfg.every_reports and t - self.last_refit_t < cfg.every_seconds - 1e-9:
+            return []
+        if self.rss_pending:
+            tx, rx, rss, ts, link = report_samples(self.rss_pending, self.link_ids)
+            self.samples.add(self.epochs[-1][1], tx, rx, rss, ts, link)
+            self.rss_pending = []
+        if not refit_due(cfg, self.samples, self.reports_since, t - self.last_refit_t):
+            return []
+        self.reports_since = 0
+        self.last_refit_t = t
+        n_los, n_nlos = self.samples.counts()
+        msg = {
+            "mission": self.mission,
+            "sim_time": t,
+            "seq": len(self.refits),
+            "samples": len(self.samples),
+            "samples_los": n_los,
+            "samples_nlos": n_nlos,
+            "samples_total": int(self.samples.total),
+            "prior": self.scn.signal.to_dict(),
+        }
+        try:
+            res = refit(self.samples, self.scn.signal, cfg.window)
+        except FitError as e:
+            msg.update(params=self.signal.to_dict(), stderr={}, fitted=[], rmse=0.0, notes=[], legs_checked=0, legs_broken=0, replan=False,
+                       error=str(e)[:4000], detail=f"refit {msg['seq']} at t = {t:g} s failed: {e}; planning keeps the model it had")
+            self.refits.append(msg)
+            return [("refit", None, msg)]
+        new = res.params
+        grid = self.epochs[-1][1]
+        legs = [(g, tgt, src) for g, tgt, src in self.plan_legs if g is None or g not in self.visited]
+        broken = [legs[k] for k in broken_legs(grid, [(tgt, src) for _, tgt, src in legs], self.plan_signal, new)]
+        remaining = [g for g in range(len(self.scn.goals)) if g not in self.visited and g not in self.cut_off and g not in self.unserved]
+        replan_now = bool(broken) and bool(remaining)
+        fit_text = ", ".join(f"{k} {getattr(new, k):.2f}" for k in ("l0_db", "n_los", "n_nlos", "wall_db", "glass_db"))
+        if broken:
+            goals = sorted(g for g, _, _ in broken if g is not None)
+            relays = sum(1 for g, _, _ in broken if g is None)
+            what = ", ".join(x for x in (f"goals {goals}" if goals else "", f"{relays} relay positions" if relays else "") if x)
+            why = (f"refit {msg['seq']} at t = {t:g} s ({fit_text}; {len(self.samples)} samples): "
+                   f"the plan's coverage of {len(broken)} of {len(legs)} legs does not hold under it ({what})")
+        else:
+            why = f"refit {msg['seq']} at t = {t:g} s ({fit_text}; {len(self.samples)} samples): every link the plan relies on holds ({len(legs)} legs)"
+        if replan_now:
+            self.pending_replan.append(why)
+        msg.update(
+            params=new.to_dict(),
+            stderr={k: (None if v is None or not np.isfinite(v) else float(v)) for k, v in res.stderr.items()},
+            fitted=list(res.fitted),
+            rmse=float(res.rmse),
+            notes=[n[:_NOTE] for n in res.notes][:50],
+            legs_checked=len(legs),
+            legs_broken=len(broken),
+            replan=replan_now,
+            detail=(why if replan_now else why + ("; no goal left to replan" if broken else "; no replan"))[:4000],
+        )
+        if new != self.signal:
+            self.signal = new
+            self.cache = FieldCache(self.grid, new, source=self.scn.map)
+        self.refits.append(msg)
+        return [("refit", None, msg)]
+
     def on_obstacle(self, msg: dict) -> list:
         who = _index(msg["robot"], self.n)
         if who is None:
@@ -391,6 +491,8 @@ class BaseStation:
     def next(self) -> list:
         """After a complete tick: replan if asked, then the next clock tick (or the end)."""
         out = []
+        if self.refit is not None and not self.done and self.tick >= 0:
+            out += self._refit_step()
         if self.pending_replan and not self.done:
             reason = "; ".join(self.pending_replan)
             self.pending_replan = []
@@ -431,9 +533,12 @@ class BaseStation:
             out.append(np.asarray(r, float))
         return out
 
-    def metrics(self) -> MissionMetrics:
+    def metrics(self, signal=None) -> MissionMetrics:
+        """The mission's metrics, links judged under ``signal`` (default: the world's
+        radio, scenario ``world.signal``, else the prior)."""
         visits = sorted(self.visits, key=lambda v: (v.time, v.goal))
-        return mission_metrics(self.trajectories(), visits, len(self.scn.goals), self.base, self.scn.signal, self.epochs)
+        signal = self.scn.world_signal if signal is None else signal
+        return mission_metrics(self.trajectories(), visits, len(self.scn.goals), self.base, signal, self.epochs)
 
     def connected_now(self) -> tuple[int, int]:
         """(robots reaching the base station, live robots) at the current tick."""
@@ -443,5 +548,5 @@ class BaseStation:
         if not live:
             return 0, 0
         P = np.array([[self.pos[i] for i in live]])
-        rc, _ = connectivity(_adjacency(self.epochs[-1][1], self.scn.signal, self.base, P))
+        rc, _ = connectivity(_adjacency(self.epochs[-1][1], self.scn.world_signal, self.base, P))
         return int(rc[0, 1:].sum()), len(live)

@@ -16,6 +16,7 @@ from fleet.errors import FleetError
 from fleet.live import live_view, tee
 from fleet.messages import MessageError, decode, encode, key_for, parse_key, schema_for_kind
 from fleet.recording import Recorder
+from fleet.refit import RefitConfig
 from fleet.scenario import load_scenario, scenario_to_dict
 from fleet.transport import Bus, TransportConfig
 
@@ -49,6 +50,7 @@ class BaseConfig:
     progress: bool = True
     pace: float = 0.0  # simulated seconds per wall-clock second; 0: as fast as the robots go
     foxglove: tuple[str, int] | None = None  # (host, port) of a live view, fed what the log gets
+    refit: RefitConfig | None = None  # --refit: refit the signal model to the robots' RSS, replan when it breaks the plan
 
 
 class _Stop(Exception):
@@ -57,12 +59,27 @@ class _Stop(Exception):
         self.code = code
 
 
+def refit_summary(refits: list, prior, world=None) -> str:
+    """What --refit did, for the terminal: refits, replans, the last model next to the prior
+    (and the world's, when the scenario gives it)."""
+    ok = [r for r in refits if not r.get("error")]
+    lines = [f"refits: {len(refits)} ({len(refits) - len(ok)} failed), replans they triggered: {sum(1 for r in ok if r['replan'])}"]
+    if ok:
+        last = ok[-1]
+        lines.append(f"  last fit at t = {last['sim_time']:g} s, {last['samples']} samples ({last['samples_los']} LoS, {last['samples_nlos']} NLoS):")
+        for k in ("l0_db", "n_los", "n_nlos", "wall_db", "glass_db", "sigma2_los", "sigma2_nlos"):
+            se = last["stderr"].get(k)
+            w = f"   world {getattr(world, k):8.3f}" if world is not None else ""
+            lines.append(f"    {k:<12} {last['params'][k]:8.3f} {'+- %.3f' % se if se is not None else '(prior)':>10}   prior {getattr(prior, k):8.3f}{w}")
+    return "\n".join(lines)
+
+
 def run(cfg: BaseConfig, out=sys.stdout) -> int:
     scn = load_scenario(cfg.scenario)
     mission = cfg.mission or scn.name
     log_path = Path(cfg.log) if cfg.log else Path("logs") / f"{mission}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
     log_path.parent.mkdir(parents=True, exist_ok=True)
-    node = BaseStation(scn, cfg.algorithm, mission, cfg.seed, cfg.dt)
+    node = BaseStation(scn, cfg.algorithm, mission, cfg.seed, cfg.dt, refit=cfg.refit)
     stop = {"flag": False}
 
     def on_signal(signum, frame):
@@ -146,6 +163,8 @@ def run(cfg: BaseConfig, out=sys.stdout) -> int:
                         progress["t"] = time.monotonic()
                     elif kind == "obstacle":
                         publish(node.on_obstacle(msg))
+                    elif kind == "rss":
+                        node.on_rss(msg)
                 except (FleetError, ValueError) as e:
                     node.invalid += 1
                     log(3, f"dropped {kind} message it cannot act on: {e}")
@@ -192,7 +211,11 @@ def run(cfg: BaseConfig, out=sys.stdout) -> int:
                         # --pace: a tick no sooner than dt / pace after the previous one
                         due = t_tick + node.dt / cfg.pace if cfg.pace > 0 else 0.0
                         if time.monotonic() >= due:
-                            publish(node.next())
+                            items = node.next()
+                            publish(items)
+                            for kind, _, obj in items:
+                                if kind == "refit":
+                                    log(3 if obj.get("error") else 2, obj["detail"])
                             t_tick = time.monotonic()
                         else:
                             time.sleep(min(0.01, due - time.monotonic()))
@@ -205,6 +228,7 @@ def run(cfg: BaseConfig, out=sys.stdout) -> int:
                     raise _Stop(node.aborted)
                 wall = time.monotonic() - t_start
                 m = node.metrics()
+                m_prior = None if scn.world_signal == scn.signal else node.metrics(scn.signal)
                 log(2, f"mission done: {m.as_dict()}")
                 rec.add_metadata("fleet.result", {k: str(v) for k, v in m.as_dict().items()} | {"wall_s": f"{wall:.3f}", "startup_s": f"{startup:.3f}", "invalid_messages": str(node.invalid)})
             except _Stop as e:
@@ -221,7 +245,12 @@ def run(cfg: BaseConfig, out=sys.stdout) -> int:
     if m is not None:
         from fleet.report import metrics_table
 
-        print(metrics_table([(cfg.algorithm, m.as_dict())], title=f"mission {mission}: {len(scn.goals)} goals, {node.n} robots, {wall:.1f} s wall time"), file=out)
+        world = " (links judged under the world's radio, scenario world.signal)" if m_prior is not None else ""
+        print(metrics_table([(cfg.algorithm, m.as_dict())], title=f"mission {mission}: {len(scn.goals)} goals, {node.n} robots, {wall:.1f} s wall time{world}"), file=out)
+        if m_prior is not None:
+            print(metrics_table([(cfg.algorithm, m_prior.as_dict())], title="the same mission as the planner's prior sees it (scenario signal)"), file=out)
+        if cfg.refit is not None:
+            print(refit_summary(node.refits, scn.signal, scn.world_signal if scn.world is not None else None), file=out)
         lost = ", ".join(f"r{i} at t = {t:g} s" for i, t in sorted(node.lost.items()))
         if lost:
             print(f"robots lost: {lost}", file=out)

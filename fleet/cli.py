@@ -75,7 +75,7 @@ def _plan_results(scn, algorithms, seed):
     from .mission import field_cache, run_mission
     from .report import result_to_dict
 
-    results, rows, notes = [], [], []
+    results, rows, notes, rows_prior = [], [], [], []
     cache = field_cache(scn)
     for alg in algorithms:
         try:
@@ -89,6 +89,8 @@ def _plan_results(scn, algorithms, seed):
         d = result_to_dict(res, seed)
         results.append(d)
         rows.append((alg, d["metrics"]))
+        if "metrics_prior" in d:
+            rows_prior.append((alg, d["metrics_prior"]))
         shut = {g for p in res.parts for g in p.cut_off}
         infeasible = [g for g in res.unserved if g not in shut]
         if infeasible:
@@ -102,7 +104,7 @@ def _plan_results(scn, algorithms, seed):
             cond = part["diagnostics"].get("dp_condition")
             if cond and part is d["parts"][0] and alg in ("dp-fmm", "dpa-fmm") and not cond["holds"]:
                 notes.append(f"{alg}: d(tau_f)/d_cov = {cond['ratio']} > N = {cond['N']}: the paper's feasibility condition does not hold")
-    return results, rows, notes
+    return results, rows, notes, rows_prior
 
 
 def cmd_plan(a) -> int:
@@ -112,10 +114,14 @@ def cmd_plan(a) -> int:
 
     scn = load_scenario(a.scenario, signal_override=_load_signal(a.signal))
     algorithms = list(ALGORITHMS) if a.algorithm == "all" else [a.algorithm]
-    results, rows, notes = _plan_results(scn, algorithms, a.seed)
+    results, rows, notes, rows_prior = _plan_results(scn, algorithms, a.seed)
     if a.json and results:
         _write_atomic(Path(a.json), dumps(results_document(results)))
-    print(metrics_table(rows, title=f"{scn.name}: {len(scn.goals)} goals, {len(scn.robots)} robots"))
+    world = " (links judged under the world's radio, scenario world.signal)" if rows_prior else ""
+    print(metrics_table(rows, title=f"{scn.name}: {len(scn.goals)} goals, {len(scn.robots)} robots{world}"))
+    if rows_prior:
+        print()
+        print(metrics_table(rows_prior, title="the same trajectories as the planner saw them (links under the prior, scenario signal)"))
     if scn.events:
         print(f"replanned at t = {', '.join(f'{e.time:g} s' for e in scn.events)} (obstacle events)")
     for n in notes:
@@ -232,7 +238,7 @@ def cmd_basestation(a) -> int:
         raise ScenarioError(f"{load_check}: no such file")
     _check_clock(a)
     return run(BaseConfig(a.scenario, a.algorithm, a.mission, _transport(a), a.log, a.seed, a.dt, timeout=a.timeout, progress=not a.quiet,
-                          pace=a.pace, stall_timeout=a.stall_timeout, foxglove=_foxglove(a)))
+                          pace=a.pace, stall_timeout=a.stall_timeout, foxglove=_foxglove(a), refit=_refit_config(a)))
 
 
 def cmd_robot(a) -> int:
@@ -288,11 +294,52 @@ def cmd_mission(a) -> int:
         raise FleetError(f"{a.zenoh_config}: no such Zenoh config file")
     _check_clock(a)
     _foxglove(a)  # a bad address or a missing foxglove-sdk is reported before any process starts
+    refit = _refit_config(a)  # bad --refit-* values are reported before any process starts
     return launch(LaunchConfig(a.scenario, a.algorithm, a.log, a.seed, a.mission, a.timeout, quiet_robots=not a.verbose, zenoh_config=a.zenoh_config,
-                               pace=a.pace, stall_timeout=a.stall_timeout, recover=a.recover, foxglove=a.foxglove))
+                               pace=a.pace, stall_timeout=a.stall_timeout, recover=a.recover, foxglove=a.foxglove,
+                               refit=_refit_args(a) if refit is not None else ()))
 
 
 # ------------------------------------------------------------------ parser
+
+
+def _refit_config(a):
+    """The RefitConfig of --refit and its --refit-* options (None without --refit)."""
+    from .refit import RefitConfig
+
+    given = [f for f in ("refit_every", "refit_seconds", "refit_min") if getattr(a, f) is not None]
+    if not a.refit:
+        if given:
+            raise FleetError(f"--{given[0].replace('_', '-')}: needs --refit")
+        return None
+    d = RefitConfig()
+    try:
+        return RefitConfig(every_reports=a.refit_every if a.refit_every is not None else d.every_reports,
+                           every_seconds=a.refit_seconds if a.refit_seconds is not None else d.every_seconds,
+                           min_los=a.refit_min if a.refit_min is not None else d.min_los,
+                           min_nlos=a.refit_min if a.refit_min is not None else d.min_nlos)
+    except FleetError as e:
+        raise FleetError(f"--refit: {e}") from None
+
+
+def _refit_args(a) -> tuple:
+    """The --refit options as the base station's command line repeats them."""
+    out = ["--refit"]
+    for f in ("refit_every", "refit_seconds", "refit_min"):
+        if getattr(a, f) is not None:
+            out += [f"--{f.replace('_', '-')}", str(getattr(a, f))]
+    return tuple(out)
+
+
+def _add_refit(p):
+    from .refit import RefitConfig
+
+    d = RefitConfig()
+    p.add_argument("--refit", action="store_true", help="refit the path-loss model to the robots' RSS reports while they deploy (the estimator "
+                   "of fleet fit), record each fit on the refit topic, and replan the remaining goals when a fit breaks a link the plan relies on")
+    p.add_argument("--refit-every", type=int, metavar="K", help=f"refit after K RSS reports (one per robot and tick; default {d.every_reports})")
+    p.add_argument("--refit-seconds", type=float, metavar="S", help=f"... or after S simulated seconds, whichever first (default {d.every_seconds:g})")
+    p.add_argument("--refit-min", type=int, metavar="M", help=f"LoS and NLoS samples each needed before the first refit (default {d.min_los})")
 
 
 def _add_transport(p, listen_help: str, connect_help: str):
@@ -410,6 +457,7 @@ def build_parser() -> argparse.ArgumentParser:
     ms.add_argument("--timeout", type=float, default=3600.0, help="wall-time limit of the mission [s] (default 3600)")
     ms.add_argument("--verbose", action="store_true", help="show the robot processes' output")
     ms.add_argument("--recover", choices=("back", "hold"), default="back", help=_RECOVER_HELP)
+    _add_refit(ms)
     _add_clock(ms)
     _add_foxglove(ms, "the mission (map, robots, paths, links, goals, relays, events)")
     ms.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config for every process (user/password, TLS; see docs/security.md); "
@@ -428,6 +476,7 @@ def build_parser() -> argparse.ArgumentParser:
     bs.add_argument("--dt", type=float, default=0.5, help="simulation time per clock tick [s] (default 0.5)")
     bs.add_argument("--timeout", type=float, default=3600.0, help="wall-time limit [s] (default 3600)")
     bs.add_argument("--quiet", action="store_true", help="no progress lines")
+    _add_refit(bs)
     _add_clock(bs)
     _add_foxglove(bs, "the mission (map, robots, paths, links, goals, relays, events)")
     _add_transport(bs, "Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (default tcp/127.0.0.1:<any>)", "Zenoh endpoint to connect to, e.g. a zenohd router")

@@ -69,6 +69,7 @@ __all__ = [
     "transmitter_links",
     "model_rss",
     "first_outside",
+    "report_samples",
 ]
 
 DEFAULT_WINDOW = 9  # [samples] of the moving average (odd)
@@ -177,6 +178,35 @@ def crossings(grids: Sequence[Grid], epoch, tx, rx) -> tuple[np.ndarray, np.ndar
         if len(sel):
             nc[sel], ng[sel] = wall_crossings(g, tx[sel], rx[sel])
     return nc, ng
+
+
+def report_samples(reports, ids: dict | None = None):
+    """The samples of RSS reports (``fleet.RssReport`` dicts), one per measurement:
+    transmitter = the peer, receiver = the reporting robot.
+
+    Returns tx (M, 2), rx (M, 2) [m], rss (M,) [dBm], time (M,) [s] and link (M,) int:
+    one series per (receiving robot, peer). ``ids`` maps (robot, peer) to its link id
+    and is extended in place, so that calls on successive reports (an online refit)
+    number the series as one call on all of them would.
+    """
+    ids = {} if ids is None else ids
+    m = sum(len(r["measurements"]) for r in reports)
+    tx = np.empty((m, 2))
+    rx = np.empty((m, 2))
+    rss = np.empty(m)
+    t = np.empty(m)
+    link = np.empty(m, np.int64)
+    k = 0
+    for r in reports:
+        pos = r["position"]
+        for meas in r["measurements"]:
+            tx[k] = meas["position"]
+            rx[k] = pos
+            rss[k] = meas["rss_dbm"]
+            t[k] = r["sim_time"]
+            link[k] = ids.setdefault((r["robot"], meas["peer"]), len(ids))
+            k += 1
+    return tx, rx, rss, t, link
 
 
 def first_outside(width: float, height: float, origin, points) -> int | None:

@@ -7,6 +7,7 @@ the mission's key space (DESIGN.md, "Zenoh key space")::
     fleet/<mission>/base/clock              fleet.Clock
     fleet/<mission>/base/event              fleet.Event
     fleet/<mission>/base/scenario           fleet.Scenario   (once, into the log)
+    fleet/<mission>/base/refit              fleet.Refit      (with --refit: each fitted model)
     fleet/<mission>/robot/<robot>/path      foxglove.PosesInFrame (+ fleet fields)
     fleet/<mission>/robot/<robot>/pose      foxglove.PoseInFrame  (+ fleet fields)
     fleet/<mission>/robot/<robot>/rss       fleet.RssReport
@@ -86,7 +87,7 @@ BASE = "base"  # the base station's name in alive/<...> and as an RSS peer; no r
 _NAME_PATTERN = r"^[A-Za-z0-9_-]{1,64}(?![\s\S])"
 _ROBOT_PATTERN = r"^(?!base(?![\s\S]))[A-Za-z0-9_-]{1,64}(?![\s\S])"
 
-_BASE_KINDS = ("clock", "event", "scenario")
+_BASE_KINDS = ("clock", "event", "scenario", "refit")
 _ROBOT_KINDS = ("path", "pose", "rss", "obstacle")
 KINDS = ("plan",) + _BASE_KINDS + _ROBOT_KINDS + ("alive",)
 """Every kind of key :func:`key_for` builds."""
@@ -187,6 +188,7 @@ _KIND_SCHEMA = {
     "pose": "foxglove.PoseInFrame",
     "rss": "fleet.RssReport",
     "obstacle": "fleet.Obstacle",
+    "refit": "fleet.Refit",
 }
 
 
@@ -303,6 +305,9 @@ _BODIES: dict[str, tuple[str, dict]] = {
                 "legs": _array(_LEG),
                 "relay_at": {"anyOf": [_POINT, {"type": "null"}]},
                 "walls": _array(_WALL),
+                # optional (added in v1): the signal model the plan was made with, when
+                # the base station refitted it to the robots' RSS (--refit)
+                "signal": _obj({name: _NUMBER for name in _SIGNAL_NAMES}),
             },
             required=["mission", "robot", "seq", "sim_time", "algorithm", "start", "legs", "relay_at"],
         ),
@@ -433,6 +438,35 @@ _BODIES: dict[str, tuple[str, dict]] = {
                 "seed": {"type": "integer", "minimum": 0, "maximum": 2**64 - 1},
             },
             required=["mission", "sim_time", "scenario", "signal", "algorithm", "seed"],
+        ),
+    ),
+    "fleet.Refit": (
+        "A path-loss model the base station refitted to the robots' RSS while they deploy (--refit): "
+        "the fit, its standard errors and sample counts, and whether it replanned the remaining goals.",
+        _obj(
+            {
+                "mission": _MISSION,
+                "sim_time": _TIME,
+                "seq": _COUNT,
+                "samples": _COUNT,
+                "samples_los": _COUNT,
+                "samples_nlos": _COUNT,
+                "samples_total": _COUNT,
+                "params": _obj({name: _NUMBER for name in _SIGNAL_NAMES}),
+                "prior": _obj({name: _NUMBER for name in _SIGNAL_NAMES}),
+                "stderr": _obj({name: {"anyOf": [_NUMBER, {"type": "null"}]} for name in _SIGNAL_NAMES}, required=[]),
+                "fitted": _array({"enum": list(_SIGNAL_NAMES)}, 16),
+                "rmse": {"type": "number", "minimum": 0, "maximum": 1e6},
+                "notes": _array({"type": "string", "maxLength": 512}, 64),
+                "legs_checked": _COUNT,
+                "legs_broken": _COUNT,
+                "replan": {"type": "boolean"},
+                "detail": {"type": "string", "maxLength": _MAX_TEXT},
+                # optional: why the fit failed (params are then the model planning keeps)
+                "error": {"type": "string", "maxLength": _MAX_TEXT},
+            },
+            required=["mission", "sim_time", "seq", "samples", "samples_los", "samples_nlos", "samples_total", "params", "prior",
+                      "stderr", "fitted", "rmse", "notes", "legs_checked", "legs_broken", "replan", "detail"],
         ),
     ),
     "foxglove.Log": (

@@ -1,5 +1,9 @@
 """A whole offline mission: plan, simulate, replan at obstacle events (Sect. 5.2 end,
 Fig. 7), and measure. Pure: a Scenario in, a MissionResult out.
+
+Planning uses the scenario's ``signal`` (the prior); the metrics judge the links under
+the world's radio (``world.signal`` when the scenario gives one): what the team really
+had. ``MissionResult.metrics_prior`` holds the planner's own view when they differ.
 """
 
 from __future__ import annotations
@@ -37,6 +41,9 @@ class MissionResult:
     metrics: MissionMetrics
     parts: list[Part] = field(default_factory=list)
     epochs: list[tuple[float, Grid]] = field(default_factory=list)
+    # The metrics under the planning model (the scenario's signal), when the scenario's
+    # world radio differs from it; ``metrics`` is judged under the world's model.
+    metrics_prior: MissionMetrics | None = None
 
     @property
     def unserved(self) -> list[int]:
@@ -117,5 +124,6 @@ def run_mission(scn: Scenario, algorithm: str, cache: FieldCache | None = None) 
             rows.append(np.vstack([a, b[1:]]) if len(b) > 1 else a)
         visits += [Visit(remaining[v.goal], v.robot, v.time + t_e) for v in tr2.visits]
     visits.sort(key=lambda v: (v.time, v.goal))
-    m = mission_metrics(rows, visits, len(scn.goals), prob.base, scn.signal, epochs)
-    return MissionResult(scn, algorithm, rows, visits, m, parts, epochs)
+    m = mission_metrics(rows, visits, len(scn.goals), prob.base, scn.world_signal, epochs)
+    m_prior = None if scn.world_signal == scn.signal else mission_metrics(rows, visits, len(scn.goals), prob.base, scn.signal, epochs)
+    return MissionResult(scn, algorithm, rows, visits, m, parts, epochs, m_prior)

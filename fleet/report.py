@@ -61,10 +61,20 @@ def result_to_dict(res: MissionResult, seed: int = 0) -> dict:
         "signal": res.scenario.signal.to_dict(),
         "speed": res.scenario.speed,
         "metrics": res.metrics.as_dict(),
+        **_world_fields(res),
         "unserved_goals": res.unserved,
         "parts": parts,
         "robots": robots,
     }
+
+
+def _world_fields(res: MissionResult) -> dict:
+    """Optional v1 keys, only when the scenario's world radio differs from its prior:
+    the world's model and the metrics under the planning prior (``metrics`` is judged
+    under the world's)."""
+    if res.metrics_prior is None:
+        return {}
+    return {"world_signal": res.scenario.world_signal.to_dict(), "metrics_prior": res.metrics_prior.as_dict()}
 
 
 def results_document(results: list[dict]) -> dict:

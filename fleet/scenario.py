@@ -93,6 +93,14 @@ class Scenario:
     speed: float = 1.0
     events: tuple[Event, ...] = ()
     robots_given: bool = False
+    world: SignalParams | None = None  # the simulated building's own radio (``world: {signal}``); None: the prior
+
+    @property
+    def world_signal(self) -> SignalParams:
+        """The signal model of the simulated world: ``world.signal`` when the scenario
+        gives one, else the planning prior ``signal`` (the robots' RSS is drawn from it,
+        the metrics judge links under it)."""
+        return self.signal if self.world is None else self.world
 
     @property
     def goal_array(self) -> np.ndarray:
@@ -225,13 +233,22 @@ def _events(v) -> tuple[Event, ...]:
     return tuple(sorted(out, key=lambda ev: ev.time))
 
 
+def _world(v, prior: SignalParams) -> SignalParams:
+    """``world: {signal: {...}}``: the simulated building's radio, the keys of ``signal``
+    overriding the prior's (what it does not name is as the prior has it)."""
+    _keys(v, {"signal"}, "world")
+    if "signal" not in v:
+        raise ScenarioError("world.signal: missing (the world's signal parameters, the same keys as signal)")
+    return signal_from_mapping(v["signal"], base=prior, where="world.signal")
+
+
 def scenario_from_dict(d, base_dir: Path | None = None, check: bool = True) -> Scenario:
     """Validate a scenario mapping and return a :class:`Scenario`.
 
     With ``check`` the positions are also checked against the map (inside, not in a
     wall, reachable); see :func:`check_positions`.
     """
-    _keys(d, {"version", "name", "map", "base_station", "goals", "robots", "signal", "motion", "events"}, "")
+    _keys(d, {"version", "name", "map", "base_station", "goals", "robots", "signal", "world", "motion", "events"}, "")
     if d.get("version") != SCENARIO_VERSION:
         raise ScenarioError(f"version: expected {SCENARIO_VERSION}, got {d.get('version')!r}")
     for k in ("map", "base_station", "goals"):
@@ -253,7 +270,8 @@ def scenario_from_dict(d, base_dir: Path | None = None, check: bool = True) -> S
     motion = d.get("motion") or {}
     _keys(motion, {"speed"}, "motion")
     speed = _number(motion.get("speed", 1.0), "motion.speed", positive=True)
-    scn = Scenario(name, mp, base, goals, robots, signal, speed, _events(d.get("events")), robots_given)
+    world = _world(d.get("world"), signal) if "world" in d else None
+    scn = Scenario(name, mp, base, goals, robots, signal, speed, _events(d.get("events")), robots_given, world)
     if check:
         check_positions(scn, build_grid(scn.map))
     return scn
@@ -362,6 +380,9 @@ def scenario_to_dict(scn: Scenario) -> dict:
     overrides = {k: v for k, v in scn.signal.to_dict().items() if v != defaults[k]}
     if overrides:
         d["signal"] = overrides
+    if scn.world is not None:
+        prior = scn.signal.to_dict()
+        d["world"] = {"signal": {k: v for k, v in scn.world.to_dict().items() if v != prior[k]}}
     if scn.speed != 1.0:
         d["motion"] = {"speed": scn.speed}
     if scn.events:

@@ -16,7 +16,8 @@ What the agent does (paper Alg. 1 and 2, distributed part):
 - on each clock tick it moves along its timed trajectory, publishes its pose with the
   exact trajectory rows passed since the last tick, and an RSS report: the signal model
   to the base station and to every live peer, at the peer's position on its published
-  legs, with multipath drawn from its own seeded generator;
+  legs, with multipath drawn from its own seeded generator; the model is the world's
+  (scenario ``world.signal``, else the planning prior);
 - it reports a scripted obstacle (scenario ``events``) once the obstacle exists and it
   comes within sensing range;
 - recovery (paper Sect. 7, ``recover="back"``): it keeps the last point of its path
@@ -34,7 +35,7 @@ What the agent does (paper Alg. 1 and 2, distributed part):
 from __future__ import annotations
 
 import collections
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -101,6 +102,9 @@ class RobotAgent:
     def on_scenario(self, msg: dict) -> None:
         self.scenario = scenario_from_message(msg)
         self.signal = SignalParams(**msg["signal"])
+        # The building's own radio draws the RSS (scenario world.signal); the plans' model
+        # (``signal``, the prior or the base station's refit) only shapes the paths.
+        self.world = self.scenario.world if self.scenario.world is not None else self.signal
         self.grid = build_grid(self.scenario.map)
         self.cache = FieldCache(self.grid, self.signal)
         self.base = np.asarray(self.scenario.base_station, float)
@@ -130,6 +134,11 @@ class RobotAgent:
         if msg["seq"] <= self.seq:
             return []  # a repeat or an old plan
         walls = msg.get("walls", [])
+        if "signal" in msg and SignalParams(**msg["signal"]) != self.signal:
+            # The base station replanned with a model refitted to the RSS (--refit):
+            # this plan's coverage is that model's.
+            self.signal = SignalParams(**msg["signal"])
+            self.cache = FieldCache(self.grid, self.signal)
         if _walls_key(walls) != _walls_key([wall_message(w) for w in self.extra_walls]):
             self.extra_walls = tuple(wall_from_message(w) for w in walls)
             self.grid = build_grid(self.scenario.map, extra_walls=self.extra_walls)
@@ -148,7 +157,7 @@ class RobotAgent:
         self.recovery = None
         self.synced_t = max(self.synced_t, t0)
         self.round = {"msg": msg, "t0": t0, "start": np.asarray(msg["start"], float), "legs": {}, "used": {}, "revised": set(), "kept": None}
-        self._planner = pl = Planner(problem_of(self.scenario, self.grid), self.cache)
+        self._planner = pl = Planner(replace(problem_of(self.scenario, self.grid), signal=self.signal), self.cache)
         # (swept on this plan's map: the paths of this plan that came before it)
         self.heard = {key: peer_leg(pl, leg.robot, leg.priority, leg.path) for key, leg in self.heard.items() if key[0] >= self.seq}
         return self._advance()
@@ -506,7 +515,7 @@ class RobotAgent:
         names = ["base"] + sorted(self.peers, key=robot_index)
         where = [self.base] + [self.peer_position(n, t) for n in names[1:]]
         q = np.asarray(where, float).reshape(-1, 2)
-        vals = measure_rss(self.grid, self.signal, np.broadcast_to(pos, q.shape), q, self.rng)
+        vals = measure_rss(self.grid, self.world, np.broadcast_to(pos, q.shape), q, self.rng)
         return {
             "mission": self.cfg.mission,
             "robot": self.cfg.robot,

@@ -84,6 +84,17 @@ def examples() -> dict[str, tuple[str | None, dict]]:
                         "sigma2_los": 3.45, "sigma2_nlos": 3.25, "gamma_dbm": -70.0},
              "algorithm": "dp-fmm", "seed": 7},
         ),
+        "fleet.Refit": (
+            key_for(MISSION, "refit"),
+            {"mission": MISSION, "sim_time": 20.0, "seq": 3, "samples": 4010, "samples_los": 900, "samples_nlos": 3110, "samples_total": 4010,
+             "params": {"tx_power_dbm": 0.0, "l0_db": 43.98, "n_los": 2.0, "n_nlos": 1.99, "wall_db": 6.08, "glass_db": 2.5,
+                        "sigma2_los": 3.3, "sigma2_nlos": 3.2, "gamma_dbm": -70.0},
+             "prior": {"tx_power_dbm": 0.0, "l0_db": 40.0, "n_los": 1.7, "n_nlos": 1.4, "wall_db": 10.0, "glass_db": 2.5,
+                       "sigma2_los": 3.45, "sigma2_nlos": 3.25, "gamma_dbm": -70.0},
+             "stderr": {"l0_db": 0.05, "n_los": 0.007, "tx_power_dbm": None},
+             "fitted": ["l0_db", "n_los", "n_nlos", "wall_db", "glass_db"], "rmse": 1.9, "notes": [],
+             "legs_checked": 14, "legs_broken": 2, "replan": True, "detail": "refit-3"},
+        ),
         "foxglove.Log": (
             None,
             {"timestamp": timestamp(3.25), "level": 3, "message": "relay late", "name": "basestation",

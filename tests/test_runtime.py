@@ -142,6 +142,7 @@ class _LoopbackBus:
         self.q = collections.deque()
         self.decoded = collections.Counter()
         self.events: list[dict] = []  # every fleet.Event the base station sent
+        self.sent: list[tuple[str, bytes]] = []  # every message the base station sent, as (key, bytes)
 
     def drops(self, to: str, msg: dict) -> bool:
         """Whether the path ``msg`` is lost on its way to robot ``to`` (none here)."""
@@ -152,6 +153,7 @@ class _LoopbackBus:
             if kind == "event":
                 self.events.append(obj)
             self.q.append((key_for(self.mission, kind, robot), encode(schema_for_kind(kind), obj)))
+            self.sent.append(self.q[-1])
 
     def from_robot(self, robot: str, items) -> None:
         for kind, obj in items:
@@ -183,14 +185,16 @@ class _LoopbackBus:
                 for name, agent in self.agents.items():
                     if name != who:
                         agent.on_obstacle(msg)
-            # event, rss: recorded by the base station, acted on by nobody
+            elif kind == "rss":
+                self.base.on_rss(msg)  # (a no-op unless the base station refits)
+            # event, refit: recorded by the base station, acted on by nobody
 
 
-def _run_nodes(scn, algorithm: str, mission: str = "equiv", recover: str = "back", bus_cls=None):
+def _run_nodes(scn, algorithm: str, mission: str = "equiv", recover: str = "back", bus_cls=None, refit=None):
     """The mission with the nodes in this process on a loopback bus (``bus_cls``, default
     :class:`_LoopbackBus`). A tick that cannot complete with every message delivered
     fails, unless the bus's ``stalled()`` (when it has one) unblocks it."""
-    base = BaseStation(scn, algorithm, mission)
+    base = BaseStation(scn, algorithm, mission, refit=refit)
     agents = {f"r{i}": RobotAgent(AgentConfig(f"r{i}", mission, 0, recover=recover)) for i in range(base.n)}
     scen_key = key_for(mission, "scenario")
     scen = encode("fleet.Scenario", base.scenario_msg())

@@ -35,6 +35,7 @@ from fleet.fit import (
     fit_measurements,
     model_rss,
     pair_links,
+    report_samples,
     transmitter_links,
 )
 from fleet.signal import SignalParams
@@ -488,24 +489,9 @@ def _read_mcap(path: Path, a) -> _Data:
                 epoch_times.append(t)
                 grids.append(build_grid(scn.map, extra_walls=tuple(known.values())))
     # The samples: transmitter = the peer, receiver = the reporting robot.
-    tx = np.empty((n_meas, 2))
-    rx = np.empty((n_meas, 2))
-    rss = np.empty(n_meas)
-    t = np.empty(n_meas)
-    link = np.empty(n_meas, np.int64)
-    who: list[tuple[str, float]] = []
     ids: dict = {}
-    k = 0
-    for r in rep:
-        pos = r["position"]
-        for meas in r["measurements"]:
-            tx[k] = meas["position"]
-            rx[k] = pos
-            rss[k] = meas["rss_dbm"]
-            t[k] = r["sim_time"]
-            link[k] = ids.setdefault((r["robot"], meas["peer"]), len(ids))
-            k += 1
-        who.append((r["robot"], float(r["sim_time"])))
+    tx, rx, rss, t, link = report_samples(rep, ids)
+    who = [(r["robot"], float(r["sim_time"])) for r in rep]
     starts = np.cumsum([0] + [len(r["measurements"]) for r in rep])
 
     def where(k):

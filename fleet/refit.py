@@ -1,0 +1,178 @@
+"""Online refit of the path-loss model while the robots deploy (the paper's closing
+outlook, Sect. 8: "fit the signal propagation parameters while the robots are
+deploying").
+
+The base station keeps the robots' RSS samples in a rolling window and refits eq. 1
+with the estimator of ``fleet fit`` (:func:`fleet.fit.fit_path_loss`: moving average
+per (receiving robot, peer) series, joint weighted least squares, the prior for what
+the data cannot identify). The work per refit is bounded by the window: each sample's
+distance and wall crossings are computed once, when it arrives
+(:meth:`SampleWindow.add`), and a refit is one fit over at most ``capacity`` samples.
+
+A refit matters to the mission only through the links its remaining plan relies on:
+:func:`broken_legs` says which legs of the plan lose their coverage (their target no
+longer links to any of the leg's coverage sources) under the fitted model; the base
+station replans the remaining goals when there are any.
+
+Pure: arrays and dataclasses in, dataclasses out; no I/O, no clocks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import FleetError
+from .fit import DEFAULT_WINDOW, FitResult, crossings, fit_path_loss
+from .grid import Grid
+from .signal import SignalParams, linked
+
+__all__ = ["RefitConfig", "SampleWindow", "refit", "refit_due", "broken_legs", "DEFAULT_CAPACITY"]
+
+DEFAULT_CAPACITY = 20_000  # [samples] in the rolling window
+_SEEN_MAX = 200_000  # segments whose crossings are remembered
+
+
+@dataclass(frozen=True)
+class RefitConfig:
+    """When and on what the base station refits (``--refit``).
+
+    every_reports: K, refit after K RSS reports (one per robot and tick) since the last;
+    every_seconds: S, or after S simulated seconds, whichever comes first;
+    min_los, min_nlos: samples of each class the window needs before any refit;
+    capacity: samples kept (the oldest leave first); window: the moving average's W.
+    """
+
+    every_reports: int = 200
+    every_seconds: float = 5.0
+    min_los: int = 200
+    min_nlos: int = 200
+    capacity: int = DEFAULT_CAPACITY
+    window: int = DEFAULT_WINDOW
+
+    def __post_init__(self):
+        for name in ("every_reports", "min_los", "min_nlos", "capacity"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise FleetError(f"refit {name}: expected an integer >= 1, got {v!r}")
+        if not (isinstance(self.every_seconds, (int, float)) and math.isfinite(self.every_seconds) and self.every_seconds > 0):
+            raise FleetError(f"refit every_seconds: expected a finite number > 0, got {self.every_seconds!r}")
+        if self.capacity < self.min_los + self.min_nlos:
+            raise FleetError(f"refit capacity: {self.capacity} samples cannot hold min_los + min_nlos = {self.min_los + self.min_nlos}")
+
+
+class SampleWindow:
+    """The last ``capacity`` RSS samples, with their distance and wall crossings.
+
+    A ring buffer: adding is O(samples added) plus their wall crossings; the arrays a
+    refit reads are at most ``capacity`` long, whatever the mission's length.
+    """
+
+    def __init__(self, capacity: int = DEFAULT_CAPACITY):
+        self.capacity = int(capacity)
+        self.d = np.zeros(self.capacity)
+        self.nw = np.zeros(self.capacity, np.int64)
+        self.ng = np.zeros(self.capacity, np.int64)
+        self.rss = np.zeros(self.capacity)
+        self.link = np.zeros(self.capacity, np.int64)
+        self.t = np.zeros(self.capacity)
+        self.total = 0  # samples ever added
+        # Wall crossings by exact segment, for the grid they were counted on: robots that
+        # stand (relays, robots waiting) repeat the same segments tick after tick.
+        self._grid = None
+        self._seen: dict = {}
+
+    def __len__(self) -> int:
+        return min(self.total, self.capacity)
+
+    def add(self, grid: Grid, tx, rx, rss, t, link) -> None:
+        """Samples: transmitter and receiver (M, 2) [m], rss (M,) [dBm], time (M,) [s],
+        link (M,) int series id; the crossings are counted on ``grid``."""
+        tx = np.asarray(tx, float).reshape(-1, 2)
+        rx = np.asarray(rx, float).reshape(-1, 2)
+        m = tx.shape[0]
+        if m == 0:
+            return
+        nc, ng = self._crossings(grid, tx, rx)
+        d = np.hypot(*(rx - tx).T)
+        cols = (d, nc, ng, np.asarray(rss, float), np.asarray(link, np.int64), np.asarray(t, float))
+        if m > self.capacity:  # only the newest fit
+            cols = tuple(c[-self.capacity :] for c in cols)
+            m = self.capacity
+        pos = (self.total + np.arange(m)) % self.capacity
+        for store, c in zip((self.d, self.nw, self.ng, self.rss, self.link, self.t), cols):
+            store[pos] = c
+        self.total += m
+
+    def _crossings(self, grid: Grid, tx: np.ndarray, rx: np.ndarray):
+        if grid is not self._grid or len(self._seen) > _SEEN_MAX:
+            self._grid, self._seen = grid, {}
+        keys = [a.tobytes() + b.tobytes() for a, b in zip(tx, rx)]
+        new = [k for k, key in enumerate(keys) if key not in self._seen]
+        if new:
+            nc, ng = crossings([grid], np.zeros(len(new), np.int64), tx[new], rx[new])
+            for k, c, g in zip(new, nc, ng):
+                self._seen[keys[k]] = (int(c), int(g))
+        got = np.array([self._seen[key] for key in keys], np.int64).reshape(-1, 2)
+        return got[:, 0], got[:, 1]
+
+    def arrays(self):
+        """(distance, n_walls, n_glass, rss, link, time) of the samples held, oldest first."""
+        n = len(self)
+        if self.total <= self.capacity:
+            idx = np.arange(n)
+        else:
+            idx = (self.total + np.arange(n)) % self.capacity
+        return self.d[idx], self.nw[idx], self.ng[idx], self.rss[idx], self.link[idx], self.t[idx]
+
+    def counts(self) -> tuple[int, int]:
+        """(LoS samples, NLoS samples) held."""
+        n = len(self)
+        nlos = int(((self.nw[:n] + self.ng[:n]) > 0).sum())
+        return n - nlos, nlos
+
+
+def refit_due(cfg: RefitConfig, samples: SampleWindow, reports_since: int, seconds_since: float) -> bool:
+    """Whether a refit is due: K reports or S seconds since the last, and enough LoS and
+    NLoS samples held."""
+    if reports_since < cfg.every_reports and seconds_since < cfg.every_seconds - 1e-9:
+        return False
+    los, nlos = samples.counts()
+    return los >= cfg.min_los and nlos >= cfg.min_nlos
+
+
+def refit(samples: SampleWindow, prior: SignalParams, window: int = DEFAULT_WINDOW) -> FitResult:
+    """:func:`fleet.fit.fit_path_loss` of the samples held (series per link in time
+    order, symmetric windows, as ``fleet fit`` fits a mission log). Raises
+    :class:`fleet.fit.FitError` when the samples cannot identify a model."""
+    d, nw, ng, rss, link, t = samples.arrays()
+    return fit_path_loss(d, nw, ng, rss, link=link, order=t, prior=prior, window=window, symmetric=True)
+
+
+def broken_legs(grid: Grid, legs, old: SignalParams, new: SignalParams) -> list[int]:
+    """Indices of the legs whose coverage the plan relies on and ``new`` breaks.
+
+    legs: sequence of (target (2,) [m], sources (S, 2) [m]): a leg's target lies in the
+    coverage of its sources when it links to at least one of them (CA-FMM's coverage,
+    Alg. 2). A leg covered under ``old`` (the plan's model) and not under ``new`` is
+    broken. Legs without sources (FMM) rely on no link.
+    """
+    a, b, owner = [], [], []
+    for k, (target, sources) in enumerate(legs):
+        s = np.asarray(sources, float).reshape(-1, 2)
+        if len(s) == 0:
+            continue
+        a.append(np.broadcast_to(np.asarray(target, float), s.shape))
+        b.append(s)
+        owner.append(np.full(len(s), k))
+    if not a:
+        return []
+    a, b, owner = np.vstack(a), np.vstack(b), np.concatenate(owner)
+    n = len(legs)
+    cov_old = np.zeros(n, bool)
+    cov_new = np.zeros(n, bool)
+    np.logical_or.at(cov_old, owner, linked(grid, old, a, b))
+    np.logical_or.at(cov_new, owner, linked(grid, new, a, b))
+    return [int(k) for k in np.flatnonzero(cov_old & ~cov_new)]
