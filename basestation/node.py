@@ -426,7 +426,7 @@ class BaseStation:
         new = res.params
         grid = self.epochs[-1][1]
         legs = [(g, tgt, src) for g, tgt, src in self.plan_legs if g is None or g not in self.visited]
-        broken = [legs[k] for k in broken_legs(grid, [(tgt, src) for _, tgt, src in legs], self.plan_signal, new)]
+        broken = [legs[k] for k in broken_legs(grid, [(tgt, src) for _, tgt, src in legs], self.plan_signal, new, self.base)]
         remaining = [g for g in range(len(self.scn.goals)) if g not in self.visited and g not in self.cut_off and g not in self.unserved]
         replan_now = bool(broken) and bool(remaining)
         fit_text = ", ".join(f"{k} {getattr(new, k):.2f}" for k in ("l0_db", "n_los", "n_nlos", "wall_db", "glass_db"))

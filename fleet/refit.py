@@ -11,8 +11,8 @@ distance and wall crossings are computed once, when it arrives
 
 A refit matters to the mission only through the links its remaining plan relies on:
 :func:`broken_legs` says which legs of the plan lose their coverage (their target no
-longer links to any of the leg's coverage sources) under the fitted model; the base
-station replans the remaining goals when there are any.
+longer reaches the base station through the leg's coverage sources) under the fitted
+model; the base station replans the remaining goals when there are any.
 
 Pure: arrays and dataclasses in, dataclasses out; no I/O, no clocks.
 """
@@ -47,8 +47,8 @@ class RefitConfig:
 
     every_reports: int = 200
     every_seconds: float = 5.0
-    min_los: int = 200
-    min_nlos: int = 200
+    min_los: int = 100
+    min_nlos: int = 100
     capacity: int = DEFAULT_CAPACITY
     window: int = DEFAULT_WINDOW
 
@@ -151,28 +151,40 @@ def refit(samples: SampleWindow, prior: SignalParams, window: int = DEFAULT_WIND
     return fit_path_loss(d, nw, ng, rss, link=link, order=t, prior=prior, window=window, symmetric=True)
 
 
-def broken_legs(grid: Grid, legs, old: SignalParams, new: SignalParams) -> list[int]:
+def broken_legs(grid: Grid, legs, old: SignalParams, new: SignalParams, base) -> list[int]:
     """Indices of the legs whose coverage the plan relies on and ``new`` breaks.
 
-    legs: sequence of (target (2,) [m], sources (S, 2) [m]): a leg's target lies in the
-    coverage of its sources when it links to at least one of them (CA-FMM's coverage,
-    Alg. 2). A leg covered under ``old`` (the plan's model) and not under ``new`` is
-    broken. Legs without sources (FMM) rely on no link.
+    legs: sequence of (target (2,) [m], sources (S, 2) [m]); base (2,) [m]. A leg's target
+    is covered when it reaches the base station through links among itself and the leg's
+    coverage sources (the base station, the robots standing, the relay chain: what
+    CA-FMM's coverage of Alg. 2 is made of), each link judged by :func:`linked`. A leg
+    covered under ``old`` (the plan's model) and not under ``new`` is broken. Legs
+    without sources (FMM) rely on no link.
     """
-    a, b, owner = [], [], []
+    base = np.asarray(base, float).reshape(2)
+    out = []
     for k, (target, sources) in enumerate(legs):
         s = np.asarray(sources, float).reshape(-1, 2)
         if len(s) == 0:
             continue
-        a.append(np.broadcast_to(np.asarray(target, float), s.shape))
-        b.append(s)
-        owner.append(np.full(len(s), k))
-    if not a:
-        return []
-    a, b, owner = np.vstack(a), np.vstack(b), np.concatenate(owner)
-    n = len(legs)
-    cov_old = np.zeros(n, bool)
-    cov_new = np.zeros(n, bool)
-    np.logical_or.at(cov_old, owner, linked(grid, old, a, b))
-    np.logical_or.at(cov_new, owner, linked(grid, new, a, b))
-    return [int(k) for k in np.flatnonzero(cov_old & ~cov_new)]
+        nodes = np.vstack([base, s, np.asarray(target, float).reshape(1, 2)])
+        if _reaches(grid, old, nodes) and not _reaches(grid, new, nodes):
+            out.append(k)
+    return out
+
+
+def _reaches(grid: Grid, params: SignalParams, nodes: np.ndarray) -> bool:
+    """Whether the last node reaches the first through links among ``nodes`` (M, 2)."""
+    m = len(nodes)
+    iu, ju = np.triu_indices(m, 1)
+    A = np.zeros((m, m), bool)
+    A[iu, ju] = linked(grid, params, nodes[iu], nodes[ju])
+    A |= A.T
+    seen = np.zeros(m, bool)
+    seen[-1] = True
+    frontier = seen.copy()
+    while frontier.any():
+        nxt = A[frontier].any(axis=0) & ~seen
+        seen |= nxt
+        frontier = nxt
+    return bool(seen[0] or (np.hypot(*(nodes[1:] - nodes[0]).T)[seen[1:]] < 1e-9).any())
