@@ -9,6 +9,7 @@ planner's prior believes.
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from dataclasses import replace
@@ -169,14 +170,27 @@ def test_broken_legs_same_model_breaks_nothing_a_worse_one_breaks_what_it_covers
     grid = build_grid(scn.map)
     prior = scn.signal
     rng = np.random.default_rng(2)
-    legs = [(rng.uniform([2, 2], [68, 48]), rng.uniform([2, 2], [68, 48], (3, 2))) for _ in range(40)]
-    assert broken_legs(grid, legs, prior, prior) == []
-    worse = replace(prior, l0_db=prior.l0_db + 30.0)
-    covered = [k for k, (t, s) in enumerate(legs) if linked(grid, prior, np.broadcast_to(t, s.shape), s).any()]
-    assert covered, "no leg is covered in this draw"
-    gone = [k for k in covered if not linked(grid, worse, np.broadcast_to(legs[k][0], legs[k][1].shape), legs[k][1]).any()]
-    assert broken_legs(grid, legs, prior, worse) == gone and gone
-    assert broken_legs(grid, [(legs[0][0], np.zeros((0, 2)))], prior, worse) == []  # an FMM leg relies on no link
+    base = np.asarray(scn.base_station, float)
+    legs = [(rng.uniform([2, 2], [68, 48]), np.vstack([base, rng.uniform([2, 2], [68, 48], (3, 2))])) for _ in range(40)]
+    assert broken_legs(grid, legs, prior, prior, base) == []
+    worse = replace(prior, l0_db=prior.l0_db + 12.0)
+
+    def reaches(p, target, src):  # a plain search: the target's component holds the base station
+        nodes = [tuple(x) for x in src] + [tuple(target)]
+        comp, todo = {len(nodes) - 1}, [len(nodes) - 1]
+        while todo:
+            a = todo.pop()
+            for b in range(len(nodes)):
+                if b not in comp and linked(grid, p, np.asarray(nodes[a]), np.asarray(nodes[b]))[0]:
+                    comp.add(b)
+                    todo.append(b)
+        return 0 in comp
+
+    covered = [k for k, (t, s) in enumerate(legs) if reaches(prior, t, s)]
+    gone = [k for k in covered if not reaches(worse, *legs[k])]
+    assert covered and gone and len(gone) < len(covered), "this draw does not test both cases"
+    assert broken_legs(grid, legs, prior, worse, base) == gone
+    assert broken_legs(grid, [(legs[0][0], np.zeros((0, 2)))], prior, worse, base) == []  # an FMM leg relies on no link
 
 
 # ------------------------------------------------------------------ the base station
@@ -256,6 +270,27 @@ def test_fleet_mission_refit_records_each_fit_and_the_replan(tmp_path):
     assert any(o["replan"] for o in objs)
     events = [m.decoded() for m in lg.messages if m.topic.endswith("/base/event")]
     assert any(e["type"] == "replan" and e["detail"].startswith("refit ") for e in events)
+    # The offline tools show the refits: the timeline, the final model, the figure.
+    rp = subprocess.run([PY, "-m", "fleet", "replay", str(log)], capture_output=True, text=True, timeout=300)
+    assert rp.returncode == 0, rp.stderr
+    lines = rp.stdout.splitlines()
+    fit_lines = [k for k, line in enumerate(lines) if line.split("  ")[-1].startswith("refit ")]
+    assert len(fit_lines) == len(objs)
+    first = next(o for o in objs if o["replan"])
+    k = next(k for k in fit_lines if f"refit {first['seq']}:" in lines[k])
+    assert "replans:" in lines[k] and "replan: refit" in lines[k + 1]  # the replan it triggered follows it
+    out = tmp_path / "m.json"
+    mp = subprocess.run([PY, "-m", "fleet", "metrics", str(log), "--json", str(out)], capture_output=True, text=True, timeout=300)
+    assert mp.returncode == 0, mp.stderr
+    assert "refits" in mp.stdout and "world" in mp.stdout and "prior" in mp.stdout
+    doc = json.loads(out.read_text())["logs"][0]
+    assert doc["refit"]["fits"] == len(objs) and doc["refit"]["final"] == objs[-1]["params"]
+    if not any(e["type"] == "robot_lost" for e in events):  # (a robot lost under load: the log's poses after it are not read back)
+        assert doc["metrics"]["goal_link"] == float(lg.metadata["fleet.result"]["goal_link"])  # judged under the world, as recorded
+    pytest.importorskip("matplotlib")
+    png = tmp_path / "f.png"
+    fp = subprocess.run([PY, "-m", "fleet", "figure", str(log), "-o", str(png)], capture_output=True, text=True, timeout=300)
+    assert fp.returncode == 0 and png.stat().st_size > 0, fp.stderr
 
 
 def test_bad_refit_options_are_one_line_errors(tmp_path):

@@ -125,6 +125,34 @@ def group_by_goals(entries) -> list[tuple[int, str, dict, int]]:
     return out
 
 
+def refit_table(ml, label: str) -> str:
+    """What --refit did in a mission: fits, replans, the final model next to the prior
+    (and the world's, when the scenario gives it)."""
+    ok = [r for r in ml.refits if not r.get("error")]
+    replans = sum(1 for r in ok if r["replan"])
+    lines = [f"{label}: {len(ml.refits)} refits ({len(ml.refits) - len(ok)} failed), {replans} replans triggered"]
+    if not ok:
+        return lines[0]
+    last = ok[-1]
+    world = ml.scenario.world
+    lines.append(f"  final fit at t = {last['sim_time']:g} s, {last['samples']} samples ({last['samples_los']} LoS, {last['samples_nlos']} NLoS):")
+    lines.append(f"  {'parameter':<12} {'fitted':>9} {'std err':>9} {'prior':>9}" + (f" {'world':>9}" if world is not None else ""))
+    for k in ("l0_db", "n_los", "n_nlos", "wall_db", "glass_db", "sigma2_los", "sigma2_nlos"):
+        se = last["stderr"].get(k)
+        w = f" {getattr(world, k):>9.3f}" if world is not None else ""
+        lines.append(f"  {k:<12} {last['params'][k]:>9.3f} {('%.3f' % se) if se is not None else '(prior)':>9} {last['prior'][k]:>9.3f}{w}")
+    return "\n".join(lines)
+
+
+def _refit_json(ml) -> dict:
+    """The optional ``refit`` key of a log in ``fleet metrics --json`` (only with refits)."""
+    if not ml.refits:
+        return {}
+    ok = [r for r in ml.refits if not r.get("error")]
+    return {"refit": {"fits": len(ml.refits), "failed": len(ml.refits) - len(ok), "replans": sum(1 for r in ok if r["replan"]),
+                      "final": ok[-1]["params"] if ok else None, "stderr": ok[-1]["stderr"] if ok else None, "prior": ml.refits[-1]["prior"]}}
+
+
 def cmd_metrics(a) -> int:
     from fleet.report import metrics_table
 
@@ -150,6 +178,10 @@ def cmd_metrics(a) -> int:
         left = sorted(set(range(ml.n_goals)) - {v.goal for v in ml.visits})
         if left:
             print(f"{lab}: goals not visited: {left}")
+        if ml.scenario.world is not None and ml.scenario.world != ml.signal:
+            print(f"{lab}: links judged under the world's radio (scenario world.signal), not the planner's prior")
+        if ml.refits:
+            print(refit_table(ml, lab))
     groups = None
     if a.group_by == "goals":
         groups = group_by_goals(entries)
@@ -176,6 +208,7 @@ def cmd_metrics(a) -> int:
                         "metrics": e["d"],
                         "T_norm": e["T_norm"],
                         "recorded": e["ml"].result,
+                        **_refit_json(e["ml"]),
                         "per_robot": [{"id": f"r{i}", **{k: round(v, 4) for k, v in pr.items()}} for i, pr in sorted(e["m"].per_robot.items())],
                     }
                     for lab, e in zip(labels, entries)
@@ -247,7 +280,7 @@ def cmd_replay(a) -> int:
     ml = _load(a.log, rss=a.rss)
     epochs = map_epochs(ml.scenario, ml.wall_epochs)
     times = tick_times(ml)
-    links = link_states(ml.rows, times, epochs, ml.base, ml.signal, with_links=rerun_out is not None)
+    links = link_states(ml.rows, times, epochs, ml.base, ml.world_signal, with_links=rerun_out is not None)
     reached = links[0] if rerun_out is not None else links
     metrics = recompute_metrics(ml, epochs)
     print(format_timeline(ml, timeline(ml, epochs, reached), robot_summaries(ml, metrics)))

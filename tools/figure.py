@@ -43,6 +43,7 @@ class Panel:
     connected: list  # per robot (K_i - 1,) bool: segment travelled reaching the base station
     relays: list  # [(x, y)] relay positions [m]
     per_robot: list  # [(d [m], C, O)] per robot
+    refits: tuple = ()  # the mission's fleet.Refit messages (--refit), for the refit strip
 
 
 def connected_segments(rows, epochs, base, signal: SignalParams, dt: float = DT) -> list[np.ndarray]:
@@ -69,14 +70,19 @@ def panel_from_log(ml) -> Panel:
     m = recompute_metrics(ml, epochs)
     md = m.as_dict()
     title = f"{ml.algorithm}: mission {ml.mission} ({ml.scenario.name}), d_max {md['d_max']:.1f} m, T {md['T']:.1f} s, C_mean {md['C_mean']:.3f}, O_mean {md['O_mean']:.3f}"
+    if ml.scenario.world is not None:
+        title += f",\ngoal_link {md['goal_link']:.2f}, links judged under the world's radio (scenario world.signal)"
+    if ml.refits:
+        title += f"; {len(ml.refits)} refits, {sum(1 for r in ml.refits if r.get('replan'))} replans"
     return Panel(
         title,
         ml.scenario,
         ml.wall_epochs[-1][1] if ml.wall_epochs else (),
         ml.rows,
-        connected_segments(ml.rows, epochs, ml.base, ml.signal),
+        connected_segments(ml.rows, epochs, ml.base, ml.world_signal),
         list(relay_robots(ml).values()),
         [(m.per_robot[i]["d"], m.per_robot[i]["C"], m.per_robot[i]["O"]) for i in range(ml.n_robots)],
+        tuple(r for r in ml.refits if not r.get("error")),
     )
 
 
@@ -254,6 +260,30 @@ def _draw_bars(ax, panel: Panel):
     ax.tick_params(axis="y", labelsize=7)
 
 
+def _draw_refits(ax, panel: Panel):
+    """The refit history: fitted attenuations [dB] (left) and exponents (right) over the
+    mission's time, the prior dashed, a replan as a red vertical line."""
+    rs = panel.refits
+    t = [float(r["sim_time"]) for r in rs]
+    prior = rs[0]["prior"]
+    ax2 = ax.twinx()
+    for k, color, axis in (("wall_db", "#2b2b2b", ax), ("glass_db", "#8ecae6", ax), ("n_los", "#2a9d8f", ax2), ("n_nlos", "#e76f51", ax2)):
+        axis.plot(t, [r["params"][k] for r in rs], "o-", color=color, ms=3, lw=1.2, label=k)
+        axis.axhline(prior[k], color=color, ls=(0, (3.0, 2.0)), lw=0.9)
+    for r in rs:
+        if r["replan"]:
+            ax.axvline(float(r["sim_time"]), color="#d62728", lw=1.0, alpha=0.7)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("attenuation [dB]", fontsize=7)
+    ax2.set_ylabel("exponent", fontsize=7)
+    ax.set_title("refits (dashed: prior; red: replan)", fontsize=8)
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, fontsize=6, loc="upper right")
+    ax.tick_params(labelsize=7)
+    ax2.tick_params(labelsize=7)
+
+
 def render(panels: list[Panel], out, *, fmt: str = "png", dpi: int = 150) -> None:
     """Draw ``panels`` (one row each: map and bars) into ``out`` (all or nothing).
     Raises FleetError(:data:`MATPLOTLIB_HINT`) when matplotlib is missing."""
@@ -266,12 +296,15 @@ def render(panels: list[Panel], out, *, fmt: str = "png", dpi: int = 150) -> Non
     n = len(panels)
     sc = panels[0].scenario.map
     aspect = sc.height / sc.width if sc.width > 0 else 0.7
-    fig = Figure(figsize=(12.0, max(3.0, 7.0 * aspect + 0.9) * n))
+    strip = any(p.refits for p in panels)  # a third column: the refit history
+    fig = Figure(figsize=(17.0 if strip else 12.0, max(3.0, 7.0 * aspect + 0.9) * n))
     FigureCanvasAgg(fig)
-    gs = fig.add_gridspec(n, 2, width_ratios=[2.4, 1.0], wspace=0.35, hspace=0.3)
+    gs = fig.add_gridspec(n, 3 if strip else 2, width_ratios=[2.4, 1.0, 1.3] if strip else [2.4, 1.0], wspace=0.35, hspace=0.3)
     for k, p in enumerate(panels):
         _draw_map(fig.add_subplot(gs[k, 0]), p, legend=True)
         _draw_bars(fig.add_subplot(gs[k, 1]), p)
+        if p.refits:
+            _draw_refits(fig.add_subplot(gs[k, 2]), p)
     from fleet.files import atomic_path
 
     with atomic_path(out) as tmp:

@@ -165,6 +165,13 @@ class MissionLog:
     invalid: int  # robot messages dropped as invalid (as the base station dropped them)
     other_topics: int  # messages outside this mission's key space (and not /log)
     messages: list = field(default_factory=list, repr=False)  # the LogMessages, file order
+    refits: list = field(default_factory=list)  # the fleet.Refit messages (--refit), in order
+
+    @property
+    def world_signal(self) -> SignalParams:
+        """The radio the links are judged under: the scenario's ``world.signal`` when it
+        gives one, else the mission's signal (as the base station judged them)."""
+        return self.scenario.world if self.scenario.world is not None else self.signal
 
     @property
     def n_robots(self) -> int:
@@ -299,6 +306,7 @@ def mission_log(log: LogRead, *, rss: bool = True) -> MissionLog:
     invalid = 0
     other = 0
     rss_t, rss_r, rss_peer, rss_p, rss_q, rss_v = [], [], [], [], [], []
+    refits = []
 
     for m in log.messages:
         try:
@@ -393,6 +401,8 @@ def mission_log(log: LogRead, *, rss: bool = True) -> MissionLog:
                     lost[robot] = ev.sim_time
                 elif ev.type == "goal_reached" and robot is not None and ev.goals and 0 <= ev.goals[0] < len(goals) and robot < n:
                     visits.append(Visit(ev.goals[0], robot, _visit_time(ev, goals[ev.goals[0]], rows.get(robot, []), last_added.get(robot), used_rows)))
+            elif rest == "base/refit":
+                refits.append(obj)
             elif rest.startswith("base/plan/"):
                 i = _index(obj.get("robot"))
                 if i is None:
@@ -457,6 +467,7 @@ def mission_log(log: LogRead, *, rss: bool = True) -> MissionLog:
         invalid=invalid,
         other_topics=other,
         messages=log.messages,
+        refits=refits,
     )
 
 
@@ -515,7 +526,7 @@ def recompute_metrics(ml: MissionLog, epochs=None) -> MissionMetrics:
     computed at the end of the mission, for a complete log."""
     if epochs is None:
         epochs = map_epochs(ml.scenario, ml.wall_epochs)
-    return mission_metrics(ml.rows, ml.visits, ml.n_goals, ml.base, ml.signal, epochs)
+    return mission_metrics(ml.rows, ml.visits, ml.n_goals, ml.base, ml.world_signal, epochs)
 
 
 def _positions(rows, t: np.ndarray) -> np.ndarray:
@@ -573,6 +584,23 @@ class TimelineEntry:
     text: str
 
 
+def refit_text(r: dict) -> str:
+    """One line of a fleet.Refit: the fitted parameters (+- standard error), the samples,
+    and the replan it triggered or why not."""
+    if r.get("error"):
+        return f"refit {r['seq']} failed ({r['samples']} samples): {r['error']}"
+    p, se = r["params"], r.get("stderr", {})
+
+    def val(k, nd):
+        e = se.get(k)
+        return f"{k} {p[k]:.{nd}f}" + (f" +- {e:.{nd}f}" if e is not None else " (prior)")
+
+    head = ", ".join(val(k, nd) for k, nd in (("l0_db", 2), ("n_los", 3), ("n_nlos", 3), ("wall_db", 2), ("glass_db", 2)))
+    what = f"replans: {r['legs_broken']} of {r['legs_checked']} legs lose their coverage" if r["replan"] else (
+        f"no replan ({r['legs_broken']} of {r['legs_checked']} legs lose their coverage, no goal left)" if r["legs_broken"] else f"no replan: the plan's {r['legs_checked']} legs keep their coverage")
+    return f"refit {r['seq']}: {head}; {r['samples']} samples ({r['samples_los']} LoS, {r['samples_nlos']} NLoS); {what}"
+
+
 def tick_times(ml: MissionLog) -> np.ndarray:
     """The clock tick times of the log [s], sorted, unique (just 0 without a clock)."""
     return np.unique(ml.ticks) if len(ml.ticks) else np.array([0.0])
@@ -617,7 +645,9 @@ def timeline(ml: MissionLog, epochs=None, reached=None) -> list[TimelineEntry]:
             out.append(TimelineEntry(line.sim_time, "warning", None, f"{line.name or 'log'}: {line.message}"))
     times = tick_times(ml)
     if reached is None:
-        reached = link_states(ml.rows, times, epochs, ml.base, ml.signal)
+        reached = link_states(ml.rows, times, epochs, ml.base, ml.world_signal)
+    for r in ml.refits:
+        out.append(TimelineEntry(float(r["sim_time"]), "refit", None, refit_text(r)))
     for i in range(ml.n_robots):
         stop = ml.lost.get(i, np.inf)
         if not reached[0, i]:
@@ -633,7 +663,7 @@ def timeline(ml: MissionLog, epochs=None, reached=None) -> list[TimelineEntry]:
         out.append(TimelineEntry(ml.end_time, "log_end", None, f"log ends: no mission_done event ({why})"))
     # Same instant: the base station's events in log order, then link changes and
     # warnings, then the mission's end (sort is stable).
-    rank = {"link": 1, "warning": 1, "mission_done": 2, "mission_aborted": 2, "log_end": 3}
+    rank = {"refit": -1, "link": 1, "warning": 1, "mission_done": 2, "mission_aborted": 2, "log_end": 3}
     out.sort(key=lambda e: (e.t, rank.get(e.kind, 0)))
     return out
 

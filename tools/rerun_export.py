@@ -111,7 +111,7 @@ def export_rerun(ml: MissionLog, out, *, epochs=None, links=None, application_id
         times = tick_times(ml)
         tcol = rr.TimeColumn("sim_time", duration=times)
         if links is None:
-            links = link_states(ml.rows, times, epochs, ml.base, ml.signal, with_links=True)
+            links = link_states(ml.rows, times, epochs, ml.base, ml.world_signal, with_links=True)
         A = links[1]
         for i, r in enumerate(ml.rows):
             color = ROBOT_COLORS[i % len(ROBOT_COLORS)]
