@@ -221,12 +221,12 @@ def test_a_refit_that_breaks_a_planned_link_replans_and_the_new_links_hold_in_th
     plans = [decode(k, d) for k, d in bus.sent if "/base/plan/" in k]
     later = [p for p in plans if p["seq"] > 0]
     assert later and all("signal" in p for p in later) and all("signal" not in p for p in plans if p["seq"] == 0)
-    final = max(p["seq"] for p in plans)
-    for p in (p for p in later if p["seq"] == final):
-        for leg in p["legs"]:
-            if leg["sources"]:
-                src = np.asarray(leg["sources"], float)
-                assert linked(grid, scn.world, np.broadcast_to(leg["target"], src.shape), src).any(), (p["robot"], leg)
+    # (the plan message carries no coverage since message v2: the base station's own
+    # legs of its last plan give each leg's sources)
+    assert base.plan_legs
+    for goal, target, src in base.plan_legs:
+        if len(src):
+            assert linked(grid, scn.world, np.broadcast_to(target, src.shape), src).any(), (goal, target)
     m = base.metrics()
     before = run_mission(scn, "dpa-fmm").metrics
     assert m.goal_link == 1.0 and m.goal_link > before.goal_link and m.C_mean > before.C_mean
