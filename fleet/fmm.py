@@ -248,6 +248,10 @@ def descend(grid: Grid, T: np.ndarray, start, source, walls: np.ndarray | None =
         return sx / wsum, sy / wsum
 
     def clear(ax_, ay_, bx_, by_):
+        i0, j0 = int(math.floor((ay_ - oy) / r)), int(math.floor((ax_ - ox) / r))
+        if (i0, j0) == (int(math.floor((by_ - oy) / r)), int(math.floor((bx_ - ox) / r))):
+            # Both ends in one cell: that cell is all segment_cells would walk.
+            return 0 <= i0 < ny and 0 <= j0 < nx and not wf[i0 * nx + j0]
         for ii, jj in segment_cells(grid, (ax_, ay_), (bx_, by_)):
             if not (0 <= ii < ny and 0 <= jj < nx) or wf[ii * nx + jj]:
                 return False

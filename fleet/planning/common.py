@@ -40,6 +40,8 @@ SWEEP_SPACING = 3.0  # [m] lattice on which teammates' trajectories are sampled 
 LIMIT_STRETCH = 1.0
 LIMIT_SLACK = 5.0
 LIMIT_MARGIN_CELLS = 8  # band kept beyond T(start): the descent's stencil reads <= 3 cells out
+PLAIN_STRETCH = 1.5  # plain FMM's first band [m] = PLAIN_STRETCH * straight line + PLAIN_SLACK
+PLAIN_SLACK = 10.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -291,8 +293,21 @@ class Planner:
         return T
 
     def fmm_path(self, start, target) -> np.ndarray:
-        """Shortest path (plain FMM, eq. 2) start -> target, (K, 2) [m]."""
-        T = self.plain_field(target)
+        """Shortest path (plain FMM, eq. 2) start -> target, (K, 2) [m].
+
+        Without the target's whole field cached, the march stops a band past the start,
+        as in :meth:`ca_path` (the geodesic is mostly within PLAIN_STRETCH x the straight
+        line + PLAIN_SLACK; else the whole field is solved and cached): the same path."""
+        key = (round(float(target[0]), 6), round(float(target[1]), 6))
+        T = self._plain.get(key)
+        if T is None:
+            start = np.asarray(start, dtype=float)
+            si, sj = self.grid.cell_of(start)
+            margin = LIMIT_MARGIN_CELLS * self.grid.resolution
+            guess = PLAIN_STRETCH * float(np.hypot(*(start - np.asarray(target, float)))) + PLAIN_SLACK
+            T = travel_time_field(self.grid, target, 1.0, limit=guess)
+            if not (0 <= si < T.shape[0] and 0 <= sj < T.shape[1] and T[si, sj] + margin < guess):
+                T = self.plain_field(target)
         return self._finish(descend(self.grid, T, start, target))
 
     def leg_path(self, start, target, planner: str, sources=(), standing=()) -> np.ndarray:

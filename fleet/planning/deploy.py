@@ -602,10 +602,22 @@ class _Deploy:
         """(K,) mean RSS [dBm] between every candidate and node v (cached per plan)."""
         got = self._krss.get(v)
         if got is None:
-            K = self.candidates()
-            got = rss(self.p.grid, self.p.signal, K, np.broadcast_to(self.nodes[v], K.shape))
-            self._krss[v] = got
+            self.prefetch([v])
+            got = self._krss[v]
         return got
+
+    def prefetch(self, vs) -> None:
+        """Compute :meth:`cand_rss` of the nodes ``vs`` not cached yet in one call (the
+        wall crossings of many segments at once cost a fraction of one call each; each
+        segment's count is its own, so the values are the same)."""
+        todo = sorted({int(v) for v in vs} - set(self._krss))
+        if not todo:
+            return
+        K = self.candidates()
+        P = np.vstack([np.broadcast_to(self.nodes[v], K.shape) for v in todo])
+        vals = rss(self.p.grid, self.p.signal, np.tile(K, (len(todo), 1)), P).reshape(len(todo), len(K))
+        for v, row in zip(todo, vals):
+            self._krss[v] = row
 
     def hop_relay(self, depth: dict[int, int]) -> bool:
         """DP-FMM, between depths (Sect. 2.2, Fig. 2(d), g1'): a robot that has done its
@@ -634,6 +646,7 @@ class _Deploy:
         # Hops counted from the base station (n(x_g) of Sect. 2.2): a node in place is
         # as many hops from it as its chain of tree parents.
         placed = sorted({0} | set(self.occupant))
+        self.prefetch(todo + placed)
         da = np.array([self.hops_to_base(u) for u in placed], dtype=float)
         D = {u: da[i] + via(self.A[u, todo]) for i, u in enumerate(placed)}
         d_old = np.min([D[u] for u in placed], axis=0)
@@ -685,6 +698,7 @@ class _Deploy:
         K = self.candidates()
         if not len(K) or not U or limit < 1:
             return []
+        self.prefetch(list(S) + list(U))
         linkS = np.zeros(len(K), bool)
         par = np.full(len(K), -1)
         best_r = np.full(len(K), -np.inf)
