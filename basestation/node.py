@@ -32,7 +32,7 @@ from fleet.errors import FleetError, InfeasibleDeployment
 from fleet.fit import FitError, report_samples
 from fleet.messages import robot_index
 from fleet.metrics import MissionMetrics, mission_metrics
-from fleet.mission import _snap_free
+from fleet.mission import snap_free
 from fleet.planning import Problem, plan
 from fleet.refit import RefitConfig, SampleWindow, broken_legs, refit, refit_due
 from fleet.replan import Replan, replan
@@ -155,7 +155,7 @@ class BaseStation:
         live = sorted(self.alive - self.awaiting - self.rejoining)  # (a rejoining robot: from its next pose)
         remaining = [g for g in range(len(self.scn.goals)) if g not in self.visited and g not in self.cut_off and g not in self.shadowed()]
         grid = self.epochs[-1][1]
-        here = {i: _snap_free(grid, self.pos[i]) for i in live}
+        here = {i: snap_free(grid, self.pos[i]) for i in live}
         labels = free_components(grid)
         regions = {int(labels[grid.cell_of(here[i])]) for i in live}
         # With no robot left nothing is shut off by walls: the goals are just unserved.
@@ -542,11 +542,11 @@ class BaseStation:
 
     def connected_now(self) -> tuple[int, int]:
         """(robots reaching the base station, live robots) at the current tick."""
-        from fleet.metrics import _adjacency, connectivity
+        from fleet.metrics import adjacency, connectivity
 
         live = sorted(self.alive)
         if not live:
             return 0, 0
         P = np.array([[self.pos[i] for i in live]])
-        rc, _ = connectivity(_adjacency(self.epochs[-1][1], self.scn.world_signal, self.base, P))
+        rc, _ = connectivity(adjacency(self.epochs[-1][1], self.scn.world_signal, self.base, P))
         return int(rc[0, 1:].sum()), len(live)

@@ -59,7 +59,7 @@ def make_log(tmp: Path, goals: int, seed: int, algorithm: str) -> Path:
 def bench_log(log: Path, repeat: int, tmp: Path) -> None:
     from mcap.reader import make_reader
 
-    from fleet.cli import main
+    from tools.cli import main
     from tools.logdata import link_states, map_epochs, read_mission_log, recompute_metrics, tick_times
     from tools.rerun_export import export_rerun
 

@@ -18,7 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from fleet.cli import main
+from tools.cli import main
 from fleet.transport import free_port
 
 

@@ -1,4 +1,6 @@
-"""Writing output files all or nothing: a crash or an error never leaves half a file."""
+"""Reading input and writing output files: YAML inputs whose every failure is one line
+naming the file, and outputs written all or nothing (a crash or an error never leaves
+half a file)."""
 
 from __future__ import annotations
 
@@ -6,9 +8,9 @@ import os
 from contextlib import contextmanager
 from pathlib import Path
 
-from .errors import FleetError
+from .errors import FleetError, ScenarioError
 
-__all__ = ["atomic_path", "write_atomic"]
+__all__ = ["atomic_path", "read_yaml_file", "write_atomic", "write_output"]
 
 
 @contextmanager
@@ -33,3 +35,34 @@ def write_atomic(path, data: str | bytes) -> None:
             tmp.write_text(data)
         else:
             tmp.write_bytes(data)
+
+
+def write_output(path, data: str | bytes) -> None:
+    """Write a command's output file all or nothing, after checking that ``path`` is not a
+    directory and that its folder exists (each a one-line :class:`FleetError`)."""
+    path = Path(path)
+    if path.is_dir():
+        raise FleetError(f"{path}: is a directory")
+    if not path.parent.exists():
+        raise FleetError(f"{path}: folder {path.parent} does not exist")
+    write_atomic(path, data)
+
+
+def read_yaml_file(path, what: str = "scenario YAML file"):
+    """Parse a YAML file; every failure is a one-line :class:`ScenarioError` naming it."""
+    import yaml
+
+    path = Path(path)
+    if not path.exists():
+        raise ScenarioError(f"{path}: no such {what}")
+    if path.is_dir():
+        raise ScenarioError(f"{path}: is a directory, expected a {what}")
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise ScenarioError(f"{path}: cannot read: {e}") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        first = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise ScenarioError(f"{path}: not valid YAML: {first}") from None

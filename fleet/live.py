@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 from .errors import FleetError
 from .messages import schema_json
 
-__all__ = ["LiveView", "live_view", "tee", "parse_address", "DEFAULT_HOST", "rss_color"]
+__all__ = ["LiveView", "live_view", "tee", "parse_address", "foxglove_address", "DEFAULT_HOST", "rss_color"]
 
 DEFAULT_HOST = "127.0.0.1"
 QUEUE_SIZE = 8192  # messages waiting for the server thread; more are dropped
@@ -61,6 +61,20 @@ def parse_address(text: str, option: str = "--foxglove") -> tuple[str, int]:
     if not 0 <= p <= 65535:
         raise FleetError(f"{option} {text}: expected [HOST:]PORT with a port in 0..65535 (e.g. 8765 or 0.0.0.0:8765)")
     return host, p
+
+
+def foxglove_address(text: str | None) -> tuple[str, int] | None:
+    """(host, port) of a ``--foxglove [HOST:]PORT`` option, or None when it is not given;
+    :class:`FleetError` for a bad address or when foxglove-sdk is not installed, so a
+    command can say so before it starts anything."""
+    if text is None:
+        return None
+    address = parse_address(text)
+    try:
+        import foxglove  # noqa: F401
+    except ImportError:
+        raise FleetError(f"--foxglove needs foxglove-sdk, which is not installed: {INSTALL_HINT}") from None
+    return address
 
 
 def rss_color(rss_dbm: float, gamma_dbm: float) -> tuple[float, float, float]:

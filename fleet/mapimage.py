@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ScenarioError
+from .files import read_yaml_file
 
 __all__ = ["load_ros_map", "downsample", "ROBOT_WIDTH"]
 
@@ -47,8 +48,6 @@ def _yaml_number(d: dict, key: str, path: Path, default: float) -> float:
 
 
 def _read_yaml(path: Path) -> dict:
-    from .scenario import read_yaml_file
-
     d = read_yaml_file(path, "ROS map YAML file")
     if d is None:
         raise ScenarioError(f"{path}: empty map YAML, expected a mapping (image, resolution, origin, ...)")

@@ -23,7 +23,7 @@ import numpy as np
 from .grid import Grid
 from .signal import SignalParams, max_link_range, rss
 
-__all__ = ["MissionMetrics", "mission_metrics", "connectivity"]
+__all__ = ["MissionMetrics", "mission_metrics", "connectivity", "adjacency"]
 
 DT = 0.25  # [s] sampling step of the time fractions
 
@@ -62,7 +62,7 @@ def _positions(rows: list[np.ndarray], t: np.ndarray) -> np.ndarray:
     return out
 
 
-def _adjacency(grid: Grid, params: SignalParams, base, P: np.ndarray) -> np.ndarray:
+def adjacency(grid: Grid, params: SignalParams, base, P: np.ndarray) -> np.ndarray:
     """(K, N+1, N+1) bool link adjacency, node 0 the base station, for positions P (K, N, 2)."""
     K, N, _ = P.shape
     nodes = np.concatenate([np.broadcast_to(np.asarray(base, float), (K, 1, 2)), P], axis=1)
@@ -158,7 +158,7 @@ def mission_metrics(
         if not sel.any():
             continue
         for chunk in np.array_split(np.flatnonzero(sel), max(1, int(sel.sum()) // 200)):
-            A = _adjacency(grid, params, base, _positions(rows, ts[chunk]))
+            A = adjacency(grid, params, base, _positions(rows, ts[chunk]))
             rc, ic = connectivity(A)
             conn[chunk] = rc[:, 1:]
             inner[chunk] = ic[:, 1:]
@@ -176,7 +176,7 @@ def mission_metrics(
         if not sel:
             continue
         P = _positions(rows, np.array([v.time for v in sel]))
-        rc, _ = connectivity(_adjacency(grid, params, base, P))
+        rc, _ = connectivity(adjacency(grid, params, base, P))
         ok += int(sum(bool(rc[n, 1 + v.robot]) for n, v in enumerate(sel)))
     u = np.flatnonzero(used)
     if len(u) == 0:

@@ -18,7 +18,7 @@ from .planning import FieldCache, Plan, Problem, plan
 from .scenario import Scenario, build_grid
 from .simulate import Visit, position_at, simulate
 
-__all__ = ["Part", "MissionResult", "run_mission", "problem_of", "field_cache"]
+__all__ = ["Part", "MissionResult", "run_mission", "problem_of", "field_cache", "snap_free"]
 
 
 @dataclass
@@ -56,7 +56,7 @@ def problem_of(scn: Scenario, grid: Grid | None = None) -> Problem:
     return Problem(grid, scn.signal, np.asarray(scn.base_station, float), scn.goal_array, scn.robot_array, scn.speed)
 
 
-def _snap_free(grid: Grid, p: np.ndarray) -> np.ndarray:
+def snap_free(grid: Grid, p: np.ndarray) -> np.ndarray:
     """The nearest free cell centre to p (a robot caught by a new wall steps out)."""
     if grid.is_free(p):
         return p
@@ -97,7 +97,7 @@ def run_mission(scn: Scenario, algorithm: str, cache: FieldCache | None = None) 
         grid = build_grid(scn.map, extra_walls=tuple(extra))
         epochs.append((t_e, grid))
         remaining = [g for g in range(len(scn.goals)) if g not in done_before]
-        here = np.array([_snap_free(grid, position_at(r, t_e)[0]) for r in rows])
+        here = np.array([snap_free(grid, position_at(r, t_e)[0]) for r in rows])
         # A new wall may shut goals off from every robot: they leave the plan and the
         # part says so, instead of the replan failing on them.
         labels = free_components(grid)

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ScenarioError
+from .files import read_yaml_file
 from .grid import Grid, Material, free_components, rasterize_walls
 from .signal import SignalParams, signal_from_mapping
 from .walls import DEFAULT_THICKNESS, WallSet
@@ -388,26 +389,6 @@ def scenario_to_dict(scn: Scenario) -> dict:
     if scn.events:
         d["events"] = [{"time": e.time, "type": e.type, "walls": [wall_to_obj(w) for w in e.walls]} for e in scn.events]
     return d
-
-
-def read_yaml_file(path, what: str = "scenario YAML file"):
-    """Parse a YAML file; every failure is a one-line :class:`ScenarioError` naming it."""
-    import yaml
-
-    path = Path(path)
-    if not path.exists():
-        raise ScenarioError(f"{path}: no such {what}")
-    if path.is_dir():
-        raise ScenarioError(f"{path}: is a directory, expected a {what}")
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise ScenarioError(f"{path}: cannot read: {e}") from None
-    try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        first = str(e).splitlines()[0] if str(e) else type(e).__name__
-        raise ScenarioError(f"{path}: not valid YAML: {first}") from None
 
 
 def load_scenario(path, signal_override: SignalParams | None = None) -> Scenario:

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from .errors import FleetError
 
-__all__ = ["TransportConfig", "Inbound", "Bus", "free_port", "TransportError", "DROP_ENV"]
+__all__ = ["TransportConfig", "Inbound", "Bus", "free_port", "TransportError", "DROP_ENV", "add_transport_options", "transport_from_options"]
 
 DROP_ENV = "FLEET_TEST_DROP"  # test hook: key patterns whose samples a process drops (Bus)
 
@@ -208,3 +208,19 @@ class Bus:
             return self.inbox.get(timeout=timeout)
         except queue.Empty:
             return None
+
+
+def add_transport_options(parser, listen_help: str, connect_help: str) -> None:
+    """Add the Zenoh options of a process to an argparse ``parser``: --listen, --connect,
+    --zenoh-config, --mode, --lease-ms (read back with :func:`transport_from_options`)."""
+    parser.add_argument("--listen", action="append", metavar="ENDPOINT", help=listen_help)
+    parser.add_argument("--connect", action="append", metavar="ENDPOINT", help=connect_help)
+    parser.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config file used instead of the defaults (client mode to a zenohd router, TLS, user/password)")
+    parser.add_argument("--mode", default="peer", choices=("peer", "client", "router"), help="Zenoh mode without --zenoh-config (default peer)")
+    parser.add_argument("--lease-ms", type=int, default=2000, help="Zenoh link lease [ms]: a hung peer is dropped after it (default 2000)")
+
+
+def transport_from_options(options) -> TransportConfig:
+    """The :class:`TransportConfig` of parsed :func:`add_transport_options` options."""
+    return TransportConfig(mode=options.mode, listen=tuple(options.listen or ()), connect=tuple(options.connect or ()),
+                           config_file=options.zenoh_config, lease_ms=options.lease_ms)

@@ -1,5 +1,5 @@
 import sys
 
-from fleet.cli import main
+from tools.cli import main
 
 sys.exit(main(["robot"] + sys.argv[1:]))

@@ -15,7 +15,7 @@ import random
 import pytest
 import yaml
 
-from fleet.cli import main
+from tools.cli import main
 from fleet.generate import random_office
 from fleet.scenario import scenario_to_dict
 

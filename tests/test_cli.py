@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from fleet.cli import main
+from tools.cli import main
 from fleet.experiment import ROW_FIELDS
 from fleet.planning import ALGORITHMS
 

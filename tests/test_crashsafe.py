@@ -35,7 +35,7 @@ from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
 from mcap.records import Chunk
 
-from fleet.cli import main
+from tools.cli import main
 from fleet.messages import encode, key_for
 from fleet.recording import DEFAULT_CHUNK_SIZE, LogError, Recorder, read_log
 from procs import reap
@@ -148,7 +148,7 @@ def _key(m) -> tuple:
 
 
 def run_cli(argv) -> tuple[int, str, str]:
-    """fleet.cli.main in-process, as tests/test_cli.py runs it: (exit code, stdout,
+    """tools.cli.main in-process, as tests/test_cli.py runs it: (exit code, stdout,
     stderr). An exception escaping main fails the test with its traceback."""
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
@@ -272,7 +272,7 @@ def test_kill_9_at_a_random_point_salvages_99_percent(seed, tmp_path):
     delay = lo + (hi - lo) * (stratum + rng.random()) / len(KILL_CASES)
     path, kill_ns, written = _kill_recorder(tmp_path, rate, size, delay)
     # the real command line on the killed file (runs while this process checks the salvage)
-    cli = subprocess.Popen([sys.executable, "-m", "fleet.cli", "metrics", str(path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    cli = subprocess.Popen([sys.executable, "-m", "fleet", "metrics", str(path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         log = read_log(path)
         assert not log.complete and log.error and "truncated" in log.error, log.error
@@ -470,7 +470,7 @@ def test_the_command_line_on_damaged_files(ref, tmp_path):
         (ref.damaged(tmp_path, "zero", ref.data[: len(ref.data) // 2] + bytes(len(ref.data) // 2)), ["fit"], 0),
     ]
     procs = [
-        (p, rc, subprocess.Popen([sys.executable, "-m", "fleet.cli", argv[0], str(p), *argv[1:]], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+        (p, rc, subprocess.Popen([sys.executable, "-m", "fleet", argv[0], str(p), *argv[1:]], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
         for p, argv, rc in runs
     ]
     try:

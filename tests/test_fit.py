@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import yaml
 
-from fleet.cli import main
+from tools.cli import main
 from fleet.fit import FitError, fit_measurements, fit_path_loss, moving_average, pair_links, transmitter_links
 from fleet.generate import random_office
 from fleet.messages import encode, key_for

@@ -30,7 +30,7 @@ import yaml
 from hypothesis import HealthCheck, Phase, example, given, settings
 from hypothesis import strategies as st
 
-from fleet.cli import main
+from tools.cli import main
 from fleet.errors import FleetError, ScenarioError
 from fleet.generate import random_office
 from fleet.messages import (

@@ -15,7 +15,7 @@ import time
 
 import pytest
 
-from fleet.cli import main
+from tools.cli import main
 from fleet.errors import FleetError
 from fleet.live import LiveView, parse_address, rss_color
 from fleet.messages import encode, key_for

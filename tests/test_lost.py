@@ -315,7 +315,7 @@ def test_fleet_mission_recover_flag(tmp_path, recover, code):
 
 @pytest.mark.parametrize("command", ["mission", "basestation"])
 def test_exit_codes_are_in_the_help(command):
-    from fleet.cli import build_parser
+    from tools.cli import build_parser
 
     sub = next(a for a in build_parser()._actions if a.dest == "command").choices[command]
     text = " ".join(sub.format_help().split())

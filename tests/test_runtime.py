@@ -34,7 +34,7 @@ import yaml
 from procs import Watch, event_goals, processes_named, reap, wait_listening as _wait_listening
 from basestation.launch import LaunchConfig, spawn_base, spawn_robot
 from basestation.node import BaseStation
-from fleet.cli import main as cli_main
+from tools.cli import main as cli_main
 from fleet.generate import random_office
 from fleet.messages import decode, encode, key_for, parse_key, schema_for_kind
 from fleet.mission import run_mission

@@ -9,7 +9,7 @@ import csv
 
 import pytest
 
-from fleet.cli import main
+from tools.cli import main
 from fleet.transport import free_port
 
 distributed = pytest.importorskip("distributed")

@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 import yaml
 
-from fleet.cli import main
+from tools.cli import main
 from fleet.generate import random_office
 from fleet.messages import decode, encode, key_for, parse_key, timestamp
 from fleet.mission import run_mission
@@ -51,7 +51,7 @@ SEED = 1
 
 
 def _run(argv):
-    """fleet.cli.main in-process: (exit code, stdout, stderr)."""
+    """tools.cli.main in-process: (exit code, stdout, stderr)."""
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         rc = main([str(a) for a in argv])

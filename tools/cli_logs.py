@@ -19,6 +19,9 @@ import time
 from pathlib import Path
 
 from fleet.errors import FleetError
+from fleet.files import write_output
+from fleet.live import foxglove_address
+from fleet.transport import add_transport_options, transport_from_options
 
 __all__ = ["register", "cmd_metrics", "cmd_replay", "cmd_figure", "cmd_recover", "republish"]
 
@@ -38,12 +41,6 @@ def _check_output(path: str, what: str = "output") -> Path:
     if not p.parent.exists():
         raise FleetError(f"{p}: folder {p.parent} does not exist")
     return p
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    from fleet.cli import _write_atomic as write
-
-    write(path, text)
 
 
 def _warn(msg: str) -> None:
@@ -216,7 +213,7 @@ def cmd_metrics(a) -> int:
             }
             if groups is not None:
                 doc["groups"] = [{"goals": n, "algorithm": alg, "logs": k, "metrics": {kk: round(v, 4) for kk, v in m.items()}} for (n, alg, m, k) in groups]
-            _write_atomic(path, json.dumps(doc, separators=(",", ":")) + "\n")
+            write_output(path, json.dumps(doc, separators=(",", ":")) + "\n")
         else:
             buf = io.StringIO()
             w = csv.DictWriter(buf, fieldnames=CSV_FIELDS)
@@ -224,7 +221,7 @@ def cmd_metrics(a) -> int:
             for e in entries:
                 ml = e["ml"]
                 w.writerow(dict(e["d"], file=str(ml.path), mission=ml.mission, scenario=ml.scenario.name, goals=ml.n_goals, robots=ml.n_robots, algorithm=ml.algorithm, T_norm=e["T_norm"], complete=ml.complete))
-            _write_atomic(path, buf.getvalue())
+            write_output(path, buf.getvalue())
         print(f"wrote {path}")
     return 0
 
@@ -270,9 +267,7 @@ def cmd_replay(a) -> int:
             raise FleetError("--mission: renames the mission of a --zenoh replay; add --zenoh")
         check_name(a.mission, "--mission name")
     speed = _speed(a.speed)
-    from fleet.cli import _foxglove
-
-    foxglove = _foxglove(a)
+    foxglove = foxglove_address(a.foxglove)
     if a.wait is not None and a.wait < 0:
         raise FleetError(f"--wait: must be >= 0, got {a.wait}")
     if a.rss and rerun_out is None:
@@ -294,9 +289,7 @@ def cmd_replay(a) -> int:
         pace = "as fast as possible" if math.isinf(speed) else f"at {speed:g}x the logged pace"
         print(f"served {served} messages to Foxglove {pace}" + (f"; {dropped} dropped (the server fell behind)" if dropped else ""))
     if a.zenoh:
-        from fleet.cli import _transport
-
-        sent, skipped, matched = republish(ml, _transport(a), mission=a.mission, speed=speed, wait=2.0 if a.wait is None else a.wait)
+        sent, skipped, matched = republish(ml, transport_from_options(a), mission=a.mission, speed=speed, wait=2.0 if a.wait is None else a.wait)
         target = f"fleet/{a.mission or ml.mission}/**"
         pace = "as fast as possible" if math.isinf(speed) else f"at {speed:g}x the logged pace"
         note = f"; {skipped} skipped (/log and other topics outside the fleet key space)" if skipped else ""
@@ -468,8 +461,6 @@ def cmd_recover(a) -> int:
 
 def register(sub) -> None:
     """Add ``metrics``, ``replay``, ``figure`` and ``recover`` to the ``fleet`` subparsers."""
-    from fleet.cli import _add_transport
-
     me = sub.add_parser(
         "metrics",
         help="recompute a mission's metrics from its MCAP log",
@@ -500,7 +491,7 @@ def register(sub) -> None:
     rp.add_argument("--speed", default="1", metavar="1|10|max", help="with --zenoh or --foxglove: pace factor on the logged receive times, or max (default 1)")
     rp.add_argument("--wait", type=float, default=None, metavar="S", help="wait up to S seconds for a subscriber before publishing "
                     "(default 2 with --zenoh, 60 for a Foxglove viewer with --foxglove)")
-    _add_transport(rp, "Zenoh endpoint to listen on (default tcp/127.0.0.1:<any>)", "Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 or a router")
+    add_transport_options(rp, "Zenoh endpoint to listen on (default tcp/127.0.0.1:<any>)", "Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 or a router")
     rp.set_defaults(func=cmd_replay)
 
     fg = sub.add_parser(

@@ -38,7 +38,7 @@ import numpy as np
 from fleet.errors import FleetError
 from fleet.grid import Grid
 from fleet.messages import MessageError, decode, parse_key
-from fleet.metrics import MissionMetrics, _adjacency, connectivity, mission_metrics
+from fleet.metrics import MissionMetrics, adjacency, connectivity, mission_metrics
 from fleet.recording import LogRead, read_log
 from fleet.scenario import Scenario, Wall, build_grid, scenario_from_message, wall_from_message
 from fleet.signal import SignalParams
@@ -551,14 +551,14 @@ def link_states(rows, times, epochs, base, signal: SignalParams, *, with_links: 
     reached = np.zeros((K, N), bool)
     links = np.zeros((K, N + 1, N + 1), bool) if with_links else None
     bounds = [e[0] for e in epochs[1:]] + [np.inf]
-    # Larger chunks let _adjacency evaluate standing pairs once; bound the memory.
+    # Larger chunks let adjacency evaluate standing pairs once; bound the memory.
     per_chunk = max(50, 200_000 // max(1, (N + 1) * N // 2))
     for k, ((t0, grid), t1) in enumerate(zip(epochs, bounds)):
         sel = np.flatnonzero(((times >= t0) | (k == 0)) & (times < t1))
         if not len(sel):
             continue
         for chunk in np.array_split(sel, max(1, len(sel) // per_chunk)):
-            A = _adjacency(grid, signal, base, _positions(rows, times[chunk]))
+            A = adjacency(grid, signal, base, _positions(rows, times[chunk]))
             rc, _ = connectivity(A)
             reached[chunk] = rc[:, 1:]
             if with_links:

@@ -13,31 +13,20 @@ import os
 import sys
 from pathlib import Path
 
-from .errors import FleetError, ScenarioError
+from fleet.errors import FleetError, ScenarioError
+from fleet.files import read_yaml_file, write_output
+from fleet.live import foxglove_address
+from fleet.transport import add_transport_options, transport_from_options
 
 __all__ = ["main"]
 
 EXIT_USAGE = 2
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    """Write all or nothing: a crash or error never leaves half a file."""
-    path = Path(path)
-    if path.is_dir():
-        raise FleetError(f"{path}: is a directory")
-    if not path.parent.exists():
-        raise FleetError(f"{path}: folder {path.parent} does not exist")
-    from .files import write_atomic
-
-    write_atomic(path, text)
-
-
 def _load_signal(path: str | None):
     if path is None:
         return None
-    from .signal import signal_from_mapping
-
-    from .scenario import read_yaml_file
+    from fleet.signal import signal_from_mapping
 
     p = Path(path)
     d = read_yaml_file(p, "signal file")
@@ -57,23 +46,23 @@ def _load_signal(path: str | None):
 def cmd_scenario_new(a) -> int:
     import yaml
 
-    from .generate import random_office
-    from .scenario import scenario_to_dict
+    from fleet.generate import random_office
+    from fleet.scenario import scenario_to_dict
 
     scn = random_office(a.goals, a.seed, width=a.width, height=a.height, resolution=a.resolution, name=a.name, layout=a.layout)
     text = yaml.safe_dump(scenario_to_dict(scn), sort_keys=False, default_flow_style=None, width=120)
     if a.output == "-":
         sys.stdout.write(text)
     else:
-        _write_atomic(Path(a.output), text)
+        write_output(Path(a.output), text)
         print(f"wrote {a.output}: {len(scn.goals)} goals, {len(scn.map.walls)} walls, base station at {scn.base_station}")
     return 0
 
 
 def _plan_results(scn, algorithms, seed):
-    from .errors import InfeasibleDeployment
-    from .mission import field_cache, run_mission
-    from .report import result_to_dict
+    from fleet.errors import InfeasibleDeployment
+    from fleet.mission import field_cache, run_mission
+    from fleet.report import result_to_dict
 
     results, rows, notes, rows_prior = [], [], [], []
     cache = field_cache(scn)
@@ -108,15 +97,15 @@ def _plan_results(scn, algorithms, seed):
 
 
 def cmd_plan(a) -> int:
-    from .planning import ALGORITHMS
-    from .report import dumps, metrics_table, results_document
-    from .scenario import load_scenario
+    from fleet.planning import ALGORITHMS
+    from fleet.report import dumps, metrics_table, results_document
+    from fleet.scenario import load_scenario
 
     scn = load_scenario(a.scenario, signal_override=_load_signal(a.signal))
     algorithms = list(ALGORITHMS) if a.algorithm == "all" else [a.algorithm]
     results, rows, notes, rows_prior = _plan_results(scn, algorithms, a.seed)
     if a.json and results:
-        _write_atomic(Path(a.json), dumps(results_document(results)))
+        write_output(Path(a.json), dumps(results_document(results)))
     world = " (links judged under the world's radio, scenario world.signal)" if rows_prior else ""
     print(metrics_table(rows, title=f"{scn.name}: {len(scn.goals)} goals, {len(scn.robots)} robots{world}"))
     if rows_prior:
@@ -134,8 +123,8 @@ def cmd_plan(a) -> int:
 def cmd_experiment(a) -> int:
     from tools.sweep import run_cases
 
-    from .experiment import NORMALISED, ROW_FIELDS, Case, aggregate, case_seed
-    from .report import metrics_table
+    from fleet.experiment import NORMALISED, ROW_FIELDS, Case, aggregate, case_seed
+    from fleet.report import metrics_table
 
     if a.runs < 1:
         raise FleetError(f"--runs: must be >= 1, got {a.runs}")
@@ -166,10 +155,10 @@ def cmd_experiment(a) -> int:
         w.writeheader()
         for r in rows:
             w.writerow({k: r.get(k, "") for k in ROW_FIELDS})
-        _write_atomic(Path(a.csv), buf.getvalue())
+        write_output(Path(a.csv), buf.getvalue())
         print(f"wrote {a.csv}")
     if a.json:
-        _write_atomic(Path(a.json), json.dumps({"version": 1, "rows": rows}, separators=(",", ":")) + "\n")
+        write_output(Path(a.json), json.dumps({"version": 1, "rows": rows}, separators=(",", ":")) + "\n")
         print(f"wrote {a.json}")
     return 0
 
@@ -177,20 +166,20 @@ def cmd_experiment(a) -> int:
 def cmd_demo(a) -> int:
     import yaml
 
-    from .generate import random_office
-    from .scenario import scenario_to_dict
+    from fleet.generate import random_office
+    from fleet.scenario import scenario_to_dict
 
     out = Path(a.dir)
     out.mkdir(parents=True, exist_ok=True)
     scn_path = out / "demo-office.yaml"
     scn = random_office(a.goals, a.seed)
-    _write_atomic(scn_path, yaml.safe_dump(scenario_to_dict(scn), sort_keys=False, default_flow_style=None, width=120))
+    write_output(scn_path, yaml.safe_dump(scenario_to_dict(scn), sort_keys=False, default_flow_style=None, width=120))
     print(f"generated {scn_path} ({a.goals} goals, seed {a.seed})")
     ns = argparse.Namespace(scenario=str(scn_path), algorithm="all", json=str(out / "demo-plan.json"), seed=a.seed, signal=None)
     code = cmd_plan(ns)
     if code:
         return code
-    from .report import paper_trends
+    from fleet.report import paper_trends
 
     doc = json.loads(Path(ns.json).read_text())
     print("\nthe paper's trends (Sect. 6) on this office:")
@@ -207,15 +196,9 @@ def cmd_demo(a) -> int:
     return launch(LaunchConfig(str(scn_path), "dpa-fmm", str(log), a.seed))
 
 
-def _transport(a):
-    from .transport import TransportConfig
-
-    return TransportConfig(mode=a.mode, listen=tuple(a.listen or ()), connect=tuple(a.connect or ()), config_file=a.zenoh_config, lease_ms=a.lease_ms)
-
-
 def _check_mission(name):
     if name is not None:
-        from .messages import check_name
+        from fleet.messages import check_name
 
         check_name(name, "mission name")
 
@@ -237,12 +220,12 @@ def cmd_basestation(a) -> int:
     if not load_check.exists():
         raise ScenarioError(f"{load_check}: no such file")
     _check_clock(a)
-    return run(BaseConfig(a.scenario, a.algorithm, a.mission, _transport(a), a.log, a.seed, a.dt, timeout=a.timeout, progress=not a.quiet,
-                          pace=a.pace, stall_timeout=a.stall_timeout, foxglove=_foxglove(a), refit=_refit_config(a)))
+    return run(BaseConfig(a.scenario, a.algorithm, a.mission, transport_from_options(a), a.log, a.seed, a.dt, timeout=a.timeout, progress=not a.quiet,
+                          pace=a.pace, stall_timeout=a.stall_timeout, foxglove=foxglove_address(a.foxglove), refit=_refit_config(a)))
 
 
 def cmd_robot(a) -> int:
-    from .messages import robot_index
+    from fleet.messages import robot_index
     from robot_agent.run import RobotConfig, run
 
     _check_mission(a.mission)
@@ -254,14 +237,14 @@ def cmd_robot(a) -> int:
         raise FleetError(f"--base-timeout: must be a finite number > 0, got {a.base_timeout}")
     if not math.isfinite(a.peer_wait) or a.peer_wait < 0:
         raise FleetError(f"--peer-wait: must be a finite number >= 0, got {a.peer_wait}")
-    return run(RobotConfig(a.id, a.mission, _transport(a), a.seed, base_timeout=a.base_timeout, recover=a.recover, peer_wait=a.peer_wait))
+    return run(RobotConfig(a.id, a.mission, transport_from_options(a), a.seed, base_timeout=a.base_timeout, recover=a.recover, peer_wait=a.peer_wait))
 
 
 def cmd_router(a) -> int:
     import signal
     import threading
 
-    from .transport import Bus, TransportConfig
+    from fleet.transport import Bus, TransportConfig
 
     if not a.listen and not a.zenoh_config:
         raise FleetError("--listen: give the endpoint(s) to serve, e.g. --listen tcp/0.0.0.0:7447 (or a --zenoh-config)")
@@ -287,13 +270,13 @@ def cmd_mission(a) -> int:
     _check_mission(a.mission)
     if a.log and Path(a.log).exists():
         raise FleetError(f"{a.log}: already exists (logs are never overwritten)")
-    from .scenario import load_scenario
+    from fleet.scenario import load_scenario
 
     load_scenario(a.scenario)  # bad input is reported here, before any process starts
     if a.zenoh_config and not Path(a.zenoh_config).is_file():
         raise FleetError(f"{a.zenoh_config}: no such Zenoh config file")
     _check_clock(a)
-    _foxglove(a)  # a bad address or a missing foxglove-sdk is reported before any process starts
+    foxglove_address(a.foxglove)  # a bad address or a missing foxglove-sdk is reported before any process starts
     refit = _refit_config(a)  # bad --refit-* values are reported before any process starts
     return launch(LaunchConfig(a.scenario, a.algorithm, a.log, a.seed, a.mission, a.timeout, quiet_robots=not a.verbose, zenoh_config=a.zenoh_config,
                                pace=a.pace, stall_timeout=a.stall_timeout, recover=a.recover, foxglove=a.foxglove,
@@ -305,7 +288,7 @@ def cmd_mission(a) -> int:
 
 def _refit_config(a):
     """The RefitConfig of --refit and its --refit-* options (None without --refit)."""
-    from .refit import RefitConfig
+    from fleet.refit import RefitConfig
 
     given = [f for f in ("refit_every", "refit_seconds", "refit_min") if getattr(a, f) is not None]
     if not a.refit:
@@ -332,7 +315,7 @@ def _refit_args(a) -> tuple:
 
 
 def _add_refit(p):
-    from .refit import RefitConfig
+    from fleet.refit import RefitConfig
 
     d = RefitConfig()
     p.add_argument("--refit", action="store_true", help="refit the path-loss model to the robots' RSS reports while they deploy (the estimator "
@@ -340,28 +323,6 @@ def _add_refit(p):
     p.add_argument("--refit-every", type=int, metavar="K", help=f"refit after K RSS reports (one per robot and tick; default {d.every_reports})")
     p.add_argument("--refit-seconds", type=float, metavar="S", help=f"... or after S simulated seconds, whichever first (default {d.every_seconds:g})")
     p.add_argument("--refit-min", type=int, metavar="M", help=f"LoS and NLoS samples each needed before the first refit (default {d.min_los})")
-
-
-def _add_transport(p, listen_help: str, connect_help: str):
-    p.add_argument("--listen", action="append", metavar="ENDPOINT", help=listen_help)
-    p.add_argument("--connect", action="append", metavar="ENDPOINT", help=connect_help)
-    p.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config file used instead of the defaults (client mode to a zenohd router, TLS, user/password)")
-    p.add_argument("--mode", default="peer", choices=("peer", "client", "router"), help="Zenoh mode without --zenoh-config (default peer)")
-    p.add_argument("--lease-ms", type=int, default=2000, help="Zenoh link lease [ms]: a hung peer is dropped after it (default 2000)")
-
-
-def _foxglove(a):
-    """(host, port) of ``--foxglove [HOST:]PORT``, or None; FleetError if foxglove-sdk is missing."""
-    if a.foxglove is None:
-        return None
-    from .live import INSTALL_HINT, parse_address
-
-    address = parse_address(a.foxglove)
-    try:
-        import foxglove  # noqa: F401
-    except ImportError:
-        raise FleetError(f"--foxglove needs foxglove-sdk, which is not installed: {INSTALL_HINT}") from None
-    return address
 
 
 def _add_foxglove(p, what: str):
@@ -388,14 +349,14 @@ _RECOVER_HELP = ("what a robot does when it loses its link (the base station's l
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .planning import ALGORITHMS
+    from fleet.planning import ALGORITHMS
 
     p = argparse.ArgumentParser(
         prog="fleet",
         description="Communication-aware deployment of robot teams: plan (FMM, CA-FMM, DP-FMM, DPA-FMM), "
         "compare on the paper's metrics, sweep random offices.",
     )
-    from .generate import LAYOUTS
+    from fleet.generate import LAYOUTS
 
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
@@ -479,7 +440,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_refit(bs)
     _add_clock(bs)
     _add_foxglove(bs, "the mission (map, robots, paths, links, goals, relays, events)")
-    _add_transport(bs, "Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (default tcp/127.0.0.1:<any>)", "Zenoh endpoint to connect to, e.g. a zenohd router")
+    add_transport_options(bs, "Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (default tcp/127.0.0.1:<any>)", "Zenoh endpoint to connect to, e.g. a zenohd router")
     bs.set_defaults(func=cmd_basestation)
 
     rb = sub.add_parser("robot", help="one robot-agent process (field set-up)", description="Join a mission: fetch the "
@@ -496,7 +457,7 @@ def build_parser() -> argparse.ArgumentParser:
     rb.add_argument("--peer-wait", type=float, default=5.0, metavar="S", help="seconds without a new path from a peer that a "
                     "CA-FMM leg waits for the paths of the peers' legs planned before it (the plan's priority order); past "
                     "that it is planned from the paths it has, and the robot says so on stderr (default 5)")
-    _add_transport(rb, "Zenoh endpoint to listen on (default tcp/127.0.0.1:<any>)", "Zenoh endpoint of the base station or router, e.g. tcp/HOST:7447")
+    add_transport_options(rb, "Zenoh endpoint to listen on (default tcp/127.0.0.1:<any>)", "Zenoh endpoint of the base station or router, e.g. tcp/HOST:7447")
     rb.set_defaults(func=cmd_robot)
 
     ro = sub.add_parser("router", help="a Zenoh router (stand-in for zenohd, field set-up)", description="Run a Zenoh "

@@ -1,0 +1,174 @@
+"""The import graph of the four packages points one way (README, Layout).
+
+Read with ``ast`` from the source files, imports inside functions included (a lazy
+import is still a dependency):
+
+- fleet (the pure core) imports none of basestation, robot_agent, tools;
+- basestation and robot_agent (the processes) import fleet and nothing above, nor each other;
+- tools (the offline tools and the command line, tools.cli) may import all of them;
+- a ``__main__`` module is an entry point: nothing imports it, it may import anything;
+- no module imports a private name (or module) of another package;
+- no import cycle between modules.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ("fleet", "basestation", "robot_agent", "tools")
+# What each package may import besides itself.
+ALLOWED = {
+    "fleet": set(),
+    "basestation": {"fleet"},
+    "robot_agent": {"fleet"},
+    "tools": {"fleet", "basestation", "robot_agent"},
+}
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def modules() -> dict[str, Path]:
+    return {_module_name(p): p for pkg in PACKAGES for p in sorted((ROOT / pkg).rglob("*.py"))}
+
+
+def _resolve(module: str, is_package: bool, level: int, target: str | None) -> str:
+    if level == 0:
+        return target or ""
+    base = module.split(".")
+    base = base if is_package else base[:-1]
+    base = base[: len(base) - (level - 1)]
+    return ".".join(base + ([target] if target else []))
+
+
+def imports(mods: dict[str, Path]) -> list[tuple[str, str, str | None, int]]:
+    """(importer, imported module, imported name or None, line) for every import of a package module."""
+    out = []
+    for mod, path in mods.items():
+        tree = ast.parse(path.read_text(), str(path))
+        is_package = path.name == "__init__.py"
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                for alias in node.names:
+                    out.append((mod, alias.name, None, node.lineno))
+            elif isinstance(node, ast.ImportFrom):
+                target = _resolve(mod, is_package, node.level, node.module)
+                for alias in node.names:
+                    sub = f"{target}.{alias.name}"
+                    if sub in mods:  # ``from pkg import submodule``
+                        out.append((mod, sub, None, node.lineno))
+                    else:
+                        out.append((mod, target, alias.name, node.lineno))
+    return [i for i in out if i[1].split(".")[0] in PACKAGES]
+
+
+MODS = modules()
+IMPORTS = imports(MODS)
+
+
+def _where(importer: str, line: int) -> str:
+    return f"{MODS[importer].relative_to(ROOT)}:{line}"
+
+
+def test_the_graph_is_read():
+    """The walk sees the imports the layers are made of (a broken walk would pass every rule)."""
+    assert {"fleet.scenario", "basestation.node", "robot_agent.node", "tools.cli"} <= set(MODS)
+    edges = {(a, b) for a, b, _, _ in IMPORTS}
+    assert ("tools.cli", "basestation.launch") in edges
+    assert ("basestation.node", "fleet.planning") in edges
+    assert ("fleet.planning.common", "fleet.fmm") in edges  # relative, two levels
+
+
+def test_layers_point_down():
+    bad = []
+    for importer, imported, _, line in IMPORTS:
+        if importer.rsplit(".", 1)[-1] == "__main__":
+            continue  # entry points
+        src, dst = importer.split(".")[0], imported.split(".")[0]
+        if src != dst and dst not in ALLOWED[src]:
+            bad.append(f"{_where(importer, line)}: {importer} imports {imported} ({src} must not import {dst})")
+    assert not bad, "upward imports:\n" + "\n".join(dict.fromkeys(bad))
+
+
+def test_nothing_imports_an_entry_point():
+    bad = [f"{_where(a, line)}: {a} imports {b}" for a, b, _, line in IMPORTS if b.rsplit(".", 1)[-1] == "__main__"]
+    assert not bad, "\n".join(bad)
+
+
+def _private(dotted: str) -> bool:
+    return any(p.startswith("_") and not p.startswith("__") for p in dotted.split("."))
+
+
+def test_no_private_cross_package_imports():
+    bad = []
+    for importer, imported, name, line in IMPORTS:
+        if importer.split(".")[0] == imported.split(".")[0]:
+            continue
+        if _private(imported) or (name is not None and _private(name)):
+            what = f"{imported}.{name}" if name else imported
+            bad.append(f"{_where(importer, line)}: {importer} imports the private {what}")
+    assert not bad, "private names across packages:\n" + "\n".join(bad)
+
+
+def _cycles(edges: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in edges.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(edges):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def _edges() -> dict[str, set[str]]:
+    edges: dict[str, set[str]] = {}
+    for importer, imported, _, _ in IMPORTS:
+        if imported in MODS and imported != importer:
+            edges.setdefault(importer, set()).add(imported)
+    return edges
+
+
+def test_no_import_cycles():
+    cycles = _cycles(_edges())
+    assert not cycles, "import cycles:\n" + "\n".join(" <-> ".join(c) for c in cycles)
+
+
+@pytest.mark.parametrize("edges, expect", [
+    ({"a": {"b"}, "b": {"c"}, "c": {"a"}}, [["a", "b", "c"]]),
+    ({"a": {"b"}, "b": {"c"}}, []),
+])
+def test_the_cycle_finder_finds_cycles(edges, expect):
+    assert _cycles(edges) == expect
