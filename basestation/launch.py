@@ -57,7 +57,8 @@ def spawn_base(cfg: LaunchConfig, port: int, mission: str, log: str, extra=()) -
     # The base station is the mission's Zenoh router and the robots are its clients: a
     # star, as in the field with zenohd. (Robots as peers would also dial each other:
     # N^2 links whose keep-alives alone take a core at 50 robots.)
-    args = [sys.executable, "-m", "basestation", cfg.scenario, "--algorithm", cfg.algorithm, "--mode", "router", "--listen", f"tcp/127.0.0.1:{port}", "--mission", mission, "--log", log, "--seed", str(cfg.seed), "--timeout", str(cfg.timeout),
+    args = [sys.executable, "-m", "basestation", cfg.scenario, "--algorithm", cfg.algorithm, "--mode", "router", "--listen", f"tcp/127.0.0.1:{port}",
+            "--mission", mission, "--log", log, "--seed", str(cfg.seed), "--timeout", str(cfg.timeout),
             "--pace", str(cfg.pace), "--stall-timeout", str(cfg.stall_timeout), *extra]
     return subprocess.Popen(args, preexec_fn=_die_with_parent)
 

@@ -30,17 +30,16 @@ import numpy as np
 
 from fleet.errors import FleetError, InfeasibleDeployment
 from fleet.fit import FitError, report_samples
+from fleet.grid import free_components
 from fleet.messages import robot_index
 from fleet.metrics import MissionMetrics, mission_metrics
 from fleet.mission import snap_free
 from fleet.planning import Problem, plan
+from fleet.planning.common import FieldCache, Leg
 from fleet.refit import RefitConfig, SampleWindow, broken_legs, refit, refit_due
 from fleet.replan import Replan, replan
-from fleet.planning.common import FieldCache
 from fleet.scenario import Scenario, build_grid, scenario_message_fields, wall_from_message, wall_message
-from fleet.planning.common import Leg
 from fleet.simulate import Visit, robot_rows
-from fleet.grid import free_components
 
 __all__ = ["BaseStation", "DT"]
 

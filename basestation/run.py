@@ -177,7 +177,7 @@ def run(cfg: BaseConfig, out=sys.stdout) -> int:
                         raise _Stop("interrupted during start-up", EXIT_INTERRUPTED)
                     if time.monotonic() - t0 > cfg.startup_timeout:
                         missing = sorted(set(range(node.n)) - node.alive)
-                        raise _Stop(f"robots {['r%d' % i for i in missing]} did not join within {cfg.startup_timeout:g} s")
+                        raise _Stop(f"robots {[f'r{i}' for i in missing]} did not join within {cfg.startup_timeout:g} s")
                     item = bus.get(0.2)
                     if item is not None:
                         handle(item)
@@ -197,7 +197,7 @@ def run(cfg: BaseConfig, out=sys.stdout) -> int:
                         raise _Stop(f"mission ran past its {cfg.timeout:g} s wall-time limit")
                     if now - max(t_tick, progress["t"]) > cfg.stall_timeout:
                         late = sorted(i for i in node.alive if node.reported.get(i, -1) < node.tick)
-                        raise _Stop(f"tick {node.tick} stalled for {cfg.stall_timeout:g} s waiting for {['r%d' % i for i in late]}")
+                        raise _Stop(f"tick {node.tick} stalled for {cfg.stall_timeout:g} s waiting for {[f'r{i}' for i in late]}")
                     item = bus.get(0.05)
                     if item is not None:
                         handle(item)

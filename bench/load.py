@@ -107,7 +107,7 @@ class TreeSampler:
         self._roles: dict[int, str] = {}
         self._th = threading.Thread(target=self._loop, daemon=True)
 
-    def start(self) -> "TreeSampler":
+    def start(self) -> TreeSampler:
         self.t0 = time.monotonic()
         self._th.start()
         return self
@@ -374,7 +374,7 @@ def check_log(log, n_robots: int) -> LogCheck:
     """Check a mission log for completeness (see the module docstring). Pure but for
     one :func:`fleet.recording.read_log`; payloads are parsed as JSON (the base station
     validated every robot message it recorded when ``invalid_messages`` is 0)."""
-    from fleet.messages import parse_key, MessageError
+    from fleet.messages import MessageError, parse_key
     from fleet.recording import read_log
 
     lg = read_log(log)

@@ -18,8 +18,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from tools.cli import main
 from fleet.transport import free_port
+from tools.cli import main
 
 
 def timed(argv: list[str]) -> tuple[float, str]:

@@ -79,8 +79,8 @@ def main() -> int:
         if n not in PAPER:
             continue
         p = {alg: PAPER[n][alg] for alg in ALGS}
-        pr = lambda alg, col: p[alg][col] / p["fmm"][col]  # noqa: E731
-        r = lambda alg, key: ratios[(alg, key, n)]  # noqa: E731
+        pr = lambda alg, col, p=p: p[alg][col] / p["fmm"][col]  # noqa: E731
+        r = lambda alg, key, n=n: ratios[(alg, key, n)]  # noqa: E731
         checks += [
             (f"N={n} DP-FMM d_max {r('dp-fmm', 'd_max'):.2f} within 0.15 of {pr('dp-fmm', 0):.2f}", abs(r("dp-fmm", "d_max") - pr("dp-fmm", 0)) <= 0.15),
             (f"N={n} DPA-FMM d_tot {r('dpa-fmm', 'd_tot'):.2f} below 1.0", r("dpa-fmm", "d_tot") < 1.0),

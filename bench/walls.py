@@ -25,8 +25,8 @@ from plan import bench_field  # bench/ is on the path when run as a script
 
 from fleet.generate import random_office
 from fleet.grid import Grid, Material
-from fleet.scenario import MapSpec, Wall, build_grid, scenario_to_dict, scenario_from_dict
-from fleet.signal import SignalParams, linked, rss_field, wall_crossings
+from fleet.scenario import MapSpec, Wall, build_grid, scenario_from_dict, scenario_to_dict
+from fleet.signal import SignalParams, linked, wall_crossings
 from fleet.walls import segment_crossings
 
 P = SignalParams()

@@ -45,8 +45,8 @@ samples (:func:`crossings`, :func:`fleet.signal.wall_crossings`) is the larger c
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields
-from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -343,7 +343,8 @@ def _identify(G: np.ndarray, free: list[int]) -> tuple[list[int], list[int]]:
     """Columns of ``free`` (in order) kept while they add rank to the normal matrix G;
     the rest are collinear with those before them."""
     d = np.sqrt(np.maximum(np.diag(G), 0.0))
-    keep, drop = [], []
+    keep: list[int] = []
+    drop: list[int] = []
     for c in free:
         if d[c] <= 0:
             drop.append(c)

@@ -68,7 +68,7 @@ def travel_time_field(grid: Grid, source, speed: np.ndarray | float = 1.0, block
     r0 = max(r0, float(d[si, sj]) + 1e-9 * r)
     phi = d - r0
     if np.isscalar(speed):
-        F = np.full((ny, nx), float(speed))
+        F = np.full((ny, nx), speed, dtype=float)
     else:
         F = np.asarray(speed, dtype=float)
     f_src = float(F[si, sj])
@@ -216,10 +216,10 @@ def descend(grid: Grid, T: np.ndarray, start, source, walls: np.ndarray | None =
         raise NoPathError(f"no path from ({start[0]:g}, {start[1]:g}) to ({source[0]:g}, {source[1]:g})")
     gx, gy = _cropped_gradient(T, r)
     # Flat memoryviews: scalar reads from Python without converting whole arrays.
-    Tf = memoryview(np.ascontiguousarray(T, dtype=np.float64).ravel())
-    gxf = memoryview(np.ascontiguousarray(gx, dtype=np.float64).ravel())
-    gyf = memoryview(np.ascontiguousarray(gy, dtype=np.float64).ravel())
-    wf = memoryview(np.ascontiguousarray(walls, dtype=np.uint8).ravel())
+    Tf = np.ascontiguousarray(T, dtype=np.float64).ravel().data
+    gxf = np.ascontiguousarray(gx, dtype=np.float64).ravel().data
+    gyf = np.ascontiguousarray(gy, dtype=np.float64).ravel().data
+    wf = np.ascontiguousarray(walls, dtype=np.uint8).ravel().data
     x, y = float(start[0]), float(start[1])
     tx, ty = float(source[0]), float(source[1])
     pts = [(x, y)]

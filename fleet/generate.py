@@ -210,7 +210,7 @@ def _layout_tree(rng: np.random.Generator, width: float, height: float, resoluti
         vw = float(rng.choice([2.5, 3.0]))
         cx = _snap(width / 2.0 + rng.uniform(-0.08, 0.08) * width)
         xlo, xhi = round(cx - vw / 2.0, 2), round(cx + vw / 2.0, 2)
-        spans = [(x0, xlo, "b"), (xhi, x1, "a")]
+        spans: list[tuple[float, float, str | None]] = [(x0, xlo, "b"), (xhi, x1, "a")]
     else:
         cx = _snap(width / 2.0 + rng.uniform(-0.04, 0.04) * width)
         spans = [(x0, x1, None)]
@@ -302,7 +302,7 @@ def _entrance_robots(grid, door, n: int) -> list[tuple[float, float]]:
 
 
 def _map_dict(items, width, height, resolution) -> dict:
-    wl = []
+    wl: list[list | dict] = []
     for ax, ay, bx, by, m in items:
         if m == "concrete":
             wl.append([[ax, ay], [bx, by]])

@@ -102,7 +102,7 @@ class Grid:
         out[ok] = self.material[i[ok], j[ok]] == Material.FREE
         return out
 
-    def with_walls(self, segments, materials, thickness=None) -> "Grid":
+    def with_walls(self, segments, materials, thickness=None) -> Grid:
         """A new grid with extra wall segments (N, 2, 2) [m] of ``materials`` (N,) and
         ``thickness`` (N,) [m] (default 0.2) added.
 
@@ -119,7 +119,7 @@ class Grid:
             vec = vec.extended(walls.segments, walls.materials, walls.thickness)
         return Grid(mat, self.resolution, self.origin, vec)
 
-    def with_material(self, material: np.ndarray) -> "Grid":
+    def with_material(self, material: np.ndarray) -> Grid:
         """A raster-only grid of these cells (its vector walls, if any, are dropped)."""
         return Grid(material, self.resolution, self.origin)
 

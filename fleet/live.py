@@ -185,15 +185,15 @@ def _scene_message(s: _Scene, stamp):
         pts = [pt(p, 0.1) for a, b, m in walls if m == material for p in (a, b)]
         ents.append(entity(f"walls/{material}", lines=[fm.LinePrimitive(type=line_list, thickness=0.2, points=pts, color=color)] if pts else []))
     if s.base is not None:
-        ents.append(entity("base_station", cubes=[fm.CubePrimitive(pose=pose(*s.base, 0.4), size=fm.Vector3(x=0.8, y=0.8, z=0.8), color=fm.Color(r=0.1, g=0.7, b=0.2, a=1.0))]))
+        ents.append(entity("base_station", cubes=[fm.CubePrimitive(pose=pose(s.base[0], s.base[1], 0.4), size=fm.Vector3(x=0.8, y=0.8, z=0.8), color=fm.Color(r=0.1, g=0.7, b=0.2, a=1.0))]))
     goal_spheres, goal_texts = [], []
     for i, g in enumerate(s.goals):
         c = fm.Color(r=0.6, g=0.6, b=0.6, a=0.8) if i in s.reached else fm.Color(r=0.15, g=0.35, b=0.95, a=1.0)
-        goal_spheres.append(fm.SpherePrimitive(pose=pose(*g, 0.3), size=fm.Vector3(x=0.6, y=0.6, z=0.6), color=c))
+        goal_spheres.append(fm.SpherePrimitive(pose=pose(g[0], g[1], 0.3), size=fm.Vector3(x=0.6, y=0.6, z=0.6), color=c))
         goal_texts.append(fm.TextPrimitive(pose=pose(g[0], g[1], 0.9), billboard=True, font_size=14.0, scale_invariant=True, color=c, text=f"g{i}"))
     ents.append(entity("goals", spheres=goal_spheres, texts=goal_texts))
     relay = [r for r in s.relays.values() if r is not None]
-    ents.append(entity("relays", spheres=[fm.SpherePrimitive(pose=pose(*r, 0.2), size=fm.Vector3(x=1.2, y=1.2, z=0.4), color=fm.Color(r=0.9, g=0.2, b=0.2, a=0.5)) for r in relay]))
+    ents.append(entity("relays", spheres=[fm.SpherePrimitive(pose=pose(r[0], r[1], 0.2), size=fm.Vector3(x=1.2, y=1.2, z=0.4), color=fm.Color(r=0.9, g=0.2, b=0.2, a=0.5)) for r in relay]))
     pts, colors = [], []
     for rows in s.links.values():
         for a, b, rss in rows:
@@ -275,7 +275,7 @@ class LiveView:
         """Whether a viewer subscribed to a channel within ``timeout`` seconds."""
         return self._viewer.wait(timeout)
 
-    def __enter__(self) -> "LiveView":
+    def __enter__(self) -> LiveView:
         return self
 
     def __exit__(self, *exc) -> None:

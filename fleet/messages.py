@@ -32,9 +32,10 @@ import copy
 import json
 import math
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any
 
 from .errors import FleetError
 
@@ -567,8 +568,10 @@ def _validator(schema_name: str):
         namespace: dict[str, Any] = {}
         exec(compile(code, f"<schema {schema_name}>", "exec"), namespace)
         # The entry point is the first function defined (named after the schema's $id).
-        entry = re.search(r"^def (\w+)\(", code, re.M).group(1)
-        v = namespace[entry]
+        entry = re.search(r"^def (\w+)\(", code, re.M)
+        if entry is None:
+            raise RuntimeError(f"fastjsonschema generated no function for {schema_name}")
+        v = namespace[entry.group(1)]
         _VALIDATORS[schema_name] = v
     return v
 
@@ -576,7 +579,7 @@ def _validator(schema_name: str):
 _INT_LENIENCY = re.compile(r" and not \(isinstance\((\w+), float\) and \1\.is_integer\(\)\)")
 
 
-def _path_of(name: str) -> str:
+def _path_of(name: str | None) -> str:
     """fastjsonschema's ``data.legs[0].kind`` as ``legs/0/kind``."""
     p = re.sub(r"\[(\d+)\]", r".\1", name or "")
     p = p.split(".", 1)[1] if "." in p else ""

@@ -17,11 +17,15 @@ Obstacle events change the map: ``epochs`` gives the grid in force from each tim
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .grid import Grid
 from .signal import SignalParams, max_link_range, rss
+
+if TYPE_CHECKING:
+    from .simulate import Visit
 
 __all__ = ["MissionMetrics", "mission_metrics", "connectivity", "adjacency"]
 
@@ -165,7 +169,7 @@ def mission_metrics(
     C = conn.mean(axis=0) if T > 0 else np.ones(N)
     O = inner.mean(axis=0) if T > 0 else np.zeros(N)
     # goal_link at the visit instants
-    first_visit = {}
+    first_visit: dict[int, Visit] = {}
     for v in sorted(visits, key=lambda v: v.time):
         first_visit.setdefault(v.goal, v)
     ok = 0

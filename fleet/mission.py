@@ -15,7 +15,7 @@ import numpy as np
 from .grid import Grid, free_components
 from .metrics import MissionMetrics, mission_metrics
 from .planning import FieldCache, Plan, Problem, plan
-from .scenario import Scenario, build_grid
+from .scenario import Scenario, Wall, build_grid
 from .simulate import Visit, position_at, simulate
 
 __all__ = ["Part", "MissionResult", "run_mission", "problem_of", "field_cache", "snap_free"]
@@ -86,7 +86,7 @@ def run_mission(scn: Scenario, algorithm: str, cache: FieldCache | None = None) 
     parts = [Part(0.0, list(goal_ids), p)]
     rows = traj.rows
     visits = [Visit(goal_ids[v.goal], v.robot, v.time) for v in traj.visits]
-    extra = []
+    extra: list[Wall] = []
     for ev in scn.events:
         t_e = ev.time
         done_before = {v.goal for v in visits if v.time <= t_e}

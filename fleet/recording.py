@@ -27,9 +27,10 @@ import os
 import struct
 import threading
 import zlib
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, Mapping, NamedTuple
+from typing import IO, Any, NamedTuple, cast
 
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
@@ -165,7 +166,7 @@ class Recorder:
         atexit.register(self.close)
 
     # -- context manager
-    def __enter__(self) -> "Recorder":
+    def __enter__(self) -> Recorder:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -470,7 +471,7 @@ def _one_line(e: BaseException) -> str:
 
 
 def _read_indexed(f, size: int, path: Path) -> LogRead:
-    reader = make_reader(_Clamped(f, size), validate_crcs=True)
+    reader = make_reader(cast(IO[bytes], _Clamped(f, size)), validate_crcs=True)
     summary = reader.get_summary()
     messages = [
         LogMessage(ch.topic, sc.name if sc is not None else "", m.log_time, m.publish_time, bytes(m.data))

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -298,10 +299,10 @@ def build_grid(mp: MapSpec, extra_walls=()) -> Grid:
     if mp.occupancy is not None:
         material = np.where(mp.occupancy, Material.CONCRETE, Material.FREE).astype(np.uint8)
         rasterize_walls(material, mp.resolution, mp.origin, ws.segments, ws.materials, ws.thickness)
-        return Grid(material, mp.resolution, tuple(mp.origin))
+        return Grid(material, mp.resolution, (mp.origin[0], mp.origin[1]))
     material = np.zeros((ny, nx), dtype=np.uint8)
     rasterize_walls(material, mp.resolution, mp.origin, ws.segments, ws.materials, ws.thickness)
-    return Grid(material, mp.resolution, tuple(mp.origin), ws)
+    return Grid(material, mp.resolution, (mp.origin[0], mp.origin[1]), ws)
 
 
 def check_positions(scn: Scenario, grid: Grid) -> None:
@@ -336,7 +337,7 @@ def wall_to_obj(w: Wall):
     """A wall as the scenario file and the messages write it (inverse of parsing)."""
     if w.material == "concrete" and w.thickness == DEFAULT_THICKNESS:
         return [list(w.start), list(w.end)]
-    out = {"from": list(w.start), "to": list(w.end), "material": w.material}
+    out: dict[str, Any] = {"from": list(w.start), "to": list(w.end), "material": w.material}
     if w.thickness != DEFAULT_THICKNESS:
         out["thickness"] = w.thickness
     return out
@@ -345,7 +346,7 @@ def wall_to_obj(w: Wall):
 def wall_message(w: Wall) -> dict:
     """A wall as messages carry it (``fleet.Plan`` / ``fleet.Obstacle`` walls);
     ``thickness`` only when it is not the default."""
-    out = {"from": [float(w.start[0]), float(w.start[1])], "to": [float(w.end[0]), float(w.end[1])], "material": w.material}
+    out: dict[str, Any] = {"from": [float(w.start[0]), float(w.start[1])], "to": [float(w.end[0]), float(w.end[1])], "material": w.material}
     if w.thickness != DEFAULT_THICKNESS:
         out["thickness"] = float(w.thickness)
     return out
@@ -363,6 +364,7 @@ def wall_from_message(obj: dict) -> Wall:
 
 def scenario_to_dict(scn: Scenario) -> dict:
     """The mapping that :func:`scenario_from_dict` reads back to an equal scenario."""
+    m: dict[str, Any]
     if scn.map.image is not None:
         m = {"image": scn.map.image}
         if scn.map.image_resolution is None or scn.map.resolution != scn.map.image_resolution:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields
+from typing import Any
 
 import numpy as np
 
@@ -129,7 +130,7 @@ def _padded(grid: Grid) -> np.ndarray:
     return pad
 
 
-def wall_crossings(grid: Grid, p, q) -> tuple[np.ndarray, np.ndarray]:
+def wall_crossings(grid: Grid, p, q) -> tuple[Any, Any]:
     """Concrete and glass wall stretches crossed by segments p -> q.
 
     p, q: (M, 2) or (2,) [m]. Returns two (M,) int arrays (or ints for (2,) input).
@@ -196,7 +197,7 @@ def wall_crossings(grid: Grid, p, q) -> tuple[np.ndarray, np.ndarray]:
     return nc, ng
 
 
-def rss(grid: Grid, params: SignalParams, p, q) -> np.ndarray:
+def rss(grid: Grid, params: SignalParams, p, q) -> Any:
     """Mean RSS [dBm] at q of a transmitter at p (no multipath), (M,) or scalar."""
     p = np.asarray(p, dtype=float)
     q = np.asarray(q, dtype=float)

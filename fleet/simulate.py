@@ -72,7 +72,7 @@ def robot_rows(start, legs, speed: float, t0: float = 0.0) -> tuple[np.ndarray, 
 def simulate(plan: Plan, speed: float) -> Trajectories:
     """Timed trajectories of every robot of ``plan`` from t = 0."""
     rows = []
-    visits = []
+    visits: list[Visit] = []
     for ri, rp in enumerate(plan.robots):
         r, vs = robot_rows(rp.start, rp.legs, speed)
         rows.append(r)

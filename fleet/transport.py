@@ -99,7 +99,7 @@ class Bus:
     """A Zenoh session with queued subscriptions. Use as a context manager."""
 
     config: TransportConfig
-    inbox: "queue.Queue[Inbound]" = field(default_factory=queue.Queue)
+    inbox: queue.Queue[Inbound] = field(default_factory=queue.Queue)
 
     def __post_init__(self):
         self._session = None
@@ -111,7 +111,7 @@ class Bus:
         self.drop_patterns = tuple(p for p in os.environ.get(DROP_ENV, "").split(",") if p)
         self.dropped_by_hook = 0
 
-    def __enter__(self) -> "Bus":
+    def __enter__(self) -> Bus:
         import zenoh
 
         if os.environ.get("RUST_LOG"):

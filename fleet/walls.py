@@ -55,7 +55,7 @@ class WallSet:
     thickness: np.ndarray
 
     @staticmethod
-    def of(segments, materials, thickness=None) -> "WallSet":
+    def of(segments, materials, thickness=None) -> WallSet:
         seg = np.asarray(segments, dtype=float).reshape(-1, 2, 2)
         mat = np.asarray(materials, dtype=np.uint8).reshape(-1)
         if thickness is None:
@@ -72,7 +72,7 @@ class WallSet:
     def __len__(self) -> int:
         return len(self.segments)
 
-    def extended(self, segments, materials, thickness=None) -> "WallSet":
+    def extended(self, segments, materials, thickness=None) -> WallSet:
         """This set plus more walls (a new object; this one is unchanged)."""
         more = WallSet.of(segments, materials, thickness)
         return WallSet(
@@ -82,7 +82,7 @@ class WallSet:
         )
 
     @property
-    def pieces(self) -> "_Pieces":
+    def pieces(self) -> _Pieces:
         """The bodies and their overlaps (computed once, cached on the object)."""
         pc = getattr(self, "_pieces", None)
         if pc is None:
@@ -133,6 +133,7 @@ class _Pieces:
         d = b - a
         L = np.hypot(d[:, 0], d[:, 1])
         u = np.where(L[:, None] > 0, d / np.where(L > 0, L, 1.0)[:, None], [1.0, 0.0])
+        self._padded: tuple | None = None  # by _padded_pieces, on first use
         self.c = 0.5 * (a + b)
         self.u = u
         self.n = np.stack([-u[:, 1], u[:, 0]], axis=1)
@@ -164,7 +165,7 @@ class _Pieces:
             & (self.material[:, None] == self.material[None, :])
         )
         np.fill_diagonal(touch, False)
-        level = []
+        level: list[tuple[tuple[int, ...], np.ndarray]] = []
         for i, j in zip(*np.nonzero(np.triu(touch))):
             poly = _clip(self.corners[i], self.corners[j])
             if _area(poly) > 0:
@@ -317,7 +318,7 @@ def segment_crossings(ws: WallSet, p: np.ndarray, q: np.ndarray, codes=(1, 2)) -
 # ------------------------------------------------------------------ one transmitter, every cell
 
 
-def _padded_pieces(pc: "_Pieces"):
+def _padded_pieces(pc: _Pieces):
     """Every piece (bodies, then overlaps) as a polygon padded to the same vertex count
     by repeating its last vertex: vertices (P, K, 2), edge normals (P, K, 2) (zero on
     padding edges), offsets (P, K), signs (P,), materials (P,). Cached."""

@@ -52,15 +52,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
-
 from netlab import Star
 from procs import Watch, processes_named, reap, wait_listening, wait_scenario
 
 from basestation.launch import _die_with_parent
 from fleet.generate import random_office
 from fleet.messages import decode
-from fleet.recording import read_log
 from fleet.planning import ALGORITHMS
+from fleet.recording import read_log
 from fleet.scenario import scenario_from_dict, scenario_to_dict
 
 __all__ = ["FAULTS", "FaultRun", "run_fault", "table"]
@@ -236,7 +235,7 @@ def run_fault(fault: str, seed: int, workdir: Path, timeout: float = 150.0) -> F
     run.events = [(t, e["type"], e["robot"], e["detail"]) for t, e in ev]
     if fault == "base-kill":
         lost_at = []
-        for r, path in outputs.items():
+        for path in outputs.values():
             m = re.search(r"base station lost at ([0-9.]+)", path.read_text())
             if m:
                 lost_at.append(float(m.group(1)) - t_fault / 1e9)

@@ -47,18 +47,18 @@ class Watch:
     connected: threading.Event = field(default_factory=threading.Event)
     subscribed: threading.Event = field(default_factory=threading.Event)
 
-    def start(self) -> "Watch":
+    def start(self) -> Watch:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=lambda: asyncio.run(self._run()), daemon=True)
         self._thread.start()
         return self
 
-    def stop(self, timeout: float = 5.0) -> "Watch":
+    def stop(self, timeout: float = 5.0) -> Watch:
         self._stop.set()
         self._thread.join(timeout)
         return self
 
-    def join(self, timeout: float | None = None) -> "Watch":
+    def join(self, timeout: float | None = None) -> Watch:
         self._thread.join(timeout)
         return self
 

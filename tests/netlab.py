@@ -97,7 +97,7 @@ class Star:
         _ip("-n", self.router_ns, "link", "set", self._rt_dev(host), "up")
 
     # ------------------------------------------------------------- life
-    def __enter__(self) -> "Star":
+    def __enter__(self) -> Star:
         cleanup_stale()
         try:
             self._add_ns(self.router_ns)

@@ -95,7 +95,7 @@ class Watch:
         self.sim_time = -1.0
         self.lost_robots: set[str] = set()
 
-    def __enter__(self) -> "Watch":
+    def __enter__(self) -> Watch:
         self.bus.__enter__()
         self.bus.subscribe(f"fleet/{self.mission}/{self.keys}")
         return self

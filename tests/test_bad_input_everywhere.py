@@ -15,9 +15,9 @@ import random
 import pytest
 import yaml
 
-from tools.cli import main
 from fleet.generate import random_office
 from fleet.scenario import scenario_to_dict
+from tools.cli import main
 
 RANDOM_BYTES = random.Random(20261213).randbytes(4096)
 RANDOM_TEXT = "".join(random.Random(7).choice("{}[]:,-#&*!|>'\"%@` \n\tab01") for _ in range(2000))

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 import yaml
 
-from tools.cli import main
 from fleet.experiment import ROW_FIELDS
 from fleet.planning import ALGORITHMS
+from tools.cli import main
 
 SIGNAL_NAMES = {"tx_power_dbm", "l0_db", "n_los", "n_nlos", "wall_db", "glass_db", "sigma2_los", "sigma2_nlos", "gamma_dbm"}
 METRIC_NAMES = ("d_max", "d_tot", "T", "C_mean", "C_min", "O_mean", "R", "goal_link")

@@ -34,12 +34,12 @@ import yaml
 from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
 from mcap.records import Chunk
-
-from tools.cli import main
-from fleet.messages import encode, key_for
-from fleet.recording import DEFAULT_CHUNK_SIZE, LogError, Recorder, read_log
 from procs import reap
 from test_recording import kill_9_after
+
+from fleet.messages import encode, key_for
+from fleet.recording import DEFAULT_CHUNK_SIZE, LogError, Recorder, read_log
+from tools.cli import main
 
 MISSION = "crash"
 ROBOTS = 3

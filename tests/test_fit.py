@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 import yaml
 
-from tools.cli import main
 from fleet.fit import FitError, fit_measurements, fit_path_loss, moving_average, pair_links, transmitter_links
 from fleet.generate import random_office
 from fleet.messages import encode, key_for
 from fleet.recording import Recorder
 from fleet.scenario import Wall, build_grid, scenario_to_dict
 from fleet.signal import SignalParams, measure_rss, signal_from_mapping, wall_crossings
+from tools.cli import main
 
 TRUE = SignalParams(
     tx_power_dbm=0.0, l0_db=42.0, n_los=2.0, n_nlos=1.6, wall_db=8.0, glass_db=3.0,
@@ -185,7 +185,7 @@ def test_core_recovers_the_parameters_from_trajectories(office):
     sim = mission_samples(office, ticks=1500, robots=3, seed=11)
     tx, rx, rss, link, t, epoch = [], [], [], [], [], []
     n = 0
-    for i, (names, where) in enumerate(sim["peers"]):
+    for i, (_names, where) in enumerate(sim["peers"]):
         for s, q in enumerate(where):
             tx.append(q)
             rx.append(sim["paths"][i])

@@ -14,9 +14,9 @@ from datetime import datetime, timedelta, timezone
 
 import numpy as np
 import pytest
+from test_fit import TRUE, office, run, survey  # noqa: F401  (office is a fixture)
 
 from fleet.signal import measure_rss
-from test_fit import TRUE, office, run, survey  # noqa: F401  (office is a fixture)
 
 CANON = ("tx_x", "tx_y", "rx_x", "rx_y", "rss_dbm", "time")
 

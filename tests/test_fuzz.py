@@ -18,11 +18,9 @@ import contextlib
 import copy
 import io
 import json
-import math
 import sys
 import tempfile
 from collections import Counter
-from pathlib import Path
 from pathlib import Path
 
 import pytest
@@ -30,7 +28,6 @@ import yaml
 from hypothesis import HealthCheck, Phase, example, given, settings
 from hypothesis import strategies as st
 
-from tools.cli import main
 from fleet.errors import FleetError, ScenarioError
 from fleet.generate import random_office
 from fleet.messages import (
@@ -45,6 +42,7 @@ from fleet.messages import (
     validate,
 )
 from fleet.scenario import Scenario, scenario_from_dict, scenario_to_dict
+from tools.cli import main
 
 CASES: Counter = Counter()
 # No example database (nothing written to .hypothesis/) and no shrinking: a failure is
@@ -157,7 +155,8 @@ def mutated_scenario(draw, base=BASE_DICT):
                             JUNK,
                             st.lists(st.lists(COORD_NEAR, max_size=3), max_size=4),
                             st.fixed_dictionaries({"from": st.lists(COORD_NEAR, max_size=3)}, optional={"to": JUNK, "material": JUNK, "extra": JUNK}),
-                            st.fixed_dictionaries({"from": st.tuples(COORD_NEAR, COORD_NEAR).map(list), "to": st.tuples(COORD_NEAR, COORD_NEAR).map(list), "material": st.sampled_from(["concrete", "glass", "wood", "", None])}),
+                            st.fixed_dictionaries({"from": st.tuples(COORD_NEAR, COORD_NEAR).map(list), "to": st.tuples(COORD_NEAR, COORD_NEAR).map(list),
+                                                  "material": st.sampled_from(["concrete", "glass", "wood", "", None])}),
                             # a valid wall at an arbitrary place: may cut a goal off or land on one
                             st.tuples(COORD_NEAR, COORD_NEAR, COORD_NEAR, COORD_NEAR).map(lambda t: [[t[0], t[1]], [t[2], t[3]]]),
                         )
@@ -301,11 +300,13 @@ def examples(mission: str, robot: str) -> dict[str, dict]:
         "clock": {"mission": mission, "tick": 25, "sim_time": 12.5, "dt": 0.5, "stop": False},
         "event": {"mission": mission, "sim_time": 30.0, "type": "robot_lost", "robot": "r1", "goals": [2, 7], "detail": "no pose for 3 s"},
         "path": {"timestamp": timestamp(12.5), "frame_id": "map", "poses": [POSE, copy.deepcopy(POSE)], "mission": mission, "robot": robot, "seq": 2, "leg": 0, "priority": 0, "depart": 0.0, "sim_time": 12.5},
-        "pose": {"timestamp": timestamp(12.5), "frame_id": "map", "pose": copy.deepcopy(POSE), "mission": mission, "robot": robot, "tick": 25, "sim_time": 12.5, "state": "moving", "trail": [[12.0, 34.5, 24.0], [12.5, 35.0, 24.0]]},
+        "pose": {"timestamp": timestamp(12.5), "frame_id": "map", "pose": copy.deepcopy(POSE), "mission": mission, "robot": robot, "tick": 25, "sim_time": 12.5, "state": "moving",
+                 "trail": [[12.0, 34.5, 24.0], [12.5, 35.0, 24.0]]},
         "rss": {"mission": mission, "robot": robot, "tick": 25, "sim_time": 12.5, "position": [35.0, 24.0],
                 "measurements": [{"peer": "base", "position": [35.0, 25.0], "rss_dbm": -48.2}, {"peer": "r1", "position": [10.0, 5.0], "rss_dbm": -77.9}]},
         "obstacle": {"mission": mission, "robot": robot, "sim_time": 30.0, "walls": [{"from": [30.0, 20.0], "to": [30.0, 30.0], "material": "concrete"}]},
-        "scenario": {"mission": mission, "sim_time": 0.0, "scenario": {"version": 1, "name": "a", "map": {"width": 70.0, "height": 50.0, "resolution": 0.25}, "base_station": [35.0, 25.0], "goals": [[5.0, 45.0]]},
+        "scenario": {"mission": mission, "sim_time": 0.0, "scenario": {"version": 1, "name": "a", "map": {"width": 70.0, "height": 50.0, "resolution": 0.25},
+                                                                     "base_station": [35.0, 25.0], "goals": [[5.0, 45.0]]},
                      "signal": {"tx_power_dbm": 0.0, "l0_db": 44.0, "n_los": 1.7, "n_nlos": 1.4, "wall_db": 10.0, "glass_db": 2.5, "sigma2_los": 3.45, "sigma2_nlos": 3.25, "gamma_dbm": -70.0},
                      "algorithm": "dp-fmm", "seed": 7},
     }
@@ -456,14 +457,16 @@ def _checked(kind: str, obj: dict, robot: str | None) -> dict:
 
 def pose_msg(robot):
     return st.builds(
-        lambda pose, tick, t, state, trail: {"timestamp": timestamp(min(t, 2.0**32 - 1)), "frame_id": "map", "pose": pose, "mission": NODE_MISSION, "robot": robot, "tick": tick, "sim_time": t, "state": state, "trail": trail},
+        lambda pose, tick, t, state, trail: {"timestamp": timestamp(min(t, 2.0**32 - 1)), "frame_id": "map", "pose": pose, "mission": NODE_MISSION, "robot": robot,
+                                             "tick": tick, "sim_time": t, "state": state, "trail": trail},
         POSE_ST, COUNT, TIME, st.sampled_from(["moving", "waiting", "idle", "lost"]), st.lists(st.tuples(TIME, ANY_COORD, ANY_COORD).map(list), max_size=6),
     )
 
 
 def path_msg(robot, seq, leg):
     return st.builds(
-        lambda poses, s, lg, depart, t: {"timestamp": timestamp(min(t, 2.0**32 - 1)), "frame_id": "map", "poses": poses, "mission": NODE_MISSION, "robot": robot, "seq": s, "leg": lg, "priority": lg, "depart": depart, "sim_time": t},
+        lambda poses, s, lg, depart, t: {"timestamp": timestamp(min(t, 2.0**32 - 1)), "frame_id": "map", "poses": poses, "mission": NODE_MISSION, "robot": robot,
+                                          "seq": s, "leg": lg, "priority": lg, "depart": depart, "sim_time": t},
         st.lists(PATH_POSE_ST, max_size=6), st.one_of(st.just(seq), COUNT), st.one_of(st.just(leg), st.integers(0, 5), st.integers(0, 2**31 - 1)), TIME, TIME,
     )
 

@@ -31,8 +31,10 @@ from pathlib import Path
 import psutil
 import pytest
 import yaml
+from procs import processes_named, reap
+from procs import wait_listening as _wait_listening
+from procs import wait_scenario as _wait_scenario
 
-from procs import processes_named, reap, wait_listening as _wait_listening, wait_scenario as _wait_scenario
 from basestation.launch import LaunchConfig, spawn_base, spawn_robot
 from basestation.node import BaseStation
 from fleet.generate import random_office

@@ -14,15 +14,15 @@ import sys
 import time
 
 import pytest
+from foxglove_watch import Watch
+from procs import reap
 
-from tools.cli import main
 from fleet.errors import FleetError
 from fleet.live import LiveView, parse_address, rss_color
 from fleet.messages import encode, key_for
 from fleet.recording import read_log
 from fleet.transport import free_port
-from foxglove_watch import Watch
-from procs import reap
+from tools.cli import main
 
 pytest.importorskip("foxglove")
 pytest.importorskip("websockets")
@@ -94,7 +94,7 @@ def test_a_viewer_gets_poses_the_scene_the_map_and_events(tmp_path):
         poses = [encode("foxglove.PoseInFrame", _pose(k)) for k in range(5)]
         for k, data in enumerate(poses):
             live.write(key_for("m1", "pose", "r0"), "foxglove.PoseInFrame", data, time.time_ns())
-            wait_for(lambda: len([m for m in watch.messages if m.topic.endswith("/pose")]) > k, 10, f"pose {k}")
+            wait_for(lambda k=k: len([m for m in watch.messages if m.topic.endswith("/pose")]) > k, 10, f"pose {k}")
         rss = {"mission": "m1", "robot": "r0", "tick": 1, "sim_time": 0.5, "position": [1.0, 2.0],
                "measurements": [{"peer": "base", "position": list(scn.base_station), "rss_dbm": -55.0}]}
         live.write(key_for("m1", "rss", "r0"), "fleet.RssReport", encode("fleet.RssReport", rss), time.time_ns())

@@ -15,7 +15,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from procs import processes_named
 
 N_ROBOTS = 50

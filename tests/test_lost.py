@@ -24,7 +24,6 @@ import time
 
 import numpy as np
 import pytest
-
 from faultlab import SHADOW
 from procs import processes_named, reap
 from test_runtime import FAULT_LAYOUT, FAULT_SCN, _assert_all_ended, _events, _mission, _run_nodes, _unique, _write_scenario

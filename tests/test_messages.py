@@ -207,7 +207,7 @@ def test_decode_rejects_wrong_robot(name):
 def test_decode_rejects_missing_and_extra_fields(name):
     key, obj = KEYED[name]
     for field in obj:
-        _rejects(*_mutated(name, lambda o: o.pop(field)), field)
+        _rejects(*_mutated(name, lambda o, field=field: o.pop(field)), field)
     _rejects(*_mutated(name, lambda o: o.__setitem__("extra", 1)), "extra")
 
 

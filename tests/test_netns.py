@@ -20,9 +20,8 @@ import subprocess
 import sys
 import time
 
-import pytest
-
 import netlab
+import pytest
 from faultlab import FAULTS, LEASE_S, run_fault
 
 SEEDS = (0, 1, 2)

@@ -298,7 +298,7 @@ def test_trajectories_are_dense_timed_and_start_at_the_start(missions, alg):
 @pytest.mark.slow
 @pytest.mark.parametrize("alg", ("fmm", "ca-fmm"))
 def test_baselines_send_one_robot_to_each_goal(missions, alg):
-    for key, by_alg in missions.items():
+    for by_alg in missions.values():
         res = by_alg[alg]
         assert sorted(v.goal for v in res.visits) == list(range(len(res.scenario.goals)))
         assert len({v.robot for v in res.visits}) == len(res.scenario.goals)

@@ -30,11 +30,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from procs import Watch, event_goals, processes_named, reap
+from procs import wait_listening as _wait_listening
 
-from procs import Watch, event_goals, processes_named, reap, wait_listening as _wait_listening
 from basestation.launch import LaunchConfig, spawn_base, spawn_robot
 from basestation.node import BaseStation
-from tools.cli import main as cli_main
 from fleet.generate import random_office
 from fleet.messages import decode, encode, key_for, parse_key, schema_for_kind
 from fleet.mission import run_mission
@@ -44,6 +44,7 @@ from tools.logdata import read_mission_log
 from fleet.scenario import load_scenario, scenario_from_dict, scenario_to_dict
 from fleet.transport import Bus, TransportConfig, free_port
 from robot_agent.node import AgentConfig, RobotAgent
+from tools.cli import main as cli_main
 
 PY = sys.executable
 METRICS = ("d_max", "d_tot", "T", "C_mean", "C_min", "O_mean", "R", "goal_link")

@@ -9,8 +9,8 @@ import csv
 
 import pytest
 
-from tools.cli import main
 from fleet.transport import free_port
+from tools.cli import main
 
 distributed = pytest.importorskip("distributed")
 

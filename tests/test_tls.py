@@ -39,9 +39,11 @@ from pathlib import Path
 import pytest
 import trustme  # in the [test] extra: a missing one is an error, not a skip
 import yaml
-
-from procs import processes_named, reap, wait_listening as _wait_listening, wait_scenario as _wait_scenario
+from procs import processes_named, reap
+from procs import wait_listening as _wait_listening
+from procs import wait_scenario as _wait_scenario
 from test_isolation_auth import _metrics, _pose, _rogue_messages  # the same rogue, over TLS
+
 from fleet.generate import random_office
 from fleet.messages import decode, key_for
 from fleet.mission import run_mission

@@ -27,7 +27,6 @@ import numpy as np
 import pytest
 import yaml
 
-from tools.cli import main
 from fleet.generate import random_office
 from fleet.messages import decode, encode, key_for, parse_key, timestamp
 from fleet.mission import run_mission
@@ -36,6 +35,7 @@ from fleet.scenario import build_grid, scenario_from_dict, scenario_to_dict
 from fleet.signal import linked
 from fleet.simulate import position_at
 from fleet.transport import Bus, TransportConfig, free_port
+from tools.cli import main
 from tools.logdata import (
     link_states,
     map_epochs,

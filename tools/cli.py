@@ -121,10 +121,9 @@ def cmd_plan(a) -> int:
 
 
 def cmd_experiment(a) -> int:
-    from tools.sweep import run_cases
-
     from fleet.experiment import NORMALISED, ROW_FIELDS, Case, aggregate, case_seed
     from fleet.report import metrics_table
+    from tools.sweep import run_cases
 
     if a.runs < 1:
         raise FleetError(f"--runs: must be >= 1, got {a.runs}")

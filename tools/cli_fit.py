@@ -18,14 +18,14 @@ import csv
 import io
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
-from fleet.files import write_atomic as _write_atomic
 from fleet.errors import FleetError, ScenarioError
+from fleet.files import write_atomic as _write_atomic
 from fleet.fit import (
     DEFAULT_WINDOW,
     PARAM_NAMES,

@@ -220,7 +220,8 @@ def cmd_metrics(a) -> int:
             w.writeheader()
             for e in entries:
                 ml = e["ml"]
-                w.writerow(dict(e["d"], file=str(ml.path), mission=ml.mission, scenario=ml.scenario.name, goals=ml.n_goals, robots=ml.n_robots, algorithm=ml.algorithm, T_norm=e["T_norm"], complete=ml.complete))
+                w.writerow(dict(e["d"], file=str(ml.path), mission=ml.mission, scenario=ml.scenario.name, goals=ml.n_goals, robots=ml.n_robots,
+                                algorithm=ml.algorithm, T_norm=e["T_norm"], complete=ml.complete))
             write_output(path, buf.getvalue())
         print(f"wrote {path}")
     return 0
@@ -283,7 +284,8 @@ def cmd_replay(a) -> int:
         from .rerun_export import export_rerun
 
         stats = export_rerun(ml, rerun_out, epochs=epochs, links=links)
-        print(f"wrote {rerun_out}: {ml.n_robots} robots over {len(times)} ticks, {stats['links']} links, {stats['plans']} plans, {stats['events']} events" + (f", {stats['rss']} RSS samples" if a.rss else "") + " (timeline sim_time)")
+        rss_note = f", {stats['rss']} RSS samples" if a.rss else ""
+        print(f"wrote {rerun_out}: {ml.n_robots} robots over {len(times)} ticks, {stats['links']} links, {stats['plans']} plans, {stats['events']} events{rss_note} (timeline sim_time)")
     if foxglove is not None:
         served, came, dropped = serve_foxglove(ml, foxglove, speed=speed, wait=60.0 if a.wait is None else a.wait)
         pace = "as fast as possible" if math.isinf(speed) else f"at {speed:g}x the logged pace"

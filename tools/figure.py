@@ -133,7 +133,8 @@ def panels_from_plan(doc, scn: Scenario, where: str = "plan") -> list[Panel]:
             per = [(m.per_robot[i]["d"], m.per_robot[i]["C"], m.per_robot[i]["O"]) for i in range(len(rows))]
         relays = [tuple(rob["relay_at"]) for rob in r["robots"] if rob.get("relay_at") is not None]
         md = r.get("metrics") or {}
-        stats = ", ".join(f"{name} {md[key]:.{nd}f}{unit}" for key, name, nd, unit in (("d_max", "d_max", 1, " m"), ("T", "T", 1, " s"), ("C_mean", "C_mean", 3, ""), ("O_mean", "O_mean", 3, "")) if isinstance(md.get(key), (int, float)))
+        shown = (("d_max", "d_max", 1, " m"), ("T", "T", 1, " s"), ("C_mean", "C_mean", 3, ""), ("O_mean", "O_mean", 3, ""))
+        stats = ", ".join(f"{name} {md[key]:.{nd}f}{unit}" for key, name, nd, unit in shown if isinstance(md.get(key), (int, float)))
         title = f"{r.get('algorithm', '?')}: {scn.name}" + (f", {stats}" if stats else "")
         panels.append(Panel(title, scn, extra, rows, connected_segments(rows, epochs, base, signal), relays, per))
     return panels

@@ -327,8 +327,9 @@ class _Deploy:
         assert t is not None
         pos = self.pos[r]
         speed = self.p.speed
-        if self.node_of[r] is not None:
-            self.occupant.pop(self.node_of[r], None)
+        held = self.node_of[r]
+        if held is not None:
+            self.occupant.pop(held, None)
             self.node_of[r] = None
         for v in seq:
             target = self.nodes[v]
@@ -494,7 +495,9 @@ class _Deploy:
                 if self.mode == "dp":
                     # DP-FMM minimises time: waiting counts, as distance.
                     ready = self.t_in.get(parent[s[0]], 0.0)
-                    C[a, b] += self.p.speed * max(0.0, self.free_at[r] - ready)
+                    free = self.free_at[r]
+                    assert free is not None  # the pool holds free robots only
+                    C[a, b] += self.p.speed * max(0.0, free - ready)
                 if not used:
                     C[a, b] += _FRESH_TIE
                 elif self.route[r] + float(np.hypot(*(firsts[b] - self.pos[r]))) + lengths[b] > REUSE_BOUND * self.d_ref:
@@ -735,12 +738,12 @@ class _Deploy:
                 # many hops further as they are from those), then the nearest robot.
                 best = np.flatnonzero(gain == gain.max())
                 Hl = H[np.ix_(left, left)]
-                direct = LU[np.ix_(best, left)]
+                direct = LU[np.ix_(best, np.asarray(left, dtype=np.intp))]
                 hop = np.where(direct[:, :, None], Hl[None, :, :], np.inf).min(axis=1) + 1.0
                 saved = np.where(np.isfinite(hop), len(left) + 1.0 - hop, 0.0).sum(axis=1)
                 k = int(best[np.lexsort((near[best], -saved))[0]])
-                newly = set()
-                for ci in np.flatnonzero(touched[k]):
+                newly: set[int] = set()
+                for ci in np.flatnonzero(touched[k]).tolist():
                     newly.update(left[i] for i in comps[ci])
             else:
                 # Chain extension towards the nearest unreachable goal.
@@ -791,9 +794,11 @@ class _Deploy:
         chosen = chosen[: len(movers)]
         C = self.pl.cost(np.asarray([self.pos[r] for r in movers]), np.asarray([c[0] for c in chosen]))
         for a, r in enumerate(movers):
-            C[a] += self.p.speed * self.free_at[r]
+            free = self.free_at[r]
+            assert free is not None  # movers are free robots
+            C[a] += self.p.speed * free
         take = {b: movers[a] for a, b in hungarian(C) if C[a, b] < UNREACHABLE}
-        ids = []
+        ids: list[int] = []
         for b, (xy, up) in enumerate(chosen):
             if b not in take or (up < 0 and -up - 1 >= len(ids)):
                 break
@@ -852,7 +857,7 @@ def _plan(problem: Problem, mode: str, cache: FieldCache | None = None) -> Plan:
             break
     unserved = tuple(sorted(v - 1 for v in dep.unserved))
     n = len(dep.nodes)
-    parent = [-1] + [dep.parent_of.get(v, -2) for v in range(1, n)]
+    tree_parent = [-1] + [dep.parent_of.get(v, -2) for v in range(1, n)]
     tdepth = [0] * n
     for v in range(1, n):
         d, u, guard = 0, v, 0
@@ -872,7 +877,7 @@ def _plan(problem: Problem, mode: str, cache: FieldCache | None = None) -> Plan:
         "unserved_goals": list(unserved),
         "rounds": int(rounds),
     }
-    return Plan(algorithm, dep.robots, relays, parent, tdepth, unserved, diag)
+    return Plan(algorithm, dep.robots, relays, tree_parent, tdepth, unserved, diag)
 
 
 def plan_dp_fmm(problem: Problem, cache: FieldCache | None = None) -> Plan:
