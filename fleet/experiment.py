@@ -8,7 +8,9 @@ value of all the algorithms"); the rows keep the raw values too.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from .errors import FleetError
 from .mission import field_cache, run_mission
@@ -34,12 +36,12 @@ def case_seed(base_seed: int, goals: int, run: int) -> int:
     return base_seed * 1_000_003 + goals * 10_007 + run
 
 
-def run_case(case: Case, algorithms=ALGORITHMS) -> list[dict]:
+def run_case(case: Case, algorithms: Sequence[str] = ALGORITHMS) -> list[dict[str, Any]]:
     from .generate import random_office
 
     scn = random_office(case.goals, case.seed, layout=case.layout)
     cache = field_cache(scn)
-    rows = []
+    rows: list[dict[str, Any]] = []
     for alg in algorithms:
         row = {"goals": case.goals, "run": case.run, "seed": case.seed, "layout": case.layout, "algorithm": alg, "error": ""}
         try:
@@ -55,7 +57,7 @@ def run_case(case: Case, algorithms=ALGORITHMS) -> list[dict]:
     return rows
 
 
-def aggregate(rows: list[dict]) -> list[tuple[int, str, dict, int]]:
+def aggregate(rows: list[dict[str, Any]]) -> list[tuple[int, str, dict[str, Any], int]]:
     """Mean metrics per (goals, algorithm): [(goals, algorithm, means, n_ok)]."""
     out = []
     keys = ("d_max", "d_tot", "T", "C_mean", "C_min", "O_mean", "R", "goal_link", *(f"{k}_norm" for k in NORMALISED))

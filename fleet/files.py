@@ -5,8 +5,10 @@ half a file)."""
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 from .errors import FleetError, ScenarioError
 
@@ -14,7 +16,7 @@ __all__ = ["atomic_path", "read_yaml_file", "write_atomic", "write_output"]
 
 
 @contextmanager
-def atomic_path(path):
+def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success it becomes ``path``
     (os.replace), on any error it is removed and ``path`` is left as it was."""
     path = Path(path)
@@ -28,7 +30,7 @@ def atomic_path(path):
         tmp.unlink(missing_ok=True)
 
 
-def write_atomic(path, data: str | bytes) -> None:
+def write_atomic(path: str | Path, data: str | bytes) -> None:
     """Write text or bytes to ``path`` all or nothing."""
     with atomic_path(path) as tmp:
         if isinstance(data, str):
@@ -37,7 +39,7 @@ def write_atomic(path, data: str | bytes) -> None:
             tmp.write_bytes(data)
 
 
-def write_output(path, data: str | bytes) -> None:
+def write_output(path: str | Path, data: str | bytes) -> None:
     """Write a command's output file all or nothing, after checking that ``path`` is not a
     directory and that its folder exists (each a one-line :class:`FleetError`)."""
     path = Path(path)
@@ -48,7 +50,7 @@ def write_output(path, data: str | bytes) -> None:
     write_atomic(path, data)
 
 
-def read_yaml_file(path, what: str = "scenario YAML file"):
+def read_yaml_file(path: str | Path, what: str = "scenario YAML file") -> Any:
     """Parse a YAML file; every failure is a one-line :class:`ScenarioError` naming it."""
     import yaml
 

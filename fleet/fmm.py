@@ -18,12 +18,13 @@ segment cell by cell.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 
 import numpy as np
 import skfmm
 
 from .errors import NoPathError
-from .grid import Grid
+from .grid import Grid, Point
 
 __all__ = ["travel_time_field", "descend", "path_length", "segment_clear", "segment_cells", "simplify_path", "count_fmm_calls"]
 
@@ -36,7 +37,7 @@ def count_fmm_calls() -> int:
     return _calls[0]
 
 
-def travel_time_field(grid: Grid, source, speed: np.ndarray | float = 1.0, blocked: np.ndarray | None = None,
+def travel_time_field(grid: Grid, source: Point, speed: np.ndarray | float = 1.0, blocked: np.ndarray | None = None,
                       limit: float = 0.0) -> np.ndarray:
     """Travel time [s] (or distance [m] at unit speed) from ``source`` (2,) [m] to every cell.
 
@@ -93,7 +94,7 @@ def travel_time_field(grid: Grid, source, speed: np.ndarray | float = 1.0, block
     return out
 
 
-def segment_cells(grid: Grid, p, q):
+def segment_cells(grid: Grid, p: Point, q: Point) -> Iterator[tuple[int, int]]:
     """Cells (i, j) a segment p -> q [m] touches, exact (Amanatides-Woo), corners included."""
     r = grid.resolution
     x0 = (p[0] - grid.origin[0]) / r
@@ -134,7 +135,7 @@ def segment_cells(grid: Grid, p, q):
         yield i, j
 
 
-def segment_clear(grid: Grid, p, q, walls: np.ndarray | None = None) -> bool:
+def segment_clear(grid: Grid, p: Point, q: Point, walls: np.ndarray | None = None) -> bool:
     """True when the segment p -> q touches no wall cell and stays inside the map."""
     walls = grid.walls if walls is None else walls
     ny, nx = walls.shape
@@ -152,7 +153,7 @@ def path_length(path: np.ndarray) -> float:
     return float(np.hypot(*np.diff(path, axis=0).T).sum())
 
 
-def _cropped_gradient(T: np.ndarray, res: float):
+def _cropped_gradient(T: np.ndarray, res: float) -> tuple[np.ndarray, np.ndarray]:
     """:func:`_gradient` computed only on the box of finite cells plus one cell (a
     narrow-band field is mostly inf): a cell's gradient reads only its 4 neighbours,
     so the values are those of the whole array; zero elsewhere, as there."""
@@ -167,7 +168,7 @@ def _cropped_gradient(T: np.ndarray, res: float):
     return gx, gy
 
 
-def _gradient(T: np.ndarray, res: float):
+def _gradient(T: np.ndarray, res: float) -> tuple[np.ndarray, np.ndarray]:
     """Gradient of T with one-sided differences next to inf cells (walls, unreachable)."""
     fin = np.isfinite(T)
     Tz = np.where(fin, T, 0.0)
@@ -197,7 +198,7 @@ def _gradient(T: np.ndarray, res: float):
 _NEIGH = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 
 
-def descend(grid: Grid, T: np.ndarray, start, source, walls: np.ndarray | None = None, step: float | None = None) -> np.ndarray:
+def descend(grid: Grid, T: np.ndarray, start: Point, source: Point, walls: np.ndarray | None = None, step: float | None = None) -> np.ndarray:
     """Path (K, 2) [m] from ``start`` down the travel-time field ``T`` to ``source``.
 
     ``T`` comes from :func:`travel_time_field` with the same ``source``; ``walls`` are the
@@ -226,10 +227,10 @@ def descend(grid: Grid, T: np.ndarray, start, source, walls: np.ndarray | None =
     budget = 50 * (nx + ny) + 100  # a descent never needs more steps than this
     end_radius = max(1.5 * h, 0.75 * r)
 
-    def cell(xx, yy):
+    def cell(xx: float, yy: float) -> tuple[int, int]:
         return int(math.floor((yy - oy) / r)), int(math.floor((xx - ox) / r))
 
-    def interp_grad(xx, yy):
+    def interp_grad(xx: float, yy: float) -> tuple[float, float]:
         fx = (xx - ox) / r - 0.5
         fy = (yy - oy) / r - 0.5
         j0 = int(math.floor(fx))
@@ -247,7 +248,7 @@ def descend(grid: Grid, T: np.ndarray, start, source, walls: np.ndarray | None =
             return 0.0, 0.0
         return sx / wsum, sy / wsum
 
-    def clear(ax_, ay_, bx_, by_):
+    def clear(ax_: float, ay_: float, bx_: float, by_: float) -> bool:
         i0, j0 = int(math.floor((ay_ - oy) / r)), int(math.floor((ax_ - ox) / r))
         if (i0, j0) == (int(math.floor((by_ - oy) / r)), int(math.floor((bx_ - ox) / r))):
             # Both ends in one cell: that cell is all segment_cells would walk.

@@ -19,11 +19,13 @@ Only ``numpy.random.default_rng(seed)`` is used: a seed always gives the same sc
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
 from .errors import ScenarioError
-from .grid import free_components
+from .grid import Grid, Point, free_components
 from .scenario import SCENARIO_VERSION, Scenario, build_grid, scenario_from_dict
 
 __all__ = ["random_office", "LAYOUTS"]
@@ -57,19 +59,24 @@ def _snap(v: float) -> float:
     return round(round(v / _SNAP) * _SNAP, 2)
 
 
+WallItem = tuple[float, float, float, float, str]  # x0, y0, x1, y1 [m], material
+Box = tuple[float, float, float, float]  # x0, y0, x1, y1 [m]
+ToWorld = Callable[[float, float], tuple[float, float]]
+
+
 class _Walls:
     """Wall segments in world coordinates [m], each (x0, y0, x1, y1, material)."""
 
-    def __init__(self):
-        self.items: list[tuple[float, float, float, float, str]] = []
+    def __init__(self) -> None:
+        self.items: list[WallItem] = []
 
-    def add(self, p, q, material: str = "concrete") -> None:
+    def add(self, p: Point, q: Point, material: str = "concrete") -> None:
         x0, y0 = round(float(p[0]), 2), round(float(p[1]), 2)
         x1, y1 = round(float(q[0]), 2), round(float(q[1]), 2)
         if (x0, y0) != (x1, y1):
             self.items.append((x0, y0, x1, y1, material))
 
-    def add_line(self, to_world, fixed: float, a: float, b: float, along_u: bool, doors, material: str) -> None:
+    def add_line(self, to_world: ToWorld, fixed: float, a: float, b: float, along_u: bool, doors: Iterable[tuple[float, float]], material: str) -> None:
         """A wall in block coordinates from a to b, at u = fixed or v = fixed, with
         door gaps [(start, end), ...] (sorted, inside (a, b))."""
         t = a
@@ -80,7 +87,7 @@ class _Walls:
         if b > t:
             self._add_block(to_world, fixed, t, b, along_u, material)
 
-    def _add_block(self, to_world, fixed, s, e, along_u, material):
+    def _add_block(self, to_world: ToWorld, fixed: float, s: float, e: float, along_u: bool, material: str) -> None:
         if along_u:
             self.add(to_world(s, fixed), to_world(e, fixed), material)
         else:
@@ -112,8 +119,8 @@ def _columns(rng: np.random.Generator, a: float, b: float) -> list[float]:
     return cuts
 
 
-def _block(rng, walls: _Walls, u_a, u_b, y_corr, side, depth, open_plan: bool, side_corridor: str | None, extra: float,
-           divider_door: float = 0.0, side_door: float = _P_SIDE_DOOR, front_side_door: bool = False):
+def _block(rng: np.random.Generator, walls: _Walls, u_a: float, u_b: float, y_corr: float, side: int, depth: float, open_plan: bool, side_corridor: str | None,
+           extra: float, divider_door: float = 0.0, side_door: float = _P_SIDE_DOOR, front_side_door: bool = False) -> None:
     """Rooms between a corridor wall (v = 0, world y = y_corr) and the outer wall
     (v = depth), for u in [u_a, u_b]. ``side`` is +1 when the block lies above the
     corridor, -1 below. ``side_corridor`` ('a', 'b' or 'ab') marks the ends of the block
@@ -124,7 +131,7 @@ def _block(rng, walls: _Walls, u_a, u_b, y_corr, side, depth, open_plan: bool, s
     ``office`` layout's rooms with two doors). ``extra`` [m] widens every door (see
     :func:`_door`)."""
 
-    def to_world(u, v):
+    def to_world(u: float, v: float) -> tuple[float, float]:
         return (u, y_corr + side * v)
 
     cuts = _columns(rng, u_a, u_b)
@@ -143,7 +150,7 @@ def _block(rng, walls: _Walls, u_a, u_b, y_corr, side, depth, open_plan: bool, s
         rooms.append((cuts[start], cuts[c], any(m in merged for m in range(start + 1, c))))
         start = c
     side_corridor = side_corridor or ""
-    side_rooms: dict[str, list] = {}  # end -> (v0, v1) of the rooms in series that touch it
+    side_rooms: dict[str, list[tuple[float, float]]] = {}  # end -> (v0, v1) of the rooms in series that touch it
     for r, (u0, u1, is_open) in enumerate(rooms):
         # Corridor front with one door (two for an open-plan area).
         if is_open:
@@ -188,7 +195,7 @@ def _block(rng, walls: _Walls, u_a, u_b, y_corr, side, depth, open_plan: bool, s
         walls.add_line(to_world, u_side, 0.0, depth, False, doors, "concrete")
 
 
-def _frame(rng: np.random.Generator, walls: _Walls, width: float, height: float, resolution: float):
+def _frame(rng: np.random.Generator, walls: _Walls, width: float, height: float, resolution: float) -> tuple[float, Box, float, float, tuple[float, float]]:
     """What both layouts start with: the outer walls and the horizontal corridor across
     the middle. Returns the door widening, the inner rectangle, the corridor's width,
     centre line and two sides."""
@@ -201,7 +208,7 @@ def _frame(rng: np.random.Generator, walls: _Walls, width: float, height: float,
     return extra, inner, cw, cy, (round(cy - cw / 2.0, 2), round(cy + cw / 2.0, 2))
 
 
-def _layout_tree(rng: np.random.Generator, width: float, height: float, resolution: float):
+def _layout_tree(rng: np.random.Generator, width: float, height: float, resolution: float) -> tuple[list[WallItem], tuple[float, float]]:
     """Walls and base station of one ``tree`` floor (the layout before ``office``)."""
     walls = _Walls()
     extra, (x0, y0, x1, y1), cw, cy, (ylo, yhi) = _frame(rng, walls, width, height, resolution)
@@ -234,7 +241,7 @@ def _ensure_glass(rng: np.random.Generator, walls: _Walls) -> None:
             walls.items[k] = walls.items[k][:4] + ("glass",)
 
 
-def _outer(walls: _Walls, width: float, height: float, resolution: float):
+def _outer(walls: _Walls, width: float, height: float, resolution: float) -> Box:
     """Outer walls one cell in from the boundary (they cover the boundary cells, so no
     free strip is left outside them); returns the inner rectangle."""
     inset = round(resolution, 2)
@@ -244,7 +251,7 @@ def _outer(walls: _Walls, width: float, height: float, resolution: float):
     return x0, y0, x1, y1
 
 
-def _layout_office(rng: np.random.Generator, width: float, height: float, resolution: float):
+def _layout_office(rng: np.random.Generator, width: float, height: float, resolution: float) -> tuple[list[WallItem], tuple[float, float], tuple[float, float]]:
     """Walls, base station and robot entrance of one ``office`` floor.
 
     A central passage (a horizontal corridor across the middle) crossed by two vertical
@@ -278,7 +285,7 @@ def _layout_office(rng: np.random.Generator, width: float, height: float, resolu
     return walls.items, base, door
 
 
-def _entrance_robots(grid, door, n: int) -> list[tuple[float, float]]:
+def _entrance_robots(grid: Grid, door: Point, n: int) -> list[tuple[float, float]]:
     """Start positions of ``n`` robots at the entrance ``door`` of an ``office`` floor:
     the free points of a ``_ROBOT_SPACING`` lattice, clear of walls, nearest to it along
     free space."""
@@ -301,8 +308,8 @@ def _entrance_robots(grid, door, n: int) -> list[tuple[float, float]]:
     return [(float(x), float(y)) for x, y in pts[order]]
 
 
-def _map_dict(items, width, height, resolution) -> dict:
-    wl: list[list | dict] = []
+def _map_dict(items: list[WallItem], width: float, height: float, resolution: float) -> dict[str, Any]:
+    wl: list[list[list[float]] | dict[str, Any]] = []
     for ax, ay, bx, by, m in items:
         if m == "concrete":
             wl.append([[ax, ay], [bx, by]])
@@ -311,7 +318,7 @@ def _map_dict(items, width, height, resolution) -> dict:
     return {"width": float(width), "height": float(height), "resolution": float(resolution), "walls": wl}
 
 
-def _place_goals(rng, grid, avoid, n_goals: int) -> list[tuple[float, float]]:
+def _place_goals(rng: np.random.Generator, grid: Grid, avoid: Sequence[Point], n_goals: int) -> list[tuple[float, float]]:
     """Goals in the base station's free region, ``_GOAL_SPACING`` from each other and
     from the points ``avoid`` (the base station first, then the robots' starts)."""
     from scipy import ndimage

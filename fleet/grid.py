@@ -11,12 +11,16 @@ its centre is ``origin + ((j + 0.5) * res, (i + 0.5) * res)``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .walls import WallSet, rasterize_bodies
+
+Point = Sequence[float] | np.ndarray  # a point (x, y) [m]
 
 __all__ = ["Material", "Grid", "rasterize_walls", "free_components"]
 
@@ -59,14 +63,14 @@ class Grid:
         """(ny, nx) bool: cells a robot cannot enter (any wall material)."""
         return self.material != Material.FREE
 
-    def cell_of(self, xy) -> tuple[np.ndarray, np.ndarray]:
+    def cell_of(self, xy: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Row and column indices of world points ``xy`` (..., 2) [m]; not clipped."""
         xy = np.asarray(xy, dtype=float)
         j = np.floor((xy[..., 0] - self.origin[0]) / self.resolution).astype(np.int64)
         i = np.floor((xy[..., 1] - self.origin[1]) / self.resolution).astype(np.int64)
         return i, j
 
-    def center_of(self, i, j) -> np.ndarray:
+    def center_of(self, i: ArrayLike, j: ArrayLike) -> np.ndarray:
         """World centre (..., 2) [m] of cells (i, j)."""
         i = np.asarray(i, dtype=float)
         j = np.asarray(j, dtype=float)
@@ -75,7 +79,7 @@ class Grid:
             axis=-1,
         )
 
-    def inside(self, xy) -> np.ndarray:
+    def inside(self, xy: ArrayLike) -> np.ndarray:
         """Bool (...,): point lies inside the map rectangle."""
         xy = np.asarray(xy, dtype=float)
         x0, y0 = self.origin
@@ -84,7 +88,7 @@ class Grid:
             & (xy[..., 1] >= y0) & (xy[..., 1] < y0 + self.height)
         )
 
-    def material_at(self, xy) -> np.ndarray:
+    def material_at(self, xy: ArrayLike) -> np.ndarray:
         """Material code (...,) at world points; points outside the map count as FREE."""
         i, j = self.cell_of(xy)
         ny, nx = self.shape
@@ -93,7 +97,7 @@ class Grid:
         out[ok] = self.material[i[ok], j[ok]]
         return out
 
-    def is_free(self, xy) -> np.ndarray:
+    def is_free(self, xy: ArrayLike) -> np.ndarray:
         """Bool (...,): inside the map and not in a wall cell."""
         i, j = self.cell_of(xy)
         ny, nx = self.shape
@@ -102,7 +106,7 @@ class Grid:
         out[ok] = self.material[i[ok], j[ok]] == Material.FREE
         return out
 
-    def with_walls(self, segments, materials, thickness=None) -> Grid:
+    def with_walls(self, segments: ArrayLike, materials: ArrayLike, thickness: ArrayLike | None = None) -> Grid:
         """A new grid with extra wall segments (N, 2, 2) [m] of ``materials`` (N,) and
         ``thickness`` (N,) [m] (default 0.2) added.
 
@@ -124,7 +128,7 @@ class Grid:
         return Grid(material, self.resolution, self.origin)
 
 
-def rasterize_walls(material: np.ndarray, resolution: float, origin, segments, materials, thickness=None) -> None:
+def rasterize_walls(material: np.ndarray, resolution: float, origin: Point, segments: ArrayLike, materials: ArrayLike, thickness: ArrayLike | None = None) -> None:
     """Burn wall segments (N, 2, 2) [m] of ``materials`` (N,) and ``thickness`` (N,) [m]
     (default 0.2) into the motion raster ``material`` in place; see
     :func:`~fleet.walls.rasterize_bodies` for the rule."""

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -38,7 +39,7 @@ _DEFAULT_OCCUPIED = 0.65
 _DEFAULT_FREE = 0.196
 
 
-def _yaml_number(d: dict, key: str, path: Path, default: float) -> float:
+def _yaml_number(d: dict[str, Any], key: str, path: Path, default: float) -> float:
     if key not in d:
         return default
     v = d[key]
@@ -47,7 +48,7 @@ def _yaml_number(d: dict, key: str, path: Path, default: float) -> float:
     return float(v)
 
 
-def _read_yaml(path: Path) -> dict:
+def _read_yaml(path: Path) -> dict[str, Any]:
     d = read_yaml_file(path, "ROS map YAML file")
     if d is None:
         raise ScenarioError(f"{path}: empty map YAML, expected a mapping (image, resolution, origin, ...)")
@@ -85,7 +86,7 @@ def _read_image(img_path: Path, yaml_path: Path) -> tuple[np.ndarray, np.ndarray
     return grey, alpha
 
 
-def load_ros_map(path) -> tuple[np.ndarray, float, tuple[float, float]]:
+def load_ros_map(path: str | Path) -> tuple[np.ndarray, float, tuple[float, float]]:
     """Read a ROS map_server YAML and its image.
 
     Returns ``(occupancy, resolution, origin)``:

@@ -16,10 +16,12 @@ Obstacle events change the map: ``epochs`` gives the grid in force from each tim
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .grid import Grid
 from .signal import SignalParams, max_link_range, rss
@@ -42,9 +44,9 @@ class MissionMetrics:
     O_mean: float
     R: int
     goal_link: float
-    per_robot: dict  # robot index -> {"d", "C", "O"}
+    per_robot: dict[int, dict[str, float]]  # robot index -> {"d", "C", "O"}
 
-    def as_dict(self, ndigits: int = 4) -> dict:
+    def as_dict(self, ndigits: int = 4) -> dict[str, Any]:
         return {
             "d_max": round(self.d_max, ndigits),
             "d_tot": round(self.d_tot, ndigits),
@@ -66,7 +68,7 @@ def _positions(rows: list[np.ndarray], t: np.ndarray) -> np.ndarray:
     return out
 
 
-def adjacency(grid: Grid, params: SignalParams, base, P: np.ndarray) -> np.ndarray:
+def adjacency(grid: Grid, params: SignalParams, base: ArrayLike, P: np.ndarray) -> np.ndarray:
     """(K, N+1, N+1) bool link adjacency, node 0 the base station, for positions P (K, N, 2)."""
     K, N, _ = P.shape
     nodes = np.concatenate([np.broadcast_to(np.asarray(base, float), (K, 1, 2)), P], axis=1)
@@ -134,9 +136,9 @@ def connectivity(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def mission_metrics(
     rows: list[np.ndarray],
-    visits,
+    visits: Sequence[Visit],
     n_goals: int,
-    base,
+    base: ArrayLike,
     params: SignalParams,
     epochs: list[tuple[float, Grid]],
     dt: float = DT,
@@ -176,12 +178,12 @@ def mission_metrics(
     vs = list(first_visit.values())
     for k, ((t0, grid), t1) in enumerate(zip(epochs, bounds)):
         # All visit instants of one map epoch in one batch.
-        sel = [v for v in vs if t0 <= v.time and (v.time < t1 or k == len(epochs) - 1)]
-        if not sel:
+        batch = [v for v in vs if t0 <= v.time and (v.time < t1 or k == len(epochs) - 1)]
+        if not batch:
             continue
-        P = _positions(rows, np.array([v.time for v in sel]))
+        P = _positions(rows, np.array([v.time for v in batch]))
         rc, _ = connectivity(adjacency(grid, params, base, P))
-        ok += int(sum(bool(rc[n, 1 + v.robot]) for n, v in enumerate(sel)))
+        ok += int(sum(bool(rc[n, 1 + v.robot]) for n, v in enumerate(batch)))
     u = np.flatnonzero(used)
     if len(u) == 0:
         u = np.arange(N)

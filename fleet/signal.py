@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import ScenarioError
 from .grid import Grid, Material
@@ -76,7 +77,7 @@ class SignalParams:
     sigma2_nlos: float = 3.25
     gamma_dbm: float = -70.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
@@ -87,11 +88,11 @@ class SignalParams:
             if not lo <= v <= hi:
                 raise ScenarioError(f"signal.{name}: must be in [{lo:g}, {hi:g}], got {v:g}")
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, float]:
         return {k: float(v) for k, v in asdict(self).items()}
 
 
-def signal_from_mapping(mapping, base: SignalParams | None = None, where: str = "signal") -> SignalParams:
+def signal_from_mapping(mapping: Any, base: SignalParams | None = None, where: str = "signal") -> SignalParams:
     """SignalParams from a dict of overrides; unknown keys are errors naming the key."""
     base = base or SignalParams()
     if mapping is None:
@@ -110,7 +111,7 @@ def signal_from_mapping(mapping, base: SignalParams | None = None, where: str = 
     return SignalParams(**vals)
 
 
-def _loss(d, n_concrete, n_glass, p: SignalParams):
+def _loss(d: ArrayLike, n_concrete: np.ndarray, n_glass: np.ndarray, p: SignalParams) -> np.ndarray:
     d = np.maximum(np.asarray(d, dtype=float), 1.0)
     nlos = (n_concrete + n_glass) > 0
     n = np.where(nlos, p.n_nlos, p.n_los)
@@ -130,7 +131,7 @@ def _padded(grid: Grid) -> np.ndarray:
     return pad
 
 
-def wall_crossings(grid: Grid, p, q) -> tuple[Any, Any]:
+def wall_crossings(grid: Grid, p: ArrayLike, q: ArrayLike) -> tuple[Any, Any]:
     """Concrete and glass wall stretches crossed by segments p -> q.
 
     p, q: (M, 2) or (2,) [m]. Returns two (M,) int arrays (or ints for (2,) input).
@@ -197,7 +198,7 @@ def wall_crossings(grid: Grid, p, q) -> tuple[Any, Any]:
     return nc, ng
 
 
-def rss(grid: Grid, params: SignalParams, p, q) -> Any:
+def rss(grid: Grid, params: SignalParams, p: ArrayLike, q: ArrayLike) -> Any:
     """Mean RSS [dBm] at q of a transmitter at p (no multipath), (M,) or scalar."""
     p = np.asarray(p, dtype=float)
     q = np.asarray(q, dtype=float)
@@ -209,7 +210,7 @@ def rss(grid: Grid, params: SignalParams, p, q) -> Any:
     return out
 
 
-def linked(grid: Grid, params: SignalParams, p, q) -> np.ndarray:
+def linked(grid: Grid, params: SignalParams, p: ArrayLike, q: ArrayLike) -> np.ndarray:
     """Bool (M,): RSS >= gamma in both directions (the paper's link, Sect. 2.2).
 
     The model is reciprocal (one transmit power, symmetric crossings), so both
@@ -251,7 +252,7 @@ def max_link_range(params: SignalParams) -> float:
 RAY_SPACING = 0.75  # [cells] image maps: largest gap between neighbouring rays, at the far corner
 
 
-def rss_field(grid: Grid, params: SignalParams, tx) -> np.ndarray:
+def rss_field(grid: Grid, params: SignalParams, tx: ArrayLike) -> np.ndarray:
     """Mean RSS [dBm] of a transmitter at ``tx`` (2,) [m] over every cell centre, (ny, nx).
 
     With vector walls it is exactly :func:`rss` from ``tx`` to each cell centre: the
@@ -317,7 +318,7 @@ def rss_field(grid: Grid, params: SignalParams, tx) -> np.ndarray:
     return params.tx_power_dbm - _loss(dcell * r, cum & 0xFFFF, cum >> 16, params)
 
 
-def measure_rss(grid: Grid, params: SignalParams, p, q, rng: np.random.Generator) -> np.ndarray:
+def measure_rss(grid: Grid, params: SignalParams, p: ArrayLike, q: ArrayLike, rng: np.random.Generator) -> np.ndarray:
     """Simulated RSS measurement [dBm]: the mean model plus multipath M ~ N(0, sigma^2)."""
     p = np.atleast_2d(np.asarray(p, dtype=float))
     q = np.atleast_2d(np.asarray(q, dtype=float))

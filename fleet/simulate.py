@@ -8,11 +8,14 @@ metrics can be recomputed from the rows alone.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from .planning.common import Plan
+from .grid import Point
+from .planning.common import Leg, Plan
 
 __all__ = ["Visit", "Trajectories", "simulate", "robot_rows", "position_at", "MAX_STEP"]
 
@@ -50,7 +53,7 @@ def _resample(path: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
     return np.vstack(pts), np.concatenate(s_out)
 
 
-def robot_rows(start, legs, speed: float, t0: float = 0.0) -> tuple[np.ndarray, list[tuple[int, float]]]:
+def robot_rows(start: Point, legs: Sequence[Leg], speed: float, t0: float = 0.0) -> tuple[np.ndarray, list[tuple[int, float]]]:
     """Trajectory rows (K, 3) [s, m, m] of one robot from ``t0`` at ``start``, following
     ``legs`` (each waits until its ``depart``), and its visits [(goal, time)]."""
     t = float(t0)
@@ -81,7 +84,7 @@ def simulate(plan: Plan, speed: float) -> Trajectories:
     return Trajectories(rows, visits)
 
 
-def position_at(rows: np.ndarray, t) -> np.ndarray:
+def position_at(rows: np.ndarray, t: ArrayLike) -> np.ndarray:
     """Positions (len(t), 2) [m] of one robot at times t [s], linear between rows."""
     t = np.atleast_1d(np.asarray(t, dtype=float))
     return np.column_stack([np.interp(t, rows[:, 0], rows[:, 1]), np.interp(t, rows[:, 0], rows[:, 2])])

@@ -31,9 +31,11 @@ there.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import ScenarioError
 
@@ -55,7 +57,7 @@ class WallSet:
     thickness: np.ndarray
 
     @staticmethod
-    def of(segments, materials, thickness=None) -> WallSet:
+    def of(segments: ArrayLike, materials: ArrayLike, thickness: ArrayLike | None = None) -> WallSet:
         seg = np.asarray(segments, dtype=float).reshape(-1, 2, 2)
         mat = np.asarray(materials, dtype=np.uint8).reshape(-1)
         if thickness is None:
@@ -72,7 +74,7 @@ class WallSet:
     def __len__(self) -> int:
         return len(self.segments)
 
-    def extended(self, segments, materials, thickness=None) -> WallSet:
+    def extended(self, segments: ArrayLike, materials: ArrayLike, thickness: ArrayLike | None = None) -> WallSet:
         """This set plus more walls (a new object; this one is unchanged)."""
         more = WallSet.of(segments, materials, thickness)
         return WallSet(
@@ -133,7 +135,7 @@ class _Pieces:
         d = b - a
         L = np.hypot(d[:, 0], d[:, 1])
         u = np.where(L[:, None] > 0, d / np.where(L > 0, L, 1.0)[:, None], [1.0, 0.0])
-        self._padded: tuple | None = None  # by _padded_pieces, on first use
+        self._padded: tuple[np.ndarray, ...] | None = None  # by _padded_pieces, on first use
         self.c = 0.5 * (a + b)
         self.u = u
         self.n = np.stack([-u[:, 1], u[:, 0]], axis=1)
@@ -212,7 +214,7 @@ def _clusters(bbox: np.ndarray, size: int = 8) -> list[tuple[np.ndarray, np.ndar
 # ------------------------------------------------------------------ segments
 
 
-def _rect_hit(pc: _Pieces, k: int, px, py, dx, dy) -> np.ndarray:
+def _rect_hit(pc: _Pieces, k: int, px: np.ndarray, py: np.ndarray, dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
     """Bool: segments p -> p + d meet body k (closed), by its two axes and the
     segment's normal."""
     cx, cy = pc.c[k]
@@ -234,7 +236,7 @@ def _rect_hit(pc: _Pieces, k: int, px, py, dx, dy) -> np.ndarray:
     return ok
 
 
-def _poly_hit(poly: np.ndarray, px, py, dx, dy) -> np.ndarray:
+def _poly_hit(poly: np.ndarray, px: np.ndarray, py: np.ndarray, dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
     """Bool: segments meet convex polygon ``poly`` (k, 2) ccw (closed)."""
     qx, qy = px + dx, py + dy
     ok = np.ones(px.shape, dtype=bool)
@@ -252,11 +254,11 @@ def _poly_hit(poly: np.ndarray, px, py, dx, dy) -> np.ndarray:
     return ok & pos & neg
 
 
-def _box(b, xlo, xhi, ylo, yhi) -> np.ndarray:
+def _box(b: np.ndarray, xlo: ArrayLike, xhi: ArrayLike, ylo: ArrayLike, yhi: ArrayLike) -> np.ndarray:
     return (xlo <= b[2]) & (xhi >= b[0]) & (ylo <= b[3]) & (yhi >= b[1])
 
 
-def segment_crossings(ws: WallSet, p: np.ndarray, q: np.ndarray, codes=(1, 2)) -> list[np.ndarray]:
+def segment_crossings(ws: WallSet, p: np.ndarray, q: np.ndarray, codes: tuple[int, ...] = (1, 2)) -> list[np.ndarray]:
     """Separate wall stretches of each material in ``codes`` crossed by segments p -> q.
 
     p, q: (M, 2) [m]. Returns one (M,) int64 array per material code. Segments are
@@ -318,7 +320,7 @@ def segment_crossings(ws: WallSet, p: np.ndarray, q: np.ndarray, codes=(1, 2)) -
 # ------------------------------------------------------------------ one transmitter, every cell
 
 
-def _padded_pieces(pc: _Pieces):
+def _padded_pieces(pc: _Pieces) -> tuple[np.ndarray, ...]:
     """Every piece (bodies, then overlaps) as a polygon padded to the same vertex count
     by repeating its last vertex: vertices (P, K, 2), edge normals (P, K, 2) (zero on
     padding edges), offsets (P, K), signs (P,), materials (P,). Cached."""
@@ -341,7 +343,7 @@ def _padded_pieces(pc: _Pieces):
     return got
 
 
-def field_crossings(ws: WallSet, tx, xs: np.ndarray, ys: np.ndarray, codes=(1, 2)) -> list[np.ndarray]:
+def field_crossings(ws: WallSet, tx: ArrayLike, xs: np.ndarray, ys: np.ndarray, codes: tuple[int, ...] = (1, 2)) -> list[np.ndarray]:
     """Crossings of segments from ``tx`` (2,) [m] to every point of the lattice
     ``xs`` (nx,) x ``ys`` (ny,) [m], evenly spaced: one (ny, nx) int array per material,
     equal to :func:`segment_crossings` on each point.
@@ -358,8 +360,8 @@ def field_crossings(ws: WallSet, tx, xs: np.ndarray, ys: np.ndarray, codes=(1, 2
         return out
     V, nrm, h, sign, mat = _padded_pieces(ws.pieces)
     slot = np.full(max(int(mat.max()), max(codes)) + 1, -1)
-    for i, c in enumerate(codes):
-        slot[c] = i
+    for i, code in enumerate(codes):
+        slot[code] = i
     keep = slot[mat] >= 0
     V, nrm, h, sign, mat = V[keep], nrm[keep], h[keep], sign[keep], slot[mat[keep]]
     P = len(V)
@@ -410,7 +412,7 @@ def field_crossings(ws: WallSet, tx, xs: np.ndarray, ys: np.ndarray, codes=(1, 2
 # ------------------------------------------------------------------ motion raster
 
 
-def rasterize_bodies(material: np.ndarray, resolution: float, origin, ws: WallSet) -> None:
+def rasterize_bodies(material: np.ndarray, resolution: float, origin: Sequence[float] | np.ndarray, ws: WallSet) -> None:
     """Burn wall bodies into the motion raster ``material`` (ny, nx) in place.
 
     A cell is a wall cell of a body's material when its centre lies in the body grown
