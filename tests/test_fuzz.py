@@ -60,6 +60,7 @@ FUZZ = settings(
 def _report_cases():
     yield
     sys.__stderr__.write("\nhypothesis cases tried per property: " + json.dumps(dict(CASES), sort_keys=True) + "\n")
+    sys.__stderr__.write("RobotAgent refusals seen: " + json.dumps(dict(AGENT_ERRORS.most_common(20)), indent=1) + "\n")
 
 
 BASE_SCN = random_office(4, 0)
@@ -593,6 +594,8 @@ def _agent_call(fn, msg):
 def test_robot_agent_under_adversarial_messages(data):
     CASES["robot_agent/runs"] += 1
     agent = _fresh_agent("r0")
+    others = {f"r{i}" for i in range(1, len(SMALL.robots))}
+    last_seq = agent.seq
     for _ in range(data.draw(st.integers(1, 8), label="steps")):
         action = data.draw(st.sampled_from(["plan", "clock", "clock", "peer_path", "peer_path", "obstacle", "peer_gone"]), label="action")
         CASES["robot_agent/" + action] += 1
@@ -616,7 +619,13 @@ def test_robot_agent_under_adversarial_messages(data):
             robot = data.draw(st.sampled_from(["r1", "r2", "x"]))
             _agent_call(agent.on_obstacle, _checked("obstacle", data.draw(obstacle_msg(robot)), robot))
         elif action == "peer_gone":
-            agent.on_peer_gone(data.draw(st.sampled_from(["r1", "r2", "r7"])))
+            gone = data.draw(st.sampled_from(["r1", "r2", "r7"]))
+            agent.on_peer_gone(gone)
+            assert gone not in agent.peers
+        # A plan is taken only when newer; peers are the scenario's other robots, not gone.
+        assert agent.seq >= last_seq
+        last_seq = agent.seq
+        assert set(agent.peers) <= others - agent.gone, (sorted(agent.peers), sorted(agent.gone))
 
 
 def test_basestation_obstacle_near_the_base_station():
@@ -634,15 +643,29 @@ def test_robot_agent_peer_path_without_poses():
     """Found by the fuzz: a schema-valid peer path with no poses -> IndexError."""
     agent = _fresh_agent("r0")
     msg = {"timestamp": timestamp(0.0), "frame_id": "map", "poses": [], "mission": NODE_MISSION, "robot": "r1", "seq": 0, "leg": 0, "priority": 0, "depart": 0.0, "sim_time": 0.0}
-    _agent_call(agent.on_peer_path, _checked("path", msg, "r1"))
+    with pytest.raises(ValueError, match="r1: path leg 0 is empty"):
+        agent.on_peer_path(_checked("path", msg, "r1"))
+    assert "r1" not in agent.peers
 
 
 def test_robot_agent_ca_fmm_leg_without_sources():
-    """Found by the fuzz: a ca-fmm leg with an empty sources list -> TypeError (None - float)."""
+    """Found by the fuzz: a ca-fmm leg with an empty sources list -> TypeError (None - float).
+    The fuzz's case (a target in a wall) is refused; the same leg to a free target is a
+    path from the start to the target."""
+    from fleet.errors import NoPathError
+
     agent = _fresh_agent("r0")
-    msg = {"mission": NODE_MISSION, "robot": "r0", "seq": 0, "sim_time": 0.0, "algorithm": "fmm", "start": [19.92282582077668, 0.0],
-           "legs": [{"kind": "visit", "goal": None, "target": [0.0, 0.0], "depart": 0.0, "planner": "ca-fmm", "priority": 0, "relays": None}], "relay_at": None}
-    _agent_call(agent.on_plan, _checked("plan", msg, "r0"))
+    leg = {"kind": "visit", "goal": None, "target": [0.0, 0.0], "depart": 0.0, "planner": "ca-fmm", "priority": 0, "relays": None}
+    msg = {"mission": NODE_MISSION, "robot": "r0", "seq": 0, "sim_time": 0.0, "algorithm": "fmm", "start": [19.92282582077668, 0.0], "legs": [leg], "relay_at": None}
+    with pytest.raises(NoPathError):
+        agent.on_plan(_checked("plan", msg, "r0"))
+    start, goal = [float(v) for v in SMALL.robots[0]], [float(v) for v in SMALL.goals[0]]
+    msg = dict(msg, seq=1, start=start, legs=[dict(leg, goal=0, target=goal)])
+    out = agent.on_plan(_checked("plan", msg, "r0"))
+    (kind, path), = out
+    assert kind == "path"
+    ends = [[p["position"]["x"], p["position"]["y"]] for p in (path["poses"][0], path["poses"][-1])]
+    assert ends == [start, goal]
 
 
 _FAR_PRELUDE = r"""
@@ -705,7 +728,3 @@ def test_far_coordinates_are_bounded(case):
     r = subprocess.run([sys.executable, "-c", _FAR_PRELUDE + FAR_CASES[case]], capture_output=True, text=True, timeout=120, cwd=str(Path(__file__).parent.parent))
     assert r.returncode == 0, f"exit {r.returncode}: {r.stdout[-500:]} {r.stderr[-1500:]}"
 
-
-def test_zz_agent_refusals_seen():
-    """Not a check: lists the documented refusals the agent fuzz provoked (pytest -s)."""
-    sys.__stderr__.write("\nRobotAgent refusals seen: " + json.dumps(dict(AGENT_ERRORS.most_common(20)), indent=1) + "\n")

@@ -356,9 +356,11 @@ _fuzz = settings(max_examples=300, deadline=None, suppress_health_check=[HealthC
 def test_decode_random_bytes_raise_only_message_error(data):
     for key in (key_for(MISSION, "clock"), key_for(MISSION, "pose", "r3")):
         try:
-            decode(key, data)
-        except MessageError:
-            pass
+            obj = decode(key, data)
+        except MessageError as e:
+            assert str(e) and "\n" not in str(e)  # one line
+        else:
+            assert isinstance(obj, dict) and obj.get("mission") == MISSION
 
 _json_values = st.recursive(
     st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=20),

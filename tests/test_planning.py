@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from fleet.errors import FleetError, InfeasibleDeployment
+from fleet.errors import InfeasibleDeployment
 from fleet.fmm import path_length, segment_clear
 from fleet.generate import random_office
 from fleet.grid import free_components
@@ -328,22 +328,11 @@ def test_shared_field_cache_changes_nothing(missions):
         assert with_cache == dumps(result_to_dict(missions[key][alg])), alg
 
 
-def test_field_cache_of_another_scenario_is_not_used_silently():
+def test_field_cache_of_another_scenario_is_refused():
+    """A cache made for another map would plan paths through this one's walls."""
     a, b = random_office(6, 1), random_office(6, 2)
-    try:
-        res = run_mission(b, "fmm", field_cache(a))
-    except (FleetError, ValueError):
-        return  # refusing a foreign cache is fine
-    grid_b = build_grid(b.map)
-    through = [
-        (ri, np.round(p, 2).tolist(), np.round(q, 2).tolist())
-        for ri, rp in enumerate(res.parts[0].plan.robots)
-        for leg in rp.legs
-        for p, q in zip(leg.path[:-1], leg.path[1:])
-        if not segment_clear(grid_b, p, q)
-    ]
-    assert not through, f"{len(through)} path segments cross walls of the scenario's own map, first: {through[0]}"
-    assert dumps(result_to_dict(res)) == dumps(result_to_dict(run_mission(b, "fmm")))
+    with pytest.raises(ValueError, match="field cache was made for another scenario's map"):
+        run_mission(b, "fmm", field_cache(a))
 
 
 # ------------------------------------------------------------------ fewer robots

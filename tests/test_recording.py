@@ -302,7 +302,8 @@ def test_flipped_bytes_give_a_log_error_or_a_clean_salvage(small_log, tmp_path):
         outcomes["complete" if log.complete else "salvage"] += 1
         # chunk CRCs: a damaged message is never returned, only a prefix of what was written
         assert as_tuples(log.messages) == msgs[: len(log.messages)], pos
-        assert list(iter_log(p)) is not None
+        streamed = as_tuples(iter_log(p))  # the linear scan: a prefix too
+        assert streamed == msgs[: len(streamed)], pos
     assert outcomes["salvage"] > 0 and outcomes["complete"] > 0
 
 

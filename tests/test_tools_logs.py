@@ -259,8 +259,9 @@ def test_replay_to_rerun(logs, tmp_path):
         assert p.returncode == 0, p.stderr[-2000:]
     try:
         from rerun.chunk import RrdReader
-    except ImportError:  # older rerun-sdk: no reader API; verify above is the check
-        return
+    except ImportError:
+        pytest.skip("this rerun-sdk has no rerun.chunk.RrdReader: the recording was written (and verified, "
+                    "with the rerun CLI) but its content is not read back")
     ml = read_mission_log(logs["dp"])
     ticks = tick_times(ml)
     chunks = {}

@@ -1,0 +1,16 @@
+"""Hypothesis profiles. CI (the CI environment variable set) runs the ``ci`` profile:
+derandomized (each property draws the same examples on every run, so a CI failure
+reproduces with ``HYPOTHESIS_PROFILE=ci python -m pytest ...``), a fixed example budget
+(hypothesis' 100 unless a test sets its own ``max_examples``), no example database.
+Elsewhere the ``dev`` profile draws new examples on every run. ``HYPOTHESIS_PROFILE``
+chooses either."""
+
+from __future__ import annotations
+
+import os
+
+from hypothesis import settings
+
+settings.register_profile("ci", derandomize=True, max_examples=100, database=None, print_blob=True)
+settings.register_profile("dev", max_examples=100)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE") or ("ci" if os.environ.get("CI") else "dev"))
