@@ -27,7 +27,7 @@ __all__ = ["LaunchConfig", "launch", "spawn_robot", "spawn_base", "stop_all", "w
 _PR_SET_PDEATHSIG = 1
 
 
-def _die_with_parent():
+def die_with_parent() -> None:
     # Linux: the child gets SIGKILL when the launcher dies, however it dies.
     try:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
@@ -60,13 +60,13 @@ def spawn_base(cfg: LaunchConfig, port: int, mission: str, log: str, extra=()) -
     args = [sys.executable, "-m", "basestation", cfg.scenario, "--algorithm", cfg.algorithm, "--mode", "router", "--listen", f"tcp/127.0.0.1:{port}",
             "--mission", mission, "--log", log, "--seed", str(cfg.seed), "--timeout", str(cfg.timeout),
             "--pace", str(cfg.pace), "--stall-timeout", str(cfg.stall_timeout), *extra]
-    return subprocess.Popen(args, preexec_fn=_die_with_parent)
+    return subprocess.Popen(args, preexec_fn=die_with_parent)
 
 
 def spawn_robot(robot: str, port: int, mission: str, seed: int = 0, quiet: bool = True, extra=(), env=None) -> subprocess.Popen:
     """A robot-agent process; ``env``: its environment (default: this one's)."""
     args = [sys.executable, "-m", "robot_agent", "--id", robot, "--mode", "client", "--connect", f"tcp/127.0.0.1:{port}", "--mission", mission, "--seed", str(seed), *extra]
-    return subprocess.Popen(args, preexec_fn=_die_with_parent, stdout=subprocess.DEVNULL if quiet else None, env=env)
+    return subprocess.Popen(args, preexec_fn=die_with_parent, stdout=subprocess.DEVNULL if quiet else None, env=env)
 
 
 def wait_listening(port: int, proc: subprocess.Popen, timeout: float, host: str = "127.0.0.1") -> None:

@@ -1,6 +1,6 @@
 """Fault campaign on multi-host missions (network namespaces; needs root).
 
-Every fault of tests/faultlab.py (robot killed, hung, link cut, link cut and restored,
+Every fault of harness/faultlab.py (robot killed, hung, link cut, link cut and restored,
 robot killed and restarted, base station killed; issue 11's: a robot killed or cut
 before the first visit, two robots killed at once, a robot that drives back into
 coverage), injected once per seed at a random mission time, on a mission
@@ -20,10 +20,10 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root: harness/
 
-import netlab  # noqa: E402
-from faultlab import FAULTS, run_fault, table  # noqa: E402
+from harness import netlab  # noqa: E402
+from harness.faultlab import FAULTS, run_fault, table  # noqa: E402
 
 
 def main(argv=None) -> int:

@@ -8,7 +8,7 @@
   same loopback in the same run. Target: <= 1.5 x the bare round trip.
 
 - live view (``--foxglove``): the same mission with and without ``fleet mission
-  --foxglove PORT``, a Foxglove protocol client (tests/foxglove_watch.py) subscribed to
+  --foxglove PORT``, a Foxglove protocol client (harness/foxglove_watch.py) subscribed to
   every channel, runs alternating; median wall times and their ratio. Target: the
   live view adds <= 10 % to the 30-robot mission's wall time.
 
@@ -115,8 +115,8 @@ def _mission_walls(path: Path, log: Path, port: int | None) -> tuple[float, floa
     watch = None
     argv = [sys.executable, "-m", "fleet", "mission", str(path), "-a", "dpa-fmm", "--log", str(log)]
     if port is not None:
-        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-        from foxglove_watch import Watch
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root: harness/
+        from harness.foxglove_watch import Watch
 
         argv += ["--foxglove", str(port)]
         watch = Watch(f"ws://127.0.0.1:{port}", timeout=900).start()
@@ -142,11 +142,11 @@ def _live_cpu(log: Path) -> tuple[float, int, int]:
     from fleet.recording import read_log
 
     msgs = [(m.topic, m.schema_name, m.data) for m in read_log(log).messages]
-    tests = Path(__file__).resolve().parents[1] / "tests"
-    code = ("import sys; sys.path.insert(0, sys.argv[1]); from foxglove_watch import Watch; "
+    root = Path(__file__).resolve().parents[1]  # harness/ is there
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); from harness.foxglove_watch import Watch; "
             "w = Watch(sys.argv[2], timeout=120).start(); w.join(float(sys.argv[3])); w.stop(); print(len(w.messages))")
     with LiveView("127.0.0.1", 0) as live:
-        viewer = subprocess.Popen([sys.executable, "-c", code, str(tests), live.url, "20"], stdout=subprocess.PIPE, text=True)
+        viewer = subprocess.Popen([sys.executable, "-c", code, str(root), live.url, "20"], stdout=subprocess.PIPE, text=True)
         live.wait_for_viewer(30)
         time.sleep(0.5)  # its other subscriptions
         c0 = time.process_time()

@@ -34,11 +34,11 @@ import yaml
 from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
 from mcap.records import Chunk
-from procs import reap
 from test_recording import kill_9_after
 
 from fleet.messages import encode, key_for
 from fleet.recording import DEFAULT_CHUNK_SIZE, LogError, Recorder, read_log
+from harness.procs import reap
 from tools.cli import main
 
 MISSION = "crash"

@@ -31,9 +31,6 @@ from pathlib import Path
 import psutil
 import pytest
 import yaml
-from procs import processes_named, reap
-from procs import wait_listening as _wait_listening
-from procs import wait_scenario as _wait_scenario
 
 from basestation.launch import LaunchConfig, spawn_base, spawn_robot
 from basestation.node import BaseStation
@@ -43,6 +40,9 @@ from fleet.mission import run_mission
 from fleet.recording import read_log
 from fleet.scenario import load_scenario, scenario_to_dict
 from fleet.transport import Bus, TransportConfig, free_port
+from harness.procs import processes_named, reap
+from harness.procs import wait_listening as _wait_listening
+from harness.procs import wait_scenario as _wait_scenario
 
 METRICS = ("d_max", "d_tot", "T", "C_mean", "C_min", "O_mean", "R", "goal_link")
 # Two small offices (goals, seed), as in tests/test_runtime.py.

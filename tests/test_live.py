@@ -1,5 +1,5 @@
 """The live view (``--foxglove``): a real WebSocket client speaking the Foxglove
-protocol (tests/foxglove_watch.py, on ``websockets``) subscribes to the channels and
+protocol (harness/foxglove_watch.py, on ``websockets``) subscribes to the channels and
 checks what arrives: from a :class:`fleet.live.LiveView` fed by hand, during a running
 ``fleet mission`` (real processes over Zenoh), and during a ``fleet replay --foxglove``
 of that mission's log, whose poses must arrive byte for byte as logged.
@@ -14,14 +14,14 @@ import sys
 import time
 
 import pytest
-from foxglove_watch import Watch
-from procs import reap
 
 from fleet.errors import FleetError
 from fleet.live import LiveView, parse_address, rss_color
 from fleet.messages import encode, key_for
 from fleet.recording import read_log
 from fleet.transport import free_port
+from harness.foxglove_watch import Watch
+from harness.procs import reap
 from tools.cli import main
 
 pytest.importorskip("foxglove")

@@ -3,35 +3,23 @@ nothing dropped from the log (issue "hardening", part 6).
 
 ``fleet mission`` of a generated 50-goal office with 50 robots: 52 processes (launcher,
 base station, 50 agents) over Zenoh on loopback. The run, the memory sampling and the
-log check are ``bench/load.py``'s (``python bench/load.py`` prints the same figures).
+log check are ``harness/load.py``'s (``python bench/load.py`` prints the same figures).
 About a minute on an idle machine (see docs/benchmarks.md, "Load: 50 robot processes").
 """
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import pytest
-from procs import processes_named
+
+from harness import load
+from harness.procs import processes_named
 
 N_ROBOTS = 50
 MISSION_TIMEOUT = 240.0  # [s] the base station's loop (--timeout); 41 s measured idle
 WALL_LIMIT = 280.0  # [s] the whole run; 59 s measured on an idle machine
-
-
-def _bench_load():
-    path = Path(__file__).resolve().parents[1] / "bench" / "load.py"
-    spec = importlib.util.spec_from_file_location("bench_load", path)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod  # dataclasses look their module up while the class is built
-    spec.loader.exec_module(mod)
-    return mod
-
-
-load = _bench_load()
 
 
 @pytest.mark.slow

@@ -24,8 +24,6 @@ import time
 
 import numpy as np
 import pytest
-from faultlab import SHADOW
-from procs import processes_named, reap
 from test_runtime import FAULT_LAYOUT, FAULT_SCN, _assert_all_ended, _events, _mission, _run_nodes, _unique, _write_scenario
 
 from basestation.node import BaseStation
@@ -37,6 +35,8 @@ from fleet.recording import read_log
 from fleet.replan import FALLBACK_METHOD, replan
 from fleet.scenario import scenario_from_dict
 from fleet.simulate import robot_rows, simulate
+from harness.faultlab import SHADOW
+from harness.procs import processes_named, reap
 from robot_agent.node import _dist_to_segment
 
 PACE = "20"  # simulated s per wall s: a kill at t = 1 s lands well before the first visit (t > 20 s)

@@ -3,7 +3,7 @@
 The base station, a Zenoh router (``fleet router``, standing in for zenohd) and every
 robot run in network namespaces of their own, joined by veth pairs; base station and
 robots are Zenoh clients of the router. Over several seeds, each fault of
-``tests/faultlab.py`` is injected once at a random time of the mission: a robot killed
+``harness/faultlab.py`` is injected once at a random time of the mission: a robot killed
 (``kill -9``), hung (SIGSTOP), its link cut for good, its link cut and restored (the
 robot rejoins), the base station killed. Each run checks: detection within the lease,
 the fault in the log, the mission replanned and completed, no message seen on the
@@ -20,9 +20,10 @@ import subprocess
 import sys
 import time
 
-import netlab
 import pytest
-from faultlab import FAULTS, LEASE_S, run_fault
+
+from harness import netlab
+from harness.faultlab import FAULTS, LEASE_S, run_fault
 
 SEEDS = (0, 1, 2)
 

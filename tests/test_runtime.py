@@ -30,8 +30,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from procs import Watch, event_goals, processes_named, reap
-from procs import wait_listening as _wait_listening
 
 from basestation.launch import LaunchConfig, spawn_base, spawn_robot
 from basestation.node import BaseStation
@@ -43,6 +41,8 @@ from fleet.recording import read_log, recover
 from tools.logdata import read_mission_log
 from fleet.scenario import load_scenario, scenario_from_dict, scenario_to_dict
 from fleet.transport import Bus, TransportConfig, free_port
+from harness.procs import Watch, event_goals, processes_named, reap
+from harness.procs import wait_listening as _wait_listening
 from robot_agent.node import AgentConfig, RobotAgent
 from tools.cli import main as cli_main
 

@@ -39,9 +39,6 @@ from pathlib import Path
 import pytest
 import trustme  # in the [test] extra: a missing one is an error, not a skip
 import yaml
-from procs import processes_named, reap
-from procs import wait_listening as _wait_listening
-from procs import wait_scenario as _wait_scenario
 from test_isolation_auth import _metrics, _pose, _rogue_messages  # the same rogue, over TLS
 
 from fleet.generate import random_office
@@ -50,6 +47,9 @@ from fleet.mission import run_mission
 from fleet.recording import read_log
 from fleet.scenario import load_scenario, scenario_to_dict
 from fleet.transport import Bus, TransportConfig, TransportError, free_port
+from harness.procs import processes_named, reap
+from harness.procs import wait_listening as _wait_listening
+from harness.procs import wait_scenario as _wait_scenario
 
 METRICS = ("d_max", "d_tot", "T", "C_mean", "C_min", "O_mean", "R", "goal_link")
 SCN = (3, 4)  # a small office (goals, seed), as in tests/test_isolation_auth.py

@@ -1,7 +1,7 @@
 """Fault injection on a multi-host mission: the harness behind tests/test_netns.py and
 ``bench/faults.py``.
 
-Topology (``tests/netlab.py``): a Zenoh router (``fleet router``, the stand-in for
+Topology (``harness/netlab.py``): a Zenoh router (``fleet router``, the stand-in for
 zenohd) in its own network namespace; the base station and every robot each in a
 namespace of its own, linked to the router by a veth pair and connected to it in
 client mode; an observer session in the test's own namespace, also a client of the
@@ -52,15 +52,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
-from netlab import Star
-from procs import Watch, processes_named, reap, wait_listening, wait_scenario
 
-from basestation.launch import _die_with_parent
+from basestation.launch import die_with_parent
 from fleet.generate import random_office
 from fleet.messages import decode
 from fleet.planning import ALGORITHMS
 from fleet.recording import read_log
 from fleet.scenario import scenario_from_dict, scenario_to_dict
+
+from .netlab import Star
+from .procs import Watch, processes_named, reap, wait_listening, wait_scenario
 
 __all__ = ["FAULTS", "FaultRun", "run_fault", "table"]
 
@@ -115,7 +116,7 @@ def _recovering(obs: Watch, robot: str) -> bool:
 def _spawn(args, out: Path) -> subprocess.Popen:
     f = open(out, "w")
     try:
-        return subprocess.Popen(args, stdout=f, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent)
+        return subprocess.Popen(args, stdout=f, stderr=subprocess.STDOUT, preexec_fn=die_with_parent)
     finally:
         f.close()
 
