@@ -1,4 +1,4 @@
-"""Path-loss fit benchmark: fleet.fit on 1 M simulated RSS samples (DESIGN.md "log").
+"""Path-loss fit benchmark: fleet.fit on 1 M simulated RSS samples (docs/benchmarks.md).
 
 A generated office (fleet.generate.random_office), a base station and R robots walking
 straight lines to random targets in 0.5 m steps; at every tick each robot measures the

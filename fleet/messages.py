@@ -1,7 +1,7 @@
 """Message contracts of the distributed runtime: Zenoh keys, JSON schemas, encode/decode.
 
 Pure adapter (no I/O, no clocks). Every message is one UTF-8 JSON object on one key of
-the mission's key space (DESIGN.md, "Zenoh key space")::
+the mission's key space (docs/contracts.md, "Zenoh key space and messages")::
 
     fleet/<mission>/base/plan/<robot>       fleet.Plan
     fleet/<mission>/base/clock              fleet.Clock

@@ -1,4 +1,4 @@
-"""Mission metrics exactly as DESIGN.md defines them, from timed trajectories alone.
+"""Mission metrics exactly as docs/metrics.md defines them, from timed trajectories alone.
 
 - d_i: length robot i travels; d_max, d_tot over the robots used.
 - T: time at which every goal has been visited and every robot has stopped [s].

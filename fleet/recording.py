@@ -1,6 +1,6 @@
 """MCAP recording and reading: the thin I/O adapter under the nodes and the offline tools.
 
-The log contract is in DESIGN.md ("MCAP log"): topic = Zenoh key, schema encoding
+The log contract is in docs/contracts.md ("MCAP log"): topic = Zenoh key, schema encoding
 ``jsonschema`` (the bytes of :func:`fleet.messages.schema_json`), message encoding
 ``json``, ``log_time`` = receive time in Unix ns.
 

@@ -1,4 +1,4 @@
-"""Plan/result JSON (contract v1, DESIGN.md) and the paper-style metrics tables.
+"""Plan/result JSON (contract v1, docs/contracts.md) and the paper-style metrics tables.
 
 Pure formatting: results in, plain dicts and strings out.
 """

@@ -1,4 +1,4 @@
-"""Scenario contract (YAML ``version: 1``, see DESIGN.md) and its validation.
+"""Scenario contract (YAML ``version: 1``, see docs/contracts.md) and its validation.
 
 Parsing turns a plain mapping into frozen dataclasses and reports every problem as a
 :class:`~fleet.errors.ScenarioError` naming the key or the item; nothing is half-loaded.

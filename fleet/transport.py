@@ -1,6 +1,6 @@
 """Zenoh transport adapter: one session per process, samples handed to a queue.
 
-Defaults follow DESIGN.md: peer mode, multicast scouting off, explicit loopback
+Defaults (docs/contracts.md): peer mode, multicast scouting off, explicit loopback
 endpoints, a 2 s link lease (a hung peer is noticed after ~2 s, a killed one at once).
 Any Zenoh JSON5 config file can replace the defaults (client mode to a zenohd router,
 TLS, user/password), given with ``config_file``; ``listen``/``connect``, when given,

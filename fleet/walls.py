@@ -4,7 +4,7 @@ A wall is a body: the rectangle of its ``thickness`` around its centre line, wit
 caps (it reaches thickness / 2 past each end), so walls meeting at a corner are one
 solid body. A segment crosses a wall stretch each time it enters and leaves the union of
 the bodies of one material: the separate stretches of the segment inside that union are
-counted, concrete and glass apart (DESIGN's signal notes). Bodies that touch or overlap
+counted, concrete and glass apart (the signal model of fleet/signal.py). Bodies that touch or overlap
 are one stretch; the two walls of a room are two.
 
 How it is counted, without sorting or sampling: the segment meets each body in a closed

@@ -1,4 +1,4 @@
-"""Mission metrics on hand-built trajectories (DESIGN.md, Metrics)."""
+"""Mission metrics on hand-built trajectories (docs/metrics.md)."""
 
 from __future__ import annotations
 

@@ -3,7 +3,7 @@
 :func:`read_mission_log` is the only I/O here (one :func:`fleet.recording.read_log` of
 the file); :func:`mission_log` turns what was read into a :class:`MissionLog`, and the
 other functions are pure: the epochs of the map (obstacle walls in force), the mission
-metrics (DESIGN.md "Metrics"), the link state of every robot at given times, and a
+metrics (docs/metrics.md), the link state of every robot at given times, and a
 timeline of what happened.
 
 The log is replayed the way the base station processed it (``basestation.node``), in
