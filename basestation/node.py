@@ -31,9 +31,9 @@ import numpy as np
 from fleet.errors import FleetError, InfeasibleDeployment
 from fleet.fit import FitError, report_samples
 from fleet.grid import free_components
-from fleet.messages import robot_index
 from fleet.metrics import MissionMetrics, mission_metrics
 from fleet.mission import snap_free
+from fleet.names import mission_robot, robot_id
 from fleet.planning import Problem, plan
 from fleet.planning.common import FieldCache, Leg
 from fleet.refit import RefitConfig, SampleWindow, broken_legs, refit, refit_due
@@ -47,17 +47,12 @@ DT = 0.5  # [s] simulation time per clock tick
 _NOTE = 512  # [chars] of a fit note in a fleet.Refit message
 
 
-def _r(i: int) -> str:
-    return f"r{i}"
+_r = robot_id
 
 
 def _index(name, n: int) -> int | None:
     """Robot index of ``name`` when it is one of this mission's r0..r{n-1}, else None."""
-    try:
-        i = robot_index(name)
-    except ValueError:
-        return None
-    return i if i < n else None
+    return mission_robot(name, n)
 
 
 @dataclass

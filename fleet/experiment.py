@@ -14,13 +14,13 @@ from typing import Any
 
 from .errors import FleetError
 from .mission import field_cache, run_mission
+from .names import METRICS
 from .planning import ALGORITHMS
 
 __all__ = ["Case", "case_seed", "run_case", "aggregate", "ROW_FIELDS", "NORMALISED"]
 
 NORMALISED = ("T", "C_mean", "C_min", "O_mean")  # normalised per scenario, as the paper does
-ROW_FIELDS = ("goals", "run", "seed", "layout", "algorithm", "d_max", "d_tot", "T", "C_mean", "C_min", "O_mean", "R", "goal_link",
-              *(f"{k}_norm" for k in NORMALISED), "error")
+ROW_FIELDS = ("goals", "run", "seed", "layout", "algorithm", *METRICS, *(f"{k}_norm" for k in NORMALISED), "error")
 
 
 @dataclass(frozen=True)
@@ -60,7 +60,7 @@ def run_case(case: Case, algorithms: Sequence[str] = ALGORITHMS) -> list[dict[st
 def aggregate(rows: list[dict[str, Any]]) -> list[tuple[int, str, dict[str, Any], int]]:
     """Mean metrics per (goals, algorithm): [(goals, algorithm, means, n_ok)]."""
     out = []
-    keys = ("d_max", "d_tot", "T", "C_mean", "C_min", "O_mean", "R", "goal_link", *(f"{k}_norm" for k in NORMALISED))
+    keys = (*METRICS, *(f"{k}_norm" for k in NORMALISED))
     for n in sorted({r["goals"] for r in rows}):
         for alg in ALGORITHMS:
             sel = [r for r in rows if r["goals"] == n and r["algorithm"] == alg and not r.get("error")]

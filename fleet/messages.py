@@ -38,6 +38,7 @@ from types import MappingProxyType
 from typing import Any
 
 from .errors import FleetError
+from .names import ALGORITHMS, robot_index  # re-exported: fleet.messages has always offered them
 
 __all__ = [
     "MESSAGE_VERSION",
@@ -69,9 +70,6 @@ MESSAGE_VERSION = 2
 their peers' published paths (:func:`fleet.planning.common.leg_coverage`)."""
 MAX_PAYLOAD_BYTES = 4 * 1024 * 1024
 """Largest payload :func:`encode` produces and :func:`decode` accepts (4 MiB)."""
-
-ALGORITHMS = ("fmm", "ca-fmm", "dp-fmm", "dpa-fmm")
-"""Planner names (the same as :data:`fleet.planning.ALGORITHMS`; a test checks it)."""
 
 
 class MessageError(FleetError, ValueError):
@@ -105,13 +103,6 @@ def check_name(value: Any, what: str = "name") -> str:
     if not isinstance(value, str) or _NAME_RE.fullmatch(value) is None:
         raise MessageError(f"invalid {what} {_short(value)}: expected 1 to 64 of [A-Za-z0-9_-]")
     return value
-
-
-def robot_index(robot: Any) -> int:
-    """Index of a mission robot id: 'r12' -> 12; anything else (also 'r012') ValueError."""
-    if not isinstance(robot, str) or re.fullmatch(r"r(0|[1-9][0-9]{0,5})", robot) is None:
-        raise ValueError(f"robot id must look like r0, r1, ...: got {_short(robot)}")
-    return int(robot[1:])
 
 
 def _check_robot(value: Any) -> str:

@@ -11,11 +11,12 @@ import math
 import numpy as np
 
 from .mission import MissionResult
+from .names import ALGORITHMS, METRICS
 
 __all__ = ["RESULT_VERSION", "result_to_dict", "results_document", "dumps", "metrics_table", "METRIC_COLUMNS", "paper_trends"]
 
 RESULT_VERSION = 1
-METRIC_COLUMNS = ("d_max", "d_tot", "T", "C_mean", "C_min", "O_mean", "R", "goal_link")
+METRIC_COLUMNS = METRICS
 
 
 def _r(x, nd=4):
@@ -136,7 +137,7 @@ def paper_trends(metrics: dict[str, dict]) -> list[tuple[bool, str]]:
     Returns (holds, sentence) per trend, with the figures that decide it.
     """
     m = metrics
-    need = ("fmm", "ca-fmm", "dp-fmm", "dpa-fmm")
+    need = ALGORITHMS
     if any(a not in m or m[a] is None for a in need):
         return [(False, "the four planners are needed to compare trends (" + ", ".join(a for a in need if not m.get(a)) + " missing)")]
     fmm, ca, dp, dpa = (m[a] for a in need)

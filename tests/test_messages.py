@@ -144,10 +144,23 @@ def test_foxglove_layouts():
     assert set(log["required"]) == {"timestamp", "level", "message", "name", "file", "line"}
 
 
-def test_algorithms_match_the_planner():
-    from fleet.planning import ALGORITHMS
+@pytest.mark.parametrize("name, index", [("r0", 0), ("r7", 7), ("r12", 12), ("r012", None), ("r", None), ("R1", None),
+                                         ("r-1", None), ("base", None), (12, None), (None, None), ("r1 ", None)])
+def test_one_rule_for_robot_ids(name, index):
+    """The base station, the robot agents and the log reader read robot ids alike."""
+    from basestation import node as base_node
+    from fleet.names import mission_robot, robot_id
+    from tools import logdata
 
-    assert tuple(M.ALGORITHMS) == tuple(ALGORITHMS)
+    assert mission_robot(name) == index
+    assert logdata._index(name) == index
+    assert base_node._index(name, 100) == index
+    if index is None:
+        with pytest.raises(ValueError, match="robot id must look like r0, r1"):
+            M.robot_index(name)
+    else:
+        assert M.robot_index(name) == index and robot_id(index) == name
+        assert mission_robot(name, index) is None and base_node._index(name, index) is None  # not one of the first `index` robots
 
 
 @pytest.mark.parametrize("name", sorted(EXAMPLES))

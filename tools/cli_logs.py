@@ -21,13 +21,15 @@ from pathlib import Path
 from fleet.errors import FleetError
 from fleet.files import write_output
 from fleet.live import foxglove_address
+from fleet.names import METRICS
 from fleet.transport import add_transport_options, transport_from_options
 
 __all__ = ["register", "cmd_metrics", "cmd_replay", "cmd_figure", "cmd_recover", "republish"]
 
 _ORDER = ("fmm", "ca-fmm", "dp-fmm", "dpa-fmm")
 CSV_FIELDS = ("file", "mission", "scenario", "goals", "robots", "algorithm", "d_max", "d_tot", "T", "T_norm", "C_mean", "C_min", "O_mean", "R", "goal_link", "complete")
-_GROUP_KEYS = ("d_max", "d_tot", "T_norm", "C_mean", "C_min", "O_mean", "R", "goal_link")
+# The group averages: the metrics, T normalised per scenario instead of T.
+_GROUP_KEYS = tuple("T_norm" if k == "T" else k for k in METRICS)
 
 
 # ------------------------------------------------------------------ helpers

@@ -39,6 +39,7 @@ from fleet.errors import FleetError
 from fleet.grid import Grid
 from fleet.messages import MessageError, decode, parse_key
 from fleet.metrics import MissionMetrics, adjacency, connectivity, mission_metrics
+from fleet.names import mission_robot
 from fleet.recording import LogRead, read_log
 from fleet.scenario import Scenario, Wall, build_grid, scenario_from_message, wall_from_message
 from fleet.signal import SignalParams
@@ -252,10 +253,7 @@ def mission_of(log: LogRead) -> tuple[str, dict, dict]:
     )
 
 
-def _index(name) -> int | None:
-    if isinstance(name, str) and len(name) > 1 and name[0] == "r" and name[1:].isdigit():
-        return int(name[1:])
-    return None
+_index = mission_robot  # the one rule for robot ids (fleet.names)
 
 
 def _wall_of(w) -> Wall:

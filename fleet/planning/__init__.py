@@ -1,7 +1,8 @@
 """The four planners of the paper: FMM, CA-FMM (Sect. 4), DP-FMM (Sect. 5.1), DPA-FMM (Sect. 5.2)."""
 
+from ..names import ALGORITHMS
 from .baselines import plan_ca_fmm, plan_fmm
-from .common import ALGORITHMS, FieldCache, Leg, Plan, Problem, RobotPlan
+from .common import FieldCache, Leg, Plan, Problem, RobotPlan
 from .deploy import plan_dp_fmm, plan_dpa_fmm
 
 __all__ = ["ALGORITHMS", "FieldCache", "Leg", "Plan", "Problem", "RobotPlan", "plan", "plan_fmm", "plan_ca_fmm", "plan_dp_fmm", "plan_dpa_fmm"]

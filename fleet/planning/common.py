@@ -29,7 +29,6 @@ __all__ = [
     "hungarian",
 ]
 
-ALGORITHMS = ("fmm", "ca-fmm", "dp-fmm", "dpa-fmm")
 BLOCK_RADIUS = 0.5  # [m] disc around a standing robot that CA-FMM treats as an obstacle
 UNREACHABLE = 1e12  # eq. 4 cost of a pair that no path joins
 CA_GAIN = 1.0  # F_c = 1 + CA_GAIN * f: speed gain at full signal (eq. 3)

@@ -1,0 +1,43 @@
+"""The names every layer shares, in one place: planner names, metric names, robot ids.
+
+No imports beyond the standard library, so the message adapter, the planners, the
+reports and the tools can all use it.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Any
+
+__all__ = ["ALGORITHMS", "METRICS", "robot_id", "robot_index", "mission_robot"]
+
+ALGORITHMS = ("fmm", "ca-fmm", "dp-fmm", "dpa-fmm")
+"""The planners, in the paper's order."""
+
+METRICS = ("d_max", "d_tot", "T", "C_mean", "C_min", "O_mean", "R", "goal_link")
+"""A mission's metrics (docs/metrics.md), in the order of the paper's tables."""
+
+_ROBOT_ID = re.compile(r"r(0|[1-9][0-9]{0,5})")
+
+
+def robot_id(index: int) -> str:
+    """The id of the robot at ``index`` of the scenario's robots: 12 -> 'r12'."""
+    return f"r{int(index)}"
+
+
+def robot_index(robot: Any) -> int:
+    """Index of a mission robot id: 'r12' -> 12; anything else (also 'r012') ValueError."""
+    if not isinstance(robot, str) or _ROBOT_ID.fullmatch(robot) is None:
+        text = repr(robot).replace("\n", "\\n").replace("\r", "\\r")
+        text = text if len(text) <= 80 else text[:77] + "..."
+        raise ValueError(f"robot id must look like r0, r1, ...: got {text}")
+    return int(robot[1:])
+
+
+def mission_robot(name: Any, n: int | None = None) -> int | None:
+    """The index of ``name`` when it is a robot id (and below ``n`` when given), else None."""
+    try:
+        i = robot_index(name)
+    except ValueError:
+        return None
+    return i if n is None or i < n else None
