@@ -660,8 +660,8 @@ def test_dp_relays_between_depths_shorten_the_chains(n, seed, monkeypatch):
     hops of the goals (summed) and the deepest goal are no more than when relays come
     only for goals out of reach, and fewer in sum; every goal is still visited
     connected."""
-    from fleet.planning import deploy, plan
     from fleet.mission import field_cache, problem_of
+    from fleet.planning import deploy, plan
 
     scn = random_office(n, seed)
     cache = field_cache(scn)

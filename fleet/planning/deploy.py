@@ -638,7 +638,6 @@ class _Deploy:
         if not len(K):
             return False
         g = self.p.signal.gamma_dbm
-        n = len(todo)
         H = _hops(self.A[np.ix_(todo, todo)])  # hops among the goals still to visit
 
         def via(L: np.ndarray) -> np.ndarray:
@@ -676,7 +675,7 @@ class _Deploy:
             if not good.any():
                 continue
             disp = np.hypot(*(K - self.pos[r]).T)
-            for k in np.flatnonzero(good):
+            for k in np.flatnonzero(good).tolist():
                 key = (-int(newly[k]), -float(saved[k]), float(disp[k]), r, int(k))
                 if best is None or key < best[0]:
                     best = (key, r, int(k), rest)
