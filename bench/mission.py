@@ -78,10 +78,10 @@ def bench_distributed(counts, algorithms=("ca-fmm", "dpa-fmm")):
     """The robots' distributed planning: from the first plan message to the last robot's
     paths of that plan (receive times in the mission's log), against the base station
     computing every path itself (the offline planner in this process, fresh caches)."""
+    from fleet.messages import decode
     from fleet.mission import problem_of, run_mission
     from fleet.planning import plan
     from fleet.recording import read_log
-    from fleet.messages import decode
     from fleet.scenario import build_grid
 
     print("== distributed planning: plan message -> last robot's paths (processes over Zenoh) vs the base station planning every path")

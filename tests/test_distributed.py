@@ -26,6 +26,8 @@ import re
 
 import numpy as np
 import pytest
+from test_runtime import FAULT_LAYOUT, FAULT_SCN, _LoopbackBus, _mission, _run_nodes, _write_scenario
+from test_tools_logs import _obstacle_near_path
 
 from fleet.generate import random_office
 from fleet.messages import decode, encode, key_for, schema_for_kind
@@ -33,8 +35,6 @@ from fleet.mission import problem_of, run_mission
 from fleet.planning import plan
 from fleet.scenario import build_grid, scenario_from_dict, scenario_to_dict
 from fleet.transport import DROP_ENV
-from test_runtime import _LoopbackBus, _mission, _run_nodes, _write_scenario, FAULT_LAYOUT, FAULT_SCN
-from test_tools_logs import _obstacle_near_path
 
 CA_PLANNERS = ("ca-fmm", "dp-fmm", "dpa-fmm")
 
@@ -189,7 +189,9 @@ def test_a_lost_peer_path_gives_a_bounded_wait_and_a_plan_from_the_others(algori
 
 
 def _path_msg(agent_name, seq, leg, priority, points):
-    pose = lambda x, y: {"position": {"x": x, "y": y, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+    def pose(x, y):
+        return {"position": {"x": x, "y": y, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+
     return {"timestamp": {"sec": 0, "nsec": 0}, "frame_id": "map", "poses": [pose(*p) for p in points], "mission": "equiv",
             "robot": agent_name, "seq": seq, "leg": leg, "priority": priority, "depart": 0.0, "sim_time": 0.0}
 

@@ -38,13 +38,13 @@ from fleet.messages import decode, encode, key_for, parse_key, schema_for_kind
 from fleet.mission import run_mission
 from fleet.planning import ALGORITHMS
 from fleet.recording import read_log, recover
-from tools.logdata import read_mission_log
 from fleet.scenario import load_scenario, scenario_from_dict, scenario_to_dict
 from fleet.transport import Bus, TransportConfig, free_port
 from harness.procs import Watch, event_goals, processes_named, reap
 from harness.procs import wait_listening as _wait_listening
 from robot_agent.node import AgentConfig, RobotAgent
 from tools.cli import main as cli_main
+from tools.logdata import read_mission_log
 
 PY = sys.executable
 METRICS = ("d_max", "d_tot", "T", "C_mean", "C_min", "O_mean", "R", "goal_link")

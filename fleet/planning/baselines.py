@@ -5,7 +5,7 @@ allocated to goals by the Hungarian method on the cost of eq. 4.
 from __future__ import annotations
 
 from ..errors import InfeasibleDeployment
-from .common import FieldCache, Leg, Plan, Planner, Problem, RobotPlan, eq4_cost, hungarian, leg_coverage, peer_leg, point_tuples
+from .common import FieldCache, Leg, PeerLeg, Plan, Planner, Problem, RobotPlan, eq4_cost, hungarian, leg_coverage, peer_leg, point_tuples
 
 __all__ = ["plan_fmm", "plan_ca_fmm"]
 
@@ -46,7 +46,7 @@ def plan_ca_fmm(problem: Problem, cache: FieldCache | None = None) -> Plan:
     alloc = _allocate(problem, "ca-fmm", pl)
     c_base = eq4_cost(problem.grid, problem.base[None, :], problem.goals)[0]
     alloc.sort(key=lambda rg: (c_base[rg[1]], rg[1]))
-    before = []
+    before: list[PeerLeg] = []
     for k, (ri, gi) in enumerate(alloc):
         sources, standing = leg_coverage(problem.base, before, ri)
         path = pl.ca_path(problem.robots[ri], problem.goals[gi], sources, standing)
