@@ -70,7 +70,7 @@ def refit_summary(refits: list, prior, world=None) -> str:
         for k in ("l0_db", "n_los", "n_nlos", "wall_db", "glass_db", "sigma2_los", "sigma2_nlos"):
             se = last["stderr"].get(k)
             w = f"   world {getattr(world, k):8.3f}" if world is not None else ""
-            lines.append(f"    {k:<12} {last['params'][k]:8.3f} {'+- %.3f' % se if se is not None else '(prior)':>10}   prior {getattr(prior, k):8.3f}{w}")
+            lines.append(f"    {k:<12} {last['params'][k]:8.3f} {f'+- {se:.3f}' if se is not None else '(prior)':>10}   prior {getattr(prior, k):8.3f}{w}")
     return "\n".join(lines)
 
 

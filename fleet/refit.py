@@ -81,7 +81,7 @@ class SampleWindow:
         self.total = 0  # samples ever added
         # Wall crossings by exact segment, for the grid they were counted on: robots that
         # stand (relays, robots waiting) repeat the same segments tick after tick.
-        self._grid = None
+        self._grid: Grid | None = None
         self._seen: dict = {}
 
     def __len__(self) -> int:
@@ -97,7 +97,7 @@ class SampleWindow:
             return
         nc, ng = self._crossings(grid, tx, rx)
         d = np.hypot(*(rx - tx).T)
-        cols = (d, nc, ng, np.asarray(rss, float), np.asarray(link, np.int64), np.asarray(t, float))
+        cols: tuple[np.ndarray, ...] = (d, nc, ng, np.asarray(rss, float), np.asarray(link, np.int64), np.asarray(t, float))
         if m > self.capacity:  # only the newest fit
             cols = tuple(c[-self.capacity :] for c in cols)
             m = self.capacity

@@ -17,8 +17,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import yaml
-
 from test_runtime import _run_nodes
+
 from fleet.fit import fit_path_loss
 from fleet.generate import random_office
 from fleet.messages import decode

@@ -139,7 +139,7 @@ def refit_table(ml, label: str) -> str:
     for k in ("l0_db", "n_los", "n_nlos", "wall_db", "glass_db", "sigma2_los", "sigma2_nlos"):
         se = last["stderr"].get(k)
         w = f" {getattr(world, k):>9.3f}" if world is not None else ""
-        lines.append(f"  {k:<12} {last['params'][k]:>9.3f} {('%.3f' % se) if se is not None else '(prior)':>9} {last['prior'][k]:>9.3f}{w}")
+        lines.append(f"  {k:<12} {last['params'][k]:>9.3f} {f'{se:.3f}' if se is not None else '(prior)':>9} {last['prior'][k]:>9.3f}{w}")
     return "\n".join(lines)
 
 
