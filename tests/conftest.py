@@ -14,3 +14,9 @@ from hypothesis import settings
 settings.register_profile("ci", derandomize=True, max_examples=100, database=None, print_blob=True)
 settings.register_profile("dev", max_examples=100)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE") or ("ci" if os.environ.get("CI") else "dev"))
+
+# Processes the tests start (a recorder child run as a script, a bench, a harness
+# helper) import harness/ as the tests do: pytest's ``pythonpath = ["."]`` reaches only
+# this process, so the repository root goes on the children's PYTHONPATH too.
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+os.environ["PYTHONPATH"] = os.pathsep.join([_ROOT, *(p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p and p != _ROOT)])
