@@ -689,7 +689,10 @@ def test_ctrl_c_stops_every_process_and_leaves_a_readable_log(tmp_path, fault_sc
     log = tmp_path / "c.mcap"
     with open(tmp_path / "out.txt", "w") as fo, open(tmp_path / "err.txt", "w") as fe:
         proc = subprocess.Popen(
-            [PY, "-m", "fleet", "mission", str(scn_path), "--log", str(log), "--mission", mission, "--timeout", "90"],
+            # --pace 8: the 64 s mission lasts ~8 s of wall time, so the Ctrl-C at 5 s
+            # always lands mid-mission (unpaced, a fast machine finished the mission
+            # before the watcher saw t = 5 s and the signal came too late: exit 0)
+            [PY, "-m", "fleet", "mission", str(scn_path), "--log", str(log), "--mission", mission, "--timeout", "90", "--pace", "8"],
             stdout=fo, stderr=fe, cwd=tmp_path, start_new_session=True,
         )
     try:
