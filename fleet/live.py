@@ -42,6 +42,7 @@ DEFAULT_HOST = "127.0.0.1"
 QUEUE_SIZE = 8192  # messages waiting for the server thread; more are dropped
 SCENE_INTERVAL = 0.5  # [s] wall time between scene updates while messages arrive
 BATCH_INTERVAL = 0.05  # [s] the server thread wakes this often and serves all that is queued
+FLUSH_LINGER = 0.5  # [s] the server stays up after the last message, so the SDK can send it
 CATCH_UP_DELAY = 0.2  # [s] after a subscription, before its topic's latest message is sent again
 REFRESH_INTERVAL = 3.0  # [s] the scene is sent again at least this often
 LINK_SPAN_DB = 20.0  # [dB] above γ at which a link is drawn fully green
@@ -294,6 +295,11 @@ class LiveView:
             return
         self._stop.set()
         self._thread.join(timeout)
+        if self.served:
+            # The SDK sends on its own threads: messages logged just now may still be on
+            # their way to a viewer, and stopping the server drops them (a replay's last
+            # poses went missing about once in three runs).
+            time.sleep(FLUSH_LINGER)
         self._server.stop()
 
     # -- the server thread
