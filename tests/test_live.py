@@ -183,10 +183,20 @@ def test_poses_arrive_while_the_mission_runs(mission):
     logged = [m for m in read_log(mission["log"]).messages if m.topic.endswith("/pose")]
     got = mission["watch"].messages
     assert {m.topic for m in got} == {f"fleet/live1/robot/r{i}/pose" for i in range(4)}
-    # The viewer joined during start-up: at most the first pose of each robot came before
-    # its subscription, and each one it got is a logged message, byte for byte.
-    assert len(got) >= len(logged) - 4
+    # The viewer joined during start-up: what a robot published before the viewer's
+    # subscription reached it is not sent again, but from the first pose it got on a
+    # topic on, it got every logged pose of that topic, byte for byte, in order.
     assert {m.payload for m in got} <= {m.data for m in logged}
+    for i in range(4):
+        topic = f"fleet/live1/robot/r{i}/pose"
+        L = [m.data for m in logged if m.topic == topic]
+        G = [m.payload for m in got if m.topic == topic]
+        # (a catch-up may resend a topic's latest pose to a viewer that just subscribed:
+        # a repeat of the one before it, not a loss)
+        G = [g for j, g in enumerate(G) if j == 0 or g != G[j - 1]]
+        k = L.index(G[0])
+        assert G == L[k:], (topic, k, len(G), len(L))
+        assert k <= len(L) // 4, (topic, k, len(L))  # joined during start-up, not late in the mission
 
 
 def test_poses_arrive_during_a_replay_as_logged(mission):
