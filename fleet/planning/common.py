@@ -266,8 +266,10 @@ class Planner:
         _, ii, jj = self._coarse()
         return 1.0 + CA_GAIN * f[np.ix_(ii, jj)]
 
-    def blocked(self, standing, keep) -> np.ndarray | None:
-        """Discs around standing robots, except those that cover a point in ``keep``."""
+    def blocked(self, standing, keep, source=None) -> np.ndarray | None:
+        """Discs around standing robots, except those that cover a point in ``keep``.
+        The cell of ``source`` (the field's source) stays free: a disc that misses the
+        point may still cover its cell's centre."""
         standing = [s for s in standing if all(np.hypot(*(np.asarray(s) - np.asarray(k))) > BLOCK_RADIUS + 1e-6 for k in keep)]
         if not standing:
             return None
@@ -280,6 +282,10 @@ class Planner:
                 continue
             sub = np.hypot(self._cx[jm][None, :] - s[0], self._cy[im][:, None] - s[1]) <= rr
             out[np.ix_(im, jm)] |= sub
+        if source is not None:
+            ti, tj = self.grid.cell_of(np.asarray(source, dtype=float))
+            if 0 <= ti < out.shape[0] and 0 <= tj < out.shape[1]:
+                out[ti, tj] = False
         return out
 
     # -- paths ----------------------------------------------------------------
@@ -301,13 +307,24 @@ class Planner:
         T = self._plain.get(key)
         if T is None:
             start = np.asarray(start, dtype=float)
-            si, sj = self.grid.cell_of(start)
-            margin = LIMIT_MARGIN_CELLS * self.grid.resolution
             guess = PLAIN_STRETCH * float(np.hypot(*(start - np.asarray(target, float)))) + PLAIN_SLACK
-            T = travel_time_field(self.grid, target, 1.0, limit=guess)
-            if not (0 <= si < T.shape[0] and 0 <= sj < T.shape[1] and T[si, sj] + margin < guess):
-                T = self.plain_field(target)
+            T = self._banded_field(start, target, 1.0, guess, lambda: self.plain_field(target))
         return self._finish(descend(self.grid, T, start, target))
+
+    def _banded_field(self, start, target, speed, guess: float, full, blocked=None) -> np.ndarray:
+        """Travel time from ``target`` marched only to ``guess`` [s] (scikit-fmm's narrow
+        band) when that reaches LIMIT_MARGIN_CELLS past ``start``, else ``full()``.
+
+        The descent from ``start`` reads T only a few cells around the path, all below
+        T(start) + margin, and a band holds exactly the full solve's values there, so
+        the path is the same as from the full field."""
+        si, sj = self.grid.cell_of(start)
+        ny, nx = self.grid.shape
+        margin = LIMIT_MARGIN_CELLS * self.grid.resolution / float(np.min(speed))
+        T = travel_time_field(self.grid, target, speed, blocked=blocked, limit=guess)
+        if 0 <= si < ny and 0 <= sj < nx and T[si, sj] + margin < guess:
+            return T
+        return full()
 
     def leg_path(self, start, target, planner: str, sources=(), standing=()) -> np.ndarray:
         """The path of a leg as :class:`Leg` describes it (what a robot agent calls)."""
@@ -325,27 +342,13 @@ class Planner:
         if np.allclose(start, target):
             return np.array([start, target])
         F = self.coverage_speed(sources)
-        blk = self.blocked(standing, keep=(start, target))
-        if blk is not None:
-            # A disc that misses the target point may still cover its cell's centre;
-            # the target is the field's source and must stay free.
-            ti, tj = self.grid.cell_of(target)
-            if 0 <= ti < blk.shape[0] and 0 <= tj < blk.shape[1]:
-                blk[ti, tj] = False
-        si, sj = self.grid.cell_of(start)
-        inside = 0 <= si < F.shape[0] and 0 <= sj < F.shape[1]
-        # The march stops a little past the start (scikit-fmm's narrow band): the
-        # descent reads T only at cells a few cells around the path, all below
-        # T(start) + margin, and those hold exactly the full solve's values. The first
-        # band is a guess (F >= 1, so T is at most the geodesic length, and the
-        # geodesic is mostly within straight line + a few metres); when the start falls
-        # outside it, the full field is solved. Same paths, about half the marching.
-        margin = LIMIT_MARGIN_CELLS * self.grid.resolution / float(F.min())
+        blk = self.blocked(standing, keep=(start, target), source=target)
+        # The first band is a guess (F >= 1, so T is at most the geodesic length, and
+        # the geodesic is mostly within straight line + a few metres); when the start
+        # falls outside it, the full field is solved. Same paths, about half the marching.
         guess = LIMIT_STRETCH * float(np.hypot(*(start - target))) + LIMIT_SLACK
         for b in (blk, None) if blk is not None else (None,):
-            T = travel_time_field(self.grid, target, F, blocked=b, limit=guess)
-            if not (inside and T[si, sj] + margin < guess):
-                T = travel_time_field(self.grid, target, F, blocked=b)
+            T = self._banded_field(start, target, F, guess, lambda b=b: travel_time_field(self.grid, target, F, blocked=b), blocked=b)
             walls = self.grid.walls if b is None else (self.grid.walls | b)
             try:
                 return self._finish(descend(self.grid, T, start, target, walls=walls), walls)
