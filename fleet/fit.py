@@ -397,6 +397,251 @@ def _class_sigma2_smoothed(e: np.ndarray, size: np.ndarray, sm_order: np.ndarray
     return s2, se, m
 
 
+@dataclass(frozen=True, eq=False)
+class _Data:
+    """Stage 0, the validated measurements: (N,) arrays and the LoS / NLoS split."""
+
+    d: np.ndarray  # distance [m]
+    nw: np.ndarray  # concrete crossings (int)
+    ng: np.ndarray  # glass crossings (int)
+    rss: np.ndarray  # [dBm]
+    los: np.ndarray  # bool: the segment crosses nothing
+    nlos: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return int(self.rss.shape[0])
+
+    @property
+    def n_los(self) -> int:
+        return int(self.los.sum())
+
+    @property
+    def n_nlos(self) -> int:
+        return int(self.nlos.sum())
+
+
+def _validate(distance: object, n_walls: object, n_glass: object, rss: object) -> _Data:
+    r = _as_1d("rss", rss)
+    n = r.shape[0]
+    d = _as_1d("distance", distance, n)
+    nw = _as_1d("n_walls", n_walls, n, np.int64)
+    ng = _as_1d("n_glass", n_glass, n, np.int64)
+    for name, a in (("rss", r), ("distance", d)):
+        bad = np.flatnonzero(~np.isfinite(a))
+        if len(bad):
+            raise FitError(f"{name}: sample {int(bad[0])} is not a finite number")
+    if (d < 0).any() or (nw < 0).any() or (ng < 0).any():
+        raise FitError("distances and wall crossings must be >= 0")
+    if n < 3:
+        raise FitError(f"{n} measurements: at least 3 are needed to fit the path loss")
+    nlos = (nw + ng) > 0
+    return _Data(d, nw, ng, r, ~nlos, nlos)
+
+
+@dataclass(frozen=True, eq=False)
+class _Identified:
+    """Stage 1, what the data can identify: the design matrix and the columns fitted."""
+
+    X: np.ndarray  # (N, 5) columns of _COLS: [1, -10 log10 d * LoS, -10 log10 d * NLoS, -n_walls, -n_glass]
+    beta_prior: np.ndarray  # (5,) the prior's value per column (a = P_tx - L0 first)
+    free: tuple[int, ...]  # columns fitted from the data, in order
+    notes: tuple[str, ...]  # why each other column keeps the prior
+
+
+def _identify_parameters(data: _Data, prior: SignalParams) -> _Identified:
+    """The design matrix, and which of its columns the data identify: what the data say
+    nothing about (no sample of the kind, collinear with the columns before) keeps the prior."""
+    n, los, nlos, nw, ng = data.n, data.los, data.nlos, data.nw, data.ng
+    L = -10.0 * np.log10(np.maximum(data.d, 1.0))
+    X = np.empty((n, 5))
+    X[:, 0] = 1.0
+    X[:, 1] = L * los
+    X[:, 2] = L * nlos
+    X[:, 3] = -nw
+    X[:, 4] = -ng
+    beta_prior = np.array([prior.tx_power_dbm - prior.l0_db, prior.n_los, prior.n_nlos, prior.wall_db, prior.glass_db])
+    notes: list[str] = []
+    candidates = []
+    reasons = {
+        1: "no LoS samples" if data.n_los == 0 else None,
+        2: "no NLoS samples" if data.n_nlos == 0 else None,
+        3: "no sample crosses a concrete wall" if not (nw > 0).any() else None,
+        4: "no glass crossings" if not (ng > 0).any() else None,
+    }
+    for c in range(5):
+        if reasons.get(c):
+            notes.append(f"{_COLS[c]}: {reasons[c]}; kept the prior {beta_prior[c]:g}")
+        else:
+            candidates.append(c)
+    free, collinear = _identify(X.T @ X, candidates)
+    for c in collinear:
+        notes.append(f"{_COLS[c]}: not separable from the other parameters in these data; kept the prior {beta_prior[c]:g}")
+    if 0 not in free:
+        raise FitError("the measurements do not determine the transmit power budget P_tx - L0")
+    if n - len(free) < 2:
+        raise FitError(f"{n} measurements are too few to fit {len(free)} parameters")
+    return _Identified(X, beta_prior, tuple(free), tuple(notes))
+
+
+def _series(data: _Data, link: object, order: object, window: int, symmetric: bool) -> _Smoothing | None:
+    """The series of the moving average (None without ``link``), cut where the wall crossings change."""
+    if link is None:
+        return None
+    n = data.n
+    link_a = _as_1d("link", link, n, np.int64)
+    order_a = np.arange(n, dtype=float) if order is None else _as_1d("order", order, n)
+    if not np.isfinite(order_a).all():
+        raise FitError("order: times must be finite")
+    breaks = data.nw * (int(data.ng.max()) + 1) + data.ng
+    return _runs(link_a, order_a, window, breaks, symmetric)
+
+
+@dataclass(frozen=True, eq=False)
+class _Solution:
+    """Stage 2, one weighted least-squares solution."""
+
+    beta: np.ndarray  # (5,) every column: fitted, or its (prior or held) fixed value
+    Ginv: np.ndarray  # inverse normal matrix of the free columns
+    free: tuple[int, ...]
+    w: np.ndarray  # (N,) the weights it was solved with
+
+
+class _Solver:
+    """Weighted least squares with the attenuations bounded below by 0.
+
+    State: the columns still free, the fixed value of each other column, the columns
+    held at 0 (a wall or glass attenuation that came out negative leaves the free set
+    for good, so later solves keep it at 0) and the notes saying so.
+    """
+
+    def __init__(self, ident: _Identified, y: np.ndarray) -> None:
+        self.X = ident.X
+        self.y = y
+        self.fixed = ident.beta_prior.copy()
+        self.free = list(ident.free)
+        self.held: list[int] = []
+        self.notes: list[str] = []
+
+    def solve(self, w: np.ndarray) -> _Solution:
+        while True:
+            beta, Ginv = _wls(self.X, self.y, w, self.free, np.where(np.isin(np.arange(5), self.free), 0.0, self.fixed))
+            neg = [c for c in self.free if c in (3, 4) and beta[c] < 0]
+            if not neg:
+                return _Solution(beta, Ginv, tuple(self.free), w)
+            c = neg[0]
+            self.notes.append(f"{_COLS[c]}: the least-squares value {beta[c]:.3g} dB is negative; held at 0")
+            self.free = [f for f in self.free if f != c]
+            self.fixed[c] = 0.0
+            self.held.append(c)
+
+
+@dataclass(frozen=True)
+class _Variances:
+    """Stage 3, the multipath variance per class ("los", "nlos"): value, standard error, method."""
+
+    sigma2: dict[str, float]
+    se2: dict[str, float | None]
+    method: dict[str, str]
+
+    def weights(self, los: np.ndarray) -> np.ndarray:
+        # Noise-free data (sigma2 = 0) would give infinite weights: floor them.
+        return np.where(los, 1.0 / max(self.sigma2["los"], 1e-12), 1.0 / max(self.sigma2["nlos"], 1e-12))
+
+
+def _variances(data: _Data, X: np.ndarray, sol: _Solution, sm: _Smoothing | None, prior: SignalParams, window: int) -> _Variances:
+    """sigma2, se2 and method per class, from the residuals of the fit ``sol``: the
+    moving average of the residual series (raw - model, so that the model's own trend
+    is not smoothed into the fading), else the regression residuals, else the prior."""
+    sigma2 = {"los": prior.sigma2_los, "nlos": prior.sigma2_nlos}
+    se2: dict[str, float | None] = {"los": None, "nlos": None}
+    method = {"los": "prior", "nlos": "prior"}
+    n = data.n
+    resid = data.rss - X @ sol.beta
+    size = np.ones(n, np.int64)
+    e_fast = np.zeros(n)
+    if sm is not None:
+        smooth_e, size = _apply(sm, resid)
+        e_fast = resid - smooth_e
+    Xf = X[:, list(sol.free)]
+    lev = np.einsum("ij,jk,ik->i", Xf, sol.Ginv, Xf) * sol.w
+    for cls, mask, cnt in (("los", data.los, data.n_los), ("nlos", data.nlos, data.n_nlos)):
+        if cnt == 0:
+            continue
+        got = _class_sigma2_smoothed(e_fast, size, sm.order, mask) if sm is not None else None
+        if got is not None:
+            sigma2[cls], se2[cls], used = got
+            method[cls] = f"moving average (W = {window}, {used} samples)"
+            continue
+        dof = float(cnt - lev[mask].sum())
+        if dof >= 2:
+            s2 = float((resid[mask] ** 2).sum() / dof)
+            sigma2[cls] = s2
+            se2[cls] = s2 * math.sqrt(2.0 / dof)
+            method[cls] = "regression residuals"
+    return _Variances(sigma2, se2, method)
+
+
+@dataclass(frozen=True, eq=False)
+class _Estimate:
+    """Stage 4, the final solution's standard errors and fitted mean."""
+
+    se_beta: dict[int, float]  # standard error per free column
+    model: np.ndarray  # (N,) fitted mean RSS
+    resid: np.ndarray  # (N,) raw - model
+
+
+def _standard_errors(data: _Data, X: np.ndarray, sol: _Solution) -> _Estimate:
+    """s^2 (X^T W X)^-1 with s^2 the weighted residual variance."""
+    model = X @ sol.beta
+    resid = data.rss - model
+    dof = data.n - len(sol.free)
+    s2w = float((sol.w * resid**2).sum() / dof)
+    cov = s2w * sol.Ginv
+    se_beta = {c: float(math.sqrt(max(cov[k, k], 0.0))) for k, c in enumerate(sol.free)}
+    return _Estimate(se_beta, model, resid)
+
+
+def _fitted_params(beta: np.ndarray, free: tuple[int, ...], sigma2: Mapping[str, float], prior: SignalParams) -> SignalParams:
+    for c, name in ((1, "n_los"), (2, "n_nlos")):
+        if c in free and beta[c] <= 0:
+            raise FitError(
+                f"{name}: the fitted exponent {beta[c]:.3g} is not positive: the RSS does not fall with distance "
+                "(are the transmitter and receiver positions right?)"
+            )
+    p_tx = prior.tx_power_dbm
+    vals = dict(
+        tx_power_dbm=p_tx,
+        l0_db=float(p_tx - beta[0]),
+        n_los=float(beta[1]),
+        n_nlos=float(beta[2]),
+        wall_db=float(beta[3]),
+        glass_db=float(beta[4]),
+        sigma2_los=float(sigma2["los"]),
+        sigma2_nlos=float(sigma2["nlos"]),
+        gamma_dbm=prior.gamma_dbm,
+    )
+    try:
+        return SignalParams(**vals)
+    except ScenarioError as e:
+        # A salvaged or short log can identify a model no building has (an exponent
+        # near 0): say so as a fit failure, which the tools report with the file.
+        raise FitError(f"the fitted model is outside the physical range ({e}): the data cannot identify it") from None
+
+
+def _variance_notes(data: _Data, var: _Variances, smoothed: bool, prior: SignalParams) -> list[str]:
+    notes = []
+    for cls, cnt in (("los", data.n_los), ("nlos", data.n_nlos)):
+        label = "LoS" if cls == "los" else "NLoS"
+        if var.method[cls] == "regression residuals":
+            why = f"fewer than {MIN_SMOOTHED} {label} samples in smoothed series" if smoothed else "no series or repeated samples to smooth"
+            notes.append(f"sigma2_{cls}: {why}; estimated from the regression residuals instead")
+        elif var.method[cls] == "prior":
+            why = f"no {label} samples" if cnt == 0 else f"too few {label} samples"
+            notes.append(f"sigma2_{cls}: {why}; kept the prior {getattr(prior, 'sigma2_' + cls):g}")
+    return notes
+
+
 def fit_path_loss(
     distance,
     n_walls,
@@ -417,196 +662,54 @@ def fit_path_loss(
     symmetric: shrink windows evenly near the ends of a series (for series in time; use
     False for repeats of one position pair, which have no trend). prior: P_tx, gamma and
     whatever the data cannot identify (default :class:`SignalParams`).
+
+    Stages: validate, identify (design matrix, columns the data determine), the series
+    of the moving average, then 1) ordinary least squares, 2) the multipath variance
+    per class from its residuals, 3) the fit weighted by it (once more when a variance
+    came from the regression residuals, which depend on the fit), 4) standard errors.
     """
     prior = prior or SignalParams()
     _check_window(window)
-    rss = _as_1d("rss", rss)
-    n = rss.shape[0]
-    d = _as_1d("distance", distance, n)
-    nw = _as_1d("n_walls", n_walls, n, np.int64)
-    ng = _as_1d("n_glass", n_glass, n, np.int64)
-    for name, a in (("rss", rss), ("distance", d)):
-        bad = np.flatnonzero(~np.isfinite(a))
-        if len(bad):
-            raise FitError(f"{name}: sample {int(bad[0])} is not a finite number")
-    if (d < 0).any() or (nw < 0).any() or (ng < 0).any():
-        raise FitError("distances and wall crossings must be >= 0")
-    if n < 3:
-        raise FitError(f"{n} measurements: at least 3 are needed to fit the path loss")
+    data = _validate(distance, n_walls, n_glass, rss)
+    ident = _identify_parameters(data, prior)
+    sm = _series(data, link, order, window, symmetric)
+    solver = _Solver(ident, data.rss)
+    sol = solver.solve(np.ones(data.n))
+    var = _variances(data, ident.X, sol, sm, prior, window)
+    sol = solver.solve(var.weights(data.los))
+    if any(m == "regression residuals" for m in var.method.values()):
+        var = _variances(data, ident.X, sol, sm, prior, window)  # residual variances of the final fit
+        sol = solver.solve(var.weights(data.los))
+    est = _standard_errors(data, ident.X, sol)
+    params = _fitted_params(sol.beta, sol.free, var.sigma2, prior)
 
-    nlos = (nw + ng) > 0
-    los = ~nlos
-    n_los, n_nlos = int(los.sum()), int(nlos.sum())
-    L = -10.0 * np.log10(np.maximum(d, 1.0))
-    X = np.empty((n, 5))
-    X[:, 0] = 1.0
-    X[:, 1] = L * los
-    X[:, 2] = L * nlos
-    X[:, 3] = -nw
-    X[:, 4] = -ng
-    p_tx = prior.tx_power_dbm
-    beta_prior = np.array([p_tx - prior.l0_db, prior.n_los, prior.n_nlos, prior.wall_db, prior.glass_db])
-    notes: list[str] = []
-
-    # Identifiability: what the data say nothing about keeps the prior.
-    free = []
-    reasons = {
-        1: "no LoS samples" if n_los == 0 else None,
-        2: "no NLoS samples" if n_nlos == 0 else None,
-        3: "no sample crosses a concrete wall" if not (nw > 0).any() else None,
-        4: "no glass crossings" if not (ng > 0).any() else None,
-    }
-    for c in range(5):
-        if reasons.get(c):
-            notes.append(f"{_COLS[c]}: {reasons[c]}; kept the prior {beta_prior[c]:g}")
-        else:
-            free.append(c)
-    G = X.T @ X
-    free, collinear = _identify(G, free)
-    for c in collinear:
-        notes.append(f"{_COLS[c]}: not separable from the other parameters in these data; kept the prior {beta_prior[c]:g}")
-    if 0 not in free:
-        raise FitError("the measurements do not determine the transmit power budget P_tx - L0")
-    if n - len(free) < 2:
-        raise FitError(f"{n} measurements are too few to fit {len(free)} parameters")
-
-    # Series for the moving average; cut where the wall crossings change.
-    sm = None
-    if link is not None:
-        link = _as_1d("link", link, n, np.int64)
-        order = np.arange(n, dtype=float) if order is None else _as_1d("order", order, n)
-        if not np.isfinite(order).all():
-            raise FitError("order: times must be finite")
-        breaks = nw * (int(ng.max()) + 1) + ng
-        sm = _runs(link, order, window, breaks, symmetric)
-
-    held: list[int] = []  # columns held at their bound (an attenuation < 0)
-
-    def solve(w, free):
-        while True:
-            beta, Ginv = _wls(X, rss, w, free, np.where(np.isin(np.arange(5), free), 0.0, beta_prior))
-            neg = [c for c in free if c in (3, 4) and beta[c] < 0]
-            if not neg:
-                return beta, Ginv, free
-            c = neg[0]
-            notes.append(f"{_COLS[c]}: the least-squares value {beta[c]:.3g} dB is negative; held at 0")
-            free = [f for f in free if f != c]
-            beta_prior[c] = 0.0
-            held.append(c)
-
-    # 1) ordinary least squares; 2) multipath variance per class; 3) weighted fit.
-    w = np.ones(n)
-    beta, Ginv, free = solve(w, free)
-    sigma2 = {"los": prior.sigma2_los, "nlos": prior.sigma2_nlos}
-    se2: dict[str, float | None] = {"los": None, "nlos": None}
-    method = {"los": "prior", "nlos": "prior"}
-    prior_s2 = dict(sigma2)
-
-    def variances(beta, Ginv, free, w):
-        """sigma2, se2 and method per class, from the residuals of the fit ``beta``: the
-        moving average of the residual series (raw - model, so that the model's own
-        trend is not smoothed into the fading), else the regression residuals."""
-        resid = rss - X @ beta
-        size_ = np.ones(n, np.int64)
-        e_fast = np.zeros(n)
-        if sm is not None:
-            smooth_e, size_ = _apply(sm, resid)
-            e_fast = resid - smooth_e
-        Xf = X[:, free]
-        lev = np.einsum("ij,jk,ik->i", Xf, Ginv, Xf) * w
-        for cls, mask, cnt in (("los", los, n_los), ("nlos", nlos, n_nlos)):
-            if cnt == 0:
-                continue
-            got = _class_sigma2_smoothed(e_fast, size_, sm.order, mask) if sm is not None else None
-            if got is not None:
-                sigma2[cls], se2[cls], used = got
-                method[cls] = f"moving average (W = {window}, {used} samples)"
-                continue
-            dof = float(cnt - lev[mask].sum())
-            if dof >= 2:
-                s2 = float((resid[mask] ** 2).sum() / dof)
-                sigma2[cls] = s2
-                se2[cls] = s2 * math.sqrt(2.0 / dof)
-                method[cls] = "regression residuals"
-            else:
-                method[cls], sigma2[cls], se2[cls] = "prior", prior_s2[cls], None
-
-    def weights():
-        # Noise-free data (sigma2 = 0) would give infinite weights: floor them.
-        return np.where(los, 1.0 / max(sigma2["los"], 1e-12), 1.0 / max(sigma2["nlos"], 1e-12))
-
-    variances(beta, Ginv, free, w)
-    w = weights()
-    beta, Ginv, free = solve(w, free)
-    if any(m == "regression residuals" for m in method.values()):
-        variances(beta, Ginv, free, w)  # residual variances of the final fit
-        w = weights()
-        beta, Ginv, free = solve(w, free)
-    model = X @ beta
-    resid = rss - model
-    dof = n - len(free)
-    s2w = float((w * resid**2).sum() / dof)
-    cov = s2w * Ginv
-    se_beta = {c: float(math.sqrt(max(cov[k, k], 0.0))) for k, c in enumerate(free)}
-    for c, name in ((1, "n_los"), (2, "n_nlos")):
-        if c in free and beta[c] <= 0:
-            raise FitError(
-                f"{name}: the fitted exponent {beta[c]:.3g} is not positive: the RSS does not fall with distance "
-                "(are the transmitter and receiver positions right?)"
-            )
-    vals = dict(
-        tx_power_dbm=p_tx,
-        l0_db=float(p_tx - beta[0]),
-        n_los=float(beta[1]),
-        n_nlos=float(beta[2]),
-        wall_db=float(beta[3]),
-        glass_db=float(beta[4]),
-        sigma2_los=float(sigma2["los"]),
-        sigma2_nlos=float(sigma2["nlos"]),
-        gamma_dbm=prior.gamma_dbm,
-    )
-    try:
-        params = SignalParams(**vals)
-    except ScenarioError as e:
-        # A salvaged or short log can identify a model no building has (an exponent
-        # near 0): say so as a fit failure, which the tools report with the file.
-        raise FitError(f"the fitted model is outside the physical range ({e}): the data cannot identify it") from None
     stderr: dict[str, float | None] = {k: None for k in PARAM_NAMES}
     fitted = []
-    for c, name in enumerate(_COLS):
-        if c in free:
-            stderr[name] = se_beta[c]
-            fitted.append(name)
-    for cls, cnt in (("los", n_los), ("nlos", n_nlos)):
-        label = "LoS" if cls == "los" else "NLoS"
-        if method[cls] != "prior":
-            stderr[f"sigma2_{cls}"] = se2[cls]
+    for c in sol.free:
+        stderr[_COLS[c]] = est.se_beta[c]
+        fitted.append(_COLS[c])
+    for cls in ("los", "nlos"):
+        if var.method[cls] != "prior":
+            stderr[f"sigma2_{cls}"] = var.se2[cls]
             fitted.append(f"sigma2_{cls}")
-        if method[cls] == "regression residuals":
-            why = f"fewer than {MIN_SMOOTHED} {label} samples in smoothed series" if sm is not None else "no series or repeated samples to smooth"
-            notes.append(f"sigma2_{cls}: {why}; estimated from the regression residuals instead")
-        elif method[cls] == "prior":
-            why = f"no {label} samples" if cnt == 0 else f"too few {label} samples"
-            notes.append(f"sigma2_{cls}: {why}; kept the prior {getattr(prior, 'sigma2_' + cls):g}")
     if sm is not None:
-        smoothed, size = _apply(sm, rss)
+        smoothed, size = _apply(sm, data.rss)
     else:
-        smoothed, size = rss.copy(), np.ones(n, np.int64)
-    samples = FitSamples(d, nw, ng, rss, smoothed, size, model)
+        smoothed, size = data.rss.copy(), np.ones(data.n, np.int64)
     return FitResult(
         params=params,
         prior=prior,
         stderr=stderr,
         fitted=tuple(k for k in PARAM_NAMES if k in fitted),
-        rmse=float(math.sqrt(np.mean(resid**2))),
-        n_samples=n,
-        n_samples_los=n_los,
-        n_samples_nlos=n_nlos,
+        rmse=float(math.sqrt(np.mean(est.resid**2))),
+        n_samples=data.n,
+        n_samples_los=data.n_los,
+        n_samples_nlos=data.n_nlos,
         window=int(window),
-        sigma2_method=dict(method),
-        notes=tuple(notes),
-        held=tuple(_COLS[c] for c in held),
-        samples=samples,
+        sigma2_method=dict(var.method),
+        notes=ident.notes + tuple(solver.notes) + tuple(_variance_notes(data, var, sm is not None, prior)),
+        held=tuple(_COLS[c] for c in solver.held),
+        samples=FitSamples(data.d, data.nw, data.ng, data.rss, smoothed, size, est.model),
     )
 
 
