@@ -4,7 +4,6 @@ the MCAP recorder. ``run(config)`` is the whole process; ``__main__`` parses arg
 
 from __future__ import annotations
 
-import signal
 import sys
 import time
 from dataclasses import dataclass, field
@@ -13,8 +12,10 @@ from pathlib import Path
 import yaml
 
 from fleet.errors import FleetError
+from fleet.interrupt import StopSignals
 from fleet.live import live_view, tee
 from fleet.messages import MessageError, decode, encode, key_for, parse_key, schema_for_kind
+from fleet.metrics import MissionMetrics
 from fleet.recording import Recorder
 from fleet.refit import RefitConfig
 from fleet.scenario import load_scenario, scenario_to_dict
@@ -22,7 +23,7 @@ from fleet.transport import Bus, TransportConfig
 
 from .node import DT, BaseStation, _index
 
-__all__ = ["BaseConfig", "run", "EXIT_OK", "EXIT_ABORTED", "EXIT_UNVISITED", "EXIT_INTERRUPTED", "EXIT_CODES"]
+__all__ = ["BaseConfig", "BaseStationProcess", "run", "EXIT_OK", "EXIT_ABORTED", "EXIT_UNVISITED", "EXIT_INTERRUPTED", "EXIT_CODES"]
 
 # The exit status of `fleet basestation` and of `fleet mission` (which returns the base
 # station's). A robot agent has its own: 3 no mission found, 4 base station lost.
@@ -74,179 +75,162 @@ def refit_summary(refits: list, prior, world=None) -> str:
     return "\n".join(lines)
 
 
-def run(cfg: BaseConfig, out=sys.stdout) -> int:
-    scn = load_scenario(cfg.scenario)
-    mission = cfg.mission or scn.name
-    log_path = Path(cfg.log) if cfg.log else Path("logs") / f"{mission}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
-    log_path.parent.mkdir(parents=True, exist_ok=True)
-    node = BaseStation(scn, cfg.algorithm, mission, cfg.seed, cfg.dt, refit=cfg.refit)
-    stop = {"flag": False}
+@dataclass(frozen=True)
+class _Outcome:
+    """A mission that ran to its end (every goal visited or not)."""
 
-    def on_signal(signum, frame):
-        stop["flag"] = True
+    metrics: MissionMetrics
+    metrics_prior: MissionMetrics | None  # the same plan judged under the prior, when the world's radio differs
+    wall: float  # [s] from the first plan to the end
 
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    pfx = f"fleet/{mission}/"
-    status = EXIT_OK
-    try:
-        with live_view(cfg.foxglove, out) as live, Recorder(log_path) as rec, Bus(cfg.transport) as bus:
-            rec = tee(rec, live)  # the live view (if any) is fed every message the log gets
-            rec.add_metadata(
-                "fleet.scenario",
-                {"yaml": yaml.safe_dump(scenario_to_dict(scn), sort_keys=False), "mission": mission, "algorithm": cfg.algorithm, "seed": str(cfg.seed)},
-            )
 
-            def publish(items):
-                for kind, robot, obj in items:
-                    key = key_for(mission, kind, robot)
-                    data = encode(schema_for_kind(kind), obj)
-                    bus.put(key, data)
-                    rec.write(key, schema_for_kind(kind), data, time.time_ns())
+class BaseStationProcess:
+    """One run of the base-station process.
 
-            def log(level: int, text: str):
-                now = time.time_ns()
-                obj = {"timestamp": {"sec": now // 10**9, "nsec": now % 10**9}, "level": level, "message": text[:4000], "name": "basestation", "file": "basestation/run.py", "line": 0}
-                rec.write("/log", "foxglove.Log", encode("foxglove.Log", obj), now)
+    State: the configuration, the scenario and the :class:`BaseStation` node; while the
+    mission runs, the recorder (teed to the live view), the Zenoh bus, the stop flag
+    (SIGINT / SIGTERM) and the wall time of the last pose or path from a robot (what
+    ``--stall-timeout`` counts from). :meth:`run` is the whole process.
+    """
 
-            def aborted_in_log(why: str) -> None:
-                try:
-                    publish([("event", None, node.event("mission_aborted", None, sorted(set(range(len(scn.goals))) - node.visited), why))])
-                    log(4, f"mission aborted: {why}")
-                except Exception:
-                    pass  # the transport may be gone: the stderr line still says it
+    def __init__(self, cfg: BaseConfig, out=sys.stdout):
+        self.cfg = cfg
+        self.out = out
+        self.scn = load_scenario(cfg.scenario)
+        self.mission = cfg.mission or self.scn.name
+        self.log_path = Path(cfg.log) if cfg.log else Path("logs") / f"{self.mission}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        self.node = BaseStation(self.scn, cfg.algorithm, self.mission, cfg.seed, cfg.dt, refit=cfg.refit)
+        self.stop = StopSignals()
+        self.rec = None  # the recorder (teed to the live view), while run() runs
+        self.bus: Bus | None = None
+        self.last_progress = 0.0  # [s] monotonic time of the last pose or path from a robot
 
-            scen = encode("fleet.Scenario", node.scenario_msg())
-            bus.subscribe(pfx + "robot/**")
-            bus.watch_liveliness(pfx + "alive/*")
-            bus.queryable(key_for(mission, "scenario"), lambda: scen)
-            bus.token(key_for(mission, "alive"))
-            bus.put(key_for(mission, "scenario"), scen)
-            rec.write(key_for(mission, "scenario"), "fleet.Scenario", scen, time.time_ns())
-            print(f"base station: mission {mission}, {node.n} robots expected, {cfg.algorithm}, log {log_path}", file=out, flush=True)
+    # ------------------------------------------------------------------ the process
 
-            progress = {"t": time.monotonic()}  # last pose or path from a robot
-
-            def handle(item) -> None:
-                if item.kind in ("alive", "gone"):
-                    try:
-                        _, _, who = parse_key(item.key)
-                    except MessageError:
-                        return
-                    i = None if who is None else _index(who, node.n)
-                    if i is None:
-                        return
-                    items = node.on_alive(i) if item.kind == "alive" else node.on_gone(i)
-                    for _, _, ev in items:
-                        log(3 if item.kind == "gone" else 2, ev["detail"])
-                    publish(items)
-                    return
-                try:
-                    _, kind, who = parse_key(item.key)
-                    schema = schema_for_kind(kind)
-                except MessageError as e:
-                    node.invalid += 1
-                    log(3, f"dropped message: {e}")
-                    return
-                rec.write(item.key, schema, item.payload, item.recv_ns)
-                try:
-                    msg = decode(item.key, item.payload)
-                except MessageError as e:
-                    node.invalid += 1
-                    log(3, f"dropped invalid message: {e}")
-                    return
-                try:
-                    if kind == "pose":
-                        publish(node.on_pose(msg))
-                        progress["t"] = time.monotonic()
-                    elif kind == "path":
-                        node.on_path(msg)
-                        progress["t"] = time.monotonic()
-                    elif kind == "obstacle":
-                        publish(node.on_obstacle(msg))
-                    elif kind == "rss":
-                        node.on_rss(msg)
-                except (FleetError, ValueError) as e:
-                    node.invalid += 1
-                    log(3, f"dropped {kind} message it cannot act on: {e}")
-
+    def run(self) -> int:
+        cfg = self.cfg
+        status = EXIT_OK
+        outcome = None
+        with self.stop:
             try:
-                # Start-up: every robot alive (its subscriptions are declared before its token).
-                t0 = time.monotonic()
-                while len(node.alive) < node.n:
-                    if stop["flag"]:
-                        raise _Stop("interrupted during start-up", EXIT_INTERRUPTED)
-                    if time.monotonic() - t0 > cfg.startup_timeout:
-                        missing = sorted(set(range(node.n)) - node.alive)
-                        raise _Stop(f"robots {[f'r{i}' for i in missing]} did not join within {cfg.startup_timeout:g} s")
-                    item = bus.get(0.2)
-                    if item is not None:
-                        handle(item)
-                startup = time.monotonic() - t0
-                print(f"base station: all {node.n} robots joined in {startup:.1f} s", file=out, flush=True)
-                publish([("event", None, node.event("mission_start", None, [], f"{node.n} robots, {len(scn.goals)} goals"))])
-                publish(node.plan_round("initial plan"))
-                publish(node.next())
-                t_start = time.monotonic()
-                t_tick = t_start
-                last_print = 0.0
-                while not node.done:
-                    if stop["flag"]:
-                        raise _Stop("interrupted", EXIT_INTERRUPTED)
-                    now = time.monotonic()
-                    if now - t_start > cfg.timeout:
-                        raise _Stop(f"mission ran past its {cfg.timeout:g} s wall-time limit")
-                    if now - max(t_tick, progress["t"]) > cfg.stall_timeout:
-                        late = sorted(i for i in node.alive if node.reported.get(i, -1) < node.tick)
-                        raise _Stop(f"tick {node.tick} stalled for {cfg.stall_timeout:g} s waiting for {[f'r{i}' for i in late]}")
-                    item = bus.get(0.05)
-                    if item is not None:
-                        handle(item)
-                        # Drain what is queued before deciding on the tick.
-                        while True:
-                            more = bus.get(0.0)
-                            if more is None:
-                                break
-                            handle(more)
-                    if node.tick_complete():
-                        # --pace: a tick no sooner than dt / pace after the previous one
-                        due = t_tick + node.dt / cfg.pace if cfg.pace > 0 else 0.0
-                        if time.monotonic() >= due:
-                            items = node.next()
-                            publish(items)
-                            for kind, _, obj in items:
-                                if kind == "refit":
-                                    log(3 if obj.get("error") else 2, obj["detail"])
-                            t_tick = time.monotonic()
-                        else:
-                            time.sleep(min(0.01, due - time.monotonic()))
-                    if cfg.progress and (time.monotonic() - last_print > 1.0 or node.done):
-                        last_print = time.monotonic()
-                        c, n = node.connected_now()
-                        print(f"  t = {node.tick * node.dt:7.1f} s   goals {len(node.visited)}/{len(scn.goals)}   connected {c}/{n}   lost {len(node.lost)}", file=out, flush=True)
-                if node.aborted is not None:  # its mission_aborted event is out already
-                    log(4, f"mission aborted: {node.aborted}")
-                    raise _Stop(node.aborted)
-                wall = time.monotonic() - t_start
-                m = node.metrics()
-                m_prior = None if scn.world_signal == scn.signal else node.metrics(scn.signal)
-                log(2, f"mission done: {m.as_dict()}")
-                rec.add_metadata("fleet.result", {k: str(v) for k, v in m.as_dict().items()} | {"wall_s": f"{wall:.3f}", "startup_s": f"{startup:.3f}", "invalid_messages": str(node.invalid)})
+                with live_view(cfg.foxglove, self.out) as live, Recorder(self.log_path) as rec, Bus(cfg.transport) as bus:
+                    self.rec = tee(rec, live)  # the live view (if any) is fed every message the log gets
+                    self.bus = bus
+                    self._open()
+                    try:
+                        startup = self._start_up()
+                        outcome = self._drive(startup)
+                    except _Stop as e:
+                        if self.node.aborted is None:
+                            self.aborted_in_log(str(e))
+                        raise
             except _Stop as e:
-                if node.aborted is None:
-                    aborted_in_log(str(e))
-                raise
-    except _Stop as e:
-        print(f"base station: mission aborted: {e}", file=sys.stderr, flush=True)
-        status = e.code
-        m = None
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-    if m is not None:
+                print(f"base station: mission aborted: {e}", file=sys.stderr, flush=True)
+                status = e.code
+        if outcome is not None:
+            status = self._report(outcome)
+        print(f"log: {self.log_path}", file=self.out, flush=True)
+        return status
+
+    def _open(self) -> None:
+        """The log's metadata, the subscriptions, the scenario (queryable and put), the token."""
+        node, mission, bus, rec = self.node, self.mission, self.bus, self.rec
+        rec.add_metadata(
+            "fleet.scenario",
+            {"yaml": yaml.safe_dump(scenario_to_dict(self.scn), sort_keys=False), "mission": mission, "algorithm": self.cfg.algorithm, "seed": str(self.cfg.seed)},
+        )
+        pfx = f"fleet/{mission}/"
+        scen = encode("fleet.Scenario", node.scenario_msg())
+        bus.subscribe(pfx + "robot/**")
+        bus.watch_liveliness(pfx + "alive/*")
+        bus.queryable(key_for(mission, "scenario"), lambda: scen)
+        bus.token(key_for(mission, "alive"))
+        bus.put(key_for(mission, "scenario"), scen)
+        rec.write(key_for(mission, "scenario"), "fleet.Scenario", scen, time.time_ns())
+        print(f"base station: mission {mission}, {node.n} robots expected, {self.cfg.algorithm}, log {self.log_path}", file=self.out, flush=True)
+        self.last_progress = time.monotonic()
+
+    def _start_up(self) -> float:
+        """Until every robot is alive (its subscriptions are declared before its token);
+        returns the wall time it took."""
+        node = self.node
+        t0 = time.monotonic()
+        while len(node.alive) < node.n:
+            if self.stop.stopped:
+                raise _Stop("interrupted during start-up", EXIT_INTERRUPTED)
+            if time.monotonic() - t0 > self.cfg.startup_timeout:
+                missing = sorted(set(range(node.n)) - node.alive)
+                raise _Stop(f"robots {[f'r{i}' for i in missing]} did not join within {self.cfg.startup_timeout:g} s")
+            item = self.bus.get(0.2)
+            if item is not None:
+                self.handle(item)
+        startup = time.monotonic() - t0
+        print(f"base station: all {node.n} robots joined in {startup:.1f} s", file=self.out, flush=True)
+        return startup
+
+    def _drive(self, startup: float) -> _Outcome:
+        """The first plan, then the clock to the mission's end; its result into the log."""
+        cfg, node, scn, bus = self.cfg, self.node, self.scn, self.bus
+        self.publish([("event", None, node.event("mission_start", None, [], f"{node.n} robots, {len(scn.goals)} goals"))])
+        self.publish(node.plan_round("initial plan"))
+        self.publish(node.next())
+        t_start = time.monotonic()
+        t_tick = t_start
+        last_print = 0.0
+        while not node.done:
+            if self.stop.stopped:
+                raise _Stop("interrupted", EXIT_INTERRUPTED)
+            now = time.monotonic()
+            if now - t_start > cfg.timeout:
+                raise _Stop(f"mission ran past its {cfg.timeout:g} s wall-time limit")
+            if now - max(t_tick, self.last_progress) > cfg.stall_timeout:
+                late = sorted(i for i in node.alive if node.reported.get(i, -1) < node.tick)
+                raise _Stop(f"tick {node.tick} stalled for {cfg.stall_timeout:g} s waiting for {[f'r{i}' for i in late]}")
+            item = bus.get(0.05)
+            if item is not None:
+                self.handle(item)
+                # Drain what is queued before deciding on the tick.
+                while True:
+                    more = bus.get(0.0)
+                    if more is None:
+                        break
+                    self.handle(more)
+            if node.tick_complete():
+                # --pace: a tick no sooner than dt / pace after the previous one
+                due = t_tick + node.dt / cfg.pace if cfg.pace > 0 else 0.0
+                if time.monotonic() >= due:
+                    items = node.next()
+                    self.publish(items)
+                    for kind, _, obj in items:
+                        if kind == "refit":
+                            self.log(3 if obj.get("error") else 2, obj["detail"])
+                    t_tick = time.monotonic()
+                else:
+                    time.sleep(min(0.01, due - time.monotonic()))
+            if cfg.progress and (time.monotonic() - last_print > 1.0 or node.done):
+                last_print = time.monotonic()
+                c, n = node.connected_now()
+                print(f"  t = {node.tick * node.dt:7.1f} s   goals {len(node.visited)}/{len(scn.goals)}   connected {c}/{n}   lost {len(node.lost)}", file=self.out, flush=True)
+        if node.aborted is not None:  # its mission_aborted event is out already
+            self.log(4, f"mission aborted: {node.aborted}")
+            raise _Stop(node.aborted)
+        wall = time.monotonic() - t_start
+        m = node.metrics()
+        m_prior = None if scn.world_signal == scn.signal else node.metrics(scn.signal)
+        self.log(2, f"mission done: {m.as_dict()}")
+        self.rec.add_metadata("fleet.result", {k: str(v) for k, v in m.as_dict().items()} | {"wall_s": f"{wall:.3f}", "startup_s": f"{startup:.3f}", "invalid_messages": str(node.invalid)})
+        return _Outcome(m, m_prior, wall)
+
+    def _report(self, outcome: _Outcome) -> int:
+        """The terminal's account of a mission that ran to its end; its exit status."""
         from fleet.report import metrics_table
 
+        cfg, node, scn, out = self.cfg, self.node, self.scn, self.out
+        m, m_prior = outcome.metrics, outcome.metrics_prior
+        status = EXIT_OK
         world = " (links judged under the world's radio, scenario world.signal)" if m_prior is not None else ""
-        print(metrics_table([(cfg.algorithm, m.as_dict())], title=f"mission {mission}: {len(scn.goals)} goals, {node.n} robots, {wall:.1f} s wall time{world}"), file=out)
+        print(metrics_table([(cfg.algorithm, m.as_dict())], title=f"mission {self.mission}: {len(scn.goals)} goals, {node.n} robots, {outcome.wall:.1f} s wall time{world}"), file=out)
         if m_prior is not None:
             print(metrics_table([(cfg.algorithm, m_prior.as_dict())], title="the same mission as the planner's prior sees it (scenario signal)"), file=out)
         if cfg.refit is not None:
@@ -268,5 +252,85 @@ def run(cfg: BaseConfig, out=sys.stdout) -> int:
             status = EXIT_UNVISITED
         if node.invalid:
             print(f"invalid messages dropped: {node.invalid}", file=out)
-    print(f"log: {log_path}", file=out, flush=True)
-    return status
+        return status
+
+    # ------------------------------------------------------------------ what the closures were
+
+    def publish(self, items) -> None:
+        """Put each (kind, robot, message) on the bus and into the log."""
+        for kind, robot, obj in items:
+            key = key_for(self.mission, kind, robot)
+            data = encode(schema_for_kind(kind), obj)
+            self.bus.put(key, data)
+            self.rec.write(key, schema_for_kind(kind), data, time.time_ns())
+
+    def log(self, level: int, text: str) -> None:
+        """A line of the base station's own on the log's /log topic (foxglove.Log)."""
+        now = time.time_ns()
+        obj = {"timestamp": {"sec": now // 10**9, "nsec": now % 10**9}, "level": level, "message": text[:4000], "name": "basestation", "file": "basestation/run.py", "line": 0}
+        self.rec.write("/log", "foxglove.Log", encode("foxglove.Log", obj), now)
+
+    def aborted_in_log(self, why: str) -> None:
+        node = self.node
+        try:
+            self.publish([("event", None, node.event("mission_aborted", None, sorted(set(range(len(self.scn.goals))) - node.visited), why))])
+            self.log(4, f"mission aborted: {why}")
+        except Exception:
+            pass  # the transport may be gone: the stderr line still says it
+
+    def handle(self, item) -> None:
+        """One item from the bus: a robot's liveliness, or a message from a robot."""
+        if item.kind in ("alive", "gone"):
+            self._on_liveliness(item)
+        else:
+            self._on_message(item)
+
+    def _on_liveliness(self, item) -> None:
+        node = self.node
+        try:
+            _, _, who = parse_key(item.key)
+        except MessageError:
+            return
+        i = None if who is None else _index(who, node.n)
+        if i is None:
+            return
+        items = node.on_alive(i) if item.kind == "alive" else node.on_gone(i)
+        for _, _, ev in items:
+            self.log(3 if item.kind == "gone" else 2, ev["detail"])
+        self.publish(items)
+
+    def _on_message(self, item) -> None:
+        node = self.node
+        try:
+            _, kind, who = parse_key(item.key)
+            schema = schema_for_kind(kind)
+        except MessageError as e:
+            node.invalid += 1
+            self.log(3, f"dropped message: {e}")
+            return
+        self.rec.write(item.key, schema, item.payload, item.recv_ns)
+        try:
+            msg = decode(item.key, item.payload)
+        except MessageError as e:
+            node.invalid += 1
+            self.log(3, f"dropped invalid message: {e}")
+            return
+        try:
+            if kind == "pose":
+                self.publish(node.on_pose(msg))
+                self.last_progress = time.monotonic()
+            elif kind == "path":
+                node.on_path(msg)
+                self.last_progress = time.monotonic()
+            elif kind == "obstacle":
+                self.publish(node.on_obstacle(msg))
+            elif kind == "rss":
+                node.on_rss(msg)
+        except (FleetError, ValueError) as e:
+            node.invalid += 1
+            self.log(3, f"dropped {kind} message it cannot act on: {e}")
+
+
+def run(cfg: BaseConfig, out=sys.stdout) -> int:
+    """The base-station process: :meth:`BaseStationProcess.run`."""
+    return BaseStationProcess(cfg, out).run()

@@ -4,18 +4,18 @@
 
 from __future__ import annotations
 
-import signal
 import sys
 import time
 from dataclasses import dataclass, field
 
 from fleet.errors import FleetError
+from fleet.interrupt import StopSignals
 from fleet.messages import MessageError, decode, encode, key_for, parse_key, schema_for_kind
 from fleet.transport import Bus, TransportConfig
 
 from .node import AgentConfig, RobotAgent
 
-__all__ = ["RobotConfig", "run", "EXIT_OK", "EXIT_BASE_LOST", "EXIT_NO_MISSION"]
+__all__ = ["RobotConfig", "RobotProcess", "run", "EXIT_OK", "EXIT_BASE_LOST", "EXIT_NO_MISSION"]
 
 EXIT_OK = 0
 EXIT_NO_MISSION = 3  # no base station answered
@@ -50,58 +50,6 @@ def _discover(bus: Bus, deadline: float) -> str | None:
     return None
 
 
-def run(cfg: RobotConfig) -> int:
-    stop = {"flag": False}
-
-    def on_signal(signum, frame):
-        stop["flag"] = True
-
-    for s in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(s, on_signal)
-    me = cfg.robot
-    with Bus(cfg.transport) as bus:
-        deadline = time.monotonic() + cfg.join_timeout
-        mission = cfg.mission or _discover(bus, deadline)
-        if mission is None:
-            print(f"{me}: no base station found within {cfg.join_timeout:g} s", file=sys.stderr)
-            return EXIT_NO_MISSION
-        agent = RobotAgent(AgentConfig(me, mission, cfg.seed, recover=cfg.recover))
-        pfx = f"fleet/{mission}/"
-        bus.subscribe(pfx + "base/**")
-        # Peers' paths (where they are, for the RSS reports) and obstacle reports only:
-        # every robot decoding every peer's pose and RSS report would cost N^2 a tick.
-        bus.subscribe(pfx + "robot/*/path")
-        bus.subscribe(pfx + "robot/*/obstacle")
-        bus.watch_liveliness(pfx + "alive/*")
-        while not agent.ready:
-            if stop["flag"] or time.monotonic() > deadline:
-                print(f"{me}: no scenario from mission {mission}", file=sys.stderr)
-                return EXIT_NO_MISSION
-            data = bus.query(key_for(mission, "scenario"), timeout=1.0)
-            if data is not None:
-                try:
-                    agent.on_scenario(decode(key_for(mission, "scenario"), data))
-                except (MessageError, ValueError) as e:
-                    print(f"{me}: bad scenario from the base station: {e}", file=sys.stderr)
-                    return EXIT_NO_MISSION
-        bus.token(key_for(mission, "alive", me))
-
-        def publish(items):
-            for kind, obj in items:
-                bus.put(key_for(mission, kind, me), encode(schema_for_kind(kind), obj))
-
-        # A link that drops and comes back is Zenoh's business: the session reconnects
-        # by itself (to the router, or to the base station's peer) and re-declares its
-        # token, subscriptions and liveliness interest, so the base station sees this
-        # robot rejoin and this robot sees the base station again.
-        code = _loop(cfg, agent, bus, publish, stop)
-        if bus.dropped_by_hook:
-            print(f"{me}: the transport's test hook dropped {bus.dropped_by_hook} messages", file=sys.stderr, flush=True)
-        if agent.dropped:
-            print(f"{me}: peers' paths dropped: {dict(sorted(agent.dropped.items()))}", file=sys.stderr, flush=True)
-        return code
-
-
 class _Pace:
     """Simulated seconds per wall second of the base station's clock, from the last ticks:
     a robot cut off from the clock drives back on its own wall clock at this rate."""
@@ -119,96 +67,204 @@ class _Pace:
         return max((self.ticks[-1][1] - self.ticks[0][1]) / (self.ticks[-1][0] - self.ticks[0][0]), 1e-3)
 
 
-def _loop(cfg: RobotConfig, agent: RobotAgent, bus: Bus, publish, stop) -> int:
-    me = cfg.robot
-    base_lost_at = None
-    last_clock = time.monotonic()
-    invalid = 0
-    pace = _Pace()
-    # Driving back while cut off from the clock: (wall time it is there, sim time it is there)
-    back = None
-    waiting_since = None  # wall time its plan began to wait for peers' paths
+class RobotProcess:
+    """One run of the robot-agent process.
 
-    def say():
-        for line in agent.notes:
+    State: the configuration, the Zenoh bus, the stop flag (SIGINT / SIGTERM) and, once
+    it has joined, the mission and its :class:`RobotAgent`; while the mission runs, what
+    the loop keeps between items: when the base station was lost, the last clock tick,
+    the invalid messages, the clock's pace, a drive back on its own clock, since when
+    its plan waits for peers' paths. :meth:`run` is the whole process.
+    """
+
+    def __init__(self, cfg: RobotConfig):
+        self.cfg = cfg
+        self.me = cfg.robot
+        self.stop = StopSignals()
+        self.bus: Bus | None = None
+        self.mission: str | None = None
+        self.agent: RobotAgent | None = None
+        self.base_lost_at: float | None = None  # monotonic time the base station went (or it got back to its point)
+        self.last_clock = 0.0  # monotonic time of the last clock tick
+        self.invalid = 0
+        self.pace = _Pace()
+        self.back: tuple[float, float] | None = None  # driving back cut off from the clock: (wall time it is there, sim time it is there)
+        self.waiting_since: float | None = None  # wall time its plan began to wait for peers' paths
+
+    def run(self) -> int:
+        cfg, me = self.cfg, self.me
+        with self.stop, Bus(cfg.transport) as bus:
+            self.bus = bus
+            code = self._join()
+            if code is not None:
+                return code
+            # A link that drops and comes back is Zenoh's business: the session reconnects
+            # by itself (to the router, or to the base station's peer) and re-declares its
+            # token, subscriptions and liveliness interest, so the base station sees this
+            # robot rejoin and this robot sees the base station again.
+            code = self._loop()
+            if bus.dropped_by_hook:
+                print(f"{me}: the transport's test hook dropped {bus.dropped_by_hook} messages", file=sys.stderr, flush=True)
+            if self.agent.dropped:
+                print(f"{me}: peers' paths dropped: {dict(sorted(self.agent.dropped.items()))}", file=sys.stderr, flush=True)
+            return code
+
+    def _join(self) -> int | None:
+        """Find the mission, subscribe, get the scenario, show its token; an exit status
+        when it cannot."""
+        cfg, me, bus = self.cfg, self.me, self.bus
+        deadline = time.monotonic() + cfg.join_timeout
+        mission = cfg.mission or _discover(bus, deadline)
+        if mission is None:
+            print(f"{me}: no base station found within {cfg.join_timeout:g} s", file=sys.stderr)
+            return EXIT_NO_MISSION
+        self.mission = mission
+        agent = self.agent = RobotAgent(AgentConfig(me, mission, cfg.seed, recover=cfg.recover))
+        pfx = f"fleet/{mission}/"
+        bus.subscribe(pfx + "base/**")
+        # Peers' paths (where they are, for the RSS reports) and obstacle reports only:
+        # every robot decoding every peer's pose and RSS report would cost N^2 a tick.
+        bus.subscribe(pfx + "robot/*/path")
+        bus.subscribe(pfx + "robot/*/obstacle")
+        bus.watch_liveliness(pfx + "alive/*")
+        while not agent.ready:
+            if self.stop.stopped or time.monotonic() > deadline:
+                print(f"{me}: no scenario from mission {mission}", file=sys.stderr)
+                return EXIT_NO_MISSION
+            data = bus.query(key_for(mission, "scenario"), timeout=1.0)
+            if data is not None:
+                try:
+                    agent.on_scenario(decode(key_for(mission, "scenario"), data))
+                except (MessageError, ValueError) as e:
+                    print(f"{me}: bad scenario from the base station: {e}", file=sys.stderr)
+                    return EXIT_NO_MISSION
+        bus.token(key_for(mission, "alive", me))
+        return None
+
+    def publish(self, items) -> None:
+        for kind, obj in items:
+            self.bus.put(key_for(self.mission, kind, self.me), encode(schema_for_kind(kind), obj))
+
+    def say(self) -> None:
+        """The agent's notes, on stderr."""
+        for line in self.agent.notes:
             print(line, file=sys.stderr, flush=True)
-        agent.notes.clear()
+        self.agent.notes.clear()
 
-    while not stop["flag"]:
-        now = time.monotonic()
+    def _loop(self) -> int:
+        self.last_clock = time.monotonic()
+        while not self.stop.stopped:
+            now = time.monotonic()
+            code = self._on_time(now)
+            if code is not None:
+                return code
+            item = self.bus.get(self._wait(now))
+            if item is None:
+                continue
+            code = self._on_item(item)
+            if code is not None:
+                return code
+        return EXIT_OK
+
+    def _on_time(self, now: float) -> int | None:
+        """What the wall clock decides before the next item: the peer wait's bound, the
+        end of a drive back, --base-timeout, the idle timeout (an exit status)."""
+        cfg, me, agent = self.cfg, self.me, self.agent
         if agent.waiting:
-            waiting_since = now if waiting_since is None else waiting_since
-            if now - waiting_since > cfg.peer_wait:
-                publish(agent.stop_waiting(now - waiting_since))  # and says so (its notes)
-                say()
-        waiting_since = waiting_since if agent.waiting else None
-        if back is not None and now >= back[0]:
-            x, y = agent.recovery["to"] if agent.recovery else agent.position(back[1])
+            self.waiting_since = now if self.waiting_since is None else self.waiting_since
+            if now - self.waiting_since > cfg.peer_wait:
+                self.publish(agent.stop_waiting(now - self.waiting_since))  # and says so (its notes)
+                self.say()
+        self.waiting_since = self.waiting_since if agent.waiting else None
+        if self.back is not None and now >= self.back[0]:
+            x, y = agent.recovery["to"] if agent.recovery else agent.position(self.back[1])
             print(f"{me}: back at its last connected point ({x:.2f}, {y:.2f}) at {time.time():.3f}; waiting for the base station", file=sys.stderr, flush=True)
-            back = None
-            base_lost_at = now  # --base-timeout counts from here
-        if base_lost_at is not None and back is None and now - base_lost_at > cfg.base_timeout:
+            self.back = None
+            self.base_lost_at = now  # --base-timeout counts from here
+        if self.base_lost_at is not None and self.back is None and now - self.base_lost_at > cfg.base_timeout:
             print(f"{me}: base station lost; held position for {cfg.base_timeout:g} s, exiting", file=sys.stderr)
             return EXIT_BASE_LOST
-        if now - last_clock > cfg.idle_timeout:
+        if now - self.last_clock > cfg.idle_timeout:
             print(f"{me}: no clock for {cfg.idle_timeout:g} s, exiting", file=sys.stderr)
             return EXIT_BASE_LOST
+        return None
+
+    def _wait(self, now: float) -> float:
+        """How long to wait for the next item: up to 0.2 s, less when a drive back ends or the peer wait runs out sooner."""
         # (driving back on its own clock: wake up when it is there, not up to 0.2 s later)
-        wait = 0.2 if back is None else max(0.0, min(0.2, back[0] - now))
-        if waiting_since is not None:
-            wait = max(0.0, min(wait, waiting_since + cfg.peer_wait - now + 1e-3))
-        item = bus.get(wait)
-        if item is None:
-            continue
+        wait = 0.2 if self.back is None else max(0.0, min(0.2, self.back[0] - now))
+        if self.waiting_since is not None:
+            wait = max(0.0, min(wait, self.waiting_since + self.cfg.peer_wait - now + 1e-3))
+        return wait
+
+    def _on_item(self, item) -> int | None:
         try:
             _, kind, who = parse_key(item.key)
         except MessageError:
-            invalid += 1
-            continue
+            self.invalid += 1
+            return None
         if item.kind in ("alive", "gone"):
-            if kind == "alive" and who is None:
-                if item.kind == "gone" and base_lost_at is None:
-                    base_lost_at = time.monotonic()
-                    print(f"{me}: base station lost at {time.time():.3f}; holding position for up to {cfg.base_timeout:g} s", file=sys.stderr, flush=True)
-                    if agent.seq >= 0:
-                        # No clock while cut off: it drives back on its own wall clock at
-                        # the mission's pace (the sim time of the drive is its own motion).
-                        d = agent.recovery["end"] - agent.last_t if agent.recovery else agent.begin_recovery(agent.last_t, "base station lost")
-                        if d > 0:
-                            back = (time.monotonic() + d / pace.rate(), agent.last_t + d)
-                            print(f"{me}: driving back {agent.recovery['distance']:.1f} m to its last connected point ({d:.1f} s at pace {pace.rate():.1f})", file=sys.stderr, flush=True)
-                elif item.kind == "alive" and (base_lost_at is not None or back is not None):
-                    print(f"{me}: base station back at {time.time():.3f}", file=sys.stderr, flush=True)
-                    base_lost_at = back = None
-                    publish([agent.hello()])  # (ignored by a base station that did not miss it)
-            elif kind == "alive" and who != me:
-                (agent.on_peer_gone if item.kind == "gone" else agent.on_peer_alive)(who)
-            continue
+            self._on_liveliness(item.kind, kind, who)
+            return None
         try:
             msg = decode(item.key, item.payload)
         except MessageError:
-            invalid += 1  # counted and dropped, never a crash
-            continue
+            self.invalid += 1  # counted and dropped, never a crash
+            return None
         try:
-            if kind == "plan" and who == me:
-                publish(agent.on_plan(msg))
-                waiting_since = time.monotonic() if agent.waiting else None
-            elif kind == "clock":
-                last_clock = time.monotonic()
-                if msg["stop"]:
-                    return EXIT_OK
-                pace.tick(float(msg["sim_time"]))
-                publish(agent.on_clock(msg))
-            elif kind == "path" and who != me:  # (its own come back on robot/*/path)
-                publish(agent.on_peer_path(msg))  # its legs that waited for this one
-                # The bound is on silence: the planning before it is a chain (robot k
-                # waits for k - 1, which waited for k - 2, ...), so each path restarts it.
-                waiting_since = time.monotonic() if agent.waiting else None
-            elif kind == "obstacle":
-                agent.on_obstacle(msg)
+            code = self._on_message(kind, who, msg)
+            if code is not None:
+                return code
         except (FleetError, ValueError) as e:
             # A well-formed message the robot cannot act on: counted, said, dropped.
-            invalid += 1
-            print(f"{me}: dropped {kind} message: {e}", file=sys.stderr)
-        say()
-    return EXIT_OK
+            self.invalid += 1
+            print(f"{self.me}: dropped {kind} message: {e}", file=sys.stderr)
+        self.say()
+        return None
+
+    def _on_liveliness(self, change: str, kind: str, who: str | None) -> None:
+        """A token came (``change`` "alive") or went ("gone"): the base station's or a peer's."""
+        me, agent, cfg = self.me, self.agent, self.cfg
+        if kind == "alive" and who is None:
+            if change == "gone" and self.base_lost_at is None:
+                self.base_lost_at = time.monotonic()
+                print(f"{me}: base station lost at {time.time():.3f}; holding position for up to {cfg.base_timeout:g} s", file=sys.stderr, flush=True)
+                if agent.seq >= 0:
+                    # No clock while cut off: it drives back on its own wall clock at
+                    # the mission's pace (the sim time of the drive is its own motion).
+                    d = agent.recovery["end"] - agent.last_t if agent.recovery else agent.begin_recovery(agent.last_t, "base station lost")
+                    if d > 0:
+                        self.back = (time.monotonic() + d / self.pace.rate(), agent.last_t + d)
+                        print(f"{me}: driving back {agent.recovery['distance']:.1f} m to its last connected point ({d:.1f} s at pace {self.pace.rate():.1f})", file=sys.stderr, flush=True)
+            elif change == "alive" and (self.base_lost_at is not None or self.back is not None):
+                print(f"{me}: base station back at {time.time():.3f}", file=sys.stderr, flush=True)
+                self.base_lost_at = self.back = None
+                self.publish([agent.hello()])  # (ignored by a base station that did not miss it)
+        elif kind == "alive" and who != me:
+            (agent.on_peer_gone if change == "gone" else agent.on_peer_alive)(who)
+
+    def _on_message(self, kind: str, who: str | None, msg: dict) -> int | None:
+        """A decoded message from the base station or a peer; EXIT_OK at the clock's stop."""
+        me, agent = self.me, self.agent
+        if kind == "plan" and who == me:
+            self.publish(agent.on_plan(msg))
+            self.waiting_since = time.monotonic() if agent.waiting else None
+        elif kind == "clock":
+            self.last_clock = time.monotonic()
+            if msg["stop"]:
+                return EXIT_OK
+            self.pace.tick(float(msg["sim_time"]))
+            self.publish(agent.on_clock(msg))
+        elif kind == "path" and who != me:  # (its own come back on robot/*/path)
+            self.publish(agent.on_peer_path(msg))  # its legs that waited for this one
+            # The bound is on silence: the planning before it is a chain (robot k
+            # waits for k - 1, which waited for k - 2, ...), so each path restarts it.
+            self.waiting_since = time.monotonic() if agent.waiting else None
+        elif kind == "obstacle":
+            agent.on_obstacle(msg)
+        return None
+
+
+def run(cfg: RobotConfig) -> int:
+    """The robot-agent process: :meth:`RobotProcess.run`."""
+    return RobotProcess(cfg).run()
