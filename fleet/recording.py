@@ -27,7 +27,7 @@ import os
 import struct
 import threading
 import zlib
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, NamedTuple, cast
@@ -518,6 +518,86 @@ def _add_schema_or_channel(st: _ScanState, rec) -> None:
         st.channels[rec.id] = rec
 
 
+def _record_head(f, pos: int, size: int, first: bool, tail_magic: bool) -> tuple[int, int, str] | str:
+    """(opcode, length, opcode name) of the record at ``pos``, its 9-byte head read from
+    ``f``; or, as a string, why no whole record starts there: the file ends (no footer,
+    a partial head), an opcode our files never have (framing damage; the first record
+    must be the header), a length past the end of the file (a cut tail, or a damaged
+    length when the file still ends with the magic)."""
+    if pos >= size:
+        return f"truncated after {size} bytes (no footer)"
+    head = f.read(9)
+    if len(head) < 9:
+        return f"truncated after {size} bytes (partial record at byte {pos})"
+    opcode, length = struct.unpack("<BQ", head)
+    name = Opcode(opcode).name if opcode in _KNOWN_OPCODES else f"0x{opcode:02x}"
+    if opcode not in _KNOWN_OPCODES or (first and opcode != Opcode.HEADER):
+        return f"damaged at byte {pos}: unexpected record opcode {name}"
+    if length > size - pos - 9:
+        if tail_magic:  # the file ends like a whole MCAP: a damaged length, not a cut
+            return f"damaged at byte {pos}: {name} record runs past the end of the file"
+        return f"truncated after {size} bytes (partial {name} record at byte {pos})"
+    return opcode, length, name
+
+
+# The records of the data section, one reader per kind: (scan state, the record's body
+# as a stream, its length, its position) -> the whole messages it holds. Raising means
+# damage, and the scan stops there.
+
+
+def _chunk_record(st: _ScanState, rs, length: int, pos: int) -> list[LogMessage]:
+    """A chunk is all or nothing: its CRC, its decompression and each record in it."""
+    chunk = Chunk.read(rs)
+    if chunk.uncompressed_size > _MAX_CHUNK_UNCOMPRESSED:
+        raise ValueError(f"chunk claims {chunk.uncompressed_size} bytes")
+    batch = []
+    for rec in breakup_chunk(chunk, validate_crc=True):
+        if isinstance(rec, Message):
+            batch.append(_to_message(st, rec))
+        else:
+            _add_schema_or_channel(st, rec)
+    return batch
+
+
+def _message_record(st: _ScanState, rs, length: int, pos: int) -> list[LogMessage]:
+    if length < 22:
+        raise ValueError("short message record")
+    return [_to_message(st, Message.read(rs, length))]
+
+
+def _schema_record(st: _ScanState, rs, length: int, pos: int) -> list[LogMessage]:
+    _add_schema_or_channel(st, Schema.read(rs))
+    return []
+
+
+def _channel_record(st: _ScanState, rs, length: int, pos: int) -> list[LogMessage]:
+    _add_schema_or_channel(st, Channel.read(rs))
+    return []
+
+
+def _metadata_record(st: _ScanState, rs, length: int, pos: int) -> list[LogMessage]:
+    try:
+        md = Metadata.read(rs)
+        st.metadata[md.name] = dict(md.metadata)
+    except Exception as e:  # framing is intact (the length was): skip it, lose no message
+        st.skipped.append(f"damaged METADATA record at byte {pos} skipped ({_one_line(e)})")
+    return []
+
+
+def _no_messages(st: _ScanState, rs, length: int, pos: int) -> list[LogMessage]:
+    """Header, indexes, attachments, statistics: nothing to keep."""
+    return []
+
+
+_RECORD_READERS: dict[int, Callable[[_ScanState, Any, int, int], list[LogMessage]]] = {
+    Opcode.CHUNK: _chunk_record,
+    Opcode.MESSAGE: _message_record,
+    Opcode.SCHEMA: _schema_record,
+    Opcode.CHANNEL: _channel_record,
+    Opcode.METADATA: _metadata_record,
+}
+
+
 def _scan(f, size: int, st: _ScanState) -> Iterator[LogMessage]:
     """Every message of the data section in file order, up to the first damage.
 
@@ -525,8 +605,9 @@ def _scan(f, size: int, st: _ScanState) -> Iterator[LogMessage]:
     skipping it: a record whose length runs past the end of the file (a truncated tail),
     an unknown opcode (the MCAP spec lets readers skip those; in our files they mean
     framing damage), a chunk whose CRC or decompression fails, a message on an unknown
-    channel. A chunk is all or nothing, so no damaged message is ever yielded. The records
-    themselves are parsed by mcap (``mcap.records``, ``breakup_chunk``).
+    channel (:func:`_record_head`, the readers of :data:`_RECORD_READERS`). A chunk is
+    all or nothing, so no damaged message is ever yielded. The records themselves are
+    parsed by mcap (``mcap.records``, ``breakup_chunk``).
     """
     f.seek(size - len(MAGIC))
     st.tail_magic = size >= 2 * len(MAGIC) and f.read(len(MAGIC)) == MAGIC
@@ -534,58 +615,19 @@ def _scan(f, size: int, st: _ScanState) -> Iterator[LogMessage]:
     pos = len(MAGIC)
     first = True
     while True:
-        if pos >= size:
-            st.damage = f"truncated after {size} bytes (no footer)"
+        head = _record_head(f, pos, size, first, st.tail_magic)
+        if isinstance(head, str):
+            st.damage = head
             return
-        head = f.read(9)
-        if len(head) < 9:
-            st.damage = f"truncated after {size} bytes (partial record at byte {pos})"
-            return
-        opcode, length = struct.unpack("<BQ", head)
-        name = Opcode(opcode).name if opcode in _KNOWN_OPCODES else f"0x{opcode:02x}"
-        if opcode not in _KNOWN_OPCODES or (first and opcode != Opcode.HEADER):
-            st.damage = f"damaged at byte {pos}: unexpected record opcode {name}"
-            return
-        if length > size - pos - 9:
-            if st.tail_magic:  # the file ends like a whole MCAP: a damaged length, not a cut
-                st.damage = f"damaged at byte {pos}: {name} record runs past the end of the file"
-            else:
-                st.damage = f"truncated after {size} bytes (partial {name} record at byte {pos})"
-            return
+        opcode, length, name = head
         body = f.read(length)
         first = False
+        if opcode in (Opcode.DATA_END, Opcode.FOOTER):
+            st.good_end = pos + 9 + length
+            st.data_end = True
+            return
         try:
-            rs = _stream(body)
-            if opcode == Opcode.CHUNK:
-                chunk = Chunk.read(rs)
-                if chunk.uncompressed_size > _MAX_CHUNK_UNCOMPRESSED:
-                    raise ValueError(f"chunk claims {chunk.uncompressed_size} bytes")
-                batch = []
-                for rec in breakup_chunk(chunk, validate_crc=True):
-                    if isinstance(rec, Message):
-                        batch.append(_to_message(st, rec))
-                    else:
-                        _add_schema_or_channel(st, rec)
-            elif opcode == Opcode.MESSAGE:
-                if length < 22:
-                    raise ValueError("short message record")
-                batch = [_to_message(st, Message.read(rs, length))]
-            elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
-                _add_schema_or_channel(st, (Schema if opcode == Opcode.SCHEMA else Channel).read(rs))
-                batch = []
-            elif opcode == Opcode.METADATA:
-                batch = []
-                try:
-                    md = Metadata.read(rs)
-                    st.metadata[md.name] = dict(md.metadata)
-                except Exception as e:  # framing is intact (the length was): skip it, lose no message
-                    st.skipped.append(f"damaged METADATA record at byte {pos} skipped ({_one_line(e)})")
-            elif opcode in (Opcode.DATA_END, Opcode.FOOTER):
-                st.good_end = pos + 9 + length
-                st.data_end = True
-                return
-            else:  # header, indexes, attachments, statistics: nothing to keep
-                batch = []
+            batch = _RECORD_READERS.get(opcode, _no_messages)(st, _stream(body), length, pos)
         except Exception as e:
             st.damage = f"damaged {name} record at byte {pos} ({_one_line(e)})"
             return
