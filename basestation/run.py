@@ -16,7 +16,7 @@ from fleet.interrupt import StopSignals
 from fleet.live import live_view, tee
 from fleet.messages import MessageError, decode, encode, key_for, parse_key, schema_for_kind
 from fleet.metrics import MissionMetrics
-from fleet.recording import Recorder
+from fleet.recording import LogError, Recorder
 from fleet.refit import RefitConfig
 from fleet.scenario import load_scenario, scenario_to_dict
 from fleet.transport import Bus, TransportConfig
@@ -28,7 +28,7 @@ __all__ = ["BaseConfig", "BaseStationProcess", "run", "EXIT_OK", "EXIT_ABORTED",
 # The exit status of `fleet basestation` and of `fleet mission` (which returns the base
 # station's). A robot agent has its own: 3 no mission found, 4 base station lost.
 EXIT_OK = 0  # the mission ended with every goal visited
-EXIT_ABORTED = 1  # aborted: robots never came, a stalled tick, the wall-time limit, a base-station error
+EXIT_ABORTED = 1  # aborted: robots never came, a stalled tick, the wall-time limit, a base-station error (the log failing too)
 EXIT_UNVISITED = 5  # the mission ended with goals unvisited (no robot left can serve them connected, or walls shut them off)
 EXIT_INTERRUPTED = 130  # Ctrl-C (SIGINT) or SIGTERM
 EXIT_CODES = {EXIT_OK: "every goal visited", EXIT_ABORTED: "aborted (robots did not join, a stall, the wall-time limit, a base-station error)",
@@ -102,7 +102,8 @@ class BaseStationProcess:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         self.node = BaseStation(self.scn, cfg.algorithm, self.mission, cfg.seed, cfg.dt, refit=cfg.refit)
         self.stop = StopSignals()
-        self.rec = None  # the recorder (teed to the live view), while run() runs
+        self.recorder: Recorder | None = None  # the log, once it is open
+        self.rec = None  # the recorder teed to the live view, what every message goes to
         self.bus: Bus | None = None
         self.last_progress = 0.0  # [s] monotonic time of the last pose or path from a robot
 
@@ -115,6 +116,7 @@ class BaseStationProcess:
         with self.stop:
             try:
                 with live_view(cfg.foxglove, self.out) as live, Recorder(self.log_path) as rec, Bus(cfg.transport) as bus:
+                    self.recorder = rec
                     self.rec = tee(rec, live)  # the live view (if any) is fed every message the log gets
                     self.bus = bus
                     self._open()
@@ -125,9 +127,21 @@ class BaseStationProcess:
                         if self.node.aborted is None:
                             self.aborted_in_log(str(e))
                         raise
+                    except LogError:
+                        if self.node.aborted is None:
+                            self.aborted_in_log(self._recording_failed())  # to the robots and a live view; the log takes no more
+                        raise
             except _Stop as e:
                 print(f"base station: mission aborted: {e}", file=sys.stderr, flush=True)
                 status = e.code
+            except LogError:
+                if self.recorder is None:
+                    raise  # the log could not be created: nothing started
+                # Writing the log failed mid-mission (disk full, the file size limit): the
+                # mission stops, as it could not be replayed or checked without its log.
+                print(f"base station: mission aborted: {self._recording_failed()}", file=sys.stderr, flush=True)
+                status = EXIT_ABORTED
+                outcome = None
         if outcome is not None:
             status = self._report(outcome)
         print(f"log: {self.log_path}", file=self.out, flush=True)
@@ -253,6 +267,10 @@ class BaseStationProcess:
         if node.invalid:
             print(f"invalid messages dropped: {node.invalid}", file=out)
         return status
+
+    def _recording_failed(self) -> str:
+        return (f"recording to {self.log_path} failed ({self.recorder.failure}); what it holds up to then is readable "
+                f"(fleet recover {self.log_path} -o FIXED.mcap)")
 
     # ------------------------------------------------------------------ what the closures were
 

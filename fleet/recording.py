@@ -180,6 +180,11 @@ class Recorder:
     def closed(self) -> bool:
         return self._closed
 
+    @property
+    def failure(self) -> BaseException | None:
+        """The error that stopped the recording (a write, a flush, closing), or None."""
+        return self._failure
+
     # -- internals (call with the lock held)
     def _check_open(self) -> None:
         if self._closed:
@@ -327,8 +332,12 @@ class Recorder:
         except Exception as e:
             failure = e
         finally:
-            self._stream.close()
+            try:
+                self._stream.close()
+            except OSError as e:  # its buffered tail could not be written (disk full, file too large)
+                failure = failure if failure is not None else e
         if failure is not None:
+            self._failure = failure
             raise LogError(f"{self.path}: could not finish the log ({failure}); read it with read_log to salvage")
 
 
