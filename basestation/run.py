@@ -201,7 +201,12 @@ class BaseStationProcess:
             if now - max(t_tick, self.last_progress) > cfg.stall_timeout:
                 late = sorted(i for i in node.alive if node.reported.get(i, -1) < node.tick)
                 raise _Stop(f"tick {node.tick} stalled for {cfg.stall_timeout:g} s waiting for {[f'r{i}' for i in late]}")
-            item = bus.get(0.05)
+            wait = 0.05
+            if cfg.pace > 0 and node.tick_complete():
+                # --pace: the tick is complete and only its time is to come: wait until
+                # then, not a whole 0.05 s for messages that will not come before it
+                wait = max(0.0, min(wait, t_tick + node.dt / cfg.pace - time.monotonic()))
+            item = bus.get(wait)
             if item is not None:
                 self.handle(item)
                 # Drain what is queued before deciding on the tick.

@@ -39,7 +39,10 @@ from harness.faultlab import SHADOW
 from harness.procs import processes_named, reap
 from robot_agent.node import _dist_to_segment
 
-PACE = "20"  # simulated s per wall s: a kill at t = 1 s lands well before the first visit (t > 20 s)
+# Simulated s per wall s: a kill at t = 1 s lands well before the first visit (t > 20 s).
+# (Until --pace kept its rate, "20" ran the clock at about 7: 8 keeps the slack these
+# timings were laid out with.)
+PACE = "8"
 TWO_SCN = (5, 0)  # 5 goals, 5 robots; dpa-fmm puts a robot at a relay that deeper goals hang from (see _relay_victim)
 
 
@@ -156,7 +159,7 @@ def _relay_victim(scn):
     that hang from the relay) for a robot that ends at a relay of the tree (a leg of kind
     'relay' to a point of ``plan.relays``) with goals below that relay node
     (``plan.tree_parent``), and visits nothing itself before the kill. The kill comes
-    once it stands there, well before the first of those goals is visited (pace 20:
+    once it stands there, well before the first of those goals is visited (pace 8:
     a few simulated s of slack between the clock and the kill)."""
     plan = run_mission(scn, "dpa-fmm").parts[0].plan
     n_goals = len(scn.goals)
