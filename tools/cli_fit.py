@@ -408,73 +408,85 @@ def _read_csv(path: Path, a) -> _Data:
     )
 
 
-def _read_mcap(path: Path, a) -> _Data:
-    from fleet.messages import MessageError
-    from fleet.recording import LogError, read_log
-    from fleet.scenario import build_grid, scenario_from_message, wall_from_message
+@dataclass
+class _LogContent:
+    """What a log holds for a fit, per mission (the ``mission`` field of each message)."""
 
-    log = read_log(path)  # LogError: not an MCAP file at all
-    wanted = {"fleet.Scenario", "fleet.RssReport", "fleet.Plan"}
-    scenarios: dict[str, dict] = {}
-    reports: dict[str, list] = {}
-    plans: dict[str, list] = {}
-    invalid = 0
+    scenarios: dict[str, dict] = field(default_factory=dict)  # the first fleet.Scenario
+    reports: dict[str, list] = field(default_factory=dict)  # fleet.RssReport, in file order
+    plans: dict[str, list] = field(default_factory=dict)  # fleet.Plan messages that carry walls
+    invalid: int = 0  # messages of these schemas that do not decode
+
+    def add(self, schema_name: str, obj: dict) -> None:
+        mission = obj["mission"]
+        if schema_name == "fleet.Scenario":
+            self.scenarios.setdefault(mission, obj)
+        elif schema_name == "fleet.RssReport":
+            self.reports.setdefault(mission, []).append(obj)
+        elif "walls" in obj:
+            self.plans.setdefault(mission, []).append(obj)
+
+
+def _log_content(log) -> _LogContent:
+    from fleet.messages import MessageError
+    from fleet.recording import LogError
+
+    content = _LogContent()
     for m in log.messages:
-        if m.schema_name not in wanted:
+        if m.schema_name not in ("fleet.Scenario", "fleet.RssReport", "fleet.Plan"):
             continue
         try:
             obj = m.decoded()
         except (MessageError, LogError):
-            invalid += 1
+            content.invalid += 1
             continue
-        mission = obj["mission"]
-        if m.schema_name == "fleet.Scenario":
-            scenarios.setdefault(mission, obj)
-        elif m.schema_name == "fleet.RssReport":
-            reports.setdefault(mission, []).append(obj)
-        elif "walls" in obj:
-            plans.setdefault(mission, []).append(obj)
-    damage = "" if log.complete else f"; the log is damaged ({log.error})"
+        content.add(m.schema_name, obj)
+    return content
+
+
+def _pick_mission(path: Path, a, content: _LogContent) -> str | None:
+    """--mission, else the one mission with RSS reports (None: none has)."""
     if a.mission is not None:
-        if a.mission not in scenarios and a.mission not in reports:
-            known = sorted(set(scenarios) | set(reports))
+        if a.mission not in content.scenarios and a.mission not in content.reports:
+            known = sorted(set(content.scenarios) | set(content.reports))
             raise FleetError(f"{path}: no mission {a.mission!r} in the log (missions: {', '.join(known) or 'none'})")
-        mission = a.mission
-    else:
-        with_rss = sorted(reports)
-        if len(with_rss) > 1:
-            raise FleetError(f"{path}: the log holds RSS of several missions ({', '.join(with_rss)}); pick one with --mission")
-        mission = with_rss[0] if with_rss else None
-    rep = reports.get(mission, []) if mission is not None else []
-    n_meas = sum(len(r["measurements"]) for r in rep)
-    if n_meas == 0:
-        what = "no RSS reports" if not rep else "RSS reports without measurements"
-        raise FleetError(
-            f"{path}: {what} in the log (no fleet.RssReport measurements on fleet/<mission>/robot/<id>/rss"
-            f"{' of mission ' + repr(mission) if mission else ''}); nothing to fit{damage}"
-        )
-    # The map and the prior.
+        return a.mission
+    with_rss = sorted(content.reports)
+    if len(with_rss) > 1:
+        raise FleetError(f"{path}: the log holds RSS of several missions ({', '.join(with_rss)}); pick one with --mission")
+    return with_rss[0] if with_rss else None
+
+
+def _map_and_prior(path: Path, a, content: _LogContent, mission: str | None, damage: str):
+    """(scenario, prior, where the prior comes from): --map, else the mission's scenario message."""
+    from fleet.scenario import scenario_from_message
+
     if a.map:
         scn = _load_map(a.map)
-        prior = scn.signal
-        prior_from = f"the scenario {a.map} (--map)"
-    else:
-        sobj = scenarios.get(mission)
-        if sobj is None:
-            raise FleetError(f"{path}: no fleet.Scenario message of mission {mission!r} in the log, so the walls are unknown; give --map SCENARIO.yaml{damage}")
-        try:
-            scn = scenario_from_message(sobj, base_dir=path.parent)
-        except ScenarioError as e:
-            raise FleetError(f"{path}: the scenario recorded in the log is not valid: {e}") from None
-        try:
-            prior = SignalParams(**{k: float(v) for k, v in sobj["signal"].items()})
-        except (TypeError, ScenarioError) as e:
-            raise FleetError(f"{path}: the signal parameters recorded in the log are not valid: {e}") from None
-        prior_from = "the log (the parameters the mission ran with)"
-    # Obstacle walls: each plan's walls are in force from its time on.
-    walls_at = sorted(((float(p["sim_time"]), p["walls"]) for p in plans.get(mission, [])), key=lambda x: x[0])
+        return scn, scn.signal, f"the scenario {a.map} (--map)"
+    sobj = content.scenarios.get(mission)
+    if sobj is None:
+        raise FleetError(f"{path}: no fleet.Scenario message of mission {mission!r} in the log, so the walls are unknown; give --map SCENARIO.yaml{damage}")
+    try:
+        scn = scenario_from_message(sobj, base_dir=path.parent)
+    except ScenarioError as e:
+        raise FleetError(f"{path}: the scenario recorded in the log is not valid: {e}") from None
+    try:
+        prior = SignalParams(**{k: float(v) for k, v in sobj["signal"].items()})
+    except (TypeError, ScenarioError) as e:
+        raise FleetError(f"{path}: the signal parameters recorded in the log are not valid: {e}") from None
+    return scn, prior, "the log (the parameters the mission ran with)"
+
+
+def _wall_epochs(scn, plans: list) -> tuple[list[float], list, dict]:
+    """Obstacle walls: each plan's walls are in force from its time on. Returns the times
+    from which each further grid holds, the grids (the map's first) and the walls added."""
+    from fleet.scenario import build_grid, wall_from_message
+
+    walls_at = sorted(((float(p["sim_time"]), p["walls"]) for p in plans), key=lambda x: x[0])
     known: dict = {}
-    epoch_times, grids = [], [build_grid(scn.map)]
+    epoch_times: list[float] = []
+    grids = [build_grid(scn.map)]
     for t, ws in walls_at:
         new = False
         for w in ws:
@@ -488,6 +500,26 @@ def _read_mcap(path: Path, a) -> _Data:
             else:
                 epoch_times.append(t)
                 grids.append(build_grid(scn.map, extra_walls=tuple(known.values())))
+    return epoch_times, grids, known
+
+
+def _read_mcap(path: Path, a) -> _Data:
+    from fleet.recording import read_log
+
+    log = read_log(path)  # LogError: not an MCAP file at all
+    content = _log_content(log)
+    damage = "" if log.complete else f"; the log is damaged ({log.error})"
+    mission = _pick_mission(path, a, content)
+    rep = content.reports.get(mission, []) if mission is not None else []
+    n_meas = sum(len(r["measurements"]) for r in rep)
+    if n_meas == 0:
+        what = "no RSS reports" if not rep else "RSS reports without measurements"
+        raise FleetError(
+            f"{path}: {what} in the log (no fleet.RssReport measurements on fleet/<mission>/robot/<id>/rss"
+            f"{' of mission ' + repr(mission) if mission else ''}); nothing to fit{damage}"
+        )
+    scn, prior, prior_from = _map_and_prior(path, a, content, mission, damage)
+    epoch_times, grids, known = _wall_epochs(scn, content.plans.get(mission, []))
     # The samples: transmitter = the peer, receiver = the reporting robot.
     ids: dict = {}
     tx, rx, rss, t, link = report_samples(rep, ids)
@@ -507,7 +539,8 @@ def _read_mcap(path: Path, a) -> _Data:
     lines.append(f"{len(rep)} RSS reports of {len(robots)} robot{'s' if len(robots) != 1 else ''} ({', '.join(robots)}), mission {mission}, t = {t.min():g} .. {t.max():g} s")
     if len(grids) > 1:
         lines.append(f"obstacle walls from the plans: {len(known)} extra wall{'s' if len(known) != 1 else ''}, in force from t = {', '.join(f'{x:g}' for x in epoch_times)} s")
-    if invalid:
+    if content.invalid:
+        invalid = content.invalid
         lines.append(f"skipped {invalid} message{'s' if invalid != 1 else ''} that do not match their schema")
     if not log.complete:
         lost = log.file_size - log.bytes_salvaged
