@@ -32,13 +32,14 @@ import copy
 import json
 import math
 import re
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import MISSING, dataclass, field, fields
 from types import MappingProxyType
-from typing import Any
+from typing import Any, ClassVar, TypeVar
 
 from .errors import FleetError
 from .names import ALGORITHMS, robot_index  # re-exported: fleet.messages has always offered them
+from .walls import DEFAULT_THICKNESS, Wall
 
 __all__ = [
     "MESSAGE_VERSION",
@@ -62,6 +63,21 @@ __all__ = [
     "from_timestamp",
     "check_name",
     "robot_index",
+    "wall_message",
+    "wall_from_message",
+    "Timestamp",
+    "Vector3",
+    "Quaternion",
+    "Pose3D",
+    "Leg",
+    "PlanMsg",
+    "EventMsg",
+    "PathMsg",
+    "PoseMsg",
+    "RssMeasurement",
+    "RssMsg",
+    "ObstacleMsg",
+    "TYPED",
 ]
 
 MESSAGE_VERSION = 2
@@ -221,11 +237,11 @@ _PEER = {"type": "string", "pattern": _NAME_PATTERN, "maxLength": _MAX_ID}
 _POINT = {"type": "array", "items": _COORD, "minItems": 2, "maxItems": 2}
 
 
-def _array(items: dict, max_items: int = _MAX_ITEMS) -> dict:
+def _array(items: dict[str, Any], max_items: int = _MAX_ITEMS) -> dict[str, Any]:
     return {"type": "array", "items": items, "maxItems": max_items}
 
 
-def _obj(properties: dict, required: list[str] | None = None, **extra) -> dict:
+def _obj(properties: dict[str, Any], required: list[str] | None = None, **extra: Any) -> dict[str, Any]:
     out = {
         "type": "object",
         "properties": properties,
@@ -283,7 +299,7 @@ _WALL = _obj(
     required=["from", "to", "material"],
 )
 
-_BODIES: dict[str, tuple[str, dict]] = {
+_BODIES: dict[str, tuple[str, dict[str, Any]]] = {
     "fleet.Plan": (
         "Tasks of one robot: legs in order (goal visits, relay placement), from the base station.",
         _obj(
@@ -480,7 +496,7 @@ _BODIES: dict[str, tuple[str, dict]] = {
 }
 
 
-def _build_schema(name: str, description: str, body: dict) -> dict:
+def _build_schema(name: str, description: str, body: dict[str, Any]) -> dict[str, Any]:
     out = {
         "$schema": "http://json-schema.org/draft-07/schema#",
         "$id": f"urn:fleet:message:v{MESSAGE_VERSION}:{name}",
@@ -524,7 +540,7 @@ def _type_of(schema_name: Any) -> MessageType:
         ) from None
 
 
-def schema(schema_name: str) -> dict:
+def schema(schema_name: str) -> dict[str, Any]:
     """A fresh copy of the JSON Schema of ``schema_name``."""
     return copy.deepcopy(dict(_type_of(schema_name).schema))
 
@@ -539,7 +555,7 @@ def schema_json(schema_name: str) -> bytes:
 _VALIDATORS: dict[str, Any] = {}
 
 
-def _validator(schema_name: str):
+def _validator(schema_name: str) -> Callable[[Any], Any]:
     """The compiled validator of ``schema_name``.
 
     fastjsonschema compiles each schema to Python code once: a pose checks in ~10 us,
@@ -622,7 +638,7 @@ def _parse_constant(text: str) -> None:
     raise _Reject(f"{text} is not a JSON number")
 
 
-def _object_pairs(pairs: list[tuple[str, Any]]) -> dict:
+def _object_pairs(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     out = dict(pairs)
     if len(out) != len(pairs):
         seen: set[str] = set()
@@ -714,7 +730,7 @@ def _parse_payload(payload: Any, what: str) -> Any:
         raise MessageError(f"{what}: invalid JSON: {_one_line(e)}") from None
 
 
-def decode(key: str, payload: bytes) -> dict:
+def decode(key: str, payload: bytes) -> dict[str, Any]:
     """Parse and check a payload received on ``key``; return the message dict.
 
     Checks: size <= :data:`MAX_PAYLOAD_BYTES`, UTF-8, JSON (no NaN/Infinity, no
@@ -744,7 +760,7 @@ def decode(key: str, payload: bytes) -> dict:
         raise MessageError(f"cannot decode message on {_short(key)}: {type(e).__name__}: {_one_line(e)}") from None
 
 
-def decode_as(schema_name: str, payload: bytes) -> dict:
+def decode_as(schema_name: str, payload: bytes) -> dict[str, Any]:
     """Like :func:`decode` for a payload known only by schema name (e.g. from a log topic
     outside the key space): no key checks, same parsing and validation."""
     try:
@@ -788,3 +804,330 @@ def from_timestamp(ts: Mapping[str, int]) -> float:
         if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= hi:
             raise MessageError(f"timestamp {name} must be an integer in [0, {hi}], got {_short(v)}")
     return sec + nsec / 1e9
+
+
+# --------------------------------------------------------------------------- typed messages
+#
+# Frozen dataclasses over the dicts above, for the code that builds or reads messages.
+# The wire format is the dicts': ``X.to_dict()`` gives the fields in schema order, a
+# field that is optional in the schema only when it is set (optional fields default to
+# None, so adding one to a schema is one line here), and keeps every value as it was
+# (an integer stays an integer, a float a float): ``X.decode(p).encode() == p`` for
+# every payload the nodes publish. Arrays become tuples, nested objects records, walls
+# :class:`fleet.walls.Wall`.
+
+_R = TypeVar("_R", bound="_Record")
+_M = TypeVar("_M", bound="_Message")
+
+
+def _tuples(value: Any) -> Any:
+    """JSON arrays (nested) as tuples."""
+    return tuple(_tuples(v) for v in value) if isinstance(value, (list, tuple)) else value
+
+
+def _lists(value: Any) -> Any:
+    """Tuples (nested) as JSON arrays."""
+    return [_lists(v) for v in value] if isinstance(value, (list, tuple)) else value
+
+
+def _codec(read: Callable[[Any], Any], write: Callable[[Any], Any]) -> dict[str, Any]:
+    """Field metadata: how a field's JSON value becomes its attribute and back (None, a
+    JSON null or an absent optional field, passes through both untouched)."""
+    return {"codec": (read, write)}
+
+
+_ARRAY = _codec(_tuples, _lists)
+
+
+def _one(cls: type[_Record]) -> dict[str, Any]:
+    return _codec(cls.from_dict, lambda r: r.to_dict())
+
+
+def _many(cls: type[_Record]) -> dict[str, Any]:
+    return _codec(lambda v: tuple(cls.from_dict(x) for x in v), lambda rs: [r.to_dict() for r in rs])
+
+
+class _Record:
+    """A message object (or part of one) as a frozen dataclass: :meth:`from_dict` /
+    :meth:`to_dict`. A field with default None is optional: absent from the dict when
+    None. A field without a default is required (its value may still be None where the
+    schema allows null)."""
+
+    @classmethod
+    def _build(cls: type[_R], d: Mapping[str, Any]) -> _R:
+        if not isinstance(d, Mapping):
+            raise MessageError(f"{cls.__name__}: expected an object, got {type(d).__name__}")
+        fs = fields(cls)  # type: ignore[arg-type]  # (every subclass is a dataclass)
+        names = {f.name for f in fs}
+        for k in d:
+            if k not in names:
+                raise MessageError(f"{cls.__name__} at {k}: unknown field (known: {', '.join(sorted(names))})")
+        kw: dict[str, Any] = {}
+        for f in fs:
+            if f.name not in d:
+                if f.default is MISSING:
+                    raise MessageError(f"{cls.__name__} at {f.name}: missing")
+                continue
+            v = d[f.name]
+            codec = f.metadata.get("codec")
+            kw[f.name] = v if v is None or codec is None else codec[0](v)
+        return cls(**kw)
+
+    @classmethod
+    def from_dict(cls: type[_R], d: Mapping[str, Any]) -> _R:
+        """The record of a message dict (as :func:`decode` returns it)."""
+        return cls._build(d)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The message dict: JSON-ready, fields in schema order, unset optional fields left out."""
+        out: dict[str, Any] = {}
+        for f in fields(self):  # type: ignore[arg-type]
+            v = getattr(self, f.name)
+            if v is None and f.default is None:
+                continue
+            codec = f.metadata.get("codec")
+            out[f.name] = v if v is None or codec is None else codec[1](v)
+        return out
+
+
+class _Message(_Record):
+    """A whole message: its schema (``SCHEMA``), key kind (``KIND``), encode/decode."""
+
+    SCHEMA: ClassVar[str]
+    KIND: ClassVar[str]
+    mission: str
+
+    @classmethod
+    def from_dict(cls: type[_M], d: Mapping[str, Any]) -> _M:
+        """The record of a message dict, validated against the schema first
+        (:class:`MessageError` naming the bad field)."""
+        validate(cls.SCHEMA, d)
+        return cls._build(d)
+
+    @classmethod
+    def decode(cls: type[_M], payload: bytes, key: str | None = None) -> _M:
+        """The record of a payload: :func:`decode` on ``key`` (the key must be of this
+        message's kind), or without a key :func:`decode_as` this message's schema."""
+        schema_name = cls.SCHEMA
+        if key is None:
+            obj = decode_as(schema_name, payload)
+        else:
+            if schema_for_key(key) != schema_name:
+                raise MessageError(f"{cls.__name__}: key {_short(key)} carries {schema_for_key(key)}, not {schema_name}")
+            obj = decode(key, payload)
+        return cls._build(obj)
+
+    def encode(self) -> bytes:
+        """The payload (:func:`encode`: validated, compact UTF-8 JSON)."""
+        return encode(self.SCHEMA, self.to_dict())
+
+    def key(self) -> str:
+        """The key the message goes out on."""
+        robot = getattr(self, "robot", None) if self.KIND in ("plan",) + _ROBOT_KINDS else None
+        return key_for(self.mission, self.KIND, robot)
+
+
+def wall_message(w: Wall) -> dict[str, Any]:
+    """A :class:`fleet.walls.Wall` as messages carry it (``fleet.Plan`` /
+    ``fleet.Obstacle`` walls): floats, ``thickness`` only when it is not the default.
+    The one conversion; :func:`wall_from_message` is its inverse."""
+    out: dict[str, Any] = {"from": [float(w.start[0]), float(w.start[1])], "to": [float(w.end[0]), float(w.end[1])], "material": w.material}
+    if w.thickness != DEFAULT_THICKNESS:
+        out["thickness"] = float(w.thickness)
+    return out
+
+
+def wall_from_message(obj: Mapping[str, Any]) -> Wall:
+    """The :class:`fleet.walls.Wall` of a message's wall (validated by its schema)."""
+    return Wall(
+        (float(obj["from"][0]), float(obj["from"][1])),
+        (float(obj["to"][0]), float(obj["to"][1])),
+        obj.get("material", "concrete"),
+        float(obj.get("thickness", DEFAULT_THICKNESS)),
+    )
+
+
+_WALLS = _codec(lambda v: tuple(wall_from_message(w) for w in v), lambda ws: [wall_message(w) for w in ws])
+
+
+@dataclass(frozen=True)
+class Timestamp(_Record):
+    """Foxglove time (:func:`timestamp`, :func:`from_timestamp`)."""
+
+    sec: int
+    nsec: int
+
+    @classmethod
+    def of(cls, sim_time: float) -> Timestamp:
+        return cls(**timestamp(sim_time))
+
+    @property
+    def seconds(self) -> float:
+        return from_timestamp({"sec": self.sec, "nsec": self.nsec})
+
+
+@dataclass(frozen=True)
+class Vector3(_Record):
+    x: float
+    y: float
+    z: float
+
+
+@dataclass(frozen=True)
+class Quaternion(_Record):
+    x: float
+    y: float
+    z: float
+    w: float
+
+
+@dataclass(frozen=True)
+class Pose3D(_Record):
+    """A Foxglove pose (``foxglove.Pose``): position and orientation."""
+
+    position: Vector3 = field(metadata=_one(Vector3))
+    orientation: Quaternion = field(metadata=_one(Quaternion))
+
+    @classmethod
+    def planar(cls, x: float, y: float) -> Pose3D:
+        """The pose the robots publish: at (x, y, 0), unrotated."""
+        return cls(Vector3(float(x), float(y), 0.0), Quaternion(0.0, 0.0, 0.0, 1.0))
+
+    @property
+    def xy(self) -> tuple[float, float]:
+        return (self.position.x, self.position.y)
+
+
+@dataclass(frozen=True)
+class Leg(_Record):
+    """One leg of a plan (``fleet.Plan`` ``legs``)."""
+
+    kind: str  # "visit" or "relay"
+    goal: int | None
+    target: tuple[float, float] = field(metadata=_ARRAY)
+    depart: float
+    planner: str  # "fmm" or "ca-fmm"
+    priority: int
+    relays: tuple[str, ...] | None = field(metadata=_ARRAY)
+
+
+@dataclass(frozen=True)
+class PlanMsg(_Message):
+    """``fleet.Plan``: one robot's legs, from the base station."""
+
+    SCHEMA: ClassVar[str] = "fleet.Plan"
+    KIND: ClassVar[str] = "plan"
+
+    mission: str
+    robot: str
+    seq: int
+    sim_time: float
+    algorithm: str
+    start: tuple[float, float] = field(metadata=_ARRAY)
+    legs: tuple[Leg, ...] = field(metadata=_many(Leg))
+    relay_at: tuple[float, float] | None = field(metadata=_ARRAY)
+    walls: tuple[Wall, ...] | None = field(default=None, metadata=_WALLS)
+    signal: dict[str, float] | None = None
+
+
+@dataclass(frozen=True)
+class EventMsg(_Message):
+    """``fleet.Event``: a mission event from the base station."""
+
+    SCHEMA: ClassVar[str] = "fleet.Event"
+    KIND: ClassVar[str] = "event"
+
+    mission: str
+    sim_time: float
+    type: str
+    robot: str | None
+    goals: tuple[int, ...] = field(metadata=_ARRAY)
+    detail: str
+    method: str | None = None
+    unserved: tuple[int, ...] | None = field(default=None, metadata=_ARRAY)
+
+
+@dataclass(frozen=True)
+class PathMsg(_Message):
+    """``foxglove.PosesInFrame``: one planned leg of a robot."""
+
+    SCHEMA: ClassVar[str] = "foxglove.PosesInFrame"
+    KIND: ClassVar[str] = "path"
+
+    timestamp: Timestamp = field(metadata=_one(Timestamp))
+    frame_id: str
+    poses: tuple[Pose3D, ...] = field(metadata=_many(Pose3D))
+    mission: str
+    robot: str
+    seq: int
+    leg: int
+    priority: int
+    depart: float
+    sim_time: float
+
+    @property
+    def points(self) -> tuple[tuple[float, float], ...]:
+        """The (x, y) of the poses."""
+        return tuple(p.xy for p in self.poses)
+
+
+@dataclass(frozen=True)
+class PoseMsg(_Message):
+    """``foxglove.PoseInFrame``: a robot's pose at one tick, with the trail since the last."""
+
+    SCHEMA: ClassVar[str] = "foxglove.PoseInFrame"
+    KIND: ClassVar[str] = "pose"
+
+    timestamp: Timestamp = field(metadata=_one(Timestamp))
+    frame_id: str
+    pose: Pose3D = field(metadata=_one(Pose3D))
+    mission: str
+    robot: str
+    tick: int
+    sim_time: float
+    state: str
+    trail: tuple[tuple[float, float, float], ...] = field(metadata=_ARRAY)  # (t, x, y) rows
+    recover: str | None = None
+    back_to: tuple[float, float] | None = field(default=None, metadata=_ARRAY)
+    rejoin: bool | None = None
+
+
+@dataclass(frozen=True)
+class RssMeasurement(_Record):
+    """One RSS a robot measured to a peer (a robot, or ``"base"``) [dBm]."""
+
+    peer: str
+    position: tuple[float, float] = field(metadata=_ARRAY)
+    rss_dbm: float
+
+
+@dataclass(frozen=True)
+class RssMsg(_Message):
+    """``fleet.RssReport``: the RSS one robot measured at one tick."""
+
+    SCHEMA: ClassVar[str] = "fleet.RssReport"
+    KIND: ClassVar[str] = "rss"
+
+    mission: str
+    robot: str
+    tick: int
+    sim_time: float
+    position: tuple[float, float] = field(metadata=_ARRAY)
+    measurements: tuple[RssMeasurement, ...] = field(metadata=_many(RssMeasurement))
+
+
+@dataclass(frozen=True)
+class ObstacleMsg(_Message):
+    """``fleet.Obstacle``: walls one robot newly detected."""
+
+    SCHEMA: ClassVar[str] = "fleet.Obstacle"
+    KIND: ClassVar[str] = "obstacle"
+
+    mission: str
+    robot: str
+    sim_time: float
+    walls: tuple[Wall, ...] = field(metadata=_WALLS)
+
+
+TYPED: Mapping[str, type[_Message]] = MappingProxyType({c.SCHEMA: c for c in (PlanMsg, EventMsg, PathMsg, PoseMsg, RssMsg, ObstacleMsg)})
+"""Schema name -> the record class of its messages, for the types that have one."""

@@ -18,8 +18,9 @@ import numpy as np
 from .errors import ScenarioError
 from .files import read_yaml_file
 from .grid import Grid, Material, free_components, rasterize_walls
+from .messages import wall_from_message, wall_message  # re-exported: the one wall <-> message conversion
 from .signal import SignalParams, signal_from_mapping
-from .walls import DEFAULT_THICKNESS, WallSet
+from .walls import DEFAULT_THICKNESS, Wall, WallSet
 
 __all__ = [
     "Wall",
@@ -42,17 +43,6 @@ __all__ = [
 
 SCENARIO_VERSION = 1
 _MATERIALS = {"concrete": Material.CONCRETE, "glass": Material.GLASS}
-
-
-@dataclass(frozen=True)
-class Wall:
-    """A straight wall [m] of a material ('concrete' or 'glass'): a body of
-    ``thickness`` [m] around the centre line start -> end, with square caps."""
-
-    start: tuple[float, float]
-    end: tuple[float, float]
-    material: str = "concrete"
-    thickness: float = DEFAULT_THICKNESS
 
 
 @dataclass(frozen=True, eq=False)
@@ -334,32 +324,11 @@ def check_positions(scn: Scenario, grid: Grid) -> None:
 
 
 def wall_to_obj(w: Wall):
-    """A wall as the scenario file and the messages write it (inverse of parsing)."""
+    """A wall as the scenario file writes it (inverse of parsing): a bare pair of points
+    for a concrete wall of the default thickness, else as messages carry it."""
     if w.material == "concrete" and w.thickness == DEFAULT_THICKNESS:
         return [list(w.start), list(w.end)]
-    out: dict[str, Any] = {"from": list(w.start), "to": list(w.end), "material": w.material}
-    if w.thickness != DEFAULT_THICKNESS:
-        out["thickness"] = w.thickness
-    return out
-
-
-def wall_message(w: Wall) -> dict:
-    """A wall as messages carry it (``fleet.Plan`` / ``fleet.Obstacle`` walls);
-    ``thickness`` only when it is not the default."""
-    out: dict[str, Any] = {"from": [float(w.start[0]), float(w.start[1])], "to": [float(w.end[0]), float(w.end[1])], "material": w.material}
-    if w.thickness != DEFAULT_THICKNESS:
-        out["thickness"] = float(w.thickness)
-    return out
-
-
-def wall_from_message(obj: dict) -> Wall:
-    """Inverse of :func:`wall_message` (the message was validated by its schema)."""
-    return Wall(
-        (float(obj["from"][0]), float(obj["from"][1])),
-        (float(obj["to"][0]), float(obj["to"][1])),
-        obj.get("material", "concrete"),
-        float(obj.get("thickness", DEFAULT_THICKNESS)),
-    )
+    return wall_message(w)
 
 
 def scenario_to_dict(scn: Scenario) -> dict:

@@ -39,12 +39,26 @@ from numpy.typing import ArrayLike
 
 from .errors import ScenarioError
 
-__all__ = ["DEFAULT_THICKNESS", "WallSet", "segment_crossings", "field_crossings", "rasterize_bodies"]
+__all__ = ["DEFAULT_THICKNESS", "Wall", "WallSet", "segment_crossings", "field_crossings", "rasterize_bodies"]
 
 DEFAULT_THICKNESS = 0.2  # [m] of a wall whose scenario entry gives none
 EPS = 1e-6  # [m] every body is grown by this, so that walls drawn to touch overlap
 MAX_OVERLAP = 12  # bodies of one material through one point: more is a drawing error
 _CHUNK = 65_536  # segments per block in segment_crossings
+
+
+@dataclass(frozen=True)
+class Wall:
+    """A straight wall [m] of a material ('concrete' or 'glass'): a body of
+    ``thickness`` [m] around the centre line start -> end, with square caps.
+
+    The scenario's walls and the walls messages carry (``fleet.messages.wall_message``);
+    :class:`WallSet` holds many as arrays for the geometry."""
+
+    start: tuple[float, float]
+    end: tuple[float, float]
+    material: str = "concrete"
+    thickness: float = DEFAULT_THICKNESS
 
 
 @dataclass(frozen=True, eq=False)

@@ -3,6 +3,7 @@ of every malformed payload with a MessageError (never another exception)."""
 
 from __future__ import annotations
 
+import collections
 import copy
 import json
 import random
@@ -535,3 +536,216 @@ def test_timestamp_exact_cases_and_rejections():
     for bad in ({"sec": 1}, {"sec": -1, "nsec": 0}, {"sec": 1, "nsec": 10**9}, {"sec": 1.0, "nsec": 0}, None):
         with pytest.raises(MessageError):
             from_timestamp(bad)
+
+
+# --------------------------------------------------------------------------- typed messages
+
+from fleet.messages import TYPED, PlanMsg, PoseMsg, wall_from_message, wall_message  # noqa: E402
+from fleet.walls import DEFAULT_THICKNESS, Wall  # noqa: E402
+
+_NAME = st.from_regex(r"[A-Za-z0-9_-]{1,8}", fullmatch=True)
+
+
+def _valid(node: dict, walls: bool = False):
+    """A hypothesis strategy of the JSON values that fit a schema node of fleet.messages
+    (the subset of draft-07 the schemas use; arrays of at most 3 items). Inside a wall
+    (``walls``), numbers are floats and a thickness is never the default: the form
+    wall_message writes, which a record keeps byte for byte."""
+    if "enum" in node:
+        return st.sampled_from(node["enum"])
+    if "anyOf" in node:
+        return st.one_of([_valid(n, walls) for n in node["anyOf"]])
+    t = node["type"]
+    if t == "null":
+        return st.none()
+    if t == "boolean":
+        return st.booleans()
+    if t == "integer":
+        return st.integers(node.get("minimum", 0), min(node.get("maximum", 2**31), 2**31))
+    if t == "number":
+        lo, excl = (node["exclusiveMinimum"], True) if "exclusiveMinimum" in node else (node.get("minimum"), False)
+        floats = st.floats(lo, node.get("maximum"), allow_nan=False, exclude_min=excl)
+        if walls:
+            return floats
+        return st.one_of(floats, st.integers(int(lo) + 1 if excl else int(lo), int(node["maximum"])))
+    if t == "string":
+        pattern = node.get("pattern")
+        if pattern is None:
+            return st.text(max_size=min(node.get("maxLength", 10), 10))
+        return _NAME.filter(lambda s: s != "base") if pattern.startswith("^(?!base") else _NAME
+    if t == "array":
+        if isinstance(node["items"], list):
+            return st.tuples(*(_valid(n, walls) for n in node["items"])).map(list)
+        return st.lists(_valid(node["items"], walls), min_size=node.get("minItems", 0), max_size=min(node.get("maxItems", 3), 3))
+    assert t == "object", node
+    props = node["properties"]
+    in_wall = walls or set(props) == {"from", "to", "material", "thickness"}
+    strategies = {k: _valid(v, in_wall) for k, v in props.items()}
+    if in_wall and "thickness" in strategies:
+        strategies["thickness"] = strategies["thickness"].filter(lambda th: th != DEFAULT_THICKNESS)
+    required = {k: s for k, s in strategies.items() if k in node["required"]}
+    optional = {k: s for k, s in strategies.items() if k not in node["required"]}
+    # in schema order, as the nodes write them
+    return st.fixed_dictionaries(required, optional=optional).map(lambda d: {k: d[k] for k in props if k in d})
+
+
+def _typed_message():
+    return st.sampled_from(sorted(TYPED)).flatmap(lambda name: st.tuples(st.just(name), _valid(M.schema(name))))
+
+
+def test_every_keyed_record_type_is_registered():
+    assert set(TYPED) == {"fleet.Plan", "fleet.Event", "foxglove.PosesInFrame", "foxglove.PoseInFrame", "fleet.RssReport", "fleet.Obstacle"}
+    for name, cls in TYPED.items():
+        key, obj = EXAMPLES[name]
+        x = cls.from_dict(obj)
+        assert x.key() == key and x.encode() == encode(name, obj)
+        assert cls.decode(x.encode(), key) == x == cls.decode(x.encode())
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_typed_message())
+def test_typed_round_trip_dict_record_bytes_record(item):
+    name, obj = item
+    cls = TYPED[name]
+    x = cls.from_dict(obj)
+    assert x.to_dict() == obj  # same fields, same values
+    data = x.encode()
+    assert data == encode(name, obj)  # the bytes the dict gives: the wire format is the dicts'
+    assert cls.decode(data) == x
+    assert cls.decode(data, x.key()) == x
+    assert cls.decode(data).encode() == data
+
+
+def _nodes(obj, path=()):
+    """Every (path, value) below the top of a message dict."""
+    items = obj.items() if isinstance(obj, dict) else enumerate(obj) if isinstance(obj, list) else ()
+    for k, v in items:
+        yield path + (k,), v
+        yield from _nodes(v, path + (k,))
+
+
+def _replaced(obj, path, value):
+    out = copy.deepcopy(obj)
+    node = out
+    for k in path[:-1]:
+        node = node[k]
+    node[path[-1]] = value
+    return out
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_typed_message(), st.data())
+def test_typed_decode_rejects_a_bad_field_and_names_it(item, data):
+    name, obj = item
+    cls = TYPED[name]
+    path = data.draw(st.sampled_from(list(_nodes(obj))))[0]
+    # an object fits no field of these messages: every object is closed, every leaf is not one
+    bad = _replaced(obj, path, {"?": None})
+    where = "/".join(map(str, path))
+    with pytest.raises(MessageError) as e1:
+        cls.from_dict(bad)
+    with pytest.raises(MessageError) as e2:
+        cls.decode(json.dumps(bad).encode())
+    for e in (e1, e2):
+        text = str(e.value)
+        assert text.startswith(f"{name} at ") and "\n" not in text, text
+        # the field itself, or (inside an anyOf: a point or null) the field that holds it
+        named = text[len(f"{name} at "):].split(":", 1)[0]
+        assert (where + "/").startswith(named + "/"), (where, text)
+
+
+def test_typed_decode_refuses_another_kinds_key_and_a_foreign_mission():
+    key, obj = EXAMPLES["fleet.Plan"]
+    data = encode("fleet.Plan", obj)
+    with pytest.raises(MessageError, match="carries fleet.Plan, not foxglove.PoseInFrame"):
+        PoseMsg.decode(data, key)
+    with pytest.raises(MessageError, match="mission"):
+        PlanMsg.decode(data, key_for("other", "plan", "r3"))
+    with pytest.raises(MessageError, match="Leg at speed: unknown field"):
+        PlanMsg._build(dict(obj, legs=[dict(obj["legs"][0], speed=1.0)]))
+
+
+def test_optional_fields_are_left_out_when_unset_and_kept_when_set():
+    key, obj = EXAMPLES["fleet.Event"]
+    ev = M.EventMsg.from_dict(obj)
+    assert ev.method is None and ev.unserved is None and "method" not in ev.to_dict()
+    withs = dict(obj, method="dpa-fmm clustering", unserved=[3])
+    ev2 = M.EventMsg.from_dict(withs)
+    assert ev2.unserved == (3,) and ev2.to_dict() == withs and list(ev2.to_dict())[-2:] == ["method", "unserved"]
+    # a required field that may be null stays, as null
+    assert M.EventMsg.from_dict(dict(obj, robot=None)).to_dict()["robot"] is None
+
+
+@pytest.mark.parametrize("w", [Wall((1.0, 2.0), (3.0, 4.0)), Wall((1, 2), (3, 4), "glass", 0.05), Wall((0.5, 0.0), (0.5, 9.0), "concrete", 0.4)])
+def test_the_wall_conversion(w):
+    m = wall_message(w)
+    assert wall_from_message(m) == w and all(isinstance(v, float) for v in m["from"] + m["to"])
+    assert ("thickness" in m) == (w.thickness != DEFAULT_THICKNESS)
+    ob = M.ObstacleMsg("m", "r0", 1.0, (w,))
+    assert M.ObstacleMsg.decode(ob.encode(), ob.key()).walls == (w,)
+
+
+def _recording(base_cls):
+    class Recording(base_cls):
+        """The loopback bus of test_runtime, keeping every (key, payload) the nodes sent."""
+
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            self.seen: list[tuple[str, bytes]] = []
+
+        def from_base(self, items):
+            n = len(self.q)
+            super().from_base(items)
+            self.seen.extend(list(self.q)[n:])
+
+        def from_robot(self, robot, items):
+            n = len(self.q)
+            super().from_robot(robot, items)
+            self.seen.extend(list(self.q)[n:])
+
+    return Recording
+
+
+@pytest.fixture(scope="module")
+def node_payloads():
+    """Every message the base station and the robot agents (in this process) publish in
+    two missions with a wall that appears at t = 5 s: one where it cuts links before a
+    robot reports it (recoveries: poses with ``back_to``), one in another building with
+    --refit where the wall is glass, thicker than the default (plans with walls and a
+    ``signal``)."""
+    from test_runtime import _LoopbackBus, _run_nodes
+
+    from fleet.generate import random_office
+    from fleet.refit import RefitConfig
+    from fleet.scenario import scenario_from_dict, scenario_to_dict
+
+    d = scenario_to_dict(random_office(4, 1))
+    bx, by = d["base_station"]
+    a, b = [bx - 3.0, by - 2.0], [bx - 2.0, by - 2.0]
+    cut = dict(d, events=[{"time": 5.0, "type": "obstacle", "walls": [[a, b]]}])
+    refit = dict(d, events=[{"time": 5.0, "type": "obstacle", "walls": [{"from": a, "to": b, "material": "glass", "thickness": 0.3}]}],
+                 world={"signal": {"wall_db": 6.0, "n_los": 2.0, "n_nlos": 2.0, "l0_db": 44.0}})
+    out = []
+    for scn, config in ((cut, None), (refit, RefitConfig())):
+        _, bus = _run_nodes(scenario_from_dict(scn), "dpa-fmm", "typed", bus_cls=_recording(_LoopbackBus), refit=config)
+        out += bus.seen
+    return out
+
+
+@pytest.mark.slow
+def test_typed_records_reproduce_every_payload_the_nodes_publish(node_payloads):
+    kinds, optional = collections.Counter(), set()
+    for key, data in node_payloads:
+        name = M.schema_for_key(key)
+        cls = TYPED.get(name)
+        if cls is None:
+            continue
+        x = cls.decode(data, key)
+        assert x.encode() == data, key
+        assert x.to_dict() == decode(key, data)
+        kinds[name] += 1
+        optional |= {f for f in ("walls", "signal", "method", "unserved", "recover", "back_to", "rejoin") if getattr(x, f, None)}
+        if name == "fleet.Plan":
+            optional |= {"thickness"} if any(w.thickness != DEFAULT_THICKNESS for w in x.walls or ()) else set()
+    assert set(kinds) == set(TYPED), kinds
+    assert optional >= {"walls", "thickness", "signal", "method", "unserved", "recover", "back_to"}, optional
