@@ -34,7 +34,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 from .errors import FleetError
-from .messages import schema_json
+from .messages import EventMsg, PlanMsg, RssMsg, schema_json
 
 __all__ = ["LiveView", "live_view", "tee", "parse_address", "foxglove_address", "DEFAULT_HOST", "rss_color"]
 
@@ -103,22 +103,25 @@ class _Scene:
     changed: bool = False
     map_changed: bool = False
 
-    def update(self, schema_name: str, obj: dict) -> str | None:
-        """Take one decoded message in; return a log line for an event, else None."""
+    def update(self, schema_name: str, payload: bytes) -> str | None:
+        """Take one message in (a scenario, plan or event); return a log line for an
+        event, else None. A plan or event that does not decode raises MessageError."""
         if schema_name == "fleet.Scenario":
-            self._scenario(obj)
+            self._scenario(json.loads(payload))
         elif schema_name == "fleet.Plan":
-            self.relays[obj["robot"]] = obj.get("relay_at")
-            for w in obj.get("walls") or ():
-                key = (tuple(w["from"]), tuple(w["to"]), w["material"])
+            plan = PlanMsg.decode(payload)
+            self.relays[plan.robot] = plan.relay_at
+            for w in plan.walls or ():
+                key = (w.start, w.end, w.material)
                 self.extra_walls.setdefault(key, key)
         elif schema_name == "fleet.Event":
-            if obj["type"] == "goal_reached":
-                self.reached.update(obj.get("goals") or ())
+            ev = EventMsg.decode(payload)
+            if ev.type == "goal_reached":
+                self.reached.update(ev.goals)
             self.changed = True
-            who = f" {obj['robot']}" if obj.get("robot") else ""
-            goals = f" goals {obj['goals']}" if obj.get("goals") else ""
-            return f"t = {obj['sim_time']:g} s: {obj['type']}{who}{goals}: {obj.get('detail', '')}".rstrip(": ")
+            who = f" {ev.robot}" if ev.robot else ""
+            goals = f" goals {list(ev.goals)}" if ev.goals else ""
+            return f"t = {ev.sim_time:g} s: {ev.type}{who}{goals}: {ev.detail}".rstrip(": ")
         else:
             return None
         self.changed = True
@@ -129,9 +132,8 @@ class _Scene:
         scene every SCENE_INTERVAL, not every report, costs the CPU)."""
         pending, self.rss_pending = self.rss_pending, {}
         for payload in pending.values():
-            obj = json.loads(payload)
-            p = obj["position"]
-            self.links[obj["robot"]] = [(p, m["position"], float(m["rss_dbm"])) for m in obj["measurements"]]
+            rss = RssMsg.decode(payload)
+            self.links[rss.robot] = [(rss.position, m.position, float(m.rss_dbm)) for m in rss.measurements]
 
     def _scenario(self, obj: dict) -> None:
         from .scenario import build_grid, scenario_from_message
@@ -382,7 +384,7 @@ class LiveView:
                 self._scene.rss_pending[topic] = payload
                 self._scene.changed = True
             elif schema_name in ("fleet.Scenario", "fleet.Plan", "fleet.Event"):
-                line = self._scene.update(schema_name, json.loads(payload))
+                line = self._scene.update(schema_name, payload)
                 if line is not None:
                     self._log_event(line, log_time_ns)
         except (ValueError, KeyError, TypeError, IndexError, FleetError):

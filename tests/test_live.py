@@ -78,6 +78,29 @@ def _pose(k: int) -> dict:
             "sim_time": 0.5 * k, "state": "moving", "trail": [[0.5 * k, 1.0 + k, 2.0]]}
 
 
+def test_the_scene_reads_plans_events_and_rss_as_typed_messages():
+    from fleet.live import _Scene
+    from fleet.messages import MessageError, wall_message
+    from fleet.walls import Wall
+
+    s = _Scene()
+    glass = Wall((1.0, 1.0), (2.0, 1.0), "glass", 0.3)
+    plan = {"mission": "m1", "robot": "r0", "seq": 0, "sim_time": 0.0, "algorithm": "dpa-fmm", "start": [1.0, 2.0], "legs": [],
+            "relay_at": [3.0, 4.0], "walls": [wall_message(glass)]}
+    assert s.update("fleet.Plan", encode("fleet.Plan", plan)) is None
+    assert s.relays == {"r0": (3.0, 4.0)} and list(s.extra_walls) == [((1.0, 1.0), (2.0, 1.0), "glass")]
+    ev = {"mission": "m1", "sim_time": 12.5, "type": "goal_reached", "robot": "r0", "goals": [1, 3], "detail": ""}
+    assert s.update("fleet.Event", encode("fleet.Event", ev)) == "t = 12.5 s: goal_reached r0 goals [1, 3]"
+    assert s.reached == {1, 3}
+    s.rss_pending["t"] = encode("fleet.RssReport", {"mission": "m1", "robot": "r0", "tick": 3, "sim_time": 1.5, "position": [1.0, 2.0],
+                                                     "measurements": [{"peer": "base", "position": [5.0, 6.0], "rss_dbm": -50.5}]})
+    s.parse_rss()
+    assert s.links == {"r0": [((1.0, 2.0), (5.0, 6.0), -50.5)]}
+    # what does not fit its schema is refused, naming the field (the view counts it invalid)
+    with pytest.raises(MessageError, match="fleet.Plan at relay_at"):
+        s.update("fleet.Plan", json.dumps(dict(plan, relay_at="here")).encode())
+
+
 def test_a_viewer_gets_poses_the_scene_the_map_and_events(tmp_path):
     scn, smsg = _scenario_msg()
     with LiveView("127.0.0.1", 0) as live:
