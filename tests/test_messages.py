@@ -685,6 +685,17 @@ def test_the_wall_conversion(w):
     assert M.ObstacleMsg.decode(ob.encode(), ob.key()).walls == (w,)
 
 
+def test_records_built_by_hand_give_the_nodes_bytes():
+    key, obj = EXAMPLES["foxglove.PoseInFrame"]
+    pose = M.PoseMsg(M.Timestamp.of(12.5), "map", M.Pose3D.planar(35, 24), MISSION, "r3", 25, 12.5, "moving", ((12.0, 34.5, 24.0), (12.5, 35.0, 24.0)))
+    assert pose.encode() == encode("foxglove.PoseInFrame", obj) and pose.key() == key
+    assert pose.timestamp.seconds == 12.5 and pose.pose.xy == (35.0, 24.0)
+    key, obj = EXAMPLES["foxglove.PosesInFrame"]
+    path = M.PathMsg.decode(encode("foxglove.PosesInFrame", obj), key)
+    assert path.points == ((35.0, 24.0), (35.0, 24.0))
+    assert M.EventMsg("m", 1.0, "mission_done", None, (), "").key() == key_for("m", "event")
+
+
 def _recording(base_cls):
     class Recording(base_cls):
         """The loopback bus of test_runtime, keeping every (key, payload) the nodes sent."""
