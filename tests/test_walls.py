@@ -12,7 +12,8 @@ from fleet.errors import NoPathError, ScenarioError
 from fleet.fmm import descend, travel_time_field
 from fleet.generate import random_office
 from fleet.grid import Grid, Material
-from fleet.scenario import build_grid, scenario_from_dict, scenario_to_dict, wall_from_message, wall_message
+from fleet.messages import wall_from_message, wall_message
+from fleet.scenario import build_grid, scenario_from_dict, scenario_to_dict
 from fleet.signal import SignalParams, linked, wall_crossings
 from fleet.walls import WallSet, segment_crossings
 
