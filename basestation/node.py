@@ -38,8 +38,9 @@ from fleet.planning import Problem, plan
 from fleet.planning.common import FieldCache, Leg
 from fleet.refit import RefitConfig, SampleWindow, broken_legs, refit, refit_due
 from fleet.replan import Replan, replan
-from fleet.scenario import Scenario, build_grid, scenario_message_fields, wall_from_message, wall_message
+from fleet.scenario import Scenario, scenario_message_fields, wall_from_message, wall_message
 from fleet.simulate import Visit, robot_rows
+from fleet.state import MissionState
 
 __all__ = ["BaseStation", "DT"]
 
@@ -65,18 +66,11 @@ class BaseStation:
     # --- state
     tick: int = -1
     alive: set = field(default_factory=set)
-    lost: dict = field(default_factory=dict)  # robot index -> sim time lost (while lost)
-    rejoined: list = field(default_factory=list)  # (robot index, sim time lost, sim time back)
     seq: int = -1
-    rows: dict = field(default_factory=dict)  # robot index -> list of [t, x, y]
     reported: dict = field(default_factory=dict)  # robot index -> last tick reported
     legs: dict = field(default_factory=dict)  # robot index -> [(goal, target)] of current plan
-    visits: list = field(default_factory=list)
     visited: set = field(default_factory=set)
-    cut_off: set = field(default_factory=set)
     unserved: set = field(default_factory=set)
-    walls: list = field(default_factory=list)
-    epochs: list = field(default_factory=list)
     pending_replan: list = field(default_factory=list)
     ends: dict = field(default_factory=dict)  # robot index -> planned stop time
     done: bool = False
@@ -98,8 +92,10 @@ class BaseStation:
 
     def __post_init__(self):
         self.n = len(self.scn.robots)
-        self.grid = build_grid(self.scn.map)
-        self.epochs = [(0.0, self.grid)]
+        # The mission's account (trajectory rows, visits, walls and map epochs, goals shut
+        # off, robots lost and back): the reducer every reader of a log shares.
+        self.state = MissionState(self.scn)
+        self.grid = self.state.grid(0)
         self.cache = FieldCache(self.grid, self.scn.signal, source=self.scn.map)
         self.signal = self.scn.signal  # the model the next plan uses: the prior, or the latest refit
         self.plan_signal = self.scn.signal  # the model the current plan was made with
@@ -114,6 +110,42 @@ class BaseStation:
         self.pos = {i: np.asarray(self.scn.robots[i], float) for i in range(self.n)}
         self.last_plan = None
 
+    # ------------------------------------------------------------- state (fleet.state)
+    @property
+    def rows(self) -> dict:
+        """Robot index -> its trajectory rows [(t, x, y)] so far."""
+        return self.state.rows
+
+    @property
+    def visits(self) -> list[Visit]:
+        """The goal visits, in the order they were found."""
+        return self.state.visit_log
+
+    @property
+    def walls(self) -> list:
+        """The obstacle walls reported so far (beyond the scenario's map)."""
+        return self.state.extra_walls
+
+    @property
+    def epochs(self) -> list:
+        """[(from time [s], grid)] of the map, one per set of walls reported."""
+        return self.state.map_epochs()
+
+    @property
+    def cut_off(self) -> set:
+        """Goals walls shut off from every live robot."""
+        return self.state.goals_cut_off
+
+    @property
+    def lost(self) -> dict:
+        """Robot index -> sim time lost (while lost)."""
+        return self.state.lost_at
+
+    @property
+    def rejoined(self) -> list:
+        """(robot index, sim time lost, sim time back) of each rejoin."""
+        return self.state.rejoins
+
     # ------------------------------------------------------------- messages
     def scenario_msg(self) -> dict:
         return {
@@ -125,9 +157,10 @@ class BaseStation:
             "seed": int(self.seed),
         }
 
-    def event(self, type_: str, robot: int | None = None, goals=(), detail: str = "", method: str | None = None, unserved=None) -> dict:
+    def event(self, type_: str, robot: int | None = None, goals=(), detail: str = "", method: str | None = None, unserved=None, visit_time: float | None = None) -> dict:
         """A fleet.Event; ``method`` (the planning method) and ``unserved`` (goals left
-        unvisited) are optional fields, set on plan, replan and mission_done events."""
+        unvisited) are optional fields, set on plan, replan and mission_done events;
+        ``visit_time`` [s] on goal_reached events (the visit instant; ``sim_time`` is the tick)."""
         out = {
             "mission": self.mission,
             "sim_time": max(self.tick, 0) * self.dt,
@@ -140,6 +173,8 @@ class BaseStation:
             out["method"] = method
         if unserved is not None:
             out["unserved"] = [int(g) for g in unserved]
+        if visit_time is not None:
+            out["visit_time"] = float(visit_time)
         return out
 
     # ------------------------------------------------------------- planning
@@ -148,13 +183,13 @@ class BaseStation:
         t_now = max(self.tick, 0) * self.dt
         live = sorted(self.alive - self.awaiting - self.rejoining)  # (a rejoining robot: from its next pose)
         remaining = [g for g in range(len(self.scn.goals)) if g not in self.visited and g not in self.cut_off and g not in self.shadowed()]
-        grid = self.epochs[-1][1]
+        grid = self.state.grid()
         here = {i: snap_free(grid, self.pos[i]) for i in live}
         labels = free_components(grid)
         regions = {int(labels[grid.cell_of(here[i])]) for i in live}
         # With no robot left nothing is shut off by walls: the goals are just unserved.
         cut = [g for g in remaining if live and int(labels[grid.cell_of(self.scn.goal_array[g])]) not in regions]
-        self.cut_off.update(cut)
+        self.state.cut_off(cut)
         remaining = [g for g in remaining if g not in cut]
         self.seq += 1
         out = []
@@ -279,8 +314,7 @@ class BaseStation:
         if self.done or self.tick < 0:
             return []
         t = self.tick * self.dt
-        t_lost = self.lost.pop(i)
-        self.rejoined.append((i, t_lost, t))
+        t_lost = self.state.rejoined(i, t)
         self.alive.add(i)
         self.awaiting.add(i)
         self.reported[i] = max(self.reported.get(i, -1), self.tick)
@@ -311,7 +345,7 @@ class BaseStation:
         self.rejoining.discard(i)
         self.recovering.pop(i, None)
         t = max(self.tick, 0) * self.dt
-        self.lost[i] = t
+        self.state.lost(i, t)
         out = [("event", None, self.event("robot_lost", i, [g for g in self.legs.get(i, []) if g is not None and g not in self.visited], f"r{i} lost at t = {t:g} s"))]
         if self.tick >= 0 and not self.done:
             self.pending_replan.append(f"r{i} lost")
@@ -330,11 +364,8 @@ class BaseStation:
             self.rejoining.discard(i)
             self.pending_replan.append(f"r{i} rejoined")
         out = []
-        rows = self.rows.setdefault(i, [])
-        for t, x, y in msg["trail"]:
-            if rows and t < rows[-1][0] - 1e-12:
-                continue
-            rows.append([float(t), float(x), float(y)])
+        a, b = self.state.pose(i, msg["trail"])
+        for t, x, y in self.state.rows[i][a:b]:
             # A goal is visited when the robot ends its visit leg there, at the time its
             # own trajectory says (not when it merely passes the point).
             for g, tv in self.expected.get(i, []):
@@ -343,8 +374,8 @@ class BaseStation:
                 gx, gy = self.scn.goals[g]
                 if abs(x - gx) < 1e-6 and abs(y - gy) < 1e-6:
                     self.visited.add(g)
-                    self.visits.append(Visit(g, i, float(t)))
-                    out.append(("event", None, self.event("goal_reached", i, [g], f"goal {g} reached by r{i} at t = {t:g} s")))
+                    v = self.state.visit(g, i, t)
+                    out.append(("event", None, self.event("goal_reached", i, [g], f"goal {g} reached by r{i} at t = {t:g} s", visit_time=v.time)))
         p = msg["pose"]["position"]
         self.pos[i] = np.array([p["x"], p["y"]])
         self.reported[i] = max(self.reported.get(i, -1), int(msg["tick"]))
@@ -393,7 +424,7 @@ class BaseStation:
             return []
         if self.rss_pending:
             tx, rx, rss, ts, link = report_samples(self.rss_pending, self.link_ids)
-            self.samples.add(self.epochs[-1][1], tx, rx, rss, ts, link)
+            self.samples.add(self.state.grid(), tx, rx, rss, ts, link)
             self.rss_pending = []
         if not refit_due(cfg, self.samples, self.reports_since, t - self.last_refit_t):
             return []
@@ -418,7 +449,7 @@ class BaseStation:
             self.refits.append(msg)
             return [("refit", None, msg)]
         new = res.params
-        grid = self.epochs[-1][1]
+        grid = self.state.grid()
         legs = [(g, tgt, src) for g, tgt, src in self.plan_legs if g is None or g not in self.visited]
         broken = [legs[k] for k in broken_legs(grid, [(tgt, src) for _, tgt, src in legs], self.plan_signal, new, self.base)]
         remaining = [g for g in range(len(self.scn.goals)) if g not in self.visited and g not in self.cut_off and g not in self.unserved]
@@ -455,18 +486,10 @@ class BaseStation:
         who = _index(msg["robot"], self.n)
         if who is None:
             return []
-        new = []
-        known = set(self.walls)
-        for w in msg["walls"]:
-            wall = wall_from_message(w)
-            if wall not in known:
-                new.append(wall)
-                known.add(wall)
+        t = max(self.tick, 0) * self.dt
+        new = self.state.walls(t, [wall_from_message(w) for w in msg["walls"]])
         if not new:
             return []
-        self.walls.extend(new)
-        t = max(self.tick, 0) * self.dt
-        self.epochs.append((t, build_grid(self.scn.map, extra_walls=tuple(self.walls))))
         self.pending_replan.append(f"obstacle reported by {msg['robot']}")
         return [("event", None, self.event("obstacle", who, [], f"{len(new)} new walls reported by {msg['robot']} at t = {t:g} s"))]
 
@@ -518,21 +541,13 @@ class BaseStation:
         return sorted(set(range(len(self.scn.goals))) - self.visited)
 
     def trajectories(self) -> list[np.ndarray]:
-        out = []
-        for i in range(self.n):
-            r = self.rows.get(i)
-            if not r:
-                s = self.scn.robots[i]
-                r = [[0.0, s[0], s[1]]]
-            out.append(np.asarray(r, float))
-        return out
+        return self.state.trails()
 
     def metrics(self, signal=None) -> MissionMetrics:
         """The mission's metrics, links judged under ``signal`` (default: the world's
         radio, scenario ``world.signal``, else the prior)."""
-        visits = sorted(self.visits, key=lambda v: (v.time, v.goal))
         signal = self.scn.world_signal if signal is None else signal
-        return mission_metrics(self.trajectories(), visits, len(self.scn.goals), self.base, signal, self.epochs)
+        return mission_metrics(self.trajectories(), self.state.visits(), len(self.scn.goals), self.base, signal, self.state.map_epochs())
 
     def connected_now(self) -> tuple[int, int]:
         """(robots reaching the base station, live robots) at the current tick."""
@@ -542,5 +557,5 @@ class BaseStation:
         if not live:
             return 0, 0
         P = np.array([[self.pos[i] for i in live]])
-        rc, _ = connectivity(adjacency(self.epochs[-1][1], self.scn.world_signal, self.base, P))
+        rc, _ = connectivity(adjacency(self.state.grid(), self.scn.world_signal, self.base, P))
         return int(rc[0, 1:].sum()), len(live)

@@ -346,6 +346,9 @@ _BODIES: dict[str, tuple[str, dict[str, Any]]] = {
                 # method of a plan/replan; the goals a plan or the mission leaves unvisited
                 "method": {"type": "string", "maxLength": _MAX_SHORT},
                 "unserved": _array(_INDEX),
+                # optional (added in v2): of a goal_reached event, the visit instant [s]
+                # (the trajectory row's time; sim_time is the tick's)
+                "visit_time": _TIME,
             },
             required=["mission", "sim_time", "type", "robot", "goals", "detail"],
         ),

@@ -18,16 +18,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from .grid import Grid
 from .signal import SignalParams, max_link_range, rss
-
-if TYPE_CHECKING:
-    from .simulate import Visit
+from .simulate import Visit, positions_at
 
 __all__ = ["MissionMetrics", "mission_metrics", "connectivity", "adjacency"]
 
@@ -57,15 +55,6 @@ class MissionMetrics:
             "R": int(self.R),
             "goal_link": round(self.goal_link, ndigits),
         }
-
-
-def _positions(rows: list[np.ndarray], t: np.ndarray) -> np.ndarray:
-    """(K, N, 2) positions of all robots at times t (K,)."""
-    out = np.empty((len(t), len(rows), 2))
-    for i, r in enumerate(rows):
-        out[:, i, 0] = np.interp(t, r[:, 0], r[:, 1])
-        out[:, i, 1] = np.interp(t, r[:, 0], r[:, 2])
-    return out
 
 
 def adjacency(grid: Grid, params: SignalParams, base: ArrayLike, P: np.ndarray) -> np.ndarray:
@@ -164,7 +153,7 @@ def mission_metrics(
         if not sel.any():
             continue
         for chunk in np.array_split(np.flatnonzero(sel), max(1, int(sel.sum()) // 200)):
-            A = adjacency(grid, params, base, _positions(rows, ts[chunk]))
+            A = adjacency(grid, params, base, positions_at(rows, ts[chunk]))
             rc, ic = connectivity(A)
             conn[chunk] = rc[:, 1:]
             inner[chunk] = ic[:, 1:]
@@ -181,7 +170,7 @@ def mission_metrics(
         batch = [v for v in vs if t0 <= v.time and (v.time < t1 or k == len(epochs) - 1)]
         if not batch:
             continue
-        P = _positions(rows, np.array([v.time for v in batch]))
+        P = positions_at(rows, np.array([v.time for v in batch]))
         rc, _ = connectivity(adjacency(grid, params, base, P))
         ok += int(sum(bool(rc[n, 1 + v.robot]) for n, v in enumerate(batch)))
     u = np.flatnonzero(used)

@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike
 from .grid import Point
 from .planning.common import Leg, Plan
 
-__all__ = ["Visit", "Trajectories", "simulate", "robot_rows", "position_at", "MAX_STEP"]
+__all__ = ["Visit", "Trajectories", "simulate", "robot_rows", "position_at", "positions_at", "MAX_STEP"]
 
 MAX_STEP = 0.5  # [m] largest distance between trajectory rows
 
@@ -84,7 +84,18 @@ def simulate(plan: Plan, speed: float) -> Trajectories:
     return Trajectories(rows, visits)
 
 
+def positions_at(rows: Sequence[np.ndarray], t: ArrayLike) -> np.ndarray:
+    """Positions (len(t), N, 2) [m] of N robots, trajectories ``rows`` (per robot
+    (K_i, 3) [t, x, y]), at times t [s]: linear between rows, held before the first
+    and after the last (the one interpolation of trajectories everywhere)."""
+    t = np.atleast_1d(np.asarray(t, dtype=float))
+    out = np.empty((len(t), len(rows), 2))
+    for i, r in enumerate(rows):
+        out[:, i, 0] = np.interp(t, r[:, 0], r[:, 1])
+        out[:, i, 1] = np.interp(t, r[:, 0], r[:, 2])
+    return out
+
+
 def position_at(rows: np.ndarray, t: ArrayLike) -> np.ndarray:
     """Positions (len(t), 2) [m] of one robot at times t [s], linear between rows."""
-    t = np.atleast_1d(np.asarray(t, dtype=float))
-    return np.column_stack([np.interp(t, rows[:, 0], rows[:, 1]), np.interp(t, rows[:, 0], rows[:, 2])])
+    return positions_at([rows], t)[:, 0]

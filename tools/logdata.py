@@ -11,11 +11,15 @@ file order, which is the base station's processing order (it records each robot
 message just before handling it, and what it publishes right after):
 
 - trajectories: the ``trail`` rows of each robot's poses concatenated, skipping rows
-  older than the last one kept (``BaseStation.on_pose``); poses of a robot after its
-  ``robot_lost`` event are ignored, as the base station ignores them; a robot that
-  never reported keeps its start row;
-- visits: one per ``goal_reached`` event, at the time of the trajectory row that
-  reached the goal (the event's own ``sim_time`` is the tick, not the visit instant);
+  older than the last one kept (``BaseStation.on_pose``); poses of a robot between its
+  ``robot_lost`` event and its ``robot_rejoined`` event are ignored, as the base
+  station ignores them; a robot that never reported keeps its start row;
+- the state (trajectories, visits, wall epochs, lost and rejoined robots) is a
+  :class:`fleet.state.MissionState` fed as the base station fed its own, one handler
+  per message kind (``_on_pose``, ``_on_event``, ...);
+- visits: one per ``goal_reached`` event, at its ``visit_time`` (the event's own
+  ``sim_time`` is the tick, not the visit instant); a log written before the field
+  gets the time of the trajectory row that reached the goal (``_legacy_visit_time``);
 - epochs: each robot ``obstacle`` message that names walls not yet known adds an epoch
   at the current tick's time, with every extra wall known so far
   (``BaseStation.on_obstacle``; the replan that follows carries the same walls in its
@@ -41,9 +45,10 @@ from fleet.messages import MessageError, decode, parse_key
 from fleet.metrics import MissionMetrics, adjacency, connectivity, mission_metrics
 from fleet.names import mission_robot
 from fleet.recording import LogRead, read_log
-from fleet.scenario import Scenario, Wall, build_grid, scenario_from_message, wall_from_message
+from fleet.scenario import Scenario, Wall, scenario_from_message, wall_from_message
 from fleet.signal import SignalParams
-from fleet.simulate import Visit
+from fleet.simulate import Visit, positions_at
+from fleet.state import MissionState, epoch_grids
 
 __all__ = [
     "LogDataError",
@@ -58,6 +63,7 @@ __all__ = [
     "read_mission_log",
     "mission_log",
     "mission_of",
+    "obstacle_epochs",
     "map_epochs",
     "recompute_metrics",
     "link_states",
@@ -156,7 +162,7 @@ class MissionLog:
     events: list[EventRecord]
     logs: list[LogLine]
     ticks: np.ndarray  # sim times [s] of the clock ticks, in order
-    lost: dict[int, float]  # robot -> sim time of its robot_lost event
+    lost: dict[int, float]  # robot -> sim time of its first robot_lost event (it may have rejoined since)
     obstacle_reports: list[tuple[float, int, tuple[Wall, ...]]]  # (time, robot, walls)
     rss: RssTable | None  # None unless read with rss=True
     result: dict[str, str] | None  # the "fleet.result" metadata (None: mission unfinished)
@@ -167,6 +173,8 @@ class MissionLog:
     other_topics: int  # messages outside this mission's key space (and not /log)
     messages: list = field(default_factory=list, repr=False)  # the LogMessages, file order
     refits: list = field(default_factory=list)  # the fleet.Refit messages (--refit), in order
+    rejoined: list = field(default_factory=list)  # (robot, sim time lost, sim time back) per robot_rejoined event
+    state: MissionState | None = field(default=None, repr=False)  # the reducer that read it (map epochs cached)
 
     @property
     def world_signal(self) -> SignalParams:
@@ -260,11 +268,210 @@ def _wall_of(w) -> Wall:
     return wall_from_message(w)
 
 
-_VISIT_AT = re.compile(r"at t = ([0-9.eE+-]+) s")
+@dataclass
+class _Reader:
+    """What :func:`mission_log` has read so far: the mission's state
+    (:class:`fleet.state.MissionState`, the base station's own account) and the records
+    of each kind. One handler per message kind updates it."""
+
+    scn: Scenario
+    state: MissionState
+    rss: bool  # keep the RSS reports
+    check: bool  # validate robot messages against their schema
+    now: float = 0.0  # sim time of the last clock tick
+    dt: float | None = None
+    ticks: list = field(default_factory=list)
+    plans: list = field(default_factory=list)
+    paths: list = field(default_factory=list)
+    events: list = field(default_factory=list)
+    logs: list = field(default_factory=list)
+    obstacle_reports: list = field(default_factory=list)
+    refits: list = field(default_factory=list)
+    rss_cols: tuple = field(default_factory=lambda: ([], [], [], [], [], []))  # t, robot, peer, position, peer position, rss
+    ever_lost: dict = field(default_factory=dict)  # robot -> time of its first robot_lost event
+    last_added: dict = field(default_factory=dict)  # robot -> rows its last pose added [a, b) (legacy visit times)
+    used_rows: set = field(default_factory=set)  # (robot, row) taken by a legacy visit time
+    invalid: int = 0
+    other: int = 0
+
+
+# --- robot messages (robot index i, the decoded object)
+
+
+def _on_pose(rd: _Reader, i: int, trail) -> None:
+    # A lost robot's poses are ignored until it rejoins, as the base station ignores them.
+    if i not in rd.state.lost_at:
+        rd.last_added[i] = rd.state.pose(i, trail)
+
+
+def _on_path(rd: _Reader, i: int, obj) -> None:
+    pts = np.array([[p["position"]["x"], p["position"]["y"]] for p in obj["poses"]], float).reshape(-1, 2)
+    rd.paths.append(PathRecord(float(obj["sim_time"]), i, int(obj["seq"]), int(obj["leg"]), float(obj["depart"]), pts))
+
+
+def _on_obstacle(rd: _Reader, i: int, obj) -> None:
+    walls = tuple(_wall_of(w) for w in obj["walls"])
+    rd.obstacle_reports.append((rd.now, i, walls))
+    rd.state.walls(rd.now, walls)  # at the current tick's time, as BaseStation.on_obstacle
+
+
+def _on_rss(rd: _Reader, i: int, obj) -> None:
+    ms = obj["measurements"]
+    k = len(ms)
+    # all columns computed before any grows, so they stay aligned
+    peer, q, v = [x["peer"] for x in ms], [x["position"] for x in ms], [float(x["rss_dbm"]) for x in ms]
+    t, p = [float(obj["sim_time"])] * k, [obj["position"]] * k
+    ct, cr, cpeer, cp, cq, cv = rd.rss_cols
+    ct += t
+    cr += [i] * k
+    cp += p
+    cpeer += peer
+    cq += q
+    cv += v
+
+
+# --- base-station messages (validated when written)
+
+
+def _on_clock(rd: _Reader, obj) -> None:
+    rd.now = float(obj["sim_time"])
+    rd.ticks.append(rd.now)
+    if rd.dt is None:
+        rd.dt = float(obj.get("dt", DEFAULT_DT))
+
+
+def _on_event(rd: _Reader, obj) -> None:
+    robot = _index(obj.get("robot"))
+    ev = EventRecord(float(obj["sim_time"]), str(obj["type"]), robot, tuple(int(g) for g in obj.get("goals", ())), str(obj.get("detail", "")))
+    rd.events.append(ev)
+    n, goals = len(rd.scn.robots), rd.scn.goals
+    if robot is None or robot >= n:
+        return
+    if ev.type == "robot_lost":
+        rd.state.lost(robot, ev.sim_time)
+        rd.ever_lost.setdefault(robot, ev.sim_time)
+    elif ev.type == "robot_rejoined":
+        rd.state.rejoined(robot, ev.sim_time)
+    elif ev.type == "goal_reached" and ev.goals and 0 <= ev.goals[0] < len(goals):
+        vt = obj.get("visit_time")
+        if vt is None:  # a log from before the field
+            vt = _legacy_visit_time(ev, goals[ev.goals[0]], rd.state.rows.get(robot, []), rd.last_added.get(robot), rd.used_rows)
+        rd.state.visit(ev.goals[0], robot, float(vt))
+
+
+def _on_refit(rd: _Reader, obj) -> None:
+    rd.refits.append(obj)
+
+
+def _on_plan(rd: _Reader, obj) -> None:
+    i = _index(obj.get("robot"))
+    if i is None:
+        return
+    ra = obj.get("relay_at")
+    rd.plans.append(
+        PlanRecord(
+            float(obj["sim_time"]),
+            i,
+            int(obj["seq"]),
+            tuple(leg.get("goal") for leg in obj.get("legs", ())),
+            None if ra is None else (float(ra[0]), float(ra[1])),
+            tuple(_wall_of(w) for w in obj.get("walls", ())),
+            tuple(obj.get("legs", ())),
+        )
+    )
+
+
+def _on_log(rd: _Reader, m) -> None:
+    try:
+        o = m.obj
+        rd.logs.append(LogLine(m.log_time_ns, float(o.get("sim_time", rd.now)), int(o.get("level", 0)), str(o.get("name", "")), str(o.get("message", ""))))
+    except (FleetError, AttributeError, TypeError, ValueError):
+        rd.invalid += 1
+
+
+_ROBOT_HANDLERS = {"pose": _on_pose, "path": _on_path, "obstacle": _on_obstacle, "rss": _on_rss}
+_BASE_HANDLERS = {"base/clock": _on_clock, "base/event": _on_event, "base/refit": _on_refit}
+
+
+def _feed(rd: _Reader, m, pfx: str, kinds=None) -> None:
+    """One logged message into ``rd``, as the base station processed it (robot messages
+    of other ids, or invalid ones, dropped as it dropped them). ``kinds``: only these
+    robot message kinds and base topics (None: all)."""
+    topic = m.topic
+    if not topic.startswith(pfx):
+        if topic == "/log":
+            if kinds is None:
+                _on_log(rd, m)
+        else:
+            rd.other += 1
+        return
+    rest = topic[len(pfx):]
+    if rest.startswith("robot/"):
+        parts = rest.split("/")
+        if len(parts) != 3:
+            rd.other += 1
+            return
+        i = _index(parts[1])
+        kind = parts[2]
+        if i is None or i >= len(rd.scn.robots) or (kinds is not None and kind not in kinds):
+            return  # not one of the mission's robots: the base station ignores it
+        if (kind == "rss" and not rd.rss) or (kind == "pose" and i in rd.state.lost_at):
+            return
+        try:
+            if rd.check:
+                obj = decode(topic, m.data)
+                if kind == "pose":
+                    obj = obj.get("trail")
+            elif kind == "pose":
+                obj = _trail(m.data)
+            else:
+                obj = json.loads(m.data)
+        except (MessageError, ValueError, KeyError):
+            rd.invalid += 1
+            return
+        handler = _ROBOT_HANDLERS.get(kind)
+        if handler is not None:
+            handler(rd, i, obj)
+        return
+    if rest.startswith("base/plan/"):
+        handler = _on_plan
+    else:
+        handler = _BASE_HANDLERS.get(rest)
+    if kinds is not None and rest not in kinds:
+        return
+    # Base-station messages: written by the base station after encoding (validated).
+    try:
+        obj = m.obj
+    except FleetError:
+        rd.invalid += 1
+        return
+    if handler is not None:
+        handler(rd, obj)
+
+
+def _read(log: LogRead, mission: str, scn: Scenario, *, rss: bool, check: bool, kinds=None) -> _Reader:
+    rd = _Reader(scn, MissionState(scn), rss, check)
+    pfx = f"fleet/{mission}/"
+    for m in log.messages:
+        try:
+            _feed(rd, m, pfx, kinds)
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError):
+            # A message that parses but lacks what its schema promises (a foreign or
+            # hand-made log): counted, never a crash.
+            rd.invalid += 1
+    return rd
+
+
+def obstacle_epochs(log: LogRead, mission: str, scn: Scenario) -> list[tuple[float, tuple[Wall, ...]]]:
+    """The wall epochs of ``mission`` in ``log`` (a log may hold several missions):
+    [(from time, extra walls in force)], from the robots' obstacle reports at the
+    clock's time, as the base station made them (see the module docstring)."""
+    return _read(log, mission, scn, rss=False, check=True, kinds=("obstacle", "base/clock")).state.wall_epochs
 
 
 def mission_log(log: LogRead, *, rss: bool = True) -> MissionLog:
-    """The :class:`MissionLog` of what :func:`fleet.recording.read_log` read (pure)."""
+    """The :class:`MissionLog` of what :func:`fleet.recording.read_log` read (pure):
+    each message fed, in file order, to the handler of its kind."""
     path = log.path
     mission, sobj, meta = mission_of(log)
     try:
@@ -284,153 +491,10 @@ def mission_log(log: LogRead, *, rss: bool = True) -> MissionLog:
         seed = 0
     result = log.metadata.get("fleet.result")
     check = result is None or result.get("invalid_messages") != "0"
-
-    n = len(scn.robots)
-    goals = scn.goals
-    pfx = f"fleet/{mission}/"
-    rows: dict[int, list] = {}
-    last_added: dict[int, tuple[int, int]] = {}
-    used_rows: set = set()
-    lost: dict[int, float] = {}
-    visits: list[Visit] = []
-    plans, paths, events, logs = [], [], [], []
-    obstacle_reports = []
-    known_walls: list[Wall] = []
-    known_keys: set = set()
-    wall_epochs: list[tuple[float, tuple[Wall, ...]]] = []
-    ticks = []
-    dt = None
-    now = 0.0
-    invalid = 0
-    other = 0
-    rss_t, rss_r, rss_peer, rss_p, rss_q, rss_v = [], [], [], [], [], []
-    refits = []
-
-    for m in log.messages:
-        try:
-            topic = m.topic
-            if not topic.startswith(pfx):
-                if topic == "/log":
-                    try:
-                        o = m.obj
-                        logs.append(LogLine(m.log_time_ns, float(o.get("sim_time", now)), int(o.get("level", 0)), str(o.get("name", "")), str(o.get("message", ""))))
-                    except (FleetError, AttributeError, TypeError, ValueError):
-                        invalid += 1
-                else:
-                    other += 1
-                continue
-            rest = topic[len(pfx):]
-            if rest.startswith("robot/"):
-                parts = rest.split("/")
-                if len(parts) != 3:
-                    other += 1
-                    continue
-                i = _index(parts[1])
-                kind = parts[2]
-                if i is None or i >= n:
-                    continue  # not one of the mission's robots: the base station ignores it
-                if kind == "rss" and not rss:
-                    continue
-                if kind == "pose" and i in lost:
-                    continue
-                try:
-                    if check:
-                        obj = decode(topic, m.data)
-                        trail = obj.get("trail")
-                    elif kind == "pose":
-                        obj, trail = None, _trail(m.data)
-                    else:
-                        obj = json.loads(m.data)
-                except (MessageError, ValueError, KeyError):
-                    invalid += 1
-                    continue
-                if kind == "pose":
-                    r = rows.setdefault(i, [])
-                    a = len(r)
-                    for t, x, y in trail:
-                        if r and t < r[-1][0] - 1e-12:
-                            continue
-                        r.append((float(t), float(x), float(y)))
-                    last_added[i] = (a, len(r))
-                elif kind == "path":
-                    pts = np.array([[p["position"]["x"], p["position"]["y"]] for p in obj["poses"]], float).reshape(-1, 2)
-                    paths.append(PathRecord(float(obj["sim_time"]), i, int(obj["seq"]), int(obj["leg"]), float(obj["depart"]), pts))
-                elif kind == "obstacle":
-                    walls = tuple(_wall_of(w) for w in obj["walls"])
-                    obstacle_reports.append((now, i, walls))
-                    new = False
-                    for w in walls:
-                        key = w
-                        if key not in known_keys:
-                            known_keys.add(key)
-                            known_walls.append(w)
-                            new = True
-                    if new:
-                        wall_epochs.append((now, tuple(known_walls)))
-                elif kind == "rss":
-                    ms = obj["measurements"]
-                    k = len(ms)
-                    # all columns computed before any grows, so they stay aligned
-                    peer, q, v = [x["peer"] for x in ms], [x["position"] for x in ms], [float(x["rss_dbm"]) for x in ms]
-                    t, p = [float(obj["sim_time"])] * k, [obj["position"]] * k
-                    rss_t += t
-                    rss_r += [i] * k
-                    rss_p += p
-                    rss_peer += peer
-                    rss_q += q
-                    rss_v += v
-                continue
-            # Base-station messages: written by the base station after encoding (validated).
-            try:
-                obj = m.obj
-            except FleetError:
-                invalid += 1
-                continue
-            if rest == "base/clock":
-                now = float(obj["sim_time"])
-                ticks.append(now)
-                if dt is None:
-                    dt = float(obj.get("dt", DEFAULT_DT))
-            elif rest == "base/event":
-                robot = _index(obj.get("robot"))
-                ev = EventRecord(float(obj["sim_time"]), str(obj["type"]), robot, tuple(int(g) for g in obj.get("goals", ())), str(obj.get("detail", "")))
-                events.append(ev)
-                if ev.type == "robot_lost" and robot is not None and robot not in lost:
-                    lost[robot] = ev.sim_time
-                elif ev.type == "goal_reached" and robot is not None and ev.goals and 0 <= ev.goals[0] < len(goals) and robot < n:
-                    visits.append(Visit(ev.goals[0], robot, _visit_time(ev, goals[ev.goals[0]], rows.get(robot, []), last_added.get(robot), used_rows)))
-            elif rest == "base/refit":
-                refits.append(obj)
-            elif rest.startswith("base/plan/"):
-                i = _index(obj.get("robot"))
-                if i is None:
-                    continue
-                ra = obj.get("relay_at")
-                plans.append(
-                    PlanRecord(
-                        float(obj["sim_time"]),
-                        i,
-                        int(obj["seq"]),
-                        tuple(leg.get("goal") for leg in obj.get("legs", ())),
-                        None if ra is None else (float(ra[0]), float(ra[1])),
-                        tuple(_wall_of(w) for w in obj.get("walls", ())),
-                        tuple(obj.get("legs", ())),
-                    )
-                )
-        except (KeyError, TypeError, ValueError, IndexError, AttributeError):
-            # A message that parses but lacks what its schema promises (a foreign or
-            # hand-made log): counted, never a crash.
-            invalid += 1
-    out_rows = []
-    for i in range(n):
-        r = rows.get(i)
-        if not r:
-            s = scn.robots[i]
-            r = [(0.0, float(s[0]), float(s[1]))]
-        out_rows.append(np.asarray(r, float))
-    visits.sort(key=lambda v: (v.time, v.goal))
+    rd = _read(log, mission, scn, rss=rss, check=check)
     table = None
     if rss:
+        rss_t, rss_r, rss_peer, rss_p, rss_q, rss_v = rd.rss_cols
         table = RssTable(
             np.asarray(rss_t, float),
             np.asarray(rss_r, np.int64),
@@ -446,26 +510,28 @@ def mission_log(log: LogRead, *, rss: bool = True) -> MissionLog:
         seed=seed,
         scenario=scn,
         signal=signal,
-        dt=dt if dt is not None else DEFAULT_DT,
-        rows=out_rows,
-        visits=visits,
-        wall_epochs=wall_epochs,
-        plans=plans,
-        paths=paths,
-        events=events,
-        logs=logs,
-        ticks=np.asarray(ticks, float),
-        lost=lost,
-        obstacle_reports=obstacle_reports,
+        dt=rd.dt if rd.dt is not None else DEFAULT_DT,
+        rows=rd.state.trails(),
+        visits=rd.state.visits(),
+        wall_epochs=list(rd.state.wall_epochs),
+        plans=rd.plans,
+        paths=rd.paths,
+        events=rd.events,
+        logs=rd.logs,
+        ticks=np.asarray(rd.ticks, float),
+        lost=dict(rd.ever_lost),
+        obstacle_reports=rd.obstacle_reports,
         rss=table,
         result=dict(result) if result is not None else None,
         complete=log.complete,
         error=log.error,
         n_messages=len(log.messages),
-        invalid=invalid,
-        other_topics=other,
+        invalid=rd.invalid,
+        other_topics=rd.other,
         messages=log.messages,
-        refits=refits,
+        refits=rd.refits,
+        rejoined=list(rd.state.rejoins),
+        state=rd.state,
     )
 
 
@@ -488,9 +554,15 @@ def _trail(data: bytes) -> list:
     return json.loads(s)["trail"]
 
 
-def _visit_time(ev: EventRecord, goal, rows: list, added, used: set) -> float:
-    """The time of the trajectory row that reached ``goal`` (within the rows that the
-    robot's last pose added, where the base station found it)."""
+_VISIT_AT = re.compile(r"at t = ([0-9.eE+-]+) s")
+
+
+def _legacy_visit_time(ev: EventRecord, goal, rows: list, added, used: set) -> float:
+    """The visit time of a ``goal_reached`` event without ``visit_time`` (logs written
+    before the field): the time of the trajectory row that reached ``goal`` within the
+    rows the robot's last pose added (where the base station found it), else the time
+    the event's text names ("... at t = 12.5 s"), else the event's tick. The only
+    reading of event text; newer logs carry the field."""
     gx, gy = goal
     if added is not None:
         for k in range(added[0], added[1]):
@@ -513,10 +585,7 @@ def _visit_time(ev: EventRecord, goal, rows: list, added, used: set) -> float:
 def map_epochs(scn: Scenario, wall_epochs) -> list[tuple[float, Grid]]:
     """[(from time [s], grid)]: the scenario's map from 0, then with each set of extra
     walls from its time on (the ``epochs`` of :func:`fleet.metrics.mission_metrics`)."""
-    out = [(0.0, build_grid(scn.map))]
-    for t, walls in wall_epochs:
-        out.append((float(t), build_grid(scn.map, extra_walls=tuple(walls))))
-    return out
+    return epoch_grids(scn.map, wall_epochs)
 
 
 def recompute_metrics(ml: MissionLog, epochs=None) -> MissionMetrics:
@@ -525,14 +594,6 @@ def recompute_metrics(ml: MissionLog, epochs=None) -> MissionMetrics:
     if epochs is None:
         epochs = map_epochs(ml.scenario, ml.wall_epochs)
     return mission_metrics(ml.rows, ml.visits, ml.n_goals, ml.base, ml.world_signal, epochs)
-
-
-def _positions(rows, t: np.ndarray) -> np.ndarray:
-    out = np.empty((len(t), len(rows), 2))
-    for i, r in enumerate(rows):
-        out[:, i, 0] = np.interp(t, r[:, 0], r[:, 1])
-        out[:, i, 1] = np.interp(t, r[:, 0], r[:, 2])
-    return out
 
 
 def link_states(rows, times, epochs, base, signal: SignalParams, *, with_links: bool = False):
@@ -556,7 +617,7 @@ def link_states(rows, times, epochs, base, signal: SignalParams, *, with_links: 
         if not len(sel):
             continue
         for chunk in np.array_split(sel, max(1, len(sel) // per_chunk)):
-            A = adjacency(grid, signal, base, _positions(rows, times[chunk]))
+            A = adjacency(grid, signal, base, positions_at(rows, times[chunk]))
             rc, _ = connectivity(A)
             reached[chunk] = rc[:, 1:]
             if with_links:
