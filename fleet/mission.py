@@ -15,8 +15,9 @@ import numpy as np
 from .grid import Grid, free_components
 from .metrics import MissionMetrics, mission_metrics
 from .planning import FieldCache, Plan, Problem, plan
-from .scenario import Scenario, Wall, build_grid
+from .scenario import Scenario, build_grid
 from .simulate import Visit, position_at, simulate
+from .state import MissionState
 
 __all__ = ["Part", "MissionResult", "run_mission", "problem_of", "field_cache", "snap_free"]
 
@@ -78,24 +79,32 @@ def run_mission(scn: Scenario, algorithm: str, cache: FieldCache | None = None) 
     if cache is not None and cache.source is not scn.map:
         raise ValueError("run_mission: the field cache was made for another scenario's map (use field_cache(scn))")
     grid = cache.grid if cache is not None and cache.signal == scn.signal else build_grid(scn.map)
-    epochs = [(0.0, grid)]
+    # The mission's account (fleet.state, as the base station keeps it): rows and visits
+    # are told to it as they happen, i.e. up to each obstacle event; ``ahead`` holds
+    # what the current plan says comes after (its rows, its visits).
+    state = MissionState(scn, first_grid=grid)
     prob = problem_of(scn, grid)
     goal_ids = list(range(len(scn.goals)))
     p = plan(prob, algorithm, cache)
     traj = simulate(p, scn.speed)
     parts = [Part(0.0, list(goal_ids), p)]
-    rows = traj.rows
-    visits = [Visit(goal_ids[v.goal], v.robot, v.time) for v in traj.visits]
-    extra: list[Wall] = []
+    ahead = list(traj.rows)
+    ahead_visits = [Visit(goal_ids[v.goal], v.robot, v.time) for v in traj.visits]
+
+    def rows_now() -> list[np.ndarray]:
+        return [np.vstack([np.asarray(state.rows[i], float), a]) if state.rows.get(i) else a for i, a in enumerate(ahead)]
+
     for ev in scn.events:
         t_e = ev.time
+        visits = state.visit_log + ahead_visits
         done_before = {v.goal for v in visits if v.time <= t_e}
+        rows = rows_now()
         end = max(float(r[-1, 0]) for r in rows) if rows else 0.0
         if t_e >= end and len(done_before) == len({v.goal for v in visits}):
             continue  # the mission was over before the event
-        extra.extend(ev.walls)
-        grid = build_grid(scn.map, extra_walls=tuple(extra))
-        epochs.append((t_e, grid))
+        if not state.walls(t_e, ev.walls):
+            continue  # walls known already: the map and the plan stay as they are
+        grid = state.grid()
         remaining = [g for g in range(len(scn.goals)) if g not in done_before]
         here = np.array([snap_free(grid, position_at(r, t_e)[0]) for r in rows])
         # A new wall may shut goals off from every robot: they leave the plan and the
@@ -103,27 +112,34 @@ def run_mission(scn: Scenario, algorithm: str, cache: FieldCache | None = None) 
         labels = free_components(grid)
         robot_regions = {int(labels[grid.cell_of(h)]) for h in here}
         cut = [g for g in remaining if int(labels[grid.cell_of(scn.goal_array[g])]) not in robot_regions]
+        state.cut_off(cut)
         remaining = [g for g in remaining if g not in cut]
-        cut_rows = []
-        for r, h in zip(rows, here):
-            keep = r[r[:, 0] < t_e]
-            cut_rows.append(np.vstack([keep, [[t_e, h[0], h[1]]]]))
-        visits = [v for v in visits if v.time <= t_e]
+        # What happened up to the event is told; what the old plan had after it is void.
+        for i, a in enumerate(ahead):
+            state.pose(i, a[a[:, 0] < t_e])
+        for v in ahead_visits:
+            if v.time <= t_e:
+                state.visit(v.goal, v.robot, v.time)
+        ahead = [np.array([[t_e, h[0], h[1]]]) for h in here]
+        ahead_visits = []
         if not remaining:
-            rows = cut_rows
             parts.append(Part(t_e, [], Plan(algorithm, []), len(ev.walls), cut))
             continue
         sub = Problem(grid, scn.signal, prob.base, scn.goal_array[remaining], here, scn.speed)
         p2 = plan(sub, algorithm)
         parts.append(Part(t_e, remaining, p2, len(ev.walls), cut))
         tr2 = simulate(p2, scn.speed)
-        rows = []
-        for a, b in zip(cut_rows, tr2.rows):
+        for i, b in enumerate(tr2.rows):
             b = b.copy()
             b[:, 0] += t_e
-            rows.append(np.vstack([a, b[1:]]) if len(b) > 1 else a)
-        visits += [Visit(remaining[v.goal], v.robot, v.time + t_e) for v in tr2.visits]
-    visits.sort(key=lambda v: (v.time, v.goal))
+            if len(b) > 1:
+                ahead[i] = np.vstack([ahead[i], b[1:]])
+        ahead_visits = [Visit(remaining[v.goal], v.robot, v.time + t_e) for v in tr2.visits]
+    for i, a in enumerate(ahead):
+        state.pose(i, a)
+    for v in ahead_visits:
+        state.visit(v.goal, v.robot, v.time)
+    rows, visits, epochs = state.trails(), state.visits(), state.map_epochs()
     m = mission_metrics(rows, visits, len(scn.goals), prob.base, scn.world_signal, epochs)
     m_prior = None if scn.world_signal == scn.signal else mission_metrics(rows, visits, len(scn.goals), prob.base, scn.signal, epochs)
     return MissionResult(scn, algorithm, rows, visits, m, parts, epochs, m_prior)

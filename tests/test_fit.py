@@ -31,7 +31,7 @@ MISSION = "fit1"
 DT = 0.5  # [s] per tick
 STEP = 0.5  # [m] per tick (1 m/s)
 T0_NS = 1_700_000_000_000_000_000
-OBSTACLE_T = 400.0  # [s] a new wall appears (carried by the plans from then on)
+OBSTACLE_T = 400.0  # [s] a new wall appears (r0 reports it at this tick; the plans carry it from then on)
 OBSTACLE = Wall((20.0, 8.0), (20.0, 42.0), "concrete")
 
 
@@ -95,7 +95,7 @@ def write_log(path, office, sim, with_rss=True):
     with Recorder(path) as rec:
         def put(kind, obj, t, robot=None):
             key = key_for(MISSION, kind, robot)
-            name = {"scenario": "fleet.Scenario", "rss": "fleet.RssReport", "plan": "fleet.Plan"}[kind]
+            name = {"scenario": "fleet.Scenario", "rss": "fleet.RssReport", "plan": "fleet.Plan", "clock": "fleet.Clock", "obstacle": "fleet.Obstacle"}[kind]
             rec.write(key, name, encode(name, obj), T0_NS + int(t * 1e9))
 
         put("scenario", {"mission": MISSION, "sim_time": 0.0, "scenario": scenario_to_dict(scn),
@@ -104,12 +104,17 @@ def write_log(path, office, sim, with_rss=True):
             return
         robots = len(sim["paths"])
         plans_sent = False
+        wall = {"from": list(OBSTACLE.start), "to": list(OBSTACLE.end), "material": OBSTACLE.material}
         for k, t in enumerate(sim["t"]):
+            # As a base station records a mission: the tick, the robots' messages of the
+            # tick (an obstacle report first seen), then its replan.
+            put("clock", {"mission": MISSION, "tick": k, "sim_time": float(t), "dt": DT, "stop": False}, float(t))
             if t >= OBSTACLE_T and not plans_sent:
+                put("obstacle", {"mission": MISSION, "robot": "r0", "sim_time": float(t), "walls": [wall]}, float(t), "r0")
                 for i in range(robots):
                     put("plan", {"mission": MISSION, "robot": f"r{i}", "seq": 1, "sim_time": float(t), "algorithm": "dpa-fmm",
                                  "start": sim["paths"][i][k].tolist(), "legs": [], "relay_at": None,
-                                 "walls": [{"from": list(OBSTACLE.start), "to": list(OBSTACLE.end), "material": OBSTACLE.material}]},
+                                 "walls": [wall]},
                         float(t), f"r{i}")
                 plans_sent = True
             for i in range(robots):
@@ -344,7 +349,7 @@ def test_log_fit_writes_a_signal_file_the_planner_accepts(office, mission_log, t
     assert rc == 0, err
     assert "4500 RSS reports of 3 robots (r0, r1, r2), mission fit1" in stdout
     assert "13500 RSS samples" in stdout
-    assert "obstacle walls from the plans: 1 extra wall, in force from t = 400 s" in stdout
+    assert "obstacle walls from the robots' reports: 1 extra wall, in force from t = 400 s" in stdout
     assert "prior: the log" in stdout and "log damaged" not in stdout
     doc = yaml.safe_load(out.read_text())
     fitted = signal_from_mapping(doc["signal"])

@@ -5,8 +5,9 @@ moving average per link, multipath variance from raw - smoothed, path-loss expon
 wall attenuations by least squares, separately for LoS and NLoS samples).
 
 Input is either a mission's MCAP log (the scenario, the signal parameters in use and
-the robots' ``fleet.RssReport`` messages are in it; obstacle walls from the ``walls`` of
-the ``fleet.Plan`` messages, from the time of each plan on) or a CSV of measurements
+the robots' ``fleet.RssReport`` messages are in it; obstacle walls from the robots'
+``fleet.Obstacle`` reports, from the tick of each report on, the base station's map
+epochs: :func:`tools.logdata.obstacle_epochs`) or a CSV of measurements
 with ``--map SCENARIO.yaml`` for the walls. Output: a table of fitted vs prior
 parameters, ``-o`` a YAML ``signal:`` file that ``fleet plan --signal`` reads, ``--png``
 a figure like the paper's Fig. 4(b) (needs matplotlib).
@@ -14,6 +15,7 @@ a figure like the paper's Fig. 4(b) (needs matplotlib).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import math
@@ -61,7 +63,7 @@ Parameters the data cannot determine (no glass crossed, no NLoS samples, ...) ke
 their prior value and the output says so.
 
 INPUT is a mission's MCAP log (the walls and the prior come from the scenario recorded
-in it; obstacle walls from the plans; a truncated log is fitted from what is whole) or
+in it; obstacle walls from the robots' obstacle reports; a truncated log is fitted from what is whole) or
 a CSV file with a header row: tx_x, tx_y, rx_x, rx_y, rss_dbm [m, dBm], optional time
 [s] and link (any label), names in any case, other columns ignored; the RSS column may
 also be called rss, rssi or rssi_dbm, the time column time_s, timestamp or t (seconds,
@@ -411,13 +413,14 @@ def _read_csv(path: Path, a) -> _Data:
 def _read_mcap(path: Path, a) -> _Data:
     from fleet.messages import MessageError
     from fleet.recording import LogError, read_log
-    from fleet.scenario import build_grid, scenario_from_message, wall_from_message
+    from fleet.scenario import scenario_from_message
+
+    from .logdata import map_epochs, obstacle_epochs
 
     log = read_log(path)  # LogError: not an MCAP file at all
-    wanted = {"fleet.Scenario", "fleet.RssReport", "fleet.Plan"}
+    wanted = {"fleet.Scenario", "fleet.RssReport"}
     scenarios: dict[str, dict] = {}
     reports: dict[str, list] = {}
-    plans: dict[str, list] = {}
     invalid = 0
     for m in log.messages:
         if m.schema_name not in wanted:
@@ -432,8 +435,6 @@ def _read_mcap(path: Path, a) -> _Data:
             scenarios.setdefault(mission, obj)
         elif m.schema_name == "fleet.RssReport":
             reports.setdefault(mission, []).append(obj)
-        elif "walls" in obj:
-            plans.setdefault(mission, []).append(obj)
     damage = "" if log.complete else f"; the log is damaged ({log.error})"
     if a.mission is not None:
         if a.mission not in scenarios and a.mission not in reports:
@@ -471,23 +472,16 @@ def _read_mcap(path: Path, a) -> _Data:
         except (TypeError, ScenarioError) as e:
             raise FleetError(f"{path}: the signal parameters recorded in the log are not valid: {e}") from None
         prior_from = "the log (the parameters the mission ran with)"
-    # Obstacle walls: each plan's walls are in force from its time on.
-    walls_at = sorted(((float(p["sim_time"]), p["walls"]) for p in plans.get(mission, [])), key=lambda x: x[0])
-    known: dict = {}
-    epoch_times, grids = [], [build_grid(scn.map)]
-    for t, ws in walls_at:
-        new = False
-        for w in ws:
-            key = wall_from_message(w)
-            if key not in known:
-                known[key] = key
-                new = True
-        if new:
-            if epoch_times and epoch_times[-1] == t:
-                grids[-1] = build_grid(scn.map, extra_walls=tuple(known.values()))
-            else:
-                epoch_times.append(t)
-                grids.append(build_grid(scn.map, extra_walls=tuple(known.values())))
+    # Obstacle walls: in force from the tick a robot reported them, the map epochs of the
+    # base station (tools.logdata.obstacle_epochs; which robots count: the log's scenario's).
+    robots_of = scn
+    if a.map and mission in scenarios:
+        with contextlib.suppress(ScenarioError):
+            robots_of = scenario_from_message(scenarios[mission], base_dir=path.parent)
+    wall_epochs = obstacle_epochs(log, mission, robots_of)
+    epoch_times = [t for t, _ in wall_epochs]
+    grids = [g for _, g in map_epochs(scn, wall_epochs)]
+    n_extra = len(wall_epochs[-1][1]) if wall_epochs else 0
     # The samples: transmitter = the peer, receiver = the reporting robot.
     ids: dict = {}
     tx, rx, rss, t, link = report_samples(rep, ids)
@@ -506,7 +500,7 @@ def _read_mcap(path: Path, a) -> _Data:
     robots = sorted({r["robot"] for r in rep})
     lines.append(f"{len(rep)} RSS reports of {len(robots)} robot{'s' if len(robots) != 1 else ''} ({', '.join(robots)}), mission {mission}, t = {t.min():g} .. {t.max():g} s")
     if len(grids) > 1:
-        lines.append(f"obstacle walls from the plans: {len(known)} extra wall{'s' if len(known) != 1 else ''}, in force from t = {', '.join(f'{x:g}' for x in epoch_times)} s")
+        lines.append(f"obstacle walls from the robots' reports: {n_extra} extra wall{'s' if n_extra != 1 else ''}, in force from t = {', '.join(f'{x:g}' for x in epoch_times)} s")
     if invalid:
         lines.append(f"skipped {invalid} message{'s' if invalid != 1 else ''} that do not match their schema")
     if not log.complete:

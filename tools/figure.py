@@ -24,6 +24,7 @@ from fleet.recording import MAGIC
 from fleet.scenario import Scenario, Wall
 from fleet.signal import SignalParams
 from fleet.simulate import Visit
+from fleet.state import MissionState
 
 from .logdata import link_states, map_epochs, recompute_metrics, relay_robots
 
@@ -87,19 +88,18 @@ def panel_from_log(ml) -> Panel:
 
 
 def _plan_epochs(scn: Scenario, parts) -> tuple[list, tuple]:
-    """Map epochs of a plan result: each part after the first starts where a scenario
-    obstacle event added walls (``fleet.mission.run_mission``)."""
-    walls: list = []
-    wall_epochs = []
+    """Map epochs of a plan result, and the walls added: each part after the first
+    starts where scenario obstacle events added walls (``fleet.mission.run_mission``),
+    told to the mission state (:class:`fleet.state.MissionState`) as run_mission does."""
+    state = MissionState(scn)
     events = list(scn.events)
     for p in parts[1:]:
         start = float(p.get("start", 0.0))
         while events and events[0].time <= start + 1e-3:
             ev = events.pop(0)
             if abs(ev.time - start) <= 1e-3:
-                walls.extend(ev.walls)
-        wall_epochs.append((start, tuple(walls)))
-    return map_epochs(scn, wall_epochs), tuple(walls)
+                state.walls(start, ev.walls)
+    return state.map_epochs(), tuple(state.extra_walls)
 
 
 def panels_from_plan(doc, scn: Scenario, where: str = "plan") -> list[Panel]:

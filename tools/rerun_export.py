@@ -28,6 +28,7 @@ import numpy as np
 
 from fleet.grid import Material
 from fleet.signal import rss_field
+from fleet.simulate import positions_at
 
 from .logdata import MissionLog, link_states, map_epochs, tick_times
 
@@ -113,18 +114,16 @@ def export_rerun(ml: MissionLog, out, *, epochs=None, links=None, application_id
         if links is None:
             links = link_states(ml.rows, times, epochs, ml.base, ml.world_signal, with_links=True)
         A = links[1]
+        P = positions_at(ml.rows, times)  # (K, N, 2)
         for i, r in enumerate(ml.rows):
             color = ROBOT_COLORS[i % len(ROBOT_COLORS)]
-            pos = np.column_stack([np.interp(times, r[:, 0], r[:, 1]), np.interp(times, r[:, 0], r[:, 2])])
+            pos = np.ascontiguousarray(P[:, i])
             rec.log(f"robots/r{i}", rr.Points2D.from_fields(labels=[f"r{i}"], colors=[color], radii=[0.5]), static=True)
             rec.send_columns(f"robots/r{i}", indexes=[tcol], columns=rr.Points2D.columns(positions=pos))
             stats["robot_poses"] += len(times)
             rec.log(f"trajectories/r{i}", rr.LineStrips2D([r[:, 1:]], colors=[color], radii=[0.05]), static=True)
         # ---- live link graph at every tick (node 0 = base station)
-        nodes_t = np.concatenate(
-            [np.broadcast_to(ml.base, (len(times), 1, 2)), np.stack([np.column_stack([np.interp(times, r[:, 0], r[:, 1]), np.interp(times, r[:, 0], r[:, 2])]) for r in ml.rows], axis=1)],
-            axis=1,
-        )
+        nodes_t = np.concatenate([np.broadcast_to(ml.base, (len(times), 1, 2)), P], axis=1)
         iu, ju = np.triu_indices(A.shape[1], 1)
         lk = A[:, iu, ju]  # (K, pairs)
         counts = lk.sum(axis=1)
