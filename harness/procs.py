@@ -73,14 +73,6 @@ def wait_scenario(bus, mission: str, timeout: float, alive=()) -> bytes:
         assert all(p.poll() is None for p in alive), "a process ended during start-up"
 
 
-def event_goals(detail: str, label: str) -> set[int]:
-    """The goal list after ``label: [..]`` in an event's detail text (empty if absent)."""
-    import re
-
-    m = re.search(re.escape(label) + r": \[([0-9, ]*)\]", detail)
-    return {int(x) for x in m.group(1).split(",") if x.strip()} if m else set()
-
-
 class Watch:
     """A passive Zenoh session on a mission (no liveliness token) that keeps what it
     sees on ``fleet/<mission>/<keys>``: the latest clock time and the robots the base

@@ -14,7 +14,6 @@ Process tests are marked slow. Every subprocess is bounded by timeouts and kille
 
 from __future__ import annotations
 
-import collections
 import contextlib
 import json
 import os
@@ -34,13 +33,15 @@ import yaml
 from basestation.launch import LaunchConfig, spawn_base, spawn_robot
 from basestation.node import BaseStation
 from fleet.generate import random_office
-from fleet.messages import decode, encode, key_for, parse_key, schema_for_kind
+from fleet.messages import decode, encode, key_for
 from fleet.mission import run_mission
 from fleet.planning import ALGORITHMS
 from fleet.recording import read_log, recover
 from fleet.scenario import load_scenario, scenario_from_dict, scenario_to_dict
 from fleet.transport import Bus, TransportConfig, free_port
-from harness.procs import Watch, event_goals, processes_named, reap
+from harness.nodes import LoopbackBus as _LoopbackBus
+from harness.nodes import run_nodes as _run_nodes
+from harness.procs import Watch, processes_named, reap
 from harness.procs import wait_listening as _wait_listening
 from robot_agent.node import AgentConfig, RobotAgent
 from tools.cli import main as cli_main
@@ -131,94 +132,6 @@ def _assert_all_ended(procs, mission: str) -> None:
 
 
 # ------------------------------------------------------------------ 1. node-level equivalence
-
-
-class _LoopbackBus:
-    """Delivers every message, as bytes on its Zenoh key, in publication order (FIFO), to
-    the subscribers the processes have: the base station (robot/**) and every agent
-    (base/** and robot/**). encode on the way out, decode on the way in."""
-
-    def __init__(self, base: BaseStation, agents: dict, mission: str):
-        self.base, self.agents, self.mission = base, agents, mission
-        self.q = collections.deque()
-        self.decoded = collections.Counter()
-        self.events: list[dict] = []  # every fleet.Event the base station sent
-        self.sent: list[tuple[str, bytes]] = []  # every message the base station sent, as (key, bytes)
-
-    def drops(self, to: str, msg: dict) -> bool:
-        """Whether the path ``msg`` is lost on its way to robot ``to`` (none here)."""
-        return False
-
-    def from_base(self, items) -> None:
-        for kind, robot, obj in items:
-            if kind == "event":
-                self.events.append(obj)
-            self.q.append((key_for(self.mission, kind, robot), encode(schema_for_kind(kind), obj)))
-            self.sent.append(self.q[-1])
-
-    def from_robot(self, robot: str, items) -> None:
-        for kind, obj in items:
-            self.q.append((key_for(self.mission, kind, robot), encode(schema_for_kind(kind), obj)))
-
-    def pump(self) -> None:
-        while self.q:
-            key, data = self.q.popleft()
-            _, kind, who = parse_key(key)
-            msg = decode(key, data)
-            self.decoded[kind] += 1
-            if kind == "plan":
-                if who in self.agents:
-                    self.from_robot(who, self.agents[who].on_plan(msg))
-            elif kind == "clock":
-                if msg["stop"]:
-                    continue
-                for name, agent in self.agents.items():
-                    self.from_robot(name, agent.on_clock(msg))
-            elif kind == "path":
-                self.base.on_path(msg)
-                for name, agent in list(self.agents.items()):
-                    if name != who and not self.drops(name, msg):
-                        self.from_robot(name, agent.on_peer_path(msg))
-            elif kind == "pose":
-                self.from_base(self.base.on_pose(msg))
-            elif kind == "obstacle":
-                self.from_base(self.base.on_obstacle(msg))
-                for name, agent in self.agents.items():
-                    if name != who:
-                        agent.on_obstacle(msg)
-            elif kind == "rss":
-                self.base.on_rss(msg)  # (a no-op unless the base station refits)
-            # event, refit: recorded by the base station, acted on by nobody
-
-
-def _run_nodes(scn, algorithm: str, mission: str = "equiv", recover: str = "back", bus_cls=None, refit=None):
-    """The mission with the nodes in this process on a loopback bus (``bus_cls``, default
-    :class:`_LoopbackBus`). A tick that cannot complete with every message delivered
-    fails, unless the bus's ``stalled()`` (when it has one) unblocks it."""
-    base = BaseStation(scn, algorithm, mission, refit=refit)
-    agents = {f"r{i}": RobotAgent(AgentConfig(f"r{i}", mission, 0, recover=recover)) for i in range(base.n)}
-    scen_key = key_for(mission, "scenario")
-    scen = encode("fleet.Scenario", base.scenario_msg())
-    for agent in agents.values():
-        agent.on_scenario(decode(scen_key, scen))
-    for i in range(base.n):
-        base.on_alive(i)
-    bus = (bus_cls or _LoopbackBus)(base, agents, mission)
-    # As basestation/run.py: the plan round, the first tick, then a tick whenever complete.
-    bus.from_base(base.plan_round("initial plan"))
-    bus.from_base(base.next())
-    bus.pump()
-    for _ in range(100_000):
-        if base.done:
-            break
-        if not base.tick_complete() and hasattr(bus, "stalled"):
-            bus.stalled()
-            bus.pump()
-        assert base.tick_complete(), f"tick {base.tick} incomplete with every message delivered"
-        bus.from_base(base.next())
-        bus.pump()
-    assert base.done, "the mission did not end"
-    return base, bus
 
 
 def _assert_same_visits(base: BaseStation, off, label: str = "") -> None:
@@ -480,9 +393,8 @@ def _robot_lost_checks(lg, victim: str, t_fault_ns: int, bound_s: float):
     assert ev[-1][1]["type"] == "mission_done"
     lost_goals = set(e_lost["goals"])
     assert lost_goals, f"{victim} had no unvisited goal when it was lost: the fault came too late"
-    unserved = event_goals(e_re["detail"], "goals that cannot be served connected")
-    cut = event_goals(e_re["detail"], "goals shut off by walls")
-    feasible = (set(e_re["goals"]) - unserved - cut) & lost_goals
+    # the goals the replan leaves unvisited (unservable connected, shut off, shadowed): its field
+    feasible = (set(e_re["goals"]) - set(e_re.get("unserved", ()))) & lost_goals
     # In this office the two remaining robots can serve every goal (see FAULT_SCN).
     assert feasible == lost_goals, e_re["detail"]
     after = {e["goals"][0]: e["robot"] for t, e in ev if e["type"] == "goal_reached" and t >= t_lost}
