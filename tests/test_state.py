@@ -9,7 +9,7 @@ gives the account the offline mission, the base station and the log reader share
 - a mission of the real nodes in this process (harness.nodes), recorded as the base
   station records one, reads back (tools.logdata) as the base station's own state:
   rows, visits, epochs and metrics, with the goal_reached events' visit_time and
-  without it (a log from before the field).
+  without it (a log from before the field), and with a robot cut off and back.
 """
 
 from __future__ import annotations
@@ -18,8 +18,10 @@ import json
 
 import numpy as np
 import pytest
+from test_runtime import FAULT_LAYOUT, FAULT_SCN
 from test_tools_logs import _obstacle_near_path
 
+from basestation.node import BaseStation
 from fleet.generate import random_office
 from fleet.messages import decode, encode, key_for, parse_key, schema_for_key
 from fleet.metrics import mission_metrics
@@ -28,6 +30,7 @@ from fleet.recording import Recorder, read_log
 from fleet.scenario import Wall, scenario_from_dict, scenario_to_dict
 from fleet.state import MissionState
 from harness.nodes import LoopbackBus, run_nodes
+from robot_agent.node import AgentConfig, RobotAgent
 from tools.logdata import mission_log, recompute_metrics
 
 
@@ -202,3 +205,69 @@ def test_a_recorded_mission_reads_back_as_the_base_stations_state(tmp_path, obst
     assert recompute_metrics(ml).as_dict() == off.metrics.as_dict()
     for got, want in zip(ml.rows, off.rows):
         assert got.shape == want.shape and np.allclose(got, want, rtol=0, atol=1e-9)
+
+
+class _CutRecordingBus(_RecordingBus):
+    """Records as above; a robot in ``cut`` is off the network (its messages go nowhere)."""
+
+    def __init__(self, *a):
+        super().__init__(*a)
+        self.cut: set[str] = set()
+
+    def from_robot(self, robot, items):
+        if robot not in self.cut:
+            super().from_robot(robot, items)
+
+    def pump(self):
+        saved = self.agents
+        self.agents = {k: v for k, v in saved.items() if k not in self.cut}
+        try:
+            super().pump()
+        finally:
+            self.agents = saved
+
+
+def test_a_recorded_rejoin_reads_back_the_poses_after_it(tmp_path):
+    """r1 cut off at 10 s and back at 20 s (as tests/test_runtime's rejoin): the log's r1
+    is the base station's, poses after the rejoin included, and so are the metrics."""
+    scn = random_office(*FAULT_SCN, layout=FAULT_LAYOUT)
+    mission = "rj"
+    base = BaseStation(scn, "dpa-fmm", mission)
+    agents = {f"r{i}": RobotAgent(AgentConfig(f"r{i}", mission, 0)) for i in range(base.n)}
+    scen = encode("fleet.Scenario", base.scenario_msg())
+    for agent in agents.values():
+        agent.on_scenario(decode(key_for(mission, "scenario"), scen))
+    for i in range(base.n):
+        base.on_alive(i)
+    bus = _CutRecordingBus(base, agents, mission)
+    bus.from_base(base.plan_round("initial plan"))
+    bus.from_base(base.next())
+    bus.pump()
+    for _ in range(10_000):
+        if base.done:
+            break
+        t = base.tick * base.dt
+        if t == 10.0:
+            bus.cut.add("r1")
+            bus.from_base(base.on_gone(1))
+        if t == 20.0:
+            bus.cut.discard("r1")
+            for a in agents.values():
+                a.on_peer_alive("r1")
+            bus.from_base(base.on_alive(1))
+            bus.from_robot("r1", [agents["r1"].hello()])
+        bus.from_base(base.next())
+        bus.pump()
+    assert base.done and base.rejoined == [(1, 10.0, 20.0)]
+    path = tmp_path / "rj.mcap"
+    with Recorder(path) as rec:
+        rec.write_obj(key_for(mission, "scenario"), base.scenario_msg(), 1)
+        for k, (key, data) in enumerate(bus.records):
+            rec.write(key, schema_for_key(key), data, 2 + k)
+    ml = mission_log(read_log(path), rss=False)
+    assert ml.rejoined == [(1, 10.0, 20.0)] and ml.lost == {1: 10.0}
+    assert ml.rows[1][-1, 0] > 20.0  # its poses after the rejoin count
+    for got, want in zip(ml.rows, base.trajectories()):
+        assert np.array_equal(got, want)
+    assert ml.visits == base.state.visits()
+    assert recompute_metrics(ml) == base.metrics()
