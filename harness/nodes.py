@@ -15,7 +15,8 @@ from robot_agent.node import AgentConfig, RobotAgent
 class LoopbackBus:
     """Delivers every message, as bytes on its Zenoh key, in publication order (FIFO), to
     the subscribers the processes have: the base station (robot/**) and every agent
-    (base/** and robot/**). encode on the way out, decode on the way in."""
+    (base/** and robot/**). encode on the way out, decode on the way in. A robot in
+    ``cut`` is off the network: what it sends goes nowhere, it hears nothing."""
 
     def __init__(self, base: BaseStation, agents: dict, mission: str):
         self.base, self.agents, self.mission = base, agents, mission
@@ -23,6 +24,7 @@ class LoopbackBus:
         self.decoded = collections.Counter()
         self.events: list[dict] = []  # every fleet.Event the base station sent
         self.sent: list[tuple[str, bytes]] = []  # every message the base station sent, as (key, bytes)
+        self.cut: set[str] = set()
 
     def drops(self, to: str, msg: dict) -> bool:
         """Whether the path ``msg`` is lost on its way to robot ``to`` (none here)."""
@@ -36,6 +38,8 @@ class LoopbackBus:
             self.sent.append(self.q[-1])
 
     def from_robot(self, robot: str, items) -> None:
+        if robot in self.cut:
+            return
         for kind, obj in items:
             self.q.append((key_for(self.mission, kind, robot), encode(schema_for_kind(kind), obj)))
 
@@ -43,6 +47,14 @@ class LoopbackBus:
         """Every message as it is delivered (a recorder's hook; nothing here)."""
 
     def pump(self) -> None:
+        saved = self.agents
+        self.agents = {k: v for k, v in saved.items() if k not in self.cut}
+        try:
+            self._deliver()
+        finally:
+            self.agents = saved
+
+    def _deliver(self) -> None:
         while self.q:
             key, data = self.q.popleft()
             self.taken(key, data)
@@ -74,10 +86,9 @@ class LoopbackBus:
             # event, refit: recorded by the base station, acted on by nobody
 
 
-def run_nodes(scn, algorithm: str, mission: str = "equiv", recover: str = "back", bus_cls=None, refit=None):
-    """The mission with the nodes in this process on a loopback bus (``bus_cls``, default
-    :class:`LoopbackBus`). A tick that cannot complete with every message delivered
-    fails, unless the bus's ``stalled()`` (when it has one) unblocks it."""
+def start_nodes(scn, algorithm: str, mission: str = "equiv", recover: str = "back", bus_cls=None, refit=None):
+    """(base station, agents by id, bus) of a mission started as basestation/run.py
+    starts one: every robot joined, the first plan and the first tick delivered."""
     base = BaseStation(scn, algorithm, mission, refit=refit)
     agents = {f"r{i}": RobotAgent(AgentConfig(f"r{i}", mission, 0, recover=recover)) for i in range(base.n)}
     scen_key = key_for(mission, "scenario")
@@ -85,12 +96,20 @@ def run_nodes(scn, algorithm: str, mission: str = "equiv", recover: str = "back"
     for agent in agents.values():
         agent.on_scenario(decode(scen_key, scen))
     for i in range(base.n):
-        base.on_alive(i)
+        assert base.on_alive(i) == []
     bus = (bus_cls or LoopbackBus)(base, agents, mission)
     # As basestation/run.py: the plan round, the first tick, then a tick whenever complete.
     bus.from_base(base.plan_round("initial plan"))
     bus.from_base(base.next())
     bus.pump()
+    return base, agents, bus
+
+
+def run_nodes(scn, algorithm: str, mission: str = "equiv", recover: str = "back", bus_cls=None, refit=None):
+    """The mission with the nodes in this process on a loopback bus (``bus_cls``, default
+    :class:`LoopbackBus`). A tick that cannot complete with every message delivered
+    fails, unless the bus's ``stalled()`` (when it has one) unblocks it."""
+    base, _, bus = start_nodes(scn, algorithm, mission, recover, bus_cls, refit)
     for _ in range(100_000):
         if base.done:
             break

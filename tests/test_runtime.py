@@ -39,8 +39,8 @@ from fleet.planning import ALGORITHMS
 from fleet.recording import read_log, recover
 from fleet.scenario import load_scenario, scenario_from_dict, scenario_to_dict
 from fleet.transport import Bus, TransportConfig, free_port
-from harness.nodes import LoopbackBus as _LoopbackBus
 from harness.nodes import run_nodes as _run_nodes
+from harness.nodes import start_nodes as _start_nodes
 from harness.procs import Watch, processes_named, reap
 from harness.procs import wait_listening as _wait_listening
 from robot_agent.node import AgentConfig, RobotAgent
@@ -177,26 +177,6 @@ def test_nodes_equal_offline_when_a_robot_starts_on_a_goal():
         assert base.metrics().as_dict() == off.metrics.as_dict(), algorithm
 
 
-class _CutBus(_LoopbackBus):
-    """A loopback bus on which the robots in ``cut`` neither send nor receive anything."""
-
-    def __init__(self, *a):
-        super().__init__(*a)
-        self.cut: set[str] = set()
-
-    def from_robot(self, robot, items):
-        if robot not in self.cut:
-            super().from_robot(robot, items)
-
-    def pump(self):
-        saved = self.agents
-        self.agents = {k: v for k, v in saved.items() if k not in self.cut}
-        try:
-            super().pump()
-        finally:
-            self.agents = saved
-
-
 @pytest.mark.parametrize("cut_at,back_at,restart", [(2.0, 6.0, False), (10.0, 10.5, False), (20.0, 45.0, False), (10.0, 20.0, True)])
 def test_a_robot_cut_off_and_back_rejoins_the_mission(fault_scenario, cut_at, back_at, restart):
     """Node level: r1's link is cut at t = cut_at (the base station sees its token go)
@@ -206,17 +186,8 @@ def test_a_robot_cut_off_and_back_rejoins_the_mission(fault_scenario, cut_at, ba
     (no memory of its past), which starts where the base station last saw it."""
     _, scn, _ = fault_scenario
     mission = "rejoin"
-    base = BaseStation(scn, "dpa-fmm", mission)
-    agents = {f"r{i}": RobotAgent(AgentConfig(f"r{i}", mission, 0)) for i in range(base.n)}
+    base, agents, bus = _start_nodes(scn, "dpa-fmm", mission)  # (bus.cut: robots off the network)
     scen = encode("fleet.Scenario", base.scenario_msg())
-    for agent in agents.values():
-        agent.on_scenario(decode(key_for(mission, "scenario"), scen))
-    for i in range(base.n):
-        assert base.on_alive(i) == []
-    bus = _CutBus(base, agents, mission)
-    bus.from_base(base.plan_round("initial plan"))
-    bus.from_base(base.next())
-    bus.pump()
     events = []
     seq_at_back = None
     for _ in range(10_000):

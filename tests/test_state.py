@@ -21,7 +21,6 @@ import pytest
 from test_runtime import FAULT_LAYOUT, FAULT_SCN
 from test_tools_logs import _obstacle_near_path
 
-from basestation.node import BaseStation
 from fleet.generate import random_office
 from fleet.messages import decode, encode, key_for, parse_key, schema_for_key
 from fleet.metrics import mission_metrics
@@ -29,8 +28,7 @@ from fleet.mission import run_mission
 from fleet.recording import Recorder, read_log
 from fleet.scenario import Wall, scenario_from_dict, scenario_to_dict
 from fleet.state import MissionState
-from harness.nodes import LoopbackBus, run_nodes
-from robot_agent.node import AgentConfig, RobotAgent
+from harness.nodes import LoopbackBus, run_nodes, start_nodes
 from tools.logdata import mission_log, recompute_metrics
 
 
@@ -207,42 +205,12 @@ def test_a_recorded_mission_reads_back_as_the_base_stations_state(tmp_path, obst
         assert got.shape == want.shape and np.allclose(got, want, rtol=0, atol=1e-9)
 
 
-class _CutRecordingBus(_RecordingBus):
-    """Records as above; a robot in ``cut`` is off the network (its messages go nowhere)."""
-
-    def __init__(self, *a):
-        super().__init__(*a)
-        self.cut: set[str] = set()
-
-    def from_robot(self, robot, items):
-        if robot not in self.cut:
-            super().from_robot(robot, items)
-
-    def pump(self):
-        saved = self.agents
-        self.agents = {k: v for k, v in saved.items() if k not in self.cut}
-        try:
-            super().pump()
-        finally:
-            self.agents = saved
-
-
 def test_a_recorded_rejoin_reads_back_the_poses_after_it(tmp_path):
     """r1 cut off at 10 s and back at 20 s (as tests/test_runtime's rejoin): the log's r1
     is the base station's, poses after the rejoin included, and so are the metrics."""
     scn = random_office(*FAULT_SCN, layout=FAULT_LAYOUT)
     mission = "rj"
-    base = BaseStation(scn, "dpa-fmm", mission)
-    agents = {f"r{i}": RobotAgent(AgentConfig(f"r{i}", mission, 0)) for i in range(base.n)}
-    scen = encode("fleet.Scenario", base.scenario_msg())
-    for agent in agents.values():
-        agent.on_scenario(decode(key_for(mission, "scenario"), scen))
-    for i in range(base.n):
-        base.on_alive(i)
-    bus = _CutRecordingBus(base, agents, mission)
-    bus.from_base(base.plan_round("initial plan"))
-    bus.from_base(base.next())
-    bus.pump()
+    base, agents, bus = start_nodes(scn, "dpa-fmm", mission, bus_cls=_RecordingBus)
     for _ in range(10_000):
         if base.done:
             break
