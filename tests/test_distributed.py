@@ -26,7 +26,7 @@ import re
 
 import numpy as np
 import pytest
-from test_runtime import FAULT_LAYOUT, FAULT_SCN, _LoopbackBus, _mission, _run_nodes, _write_scenario
+from test_runtime import FAULT_LAYOUT, FAULT_SCN, _mission, _write_scenario
 from test_tools_logs import _obstacle_near_path
 
 from fleet.generate import random_office
@@ -35,6 +35,8 @@ from fleet.mission import problem_of, run_mission
 from fleet.planning import plan
 from fleet.scenario import build_grid, scenario_from_dict, scenario_to_dict
 from fleet.transport import DROP_ENV
+from harness.nodes import LoopbackBus as _LoopbackBus
+from harness.nodes import run_nodes as _run_nodes
 
 CA_PLANNERS = ("ca-fmm", "dp-fmm", "dpa-fmm")
 

@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 import pytest
-from test_runtime import FAULT_LAYOUT, FAULT_SCN, _assert_all_ended, _events, _mission, _run_nodes, _unique, _write_scenario
+from test_runtime import FAULT_LAYOUT, FAULT_SCN, _assert_all_ended, _events, _mission, _unique, _write_scenario
 
 from basestation.node import BaseStation
 from basestation.run import EXIT_OK, EXIT_UNVISITED
@@ -36,6 +36,7 @@ from fleet.replan import FALLBACK_METHOD, replan
 from fleet.scenario import scenario_from_dict
 from fleet.simulate import robot_rows, simulate
 from harness.faultlab import SHADOW
+from harness.nodes import run_nodes as _run_nodes
 from harness.procs import processes_named, reap
 from robot_agent.node import _dist_to_segment
 

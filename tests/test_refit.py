@@ -17,7 +17,6 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import yaml
-from test_runtime import _run_nodes
 
 from fleet.fit import fit_path_loss
 from fleet.generate import random_office
@@ -28,6 +27,7 @@ from fleet.refit import RefitConfig, SampleWindow, broken_legs, refit, refit_due
 from fleet.report import dumps, result_to_dict
 from fleet.scenario import build_grid, scenario_from_dict, scenario_to_dict
 from fleet.signal import linked, measure_rss
+from harness.nodes import run_nodes as _run_nodes
 
 PY = sys.executable
 WORLD = {"wall_db": 6.0, "n_los": 2.0, "n_nlos": 2.0, "l0_db": 44.0}
