@@ -1048,6 +1048,7 @@ class EventMsg(_Message):
     detail: str
     method: str | None = None
     unserved: tuple[int, ...] | None = field(default=None, metadata=_ARRAY)
+    visit_time: float | None = None
 
 
 @dataclass(frozen=True)
