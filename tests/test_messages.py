@@ -724,11 +724,11 @@ def node_payloads():
     robot reports it (recoveries: poses with ``back_to``), one in another building with
     --refit where the wall is glass, thicker than the default (plans with walls and a
     ``signal``)."""
-    from test_runtime import _LoopbackBus, _run_nodes
-
     from fleet.generate import random_office
     from fleet.refit import RefitConfig
     from fleet.scenario import scenario_from_dict, scenario_to_dict
+    from harness.nodes import LoopbackBus as _LoopbackBus
+    from harness.nodes import run_nodes as _run_nodes
 
     d = scenario_to_dict(random_office(4, 1))
     bx, by = d["base_station"]
