@@ -39,12 +39,12 @@ from fleet.planning.common import FieldCache, Leg
 from fleet.refit import RefitConfig, SampleWindow, broken_legs, refit, refit_due
 from fleet.replan import Replan, replan
 from fleet.scenario import Scenario, scenario_message_fields, wall_from_message, wall_message
-from fleet.simulate import Visit, robot_rows
+from fleet.simulate import TICK, Visit, robot_rows
 from fleet.state import MissionState
 
 __all__ = ["BaseStation", "DT"]
 
-DT = 0.5  # [s] simulation time per clock tick
+DT = TICK  # [s] simulation time per clock tick (fleet.simulate.TICK)
 _NOTE = 512  # [chars] of a fit note in a fleet.Refit message
 
 
@@ -80,6 +80,7 @@ class BaseStation:
     expected: dict = field(default_factory=dict)  # robot -> [(goal, visit time)]
     plan_start: dict = field(default_factory=dict)
     plan_t0: float = 0.0
+    plan_tick: int = -1  # the tick the current plan was made at
     aborted: str | None = None  # why the mission was aborted (a base-station error)
     awaiting: set = field(default_factory=set)  # rejoined robots not heard from yet (the clock does not wait for them)
     rejoining: set = field(default_factory=set)  # rejoined robots whose first pose since is not in yet
@@ -199,6 +200,7 @@ class BaseStation:
         self.expected = {i: [] for i in live}
         self.plan_start = {i: here[i] for i in live}
         self.plan_t0 = t_now
+        self.plan_tick = self.tick
         self.ends = {i: t_now for i in live}
         self.recovering = {i: g for i, g in self.recovering.items() if i not in live}  # a new plan ends a drive back
         self.plan_signal = self.signal
@@ -240,20 +242,7 @@ class BaseStation:
                     self.legs[i].append(goal)
                     self.pending_paths.add((i, len(self.legs[i]) - 1))
                     self.plan_legs.append((goal, np.asarray(leg.path[-1], float), np.asarray(leg.sources, float).reshape(-1, 2)))
-                msg = {
-                    "mission": self.mission,
-                    "robot": _r(i),
-                    "seq": self.seq,
-                    "sim_time": t_now,
-                    "algorithm": self.algorithm,
-                    "start": [float(here[i][0]), float(here[i][1])],
-                    "legs": legs,
-                    "relay_at": None if rp.relay_at is None else [float(rp.relay_at[0]), float(rp.relay_at[1])],
-                    "walls": [wall_message(w) for w in self.walls],
-                }
-                if self.signal != self.scn.signal:  # (a plan made with a refitted model says which)
-                    msg["signal"] = self.signal.to_dict()
-                out.append(("plan", _r(i), msg))
+                out.append(("plan", _r(i), self._plan_msg(i, here[i], legs, rp.relay_at)))
             diag = p.diagnostics
             detail = f"{reason}: {len(remaining)} goals, {len(live)} robots"
             if r.why:
@@ -268,6 +257,9 @@ class BaseStation:
             detail = f"{reason}: no robot left for goals {remaining}"
         else:
             detail = f"{reason}: nothing left to plan"
+            # Every robot stops where it is (its old plan may go on towards a goal a
+            # wall has shut off): a plan without legs.
+            out += [("plan", _r(i), self._plan_msg(i, here[i], [], None)) for i in live]
         if cut:
             detail += f", goals shut off by walls: {cut}"
         shadow = self.shadowed()
@@ -277,6 +269,22 @@ class BaseStation:
         left = sorted(set(cut) | (self.unserved & set(remaining)) | shadow)
         out.insert(0, ("event", None, self.event("plan" if self.seq == 0 else "replan", None, remaining, detail, method=method, unserved=left)))
         return out
+
+    def _plan_msg(self, i: int, start: np.ndarray, legs: list, relay_at) -> dict:
+        msg = {
+            "mission": self.mission,
+            "robot": _r(i),
+            "seq": self.seq,
+            "sim_time": self.plan_t0,
+            "algorithm": self.algorithm,
+            "start": [float(start[0]), float(start[1])],
+            "legs": legs,
+            "relay_at": None if relay_at is None else [float(relay_at[0]), float(relay_at[1])],
+            "walls": [wall_message(w) for w in self.walls],
+        }
+        if self.signal != self.scn.signal:  # (a plan made with a refitted model says which)
+            msg["signal"] = self.signal.to_dict()
+        return msg
 
     def on_path(self, msg: dict) -> None:
         """A robot's planned leg. With all its legs in, the robot's timed trajectory is
@@ -502,7 +510,11 @@ class BaseStation:
     def finished(self) -> bool:
         t = max(self.tick, 0) * self.dt
         goals_done = all(g in self.visited or g in self.cut_off or g in self.unserved for g in range(len(self.scn.goals)))
-        stopped = all(self.ends.get(i, 0.0) <= t + 1e-9 for i in self.alive) and not self.recovering
+        # A plan just sent: its stop times are known once its paths are in, and the
+        # robots' trajectories bend where they were at its tick (a row their next
+        # poses carry), so the mission ends a tick after it at the earliest.
+        planned = self.tick > self.plan_tick and not any(i in self.alive for i, _ in self.pending_paths)
+        stopped = planned and all(self.ends.get(i, 0.0) <= t + 1e-9 for i in self.alive) and not self.recovering
         return goals_done and stopped
 
     def next(self) -> list:

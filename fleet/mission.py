@@ -8,15 +8,16 @@ had. ``MissionResult.metrics_prior`` holds the planner's own view when they diff
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .grid import Grid, free_components
 from .metrics import MissionMetrics, mission_metrics
 from .planning import FieldCache, Plan, Problem, plan
+from .replan import replan
 from .scenario import Scenario, build_grid
-from .simulate import Visit, position_at, simulate
+from .simulate import SENSING_RANGE, TICK, Visit, first_sensed, position_at, robot_rows, simulate
 from .state import MissionState
 
 __all__ = ["Part", "MissionResult", "run_mission", "problem_of", "field_cache", "snap_free"]
@@ -71,8 +72,17 @@ def field_cache(scn: Scenario) -> FieldCache:
     return FieldCache(build_grid(scn.map), scn.signal, source=scn.map)
 
 
-def run_mission(scn: Scenario, algorithm: str, cache: FieldCache | None = None) -> MissionResult:
-    """Plan ``scn`` with ``algorithm``, simulate it, replan at each obstacle event.
+def run_mission(scn: Scenario, algorithm: str, cache: FieldCache | None = None, *, tick: float = TICK, sensing_range: float = SENSING_RANGE) -> MissionResult:
+    """Plan ``scn`` with ``algorithm``, simulate it, replan when a robot senses the walls
+    of an obstacle event, as a mission of processes does (``fleet mission`` gives the
+    same trajectories and metrics):
+
+    - an event's walls are known from the first clock tick (``tick`` [s]) at or after
+      the event's time at which some robot is within ``sensing_range`` [m] of one of
+      them (:func:`fleet.simulate.first_sensed`); events no robot comes near before
+      the mission ends are never known. Events sensed at the same tick make one replan;
+    - the replan is :func:`fleet.replan.replan` of the goals not yet visited from where
+      the robots are (DPA-FMM's clustering when the mission's planner cannot serve them).
 
     cache: from :func:`field_cache` of the same scenario, shared between planners.
     """
@@ -94,19 +104,27 @@ def run_mission(scn: Scenario, algorithm: str, cache: FieldCache | None = None) 
     def rows_now() -> list[np.ndarray]:
         return [np.vstack([np.asarray(state.rows[i], float), a]) if state.rows.get(i) else a for i, a in enumerate(ahead)]
 
-    for ev in scn.events:
-        t_e = ev.time
+    pending = list(scn.events)
+    while pending:
+        rows = rows_now()
+        # The mission's last tick: every robot at its end (the base station's finished()).
+        end = tick * np.ceil(max(float(r[-1, 0]) for r in rows) / tick - 1e-9) if rows else 0.0
+        sensed = [first_sensed(rows, [(w.start, w.end) for w in ev.walls], ev.time, end, tick, sensing_range) for ev in pending]
+        known = [t for t in sensed if t is not None]
+        if not known:
+            break  # no robot comes near the walls left: the mission never learns of them
+        t_e = min(known)
+        now = [ev for ev, t in zip(pending, sensed) if t == t_e]
+        pending = [ev for ev, t in zip(pending, sensed) if t != t_e]
         visits = state.visit_log + ahead_visits
         done_before = {v.goal for v in visits if v.time <= t_e}
-        rows = rows_now()
-        end = max(float(r[-1, 0]) for r in rows) if rows else 0.0
-        if t_e >= end and len(done_before) == len({v.goal for v in visits}):
-            continue  # the mission was over before the event
-        if not state.walls(t_e, ev.walls):
-            continue  # walls known already: the map and the plan stay as they are
+        new_walls = state.walls(t_e, [w for ev in now for w in ev.walls])
+        if not new_walls:
+            continue  # walls known already: the base station does not replan for them
         grid = state.grid()
         remaining = [g for g in range(len(scn.goals)) if g not in done_before]
-        here = np.array([snap_free(grid, position_at(r, t_e)[0]) for r in rows])
+        at = np.array([position_at(r, t_e)[0] for r in rows])  # where the robots are
+        here = np.array([snap_free(grid, p) for p in at])  # where their new plan starts (a free cell)
         # A new wall may shut goals off from every robot: they leave the plan and the
         # part says so, instead of the replan failing on them.
         labels = free_components(grid)
@@ -114,27 +132,28 @@ def run_mission(scn: Scenario, algorithm: str, cache: FieldCache | None = None) 
         cut = [g for g in remaining if int(labels[grid.cell_of(scn.goal_array[g])]) not in robot_regions]
         state.cut_off(cut)
         remaining = [g for g in remaining if g not in cut]
-        # What happened up to the event is told; what the old plan had after it is void.
-        for i, a in enumerate(ahead):
-            state.pose(i, a[a[:, 0] < t_e])
+        # What happened up to the sensing tick is told; what the old plan had after it
+        # is void. The trajectory bends where the robot is (its new plan's first leg
+        # goes on from the plan's start, a free cell, as a robot agent's does).
+        for i, (a, h) in enumerate(zip(ahead, at)):
+            state.pose(i, np.vstack([a[a[:, 0] < t_e], [[t_e, h[0], h[1]]]]))
         for v in ahead_visits:
             if v.time <= t_e:
                 state.visit(v.goal, v.robot, v.time)
-        ahead = [np.array([[t_e, h[0], h[1]]]) for h in here]
+        ahead = [np.zeros((0, 3)) for _ in ahead]
         ahead_visits = []
         if not remaining:
-            parts.append(Part(t_e, [], Plan(algorithm, []), len(ev.walls), cut))
+            parts.append(Part(t_e, [], Plan(algorithm, []), len(new_walls), cut))
             continue
         sub = Problem(grid, scn.signal, prob.base, scn.goal_array[remaining], here, scn.speed)
-        p2 = plan(sub, algorithm)
-        parts.append(Part(t_e, remaining, p2, len(ev.walls), cut))
-        tr2 = simulate(p2, scn.speed)
-        for i, b in enumerate(tr2.rows):
-            b = b.copy()
-            b[:, 0] += t_e
-            if len(b) > 1:
-                ahead[i] = np.vstack([ahead[i], b[1:]])
-        ahead_visits = [Visit(remaining[v.goal], v.robot, v.time + t_e) for v in tr2.visits]
+        p2 = replan(sub, algorithm).plan
+        parts.append(Part(t_e, remaining, p2, len(new_walls), cut))
+        for ri, rp in enumerate(p2.robots):
+            # Timed from t_e with the legs' departures as the plan message gives them
+            # (t_e + depart): the arithmetic of the robot agents and the base station.
+            b, vs = robot_rows(rp.start, [replace(leg, depart=t_e + float(leg.depart)) for leg in rp.legs], scn.speed, t_e)
+            ahead[ri] = b[1:]
+            ahead_visits += [Visit(remaining[g], ri, t) for g, t in vs]
     for i, a in enumerate(ahead):
         state.pose(i, a)
     for v in ahead_visits:

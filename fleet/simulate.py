@@ -17,9 +17,11 @@ from numpy.typing import ArrayLike
 from .grid import Point
 from .planning.common import Leg, Plan
 
-__all__ = ["Visit", "Trajectories", "simulate", "robot_rows", "position_at", "positions_at", "MAX_STEP"]
+__all__ = ["Visit", "Trajectories", "simulate", "robot_rows", "position_at", "positions_at", "MAX_STEP", "TICK", "SENSING_RANGE", "segment_distance", "first_sensed"]
 
 MAX_STEP = 0.5  # [m] largest distance between trajectory rows
+TICK = 0.5  # [s] simulation time per clock tick of a mission (the base station's default --dt)
+SENSING_RANGE = 3.0  # [m] distance at which a robot notices a wall the map lacks
 
 
 @dataclass(frozen=True)
@@ -99,3 +101,32 @@ def positions_at(rows: Sequence[np.ndarray], t: ArrayLike) -> np.ndarray:
 def position_at(rows: np.ndarray, t: ArrayLike) -> np.ndarray:
     """Positions (len(t), 2) [m] of one robot at times t [s], linear between rows."""
     return positions_at([rows], t)[:, 0]
+
+
+def segment_distance(p: ArrayLike, a: ArrayLike, b: ArrayLike) -> np.ndarray:
+    """Distance [m] of the points ``p`` (..., 2) to the segment a-b."""
+    p, a, b = (np.asarray(v, dtype=float) for v in (p, a, b))
+    d = b - a
+    L2 = float(d @ d)
+    s = np.zeros(p.shape[:-1]) if L2 == 0 else np.clip((p - a) @ d / L2, 0.0, 1.0)
+    e = p - a - s[..., None] * d
+    return np.hypot(e[..., 0], e[..., 1])
+
+
+def first_sensed(rows: Sequence[np.ndarray], segments: Sequence[tuple[Point, Point]], after: float, until: float,
+                 tick: float = TICK, sensing_range: float = SENSING_RANGE) -> float | None:
+    """The first clock tick t = k * ``tick`` with ``after`` <= t <= ``until`` at which some
+    robot (trajectory ``rows``) is within ``sensing_range`` of one of ``segments``; None
+    when no robot comes that near. This is when a mission learns of a wall its map
+    lacks: the robot agents check it at every tick (robot_agent ``_sense``)."""
+    k0 = int(np.ceil(after / tick - 1e-9))
+    k1 = int(np.floor(until / tick + 1e-9))
+    if k1 < k0 or not rows or not segments:
+        return None
+    ts = tick * np.arange(k0, k1 + 1)
+    P = positions_at(rows, ts)  # (K, R, 2)
+    near = np.zeros(len(ts), dtype=bool)
+    for a, b in segments:
+        near |= (segment_distance(P, a, b) <= sensing_range).any(axis=1)
+    hit = np.flatnonzero(near)
+    return float(ts[hit[0]]) if len(hit) else None

@@ -44,11 +44,10 @@ from fleet.mission import problem_of
 from fleet.planning.common import FieldCache, Leg, Planner, leg_coverage, peer_leg, point_tuples
 from fleet.scenario import build_grid, scenario_from_message, wall_from_message, wall_message
 from fleet.signal import SignalParams, linked, measure_rss
-from fleet.simulate import robot_rows
+from fleet.simulate import SENSING_RANGE, robot_rows, segment_distance
 
 __all__ = ["AgentConfig", "RobotAgent", "robot_index"]
 
-SENSING_RANGE = 3.0  # [m] distance at which a robot notices a new wall
 RECOVER_MODES = ("back", "hold")
 
 
@@ -234,8 +233,12 @@ class RobotAgent:
         # A process that joins a mission under way (restarted mid-mission) has no past:
         # it is where the base station last saw it, the plan's start.
         if rd["kept"] is None:
-            if t0 <= 0.0 or self.rows is None or self.last_t < 0.0:
+            if self.rows is None or self.last_t < 0.0:
                 rd["kept"] = np.zeros((0, 3))
+            elif t0 <= 0.0:
+                # A new plan at t = 0 after its first pose: that pose's row (its start)
+                # stays the first, as the base station has it.
+                rd["kept"] = np.array([[t0, *self.position(t0)]])
             else:
                 # The row at t0 goes out with the next pose, so that the base station's
                 # copy of the trajectory bends where this one does.
@@ -534,14 +537,8 @@ class RobotAgent:
             key = _walls_key(walls)
             if key in self.reported:
                 continue
-            if any(_dist_to_segment(pos, np.asarray(w.start), np.asarray(w.end)) <= self.cfg.sensing_range for w in ev.walls):
+            if any(segment_distance(pos, w.start, w.end) <= self.cfg.sensing_range for w in ev.walls):
                 self.reported.add(key)
                 out.append(("obstacle", {"mission": self.cfg.mission, "robot": self.cfg.robot, "sim_time": t, "walls": walls}))
         return out
 
-
-def _dist_to_segment(p, a, b) -> float:
-    d = b - a
-    L2 = float(d @ d)
-    s = 0.0 if L2 == 0 else float(np.clip((p - a) @ d / L2, 0.0, 1.0))
-    return float(np.hypot(*(p - a - s * d)))

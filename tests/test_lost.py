@@ -38,7 +38,7 @@ from fleet.simulate import robot_rows, simulate
 from harness.faultlab import SHADOW
 from harness.nodes import run_nodes as _run_nodes
 from harness.procs import processes_named, reap
-from robot_agent.node import _dist_to_segment
+from fleet.simulate import segment_distance
 
 PACE = "20"  # simulated s per wall s: a kill at t = 1 s lands well before the first visit (t > 20 s)
 TWO_SCN = (5, 0)  # 5 goals, 5 robots; dpa-fmm puts a robot at a relay that deeper goals hang from (see _relay_victim)
@@ -261,7 +261,7 @@ def test_a_shadowed_robot_drives_back_to_its_last_connected_point():
     out = rows[rows[:, 0] <= t0 + 1e-9]
     back = rows[(rows[:, 0] > t0) & (rows[:, 0] <= rec[1]["sim_time"] + 1e-9)]
     def on_path(p):
-        return min(_dist_to_segment(p, a, b) for a, b in zip(out[:-1, 1:], out[1:, 1:])) < 1e-6
+        return min(float(segment_distance(p, a, b)) for a, b in zip(out[:-1, 1:], out[1:, 1:])) < 1e-6
 
     assert len(back) and all(on_path(p) for p in back[:, 1:])
     assert np.array_equal(np.unique(rows, axis=0), np.unique(agent.rows, axis=0))
