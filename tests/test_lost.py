@@ -34,11 +34,10 @@ from fleet.planning import ALGORITHMS
 from fleet.recording import read_log
 from fleet.replan import FALLBACK_METHOD, replan
 from fleet.scenario import scenario_from_dict
-from fleet.simulate import robot_rows, simulate
+from fleet.simulate import robot_rows, segment_distance, simulate
 from harness.faultlab import SHADOW
 from harness.nodes import run_nodes as _run_nodes
 from harness.procs import processes_named, reap
-from fleet.simulate import segment_distance
 
 PACE = "20"  # simulated s per wall s: a kill at t = 1 s lands well before the first visit (t > 20 s)
 TWO_SCN = (5, 0)  # 5 goals, 5 robots; dpa-fmm puts a robot at a relay that deeper goals hang from (see _relay_victim)
