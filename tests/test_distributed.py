@@ -34,6 +34,7 @@ from fleet.messages import decode, encode, key_for, schema_for_kind
 from fleet.mission import problem_of, run_mission
 from fleet.planning import plan
 from fleet.scenario import build_grid, scenario_from_dict, scenario_to_dict
+from fleet.simulate import position_at
 from fleet.transport import DROP_ENV
 from harness.nodes import LoopbackBus as _LoopbackBus
 from harness.nodes import run_nodes as _run_nodes
@@ -114,10 +115,56 @@ def test_after_an_obstacle_every_leg_is_planned_once_more_in_priority_order(algo
     assert sum(a.revisions for a in bus.agents.values()) == 0
     with_legs = {s for (s, r), p in bus.plans.items() if p["legs"]}
     assert {s for _, s, _ in sent} == with_legs and len(with_legs) >= 2
-    if algorithm == "dpa-fmm":
-        # (ca-fmm after an obstacle: the runtime's replan differs from run_mission's,
-        # as it did before the robots planned from their peers' paths)
-        assert base.metrics().as_dict() == run_mission(scn, algorithm).metrics.as_dict()
+    assert base.metrics().as_dict() == run_mission(scn, algorithm).metrics.as_dict()
+
+
+def _random_obstacles(seed: int):
+    """A seeded office with 1-3 obstacle events at random times: a concrete or glass
+    wall 3 m long across a point some robot's offline path passes 1 s after the event."""
+    rng = np.random.default_rng(seed)
+    scn = random_office(int(rng.integers(3, 7)), seed)
+    rows = run_mission(scn, "dpa-fmm").rows
+    events = []
+    for _ in range(int(rng.integers(1, 4))):
+        r = rows[int(rng.integers(len(rows)))]
+        t_e = float(rng.uniform(0.0, r[-1, 0]))
+        p = position_at(r, t_e + 1.0)[0]
+        ang = rng.uniform(0.0, np.pi)
+        d = 1.5 * np.array([np.cos(ang), np.sin(ang)])
+        a, b = p - d, p + d
+        wall = {"from": [round(float(a[0]), 2), round(float(a[1]), 2)], "to": [round(float(b[0]), 2), round(float(b[1]), 2)], "material": str(rng.choice(["glass", "concrete"]))}
+        events.append({"time": round(t_e, 2), "type": "obstacle", "walls": [wall]})
+    sd = scenario_to_dict(scn)
+    sd["events"] = events
+    return scenario_from_dict(sd)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algorithm", ["fmm", "ca-fmm", "dp-fmm", "dpa-fmm"])
+def test_lockstep_equals_offline_with_obstacle_events(algorithm):
+    """With obstacle events the mission of nodes gives the offline mission's trajectories,
+    visits and metrics exactly: the offline mission replans at the tick a robot comes
+    within sensing range of a new wall, as the robots report it. (Seeds where no link
+    breaks before the wall is sensed: a robot that loses coverage to a wall nobody has
+    reported drives back, which the offline mission does not simulate.)"""
+    replans = 0
+    for seed in (2, 3, 4, 18):
+        scn = _random_obstacles(seed)
+        off = run_mission(scn, algorithm)
+        base, bus = _run_nodes(scn, algorithm)
+        assert not [e for e in bus.events if e["type"] == "recovery"], seed
+        tr = base.trajectories()
+        assert [r.shape for r in tr] == [r.shape for r in off.rows], seed
+        for a, b in zip(tr, off.rows):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+        visits = sorted(base.visits, key=lambda v: (v.time, v.goal))
+        assert [(v.goal, v.robot) for v in visits] == [(v.goal, v.robot) for v in off.visits], seed
+        np.testing.assert_allclose([v.time for v in visits], [v.time for v in off.visits], rtol=0, atol=1e-9)
+        assert base.metrics().as_dict() == off.metrics.as_dict(), seed
+        # one map epoch per replan, from the tick the walls were sensed
+        assert sorted({t for t, _ in base.epochs}) == [p.start for p in off.parts], seed
+        replans += len(off.parts) - 1
+    assert replans >= 5  # the obstacles were sensed and replanned for
 
 
 def _chain(scn, algorithm):
