@@ -513,7 +513,7 @@ class BaseStation:
         # A plan just sent: its stop times are known once its paths are in, and the
         # robots' trajectories bend where they were at its tick (a row their next
         # poses carry), so the mission ends a tick after it at the earliest.
-        planned = self.tick > self.plan_tick and not any(i in self.alive for i, _ in self.pending_paths)
+        planned = (self.tick > self.plan_tick or not self.alive) and not any(i in self.alive for i, _ in self.pending_paths)
         stopped = planned and all(self.ends.get(i, 0.0) <= t + 1e-9 for i in self.alive) and not self.recovering
         return goals_done and stopped
 

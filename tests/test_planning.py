@@ -21,7 +21,7 @@ from fleet.planning.deploy import EXACT_ORDER_LIMIT, best_order
 from fleet.report import dumps, result_to_dict
 from fleet.scenario import build_grid, scenario_from_dict, scenario_to_dict
 from fleet.signal import linked
-from fleet.simulate import MAX_STEP, position_at
+from fleet.simulate import MAX_STEP, SENSING_RANGE, TICK, position_at, positions_at, segment_distance
 
 # (goals, seed): 8-15 goals, several seeds
 SCENARIOS = [(10, 0), (12, 1), (8, 2), (15, 3), (9, 6), (13, 7), (11, 8)]
@@ -426,12 +426,22 @@ def _event_case():
 
 @pytest.fixture(scope="module")
 def event_mission():
+    """(scenario with the event, the replan time, the mission without, the mission with):
+    the mission replans at the first tick at or after the event at which a robot is
+    within sensing range of the wall, as the robot agents report it."""
     scn, scn_ev, t_e, res0 = _event_case()
-    return scn_ev, t_e, res0, run_mission(scn_ev, "dp-fmm")
+    (w,) = scn_ev.events[0].walls
+    P = positions_at(res0.rows, TICK * np.arange(0, int(res0.metrics.T / TICK) + 2))
+    near = (segment_distance(P, w.start, w.end) <= SENSING_RANGE).any(axis=1)
+    k = int(np.flatnonzero(near & (TICK * np.arange(len(near)) >= t_e - 1e-9))[0])
+    t_s = TICK * k
+    assert t_e <= t_s < t_e + 30.0
+    return scn_ev, t_s, res0, run_mission(scn_ev, "dp-fmm")
 
 
 def test_obstacle_event_replans_the_remaining_goals(event_mission):
     scn, t_e, res0, res = event_mission
+    assert scn.events[0].time <= t_e
     assert len(res.parts) == 2
     assert [t for t, _ in res.epochs] == [0.0, t_e]
     done_before = {v.goal for v in res0.visits if v.time <= t_e}
