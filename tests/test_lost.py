@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 import pytest
-from test_runtime import FAULT_LAYOUT, FAULT_SCN, _assert_all_ended, _events, _mission, _run_nodes, _unique, _write_scenario
+from test_runtime import FAULT_LAYOUT, FAULT_SCN, _assert_all_ended, _events, _mission, _unique, _write_scenario
 
 from basestation.node import BaseStation
 from basestation.run import EXIT_OK, EXIT_UNVISITED
@@ -34,10 +34,10 @@ from fleet.planning import ALGORITHMS
 from fleet.recording import read_log
 from fleet.replan import FALLBACK_METHOD, replan
 from fleet.scenario import scenario_from_dict
-from fleet.simulate import robot_rows, simulate
+from fleet.simulate import robot_rows, segment_distance, simulate
 from harness.faultlab import SHADOW
+from harness.nodes import run_nodes as _run_nodes
 from harness.procs import processes_named, reap
-from robot_agent.node import _dist_to_segment
 
 # Simulated s per wall s: a kill at t = 1 s lands well before the first visit (t > 20 s).
 # (Until --pace kept its rate, "20" ran the clock at about 7: 8 keeps the slack these
@@ -263,7 +263,7 @@ def test_a_shadowed_robot_drives_back_to_its_last_connected_point():
     out = rows[rows[:, 0] <= t0 + 1e-9]
     back = rows[(rows[:, 0] > t0) & (rows[:, 0] <= rec[1]["sim_time"] + 1e-9)]
     def on_path(p):
-        return min(_dist_to_segment(p, a, b) for a, b in zip(out[:-1, 1:], out[1:, 1:])) < 1e-6
+        return min(float(segment_distance(p, a, b)) for a, b in zip(out[:-1, 1:], out[1:, 1:])) < 1e-6
 
     assert len(back) and all(on_path(p) for p in back[:, 1:])
     assert np.array_equal(np.unique(rows, axis=0), np.unique(agent.rows, axis=0))

@@ -5,8 +5,9 @@ moving average per link, multipath variance from raw - smoothed, path-loss expon
 wall attenuations by least squares, separately for LoS and NLoS samples).
 
 Input is either a mission's MCAP log (the scenario, the signal parameters in use and
-the robots' ``fleet.RssReport`` messages are in it; obstacle walls from the ``walls`` of
-the ``fleet.Plan`` messages, from the time of each plan on) or a CSV of measurements
+the robots' ``fleet.RssReport`` messages are in it; obstacle walls from the robots'
+``fleet.Obstacle`` reports, from the tick of each report on, the base station's map
+epochs: :func:`tools.logdata.obstacle_epochs`) or a CSV of measurements
 with ``--map SCENARIO.yaml`` for the walls. Output: a table of fitted vs prior
 parameters, ``-o`` a YAML ``signal:`` file that ``fleet plan --signal`` reads, ``--png``
 a figure like the paper's Fig. 4(b) (needs matplotlib).
@@ -14,6 +15,7 @@ a figure like the paper's Fig. 4(b) (needs matplotlib).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import math
@@ -61,7 +63,7 @@ Parameters the data cannot determine (no glass crossed, no NLoS samples, ...) ke
 their prior value and the output says so.
 
 INPUT is a mission's MCAP log (the walls and the prior come from the scenario recorded
-in it; obstacle walls from the plans; a truncated log is fitted from what is whole) or
+in it; obstacle walls from the robots' obstacle reports; a truncated log is fitted from what is whole) or
 a CSV file with a header row: tx_x, tx_y, rx_x, rx_y, rss_dbm [m, dBm], optional time
 [s] and link (any label), names in any case, other columns ignored; the RSS column may
 also be called rss, rssi or rssi_dbm, the time column time_s, timestamp or t (seconds,
@@ -414,7 +416,6 @@ class _LogContent:
 
     scenarios: dict[str, dict] = field(default_factory=dict)  # the first fleet.Scenario
     reports: dict[str, list] = field(default_factory=dict)  # fleet.RssReport, in file order
-    plans: dict[str, list] = field(default_factory=dict)  # fleet.Plan messages that carry walls
     invalid: int = 0  # messages of these schemas that do not decode
 
     def add(self, schema_name: str, obj: dict) -> None:
@@ -423,8 +424,6 @@ class _LogContent:
             self.scenarios.setdefault(mission, obj)
         elif schema_name == "fleet.RssReport":
             self.reports.setdefault(mission, []).append(obj)
-        elif "walls" in obj:
-            self.plans.setdefault(mission, []).append(obj)
 
 
 def _log_content(log) -> _LogContent:
@@ -433,7 +432,7 @@ def _log_content(log) -> _LogContent:
 
     content = _LogContent()
     for m in log.messages:
-        if m.schema_name not in ("fleet.Scenario", "fleet.RssReport", "fleet.Plan"):
+        if m.schema_name not in ("fleet.Scenario", "fleet.RssReport"):
             continue
         try:
             obj = m.decoded()
@@ -478,29 +477,24 @@ def _map_and_prior(path: Path, a, content: _LogContent, mission: str | None, dam
     return scn, prior, "the log (the parameters the mission ran with)"
 
 
-def _wall_epochs(scn, plans: list) -> tuple[list[float], list, dict]:
-    """Obstacle walls: each plan's walls are in force from its time on. Returns the times
-    from which each further grid holds, the grids (the map's first) and the walls added."""
-    from fleet.scenario import build_grid, wall_from_message
+def _wall_epochs(path: Path, a, log, content: _LogContent, mission: str | None, scn) -> tuple[list[float], list, int]:
+    """Obstacle walls: in force from the tick a robot reported them, the map epochs of the
+    base station (tools.logdata.obstacle_epochs; which robots count: the log's scenario's).
+    Returns the times from which each further grid holds, the grids (the map's first) and
+    the number of walls added."""
+    from fleet.scenario import scenario_from_message
 
-    walls_at = sorted(((float(p["sim_time"]), p["walls"]) for p in plans), key=lambda x: x[0])
-    known: dict = {}
-    epoch_times: list[float] = []
-    grids = [build_grid(scn.map)]
-    for t, ws in walls_at:
-        new = False
-        for w in ws:
-            key = wall_from_message(w)
-            if key not in known:
-                known[key] = key
-                new = True
-        if new:
-            if epoch_times and epoch_times[-1] == t:
-                grids[-1] = build_grid(scn.map, extra_walls=tuple(known.values()))
-            else:
-                epoch_times.append(t)
-                grids.append(build_grid(scn.map, extra_walls=tuple(known.values())))
-    return epoch_times, grids, known
+    from .logdata import map_epochs, obstacle_epochs
+
+    robots_of = scn
+    if a.map and mission in content.scenarios:
+        with contextlib.suppress(ScenarioError):
+            robots_of = scenario_from_message(content.scenarios[mission], base_dir=path.parent)
+    wall_epochs = obstacle_epochs(log, mission, robots_of)
+    epoch_times = [t for t, _ in wall_epochs]
+    grids = [g for _, g in map_epochs(scn, wall_epochs)]
+    n_extra = len(wall_epochs[-1][1]) if wall_epochs else 0
+    return epoch_times, grids, n_extra
 
 
 def _read_mcap(path: Path, a) -> _Data:
@@ -519,7 +513,7 @@ def _read_mcap(path: Path, a) -> _Data:
             f"{' of mission ' + repr(mission) if mission else ''}); nothing to fit{damage}"
         )
     scn, prior, prior_from = _map_and_prior(path, a, content, mission, damage)
-    epoch_times, grids, known = _wall_epochs(scn, content.plans.get(mission, []))
+    epoch_times, grids, n_extra = _wall_epochs(path, a, log, content, mission, scn)
     # The samples: transmitter = the peer, receiver = the reporting robot.
     ids: dict = {}
     tx, rx, rss, t, link = report_samples(rep, ids)
@@ -538,7 +532,7 @@ def _read_mcap(path: Path, a) -> _Data:
     robots = sorted({r["robot"] for r in rep})
     lines.append(f"{len(rep)} RSS reports of {len(robots)} robot{'s' if len(robots) != 1 else ''} ({', '.join(robots)}), mission {mission}, t = {t.min():g} .. {t.max():g} s")
     if len(grids) > 1:
-        lines.append(f"obstacle walls from the plans: {len(known)} extra wall{'s' if len(known) != 1 else ''}, in force from t = {', '.join(f'{x:g}' for x in epoch_times)} s")
+        lines.append(f"obstacle walls from the robots' reports: {n_extra} extra wall{'s' if n_extra != 1 else ''}, in force from t = {', '.join(f'{x:g}' for x in epoch_times)} s")
     if content.invalid:
         invalid = content.invalid
         lines.append(f"skipped {invalid} message{'s' if invalid != 1 else ''} that do not match their schema")
