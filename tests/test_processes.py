@@ -1,7 +1,8 @@
 """Paths of the mission processes that no other test takes, run as real processes:
 
 - the stop-signal context both processes use (a real signal, the previous handlers back);
-- a robot agent started without ``--mission`` finds the only base station on its link;
+- a robot agent started without ``--mission`` finds the only base station on its link,
+  and with two missions on the network asks for one;
 - a base station whose robots never come gives up after its start-up timeout, naming
   them; a robot agent whose base station never comes gives up after its join timeout;
 - the recorder failing mid-mission (the log hits the file size limit, as on a full disk);
@@ -33,8 +34,8 @@ from fleet.messages import decode, encode, key_for
 from fleet.mission import run_mission
 from fleet.recording import Recorder, read_log
 from fleet.scenario import load_scenario, scenario_to_dict
-from fleet.transport import free_port
-from harness.procs import processes_named, reap, wait_listening
+from fleet.transport import Bus, TransportConfig, free_port
+from harness.procs import processes_named, reap, wait_listening, wait_scenario
 from tools.cli import main
 
 
@@ -125,6 +126,30 @@ def test_robots_without_mission_find_the_only_base_station(tmp_path, office):
     res = lg.metadata["fleet.result"]
     assert {k: res[k] for k in METRICS} == {k: str(v) for k, v in off.metrics.as_dict().items()}
     assert not processes_named(mission)
+
+
+def test_a_robot_without_mission_on_a_network_of_two_missions_asks_for_one(tmp_path, office):
+    """Two base stations, clients of one router (the field set-up with zenohd): a robot
+    without --mission sees both, joins neither and says to pass --mission."""
+    scn_path, _, _ = office
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    missions = [_unique("two"), _unique("two")]
+    procs = [subprocess.Popen([PY, "-m", "fleet", "router", "--listen", ep], stdout=subprocess.DEVNULL)]
+    try:
+        wait_listening(port, procs[0], timeout=60)
+        procs += [subprocess.Popen([PY, "-m", "basestation", str(scn_path), "--mission", m, "--log", str(tmp_path / f"{m}.mcap"), "--mode", "client",
+                                    "--connect", ep, "--quiet"], stdout=subprocess.DEVNULL) for m in missions]
+        with Bus(TransportConfig(mode="client", connect=(ep,))) as bus:
+            for m in missions:
+                wait_scenario(bus, m, timeout=60, alive=procs)
+        r = subprocess.run([PY, "-m", "robot_agent", "--id", "r0", "--mode", "client", "--connect", ep], capture_output=True, text=True, timeout=60)
+        bases_running = all(p.poll() is None for p in procs[1:])
+    finally:
+        reap(procs)
+    assert r.returncode == 1, r.stderr
+    assert f"robot: several missions on this network ({sorted(missions)}): pass --mission" in r.stderr, r.stderr
+    assert bases_running  # both still up while it looked (the answer was not one of them gone)
 
 
 def test_a_robot_that_finds_no_base_station_gives_up_after_its_join_timeout():
