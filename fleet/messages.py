@@ -901,10 +901,13 @@ class _Message(_Record):
     mission: str
 
     @classmethod
-    def from_dict(cls: type[_M], d: Mapping[str, Any]) -> _M:
+    def from_dict(cls: type[_M], d: Mapping[str, Any], *, check: bool = True) -> _M:
         """The record of a message dict, validated against the schema first
-        (:class:`MessageError` naming the bad field)."""
-        validate(cls.SCHEMA, d)
+        (:class:`MessageError` naming the bad field). ``check=False`` skips the schema
+        for a dict :func:`decode` returned (a node handed what the transport decoded):
+        the fields are still matched, an unknown or missing one still raises."""
+        if check:
+            validate(cls.SCHEMA, d)
         return cls._build(d)
 
     @classmethod
