@@ -1,4 +1,4 @@
-"""The base station's state machine, without Zenoh: messages (dicts) in, messages out.
+"""The base station's state machine, without Zenoh: messages in, messages (dicts) out.
 
 - Plans centrally with the chosen planner (DP tree, relay positions, allocation, DPA
   clustering) and sends each robot its tasks (``fleet.Plan``): targets, departure
@@ -18,19 +18,26 @@
 - Judges the mission's links (metrics, the progress line) under the world's radio
   (scenario ``world.signal``, else the prior).
 
-Methods return ``[(kind, robot_or_None, obj)]`` to publish; the process in
-``basestation.run`` wires them to the transport and the recorder.
+Methods return ``[(kind, robot_or_None, obj)]`` to publish (``obj`` a message dict,
+built from its record in :mod:`fleet.messages` where the message has one); the process
+in ``basestation.run`` wires them to the transport and the recorder. The ``on_*``
+methods take the robots' messages as records (``PoseMsg``, ``PathMsg``, ...) or as the
+dicts :func:`fleet.messages.decode` returns, and read them through the records.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any, TypeVar
 
 import numpy as np
 
 from fleet.errors import FleetError, InfeasibleDeployment
 from fleet.fit import FitError, report_samples
 from fleet.grid import free_components
+from fleet.messages import EventMsg, ObstacleMsg, PathMsg, PlanMsg, PoseMsg, RssMsg
+from fleet.messages import Leg as PlanLeg
 from fleet.metrics import MissionMetrics, mission_metrics
 from fleet.mission import snap_free
 from fleet.names import mission_robot, robot_id
@@ -38,7 +45,7 @@ from fleet.planning import Problem, plan
 from fleet.planning.common import FieldCache, Leg
 from fleet.refit import RefitConfig, SampleWindow, broken_legs, refit, refit_due
 from fleet.replan import Replan, replan
-from fleet.scenario import Scenario, scenario_message_fields, wall_from_message, wall_message
+from fleet.scenario import Scenario, scenario_message_fields
 from fleet.simulate import TICK, Visit, robot_rows
 from fleet.state import MissionState
 
@@ -54,6 +61,16 @@ _r = robot_id
 def _index(name, n: int) -> int | None:
     """Robot index of ``name`` when it is one of this mission's r0..r{n-1}, else None."""
     return mission_robot(name, n)
+
+
+_M = TypeVar("_M", PathMsg, PoseMsg, RssMsg, ObstacleMsg)
+
+
+def _record(cls: type[_M], msg: Any) -> _M:
+    """``msg`` as a ``cls`` record: a record as it is; a dict, as
+    :func:`fleet.messages.decode` returned it (``basestation.run`` hands those on),
+    built into one without checking its schema again."""
+    return msg if isinstance(msg, cls) else cls.from_dict(msg, check=False)
 
 
 @dataclass
@@ -162,21 +179,17 @@ class BaseStation:
         """A fleet.Event; ``method`` (the planning method) and ``unserved`` (goals left
         unvisited) are optional fields, set on plan, replan and mission_done events;
         ``visit_time`` [s] on goal_reached events (the visit instant; ``sim_time`` is the tick)."""
-        out = {
-            "mission": self.mission,
-            "sim_time": max(self.tick, 0) * self.dt,
-            "type": type_,
-            "robot": None if robot is None else _r(robot),
-            "goals": [int(g) for g in goals],
-            "detail": detail[:4000],
-        }
-        if method is not None:
-            out["method"] = method
-        if unserved is not None:
-            out["unserved"] = [int(g) for g in unserved]
-        if visit_time is not None:
-            out["visit_time"] = float(visit_time)
-        return out
+        return EventMsg(
+            mission=self.mission,
+            sim_time=max(self.tick, 0) * self.dt,
+            type=type_,
+            robot=None if robot is None else _r(robot),
+            goals=tuple(int(g) for g in goals),
+            detail=detail[:4000],
+            method=method,
+            unserved=None if unserved is None else tuple(int(g) for g in unserved),
+            visit_time=None if visit_time is None else float(visit_time),
+        ).to_dict()
 
     # ------------------------------------------------------------- planning
     def plan_round(self, reason: str) -> list:
@@ -228,16 +241,16 @@ class BaseStation:
                 for leg in rp.legs:
                     goal = None if leg.goal is None else remaining[leg.goal]
                     legs.append(
-                        {
-                            "kind": leg.kind,
-                            "goal": goal,
-                            "target": [float(leg.path[-1][0]), float(leg.path[-1][1])],
-                            "depart": t_now + float(leg.depart),
+                        PlanLeg(
+                            kind=leg.kind,
+                            goal=goal,
+                            target=(float(leg.path[-1][0]), float(leg.path[-1][1])),
+                            depart=t_now + float(leg.depart),
                             # no coverage: the robot plans it from its peers' paths
-                            "planner": leg.planner,
-                            "priority": int(leg.priority),
-                            "relays": None if leg.relays is None else [_r(live[k]) for k in leg.relays],
-                        }
+                            planner=leg.planner,
+                            priority=int(leg.priority),
+                            relays=None if leg.relays is None else tuple(_r(live[k]) for k in leg.relays),
+                        )
                     )
                     self.legs[i].append(goal)
                     self.pending_paths.add((i, len(self.legs[i]) - 1))
@@ -270,36 +283,36 @@ class BaseStation:
         out.insert(0, ("event", None, self.event("plan" if self.seq == 0 else "replan", None, remaining, detail, method=method, unserved=left)))
         return out
 
-    def _plan_msg(self, i: int, start: np.ndarray, legs: list, relay_at) -> dict:
-        msg = {
-            "mission": self.mission,
-            "robot": _r(i),
-            "seq": self.seq,
-            "sim_time": self.plan_t0,
-            "algorithm": self.algorithm,
-            "start": [float(start[0]), float(start[1])],
-            "legs": legs,
-            "relay_at": None if relay_at is None else [float(relay_at[0]), float(relay_at[1])],
-            "walls": [wall_message(w) for w in self.walls],
-        }
-        if self.signal != self.scn.signal:  # (a plan made with a refitted model says which)
-            msg["signal"] = self.signal.to_dict()
-        return msg
+    def _plan_msg(self, i: int, start: np.ndarray, legs: list[PlanLeg], relay_at) -> dict:
+        return PlanMsg(
+            mission=self.mission,
+            robot=_r(i),
+            seq=self.seq,
+            sim_time=self.plan_t0,
+            algorithm=self.algorithm,
+            start=(float(start[0]), float(start[1])),
+            legs=tuple(legs),
+            relay_at=None if relay_at is None else (float(relay_at[0]), float(relay_at[1])),
+            walls=tuple(self.walls),
+            # (a plan made with a refitted model says which)
+            signal=self.signal.to_dict() if self.signal != self.scn.signal else None,
+        ).to_dict()
 
-    def on_path(self, msg: dict) -> None:
+    def on_path(self, msg: PathMsg | Mapping) -> None:
         """A robot's planned leg. With all its legs in, the robot's timed trajectory is
         known here as the robot computes it: when it stops, and when it visits each goal
         (the end of each visit leg, as fleet.simulate counts it)."""
-        i = _index(msg["robot"], self.n)
-        if i is None or msg["seq"] != self.seq or not 0 <= msg["leg"] < len(self.legs.get(i, [])):
+        m = _record(PathMsg, msg)
+        i = _index(m.robot, self.n)
+        if i is None or m.seq != self.seq or not 0 <= m.leg < len(self.legs.get(i, [])):
             return
         # (a leg heard before again: the robot replanned it, a peer's path came late)
-        path = np.array([[p["position"]["x"], p["position"]["y"]] for p in msg["poses"]], dtype=float).reshape(-1, 2)
+        path = np.array(m.points, dtype=float).reshape(-1, 2)
         if len(path) == 0 or not self.grid.inside(path).all():
             self.invalid += 1  # a path off the map is no path: the tick waits for a valid one
             return
-        self.pending_paths.discard((i, msg["leg"]))
-        self.paths[i][msg["leg"]] = (float(msg["depart"]), path)
+        self.pending_paths.discard((i, m.leg))
+        self.paths[i][m.leg] = (float(m.depart), path)
         if len(self.paths[i]) == len(self.legs[i]):
             legs = [Leg(self.paths[i][k][1], self.paths[i][k][0], "visit" if g is not None else "relay", g) for k, g in enumerate(self.legs[i])]
             rows, visits = robot_rows(self.plan_start[i], legs, self.scn.speed, self.plan_t0)
@@ -330,7 +343,7 @@ class BaseStation:
             self._hello(i, self.stash.pop(i))
         return [("event", None, self.event("robot_rejoined", i, [], f"r{i} rejoined at t = {t:g} s (lost at t = {t_lost:g} s)"))]
 
-    def _hello(self, i: int, msg: dict) -> None:
+    def _hello(self, i: int, msg: PoseMsg) -> None:
         if i in self.lost:
             if not self.done:
                 self.stash[i] = msg  # ahead of its token
@@ -340,7 +353,7 @@ class BaseStation:
         self.awaiting.discard(i)
         # The tick under way may have gone out before it was back: its next one counts.
         self.reported[i] = max(self.reported.get(i, -1), self.tick)
-        if msg["state"] == "lost":
+        if msg.state == "lost":
             self.pending_replan.append(f"r{i} rejoined")
         else:
             self.rejoining.add(i)
@@ -359,20 +372,21 @@ class BaseStation:
             self.pending_replan.append(f"r{i} lost")
         return out
 
-    def on_pose(self, msg: dict) -> list:
-        i = _index(msg["robot"], self.n)
-        if i is not None and msg.get("rejoin"):
-            self._hello(i, msg)
+    def on_pose(self, msg: PoseMsg | Mapping) -> list:
+        m = _record(PoseMsg, msg)
+        i = _index(m.robot, self.n)
+        if i is not None and m.rejoin:
+            self._hello(i, m)
             return []
         if i is None or i not in self.alive:
             return []
-        if "recover" in msg:
-            self.modes[i] = msg["recover"]
+        if m.recover is not None:
+            self.modes[i] = m.recover
         if i in self.rejoining:
             self.rejoining.discard(i)
             self.pending_replan.append(f"r{i} rejoined")
         out = []
-        a, b = self.state.pose(i, msg["trail"])
+        a, b = self.state.pose(i, m.trail)
         for t, x, y in self.state.rows[i][a:b]:
             # A goal is visited when the robot ends its visit leg there, at the time its
             # own trajectory says (not when it merely passes the point).
@@ -384,31 +398,30 @@ class BaseStation:
                     self.visited.add(g)
                     v = self.state.visit(g, i, t)
                     out.append(("event", None, self.event("goal_reached", i, [g], f"goal {g} reached by r{i} at t = {t:g} s", visit_time=v.time)))
-        p = msg["pose"]["position"]
-        self.pos[i] = np.array([p["x"], p["y"]])
-        self.reported[i] = max(self.reported.get(i, -1), int(msg["tick"]))
-        return out + self._recovery(i, msg)
+        self.pos[i] = np.array(m.pose.xy)
+        self.reported[i] = max(self.reported.get(i, -1), int(m.tick))
+        return out + self._recovery(i, m)
 
-    def _recovery(self, i: int, msg: dict) -> list:
+    def _recovery(self, i: int, msg: PoseMsg) -> list:
         """A robot out of coverage drives back to its last connected point (its poses say
         ``recovering`` with the point); once there, its remaining goals are replanned. A
         goal whose robots had to drive back twice is shadowed by something the map
         lacks: it leaves the plan (unserved)."""
-        t = float(msg["sim_time"])
-        if msg["state"] == "recovering" and i not in self.recovering:
+        t = float(msg.sim_time)
+        if msg.state == "recovering" and i not in self.recovering:
             goals = [g for g in self.legs.get(i, []) if g is not None and g not in self.visited]
             self.recovering[i] = goals
             for g in goals:
                 self.recoveries[g] = self.recoveries.get(g, 0) + 1
             self.expected[i] = []  # its old plan is void
-            x, y = msg["back_to"]
+            x, y = msg.back_to
             return [("event", None, self.event("recovery", i, goals, f"r{i} out of coverage at t = {t:g} s: drives back to its last connected point "
                                                f"({x:.2f}, {y:.2f}) (--recover {self.modes.get(i, 'back')})"))]
-        if msg["state"] != "recovering" and i in self.recovering:
+        if msg.state != "recovering" and i in self.recovering:
             goals = self.recovering.pop(i)
             self.pending_replan.append(f"r{i} back in coverage")
-            p = msg["pose"]["position"]
-            return [("event", None, self.event("recovery", i, goals, f"r{i} back in coverage at t = {t:g} s at ({p['x']:.2f}, {p['y']:.2f})"))]
+            x, y = msg.pose.xy
+            return [("event", None, self.event("recovery", i, goals, f"r{i} back in coverage at t = {t:g} s at ({x:.2f}, {y:.2f})"))]
         return []
 
     def shadowed(self) -> set[int]:
@@ -416,11 +429,16 @@ class BaseStation:
         return {g for g, k in self.recoveries.items() if k >= 2 and g not in self.visited}
 
     # ------------------------------------------------------------- refit
-    def on_rss(self, msg: dict) -> None:
+    def on_rss(self, msg: RssMsg | Mapping) -> None:
         """A robot's RSS report: its samples join the refit window (with --refit)."""
-        if self.refit is None or _index(msg["robot"], self.n) is None or self.done:
+        if self.refit is None or self.done:
             return
-        self.rss_pending.append(msg)  # (counted in one batch when a refit may be due)
+        m = _record(RssMsg, msg)
+        if _index(m.robot, self.n) is None:
+            return
+        # (counted in one batch when a refit may be due, by fleet.fit.report_samples,
+        # which reads report dicts)
+        self.rss_pending.append(m.to_dict() if isinstance(msg, RssMsg) else msg)
         self.reports_since += 1
 
     def _refit_step(self) -> list:
@@ -490,16 +508,17 @@ class BaseStation:
         self.refits.append(msg)
         return [("refit", None, msg)]
 
-    def on_obstacle(self, msg: dict) -> list:
-        who = _index(msg["robot"], self.n)
+    def on_obstacle(self, msg: ObstacleMsg | Mapping) -> list:
+        m = _record(ObstacleMsg, msg)
+        who = _index(m.robot, self.n)
         if who is None:
             return []
         t = max(self.tick, 0) * self.dt
-        new = self.state.walls(t, [wall_from_message(w) for w in msg["walls"]])
+        new = self.state.walls(t, m.walls)
         if not new:
             return []
-        self.pending_replan.append(f"obstacle reported by {msg['robot']}")
-        return [("event", None, self.event("obstacle", who, [], f"{len(new)} new walls reported by {msg['robot']} at t = {t:g} s"))]
+        self.pending_replan.append(f"obstacle reported by {m.robot}")
+        return [("event", None, self.event("obstacle", who, [], f"{len(new)} new walls reported by {m.robot} at t = {t:g} s"))]
 
     # ------------------------------------------------------------- clock
     def tick_complete(self) -> bool:
