@@ -1,14 +1,15 @@
 """The base station and the robot agents as state machines in this process, on a
 loopback bus that carries every message through the real codec (encode on the way out,
 decode on the way in): a whole mission without Zenoh or processes (tests/test_runtime,
-tests/test_state)."""
+tests/test_state). The base station reads the robots' messages as records
+(:data:`fleet.messages.TYPED`), the robot agents as dicts."""
 
 from __future__ import annotations
 
 import collections
 
 from basestation.node import BaseStation
-from fleet.messages import decode, encode, key_for, parse_key, schema_for_kind
+from fleet.messages import TYPED, decode, encode, key_for, parse_key, schema_for_kind
 from robot_agent.node import AgentConfig, RobotAgent
 
 
@@ -16,7 +17,11 @@ class LoopbackBus:
     """Delivers every message, as bytes on its Zenoh key, in publication order (FIFO), to
     the subscribers the processes have: the base station (robot/**) and every agent
     (base/** and robot/**). encode on the way out, decode on the way in. A robot in
-    ``cut`` is off the network: what it sends goes nowhere, it hears nothing."""
+    ``cut`` is off the network: what it sends goes nowhere, it hears nothing.
+    ``records``: the base station gets each robot message as its record (else as the
+    decoded dict, as ``basestation.run`` hands it on)."""
+
+    records = True
 
     def __init__(self, base: BaseStation, agents: dict, mission: str):
         self.base, self.agents, self.mission = base, agents, mission
@@ -61,6 +66,8 @@ class LoopbackBus:
             _, kind, who = parse_key(key)
             msg = decode(key, data)
             self.decoded[kind] += 1
+            # (decode checked it: the record is built without checking again)
+            rec = TYPED[schema_for_kind(kind)].from_dict(msg, check=False) if self.records and kind in ("path", "pose", "obstacle", "rss") else msg
             if kind == "plan":
                 if who in self.agents:
                     self.from_robot(who, self.agents[who].on_plan(msg))
@@ -70,19 +77,19 @@ class LoopbackBus:
                 for name, agent in self.agents.items():
                     self.from_robot(name, agent.on_clock(msg))
             elif kind == "path":
-                self.base.on_path(msg)
+                self.base.on_path(rec)
                 for name, agent in list(self.agents.items()):
                     if name != who and not self.drops(name, msg):
                         self.from_robot(name, agent.on_peer_path(msg))
             elif kind == "pose":
-                self.from_base(self.base.on_pose(msg))
+                self.from_base(self.base.on_pose(rec))
             elif kind == "obstacle":
-                self.from_base(self.base.on_obstacle(msg))
+                self.from_base(self.base.on_obstacle(rec))
                 for name, agent in self.agents.items():
                     if name != who:
                         agent.on_obstacle(msg)
             elif kind == "rss":
-                self.base.on_rss(msg)  # (a no-op unless the base station refits)
+                self.base.on_rss(rec)  # (a no-op unless the base station refits)
             # event, refit: recorded by the base station, acted on by nobody
 
 

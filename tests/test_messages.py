@@ -717,13 +717,13 @@ def _recording(base_cls):
     return Recording
 
 
-@pytest.fixture(scope="module")
-def node_payloads():
+def _node_missions(records: bool = True) -> list[tuple[str, bytes]]:
     """Every message the base station and the robot agents (in this process) publish in
     two missions with a wall that appears at t = 5 s: one where it cuts links before a
     robot reports it (recoveries: poses with ``back_to``), one in another building with
     --refit where the wall is glass, thicker than the default (plans with walls and a
-    ``signal``)."""
+    ``signal``). ``records``: the base station reads the robots' messages as records
+    (else as the decoded dicts basestation.run hands it)."""
     from fleet.generate import random_office
     from fleet.refit import RefitConfig
     from fleet.scenario import scenario_from_dict, scenario_to_dict
@@ -736,11 +736,24 @@ def node_payloads():
     cut = dict(d, events=[{"time": 5.0, "type": "obstacle", "walls": [[a, b]]}])
     refit = dict(d, events=[{"time": 5.0, "type": "obstacle", "walls": [{"from": a, "to": b, "material": "glass", "thickness": 0.3}]}],
                  world={"signal": {"wall_db": 6.0, "n_los": 2.0, "n_nlos": 2.0, "l0_db": 44.0}})
+    bus_cls = type("Bus", (_recording(_LoopbackBus),), {"records": records})
     out = []
     for scn, config in ((cut, None), (refit, RefitConfig())):
-        _, bus = _run_nodes(scenario_from_dict(scn), "dpa-fmm", "typed", bus_cls=_recording(_LoopbackBus), refit=config)
+        _, bus = _run_nodes(scenario_from_dict(scn), "dpa-fmm", "typed", bus_cls=bus_cls, refit=config)
         out += bus.seen
     return out
+
+
+@pytest.fixture(scope="module")
+def node_payloads():
+    return _node_missions()
+
+
+@pytest.mark.slow
+def test_the_base_station_reads_records_and_decoded_dicts_alike(node_payloads):
+    """basestation.run hands the base station decoded dicts, the loopback bus records:
+    the same missions send the same bytes either way."""
+    assert _node_missions(records=False) == node_payloads
 
 
 @pytest.mark.slow
