@@ -850,6 +850,9 @@ def _many(cls: type[_Record]) -> dict[str, Any]:
     return _codec(lambda v: tuple(cls.from_dict(x) for x in v), lambda rs: [r.to_dict() for r in rs])
 
 
+_SPECS: dict[type, Any] = {}  # record class -> _Record._fields()
+
+
 class _Record:
     """A message object (or part of one) as a frozen dataclass: :meth:`from_dict` /
     :meth:`to_dict`. A field with default None is optional: absent from the dict when
@@ -857,23 +860,31 @@ class _Record:
     schema allows null)."""
 
     @classmethod
+    def _fields(cls) -> tuple[frozenset[str], tuple[tuple[str, bool, Callable[[Any], Any] | None], ...]]:
+        """(field names, (name, required, reader or None) per field), worked out once per
+        class: a log tool builds a record per message."""
+        spec = _SPECS.get(cls)
+        if spec is None:
+            fs = fields(cls)  # type: ignore[arg-type]  # (every subclass is a dataclass)
+            spec = (frozenset(f.name for f in fs), tuple((f.name, f.default is MISSING, f.metadata["codec"][0] if "codec" in f.metadata else None) for f in fs))
+            _SPECS[cls] = spec
+        return spec
+
+    @classmethod
     def _build(cls: type[_R], d: Mapping[str, Any]) -> _R:
         if not isinstance(d, Mapping):
             raise MessageError(f"{cls.__name__}: expected an object, got {type(d).__name__}")
-        fs = fields(cls)  # type: ignore[arg-type]  # (every subclass is a dataclass)
-        names = {f.name for f in fs}
-        for k in d:
-            if k not in names:
-                raise MessageError(f"{cls.__name__} at {k}: unknown field (known: {', '.join(sorted(names))})")
+        names, spec = cls._fields()
+        if not names.issuperset(d):
+            k = next(k for k in d if k not in names)
+            raise MessageError(f"{cls.__name__} at {k}: unknown field (known: {', '.join(sorted(names))})")
         kw: dict[str, Any] = {}
-        for f in fs:
-            if f.name not in d:
-                if f.default is MISSING:
-                    raise MessageError(f"{cls.__name__} at {f.name}: missing")
-                continue
-            v = d[f.name]
-            codec = f.metadata.get("codec")
-            kw[f.name] = v if v is None or codec is None else codec[0](v)
+        for name, required, read in spec:
+            if name in d:
+                v = d[name]
+                kw[name] = v if v is None or read is None else read(v)
+            elif required:
+                raise MessageError(f"{cls.__name__} at {name}: missing")
         return cls(**kw)
 
     @classmethod
