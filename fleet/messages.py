@@ -825,7 +825,9 @@ _M = TypeVar("_M", bound="_Message")
 
 def _tuples(value: Any) -> Any:
     """JSON arrays (nested) as tuples."""
-    return tuple(_tuples(v) for v in value) if isinstance(value, (list, tuple)) else value
+    if isinstance(value, (list, tuple)):
+        return tuple([_tuples(v) if isinstance(v, (list, tuple)) else v for v in value])
+    return value
 
 
 def _lists(value: Any) -> Any:
@@ -843,11 +845,12 @@ _ARRAY = _codec(_tuples, _lists)
 
 
 def _one(cls: type[_Record]) -> dict[str, Any]:
-    return _codec(cls.from_dict, lambda r: r.to_dict())
+    return _codec(cls._build, lambda r: r.to_dict())
 
 
 def _many(cls: type[_Record]) -> dict[str, Any]:
-    return _codec(lambda v: tuple(cls.from_dict(x) for x in v), lambda rs: [r.to_dict() for r in rs])
+    build = cls._build
+    return _codec(lambda v: tuple([build(x) for x in v]), lambda rs: [r.to_dict() for r in rs])
 
 
 _SPECS: dict[type, Any] = {}  # record class -> _Record._fields()
