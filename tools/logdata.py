@@ -25,9 +25,13 @@ message just before handling it, and what it publishes right after):
   (``BaseStation.on_obstacle``; the replan that follows carries the same walls in its
   ``fleet.Plan`` messages, at the same ``sim_time``);
 - robot messages the base station dropped as invalid are dropped here too: they are
-  checked against their schema (:func:`fleet.messages.decode`) unless the log's
-  ``fleet.result`` says the mission saw no invalid message, in which case parsing the
-  JSON is enough (and about three times faster).
+  checked against their schema (``X.decode`` of their :mod:`fleet.messages` record)
+  unless the log's ``fleet.result`` says the mission saw no invalid message, in which
+  case parsing the JSON is enough (and about three times faster; a pose's ``trail`` is
+  then all that is parsed of it, :func:`_trail`);
+- every message with a record (plan, event, path, RSS report, obstacle) is read through
+  it; one that does not fit its record (a hand-made message that lacks a field, a
+  version-1 plan or path) counts as invalid.
 """
 
 from __future__ import annotations
@@ -41,14 +45,15 @@ import numpy as np
 
 from fleet.errors import FleetError
 from fleet.grid import Grid
-from fleet.messages import MessageError, decode, parse_key
+from fleet.messages import EventMsg, Leg, MessageError, ObstacleMsg, PathMsg, PlanMsg, PoseMsg, RssMsg, parse_key
 from fleet.metrics import MissionMetrics, adjacency, connectivity, mission_metrics
 from fleet.names import mission_robot
 from fleet.recording import LogRead, read_log
-from fleet.scenario import Scenario, Wall, scenario_from_message, wall_from_message
+from fleet.scenario import Scenario, scenario_from_message
 from fleet.signal import SignalParams
 from fleet.simulate import Visit, positions_at
 from fleet.state import MissionState, epoch_grids
+from fleet.walls import Wall
 
 __all__ = [
     "LogDataError",
@@ -90,7 +95,7 @@ class PlanRecord:
     goals: tuple  # goal index (or None for a relay leg) of each leg, in order
     relay_at: tuple[float, float] | None
     walls: tuple[Wall, ...]  # obstacle walls in force when planned
-    legs: tuple  # the legs as logged (dicts)
+    legs: tuple[Leg, ...]  # the legs as logged
 
 
 @dataclass(frozen=True)
@@ -264,10 +269,6 @@ def mission_of(log: LogRead) -> tuple[str, dict, dict]:
 _index = mission_robot  # the one rule for robot ids (fleet.names)
 
 
-def _wall_of(w) -> Wall:
-    return wall_from_message(w)
-
-
 @dataclass
 class _Reader:
     """What :func:`mission_log` has read so far: the mission's state
@@ -295,7 +296,7 @@ class _Reader:
     other: int = 0
 
 
-# --- robot messages (robot index i, the decoded object)
+# --- robot messages (robot index i, the record; of a pose its trail)
 
 
 def _on_pose(rd: _Reader, i: int, trail) -> None:
@@ -304,23 +305,36 @@ def _on_pose(rd: _Reader, i: int, trail) -> None:
         rd.last_added[i] = rd.state.pose(i, trail)
 
 
-def _on_path(rd: _Reader, i: int, obj) -> None:
-    pts = np.array([[p["position"]["x"], p["position"]["y"]] for p in obj["poses"]], float).reshape(-1, 2)
-    rd.paths.append(PathRecord(float(obj["sim_time"]), i, int(obj["seq"]), int(obj["leg"]), float(obj["depart"]), pts))
+def _on_path(rd: _Reader, i: int, obj: PathMsg) -> None:
+    pts = np.array(obj.points, float).reshape(-1, 2)
+    rd.paths.append(PathRecord(float(obj.sim_time), i, int(obj.seq), int(obj.leg), float(obj.depart), pts))
 
 
-def _on_obstacle(rd: _Reader, i: int, obj) -> None:
-    walls = tuple(_wall_of(w) for w in obj["walls"])
-    rd.obstacle_reports.append((rd.now, i, walls))
-    rd.state.walls(rd.now, walls)  # at the current tick's time, as BaseStation.on_obstacle
+def _on_obstacle(rd: _Reader, i: int, obj: ObstacleMsg) -> None:
+    rd.obstacle_reports.append((rd.now, i, obj.walls))
+    rd.state.walls(rd.now, obj.walls)  # at the current tick's time, as BaseStation.on_obstacle
 
 
-def _on_rss(rd: _Reader, i: int, obj) -> None:
+def _rss_of(obj: RssMsg) -> tuple:
+    """What :func:`_on_rss` reads of a report: (time, position, peers, peer positions, RSS)."""
+    ms = obj.measurements
+    return float(obj.sim_time), obj.position, [x.peer for x in ms], [x.position for x in ms], [float(x.rss_dbm) for x in ms]
+
+
+def _rss_fast(data: bytes) -> tuple:
+    """:func:`_rss_of` of a report payload known to be valid, from its JSON without the
+    record: reading a log's RSS takes half the time (17 ms instead of 30 for the 1064
+    reports of a 4-robot mission)."""
+    obj = json.loads(data)
     ms = obj["measurements"]
-    k = len(ms)
+    return float(obj["sim_time"]), obj["position"], [x["peer"] for x in ms], [x["position"] for x in ms], [float(x["rss_dbm"]) for x in ms]
+
+
+def _on_rss(rd: _Reader, i: int, report: tuple) -> None:
+    st, position, peer, q, v = report
+    k = len(peer)
     # all columns computed before any grows, so they stay aligned
-    peer, q, v = [x["peer"] for x in ms], [x["position"] for x in ms], [float(x["rss_dbm"]) for x in ms]
-    t, p = [float(obj["sim_time"])] * k, [obj["position"]] * k
+    t, p = [st] * k, [position] * k
     ct, cr, cpeer, cp, cq, cv = rd.rss_cols
     ct += t
     cr += [i] * k
@@ -340,9 +354,9 @@ def _on_clock(rd: _Reader, obj) -> None:
         rd.dt = float(obj.get("dt", DEFAULT_DT))
 
 
-def _on_event(rd: _Reader, obj) -> None:
-    robot = _index(obj.get("robot"))
-    ev = EventRecord(float(obj["sim_time"]), str(obj["type"]), robot, tuple(int(g) for g in obj.get("goals", ())), str(obj.get("detail", "")))
+def _on_event(rd: _Reader, obj: EventMsg) -> None:
+    robot = _index(obj.robot)
+    ev = EventRecord(float(obj.sim_time), str(obj.type), robot, tuple(int(g) for g in obj.goals), str(obj.detail))
     rd.events.append(ev)
     n, goals = len(rd.scn.robots), rd.scn.goals
     if robot is None or robot >= n:
@@ -353,7 +367,7 @@ def _on_event(rd: _Reader, obj) -> None:
     elif ev.type == "robot_rejoined":
         rd.state.rejoined(robot, ev.sim_time)
     elif ev.type == "goal_reached" and ev.goals and 0 <= ev.goals[0] < len(goals):
-        vt = obj.get("visit_time")
+        vt = obj.visit_time
         if vt is None:  # a log from before the field
             vt = _legacy_visit_time(ev, goals[ev.goals[0]], rd.state.rows.get(robot, []), rd.last_added.get(robot), rd.used_rows)
         rd.state.visit(ev.goals[0], robot, float(vt))
@@ -363,20 +377,20 @@ def _on_refit(rd: _Reader, obj) -> None:
     rd.refits.append(obj)
 
 
-def _on_plan(rd: _Reader, obj) -> None:
-    i = _index(obj.get("robot"))
+def _on_plan(rd: _Reader, obj: PlanMsg) -> None:
+    i = _index(obj.robot)
     if i is None:
         return
-    ra = obj.get("relay_at")
+    ra = obj.relay_at
     rd.plans.append(
         PlanRecord(
-            float(obj["sim_time"]),
+            float(obj.sim_time),
             i,
-            int(obj["seq"]),
-            tuple(leg.get("goal") for leg in obj.get("legs", ())),
+            int(obj.seq),
+            tuple(leg.goal for leg in obj.legs),
             None if ra is None else (float(ra[0]), float(ra[1])),
-            tuple(_wall_of(w) for w in obj.get("walls", ())),
-            tuple(obj.get("legs", ())),
+            obj.walls or (),
+            obj.legs,
         )
     )
 
@@ -389,8 +403,39 @@ def _on_log(rd: _Reader, m) -> None:
         rd.invalid += 1
 
 
-_ROBOT_HANDLERS = {"pose": _on_pose, "path": _on_path, "obstacle": _on_obstacle, "rss": _on_rss}
-_BASE_HANDLERS = {"base/clock": _on_clock, "base/event": _on_event, "base/refit": _on_refit}
+_DECODER = json.JSONDecoder()
+
+
+def _trail(data: bytes) -> list:
+    """The ``trail`` of a pose payload known to be valid, parsing just that array.
+
+    In valid JSON the bytes ``,"trail":`` can only be a key (a quote inside a string is
+    escaped), and a closed schema has one such key; anything else parses in full.
+    """
+    s = data.decode("utf-8")
+    k = s.find(',"trail":')
+    if k >= 0 and s.find(',"trail":', k + 1) < 0:
+        try:
+            return _DECODER.raw_decode(s, k + 9)[0]
+        except ValueError:
+            pass
+    return json.loads(s)["trail"]
+
+
+def _trail_of(obj: PoseMsg) -> tuple:
+    return obj.trail
+
+
+# kind -> (handler, record class, what the handler reads of the record (None: the record),
+# the same from a payload known to be valid (None: the record, unchecked))
+_ROBOT_HANDLERS = {
+    "pose": (_on_pose, PoseMsg, _trail_of, _trail),
+    "path": (_on_path, PathMsg, None, None),
+    "obstacle": (_on_obstacle, ObstacleMsg, None, None),
+    "rss": (_on_rss, RssMsg, _rss_of, _rss_fast),
+}
+# clock and refit messages have no record: the handlers read their dicts
+_BASE_HANDLERS = {"base/clock": (_on_clock, None), "base/event": (_on_event, EventMsg), "base/refit": (_on_refit, None)}
 
 
 def _feed(rd: _Reader, m, pfx: str, kinds=None) -> None:
@@ -417,26 +462,26 @@ def _feed(rd: _Reader, m, pfx: str, kinds=None) -> None:
             return  # not one of the mission's robots: the base station ignores it
         if (kind == "rss" and not rd.rss) or (kind == "pose" and i in rd.state.lost_at):
             return
+        entry = _ROBOT_HANDLERS.get(kind)
+        if entry is None:  # outside the key space: the base station dropped it as invalid
+            rd.invalid += rd.check
+            return
+        handler, cls, read, fast = entry
         try:
-            if rd.check:
-                obj = decode(topic, m.data)
-                if kind == "pose":
-                    obj = obj.get("trail")
-            elif kind == "pose":
-                obj = _trail(m.data)
+            if not rd.check and fast is not None:
+                arg = fast(m.data)
             else:
-                obj = json.loads(m.data)
+                rec = cls.decode(m.data, topic) if rd.check else cls.from_dict(json.loads(m.data), check=False)
+                arg = rec if read is None else read(rec)
         except (MessageError, ValueError, KeyError):
             rd.invalid += 1
             return
-        handler = _ROBOT_HANDLERS.get(kind)
-        if handler is not None:
-            handler(rd, i, obj)
+        handler(rd, i, arg)
         return
     if rest.startswith("base/plan/"):
-        handler = _on_plan
+        handler, cls = _on_plan, PlanMsg
     else:
-        handler = _BASE_HANDLERS.get(rest)
+        handler, cls = _BASE_HANDLERS.get(rest, (None, None))
     if kinds is not None and rest not in kinds:
         return
     # Base-station messages: written by the base station after encoding (validated).
@@ -446,7 +491,7 @@ def _feed(rd: _Reader, m, pfx: str, kinds=None) -> None:
         rd.invalid += 1
         return
     if handler is not None:
-        handler(rd, obj)
+        handler(rd, obj if cls is None else cls.from_dict(obj, check=False))
 
 
 def _read(log: LogRead, mission: str, scn: Scenario, *, rss: bool, check: bool, kinds=None) -> _Reader:
@@ -533,25 +578,6 @@ def mission_log(log: LogRead, *, rss: bool = True) -> MissionLog:
         rejoined=list(rd.state.rejoins),
         state=rd.state,
     )
-
-
-_DECODER = json.JSONDecoder()
-
-
-def _trail(data: bytes) -> list:
-    """The ``trail`` of a pose payload known to be valid, parsing just that array.
-
-    In valid JSON the bytes ``,"trail":`` can only be a key (a quote inside a string is
-    escaped), and a closed schema has one such key; anything else parses in full.
-    """
-    s = data.decode("utf-8")
-    k = s.find(',"trail":')
-    if k >= 0 and s.find(',"trail":', k + 1) < 0:
-        try:
-            return _DECODER.raw_decode(s, k + 9)[0]
-        except ValueError:
-            pass
-    return json.loads(s)["trail"]
 
 
 _VISIT_AT = re.compile(r"at t = ([0-9.eE+-]+) s")
