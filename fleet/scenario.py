@@ -18,7 +18,7 @@ import numpy as np
 from .errors import ScenarioError
 from .files import read_yaml_file
 from .grid import Grid, Material, free_components, rasterize_walls
-from .messages import wall_from_message, wall_message  # re-exported: the one wall <-> message conversion
+from .messages import wall_from_message, wall_message  # the one wall <-> message conversion; re-exported for robot_agent.node
 from .signal import SignalParams, signal_from_mapping
 from .walls import DEFAULT_THICKNESS, Wall, WallSet
 
