@@ -143,6 +143,26 @@ def test_obstacle_mission_epochs_and_metrics(logs):
     assert report[0] == t and set(report[2]) == set(ev.walls)
 
 
+def test_the_fast_reads_of_a_valid_log_give_what_the_records_give(logs):
+    """A log that says it saw no invalid message is read without checking the schemas,
+    poses' trails and RSS reports straight from their JSON (tools.logdata._trail,
+    _rss_fast); without its fleet.result every message is decoded into its record."""
+    import dataclasses
+
+    read = read_log(logs["dpa"])
+    assert read.metadata["fleet.result"]["invalid_messages"] == "0"
+    a = mission_log(read)  # fast
+    b = mission_log(dataclasses.replace(read, metadata={k: v for k, v in read.metadata.items() if k != "fleet.result"}))  # checked
+    assert len(a.rss) > 100 and sum(len(r) for r in a.rows) > 100 and a.paths and a.plans
+    assert [r.tolist() for r in a.rows] == [r.tolist() for r in b.rows]
+    assert a.visits == b.visits and a.wall_epochs == b.wall_epochs and a.obstacle_reports == b.obstacle_reports
+    assert a.plans == b.plans and a.events == b.events
+    assert [(p.robot, p.seq, p.leg, p.depart, p.points.tolist()) for p in a.paths] == [(p.robot, p.seq, p.leg, p.depart, p.points.tolist()) for p in b.paths]
+    for col in ("t", "robot", "position", "peer_position", "rss_dbm"):
+        assert getattr(a.rss, col).tolist() == getattr(b.rss, col).tolist(), col
+    assert a.rss.peer == b.rss.peer and a.invalid == b.invalid == 0
+
+
 @pytest.mark.slow
 def test_metrics_command_side_by_side_json_csv_and_groups(logs, tmp_path):
     j, c = tmp_path / "m.json", tmp_path / "m.csv"
