@@ -12,6 +12,7 @@ the mission's key space (docs/contracts.md, "Zenoh key space and messages")::
     fleet/<mission>/robot/<robot>/pose      foxglove.PoseInFrame  (+ fleet fields)
     fleet/<mission>/robot/<robot>/rss       fleet.RssReport
     fleet/<mission>/robot/<robot>/obstacle  fleet.Obstacle
+    fleet/<mission>/robot/<robot>/log       foxglove.Log     (how it planned: waits, revisions)
     fleet/<mission>/alive/<robot|base>      liveliness token, no payload
 
 The schemas are JSON Schema draft-07 and are what the MCAP log stores
@@ -103,7 +104,7 @@ _NAME_PATTERN = r"^[A-Za-z0-9_-]{1,64}(?![\s\S])"
 _ROBOT_PATTERN = r"^(?!base(?![\s\S]))[A-Za-z0-9_-]{1,64}(?![\s\S])"
 
 _BASE_KINDS = ("clock", "event", "scenario", "refit")
-_ROBOT_KINDS = ("path", "pose", "rss", "obstacle")
+_ROBOT_KINDS = ("path", "pose", "rss", "obstacle", "log")
 KINDS = ("plan",) + _BASE_KINDS + _ROBOT_KINDS + ("alive",)
 """Every kind of key :func:`key_for` builds."""
 
@@ -197,6 +198,7 @@ _KIND_SCHEMA = {
     "rss": "fleet.RssReport",
     "obstacle": "fleet.Obstacle",
     "refit": "fleet.Refit",
+    "log": "foxglove.Log",
 }
 
 

@@ -120,7 +120,9 @@ def run_nodes(scn, algorithm: str, mission: str = "equiv", recover: str = "back"
     for _ in range(100_000):
         if base.done:
             break
-        if not base.tick_complete() and hasattr(bus, "stalled"):
+        for _ in range(1000):  # (each stall: one robot's bound on waiting runs out)
+            if base.tick_complete() or not hasattr(bus, "stalled"):
+                break
             bus.stalled()
             bus.pump()
         assert base.tick_complete(), f"tick {base.tick} incomplete with every message delivered"

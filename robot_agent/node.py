@@ -11,8 +11,11 @@ What the agent does (paper Alg. 1 and 2, distributed part):
   come from the peers (Alg. 1): the speed map is the coverage of the base station and of
   those paths by :func:`fleet.planning.common.leg_coverage`, the offline planners' own
   rule. The process bounds the wait; past it the leg is planned from the paths it has,
-  and its log says so. A peer's leg that comes late or changes makes it replan the legs
-  after it that have not begun, each at most once per plan round;
+  and its log says so (a ``log`` message: the mission's log and stderr). A peer's leg
+  that comes after it planned without it makes it replan its legs after it; a changed
+  leg starts one revision pass per plan round in every robot (:meth:`_peer_changed`):
+  each leg after the change is published once more in priority order, replanned when
+  its coverage changed, so replans cannot cascade and the plans end as the offline ones;
 - on each clock tick it moves along its timed trajectory, publishes its pose with the
   exact trajectory rows passed since the last tick, and an RSS report: the signal model
   to the base station and to every live peer, at the peer's position on its published
@@ -35,6 +38,7 @@ What the agent does (paper Alg. 1 and 2, distributed part):
 from __future__ import annotations
 
 import collections
+import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -155,7 +159,8 @@ class RobotAgent:
         self.drove_back = False
         self.recovery = None
         self.synced_t = max(self.synced_t, t0)
-        self.round = {"msg": msg, "t0": t0, "start": np.asarray(msg["start"], float), "legs": {}, "used": {}, "revised": set(), "kept": None}
+        self.round = {"msg": msg, "t0": t0, "start": np.asarray(msg["start"], float), "legs": {}, "used": {}, "revised": set(), "kept": None,
+                      "lacked": {}, "repeats": set(), "pass": None}
         self._planner = pl = Planner(replace(problem_of(self.scenario, self.grid), signal=self.signal), self.cache)
         # (swept on this plan's map: the paths of this plan that came before it)
         self.heard = {key: peer_leg(pl, leg.robot, leg.priority, leg.path) for key, leg in self.heard.items() if key[0] >= self.seq}
@@ -163,14 +168,25 @@ class RobotAgent:
 
     @property
     def waiting(self) -> bool:
-        """Legs of the current plan are not planned yet (waiting for peers' paths)."""
-        return bool(self.round) and len(self.round["legs"]) < len(self.round["msg"]["legs"])
+        """Legs of the current plan are not planned yet (waiting for peers' paths), or its
+        revision pass has legs left to publish."""
+        if not self.round:
+            return False
+        return self._planning or bool(self._pass_left())
+
+    @property
+    def _planning(self) -> bool:
+        return len(self.round["legs"]) < len(self.round["msg"]["legs"])
 
     def missing(self) -> list[int]:
-        """Priorities of the peers' legs the next leg to plan still waits for."""
+        """Priorities of the peers' legs the next leg to plan (or to publish in the
+        revision pass) still waits for."""
         if not self.waiting:
             return []
-        return self._lacks(self.round["msg"]["legs"][len(self.round["legs"])])
+        rd = self.round
+        if self._planning:
+            return self._lacks(rd["msg"]["legs"][len(rd["legs"])])
+        return self._pass_lacks(rd["msg"]["legs"][self._pass_left()[0]])
 
     def _lacks(self, leg: dict) -> list[int]:
         if leg["planner"] != "ca-fmm":
@@ -180,14 +196,138 @@ class RobotAgent:
 
     def stop_waiting(self, waited: float) -> list[tuple[str, dict]]:
         """The wait for peers' paths is over (``waited`` [s], the process's bound): the
-        legs left are planned with the paths it has, and the log says which it lacked."""
+        legs left are planned (or published in the revision pass) with the paths it
+        has, and the log says which it lacked."""
         if not self.waiting:
             return []
         lack = self.missing()
-        k = len(self.round["legs"])
-        self.notes.append(f"{self.cfg.robot}: plan {self.seq}: waited {waited:.1f} s for peers' paths; plans legs {k}.. "
-                          f"without the legs of priorities {lack} (from the peers' paths it has)")
-        return self._advance(force=True)
+        rd = self.round
+        if self._planning:
+            k = len(rd["legs"])
+            note = self._note(f"{self.cfg.robot}: plan {self.seq}: waited {waited:.1f} s for peers' paths; plans legs {k}.. "
+                              f"without the legs of priorities {lack} (from the peers' paths it has)", 3)
+            return [note] + self._advance(force=True)
+        note = self._note(f"{self.cfg.robot}: plan {self.seq}: waited {waited:.1f} s in the revision pass from priority {rd['pass']['from']}; "
+                          f"publishes legs {self._pass_left()} without the legs of priorities {lack} (from the peers' paths it has)", 3)
+        return [note] + self._pass_advance(force=True)
+
+    # ------------------------------------------------------------- revision pass
+    # A peer's leg of the current plan that changes (or one that comes after this robot
+    # planned without it) starts ONE revision pass per plan round, in priority order,
+    # in every robot: each leg after it is published once more, after the pass's paths
+    # of every leg between (replanned when its coverage changed, else as it was: the
+    # robots after it know it is settled). Legs before the pass's start are final, so
+    # replans cannot cascade: at most one more path per leg per plan round.
+    def _pass_left(self) -> list[int]:
+        rd = self.round
+        ps = rd["pass"]
+        if ps is None:
+            return []
+        return [k for k, leg in enumerate(rd["msg"]["legs"]) if leg["priority"] > ps["from"] and k not in ps["done"]]
+
+    def _pass_lacks(self, leg: dict) -> list[int]:
+        ps = self.round["pass"]
+        mine = {l["priority"] for l in self.round["msg"]["legs"]}
+        return [q for q in range(ps["from"] + 1, leg["priority"]) if q not in mine and q not in ps["heard"]]
+
+    def _begins(self) -> list[float]:
+        """When each leg of the current plan begins [s], with the paths it has now."""
+        rd = self.round
+        t, out = rd["t0"], []
+        for k, leg in enumerate(rd["msg"]["legs"]):
+            begin = max(float(leg["depart"]), t)
+            out.append(begin)
+            t = begin + float(np.hypot(*np.diff(rd["legs"][k], axis=0).T).sum()) / self.scenario.speed
+        return out
+
+    def _start_pass(self, p: int) -> None:
+        rd = self.round
+        rd["pass"] = {"from": p, "heard": {q for q in rd["repeats"] if q > p}, "done": set()}
+
+    def _pass_advance(self, force: bool = False) -> list[tuple[str, dict]]:
+        """Publish the legs of the revision pass whose peers' legs before them are in (all
+        of them when ``force``), in order; each replanned when its coverage changed."""
+        rd = self.round
+        if self._planning or rd["pass"] is None:
+            return []
+        ps, legs, out, changed = rd["pass"], rd["msg"]["legs"], [], False
+        for k in self._pass_left():
+            leg = legs[k]
+            if self._pass_lacks(leg) and not force:
+                break
+            ps["done"].add(k)
+            # (a leg begun is not replanned: what it travelled of it is in its poses already)
+            if leg["planner"] == "ca-fmm" and self._begins()[k] >= self.last_t - 1e-9:
+                path, used = self._leg_path(k)
+                if used != rd["used"][k]:
+                    rd["used"][k] = used
+                    if not np.array_equal(path, rd["legs"][k]):
+                        rd["legs"][k] = path
+                        rd["revised"].add(k)
+                        self.revisions += 1
+                        changed = True
+                        out.append(self._note(f"{self.cfg.robot}: plan {self.seq}: leg {k} replanned in the revision pass from priority {ps['from']}: its coverage changed"))
+            out.append(("path", self._path_msg(k, float(leg["depart"]), rd["legs"][k], max(self.last_t, rd["t0"]))))
+        if changed:
+            self._set_rows()
+        return out + self._release()
+
+    def _release(self) -> list[tuple[str, dict]]:
+        """The clock ticks that waited for its legs, once they are all out."""
+        out: list[tuple[str, dict]] = []
+        if self.waiting:
+            return out
+        held, self.held_clock = self.held_clock, []
+        for msg in held:
+            out += self.on_clock(msg)
+        return out
+
+    def _peer_changed(self, p: int, late: bool) -> list[tuple[str, dict]]:
+        """The peer's leg of priority ``p`` of the current plan changed, or came after this
+        robot planned some of its legs without it (``late``)."""
+        rd = self.round
+        ps = rd["pass"]
+        if ps is not None:
+            if p > ps["from"]:
+                ps["heard"].add(p)  # a leg of the pass (replanned)
+                return self._pass_advance()
+            if not any(legs["priority"] > p for k, legs in enumerate(rd["msg"]["legs"]) if k in ps["done"]):
+                ps["from"] = p  # (it came after a later one: nothing published yet, the pass starts earlier)
+                return self._pass_advance()
+            return [self._note(f"{self.cfg.robot}: plan {self.seq}: the peer's leg of priority {p} changed after the revision pass from priority "
+                               f"{ps['from']} began: its legs are not replanned again (one pass per plan round)")]
+        if late:
+            # It planned legs without this one: once every path it planned without is in,
+            # they are replanned, in order, up to the first that changes, which starts
+            # the pass (the peers see that change).
+            lacked = set().union(*(rd["lacked"][k] for k in rd["legs"]))
+            if any((self.seq, q) not in self.heard for q in lacked):
+                return []
+            first = min(lacked)
+            for k in sorted(k for k in rd["legs"] if rd["msg"]["legs"][k]["priority"] > first):
+                leg = rd["msg"]["legs"][k]
+                if leg["planner"] != "ca-fmm" or self._begins()[k] < self.last_t - 1e-9:
+                    continue
+                path, used = self._leg_path(k)
+                if used == rd["used"][k]:
+                    continue
+                rd["used"][k] = used
+                if np.array_equal(path, rd["legs"][k]):
+                    continue
+                rd["legs"][k] = path
+                rd["revised"].add(k)
+                self.revisions += 1
+                self._start_pass(int(leg["priority"]))
+                rd["pass"]["done"].add(k)
+                self._set_rows()
+                note = self._note(f"{self.cfg.robot}: plan {self.seq}: leg {k} replanned: the peer's leg of priority {p} came after it was planned; "
+                                  f"a revision pass from priority {leg['priority']} follows")
+                return [note, ("path", self._path_msg(k, float(leg["depart"]), path, max(self.last_t, rd["t0"])))] + self._pass_advance()
+            return []
+        if any(l["priority"] > p for l in rd["msg"]["legs"]):
+            self._start_pass(p)
+            return self._pass_advance()
+        return []
 
     def _before(self, priority: int) -> list:
         """The peers' legs of this plan heard so far with a priority below ``priority``."""
@@ -207,22 +347,21 @@ class RobotAgent:
 
     def _advance(self, force: bool = False) -> list[tuple[str, dict]]:
         """Plan the legs whose peers' paths are in (all of them when ``force``), in order;
-        with the last one planned, the trajectory and any clock tick that waited."""
+        with the last one planned, the trajectory, the revision pass if one began, and
+        any clock tick that waited."""
         out = []
         rd = self.round
         legs = rd["msg"]["legs"]
         while len(rd["legs"]) < len(legs):
-            if self.missing() and not force:
+            lack = self.missing()
+            if lack and not force:
                 return out
             k = len(rd["legs"])
             path, used = self._leg_path(k)
-            rd["legs"][k], rd["used"][k] = path, used
+            rd["legs"][k], rd["used"][k], rd["lacked"][k] = path, used, set(lack)
             out.append(("path", self._path_msg(k, float(legs[k]["depart"]), path, rd["t0"])))
         self._set_rows()
-        for msg in self.held_clock:
-            out += self.on_clock(msg)
-        self.held_clock = []
-        return out
+        return out + self._pass_advance() + self._release()
 
     def _set_rows(self) -> None:
         rd = self.round
@@ -246,37 +385,6 @@ class RobotAgent:
                 here = self.position(t0)
                 rd["kept"] = np.vstack([self.rows[self.rows[:, 0] < t0], [[t0, here[0], here[1]]]])
         self.rows = new_rows if not len(rd["kept"]) else np.vstack([rd["kept"], new_rows[1:]])
-
-    def _revise(self, priority: int) -> list[tuple[str, dict]]:
-        """A peer's leg of this plan (``priority``) came late or changed: the legs after
-        it that have not begun, once every leg before them is in, are planned again when
-        their coverage changed, each at most once per plan round (so replans ripple
-        once through the priority order and end)."""
-        rd = self.round
-        if not rd or self.waiting:
-            return []
-        legs = rd["msg"]["legs"]
-        t, out, changed = rd["t0"], [], False
-        for k, leg in enumerate(legs):
-            begin = max(float(leg["depart"]), t)
-            # (and only with every leg before it in: a lost path that comes late is
-            # followed by the others the wait gave up on)
-            if leg["planner"] == "ca-fmm" and leg["priority"] > priority and k not in rd["revised"] and begin >= self.last_t - 1e-9 and not self._lacks(leg):
-                # (a leg begun is not: what it travelled of it is in its poses already)
-                path, used = self._leg_path(k)
-                if used != rd["used"][k]:
-                    rd["revised"].add(k)
-                    rd["used"][k] = used
-                    self.revisions += 1
-                    self.notes.append(f"{self.cfg.robot}: plan {self.seq}: leg {k} replanned once: the peer's leg of priority {priority} changed its coverage")
-                    if not np.array_equal(path, rd["legs"][k]):
-                        rd["legs"][k] = path
-                        changed = True
-                        out.append(("path", self._path_msg(k, float(leg["depart"]), path, max(self.last_t, rd["t0"]))))
-            t = begin + float(np.hypot(*np.diff(rd["legs"][k], axis=0).T).sum()) / self.scenario.speed
-        if changed:
-            self._set_rows()
-        return out
 
     def _path_msg(self, k: int, depart: float, path: np.ndarray, t: float) -> dict:
         return {
@@ -339,13 +447,43 @@ class RobotAgent:
             self.dropped["priority"] += 1
             raise ValueError(f"{msg['robot']}: path with priority {key[1]}, which is {prev.robot}'s in plan {key[0]}")
         if prev is not None and np.array_equal(prev.path, path):
-            return []  # a repeat
+            return self._confirmed(key)  # a repeat: the leg is settled in a revision pass
         self.heard[key] = peer_leg(self._planner, msg["robot"], key[1], path)
         if key[0] != self.seq or not self.round:
             return []
-        if self.waiting:
+        rd = self.round
+        changed = prev is not None
+        late = prev is None and any(key[1] in rd["lacked"].get(k, ()) for k in rd["legs"])
+        if rd["pass"] is not None and key[1] > rd["pass"]["from"] and not changed:
+            # (the leg's first path, planned by a robot that was still planning when the
+            # change came: it is settled for the pass)
+            rd["pass"]["heard"].add(key[1])
+        if self._planning and not (changed and any(rd["msg"]["legs"][k]["priority"] > key[1] for k in rd["legs"])):
             return self._advance()
-        return self._revise(key[1])
+        if changed or late or rd["pass"] is not None:
+            out = self._peer_changed(key[1], late and not changed)
+            return out + (self._advance() if self._planning else [])
+        return []
+
+    def _confirmed(self, key: tuple) -> list[tuple[str, dict]]:
+        rd = self.round
+        if key[0] != self.seq or not rd:
+            return []
+        rd["repeats"].add(key[1])
+        ps = rd["pass"]
+        if ps is not None and key[1] > ps["from"]:
+            ps["heard"].add(key[1])
+            return self._pass_advance()
+        return []
+
+    def _note(self, text: str, level: int = 2) -> tuple[str, dict]:
+        """A line for the mission's log (robot/<name>/log, recorded by the base station)
+        and the process's stderr; ``level`` as foxglove.Log (2 info, 3 warning)."""
+        self.notes.append(text)
+        now = time.time_ns()
+        t = max(self.last_t, self.round["t0"] if self.round else 0.0, 0.0)
+        return ("log", {"timestamp": {"sec": now // 10**9, "nsec": now % 10**9}, "level": level, "message": text[:4000],
+                        "name": self.cfg.robot, "file": "robot_agent/node.py", "line": 0, "mission": self.cfg.mission, "sim_time": t})
 
     def peer_position(self, robot: str, t: float) -> np.ndarray:
         r = self.peers[robot]["rows"]

@@ -7,15 +7,19 @@ Node level (the state machines of this process, every message through the codec)
 - after an obstacle the new plan round is planned once more in priority order: no leg
   published twice in a round;
 - a peer's path lost on its way: a bounded wait, a plan from the paths it has and a
-  note saying so; the lost path coming late makes the robots after it replan, each leg
-  at most once;
+  note saying so; the lost path coming late makes that robot replan and starts one
+  revision pass in priority order in every robot: the final paths are the offline ones
+  and no leg goes out more than twice;
+- with obstacle events (sensed, reported, replanned) the mission of nodes gives the
+  offline mission's trajectories and metrics for every planner;
 - fuzzed peer paths (a robot outside the mission, points off the map, a stale plan,
   another robot's priority) are dropped and counted, and change nothing.
 
 Process level (slow): a path dropped by the transport's test hook in one robot process
 (``FLEET_TEST_DROP``): that robot waits ``--peer-wait`` (a bound on silence: each
 peer's path restarts it), plans from the other paths, says so on stderr, and the
-mission ends.
+mission ends; its line is in the mission's MCAP log (robot/<name>/log) and in
+``fleet replay``'s timeline.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ from fleet.simulate import position_at
 from fleet.transport import DROP_ENV
 from harness.nodes import LoopbackBus as _LoopbackBus
 from harness.nodes import run_nodes as _run_nodes
+from tools.logdata import read_mission_log, timeline
 
 CA_PLANNERS = ("ca-fmm", "dp-fmm", "dpa-fmm")
 
@@ -197,10 +202,13 @@ class _DropBus(_OrderBus):
         return False
 
     def stalled(self):
+        # As the processes' bound on silence (each path heard restarts it): the robot at
+        # the head of the chain of waits gives up first; the others then hear its path.
         self.stalls += 1
-        for name, agent in self.agents.items():
-            if agent.waiting:
-                self.from_robot(name, agent.stop_waiting(5.0))
+        waiting = [(min(a.missing()), name) for name, a in self.agents.items() if a.waiting and a.missing()]
+        if waiting:
+            name = min(waiting)[1]
+            self.from_robot(name, self.agents[name].stop_waiting(5.0))
         if self.late:
             agent = self.agents[self.dst]
             for msg in self.lost:
@@ -228,13 +236,55 @@ def test_a_lost_peer_path_gives_a_bounded_wait_and_a_plan_from_the_others(algori
         assert agent.round["used"][first] != (leg.sources, leg.standing)
         assert agent.revisions == 0 and max(sent.values()) == 1
     else:
-        # The late path: the legs after it replanned, each at most once, and no more.
-        assert agent.revisions >= 1 and agent.round["used"][first] == (leg.sources, leg.standing)
+        # The late path: the legs planned without it are planned again with it (the
+        # coverage is the offline one), each leg published at most twice in the round.
+        assert agent.round["used"][first] == (leg.sources, leg.standing)
         assert max(sent.values()) <= 2, sent
-        assert all(len(a.round["revised"]) <= len(a.round["legs"]) for a in bus.agents.values() if a.round)
         # It came before the leg began (right after the wait gave up): the mission is
         # the offline one again.
         assert base.metrics().as_dict() == run_mission(scn, algorithm).metrics.as_dict()
+
+
+def _final_paths(bus, seq=0):
+    """(robot, leg) -> the last path published for it in plan ``seq``."""
+    return {(r, m["leg"]): np.array([[p["position"]["x"], p["position"]["y"]] for p in m["poses"]]) for r, m in bus.paths if m["seq"] == seq}
+
+
+@pytest.mark.parametrize("algorithm, n_goals, seed, src, dst", [("dp-fmm", 5, 4, "r1", "r3"), ("dp-fmm", 5, 7, "r1", "r0"), ("dpa-fmm", 6, 8, "r0", "r1"), ("ca-fmm", 5, 7, "r4", "r0")])
+def test_a_late_path_starts_one_revision_pass_in_priority_order(algorithm, n_goals, seed, src, dst):
+    """A path that comes after a robot planned without it: that robot replans its legs
+    after it, and its changed leg starts one revision pass in every robot: each leg after
+    the change is published once more, in priority order (after the pass's paths of every
+    leg between), replanned when its coverage changed. Every final path is the offline
+    planner's, no leg goes out more than twice, and the robots' log lines say so."""
+    scn = random_office(n_goals, seed)
+    base, bus = _run_nodes(scn, algorithm, bus_cls=type("Bus", (_DropBus,), {"src": src, "dst": dst, "late": True}))
+    assert bus.stalls >= 1 and base.done and base.seq == 0
+    passes = {r: a.round["pass"]["from"] for r, a in bus.agents.items() if a.round["pass"] is not None}
+    assert dst in passes and len(passes) >= 2, passes  # the revision reached robots after it
+    off = plan(problem_of(scn, build_grid(scn.map)), algorithm)
+    final = _final_paths(bus)
+    for i, rp in enumerate(off.robots):
+        for k, leg in enumerate(rp.legs):
+            assert np.array_equal(final[(f"r{i}", k)], leg.path), (f"r{i}", k)
+    sent = collections.Counter((r, m["leg"]) for r, m in bus.paths if m["seq"] == 0)
+    assert max(sent.values()) == 2, sent
+    # Priority order: when a leg's second path went out, every other robot's leg between
+    # its robot's pass start and it had its final path out already (it was planned from
+    # the settled paths before it).
+    owner = {leg.priority: (f"r{i}", k) for i, rp in enumerate(off.robots) for k, leg in enumerate(rp.legs)}
+    now, seen = {}, collections.Counter()
+    for r, m in bus.paths:
+        key = (r, m["leg"])
+        seen[key] += 1
+        now[key] = np.array([[p["position"]["x"], p["position"]["y"]] for p in m["poses"]])
+        if seen[key] == 2:
+            q = m["priority"]
+            for p in range(passes[r] + 1, q):
+                if owner[p][0] != r:
+                    assert owner[p] in now and np.array_equal(now[owner[p]], final[owner[p]]), (r, q, p)
+    assert any("revision pass" in n for n in bus.agents[dst].notes), bus.agents[dst].notes
+    assert base.metrics().as_dict() == run_mission(scn, algorithm).metrics.as_dict()
 
 
 def _path_msg(agent_name, seq, leg, priority, points):
@@ -288,6 +338,7 @@ def test_a_path_dropped_by_the_transport_hook_gives_a_bounded_wait(tmp_path, cap
     with _mission(tmp_path, scn_path, len(scn.robots), algorithm="ca-fmm", robot_extra=("--peer-wait", "3"), robot_env={dst: env}) as m:
         code = m["base"].wait(timeout=120)
         robots = [p.wait(timeout=30) for p in m["robots"]]
+        log_path = m["log"]
     err = capfd.readouterr().err
     assert code in (0, 5) and robots == [0] * len(robots), (code, robots, err[-3000:])
     said = [line for line in err.splitlines() if line.startswith(f"{dst}: plan 0: waited")]
@@ -295,3 +346,8 @@ def test_a_path_dropped_by_the_transport_hook_gives_a_bounded_wait(tmp_path, cap
     m = re.search(r"waited ([0-9.]+) s .* without the legs of priorities \[([0-9, ]*)\]", said[0])
     assert m and 3.0 <= float(m.group(1)) < 6.0 and 0 in [int(v) for v in m.group(2).split(",")], said
     assert f"{dst}: the transport's test hook dropped" in err
+    # ... and into the mission's log: the robot's own line on robot/<dst>/log, in replay's timeline
+    ml = read_mission_log(log_path)
+    lines = [ln for ln in ml.logs if ln.name == dst and "waited" in ln.message]
+    assert len(lines) == 1 and lines[0].level == 3 and lines[0].message == said[0], [ln.message for ln in ml.logs]
+    assert any(e.kind == "warning" and e.robot == int(dst[1:]) and "waited" in e.text for e in timeline(ml))

@@ -460,6 +460,9 @@ def _feed(rd: _Reader, m, pfx: str, kinds=None) -> None:
         kind = parts[2]
         if i is None or i >= len(rd.scn.robots) or (kinds is not None and kind not in kinds):
             return  # not one of the mission's robots: the base station ignores it
+        if kind == "log":  # a robot's own log line (how it planned: waits, revision passes)
+            _on_log(rd, m)
+            return
         if (kind == "rss" and not rd.rss) or (kind == "pose" and i in rd.state.lost_at):
             return
         entry = _ROBOT_HANDLERS.get(kind)
@@ -726,8 +729,9 @@ def timeline(ml: MissionLog, epochs=None, reached=None) -> list[TimelineEntry]:
         out.append(TimelineEntry(t, ev.type, ev.robot, text))
     details = {ev.detail for ev in ml.events}
     for line in ml.logs:
-        if line.level >= 3 and line.message not in details:  # not a repeat of an event
-            out.append(TimelineEntry(line.sim_time, "warning", None, f"{line.name or 'log'}: {line.message}"))
+        robot = _index(line.name)  # a robot's own line: how it planned (waits, revision passes)
+        if (line.level >= 3 or robot is not None) and line.message not in details:  # not a repeat of an event
+            out.append(TimelineEntry(line.sim_time, "warning" if line.level >= 3 else "planning", robot, f"{line.name or 'log'}: {line.message}"))
     times = tick_times(ml)
     if reached is None:
         reached = link_states(ml.rows, times, epochs, ml.base, ml.world_signal)
