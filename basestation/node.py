@@ -380,6 +380,9 @@ class BaseStation:
             return []
         if i is None or i not in self.alive:
             return []
+        if m.state == "recovering" and m.back_to is None:
+            # (the schema leaves back_to optional: checked here, before anything changes)
+            raise ValueError(f"{m.robot}: a recovering pose without back_to (the point it drives back to)")
         if m.recover is not None:
             self.modes[i] = m.recover
         if i in self.rejoining:

@@ -458,10 +458,14 @@ def _checked(kind: str, obj: dict, robot: str | None) -> dict:
 
 
 def pose_msg(robot):
+    def build(pose, tick, t, state, trail, back_to):
+        d = {"timestamp": timestamp(min(t, 2.0**32 - 1)), "frame_id": "map", "pose": pose, "mission": NODE_MISSION, "robot": robot,
+             "tick": tick, "sim_time": t, "state": state, "trail": trail}
+        return d if back_to is None else {**d, "back_to": back_to}
+
     return st.builds(
-        lambda pose, tick, t, state, trail: {"timestamp": timestamp(min(t, 2.0**32 - 1)), "frame_id": "map", "pose": pose, "mission": NODE_MISSION, "robot": robot,
-                                             "tick": tick, "sim_time": t, "state": state, "trail": trail},
-        POSE_ST, COUNT, TIME, st.sampled_from(["moving", "waiting", "idle", "lost"]), st.lists(st.tuples(TIME, ANY_COORD, ANY_COORD).map(list), max_size=6),
+        build, POSE_ST, COUNT, TIME, st.sampled_from(["moving", "waiting", "idle", "lost", "recovering"]),
+        st.lists(st.tuples(TIME, ANY_COORD, ANY_COORD).map(list), max_size=6), st.one_of(st.none(), IN_POINT),
     )
 
 
@@ -507,7 +511,14 @@ def test_basestation_under_adversarial_messages(data):
         robot = data.draw(st.one_of(st.sampled_from([f"r{i}" for i in range(N)]), ROBOT_NAMES), label="robot")
         CASES["basestation/" + action] += 1
         if action == "pose":
-            _check_out(base.on_pose(_checked("pose", data.draw(pose_msg(robot)), robot)))
+            msg = _checked("pose", data.draw(pose_msg(robot)), robot)
+            try:
+                _check_out(base.on_pose(msg))
+            except ValueError:
+                # (dropped and counted by the process, basestation.run: only a recovering
+                # pose without its back_to point is refused here)
+                assert msg["state"] == "recovering" and "back_to" not in msg, msg
+                CASES["basestation/pose refused"] += 1
         elif action == "path":
             pend = sorted(base.pending_paths)
             i, leg = data.draw(st.sampled_from(pend)) if pend and data.draw(st.booleans()) else (0, 0)
@@ -638,6 +649,23 @@ def test_basestation_obstacle_near_the_base_station():
     out = base.next()
     _check_out(out)
     assert any(k == "clock" for k, _, _ in out)
+
+
+def test_basestation_recovering_pose_without_back_to_is_refused_before_any_change():
+    """Found by review: a schema-valid pose that says ``recovering`` without ``back_to``
+    crashed the base station process (a TypeError its message loop does not catch). It is
+    refused with a ValueError (dropped and counted by the process), the node unchanged."""
+    import copy
+
+    base = _fresh_base()
+    pose = {"timestamp": timestamp(0.5), "frame_id": "map", "pose": {"position": {"x": 1.0, "y": 1.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+            "mission": NODE_MISSION, "robot": "r0", "tick": 0, "sim_time": 0.0, "state": "recovering", "trail": []}
+    before = (copy.deepcopy(base.recovering), copy.deepcopy(base.expected), dict(base.recoveries), dict(base.reported))
+    with pytest.raises(ValueError, match="back_to"):
+        base.on_pose(_checked("pose", pose, "r0"))
+    assert (base.recovering, base.expected, base.recoveries, base.reported) == before
+    out = base.on_pose(_checked("pose", dict(pose, back_to=[1.0, 1.0]), "r0"))
+    assert base.recovering and [e["type"] for _, _, e in out] == ["recovery"]
 
 
 def test_robot_agent_peer_path_without_poses():
