@@ -59,6 +59,8 @@ __all__ = [
     "encode",
     "decode",
     "decode_as",
+    "stored_version",
+    "upgrade",
     "validate",
     "timestamp",
     "from_timestamp",
@@ -763,6 +765,43 @@ def decode(key: str, payload: bytes) -> dict[str, Any]:
         raise
     except Exception as e:  # the network boundary: nothing else may escape
         raise MessageError(f"cannot decode message on {_short(key)}: {type(e).__name__}: {_one_line(e)}") from None
+
+
+_VERSION_ID = re.compile(r"urn:fleet:message:v([0-9]{1,6}):")
+
+
+def stored_version(schema_data: bytes) -> int | None:
+    """The message version of a schema as a log stores it (its ``$id``,
+    ``urn:fleet:message:v<N>:<name>``); None for a schema that is not one of ours."""
+    try:
+        sid = json.loads(schema_data).get("$id", "")
+    except (ValueError, AttributeError, RecursionError):
+        return None
+    m = _VERSION_ID.match(sid) if isinstance(sid, str) else None
+    return int(m.group(1)) if m else None
+
+
+def upgrade(schema_name: str, obj: Any, version: int) -> Any:
+    """A message of message version ``version`` as the current version has it, for
+    reading old logs (pure; the result is checked as any message is). Version 1 -> 2:
+    a plan's legs lose ``sources`` and ``standing`` (the CA-FMM coverage the base
+    station chose: version-2 robots plan it from their peers' paths) and get ``relays``
+    null and ``priority`` their place in the robot's own plan (version 1 had no
+    planning order across robots); a path gets ``priority`` its leg index."""
+    if version >= MESSAGE_VERSION or not isinstance(obj, dict):
+        return obj
+    if version == 1 and schema_name == "fleet.Plan" and isinstance(obj.get("legs"), list):
+        legs = []
+        for k, leg in enumerate(obj["legs"]):
+            if isinstance(leg, dict):
+                leg = {f: v for f, v in leg.items() if f not in ("sources", "standing")}
+                leg.setdefault("priority", k)
+                leg.setdefault("relays", None)
+            legs.append(leg)
+        return {**obj, "legs": legs}
+    if version == 1 and schema_name == "foxglove.PosesInFrame" and "leg" in obj:
+        return {**obj, "priority": obj.get("priority", obj["leg"])}
+    return obj
 
 
 def decode_as(schema_name: str, payload: bytes) -> dict[str, Any]:

@@ -600,3 +600,34 @@ def test_replay_option_errors(tmp_path):
     ):
         rc, out, err = _run(argv)
         assert rc == 2 and text in err and len(err.strip().splitlines()) == 1, (argv, err)
+
+
+# ------------------------------------------------------------------ logs of message version 1
+
+V1_LOG = Path(__file__).parent / "data" / "mission-message-v1.mcap"  # fleet mission, 2 goals, dpa-fmm, written before message version 2
+
+
+def test_a_message_version_1_log_reads_as_version_2():
+    """A log written with message version 1 (plans carried the CA-FMM coverage, paths no
+    priority): its plans and paths are upgraded as read (fleet.messages.upgrade), none
+    is counted invalid, and the metrics are the ones its base station computed."""
+    from fleet.messages import MESSAGE_VERSION, PlanMsg, stored_version, upgrade
+    from fleet.recording import read_log
+    from tools.logdata import log_version
+
+    log = read_log(V1_LOG)
+    assert log_version(log) == 1 < MESSAGE_VERSION
+    assert {stored_version(info.data) for info in log.schemas.values()} == {1}
+    ml = mission_log(log)
+    assert ml.invalid == 0 and len(ml.plans) == 2 and len(ml.paths) == 3
+    assert [p.goals for p in sorted(ml.plans, key=lambda p: p.robot)] == [(None,), (1, 0)]
+    assert [leg.priority for leg in ml.plans[1].legs] == [0, 1] and all(leg.relays is None for leg in ml.plans[1].legs)
+    m = recompute_metrics(ml).as_dict()
+    assert {k: float(v) for k, v in ml.result.items() if k in m} == pytest.approx(m, abs=1e-4)
+    # the upgrade is pure and leaves a current message alone
+    v1 = next(msg.obj for msg in log.messages if msg.topic.endswith("/base/plan/r1"))
+    assert "sources" in v1["legs"][0] and "priority" not in v1["legs"][0]
+    up = PlanMsg.from_dict(upgrade("fleet.Plan", v1, 1))
+    assert up.to_dict() == upgrade("fleet.Plan", up.to_dict(), MESSAGE_VERSION)
+    rc, out, err = _run(["replay", V1_LOG])
+    assert rc == 0 and "goal 0 reached by r1" in out and "invalid" not in out + err, out + err

@@ -30,8 +30,9 @@ message just before handling it, and what it publishes right after):
   case parsing the JSON is enough (and about three times faster; a pose's ``trail`` is
   then all that is parsed of it, :func:`_trail`);
 - every message with a record (plan, event, path, RSS report, obstacle) is read through
-  it; one that does not fit its record (a hand-made message that lacks a field, a
-  version-1 plan or path) counts as invalid.
+  it; one that does not fit its record (a hand-made message that lacks a field) counts
+  as invalid. A log of an older message version (its schemas' ``$id``) has its plans
+  and paths upgraded as read (:func:`fleet.messages.upgrade`), then checked.
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ import numpy as np
 
 from fleet.errors import FleetError
 from fleet.grid import Grid
-from fleet.messages import EventMsg, Leg, MessageError, ObstacleMsg, PathMsg, PlanMsg, PoseMsg, RssMsg, parse_key
+from fleet.messages import MESSAGE_VERSION, EventMsg, Leg, MessageError, ObstacleMsg, PathMsg, PlanMsg, PoseMsg, RssMsg, parse_key, stored_version, upgrade
 from fleet.metrics import MissionMetrics, adjacency, connectivity, mission_metrics
 from fleet.names import mission_robot
 from fleet.recording import LogRead, read_log
@@ -294,6 +295,7 @@ class _Reader:
     used_rows: set = field(default_factory=set)  # (robot, row) taken by a legacy visit time
     invalid: int = 0
     other: int = 0
+    version: int = MESSAGE_VERSION  # the log's message version (older ones are upgraded as read)
 
 
 # --- robot messages (robot index i, the record; of a pose its trail)
@@ -471,7 +473,11 @@ def _feed(rd: _Reader, m, pfx: str, kinds=None) -> None:
             return
         handler, cls, read, fast = entry
         try:
-            if not rd.check and fast is not None:
+            if rd.version < MESSAGE_VERSION and kind == "path":
+                # (a path of an older message version, as the current version has it)
+                rec = cls.from_dict(upgrade(cls.SCHEMA, json.loads(m.data), rd.version))
+                arg = rec if read is None else read(rec)
+            elif not rd.check and fast is not None:
                 arg = fast(m.data)
             else:
                 rec = cls.decode(m.data, topic) if rd.check else cls.from_dict(json.loads(m.data), check=False)
@@ -494,11 +500,15 @@ def _feed(rd: _Reader, m, pfx: str, kinds=None) -> None:
         rd.invalid += 1
         return
     if handler is not None:
-        handler(rd, obj if cls is None else cls.from_dict(obj, check=False))
+        if cls is not None and rd.version < MESSAGE_VERSION:
+            obj = cls.from_dict(upgrade(cls.SCHEMA, obj, rd.version))  # (checked as upgraded)
+        elif cls is not None:
+            obj = cls.from_dict(obj, check=False)
+        handler(rd, obj)
 
 
 def _read(log: LogRead, mission: str, scn: Scenario, *, rss: bool, check: bool, kinds=None) -> _Reader:
-    rd = _Reader(scn, MissionState(scn), rss, check)
+    rd = _Reader(scn, MissionState(scn), rss, check, version=log_version(log))
     pfx = f"fleet/{mission}/"
     for m in log.messages:
         try:
@@ -508,6 +518,13 @@ def _read(log: LogRead, mission: str, scn: Scenario, *, rss: bool, check: bool, 
             # hand-made log): counted, never a crash.
             rd.invalid += 1
     return rd
+
+
+def log_version(log: LogRead) -> int:
+    """The message version a log was written with (its schemas' ``$id``): the current
+    one for a log that stores no schema of ours."""
+    versions = {v for v in (stored_version(info.data) for info in log.schemas.values()) if v is not None}
+    return min(versions) if versions else MESSAGE_VERSION
 
 
 def obstacle_epochs(log: LogRead, mission: str, scn: Scenario) -> list[tuple[float, tuple[Wall, ...]]]:
