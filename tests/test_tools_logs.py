@@ -631,3 +631,23 @@ def test_a_message_version_1_log_reads_as_version_2():
     assert up.to_dict() == upgrade("fleet.Plan", up.to_dict(), MESSAGE_VERSION)
     rc, out, err = _run(["replay", V1_LOG])
     assert rc == 0 and "goal 0 reached by r1" in out and "invalid" not in out + err, out + err
+
+
+def test_replay_says_the_robots_planned_their_paths_in_priority_order(logs):
+    """Reading a mission log shows the distributed planning: each plan round's leg paths
+    came from the robots' own topics, every CA-FMM leg after the legs before it."""
+    import dataclasses
+
+    from tools.logdata import planning_entries
+
+    ml = read_mission_log(logs["dp"])
+    rounds = planning_entries(ml)
+    seqs = sorted({p.seq for p in ml.plans if p.legs})
+    assert [e.text.split(":")[0] for e in rounds] == [f"plan {s}" for s in seqs]
+    for s, e in zip(seqs, rounds):
+        n = sum(len(p.legs) for p in ml.plans if p.seq == s)
+        assert e.text.startswith(f"plan {s}: {n} leg paths planned by the robots themselves, in priority order"), e.text
+    assert any(e.kind == "paths" for e in timeline(ml))
+    # the same paths in reverse order: the line says which leg came too early
+    rev = dataclasses.replace(ml, paths=ml.paths[::-1])
+    assert "not in priority order" in planning_entries(rev)[0].text

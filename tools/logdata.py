@@ -109,6 +109,7 @@ class PathRecord:
     leg: int
     depart: float
     points: np.ndarray
+    priority: int = -1  # the leg's place in its plan's planning order (-1: unknown)
 
 
 @dataclass(frozen=True)
@@ -309,7 +310,7 @@ def _on_pose(rd: _Reader, i: int, trail) -> None:
 
 def _on_path(rd: _Reader, i: int, obj: PathMsg) -> None:
     pts = np.array(obj.points, float).reshape(-1, 2)
-    rd.paths.append(PathRecord(float(obj.sim_time), i, int(obj.seq), int(obj.leg), float(obj.depart), pts))
+    rd.paths.append(PathRecord(float(obj.sim_time), i, int(obj.seq), int(obj.leg), float(obj.depart), pts, int(obj.priority)))
 
 
 def _on_obstacle(rd: _Reader, i: int, obj: ObstacleMsg) -> None:
@@ -749,6 +750,7 @@ def timeline(ml: MissionLog, epochs=None, reached=None) -> list[TimelineEntry]:
         robot = _index(line.name)  # a robot's own line: how it planned (waits, revision passes)
         if (line.level >= 3 or robot is not None) and line.message not in details:  # not a repeat of an event
             out.append(TimelineEntry(line.sim_time, "warning" if line.level >= 3 else "planning", robot, f"{line.name or 'log'}: {line.message}"))
+    out += planning_entries(ml)
     times = tick_times(ml)
     if reached is None:
         reached = link_states(ml.rows, times, epochs, ml.base, ml.world_signal)
@@ -771,6 +773,36 @@ def timeline(ml: MissionLog, epochs=None, reached=None) -> list[TimelineEntry]:
     # warnings, then the mission's end (sort is stable).
     rank = {"refit": -1, "link": 1, "warning": 1, "mission_done": 2, "mission_aborted": 2, "log_end": 3}
     out.sort(key=lambda e: (e.t, rank.get(e.kind, 0)))
+    return out
+
+
+def planning_entries(ml: MissionLog) -> list[TimelineEntry]:
+    """One timeline line per plan round: how many leg paths the robots published from
+    their own processes (each on its own topic), whether every CA-FMM leg came after the
+    paths of every leg before it in the plan's priority order (Alg. 1), and which legs
+    went out again in a revision pass."""
+    planner = {(p.seq, p.robot, k): getattr(leg, "planner", "ca-fmm") for p in ml.plans for k, leg in enumerate(p.legs)}
+    out = []
+    for seq in sorted({p.seq for p in ml.paths}):
+        rows = [p for p in ml.paths if p.seq == seq]
+        seen: set[int] = set()
+        again: list[int] = []
+        late = None
+        legs = {p.priority for p in rows}
+        for p in rows:
+            if p.priority in seen:
+                again.append(p.priority)
+                continue
+            if late is None and planner.get((seq, p.robot, p.leg)) == "ca-fmm":
+                missing = sorted(q for q in legs if q < p.priority and q not in seen)
+                if missing:
+                    late = f"r{p.robot}'s leg of priority {p.priority} before {missing}"
+            seen.add(p.priority)
+        text = f"plan {seq}: {len(seen)} leg paths planned by the robots themselves, " + (
+            "in priority order" if late is None else f"not in priority order ({late}: a wait given up)")
+        if again:
+            text += f"; published again in a revision pass: priorities {sorted(set(again))}"
+        out.append(TimelineEntry(min(p.sim_time for p in rows), "paths", None, text))
     return out
 
 
