@@ -20,9 +20,11 @@ Pure: arrays and dataclasses in, dataclasses out; no I/O, no clocks.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import FleetError
 from .fit import DEFAULT_WINDOW, FitResult, crossings, fit_path_loss
@@ -52,7 +54,7 @@ class RefitConfig:
     capacity: int = DEFAULT_CAPACITY
     window: int = DEFAULT_WINDOW
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("every_reports", "min_los", "min_nlos", "capacity"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -82,12 +84,12 @@ class SampleWindow:
         # Wall crossings by exact segment, for the grid they were counted on: robots that
         # stand (relays, robots waiting) repeat the same segments tick after tick.
         self._grid: Grid | None = None
-        self._seen: dict = {}
+        self._seen: dict[bytes, tuple[int, int]] = {}
 
     def __len__(self) -> int:
         return min(self.total, self.capacity)
 
-    def add(self, grid: Grid, tx, rx, rss, t, link) -> None:
+    def add(self, grid: Grid, tx: ArrayLike, rx: ArrayLike, rss: ArrayLike, t: ArrayLike, link: ArrayLike) -> None:
         """Samples: transmitter and receiver (M, 2) [m], rss (M,) [dBm], time (M,) [s],
         link (M,) int series id; the crossings are counted on ``grid``."""
         tx = np.asarray(tx, float).reshape(-1, 2)
@@ -106,7 +108,7 @@ class SampleWindow:
             store[pos] = c
         self.total += m
 
-    def _crossings(self, grid: Grid, tx: np.ndarray, rx: np.ndarray):
+    def _crossings(self, grid: Grid, tx: np.ndarray, rx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if grid is not self._grid or len(self._seen) > _SEEN_MAX:
             self._grid, self._seen = grid, {}
         keys = [a.tobytes() + b.tobytes() for a, b in zip(tx, rx)]
@@ -118,7 +120,7 @@ class SampleWindow:
         got = np.array([self._seen[key] for key in keys], np.int64).reshape(-1, 2)
         return got[:, 0], got[:, 1]
 
-    def arrays(self):
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(distance, n_walls, n_glass, rss, link, time) of the samples held, oldest first."""
         n = len(self)
         if self.total <= self.capacity:
@@ -151,7 +153,7 @@ def refit(samples: SampleWindow, prior: SignalParams, window: int = DEFAULT_WIND
     return fit_path_loss(d, nw, ng, rss, link=link, order=t, prior=prior, window=window, symmetric=True)
 
 
-def broken_legs(grid: Grid, legs, old: SignalParams, new: SignalParams, base) -> list[int]:
+def broken_legs(grid: Grid, legs: Iterable[tuple[ArrayLike, ArrayLike]], old: SignalParams, new: SignalParams, base: ArrayLike) -> list[int]:
     """Indices of the legs whose coverage the plan relies on and ``new`` breaks.
 
     legs: sequence of (target (2,) [m], sources (S, 2) [m]); base (2,) [m]. A leg's target
