@@ -65,8 +65,11 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import InfeasibleDeployment
 from ..signal import linked, los_range, rss
@@ -140,7 +143,7 @@ def _hops(adj: np.ndarray) -> np.ndarray:
 # ----------------------------------------------------------------- visit order
 
 
-def _order_cost(C: np.ndarray, start: int, seq, end: int | None) -> float:
+def _order_cost(C: np.ndarray, start: int, seq: Sequence[int], end: int | None) -> float:
     c = C[start, seq[0]] + sum(C[a, b] for a, b in zip(seq[:-1], seq[1:]))
     if end is not None:
         c += C[seq[-1], end]
@@ -224,7 +227,7 @@ class _Deploy:
         self.d_ref = float(d.min(axis=1).max()) if d.size else 0.0
 
     # -- links ----------------------------------------------------------------
-    def _links(self, pts: np.ndarray):
+    def _links(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = len(pts)
         iu, ju = np.triu_indices(n, 1)
         R = np.full((n, n), -np.inf)
@@ -234,7 +237,7 @@ class _Deploy:
             R[ju, iu] = v
         return R >= self.p.signal.gamma_dbm, R
 
-    def add_node(self, xy) -> int:
+    def add_node(self, xy: ArrayLike) -> int:
         xy = np.asarray(xy, dtype=float)
         old = np.asarray(self.nodes)
         r = np.full(len(old), -np.inf)
@@ -482,7 +485,7 @@ class _Deploy:
         idx = best_order(C, 0, list(range(1, len(way) + 1)), len(way) + 1 if tail else None)
         return [way[i - 1] for i in idx] + tail
 
-    def nodes_of(self, vs) -> np.ndarray:
+    def nodes_of(self, vs: Iterable[int]) -> np.ndarray:
         return np.asarray([self.nodes[v] for v in vs], dtype=float).reshape(-1, 2)
 
     def task_costs(self, pool: list[int], tasks: list[list[int]], parent: dict[int, int]) -> np.ndarray:
@@ -510,8 +513,9 @@ class _Deploy:
         for v in reached:
             kids.setdefault(parent[v], []).append(v)
 
-        def below(u):
-            out, stack = [], list(kids.get(u, []))
+        def below(u: int) -> list[int]:
+            out: list[int] = []
+            stack = list(kids.get(u, []))
             while stack:
                 w = stack.pop()
                 out.append(w)
@@ -530,7 +534,7 @@ class _Deploy:
         reach = np.hypot(P[:, None, 0] - starts[None, :, 0], P[:, None, 1] - starts[None, :, 1]).min(axis=1)
         budget = REUSE_BOUND * self.d_ref
 
-        def route(l, seq, end):
+        def route(l: int, seq: list[int], end: int | None) -> tuple[float, list[int]]:
             """Straight-line route from the nearest start through l, seq (in the
             order of least eq. 4 cost) and end: what REUSE_BOUND bounds."""
             order = best_order(C, pos[l], [pos[u] for u in seq], None if end is None else pos[end])
@@ -564,7 +568,9 @@ class _Deploy:
         return tasks
 
     @staticmethod
-    def _open_tours(C, pos, ids, l, group, route, budget) -> list[list[int]]:
+    def _open_tours(
+        C: np.ndarray, pos: dict[int, int], ids: list[int], l: int, group: list[int], route: Callable[[int, list[int], int | None], tuple[float, list[int]]], budget: float
+    ) -> list[list[int]]:
         """Split the waypoints of link l that have no destination into open tours from
         l: each within OPEN_DETOUR x the direct cost to its farthest member, and its
         straight-line route within the REUSE_BOUND budget."""
@@ -588,7 +594,7 @@ class _Deploy:
             tours.append([ids[k] for k in route(l, tour, None)[1]])
         return tours
 
-    def give_up(self, vs) -> None:
+    def give_up(self, vs: Iterable[int]) -> None:
         for v in vs:
             if self.is_goal(v):
                 self.unserved.add(v)
@@ -609,7 +615,7 @@ class _Deploy:
             got = self._krss[v]
         return got
 
-    def prefetch(self, vs) -> None:
+    def prefetch(self, vs: Iterable[int]) -> None:
         """Compute :meth:`cand_rss` of the nodes ``vs`` not cached yet in one call (the
         wall crossings of many segments at once cost a fraction of one call each; each
         segment's count is its own, so the values are the same)."""
@@ -692,7 +698,7 @@ class _Deploy:
         self.hop_relays += 1
         return True
 
-    def choose_relays(self, S: list[int], U: list[int], robots_at: list, limit: int) -> list[tuple[np.ndarray, int]]:
+    def choose_relays(self, S: list[int], U: list[int], robots_at: Sequence[ArrayLike], limit: int) -> list[tuple[np.ndarray, int]]:
         """Relay positions for the goals ``U``, greedily, linked to the nodes ``S`` (or
         to relays chosen before them): [(position, parent)], parent a node id, or
         -1 - k for the k-th position of the list. See the module docstring, step 3."""
@@ -889,7 +895,7 @@ def plan_dpa_fmm(problem: Problem, cache: FieldCache | None = None) -> Plan:
     return _plan(problem, "dpa", cache)
 
 
-def dp_condition(problem: Problem, planner: Planner) -> dict:
+def dp_condition(problem: Problem, planner: Planner) -> dict[str, Any]:
     """The paper's condition d(tau_f) / d_cov <= N (Sect. 5.1).
 
     tau_f: shortest (FMM) path from the base station to the farthest goal; d_cov: the
