@@ -47,8 +47,10 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike, DTypeLike
 
 from .errors import FleetError, ScenarioError
 from .grid import Grid
@@ -139,7 +141,7 @@ class FitResult:
 # --------------------------------------------------------------------------- helpers
 
 
-def _as_1d(name: str, v, n: int | None = None, dtype=float) -> np.ndarray:
+def _as_1d(name: str, v: ArrayLike, n: int | None = None, dtype: DTypeLike = float) -> np.ndarray:
     a = np.asarray(v, dtype=dtype).reshape(-1) if np.ndim(v) <= 1 else None
     if a is None:
         raise FitError(f"{name}: expected a 1-d array, got shape {np.shape(v)}")
@@ -148,14 +150,14 @@ def _as_1d(name: str, v, n: int | None = None, dtype=float) -> np.ndarray:
     return a
 
 
-def _points(name: str, v) -> np.ndarray:
+def _points(name: str, v: ArrayLike) -> np.ndarray:
     a = np.asarray(v, dtype=float)
     if a.ndim != 2 or a.shape[1] != 2:
         raise FitError(f"{name}: expected an (N, 2) array of points, got shape {a.shape}")
     return a
 
 
-def model_rss(params: SignalParams, distance, n_walls, n_glass) -> np.ndarray:
+def model_rss(params: SignalParams, distance: ArrayLike, n_walls: ArrayLike, n_glass: ArrayLike) -> np.ndarray:
     """Mean RSS [dBm] of eq. 1 for given distances [m] and wall crossings."""
     d = np.maximum(np.asarray(distance, float), 1.0)
     nw = np.asarray(n_walls)
@@ -164,7 +166,7 @@ def model_rss(params: SignalParams, distance, n_walls, n_glass) -> np.ndarray:
     return params.tx_power_dbm - (params.l0_db + 10.0 * n * np.log10(d) + nw * params.wall_db + ng * params.glass_db)
 
 
-def crossings(grids: Sequence[Grid], epoch, tx, rx) -> tuple[np.ndarray, np.ndarray]:
+def crossings(grids: Sequence[Grid], epoch: ArrayLike, tx: ArrayLike, rx: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Concrete and glass crossings (two (N,) int arrays) of each segment tx -> rx on the
     grid in force for it: ``grids[epoch[i]]`` (obstacle walls appear during a mission)."""
     tx = _points("tx", tx)
@@ -180,7 +182,9 @@ def crossings(grids: Sequence[Grid], epoch, tx, rx) -> tuple[np.ndarray, np.ndar
     return nc, ng
 
 
-def report_samples(reports, ids: dict | None = None):
+def report_samples(
+    reports: Sequence[Mapping[str, Any]], ids: dict[tuple[str, str], int] | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The samples of RSS reports (``fleet.RssReport`` dicts), one per measurement:
     transmitter = the peer, receiver = the reporting robot.
 
@@ -209,7 +213,7 @@ def report_samples(reports, ids: dict | None = None):
     return tx, rx, rss, t, link
 
 
-def first_outside(width: float, height: float, origin, points) -> int | None:
+def first_outside(width: float, height: float, origin: Sequence[float], points: ArrayLike) -> int | None:
     """Index of the first point (N, 2) outside the map rectangle (borders included in
     the map), or None."""
     p = np.asarray(points, float).reshape(-1, 2)
@@ -227,7 +231,7 @@ def _group_ids(keys: np.ndarray) -> np.ndarray:
     return inv.reshape(-1).astype(np.int64)
 
 
-def pair_links(tx, rx, decimals: int = 2) -> np.ndarray:
+def pair_links(tx: ArrayLike, rx: ArrayLike, decimals: int = 2) -> np.ndarray:
     """Link ids for measurements without time: one per (transmitter, receiver) pair of
     positions rounded to ``decimals`` (default cm); repeated samples of a pair form its
     series (in input order)."""
@@ -236,7 +240,7 @@ def pair_links(tx, rx, decimals: int = 2) -> np.ndarray:
     return _group_ids(np.round(np.hstack([tx, rx]), decimals))
 
 
-def transmitter_links(tx, rx, time, max_step: float = MAX_STEP, decimals: int = 2) -> np.ndarray:
+def transmitter_links(tx: ArrayLike, rx: ArrayLike, time: ArrayLike, max_step: float = MAX_STEP, decimals: int = 2) -> np.ndarray:
     """Link ids for timed measurements without a link column: the samples of one
     transmitter position (a fixed access point, as in the paper's survey, Fig. 4(a)) in
     time order, cut wherever the receiver jumps more than ``max_step`` [m] between
@@ -312,7 +316,9 @@ def _apply(sm: _Smoothing, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return out, size
 
 
-def moving_average(values, link, order=None, window: int = DEFAULT_WINDOW, breaks=None, symmetric: bool = True):
+def moving_average(
+    values: ArrayLike, link: ArrayLike, order: ArrayLike | None = None, window: int = DEFAULT_WINDOW, breaks: ArrayLike | None = None, symmetric: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
     """Centred moving average of ``values`` along each series.
 
     link: (N,) int series id; order: (N,) sort key within a series (time; default input
@@ -331,7 +337,7 @@ def moving_average(values, link, order=None, window: int = DEFAULT_WINDOW, break
     return _apply(_runs(link, order, window, breaks, symmetric), v)
 
 
-def _check_window(window) -> None:
+def _check_window(window: object) -> None:
     if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 3 or window % 2 == 0:
         raise FitError(f"window: the moving average needs an odd number of samples >= 3, got {window!r}")
 
@@ -358,7 +364,7 @@ def _identify(G: np.ndarray, free: list[int]) -> tuple[list[int], list[int]]:
     return keep, drop
 
 
-def _wls(X, y, w, free, beta_fixed):
+def _wls(X: np.ndarray, y: np.ndarray, w: np.ndarray, free: list[int], beta_fixed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Weighted least squares over columns ``free``; the others fixed at beta_fixed."""
     fixed = [c for c in range(X.shape[1]) if c not in free]
     target = y - X[:, fixed] @ beta_fixed[fixed] if fixed else y
@@ -372,7 +378,7 @@ def _wls(X, y, w, free, beta_fixed):
     return beta, Ginv
 
 
-def _class_sigma2_smoothed(e: np.ndarray, size: np.ndarray, sm_order: np.ndarray, mask: np.ndarray):
+def _class_sigma2_smoothed(e: np.ndarray, size: np.ndarray, sm_order: np.ndarray, mask: np.ndarray) -> tuple[float, float, int] | None:
     """Moving-average variance of one class: (sigma2, stderr, samples used) or None."""
     use = mask & (size >= 3)
     m = int(use.sum())
@@ -421,7 +427,7 @@ class _Data:
         return int(self.nlos.sum())
 
 
-def _validate(distance: object, n_walls: object, n_glass: object, rss: object) -> _Data:
+def _validate(distance: ArrayLike, n_walls: ArrayLike, n_glass: ArrayLike, rss: ArrayLike) -> _Data:
     r = _as_1d("rss", rss)
     n = r.shape[0]
     d = _as_1d("distance", distance, n)
@@ -484,7 +490,7 @@ def _identify_parameters(data: _Data, prior: SignalParams) -> _Identified:
     return _Identified(X, beta_prior, tuple(free), tuple(notes))
 
 
-def _series(data: _Data, link: object, order: object, window: int, symmetric: bool) -> _Smoothing | None:
+def _series(data: _Data, link: ArrayLike | None, order: ArrayLike | None, window: int, symmetric: bool) -> _Smoothing | None:
     """The series of the moving average (None without ``link``), cut where the wall crossings change."""
     if link is None:
         return None
@@ -643,13 +649,13 @@ def _variance_notes(data: _Data, var: _Variances, smoothed: bool, prior: SignalP
 
 
 def fit_path_loss(
-    distance,
-    n_walls,
-    n_glass,
-    rss,
+    distance: ArrayLike,
+    n_walls: ArrayLike,
+    n_glass: ArrayLike,
+    rss: ArrayLike,
     *,
-    link=None,
-    order=None,
+    link: ArrayLike | None = None,
+    order: ArrayLike | None = None,
     prior: SignalParams | None = None,
     window: int = DEFAULT_WINDOW,
     symmetric: bool = True,
@@ -715,13 +721,13 @@ def fit_path_loss(
 
 def fit_measurements(
     grids: Grid | Sequence[Grid],
-    tx,
-    rx,
-    rss,
+    tx: ArrayLike,
+    rx: ArrayLike,
+    rss: ArrayLike,
     *,
-    epoch=None,
-    link=None,
-    order=None,
+    epoch: ArrayLike | None = None,
+    link: ArrayLike | None = None,
+    order: ArrayLike | None = None,
     prior: SignalParams | None = None,
     window: int = DEFAULT_WINDOW,
     symmetric: bool = True,
