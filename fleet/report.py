@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping, Sequence
+from typing import Any, SupportsFloat
 
 import numpy as np
 
@@ -19,11 +21,11 @@ RESULT_VERSION = 1
 METRIC_COLUMNS = METRICS
 
 
-def _r(x, nd=4):
+def _r(x: SupportsFloat, nd: int = 4) -> float:
     return round(float(x), nd)
 
 
-def result_to_dict(res: MissionResult, seed: int = 0) -> dict:
+def result_to_dict(res: MissionResult, seed: int = 0) -> dict[str, Any]:
     """One algorithm's result as the v1 plan/result object."""
     last_plan = res.parts[-1].plan
     robots = []
@@ -69,7 +71,7 @@ def result_to_dict(res: MissionResult, seed: int = 0) -> dict:
     }
 
 
-def _world_fields(res: MissionResult) -> dict:
+def _world_fields(res: MissionResult) -> dict[str, Any]:
     """Optional v1 keys, only when the scenario's world radio differs from its prior:
     the world's model and the metrics under the planning prior (``metrics`` is judged
     under the world's)."""
@@ -78,18 +80,18 @@ def _world_fields(res: MissionResult) -> dict:
     return {"world_signal": res.scenario.world_signal.to_dict(), "metrics_prior": res.metrics_prior.as_dict()}
 
 
-def results_document(results: list[dict]) -> dict:
+def results_document(results: list[dict[str, Any]]) -> dict[str, Any]:
     if len(results) == 1:
         return results[0]
     return {"version": RESULT_VERSION, "results": results}
 
 
-def dumps(doc) -> str:
+def dumps(doc: object) -> str:
     """Deterministic JSON text (sorted nothing, fixed separators, trailing newline)."""
     return json.dumps(doc, separators=(",", ":")) + "\n"
 
 
-def _fmt(v, col):
+def _fmt(v: float | None, col: str) -> str:
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "-"
     if col == "R":
@@ -99,7 +101,7 @@ def _fmt(v, col):
     return f"{v:.3f}"
 
 
-def metrics_table(rows: list[tuple[str, dict]], title: str | None = None, t_norm: bool = True) -> str:
+def metrics_table(rows: Sequence[tuple[str, Mapping[str, Any] | None]], title: str | None = None, t_norm: bool = True) -> str:
     """Rows of (label, metrics dict) as a fixed-width table in the form of the paper's
     Table 1; with ``t_norm`` a T_norm column shows T over the largest T of the rows."""
     cols = list(METRIC_COLUMNS)
@@ -130,7 +132,7 @@ def metrics_table(rows: list[tuple[str, dict]], title: str | None = None, t_norm
     return "\n".join(out)
 
 
-def paper_trends(metrics: dict[str, dict]) -> list[tuple[bool, str]]:
+def paper_trends(metrics: Mapping[str, Mapping[str, Any]]) -> list[tuple[bool, str]]:
     """The trends of the paper's Sect. 6 (Tables 1 and 3) checked on one comparison.
 
     metrics: algorithm -> metrics dict (as in the plan JSON) for the four planners.
