@@ -9,6 +9,8 @@ only I/O here.
 from __future__ import annotations
 
 import math
+import os
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -108,7 +110,7 @@ class Scenario:
 # ---------------------------------------------------------------- parsing helpers
 
 
-def _number(v, where: str, positive: bool = False, nonneg: bool = False) -> float:
+def _number(v: object, where: str, positive: bool = False, nonneg: bool = False) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
         raise ScenarioError(f"{where}: expected a finite number, got {v!r}")
     v = float(v)
@@ -119,19 +121,19 @@ def _number(v, where: str, positive: bool = False, nonneg: bool = False) -> floa
     return v
 
 
-def _point(v, where: str) -> tuple[float, float]:
+def _point(v: object, where: str) -> tuple[float, float]:
     if not isinstance(v, (list, tuple)) or len(v) != 2:
         raise ScenarioError(f"{where}: expected a point [x, y], got {v!r}")
     return (_number(v[0], f"{where}[0]"), _number(v[1], f"{where}[1]"))
 
 
-def _points(v, where: str) -> tuple[tuple[float, float], ...]:
+def _points(v: object, where: str) -> tuple[tuple[float, float], ...]:
     if not isinstance(v, (list, tuple)):
         raise ScenarioError(f"{where}: expected a list of points [[x, y], ...], got {v!r}")
     return tuple(_point(p, f"{where}[{k}]") for k, p in enumerate(v))
 
 
-def _keys(d, allowed: set[str], where: str) -> None:
+def _keys(d: object, allowed: set[str], where: str) -> None:
     if not isinstance(d, dict):
         raise ScenarioError(f"{where}: expected a mapping, got {type(d).__name__}")
     for k in d:
@@ -143,7 +145,7 @@ def _keys(d, allowed: set[str], where: str) -> None:
 MAX_THICKNESS = 10.0  # [m]: a thicker "wall" is a drawing error, not a wall
 
 
-def _wall(v, where: str) -> Wall:
+def _wall(v: object, where: str) -> Wall:
     if isinstance(v, dict):
         _keys(v, {"from", "to", "material", "thickness"}, where)
         for k in ("from", "to"):
@@ -161,7 +163,7 @@ def _wall(v, where: str) -> Wall:
     raise ScenarioError(f"{where}: expected [[x0, y0], [x1, y1]] or {{from, to, material}}, got {v!r}")
 
 
-def _walls(v, where: str) -> tuple[Wall, ...]:
+def _walls(v: object, where: str) -> tuple[Wall, ...]:
     if v is None:
         return ()
     if not isinstance(v, (list, tuple)):
@@ -169,7 +171,7 @@ def _walls(v, where: str) -> tuple[Wall, ...]:
     return tuple(_wall(w, f"{where}[{k}]") for k, w in enumerate(v))
 
 
-def _map(d, base_dir: Path | None) -> MapSpec:
+def _map(d: Any, base_dir: Path | None) -> MapSpec:
     _keys(d, {"width", "height", "resolution", "walls", "image"}, "map")
     if "image" in d:
         for k in ("width", "height", "walls"):
@@ -208,7 +210,7 @@ def _map(d, base_dir: Path | None) -> MapSpec:
     return MapSpec(width, height, res, _walls(d.get("walls"), "map.walls"))
 
 
-def _events(v) -> tuple[Event, ...]:
+def _events(v: object) -> tuple[Event, ...]:
     if v is None:
         return ()
     if not isinstance(v, (list, tuple)):
@@ -225,7 +227,7 @@ def _events(v) -> tuple[Event, ...]:
     return tuple(sorted(out, key=lambda ev: ev.time))
 
 
-def _world(v, prior: SignalParams) -> SignalParams:
+def _world(v: Any, prior: SignalParams) -> SignalParams:
     """``world: {signal: {...}}``: the simulated building's radio, the keys of ``signal``
     overriding the prior's (what it does not name is as the prior has it)."""
     _keys(v, {"signal"}, "world")
@@ -234,7 +236,7 @@ def _world(v, prior: SignalParams) -> SignalParams:
     return signal_from_mapping(v["signal"], base=prior, where="world.signal")
 
 
-def scenario_from_dict(d, base_dir: Path | None = None, check: bool = True) -> Scenario:
+def scenario_from_dict(d: Any, base_dir: Path | None = None, check: bool = True) -> Scenario:
     """Validate a scenario mapping and return a :class:`Scenario`.
 
     With ``check`` the positions are also checked against the map (inside, not in a
@@ -269,14 +271,14 @@ def scenario_from_dict(d, base_dir: Path | None = None, check: bool = True) -> S
     return scn
 
 
-def wall_set(walls) -> WallSet:
+def wall_set(walls: Sequence[Wall]) -> WallSet:
     """The :class:`~fleet.walls.WallSet` of a sequence of :class:`Wall`."""
     seg = np.array([[w.start, w.end] for w in walls], dtype=float).reshape(-1, 2, 2)
     mats = np.array([_MATERIALS[w.material] for w in walls], dtype=np.uint8)
     return WallSet.of(seg, mats, [w.thickness for w in walls])
 
 
-def build_grid(mp: MapSpec, extra_walls=()) -> Grid:
+def build_grid(mp: MapSpec, extra_walls: Iterable[Wall] = ()) -> Grid:
     """The grid of a map, with optional extra walls (events) added.
 
     A map drawn with walls gives a grid that carries them as vector walls (the signal
@@ -300,7 +302,7 @@ def check_positions(scn: Scenario, grid: Grid) -> None:
     every goal reachable (same 4-connected free region as some robot)."""
     labels = free_components(grid)
 
-    def where_bad(p, what):
+    def where_bad(p: tuple[float, float], what: str) -> str | None:
         if not grid.inside(p):
             return f"{what} at ({p[0]:g}, {p[1]:g}) is outside the map"
         if not grid.is_free(p):
@@ -323,7 +325,7 @@ def check_positions(scn: Scenario, grid: Grid) -> None:
             raise ScenarioError(f"goal {k} at ({g[0]:g}, {g[1]:g}) is enclosed: no path from any robot reaches it")
 
 
-def wall_to_obj(w: Wall):
+def wall_to_obj(w: Wall) -> list[list[float]] | dict[str, Any]:
     """A wall as the scenario file writes it (inverse of parsing): a bare pair of points
     for a concrete wall of the default thickness, else as messages carry it."""
     if w.material == "concrete" and w.thickness == DEFAULT_THICKNESS:
@@ -331,7 +333,7 @@ def wall_to_obj(w: Wall):
     return wall_message(w)
 
 
-def scenario_to_dict(scn: Scenario) -> dict:
+def scenario_to_dict(scn: Scenario) -> dict[str, Any]:
     """The mapping that :func:`scenario_from_dict` reads back to an equal scenario."""
     m: dict[str, Any]
     if scn.map.image is not None:
@@ -345,7 +347,7 @@ def scenario_to_dict(scn: Scenario) -> dict:
             "resolution": scn.map.resolution,
             "walls": [wall_to_obj(w) for w in scn.map.walls],
         }
-    d = {"version": SCENARIO_VERSION, "name": scn.name, "map": m, "base_station": list(scn.base_station), "goals": [list(g) for g in scn.goals]}
+    d: dict[str, Any] = {"version": SCENARIO_VERSION, "name": scn.name, "map": m, "base_station": list(scn.base_station), "goals": [list(g) for g in scn.goals]}
     if scn.robots_given:
         d["robots"] = [list(r) for r in scn.robots]
     defaults = SignalParams().to_dict()
@@ -362,7 +364,7 @@ def scenario_to_dict(scn: Scenario) -> dict:
     return d
 
 
-def load_scenario(path, signal_override: SignalParams | None = None) -> Scenario:
+def load_scenario(path: str | os.PathLike[str], signal_override: SignalParams | None = None) -> Scenario:
     """Read and validate a scenario YAML file."""
     path = Path(path)
     d = read_yaml_file(path)
@@ -381,11 +383,11 @@ def load_scenario(path, signal_override: SignalParams | None = None) -> Scenario
     return scn
 
 
-def scenario_message_fields(scn: Scenario) -> dict:
+def scenario_message_fields(scn: Scenario) -> dict[str, Any]:
     """What a ``fleet.Scenario`` message carries of a scenario: the file mapping and,
     for a map from an image, the occupancy itself (so that a robot on another machine,
     or a log alone, has the map without the image file)."""
-    out = {"scenario": scenario_to_dict(scn)}
+    out: dict[str, Any] = {"scenario": scenario_to_dict(scn)}
     if scn.map.occupancy is not None:
         import base64
 
@@ -400,7 +402,7 @@ def scenario_message_fields(scn: Scenario) -> dict:
     return out
 
 
-def scenario_from_message(obj: dict, base_dir: Path | None = None) -> Scenario:
+def scenario_from_message(obj: Mapping[str, Any], base_dir: Path | None = None) -> Scenario:
     """The scenario of a ``fleet.Scenario`` message (inverse of scenario_message_fields)."""
     img = obj.get("map_image")
     if img is None:
