@@ -4,13 +4,17 @@ link graph, and the (communication-aware) trip planner of Alg. 1.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Collection, Iterable
 from dataclasses import dataclass, field
+from functools import partial
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import NoPathError
 from ..fmm import descend, path_length, simplify_path, travel_time_field
-from ..grid import Grid, Material, free_components
+from ..grid import Grid, Material, Point, free_components
 from ..signal import SignalParams, rss_field, wall_crossings
 
 __all__ = [
@@ -74,15 +78,15 @@ class Leg:
     # How the path was made, so that a robot agent can make the same path itself:
     # 'fmm' (shortest) or 'ca-fmm' over the coverage of ``sources`` around ``standing``.
     planner: str = "ca-fmm"
-    sources: tuple = ()
-    standing: tuple = ()
+    sources: tuple[tuple[float, float], ...] = ()
+    standing: tuple[tuple[float, float], ...] = ()
     # What a robot agent needs to find ``sources`` and ``standing`` itself, from the
     # paths its peers publish (:func:`leg_coverage`): the leg's place in the plan's
     # planning order (every leg of the plan, all robots, 0, 1, ...), and ``relays``:
     # None for "every teammate planned before" (CA-FMM), else the robots (plan
     # indices) whose trajectories relay the target (DP-FMM, DPA-FMM).
     priority: int = 0
-    relays: tuple | None = None
+    relays: tuple[int, ...] | None = None
 
     @property
     def length(self) -> float:
@@ -110,10 +114,10 @@ class Plan:
     tree_parent: list[int] = field(default_factory=list)
     tree_depth: list[int] = field(default_factory=list)
     unserved: tuple[int, ...] = ()
-    diagnostics: dict = field(default_factory=dict)
+    diagnostics: dict[str, Any] = field(default_factory=dict)
 
 
-def eq4_cost(grid: Grid, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def eq4_cost(grid: Grid, a: ArrayLike, b: ArrayLike) -> np.ndarray:
     """Eq. 4: c(x_i, x_j) = d(x_i, x_j) (1 + n_o(x_i, x_j)), for all pairs.
 
     a: (A, 2), b: (B, 2) [m] -> (A, B) [m]; n_o counts walls and glass crossed.
@@ -176,21 +180,21 @@ class Planner:
         self._plain = cache.plain
         ref = problem.signal.tx_power_dbm - problem.signal.l0_db
         self._norm = max(ref - problem.signal.gamma_dbm, 1e-6)
-        self._best: tuple[frozenset, np.ndarray] | None = None  # see coverage_speed
+        self._best: tuple[frozenset[tuple[float, float]], np.ndarray] | None = None  # see coverage_speed
         ny, nx = self.grid.shape
         r = self.grid.resolution
         self._cx = self.grid.origin[0] + (np.arange(nx) + 0.5) * r
         self._cy = self.grid.origin[1] + (np.arange(ny) + 0.5) * r
 
     # -- costs ----------------------------------------------------------------
-    def cost(self, a, b) -> np.ndarray:
+    def cost(self, a: ArrayLike, b: ArrayLike) -> np.ndarray:
         """Eq. 4 costs (A, B) [m]; pairs in different free regions cost UNREACHABLE."""
         c = eq4_cost(self.grid, a, b)
         la = self._labels_of(a)
         lb = self._labels_of(b)
         return np.where(la[:, None] == lb[None, :], c, UNREACHABLE)
 
-    def _labels_of(self, pts) -> np.ndarray:
+    def _labels_of(self, pts: ArrayLike) -> np.ndarray:
         if self.cache.labels is None:
             self.cache.labels = free_components(self.grid)
         i, j = self.grid.cell_of(np.asarray(pts, dtype=float).reshape(-1, 2))
@@ -198,7 +202,7 @@ class Planner:
         return self.cache.labels[np.clip(i, 0, ny - 1), np.clip(j, 0, nx - 1)]
 
     # -- signal ---------------------------------------------------------------
-    def field(self, src) -> np.ndarray:
+    def field(self, src: Point) -> np.ndarray:
         key = (round(float(src[0]), 6), round(float(src[1]), 6))
         f = self._fields.get(key)
         if f is None:
@@ -226,7 +230,7 @@ class Planner:
             self.cache.coarse = (Grid(coarse, g.resolution * k, g.origin, g.vector), np.arange(ny) // k, np.arange(nx) // k)
         return self.cache.coarse
 
-    def coverage_field(self, src) -> np.ndarray:
+    def coverage_field(self, src: Point) -> np.ndarray:
         """Mean RSS [dBm] of a transmitter at ``src`` on the COVERAGE_CELL grid (it only
         steers CA-FMM; links use the pairwise model). :meth:`coverage_speed` brings it
         to the fine grid."""
@@ -238,7 +242,7 @@ class Planner:
             self.cache.coverage[key] = f
         return f
 
-    def coverage_speed(self, sources) -> np.ndarray:
+    def coverage_speed(self, sources: Iterable[Point]) -> np.ndarray:
         """F_c of eq. 3 on the fine grid: 1 + f, f the RSS above gamma normalised to
         [0, 1] inside the coverage of any source, 0 outside.
 
@@ -252,6 +256,7 @@ class Planner:
         if not keys:
             return np.ones(self.grid.shape)
         last = self._best
+        best: np.ndarray | None
         if last is not None and last[0] <= keys:
             done, best = last[0], last[1].copy()
         else:
@@ -259,6 +264,7 @@ class Planner:
         for k in sorted(keys - done):
             f = self.coverage_field(k)
             best = f.copy() if best is None else np.maximum(best, f, out=best)
+        assert best is not None  # keys is not empty: a copy of the last maximum, or the loop ran
         self._best = (frozenset(keys), best)
         g = self.p.signal.gamma_dbm
         f = np.clip((best - g) / self._norm, 0.0, 1.0)
@@ -266,7 +272,7 @@ class Planner:
         _, ii, jj = self._coarse()
         return 1.0 + CA_GAIN * f[np.ix_(ii, jj)]
 
-    def blocked(self, standing, keep, source=None) -> np.ndarray | None:
+    def blocked(self, standing: Iterable[Point], keep: Collection[Point], source: Point | None = None) -> np.ndarray | None:
         """Discs around standing robots, except those that cover a point in ``keep``.
         The cell of ``source`` (the field's source) stays free: a disc that misses the
         point may still cover its cell's centre."""
@@ -289,7 +295,7 @@ class Planner:
         return out
 
     # -- paths ----------------------------------------------------------------
-    def plain_field(self, target) -> np.ndarray:
+    def plain_field(self, target: Point) -> np.ndarray:
         key = (round(float(target[0]), 6), round(float(target[1]), 6))
         T = self._plain.get(key)
         if T is None:
@@ -297,7 +303,7 @@ class Planner:
             self._plain[key] = T
         return T
 
-    def fmm_path(self, start, target) -> np.ndarray:
+    def fmm_path(self, start: Point, target: Point) -> np.ndarray:
         """Shortest path (plain FMM, eq. 2) start -> target, (K, 2) [m].
 
         Without the target's whole field cached, the march stops a band past the start,
@@ -311,7 +317,7 @@ class Planner:
             T = self._banded_field(start, target, 1.0, guess, lambda: self.plain_field(target))
         return self._finish(descend(self.grid, T, start, target))
 
-    def _banded_field(self, start, target, speed, guess: float, full, blocked=None) -> np.ndarray:
+    def _banded_field(self, start: Point, target: Point, speed: np.ndarray | float, guess: float, full: Callable[[], np.ndarray], blocked: np.ndarray | None = None) -> np.ndarray:
         """Travel time from ``target`` marched only to ``guess`` [s] (scikit-fmm's narrow
         band) when that reaches LIMIT_MARGIN_CELLS past ``start``, else ``full()``.
 
@@ -326,7 +332,7 @@ class Planner:
             return T
         return full()
 
-    def leg_path(self, start, target, planner: str, sources=(), standing=()) -> np.ndarray:
+    def leg_path(self, start: Point, target: Point, planner: str, sources: Iterable[Point] = (), standing: Iterable[Point] = ()) -> np.ndarray:
         """The path of a leg as :class:`Leg` describes it (what a robot agent calls)."""
         if planner == "fmm":
             return self.fmm_path(start, target)
@@ -334,7 +340,7 @@ class Planner:
             return self.ca_path(start, target, [np.asarray(s, float) for s in sources], [np.asarray(s, float) for s in standing])
         raise ValueError(f"unknown leg planner {planner!r}")
 
-    def ca_path(self, start, target, sources, standing=()) -> np.ndarray:
+    def ca_path(self, start: Point, target: Point, sources: Iterable[Point], standing: Iterable[Point] = ()) -> np.ndarray:
         """CA-FMM path (eq. 3, Alg. 1): faster through the coverage of ``sources``,
         around robots standing at ``standing``."""
         start = np.asarray(start, dtype=float)
@@ -348,7 +354,7 @@ class Planner:
         # falls outside it, the full field is solved. Same paths, about half the marching.
         guess = LIMIT_STRETCH * float(np.hypot(*(start - target))) + LIMIT_SLACK
         for b in (blk, None) if blk is not None else (None,):
-            T = self._banded_field(start, target, F, guess, lambda b=b: travel_time_field(self.grid, target, F, blocked=b), blocked=b)
+            T = self._banded_field(start, target, F, guess, partial(travel_time_field, self.grid, target, F, blocked=b), blocked=b)
             walls = self.grid.walls if b is None else (self.grid.walls | b)
             try:
                 return self._finish(descend(self.grid, T, start, target, walls=walls), walls)
@@ -357,7 +363,7 @@ class Planner:
                     raise
         raise AssertionError("unreachable")
 
-    def _finish(self, path, walls=None) -> np.ndarray:
+    def _finish(self, path: np.ndarray, walls: np.ndarray | None = None) -> np.ndarray:
         return simplify_path(self.grid, path, tol=0.25 * self.grid.resolution, walls=walls)
 
 
@@ -383,7 +389,7 @@ def swept_sources(planner: Planner, path: np.ndarray) -> set[tuple[float, float]
     return {(round(float(x), 6), round(float(y), 6)) for x, y in snap}
 
 
-def point_tuples(points) -> tuple:
+def point_tuples(points: Iterable[Point]) -> tuple[tuple[float, float], ...]:
     """Points as a tuple of (x, y) floats [m], the form a :class:`Leg` records."""
     return tuple((float(p[0]), float(p[1])) for p in points)
 
@@ -397,15 +403,15 @@ class PeerLeg:
     robot: object
     priority: int
     path: np.ndarray
-    swept: frozenset
+    swept: frozenset[tuple[float, float]]
 
 
-def peer_leg(planner: Planner, robot, priority: int, path) -> PeerLeg:
+def peer_leg(planner: Planner, robot: object, priority: int, path: ArrayLike) -> PeerLeg:
     path = np.asarray(path, dtype=float).reshape(-1, 2)
     return PeerLeg(robot, int(priority), path, frozenset(swept_sources(planner, path)))
 
 
-def leg_coverage(base, before, me, relays=None) -> tuple[list[np.ndarray], list[np.ndarray]]:
+def leg_coverage(base: Point, before: Iterable[PeerLeg], me: object, relays: Iterable[object] | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """The CA-FMM sources and standing robots of a leg of robot ``me``, from the legs
     planned before it (``before``: :class:`PeerLeg`, any order): the one rule that the
     offline planners and the robot agents share, so that an agent fed with its peers'
@@ -420,7 +426,7 @@ def leg_coverage(base, before, me, relays=None) -> tuple[list[np.ndarray], list[
     Legs of ``me`` itself give no coverage and no obstacle. Returns (sources, standing),
     each sorted, so the result does not depend on the order of ``before``.
     """
-    latest: dict = {}
+    latest: dict[object, PeerLeg] = {}
     swept: set[tuple[float, float]] = set()
     use = None if relays is None else set(relays)
     for leg in sorted(before, key=lambda l: l.priority):
