@@ -1,8 +1,12 @@
-"""The robot agent's state machine, without Zenoh: messages (dicts) in, messages out.
+"""The robot agent's state machine, without Zenoh: messages in, messages out.
 
 Each method takes one decoded message and returns the messages to publish as
-``(kind, obj)`` pairs (kind as in :func:`fleet.messages.key_for`). The process in
-``robot_agent.run`` wires it to the transport; tests drive it directly.
+``(kind, obj)`` pairs (kind as in :func:`fleet.messages.key_for`; ``obj`` the message
+dict, built from its record: :data:`fleet.messages.TYPED`). Plans and peers' paths and
+obstacles are read through their records (``PlanMsg``, ``PathMsg``, ``ObstacleMsg``),
+given as records or as the dicts :func:`fleet.messages.decode` returns (what
+``robot_agent.run`` hands on). The process in ``robot_agent.run`` wires it to the
+transport; tests drive it directly.
 
 What the agent does (paper Alg. 1 and 2, distributed part):
 - from its plan (tasks: targets, departure times, each leg's planning priority and
@@ -39,16 +43,20 @@ from __future__ import annotations
 
 import collections
 import time
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, replace
+from typing import Any, TypeVar
 
 import numpy as np
 
-from fleet.messages import robot_index, timestamp
+from fleet.messages import Leg as PlanLeg
+from fleet.messages import ObstacleMsg, PathMsg, PlanMsg, Pose3D, PoseMsg, RssMeasurement, RssMsg, Timestamp, robot_index
 from fleet.mission import problem_of
 from fleet.planning.common import FieldCache, Leg, Planner, leg_coverage, peer_leg, point_tuples
-from fleet.scenario import build_grid, scenario_from_message, wall_from_message, wall_message
+from fleet.scenario import build_grid, scenario_from_message
 from fleet.signal import SignalParams, linked, measure_rss
-from fleet.simulate import SENSING_RANGE, robot_rows, segment_distance
+from fleet.simulate import SENSING_RANGE, position_at, positions_at, robot_rows, segment_distance
+from fleet.walls import Wall
 
 __all__ = ["AgentConfig", "RobotAgent", "robot_index"]
 
@@ -69,8 +77,19 @@ class AgentConfig:
             raise ValueError(f"recover: {self.recover!r} is not one of {RECOVER_MODES}")
 
 
-def _walls_key(walls) -> tuple:
-    return tuple(sorted((w.start, w.end, w.material, w.thickness) for w in map(wall_from_message, walls)))
+def _walls_key(walls: Iterable[Wall]) -> tuple:
+    """A set of walls as a key: each as a message carries it (floats)."""
+    return tuple(sorted(((float(w.start[0]), float(w.start[1])), (float(w.end[0]), float(w.end[1])), w.material, float(w.thickness)) for w in walls))
+
+
+_M = TypeVar("_M", PlanMsg, PathMsg, ObstacleMsg)
+
+
+def _record(cls: type[_M], msg: Any) -> _M:
+    """``msg`` as a ``cls`` record: a record as it is; a dict, as
+    :func:`fleet.messages.decode` returned it (``robot_agent.run`` hands those on),
+    built into one without checking its schema again."""
+    return msg if isinstance(msg, cls) else cls.from_dict(msg, check=False)
 
 
 @dataclass
@@ -125,41 +144,41 @@ class RobotAgent:
         return self.scenario is not None
 
     def position(self, t: float) -> np.ndarray:
-        r = self.rows
-        return np.array([np.interp(t, r[:, 0], r[:, 1]), np.interp(t, r[:, 0], r[:, 2])])
+        return position_at(self.rows, t)[0]
 
     # ------------------------------------------------------------- plan
-    def on_plan(self, msg: dict) -> list[tuple[str, dict]]:
+    def on_plan(self, msg: PlanMsg | Mapping) -> list[tuple[str, dict]]:
         """A new plan: its legs are planned in priority order (Alg. 1), each CA-FMM leg
         once the paths of every leg before it in the plan have come from the peers
         (:meth:`on_peer_path`), or when the wait is given up (:meth:`stop_waiting`).
         Returns the paths it can plan now; clock ticks wait until every leg is planned."""
-        if msg["seq"] <= self.seq:
+        plan = _record(PlanMsg, msg)
+        if plan.seq <= self.seq:
             return []  # a repeat or an old plan
-        walls = msg.get("walls", [])
-        if "signal" in msg and SignalParams(**msg["signal"]) != self.signal:
+        walls = plan.walls or ()
+        if plan.signal is not None and SignalParams(**plan.signal) != self.signal:
             # The base station replanned with a model refitted to the RSS (--refit):
             # this plan's coverage is that model's.
-            self.signal = SignalParams(**msg["signal"])
+            self.signal = SignalParams(**plan.signal)
             self.cache = FieldCache(self.grid, self.signal)
-        if _walls_key(walls) != _walls_key([wall_message(w) for w in self.extra_walls]):
-            self.extra_walls = tuple(wall_from_message(w) for w in walls)
+        if _walls_key(walls) != _walls_key(self.extra_walls):
+            self.extra_walls = walls
             self.grid = build_grid(self.scenario.map, extra_walls=self.extra_walls)
             self.cache = FieldCache(self.grid, self.signal)
-        pts = [msg["start"]] + [leg["target"] for leg in msg["legs"]]
+        pts = [plan.start] + [leg.target for leg in plan.legs]
         if not self.grid.inside(np.asarray(pts, float).reshape(-1, 2)).all():
-            raise ValueError(f"plan {msg['seq']}: a start or target point lies outside the map")
-        mine = [leg["priority"] for leg in msg["legs"]]
+            raise ValueError(f"plan {plan.seq}: a start or target point lies outside the map")
+        mine = [leg.priority for leg in plan.legs]
         if len(set(mine)) != len(mine):
-            raise ValueError(f"plan {msg['seq']}: two legs with the same priority {mine}")
-        self.seq = msg["seq"]
-        t0 = float(msg["sim_time"])
+            raise ValueError(f"plan {plan.seq}: two legs with the same priority {mine}")
+        self.seq = plan.seq
+        t0 = float(plan.sim_time)
         if 0.0 <= self.last_t < t0 - 1e-9 and not self.drove_back:
             self._hold(t0)  # a plan for a robot that missed ticks: it rejoined
         self.drove_back = False
         self.recovery = None
         self.synced_t = max(self.synced_t, t0)
-        self.round = {"msg": msg, "t0": t0, "start": np.asarray(msg["start"], float), "legs": {}, "used": {}, "revised": set(), "kept": None,
+        self.round = {"plan": plan, "t0": t0, "start": np.asarray(plan.start, float), "legs": {}, "used": {}, "revised": set(), "kept": None,
                       "lacked": {}, "repeats": set(), "pass": None}
         self._planner = pl = Planner(replace(problem_of(self.scenario, self.grid), signal=self.signal), self.cache)
         # (swept on this plan's map: the paths of this plan that came before it)
@@ -176,7 +195,7 @@ class RobotAgent:
 
     @property
     def _planning(self) -> bool:
-        return len(self.round["legs"]) < len(self.round["msg"]["legs"])
+        return len(self.round["legs"]) < len(self.round["plan"].legs)
 
     def missing(self) -> list[int]:
         """Priorities of the peers' legs the next leg to plan (or to publish in the
@@ -185,14 +204,14 @@ class RobotAgent:
             return []
         rd = self.round
         if self._planning:
-            return self._lacks(rd["msg"]["legs"][len(rd["legs"])])
-        return self._pass_lacks(rd["msg"]["legs"][self._pass_left()[0]])
+            return self._lacks(rd["plan"].legs[len(rd["legs"])])
+        return self._pass_lacks(rd["plan"].legs[self._pass_left()[0]])
 
-    def _lacks(self, leg: dict) -> list[int]:
-        if leg["planner"] != "ca-fmm":
+    def _lacks(self, leg: PlanLeg) -> list[int]:
+        if leg.planner != "ca-fmm":
             return []
-        mine = {l["priority"] for l in self.round["msg"]["legs"]}
-        return [q for q in range(leg["priority"]) if q not in mine and (self.seq, q) not in self.heard]
+        mine = {l.priority for l in self.round["plan"].legs}
+        return [q for q in range(leg.priority) if q not in mine and (self.seq, q) not in self.heard]
 
     def stop_waiting(self, waited: float) -> list[tuple[str, dict]]:
         """The wait for peers' paths is over (``waited`` [s], the process's bound): the
@@ -223,19 +242,19 @@ class RobotAgent:
         ps = rd["pass"]
         if ps is None:
             return []
-        return [k for k, leg in enumerate(rd["msg"]["legs"]) if leg["priority"] > ps["from"] and k not in ps["done"]]
+        return [k for k, leg in enumerate(rd["plan"].legs) if leg.priority > ps["from"] and k not in ps["done"]]
 
-    def _pass_lacks(self, leg: dict) -> list[int]:
+    def _pass_lacks(self, leg: PlanLeg) -> list[int]:
         ps = self.round["pass"]
-        mine = {l["priority"] for l in self.round["msg"]["legs"]}
-        return [q for q in range(ps["from"] + 1, leg["priority"]) if q not in mine and q not in ps["heard"]]
+        mine = {l.priority for l in self.round["plan"].legs}
+        return [q for q in range(ps["from"] + 1, leg.priority) if q not in mine and q not in ps["heard"]]
 
     def _begins(self) -> list[float]:
         """When each leg of the current plan begins [s], with the paths it has now."""
         rd = self.round
         t, out = rd["t0"], []
-        for k, leg in enumerate(rd["msg"]["legs"]):
-            begin = max(float(leg["depart"]), t)
+        for k, leg in enumerate(rd["plan"].legs):
+            begin = max(float(leg.depart), t)
             out.append(begin)
             t = begin + float(np.hypot(*np.diff(rd["legs"][k], axis=0).T).sum()) / self.scenario.speed
         return out
@@ -250,14 +269,14 @@ class RobotAgent:
         rd = self.round
         if self._planning or rd["pass"] is None:
             return []
-        ps, legs, out, changed = rd["pass"], rd["msg"]["legs"], [], False
+        ps, legs, out, changed = rd["pass"], rd["plan"].legs, [], False
         for k in self._pass_left():
             leg = legs[k]
             if self._pass_lacks(leg) and not force:
                 break
             ps["done"].add(k)
             # (a leg begun is not replanned: what it travelled of it is in its poses already)
-            if leg["planner"] == "ca-fmm" and self._begins()[k] >= self.last_t - 1e-9:
+            if leg.planner == "ca-fmm" and self._begins()[k] >= self.last_t - 1e-9:
                 path, used = self._leg_path(k)
                 if used != rd["used"][k]:
                     rd["used"][k] = used
@@ -267,7 +286,7 @@ class RobotAgent:
                         self.revisions += 1
                         changed = True
                         out.append(self._note(f"{self.cfg.robot}: plan {self.seq}: leg {k} replanned in the revision pass from priority {ps['from']}: its coverage changed"))
-            out.append(("path", self._path_msg(k, float(leg["depart"]), rd["legs"][k], max(self.last_t, rd["t0"]))))
+            out.append(("path", self._path_msg(k, float(leg.depart), rd["legs"][k], max(self.last_t, rd["t0"]))))
         if changed:
             self._set_rows()
         return out + self._release()
@@ -291,7 +310,7 @@ class RobotAgent:
             if p > ps["from"]:
                 ps["heard"].add(p)  # a leg of the pass (replanned)
                 return self._pass_advance()
-            if not any(legs["priority"] > p for k, legs in enumerate(rd["msg"]["legs"]) if k in ps["done"]):
+            if not any(legs.priority > p for k, legs in enumerate(rd["plan"].legs) if k in ps["done"]):
                 ps["from"] = p  # (it came after a later one: nothing published yet, the pass starts earlier)
                 return self._pass_advance()
             return [self._note(f"{self.cfg.robot}: plan {self.seq}: the peer's leg of priority {p} changed after the revision pass from priority "
@@ -304,9 +323,9 @@ class RobotAgent:
             if any((self.seq, q) not in self.heard for q in lacked):
                 return []
             first = min(lacked)
-            for k in sorted(k for k in rd["legs"] if rd["msg"]["legs"][k]["priority"] > first):
-                leg = rd["msg"]["legs"][k]
-                if leg["planner"] != "ca-fmm" or self._begins()[k] < self.last_t - 1e-9:
+            for k in sorted(k for k in rd["legs"] if rd["plan"].legs[k].priority > first):
+                leg = rd["plan"].legs[k]
+                if leg.planner != "ca-fmm" or self._begins()[k] < self.last_t - 1e-9:
                     continue
                 path, used = self._leg_path(k)
                 if used == rd["used"][k]:
@@ -317,14 +336,14 @@ class RobotAgent:
                 rd["legs"][k] = path
                 rd["revised"].add(k)
                 self.revisions += 1
-                self._start_pass(int(leg["priority"]))
+                self._start_pass(int(leg.priority))
                 rd["pass"]["done"].add(k)
                 self._set_rows()
                 note = self._note(f"{self.cfg.robot}: plan {self.seq}: leg {k} replanned: the peer's leg of priority {p} came after it was planned; "
-                                  f"a revision pass from priority {leg['priority']} follows")
-                return [note, ("path", self._path_msg(k, float(leg["depart"]), path, max(self.last_t, rd["t0"])))] + self._pass_advance()
+                                  f"a revision pass from priority {leg.priority} follows")
+                return [note, ("path", self._path_msg(k, float(leg.depart), path, max(self.last_t, rd["t0"])))] + self._pass_advance()
             return []
-        if any(l["priority"] > p for l in rd["msg"]["legs"]):
+        if any(l.priority > p for l in rd["plan"].legs):
             self._start_pass(p)
             return self._pass_advance()
         return []
@@ -334,14 +353,14 @@ class RobotAgent:
         return [leg for (sq, q), leg in self.heard.items() if sq == self.seq and q < priority]
 
     def _leg_path(self, k: int) -> tuple[np.ndarray, tuple]:
-        legs = self.round["msg"]["legs"]
+        legs = self.round["plan"].legs
         leg = legs[k]
-        pos = self.round["start"] if k == 0 else np.asarray(legs[k - 1]["target"], float)
-        target = np.asarray(leg["target"], float)
-        if leg["planner"] != "ca-fmm":
-            return self._planner.leg_path(pos, target, leg["planner"]), ()
-        before = self._before(leg["priority"])
-        sources, standing = leg_coverage(self.base, before, self.cfg.robot, leg["relays"])
+        pos = self.round["start"] if k == 0 else np.asarray(legs[k - 1].target, float)
+        target = np.asarray(leg.target, float)
+        if leg.planner != "ca-fmm":
+            return self._planner.leg_path(pos, target, leg.planner), ()
+        before = self._before(leg.priority)
+        sources, standing = leg_coverage(self.base, before, self.cfg.robot, leg.relays)
         path = self._planner.leg_path(pos, target, "ca-fmm", sources, standing)
         return path, (point_tuples(sources), point_tuples(standing))
 
@@ -351,7 +370,7 @@ class RobotAgent:
         any clock tick that waited."""
         out = []
         rd = self.round
-        legs = rd["msg"]["legs"]
+        legs = rd["plan"].legs
         while len(rd["legs"]) < len(legs):
             lack = self.missing()
             if lack and not force:
@@ -359,13 +378,13 @@ class RobotAgent:
             k = len(rd["legs"])
             path, used = self._leg_path(k)
             rd["legs"][k], rd["used"][k], rd["lacked"][k] = path, used, set(lack)
-            out.append(("path", self._path_msg(k, float(legs[k]["depart"]), path, rd["t0"])))
+            out.append(("path", self._path_msg(k, float(legs[k].depart), path, rd["t0"])))
         self._set_rows()
         return out + self._pass_advance() + self._release()
 
     def _set_rows(self) -> None:
         rd = self.round
-        legs = [Leg(rd["legs"][k], float(l["depart"]), l["kind"], l["goal"], l["planner"]) for k, l in enumerate(rd["msg"]["legs"])]
+        legs = [Leg(rd["legs"][k], float(l.depart), l.kind, l.goal, l.planner) for k, l in enumerate(rd["plan"].legs)]
         t0 = rd["t0"]
         new_rows, _ = robot_rows(rd["start"], legs, self.scenario.speed, t0)
         # Keep what was travelled up to t0, then the new plan (as fleet.mission does).
@@ -387,21 +406,21 @@ class RobotAgent:
         self.rows = new_rows if not len(rd["kept"]) else np.vstack([rd["kept"], new_rows[1:]])
 
     def _path_msg(self, k: int, depart: float, path: np.ndarray, t: float) -> dict:
-        return {
-            "timestamp": timestamp(t),
-            "frame_id": "map",
-            "poses": [{"position": {"x": float(x), "y": float(y), "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}} for x, y in path],
-            "mission": self.cfg.mission,
-            "robot": self.cfg.robot,
-            "seq": self.seq,
-            "leg": k,
-            "priority": int(self.round["msg"]["legs"][k]["priority"]),
-            "depart": depart,
-            "sim_time": t,
-        }
+        return PathMsg(
+            timestamp=Timestamp.of(t),
+            frame_id="map",
+            poses=tuple([Pose3D.planar(x, y) for x, y in path]),
+            mission=self.cfg.mission,
+            robot=self.cfg.robot,
+            seq=self.seq,
+            leg=k,
+            priority=int(self.round["plan"].legs[k].priority),
+            depart=depart,
+            sim_time=t,
+        ).to_dict()
 
     # ------------------------------------------------------------- peers
-    def on_peer_path(self, msg: dict) -> list[tuple[str, dict]]:
+    def on_peer_path(self, msg: PathMsg | Mapping) -> list[tuple[str, dict]]:
         """A peer's planned leg. It feeds this robot's CA-FMM (a leg of the current
         plan, by its priority: :meth:`on_plan`), and with its legs this robot knows
         where the peer is at any tick without hearing its poses (paths are published
@@ -411,44 +430,45 @@ class RobotAgent:
         with a ValueError: from itself or a robot outside the mission, off the map, of
         an older plan than the peer's last. Returns the paths it planned (or replanned)
         because of it."""
+        m = _record(PathMsg, msg)
         try:
-            k = robot_index(msg["robot"])
+            k = robot_index(m.robot)
         except ValueError:
             k = None
-        if k is None or msg["robot"] == self.cfg.robot or k >= len(self.scenario.robots):
+        if k is None or m.robot == self.cfg.robot or k >= len(self.scenario.robots):
             self.dropped["robot"] += 1
-            raise ValueError(f"{msg['robot']}: a path from a robot that is not a peer of {self.cfg.robot} in this mission")
-        if msg["robot"] in self.gone:
+            raise ValueError(f"{m.robot}: a path from a robot that is not a peer of {self.cfg.robot} in this mission")
+        if m.robot in self.gone:
             return []
-        path = np.array([[p["position"]["x"], p["position"]["y"]] for p in msg["poses"]], dtype=float).reshape(-1, 2)
+        path = np.array(m.points, dtype=float).reshape(-1, 2)
         if len(path) == 0 or not self.grid.inside(path).all():
             self.dropped["map"] += 1
-            raise ValueError(f"{msg['robot']}: path leg {msg['leg']} is empty or leaves the map")
-        peer = self.peers.setdefault(msg["robot"], {"seq": -1, "legs": {}, "t0": 0.0, "base_rows": None, "rows": None})
-        if msg["seq"] < peer["seq"] or msg["seq"] < self.seq:
+            raise ValueError(f"{m.robot}: path leg {m.leg} is empty or leaves the map")
+        peer = self.peers.setdefault(m.robot, {"seq": -1, "legs": {}, "t0": 0.0, "base_rows": None, "rows": None})
+        if m.seq < peer["seq"] or m.seq < self.seq:
             self.dropped["stale"] += 1
-            raise ValueError(f"{msg['robot']}: path of plan {msg['seq']}, older than plan {max(peer['seq'], self.seq)}")
-        t0 = float(msg["sim_time"])
-        if msg["seq"] > peer["seq"]:
+            raise ValueError(f"{m.robot}: path of plan {m.seq}, older than plan {max(peer['seq'], self.seq)}")
+        t0 = float(m.sim_time)
+        if m.seq > peer["seq"]:
             old = peer["rows"]
             if old is None:
                 s = np.asarray(self.scenario.robots[k], float)
                 old = np.array([[0.0, s[0], s[1]]])
             keep = old[old[:, 0] < t0]
-            peer.update(seq=msg["seq"], legs={}, t0=t0, base_rows=keep)
-        peer["legs"][msg["leg"]] = Leg(path, float(msg["depart"]), "relay")
+            peer.update(seq=m.seq, legs={}, t0=t0, base_rows=keep)
+        peer["legs"][m.leg] = Leg(path, float(m.depart), "relay")
         legs = [peer["legs"][i] for i in sorted(peer["legs"])]
         new_rows, _ = robot_rows(legs[0].path[0], legs, self.scenario.speed, peer["t0"])
         peer["rows"] = np.vstack([peer["base_rows"], new_rows]) if len(peer["base_rows"]) else new_rows
         # For CA-FMM: the leg by its place in the plan's order.
-        key = (int(msg["seq"]), int(msg["priority"]))
+        key = (int(m.seq), int(m.priority))
         prev = self.heard.get(key)
-        if prev is not None and prev.robot != msg["robot"]:
+        if prev is not None and prev.robot != m.robot:
             self.dropped["priority"] += 1
-            raise ValueError(f"{msg['robot']}: path with priority {key[1]}, which is {prev.robot}'s in plan {key[0]}")
+            raise ValueError(f"{m.robot}: path with priority {key[1]}, which is {prev.robot}'s in plan {key[0]}")
         if prev is not None and np.array_equal(prev.path, path):
             return self._confirmed(key)  # a repeat: the leg is settled in a revision pass
-        self.heard[key] = peer_leg(self._planner, msg["robot"], key[1], path)
+        self.heard[key] = peer_leg(self._planner, m.robot, key[1], path)
         if key[0] != self.seq or not self.round:
             return []
         rd = self.round
@@ -458,7 +478,7 @@ class RobotAgent:
             # (the leg's first path, planned by a robot that was still planning when the
             # change came: it is settled for the pass)
             rd["pass"]["heard"].add(key[1])
-        if self._planning and not (changed and any(rd["msg"]["legs"][k]["priority"] > key[1] for k in rd["legs"])):
+        if self._planning and not (changed and any(rd["plan"].legs[k].priority > key[1] for k in rd["legs"])):
             return self._advance()
         if changed or late or rd["pass"] is not None:
             out = self._peer_changed(key[1], late and not changed)
@@ -485,9 +505,9 @@ class RobotAgent:
         return ("log", {"timestamp": {"sec": now // 10**9, "nsec": now % 10**9}, "level": level, "message": text[:4000],
                         "name": self.cfg.robot, "file": "robot_agent/node.py", "line": 0, "mission": self.cfg.mission, "sim_time": t})
 
-    def peer_position(self, robot: str, t: float) -> np.ndarray:
-        r = self.peers[robot]["rows"]
-        return np.array([np.interp(t, r[:, 0], r[:, 1]), np.interp(t, r[:, 0], r[:, 2])])
+    def peer_positions(self, robots: list[str], t: float) -> np.ndarray:
+        """(len(robots), 2) [m]: where the peers are at ``t`` on their published legs."""
+        return positions_at([self.peers[n]["rows"] for n in robots], t)[0]
 
     def on_peer_gone(self, robot: str) -> None:
         self.peers.pop(robot, None)
@@ -504,8 +524,8 @@ class RobotAgent:
         here = self.position(self.last_t)
         self.rows = np.vstack([r[r[:, 0] <= self.last_t], [[t, here[0], here[1]]]])
 
-    def on_obstacle(self, msg: dict) -> None:
-        self.reported.add(_walls_key(msg["walls"]))
+    def on_obstacle(self, msg: ObstacleMsg | Mapping) -> None:
+        self.reported.add(_walls_key(_record(ObstacleMsg, msg).walls))
 
     # ------------------------------------------------------------- tick
     def on_clock(self, msg: dict) -> list[tuple[str, dict]]:
@@ -532,10 +552,10 @@ class RobotAgent:
         rss = self._rss(t, pos)
         self._watch_coverage(t, pos, rss)
         state = self._state(t, pos)
-        extra = {"back_to": [float(v) for v in self.recovery["to"]]} if state == "recovering" else {}
+        back_to = (float(self.recovery["to"][0]), float(self.recovery["to"][1])) if state == "recovering" else None
         out = [
-            ("pose", self._pose_msg(t, pos, state, trail, **extra)),
-            ("rss", rss),
+            ("pose", self._pose_msg(t, pos, state, trail, back_to=back_to)),
+            ("rss", rss.to_dict()),
         ]
         out += self._sense(t, pos)
         return out
@@ -570,7 +590,7 @@ class RobotAgent:
 
         A search outwards from this robot, one vectorised link test per hop: most ticks
         end at the first (a direct link), so 50 peers cost little more than one."""
-        nodes = np.array([self.base] + [self.peer_position(n, t) for n in sorted(self.peers, key=robot_index)], float).reshape(-1, 2)
+        nodes = np.vstack([self.base[None], self.peer_positions(sorted(self.peers, key=robot_index), t)])
         todo = np.ones(len(nodes), bool)  # not reached yet; node 0 is the base station
         frontier = np.asarray(pos, float).reshape(1, 2)
         while len(frontier) and todo.any():
@@ -584,7 +604,7 @@ class RobotAgent:
             frontier = nodes[idx[hit]]
         return False
 
-    def _watch_coverage(self, t: float, pos: np.ndarray, rss: dict) -> None:
+    def _watch_coverage(self, t: float, pos: np.ndarray, rss: RssMsg) -> None:
         if self.recovery is not None:
             return
         grid = self._true_grid(t)
@@ -592,7 +612,7 @@ class RobotAgent:
             # Nothing the plan's map lacks: it cannot be out of coverage unexpectedly, and
             # the search (4x an RSS report's cost with 50 peers) is not needed each tick;
             # its RSS report says whether it is linked to the base station or a peer.
-            if any(m["rss_dbm"] >= self.signal.gamma_dbm for m in rss["measurements"]):
+            if any(m.rss_dbm >= self.signal.gamma_dbm for m in rss.measurements):
                 self.last_connected = (t, float(pos[0]), float(pos[1]))
             self.out_ticks = 0
             return
@@ -637,46 +657,45 @@ class RobotAgent:
         pos = self.position(t) if self.rows is not None else np.zeros(2)
         return ("pose", self._pose_msg(t, pos, "lost" if self.seq < 0 else "waiting", [], rejoin=True))
 
-    def _pose_msg(self, t: float, pos: np.ndarray, state: str, trail, **extra) -> dict:
-        return {
-            "timestamp": timestamp(t),
-            "frame_id": "map",
-            "pose": {"position": {"x": float(pos[0]), "y": float(pos[1]), "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
-            "mission": self.cfg.mission,
-            "robot": self.cfg.robot,
-            "tick": max(self.tick, 0),
-            "sim_time": t,
-            "state": state,
-            "trail": [[float(a), float(b), float(c)] for a, b, c in trail],
-            "recover": self.cfg.recover,
-            **extra,
-        }
+    def _pose_msg(self, t: float, pos: np.ndarray, state: str, trail, back_to: tuple[float, float] | None = None, rejoin: bool | None = None) -> dict:
+        return PoseMsg(
+            timestamp=Timestamp.of(t),
+            frame_id="map",
+            pose=Pose3D.planar(pos[0], pos[1]),
+            mission=self.cfg.mission,
+            robot=self.cfg.robot,
+            tick=max(self.tick, 0),
+            sim_time=t,
+            state=state,
+            trail=tuple([(float(a), float(b), float(c)) for a, b, c in trail]),
+            recover=self.cfg.recover,
+            back_to=back_to,
+            rejoin=rejoin,
+        ).to_dict()
 
-    def _rss(self, t: float, pos: np.ndarray) -> dict:
+    def _rss(self, t: float, pos: np.ndarray) -> RssMsg:
         names = ["base"] + sorted(self.peers, key=robot_index)
-        where = [self.base] + [self.peer_position(n, t) for n in names[1:]]
-        q = np.asarray(where, float).reshape(-1, 2)
+        q = np.vstack([self.base[None], self.peer_positions(names[1:], t)])
         vals = measure_rss(self.grid, self.world, np.broadcast_to(pos, q.shape), q, self.rng)
-        return {
-            "mission": self.cfg.mission,
-            "robot": self.cfg.robot,
-            "tick": self.tick,
-            "sim_time": t,
-            "position": [float(pos[0]), float(pos[1])],
-            "measurements": [{"peer": n, "position": [float(a), float(b)], "rss_dbm": float(v)} for n, (a, b), v in zip(names, q, vals)],
-        }
+        return RssMsg(
+            mission=self.cfg.mission,
+            robot=self.cfg.robot,
+            tick=self.tick,
+            sim_time=t,
+            position=(float(pos[0]), float(pos[1])),
+            measurements=tuple([RssMeasurement(n, (float(a), float(b)), float(v)) for n, (a, b), v in zip(names, q, vals)]),
+        )
 
     def _sense(self, t: float, pos: np.ndarray) -> list[tuple[str, dict]]:
         out = []
         for ev in self.scenario.events:
             if ev.time > t:
                 continue
-            walls = [wall_message(w) for w in ev.walls]
-            key = _walls_key(walls)
+            key = _walls_key(ev.walls)
             if key in self.reported:
                 continue
             if any(segment_distance(pos, w.start, w.end) <= self.cfg.sensing_range for w in ev.walls):
                 self.reported.add(key)
-                out.append(("obstacle", {"mission": self.cfg.mission, "robot": self.cfg.robot, "sim_time": t, "walls": walls}))
+                out.append(("obstacle", ObstacleMsg(mission=self.cfg.mission, robot=self.cfg.robot, sim_time=t, walls=tuple(ev.walls)).to_dict()))
         return out
 
