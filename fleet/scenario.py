@@ -20,7 +20,7 @@ import numpy as np
 from .errors import ScenarioError
 from .files import read_yaml_file
 from .grid import Grid, Material, free_components, rasterize_walls
-from .messages import wall_from_message, wall_message  # the one wall <-> message conversion; re-exported for robot_agent.node
+from .messages import wall_message  # the one wall <-> message conversion (wall_to_obj writes non-default walls as messages do)
 from .signal import SignalParams, signal_from_mapping
 from .walls import DEFAULT_THICKNESS, Wall, WallSet
 
@@ -35,8 +35,6 @@ __all__ = [
     "build_grid",
     "wall_set",
     "wall_to_obj",
-    "wall_message",
-    "wall_from_message",
     "check_positions",
     "read_yaml_file",
     "scenario_message_fields",
