@@ -29,14 +29,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
 
 import numpy as np
 
 from fleet.errors import FleetError, InfeasibleDeployment
 from fleet.fit import FitError, report_samples
 from fleet.grid import free_components
-from fleet.messages import EventMsg, ObstacleMsg, PathMsg, PlanMsg, PoseMsg, RssMsg
+from fleet.messages import EventMsg, ObstacleMsg, PathMsg, PlanMsg, PoseMsg, RssMsg, as_record
 from fleet.messages import Leg as PlanLeg
 from fleet.metrics import MissionMetrics, mission_metrics
 from fleet.mission import snap_free
@@ -61,16 +60,6 @@ _r = robot_id
 def _index(name, n: int) -> int | None:
     """Robot index of ``name`` when it is one of this mission's r0..r{n-1}, else None."""
     return mission_robot(name, n)
-
-
-_M = TypeVar("_M", PathMsg, PoseMsg, RssMsg, ObstacleMsg)
-
-
-def _record(cls: type[_M], msg: Any) -> _M:
-    """``msg`` as a ``cls`` record: a record as it is; a dict, as
-    :func:`fleet.messages.decode` returned it (``basestation.run`` hands those on),
-    built into one without checking its schema again."""
-    return msg if isinstance(msg, cls) else cls.from_dict(msg, check=False)
 
 
 @dataclass
@@ -302,7 +291,7 @@ class BaseStation:
         """A robot's planned leg. With all its legs in, the robot's timed trajectory is
         known here as the robot computes it: when it stops, and when it visits each goal
         (the end of each visit leg, as fleet.simulate counts it)."""
-        m = _record(PathMsg, msg)
+        m = as_record(PathMsg, msg)
         i = _index(m.robot, self.n)
         if i is None or m.seq != self.seq or not 0 <= m.leg < len(self.legs.get(i, [])):
             return
@@ -373,7 +362,7 @@ class BaseStation:
         return out
 
     def on_pose(self, msg: PoseMsg | Mapping) -> list:
-        m = _record(PoseMsg, msg)
+        m = as_record(PoseMsg, msg)
         i = _index(m.robot, self.n)
         if i is not None and m.rejoin:
             self._hello(i, m)
@@ -436,7 +425,7 @@ class BaseStation:
         """A robot's RSS report: its samples join the refit window (with --refit)."""
         if self.refit is None or self.done:
             return
-        m = _record(RssMsg, msg)
+        m = as_record(RssMsg, msg)
         if _index(m.robot, self.n) is None:
             return
         # (counted in one batch when a refit may be due, by fleet.fit.report_samples,
@@ -512,7 +501,7 @@ class BaseStation:
         return [("refit", None, msg)]
 
     def on_obstacle(self, msg: ObstacleMsg | Mapping) -> list:
-        m = _record(ObstacleMsg, msg)
+        m = as_record(ObstacleMsg, msg)
         who = _index(m.robot, self.n)
         if who is None:
             return []

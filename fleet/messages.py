@@ -61,6 +61,7 @@ __all__ = [
     "decode_as",
     "stored_version",
     "upgrade",
+    "as_record",
     "validate",
     "timestamp",
     "from_timestamp",
@@ -1192,4 +1193,10 @@ class ObstacleMsg(_Message):
 
 
 TYPED: Mapping[str, type[_Message]] = MappingProxyType({c.SCHEMA: c for c in (PlanMsg, EventMsg, PathMsg, PoseMsg, RssMsg, ObstacleMsg)})
+
+
+def as_record(cls: type[_M], msg: Any) -> _M:
+    """``msg`` as a ``cls`` record: a record as it is; a dict as :func:`decode` returned
+    it (the processes hand those on), built into one without checking its schema again."""
+    return msg if isinstance(msg, cls) else cls.from_dict(msg, check=False)
 """Schema name -> the record class of its messages, for the types that have one."""

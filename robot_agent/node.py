@@ -45,12 +45,11 @@ import collections
 import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, replace
-from typing import Any, TypeVar
 
 import numpy as np
 
 from fleet.messages import Leg as PlanLeg
-from fleet.messages import ObstacleMsg, PathMsg, PlanMsg, Pose3D, PoseMsg, RssMeasurement, RssMsg, Timestamp, robot_index
+from fleet.messages import ObstacleMsg, PathMsg, PlanMsg, Pose3D, PoseMsg, RssMeasurement, RssMsg, Timestamp, as_record, robot_index
 from fleet.mission import problem_of
 from fleet.planning.common import FieldCache, Leg, Planner, leg_coverage, peer_leg, point_tuples
 from fleet.scenario import build_grid, scenario_from_message
@@ -80,16 +79,6 @@ class AgentConfig:
 def _walls_key(walls: Iterable[Wall]) -> tuple:
     """A set of walls as a key: each as a message carries it (floats)."""
     return tuple(sorted(((float(w.start[0]), float(w.start[1])), (float(w.end[0]), float(w.end[1])), w.material, float(w.thickness)) for w in walls))
-
-
-_M = TypeVar("_M", PlanMsg, PathMsg, ObstacleMsg)
-
-
-def _record(cls: type[_M], msg: Any) -> _M:
-    """``msg`` as a ``cls`` record: a record as it is; a dict, as
-    :func:`fleet.messages.decode` returned it (``robot_agent.run`` hands those on),
-    built into one without checking its schema again."""
-    return msg if isinstance(msg, cls) else cls.from_dict(msg, check=False)
 
 
 @dataclass
@@ -152,7 +141,7 @@ class RobotAgent:
         once the paths of every leg before it in the plan have come from the peers
         (:meth:`on_peer_path`), or when the wait is given up (:meth:`stop_waiting`).
         Returns the paths it can plan now; clock ticks wait until every leg is planned."""
-        plan = _record(PlanMsg, msg)
+        plan = as_record(PlanMsg, msg)
         if plan.seq <= self.seq:
             return []  # a repeat or an old plan
         walls = plan.walls or ()
@@ -430,7 +419,7 @@ class RobotAgent:
         with a ValueError: from itself or a robot outside the mission, off the map, of
         an older plan than the peer's last. Returns the paths it planned (or replanned)
         because of it."""
-        m = _record(PathMsg, msg)
+        m = as_record(PathMsg, msg)
         try:
             k = robot_index(m.robot)
         except ValueError:
@@ -525,7 +514,7 @@ class RobotAgent:
         self.rows = np.vstack([r[r[:, 0] <= self.last_t], [[t, here[0], here[1]]]])
 
     def on_obstacle(self, msg: ObstacleMsg | Mapping) -> None:
-        self.reported.add(_walls_key(_record(ObstacleMsg, msg).walls))
+        self.reported.add(_walls_key(as_record(ObstacleMsg, msg).walls))
 
     # ------------------------------------------------------------- tick
     def on_clock(self, msg: dict) -> list[tuple[str, dict]]:
