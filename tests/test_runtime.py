@@ -572,10 +572,11 @@ def test_ctrl_c_stops_every_process_and_leaves_a_readable_log(tmp_path, fault_sc
     log = tmp_path / "c.mcap"
     with open(tmp_path / "out.txt", "w") as fo, open(tmp_path / "err.txt", "w") as fe:
         proc = subprocess.Popen(
-            # --pace 8: the 64 s mission lasts ~8 s of wall time, so the Ctrl-C at 5 s
-            # always lands mid-mission (unpaced, a fast machine finished the mission
-            # before the watcher saw t = 5 s and the signal came too late: exit 0)
-            [PY, "-m", "fleet", "mission", str(scn_path), "--log", str(log), "--mission", mission, "--timeout", "90", "--pace", "8"],
+            # --pace 4: the 64 s mission lasts ~16 s of wall time, so the Ctrl-C at 5 s
+            # lands mid-mission (unpaced, a fast machine finished the mission before the
+            # watcher saw t = 5 s: exit 0; at --pace 8, once the pace was kept exactly,
+            # a loaded machine's watcher joined late, near the end)
+            [PY, "-m", "fleet", "mission", str(scn_path), "--log", str(log), "--mission", mission, "--timeout", "90", "--pace", "4"],
             stdout=fo, stderr=fe, cwd=tmp_path, start_new_session=True,
         )
     try:
@@ -591,9 +592,10 @@ def test_ctrl_c_stops_every_process_and_leaves_a_readable_log(tmp_path, fault_sc
             time.sleep(0.05)
         _wait_listening(port, proc, timeout=60)
         with Watch(f"tcp/127.0.0.1:{port}", mission) as w:
-            w.wait_sim_time(5.0, timeout=60, alive=[proc])
+            seen = w.wait_sim_time(5.0, timeout=60, alive=[proc])
             os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
             t0 = time.monotonic()
+            assert seen < 40.0, f"the watcher first saw t = {seen} s: too late for a Ctrl-C mid-mission (machine overloaded)"
         code = proc.wait(timeout=20)
         took = time.monotonic() - t0
     finally:
@@ -601,7 +603,7 @@ def test_ctrl_c_stops_every_process_and_leaves_a_readable_log(tmp_path, fault_sc
         left = _processes_named(mission)
         _kill_named(mission)
     assert took < 20
-    assert code == 130, (tmp_path / "err.txt").read_text()
+    assert code == 130, (seen, (tmp_path / "err.txt").read_text(), (tmp_path / "out.txt").read_text()[-2000:])
     assert not left, left
     lg = read_log(log)
     assert len(lg.messages) > 0
