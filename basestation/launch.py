@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from basestation.run import EXIT_ABORTED, EXIT_INTERRUPTED
+from fleet.interrupt import InterruptSignals
 from fleet.scenario import load_scenario
 from fleet.transport import free_port
 
@@ -107,22 +108,26 @@ def launch(cfg: LaunchConfig) -> int:
     port = free_port()
     zc = ("--zenoh-config", cfg.zenoh_config) if cfg.zenoh_config else ()
     fg = ("--foxglove", cfg.foxglove) if cfg.foxglove else ()
-    base = spawn_base(cfg, port, mission, log, extra=zc + fg + tuple(cfg.refit))
-    robots = []
-    procs = [base]
-    try:
-        # Robots that dial before the base station listens back off for seconds.
-        wait_listening(port, base, timeout=120.0)
-        robots = [spawn_robot(f"r{i}", port, mission, cfg.seed, cfg.quiet_robots, extra=(*zc, "--recover", cfg.recover)) for i in range(len(scn.robots))]
-        procs += robots
-        code = base.wait()
-    except KeyboardInterrupt:
-        stop_all([base], grace=10.0)
-        stop_all(robots)
-        print("mission interrupted; log:", log, file=sys.stderr)
-        return EXIT_INTERRUPTED
-    finally:
-        stop_all(procs)
+    # Ctrl-C and SIGTERM stop the mission in order, even where this process inherited
+    # them ignored (started in a shell's background or under nohup); the children then
+    # start with them at their default, not ignored.
+    with InterruptSignals():
+        base = spawn_base(cfg, port, mission, log, extra=zc + fg + tuple(cfg.refit))
+        robots: list[subprocess.Popen] = []
+        procs = [base]
+        try:
+            # Robots that dial before the base station listens back off for seconds.
+            wait_listening(port, base, timeout=120.0)
+            robots = [spawn_robot(f"r{i}", port, mission, cfg.seed, cfg.quiet_robots, extra=(*zc, "--recover", cfg.recover)) for i in range(len(scn.robots))]
+            procs += robots
+            code = base.wait()
+        except KeyboardInterrupt:
+            stop_all([base], grace=10.0)
+            stop_all(robots)
+            print("mission interrupted; log:", log, file=sys.stderr)
+            return EXIT_INTERRUPTED
+        finally:
+            stop_all(procs)
     if code < 0:  # the base station died of a signal: the mission did not end
         print(f"mission aborted: the base station was killed by signal {-code}; log (salvage it with fleet recover): {log}", file=sys.stderr)
         return EXIT_ABORTED

@@ -4,6 +4,10 @@
 ``stopped`` flag (a process loop polls it and ends in order: its log closed, its Zenoh
 session closed) instead of raising ``KeyboardInterrupt`` somewhere in the middle; on exit
 the handlers in force before are put back, however the block ends.
+:class:`InterruptSignals` makes both raise ``KeyboardInterrupt`` instead (a launcher
+that stops its children in order when interrupted), whatever this process inherited: a
+process started in the background of a shell, or under ``nohup``, inherits SIGINT
+ignored, and Python then leaves it ignored.
 """
 
 from __future__ import annotations
@@ -12,7 +16,7 @@ import signal
 from types import FrameType, TracebackType
 from typing import Any
 
-__all__ = ["StopSignals", "STOP_SIGNALS"]
+__all__ = ["StopSignals", "InterruptSignals", "STOP_SIGNALS"]
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -44,3 +48,13 @@ class StopSignals:
         previous, self._previous = self._previous, {}
         for s, handler in previous.items():
             signal.signal(s, handler)
+
+
+class InterruptSignals(StopSignals):
+    """``with InterruptSignals(): ...``: SIGINT and SIGTERM raise ``KeyboardInterrupt`` in
+    the main thread while the block runs (even where they were ignored); the handlers in
+    force before are put back on exit."""
+
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        super()._on_signal(signum, frame)
+        raise KeyboardInterrupt

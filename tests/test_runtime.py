@@ -565,8 +565,16 @@ def test_valid_messages_from_robots_outside_the_mission_are_ignored(tmp_path, fa
 # ------------------------------------------------------------------ 7. Ctrl-C
 
 
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a shell's background job or nohup starts it
+
+
 @pytest.mark.slow
-def test_ctrl_c_stops_every_process_and_leaves_a_readable_log(tmp_path, fault_scenario):
+@pytest.mark.parametrize("inherited", ["default", "ignored"])
+def test_ctrl_c_stops_every_process_and_leaves_a_readable_log(tmp_path, fault_scenario, inherited):
+    """Ctrl-C (SIGINT to the launcher's process group) stops the mission in order: exit
+    130, no process left, a complete log. Also when ``fleet mission`` was started with
+    SIGINT ignored (a background job of a script, nohup): it was then ignored for good."""
     scn_path, scn, _ = fault_scenario
     mission = _unique("sigint")
     log = tmp_path / "c.mcap"
@@ -577,7 +585,7 @@ def test_ctrl_c_stops_every_process_and_leaves_a_readable_log(tmp_path, fault_sc
             # watcher saw t = 5 s: exit 0; at --pace 8, once the pace was kept exactly,
             # a loaded machine's watcher joined late, near the end)
             [PY, "-m", "fleet", "mission", str(scn_path), "--log", str(log), "--mission", mission, "--timeout", "90", "--pace", "4"],
-            stdout=fo, stderr=fe, cwd=tmp_path, start_new_session=True,
+            stdout=fo, stderr=fe, cwd=tmp_path, start_new_session=True, preexec_fn=_ignore_sigint if inherited == "ignored" else None,
         )
     try:
         # the base station's port, from its command line
