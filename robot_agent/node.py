@@ -265,16 +265,9 @@ class RobotAgent:
                 break
             ps["done"].add(k)
             # (a leg begun is not replanned: what it travelled of it is in its poses already)
-            if leg.planner == "ca-fmm" and self._begins()[k] >= self.last_t - 1e-9:
-                path, used = self._leg_path(k)
-                if used != rd["used"][k]:
-                    rd["used"][k] = used
-                    if not np.array_equal(path, rd["legs"][k]):
-                        rd["legs"][k] = path
-                        rd["revised"].add(k)
-                        self.revisions += 1
-                        changed = True
-                        out.append(self._note(f"{self.cfg.robot}: plan {self.seq}: leg {k} replanned in the revision pass from priority {ps['from']}: its coverage changed"))
+            if leg.planner == "ca-fmm" and self._begins()[k] >= self.last_t - 1e-9 and self._replan(k):
+                changed = True
+                out.append(self._note(f"{self.cfg.robot}: plan {self.seq}: leg {k} replanned in the revision pass from priority {ps['from']}: its coverage changed"))
             out.append(("path", self._path_msg(k, float(leg.depart), rd["legs"][k], max(self.last_t, rd["t0"]))))
         if changed:
             self._set_rows()
@@ -314,17 +307,9 @@ class RobotAgent:
             first = min(lacked)
             for k in sorted(k for k in rd["legs"] if rd["plan"].legs[k].priority > first):
                 leg = rd["plan"].legs[k]
-                if leg.planner != "ca-fmm" or self._begins()[k] < self.last_t - 1e-9:
+                if leg.planner != "ca-fmm" or self._begins()[k] < self.last_t - 1e-9 or not self._replan(k):
                     continue
-                path, used = self._leg_path(k)
-                if used == rd["used"][k]:
-                    continue
-                rd["used"][k] = used
-                if np.array_equal(path, rd["legs"][k]):
-                    continue
-                rd["legs"][k] = path
-                rd["revised"].add(k)
-                self.revisions += 1
+                path = rd["legs"][k]
                 self._start_pass(int(leg.priority))
                 rd["pass"]["done"].add(k)
                 self._set_rows()
@@ -341,17 +326,39 @@ class RobotAgent:
         """The peers' legs of this plan heard so far with a priority below ``priority``."""
         return [leg for (sq, q), leg in self.heard.items() if sq == self.seq and q < priority]
 
-    def _leg_path(self, k: int) -> tuple[np.ndarray, tuple]:
+    def _coverage(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(sources, standing) of CA-FMM leg ``k``, from the peers' legs heard before it."""
+        leg = self.round["plan"].legs[k]
+        return leg_coverage(self.base, self._before(leg.priority), self.cfg.robot, leg.relays)
+
+    def _leg_path(self, k: int, coverage: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, tuple]:
+        """Leg ``k``'s path and the coverage it used (``coverage``: :meth:`_coverage`, if known)."""
         legs = self.round["plan"].legs
         leg = legs[k]
         pos = self.round["start"] if k == 0 else np.asarray(legs[k - 1].target, float)
         target = np.asarray(leg.target, float)
         if leg.planner != "ca-fmm":
             return self._planner.leg_path(pos, target, leg.planner), ()
-        before = self._before(leg.priority)
-        sources, standing = leg_coverage(self.base, before, self.cfg.robot, leg.relays)
+        sources, standing = self._coverage(k) if coverage is None else coverage
         path = self._planner.leg_path(pos, target, "ca-fmm", sources, standing)
         return path, (point_tuples(sources), point_tuples(standing))
+
+    def _replan(self, k: int) -> bool:
+        """CA-FMM leg ``k`` planned again if its coverage changed (solved only then); True
+        when its path changed."""
+        rd = self.round
+        coverage = self._coverage(k)
+        used = (point_tuples(coverage[0]), point_tuples(coverage[1]))
+        if used == rd["used"][k]:
+            return False
+        rd["used"][k] = used
+        path, _ = self._leg_path(k, coverage)
+        if np.array_equal(path, rd["legs"][k]):
+            return False
+        rd["legs"][k] = path
+        rd["revised"].add(k)
+        self.revisions += 1
+        return True
 
     def _advance(self, force: bool = False) -> list[tuple[str, dict]]:
         """Plan the legs whose peers' paths are in (all of them when ``force``), in order;
