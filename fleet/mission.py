@@ -109,7 +109,7 @@ def run_mission(scn: Scenario, algorithm: str, cache: FieldCache | None = None, 
         rows = rows_now()
         # The mission's last tick: every robot at its end (the base station's finished()).
         end = tick * np.ceil(max(float(r[-1, 0]) for r in rows) / tick - 1e-9) if rows else 0.0
-        sensed = [first_sensed(rows, [(w.start, w.end) for w in ev.walls], ev.time, end, tick, sensing_range) for ev in pending]
+        sensed = first_sensed(rows, [(ev.time, [(w.start, w.end) for w in ev.walls]) for ev in pending], end, tick, sensing_range)
         known = [t for t in sensed if t is not None]
         if not known:
             break  # no robot comes near the walls left: the mission never learns of them

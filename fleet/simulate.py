@@ -113,20 +113,25 @@ def segment_distance(p: ArrayLike, a: ArrayLike, b: ArrayLike) -> np.ndarray:
     return np.hypot(e[..., 0], e[..., 1])
 
 
-def first_sensed(rows: Sequence[np.ndarray], segments: Sequence[tuple[Point, Point]], after: float, until: float,
-                 tick: float = TICK, sensing_range: float = SENSING_RANGE) -> float | None:
-    """The first clock tick t = k * ``tick`` with ``after`` <= t <= ``until`` at which some
-    robot (trajectory ``rows``) is within ``sensing_range`` of one of ``segments``; None
-    when no robot comes that near. This is when a mission learns of a wall its map
-    lacks: the robot agents check it at every tick (robot_agent ``_sense``)."""
-    k0 = int(np.ceil(after / tick - 1e-9))
+def first_sensed(rows: Sequence[np.ndarray], walls: Sequence[tuple[float, Sequence[tuple[Point, Point]]]], until: float,
+                 tick: float = TICK, sensing_range: float = SENSING_RANGE) -> list[float | None]:
+    """For each ``(after, segments)`` of ``walls``: the first clock tick t = k * ``tick``
+    with ``after`` <= t <= ``until`` at which some robot (trajectory ``rows``) is within
+    ``sensing_range`` of one of the segments; None when no robot comes that near. This
+    is when a mission learns of a wall its map lacks: the robot agents check it at every
+    tick (robot_agent ``_sense``). The robots' positions are sampled once for all."""
+    if not rows or not walls:
+        return [None] * len(walls)
+    k0 = int(np.ceil(min(a for a, _ in walls) / tick - 1e-9))
     k1 = int(np.floor(until / tick + 1e-9))
-    if k1 < k0 or not rows or not segments:
-        return None
-    ts = tick * np.arange(k0, k1 + 1)
+    ts = tick * np.arange(k0, max(k0, k1 + 1))
     P = positions_at(rows, ts)  # (K, R, 2)
-    near = np.zeros(len(ts), dtype=bool)
-    for a, b in segments:
-        near |= (segment_distance(P, a, b) <= sensing_range).any(axis=1)
-    hit = np.flatnonzero(near)
-    return float(ts[hit[0]]) if len(hit) else None
+    out: list[float | None] = []
+    for after, segments in walls:
+        due = ts >= tick * np.ceil(after / tick - 1e-9) - 1e-9
+        hit = np.zeros(len(ts), dtype=bool)
+        for a, b in segments:
+            hit |= (segment_distance(P, a, b) <= sensing_range).any(axis=1)
+        k = np.flatnonzero(due & hit)
+        out.append(float(ts[k[0]]) if len(k) else None)
+    return out
