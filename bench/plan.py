@@ -5,7 +5,7 @@ t_fmm: one scikit-fmm travel_time on the scenario's grid, measured in this run.
   Targets: 30 goals <= 100 t_fmm, 100 goals <= 400 t_fmm, growth about linear.
 - One RSS field, one transmitter, 700 x 500 cells, 60 walls. Target: <= 1 t_fmm there.
 
-Usage: python bench/plan.py [--goals 15 30 60 100] [--repeat 3]
+Usage: python bench/plan.py [--goals 15 30 60 100] [--repeat 3] [--only field|plan]
 """
 
 from __future__ import annotations
@@ -82,21 +82,33 @@ def field_grid() -> Grid:
     return Grid(np.zeros((ny, nx), np.uint8), res).with_walls(np.array(segs), rng.choice([1, 2], 60, p=[0.7, 0.3]))
 
 
-def bench_field():
+def bench_field(repeat=9):
     print("== coverage: one RSS field, 700 x 500 cells at 0.1 m, 60 walls")
     g = field_grid()
     p = SignalParams()
     tx = np.array([35.05, 25.03])
-    tf = t_fmm(g.shape, g.resolution, repeat=5)
+    phi = np.ones(g.shape)
+    phi[g.shape[0] // 2, g.shape[1] // 2] = -1
+    speed = np.ones(g.shape)
     # The same cells as an image map (no vector walls): the ray-casting raster rule.
-    for name, grid in (("exact (vector walls)", g), ("raster (image map)", g.with_material(g.material))):
-        rss_field(grid, p, tx)
-        ts = []
-        for _ in range(5):
+    raster = g.with_material(g.material)
+    runs = {
+        "t_fmm": lambda: skfmm.travel_time(phi, speed, dx=g.resolution),
+        "exact (vector walls)": lambda: rss_field(g, p, tx),
+        "raster (image map)": lambda: rss_field(raster, p, tx),
+    }
+    ts: dict[str, list[float]] = {k: [] for k in runs}
+    for f in runs.values():
+        f()
+    # Interleaved, so that a loaded machine slows t_fmm and the fields alike.
+    for _ in range(repeat):
+        for name, f in runs.items():
             t = time.perf_counter()
-            rss_field(grid, p, tx)
-            ts.append(time.perf_counter() - t)
-        s = statistics.median(ts)
+            f()
+            ts[name].append(time.perf_counter() - t)
+    tf = statistics.median(ts.pop("t_fmm"))
+    for name, v in ts.items():
+        s = statistics.median(v)
         print(f"{name}: t_fmm = {tf * 1e3:.1f} ms, field = {s * 1e3:.1f} ms = {s / tf:.2f} x t_fmm (target <= 1)")
 
 
@@ -104,9 +116,12 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--goals", type=int, nargs="+", default=[15, 30, 60, 100])
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--only", choices=["field", "plan"], help="run one of the two benchmarks")
     a = ap.parse_args()
-    bench_field()
-    bench_plan(a.goals, a.repeat)
+    if a.only != "plan":
+        bench_field()
+    if a.only != "field":
+        bench_plan(a.goals, a.repeat)
 
 
 if __name__ == "__main__":

@@ -250,6 +250,19 @@ def max_link_range(params: SignalParams) -> float:
 
 
 RAY_SPACING = 0.75  # [cells] image maps: largest gap between neighbouring rays, at the far corner
+_BLOCK_SAMPLES = 1 << 16  # image maps: ray samples per block (the block's arrays stay in cache)
+_BLOCK_CELLS = 1 << 15  # image maps: cells per block of rows
+
+
+def _raster_codes(grid: Grid) -> np.ndarray:
+    """:func:`_padded` with CONCRETE and GLASS kept and every other code FREE (the only
+    materials whose runs count), flattened, uint8 (cached on the grid)."""
+    pad = getattr(grid, "_padded_codes", None)
+    if pad is None:
+        p = _padded(grid)
+        pad = np.where((p == Material.CONCRETE) | (p == Material.GLASS), p, Material.FREE).astype(np.uint8)
+        object.__setattr__(grid, "_padded_codes", pad)
+    return pad
 
 
 def rss_field(grid: Grid, params: SignalParams, tx: ArrayLike) -> np.ndarray:
@@ -274,6 +287,42 @@ def rss_field(grid: Grid, params: SignalParams, tx: ArrayLike) -> np.ndarray:
         nc, ng = field_crossings(grid.vector, tx, xs, ys, (Material.CONCRETE, Material.GLASS))
         d = np.hypot(xs[None, :] - tx[0], ys[:, None] - tx[1])
         return params.tx_power_dbm - _loss(d, nc, ng, params)
+    return _raster_field(grid, params, tx)
+
+
+def _raster_field(grid: Grid, params: SignalParams, tx: np.ndarray) -> np.ndarray:
+    """:func:`rss_field` on an image map: eq. 1 as :func:`_loss` computes it, by rows."""
+    runs, logd = _raster_runs(grid, tx)
+    ny, nx = grid.shape
+    res = np.empty((ny, nx), np.float64)
+    tn_los, tn_nlos = 10.0 * params.n_los, 10.0 * params.n_nlos
+    rows = max(_BLOCK_CELLS // nx, 1)
+    for i0 in range(0, ny, rows):
+        n = runs[i0 : i0 + rows]
+        o = res[i0 : i0 + rows]
+        np.multiply(np.where(n > 0, tn_nlos, tn_los), logd[i0 : i0 + rows], out=o)
+        np.add(params.l0_db, o, out=o)
+        o += (n & 0xFFFF) * params.wall_db
+        o += (n >> 16) * params.glass_db
+        np.subtract(params.tx_power_dbm, o, out=o)
+    return res
+
+
+def _raster_runs(grid: Grid, tx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Wall runs from ``tx`` to every cell centre of an image map along its nearest ray
+    (:func:`rss_field`): (ny, nx) int32, concrete in the low 16 bits and glass in the
+    high ones; and log10 of each cell's distance [m], clamped to 1 m.
+
+    The runs are counted by array operations on blocks of rays (each block's arrays
+    small enough to stay in cache), each block sampled only as far as the farthest
+    cell that reads one of its rays. The samples, their float32 positions and the
+    counts are those of the plain formulation (every ray sampled to the far corner,
+    one cumulative sum over all), bit for bit: tests/test_signal.py keeps that as the
+    reference.
+    """
+    ny, nx = grid.shape
+    r = grid.resolution
+    x0, y0 = grid.origin
     # Work in cell units of the padded grid.
     tj = (tx[0] - x0) / r + 1.0
     ti = (tx[1] - y0) / r + 1.0
@@ -281,41 +330,90 @@ def rss_field(grid: Grid, params: SignalParams, tx: ArrayLike) -> np.ndarray:
     rmax = float(np.hypot(corners[:, 0] - tj, corners[:, 1] - ti).max()) + 1.0
     nsamp = int(np.ceil(rmax * SAMPLES_PER_CELL)) + 1
     nrays = max(int(np.ceil(2.0 * np.pi * rmax / RAY_SPACING)), 8)
-    theta = (np.arange(nrays, dtype=np.float64) * (2.0 * np.pi / nrays))
-    dist = (np.arange(nsamp, dtype=np.float32) / np.float32(SAMPLES_PER_CELL))
-    c = np.cos(theta).astype(np.float32)[:, None]
-    s_ = np.sin(theta).astype(np.float32)[:, None]
-    fj = np.float32(tj) + c * dist
-    fi = np.float32(ti) + s_ * dist
-    np.clip(fj, 0, nx + 1, out=fj)
-    np.clip(fi, 0, ny + 1, out=fi)
-    lin = fi.astype(np.int32)
-    lin *= nx + 2
-    lin += fj.astype(np.int32)
-    del fj, fi
-    codes = _padded(grid)[lin]
-    del lin
-    # Per cell: nearest ray and sample.
+    theta = np.arange(nrays, dtype=np.float64) * (2.0 * np.pi / nrays)
+    dist = np.arange(nsamp, dtype=np.float32) / np.float32(SAMPLES_PER_CELL)
+    cos = np.cos(theta).astype(np.float32)[:, None]
+    sin = np.sin(theta).astype(np.float32)[:, None]
+
+    # Per cell: nearest ray and sample, and log10 of the distance [m] (clamped to 1 m).
     cj = (np.arange(nx, dtype=np.float64) + 1.5) - tj
     ci = (np.arange(ny, dtype=np.float64) + 1.5) - ti
-    dxc, dyc = np.meshgrid(cj, ci)
-    dcell = np.hypot(dxc, dyc)
-    ray = np.rint(np.arctan2(dyc, dxc) * (nrays / (2.0 * np.pi))).astype(np.int64) % nrays
-    k = np.minimum(np.rint(dcell * SAMPLES_PER_CELL).astype(np.int64), nsamp - 1)
-    flat = ray * nsamp + k
-    # Run starts of both materials in one int32 (glass in the high half): one cumsum.
-    start = np.zeros(codes.shape, dtype=np.int32)
-    for m, weight in ((Material.CONCRETE, 1), (Material.GLASS, 1 << 16)):
-        hit = codes == m
-        st = np.empty_like(hit)
-        st[:, 0] = hit[:, 0]
-        np.greater(hit[:, 1:], hit[:, :-1], out=st[:, 1:])
-        if weight == 1:
-            start += st
-        else:
-            start += st.astype(np.int32) << 16
-    cum = np.cumsum(start, axis=1, dtype=np.int32).ravel()[flat]
-    return params.tx_power_dbm - _loss(dcell * r, cum & 0xFFFF, cum >> 16, params)
+    ray = np.empty((ny, nx), np.intp)
+    k = np.empty((ny, nx), np.intp)
+    logd = np.empty((ny, nx), np.float64)
+    rows = max(_BLOCK_CELLS // nx, 1)
+    fbuf = np.empty((rows, nx))
+    dbuf = np.empty((rows, nx))
+    for i0 in range(0, ny, rows):
+        i1 = min(i0 + rows, ny)
+        f, d = fbuf[: i1 - i0], dbuf[: i1 - i0]
+        np.arctan2(ci[i0:i1, None], cj[None, :], out=f)
+        f *= nrays / (2.0 * np.pi)
+        np.rint(f, out=f)
+        rr = ray[i0:i1]
+        np.copyto(rr, f, casting="unsafe")
+        np.add(rr, nrays, out=rr, where=rr < 0)  # % nrays: rint(...) lies in [-nrays / 2, nrays / 2]
+        np.hypot(cj[None, :], ci[i0:i1, None], out=d)
+        np.multiply(d, SAMPLES_PER_CELL, out=f)
+        np.rint(f, out=f)
+        np.minimum(f, nsamp - 1, out=f)
+        np.copyto(k[i0:i1], f, casting="unsafe")
+        d *= r
+        np.maximum(d, 1.0, out=d)
+        np.log10(d, out=logd[i0:i1])
+
+    # Blocks of rays, each sampled up to the farthest sample a cell reads on it.
+    block = max(_BLOCK_SAMPLES // nsamp, 1)
+    nb = -(-nrays // block)
+    need = np.zeros(nb * block, np.intp)
+    np.maximum.at(need, ray.ravel(), k.ravel())  # one dtype: ufunc.at's fast loop
+    kb = need.reshape(nb, block).max(axis=1) + 1
+    first = np.zeros(nb + 1, np.int64)  # of each block in ``cum``
+    np.cumsum(kb * block, out=first[1:])
+    # Each ray's first sample in ``cum``; the block's rays are rows of kb[b] samples.
+    ray_at = (first[:-1, None] + np.arange(block)[None, :] * kb[:, None]).ravel()
+    cum = np.empty(int(first[-1]), np.int32)
+    pad = _raster_codes(grid)
+    W = nx + 2
+    n_max = block * int(kb.max())
+    fj_b, fi_b = np.empty(n_max, np.float32), np.empty(n_max, np.float32)
+    lin_b, col_b = np.empty(n_max, np.int32), np.empty(n_max, np.int32)
+    codes_b, st_b = np.empty(n_max, np.uint8), np.empty(n_max, np.uint8)
+    ne_b = np.empty(n_max, bool)
+    tjf, tif = np.float32(tj), np.float32(ti)
+    for b in range(nb):
+        r0, r1 = b * block, min((b + 1) * block, nrays)
+        K = int(kb[b])
+        n = (r1 - r0) * K
+        shape = (r1 - r0, K)
+        fj, fi = fj_b[:n].reshape(shape), fi_b[:n].reshape(shape)
+        np.multiply(cos[r0:r1], dist[:K], out=fj)
+        fj += tjf
+        np.multiply(sin[r0:r1], dist[:K], out=fi)
+        fi += tif
+        np.clip(fj, 0, nx + 1, out=fj)
+        np.clip(fi, 0, ny + 1, out=fi)
+        lin, col = lin_b[:n].reshape(shape), col_b[:n].reshape(shape)
+        np.copyto(lin, fi, casting="unsafe")
+        lin *= W
+        np.copyto(col, fj, casting="unsafe")
+        lin += col
+        codes = codes_b[:n].reshape(shape)
+        np.take(pad, lin, out=codes, mode="clip")  # in range: "clip" only skips the check
+        # A run of material m starts where the code is m and the previous one is not:
+        # st = m there, else 0; its weight is 1 for concrete, 1 << 16 for glass.
+        st = st_b[:n].reshape(shape)
+        ne = ne_b[: n - (r1 - r0)].reshape(r1 - r0, K - 1)
+        np.not_equal(codes[:, 1:], codes[:, :-1], out=ne)
+        np.multiply(codes[:, 1:], ne, out=st[:, 1:])
+        st[:, 0] = codes[:, 0]
+        out = cum[first[b] : first[b] + n].reshape(shape)
+        np.copyto(out, st)
+        np.right_shift(out, 1, out=col)
+        col *= (1 << 16) - 2
+        out += col
+        np.cumsum(out, axis=1, out=out)
+    return cum[ray_at[ray] + k], logd
 
 
 def measure_rss(grid: Grid, params: SignalParams, p: ArrayLike, q: ArrayLike, rng: np.random.Generator) -> np.ndarray:

@@ -257,6 +257,95 @@ def test_rss_field_agrees_with_rss(office, which, kind):
     assert 0.02 < (exact >= P.gamma_dbm).mean() < 0.98
 
 
+def _reference_raster_field(grid, params, tx):
+    """rss_field on an image map in its plain formulation (fleet 0.x before issue 23):
+    every ray sampled to the far corner, the run starts of each material marked on
+    all samples, one cumulative sum. Returns (field, concrete runs, glass runs)."""
+    from fleet.signal import RAY_SPACING, SAMPLES_PER_CELL, _loss, _padded
+
+    tx = np.asarray(tx, dtype=float)
+    ny, nx = grid.shape
+    r = grid.resolution
+    x0, y0 = grid.origin
+    tj = (tx[0] - x0) / r + 1.0
+    ti = (tx[1] - y0) / r + 1.0
+    corners = np.array([[1.0, 1.0], [nx + 1.0, 1.0], [1.0, ny + 1.0], [nx + 1.0, ny + 1.0]])
+    rmax = float(np.hypot(corners[:, 0] - tj, corners[:, 1] - ti).max()) + 1.0
+    nsamp = int(np.ceil(rmax * SAMPLES_PER_CELL)) + 1
+    nrays = max(int(np.ceil(2.0 * np.pi * rmax / RAY_SPACING)), 8)
+    theta = np.arange(nrays, dtype=np.float64) * (2.0 * np.pi / nrays)
+    dist = np.arange(nsamp, dtype=np.float32) / np.float32(SAMPLES_PER_CELL)
+    fj = np.float32(tj) + np.cos(theta).astype(np.float32)[:, None] * dist
+    fi = np.float32(ti) + np.sin(theta).astype(np.float32)[:, None] * dist
+    np.clip(fj, 0, nx + 1, out=fj)
+    np.clip(fi, 0, ny + 1, out=fi)
+    codes = _padded(grid)[fi.astype(np.int32) * (nx + 2) + fj.astype(np.int32)]
+    dxc, dyc = np.meshgrid((np.arange(nx) + 1.5) - tj, (np.arange(ny) + 1.5) - ti)
+    dcell = np.hypot(dxc, dyc)
+    ray = np.rint(np.arctan2(dyc, dxc) * (nrays / (2.0 * np.pi))).astype(np.int64) % nrays
+    k = np.minimum(np.rint(dcell * SAMPLES_PER_CELL).astype(np.int64), nsamp - 1)
+    counts = []
+    for m in (Material.CONCRETE, Material.GLASS):
+        hit = codes == m
+        start = np.concatenate([hit[:, :1], hit[:, 1:] & ~hit[:, :-1]], axis=1)
+        counts.append(np.cumsum(start, axis=1)[ray, k])
+    return params.tx_power_dbm - _loss(dcell * r, counts[0], counts[1], params), counts[0], counts[1]
+
+
+def _random_raster(rng):
+    """A seeded random image-map grid: speckle, or wall strokes of both materials, and
+    now and then an unknown code (it counts as free)."""
+    ny, nx = (int(v) for v in rng.integers(1, 90, 2))
+    mat = np.zeros((ny, nx), np.uint8)
+    if rng.random() < 0.5:
+        mat[rng.random((ny, nx)) < rng.uniform(0, 0.4)] = Material.CONCRETE
+        mat[rng.random((ny, nx)) < rng.uniform(0, 0.2)] = Material.GLASS
+    else:
+        for _ in range(int(rng.integers(0, 12))):
+            i, j = int(rng.integers(0, ny)), int(rng.integers(0, nx))
+            h, w = (int(rng.integers(1, 30)), int(rng.integers(1, 3)))[:: 1 if rng.random() < 0.5 else -1]
+            mat[i : i + h, j : j + w] = rng.integers(1, 3)
+    if rng.random() < 0.15:
+        mat[rng.random((ny, nx)) < 0.05] = 3
+    res = float(rng.choice([0.05, 0.1, 0.25, 0.3, 1.0]))
+    return Grid(mat, res, tuple(float(v) for v in rng.uniform(-10, 10, 2)))
+
+
+def test_raster_field_equals_the_plain_formulation_on_random_maps():
+    # The blocked, trimmed ray casting counts the same runs as the plain one, cell by
+    # cell, and gives the same field bit for bit (tx inside, on the edge, outside).
+    from fleet.signal import _raster_runs
+
+    rng = np.random.default_rng(2323)
+    seen = np.zeros(2, np.int64)
+    for trial in range(80):
+        g = _random_raster(rng)
+        ny, nx = g.shape
+        p = SignalParams(wall_db=float(rng.uniform(0, 20)), glass_db=float(rng.uniform(0, 5)), n_nlos=float(rng.uniform(1, 3)))
+        for tx in (
+            np.asarray(g.origin) + rng.uniform(-0.3, 1.3, 2) * [g.width, g.height],
+            np.asarray(g.origin) + [0.0, g.height],
+        ):
+            want, wc, wg = _reference_raster_field(g, p, tx)
+            runs, _ = _raster_runs(g, tx)
+            np.testing.assert_array_equal(runs & 0xFFFF, wc, err_msg=f"concrete, trial {trial}")
+            np.testing.assert_array_equal(runs >> 16, wg, err_msg=f"glass, trial {trial}")
+            got = rss_field(g, p, tx)
+            assert got.dtype == want.dtype and got.tobytes() == want.tobytes(), trial
+            seen += [wc.max(), wg.max()]
+    assert (seen > 0).all()  # both materials were crossed
+
+
+def test_raster_field_equals_the_plain_formulation_on_an_office(office):
+    # A real floor plan's cells, large enough for many blocks of rays.
+    scn, g = office
+    img = g.with_material(g.material)
+    for tx in (np.asarray(scn.base_station, float), scn.goal_array[3], np.array([-4.0, 3.0])):
+        want, wc, wg = _reference_raster_field(img, P, tx)
+        assert wc.max() > 2 and wg.max() > 0
+        assert rss_field(img, P, tx).tobytes() == want.tobytes()
+
+
 # ------------------------------------------------------------------ measurements
 
 
