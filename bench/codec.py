@@ -3,7 +3,7 @@
 The baseline for moving fleet/messages.py to msgspec (issue 23, item 3).
 
 - codec: one pose message (``foxglove.PoseInFrame`` as a robot publishes it, a 4-point
-  trail) and one clock message, each call timed in batches, median over the batches:
+  trail) and one clock message, each call's CPU time in batches (interleaved), median:
   decode + validate to a dict (``fleet.messages.decode``, what the processes call on
   every message), to a typed record (``PoseMsg.decode``), and encode (validated) from a
   record and from a dict; against ``json.loads`` / ``json.dumps`` of the same object.
@@ -24,6 +24,7 @@ import json
 import statistics
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -33,16 +34,20 @@ from mission import _pingpong_bare, _pingpong_fleet  # noqa: E402  (bench/missio
 from fleet.messages import Pose3D, PoseMsg, Timestamp, decode, encode, key_for  # noqa: E402
 
 
-def _per_call(f, batch: int, batches: int = 15) -> float:
-    """Median over ``batches`` of the mean time [s] of one call in a batch of ``batch``."""
-    f()
-    ts = []
+def _per_call(fs: dict[str, Callable[[], object]], batch: int, batches: int = 15) -> dict[str, float]:
+    """Per function: the median over ``batches`` of the mean CPU time [s] (this thread's,
+    so that other processes on a loaded machine do not count) of one call in a batch of
+    ``batch``; the functions' batches interleaved."""
+    ts: dict[str, list[float]] = {k: [] for k in fs}
+    for f in fs.values():
+        f()
     for _ in range(batches):
-        t = time.perf_counter()
-        for _ in range(batch):
-            f()
-        ts.append((time.perf_counter() - t) / batch)
-    return statistics.median(ts)
+        for name, f in fs.items():
+            t = time.thread_time()
+            for _ in range(batch):
+                f()
+            ts[name].append((time.thread_time() - t) / batch)
+    return {k: statistics.median(v) for k, v in ts.items()}
 
 
 def pose_record() -> PoseMsg:
@@ -56,21 +61,30 @@ def pose_record() -> PoseMsg:
 
 
 def bench_codec(batch: int) -> None:
-    print("== codec: one message, median of batches of", batch)
+    print(f"== codec: one message, CPU time of one call, median of interleaved batches of {batch}")
     pose = pose_record()
     pose_key = pose.key()
     pose_bytes = pose.encode()
     pose_dict = pose.to_dict()
     clock_key = key_for("bench", "clock")  # fleet.Clock has no record class
     clock_bytes = encode("fleet.Clock", {"mission": "bench", "tick": 25, "sim_time": 12.5, "dt": 0.5, "stop": False})
-    loads = _per_call(lambda: json.loads(pose_bytes), batch)
-    dumps = _per_call(lambda: json.dumps(pose_dict, separators=(",", ":")).encode(), batch)
+    t = _per_call({
+        "loads": lambda: json.loads(pose_bytes),
+        "dumps": lambda: json.dumps(pose_dict, separators=(",", ":")).encode(),
+        "clock loads": lambda: json.loads(clock_bytes),
+        "decode": lambda: decode(pose_key, pose_bytes),
+        "record": lambda: PoseMsg.decode(pose_bytes, pose_key),
+        "encode record": pose.encode,
+        "encode dict": lambda: encode(PoseMsg.SCHEMA, pose_dict),
+        "clock": lambda: decode(clock_key, clock_bytes),
+    }, batch)
+    loads, dumps = t["loads"], t["dumps"]
     rows = [
-        ("pose", "decode + validate -> dict (fleet.messages.decode)", _per_call(lambda: decode(pose_key, pose_bytes), batch), loads, "<= 5 us"),
-        ("pose", "decode + validate -> record (PoseMsg.decode)", _per_call(lambda: PoseMsg.decode(pose_bytes, pose_key), batch), loads, ""),
-        ("pose", "encode + validate <- record (PoseMsg.encode)", _per_call(pose.encode, batch), dumps, ""),
-        ("pose", "encode + validate <- dict (fleet.messages.encode)", _per_call(lambda: encode(PoseMsg.SCHEMA, pose_dict), batch), dumps, ""),
-        ("clock", "decode + validate -> dict", _per_call(lambda: decode(clock_key, clock_bytes), batch), _per_call(lambda: json.loads(clock_bytes), batch), ""),
+        ("pose", "decode + validate -> dict (fleet.messages.decode)", t["decode"], loads, "<= 5 us"),
+        ("pose", "decode + validate -> record (PoseMsg.decode)", t["record"], loads, ""),
+        ("pose", "encode + validate <- record (PoseMsg.encode)", t["encode record"], dumps, ""),
+        ("pose", "encode + validate <- dict (fleet.messages.encode)", t["encode dict"], dumps, ""),
+        ("clock", "decode + validate -> dict", t["clock"], t["clock loads"], ""),
     ]
     print(f"pose: {len(pose_bytes)} bytes; json.loads {loads * 1e6:.2f} us, json.dumps {dumps * 1e6:.2f} us (the x columns' baselines)")
     print(f"{'message':>7}  {'operation':<50} {'us':>7} {'x json':>7}  target")
