@@ -118,7 +118,7 @@ def _loss(d: ArrayLike, n_concrete: np.ndarray, n_glass: np.ndarray, p: SignalPa
     return p.l0_db + 10.0 * n * np.log10(d) + n_concrete * p.wall_db + n_glass * p.glass_db
 
 
-_CHUNK = 2_000_000  # samples per vectorised block: bounds memory to ~50 MB
+_CHUNK = 1 << 16  # image maps: samples per block of segments (the block's arrays stay in cache)
 SAMPLES_PER_CELL = 4.0  # image maps: samples at most a quarter cell apart
 
 
@@ -128,6 +128,17 @@ def _padded(grid: Grid) -> np.ndarray:
     if pad is None:
         pad = np.pad(grid.material, 1).ravel()
         object.__setattr__(grid, "_padded_flat", pad)
+    return pad
+
+
+def _raster_codes(grid: Grid) -> np.ndarray:
+    """:func:`_padded` with CONCRETE and GLASS kept and every other code FREE (the only
+    materials whose runs count), flattened, uint8 (cached on the grid)."""
+    pad = getattr(grid, "_padded_codes", None)
+    if pad is None:
+        p = _padded(grid)
+        pad = np.where((p == Material.CONCRETE) | (p == Material.GLASS), p, Material.FREE).astype(np.uint8)
+        object.__setattr__(grid, "_padded_codes", pad)
     return pad
 
 
@@ -169,29 +180,55 @@ def wall_crossings(grid: Grid, p: ArrayLike, q: ArrayLike) -> tuple[Any, Any]:
     length = np.hypot(dx, dy)  # in cells
     nsamp = np.maximum(np.ceil(length * SAMPLES_PER_CELL).astype(np.int64), 1) + 1
     order = np.argsort(nsamp, kind="stable")
-    pad = _padded(grid)
+    pad = _raster_codes(grid)
     W = nx + 2
+    n_max = min(max(_CHUNK, int(nsamp.max())), m * int(nsamp.max()))
+    t_b, fj_b, fi_b = (np.empty(n_max, np.float32) for _ in range(3))
+    lin_b, col_b = np.empty(n_max, np.int32), np.empty(n_max, np.int32)
+    codes_b, st_b = np.empty(n_max, np.uint8), np.empty(n_max, np.uint8)
+    ne_b = np.empty(n_max, bool)
     k = 0
     while k < m:
         # Sorted by length: size the block by its longest member.
         guess = min(k + max(_CHUNK // int(nsamp[order[k]]), 1), m)
         cnt = max(_CHUNK // int(nsamp[order[guess - 1]]), 1)
         idx = order[k : k + cnt]
-        s = int(nsamp[idx].max())
-        ns = nsamp[idx][:, None].astype(np.float32)
-        # Padding repeats the end point, which cannot start a new run.
-        t = np.minimum(np.arange(s, dtype=np.float32)[None, :] / np.maximum(ns - 1.0, 1.0), 1.0)
-        fj = ax[idx, None].astype(np.float32) + dx[idx, None].astype(np.float32) * t
-        fi = ay[idx, None].astype(np.float32) + dy[idx, None].astype(np.float32) * t
+        rows = len(idx)
+        s = int(nsamp[idx[-1]])
+        n = rows * s
+        ns = nsamp[idx][None, :].astype(np.float32)
+        # Sample j of segment i at [j, i] (samples along the first axis: the sums below
+        # run over long rows whatever the segments' length). Padding repeats the end
+        # point, which cannot start a new run; t >= 0, so clip is min(t, 1).
+        shape = (s, rows)
+        t = t_b[:n].reshape(shape)
+        np.divide(np.arange(s, dtype=np.float32)[:, None], np.maximum(ns - 1.0, 1.0), out=t)
+        np.clip(t, 0.0, 1.0, out=t)
+        fj, fi = fj_b[:n].reshape(shape), fi_b[:n].reshape(shape)
+        np.multiply(dx[None, idx].astype(np.float32), t, out=fj)
+        fj += ax[None, idx].astype(np.float32)
+        np.multiply(dy[None, idx].astype(np.float32), t, out=fi)
+        fi += ay[None, idx].astype(np.float32)
         np.clip(fj, 0, nx + 1, out=fj)
         np.clip(fi, 0, ny + 1, out=fi)
-        lin = fi.astype(np.int32)
+        lin, col = lin_b[:n].reshape(shape), col_b[:n].reshape(shape)
+        np.copyto(lin, fi, casting="unsafe")
         lin *= W
-        lin += fj.astype(np.int32)
-        codes = pad[lin]
-        for out, mat in ((nc, Material.CONCRETE), (ng, Material.GLASS)):
-            hit = codes == mat
-            out[idx] = hit[:, 0] + (hit[:, 1:] & ~hit[:, :-1]).sum(axis=1)
+        np.copyto(col, fj, casting="unsafe")
+        lin += col
+        codes = codes_b[:n].reshape(shape)
+        np.take(pad, lin, out=codes, mode="clip")  # in range: "clip" only skips the check
+        # Run starts after the first sample: st = the code where it differs from the
+        # one before, else 0; its sums are concrete + 2 glass, and of (st >> 1) glass.
+        ne = ne_b[: n - rows].reshape(s - 1, rows)
+        np.not_equal(codes[1:], codes[:-1], out=ne)
+        st = st_b[: n - rows].reshape(s - 1, rows)
+        np.multiply(codes[1:], ne, out=st)
+        both = st.sum(axis=0, dtype=np.int32)
+        np.right_shift(st, 1, out=st)
+        glass = st.sum(axis=0, dtype=np.int32)
+        nc[idx] = both - 2 * glass + (codes[0] == Material.CONCRETE)
+        ng[idx] = glass + (codes[0] == Material.GLASS)
         k += cnt
     if scalar:
         return int(nc[0]), int(ng[0])
@@ -252,17 +289,6 @@ def max_link_range(params: SignalParams) -> float:
 RAY_SPACING = 0.75  # [cells] image maps: largest gap between neighbouring rays, at the far corner
 _BLOCK_SAMPLES = 1 << 16  # image maps: ray samples per block (the block's arrays stay in cache)
 _BLOCK_CELLS = 1 << 15  # image maps: cells per block of rows
-
-
-def _raster_codes(grid: Grid) -> np.ndarray:
-    """:func:`_padded` with CONCRETE and GLASS kept and every other code FREE (the only
-    materials whose runs count), flattened, uint8 (cached on the grid)."""
-    pad = getattr(grid, "_padded_codes", None)
-    if pad is None:
-        p = _padded(grid)
-        pad = np.where((p == Material.CONCRETE) | (p == Material.GLASS), p, Material.FREE).astype(np.uint8)
-        object.__setattr__(grid, "_padded_codes", pad)
-    return pad
 
 
 def rss_field(grid: Grid, params: SignalParams, tx: ArrayLike) -> np.ndarray:

@@ -336,6 +336,50 @@ def test_raster_field_equals_the_plain_formulation_on_random_maps():
     assert (seen > 0).all()  # both materials were crossed
 
 
+def _reference_raster_crossings(grid, a, b):
+    """wall_crossings on an image map in its plain formulation (before issue 23): the
+    segments a -> b (already ordered) sampled in one block, runs of each material."""
+    from fleet.signal import SAMPLES_PER_CELL, _padded
+
+    r = grid.resolution
+    ny, nx = grid.shape
+    x0, y0 = grid.origin
+    ax, ay = (a[:, 0] - x0) / r + 1.0, (a[:, 1] - y0) / r + 1.0
+    dx, dy = (b[:, 0] - x0) / r + 1.0 - ax, (b[:, 1] - y0) / r + 1.0 - ay
+    ns = np.maximum(np.ceil(np.hypot(dx, dy) * SAMPLES_PER_CELL).astype(np.int64), 1) + 1
+    t = np.minimum(np.arange(ns.max(), dtype=np.float32)[None, :] / np.maximum(ns[:, None].astype(np.float32) - 1.0, 1.0), 1.0)
+    fj = np.clip(ax[:, None].astype(np.float32) + dx[:, None].astype(np.float32) * t, 0, nx + 1)
+    fi = np.clip(ay[:, None].astype(np.float32) + dy[:, None].astype(np.float32) * t, 0, ny + 1)
+    codes = _padded(grid)[fi.astype(np.int32) * (nx + 2) + fj.astype(np.int32)]
+    out = []
+    for m in (Material.CONCRETE, Material.GLASS):
+        hit = codes == m
+        out.append(hit[:, 0] + (hit[:, 1:] & ~hit[:, :-1]).sum(axis=1))
+    return out
+
+
+def test_raster_wall_crossings_equal_the_plain_formulation_on_random_maps():
+    # Blocks in cache, samples along the first axis: the same counts, segment by segment,
+    # for segments of every length (zero, inside, leaving the map, far outside).
+    rng = np.random.default_rng(2324)
+    seen = np.zeros(2, np.int64)
+    for trial in range(60):
+        g = _random_raster(rng)
+        o, size = np.asarray(g.origin), np.array([g.width, g.height])
+        m = int(rng.integers(1, 3000))
+        p = o + rng.uniform(-0.2, 1.2, (m, 2)) * size
+        q = p + rng.normal(0, 1, (m, 2)) * size * rng.choice([0.0, 0.05, 0.5, 2.0], (m, 1))
+        nc, ng = wall_crossings(g, p, q)
+        swap = (p[:, 0] > q[:, 0]) | ((p[:, 0] == q[:, 0]) & (p[:, 1] > q[:, 1]))
+        a, b = np.where(swap[:, None], q, p), np.where(swap[:, None], p, q)
+        wc, wg = _reference_raster_crossings(g, a, b)
+        np.testing.assert_array_equal(nc, wc, err_msg=f"concrete, trial {trial}")
+        np.testing.assert_array_equal(ng, wg, err_msg=f"glass, trial {trial}")
+        assert wall_crossings(g, p[0], q[0]) == (int(wc[0]), int(wg[0]))
+        seen += [wc.max(), wg.max()]
+    assert (seen > 0).all()
+
+
 def test_raster_field_equals_the_plain_formulation_on_an_office(office):
     # A real floor plan's cells, large enough for many blocks of rays.
     scn, g = office
