@@ -52,6 +52,7 @@ class LaunchConfig:
     recover: str = "back"  # every robot's --recover
     foxglove: str | None = None  # [HOST:]PORT: the base station serves a live view there
     refit: tuple = ()  # the base station's --refit options (empty: no refit)
+    ros2: tuple = ()  # the base station's --ros2 options (empty: no ROS 2 view)
 
 
 def spawn_base(cfg: LaunchConfig, port: int, mission: str, log: str, extra=()) -> subprocess.Popen:
@@ -112,7 +113,7 @@ def launch(cfg: LaunchConfig) -> int:
     # them ignored (started in a shell's background or under nohup); the children then
     # start with them at their default, not ignored.
     with InterruptSignals():
-        base = spawn_base(cfg, port, mission, log, extra=zc + fg + tuple(cfg.refit))
+        base = spawn_base(cfg, port, mission, log, extra=zc + fg + tuple(cfg.refit) + tuple(cfg.ros2))
         robots: list[subprocess.Popen] = []
         procs = [base]
         try:

@@ -18,6 +18,7 @@ from fleet.messages import MessageError, decode, encode, key_for, parse_key, sch
 from fleet.metrics import MissionMetrics
 from fleet.recording import LogError, Recorder
 from fleet.refit import RefitConfig
+from fleet.ros2.rmw_zenoh import Ros2Config, ros2_live
 from fleet.scenario import load_scenario, scenario_to_dict
 from fleet.transport import Bus, TransportConfig
 
@@ -52,6 +53,7 @@ class BaseConfig:
     pace: float = 0.0  # simulated seconds per wall-clock second; 0: as fast as the robots go
     foxglove: tuple[str, int] | None = None  # (host, port) of a live view, fed what the log gets
     refit: RefitConfig | None = None  # --refit: refit the signal model to the robots' RSS, replan when it breaks the plan
+    ros2: Ros2Config | None = None  # --ros2: the mission's ROS 2 view (rmw_zenoh format), fed what the log gets
 
 
 class _Stop(Exception):
@@ -115,9 +117,10 @@ class BaseStationProcess:
         outcome = None
         with self.stop:
             try:
-                with live_view(cfg.foxglove, self.out) as live, Recorder(self.log_path) as rec, Bus(cfg.transport) as bus:
+                with live_view(cfg.foxglove, self.out) as live, ros2_live(cfg.ros2, self.out, name="fleet_base") as ros2, \
+                        Recorder(self.log_path) as rec, Bus(cfg.transport) as bus:
                     self.recorder = rec
-                    self.rec = tee(rec, live)  # the live view (if any) is fed every message the log gets
+                    self.rec = tee(tee(rec, live), ros2)  # the live views (if any) are fed every message the log gets
                     self.bus = bus
                     self._open()
                     try:

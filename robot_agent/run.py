@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from fleet.errors import FleetError
 from fleet.interrupt import StopSignals
 from fleet.messages import MessageError, decode, encode, key_for, parse_key, schema_for_kind
+from fleet.ros2.rmw_zenoh import Ros2Config, ros2_live
 from fleet.transport import Bus, TransportConfig
 
 from .node import AgentConfig, RobotAgent
@@ -33,6 +34,7 @@ class RobotConfig:
     idle_timeout: float = 120.0  # [s] without a clock tick before giving up
     recover: str = "back"  # on losing the link: "back" drives back to its last connected point, "hold" stands
     peer_wait: float = 5.0  # [s] without a new peer's path while a CA-FMM leg waits for some
+    ros2: Ros2Config | None = None  # --ros2: its own messages also as ROS 2 topics (rmw_zenoh format)
 
 
 def _discover(bus: Bus, deadline: float) -> str | None:
@@ -90,11 +92,13 @@ class RobotProcess:
         self.pace = _Pace()
         self.back: tuple[float, float] | None = None  # driving back cut off from the clock: (wall time it is there, sim time it is there)
         self.waiting_since: float | None = None  # wall time its plan began to wait for peers' paths
+        self.ros2 = None  # its ROS 2 view (--ros2), fed what it publishes
 
     def run(self) -> int:
         cfg, me = self.cfg, self.me
-        with self.stop, Bus(cfg.transport) as bus:
+        with self.stop, Bus(cfg.transport) as bus, ros2_live(cfg.ros2, sys.stderr, name=f"fleet_{me}", what=f"robot {me}") as ros2:
             self.bus = bus
+            self.ros2 = ros2
             code = self._join()
             if code is not None:
                 return code
@@ -143,7 +147,10 @@ class RobotProcess:
 
     def publish(self, items) -> None:
         for kind, obj in items:
-            self.bus.put(key_for(self.mission, kind, self.me), encode(schema_for_kind(kind), obj))
+            key, payload = key_for(self.mission, kind, self.me), encode(schema_for_kind(kind), obj)
+            self.bus.put(key, payload)
+            if self.ros2 is not None:
+                self.ros2.write(key, "", payload, 0)
 
     def say(self) -> None:
         """The agent's notes, on stderr."""

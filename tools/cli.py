@@ -18,6 +18,8 @@ from fleet.files import read_yaml_file, write_output
 from fleet.live import foxglove_address
 from fleet.transport import add_transport_options, transport_from_options
 
+from .cli_ros2 import add_ros2_options, ros2_args, ros2_from_options
+
 __all__ = ["main"]
 
 EXIT_USAGE = 2
@@ -220,7 +222,7 @@ def cmd_basestation(a) -> int:
         raise ScenarioError(f"{load_check}: no such file")
     _check_clock(a)
     return run(BaseConfig(a.scenario, a.algorithm, a.mission, transport_from_options(a), a.log, a.seed, a.dt, timeout=a.timeout, progress=not a.quiet,
-                          pace=a.pace, stall_timeout=a.stall_timeout, foxglove=foxglove_address(a.foxglove), refit=_refit_config(a)))
+                          pace=a.pace, stall_timeout=a.stall_timeout, foxglove=foxglove_address(a.foxglove), refit=_refit_config(a), ros2=ros2_from_options(a)))
 
 
 def cmd_robot(a) -> int:
@@ -236,7 +238,8 @@ def cmd_robot(a) -> int:
         raise FleetError(f"--base-timeout: must be a finite number > 0, got {a.base_timeout}")
     if not math.isfinite(a.peer_wait) or a.peer_wait < 0:
         raise FleetError(f"--peer-wait: must be a finite number >= 0, got {a.peer_wait}")
-    return run(RobotConfig(a.id, a.mission, transport_from_options(a), a.seed, base_timeout=a.base_timeout, recover=a.recover, peer_wait=a.peer_wait))
+    return run(RobotConfig(a.id, a.mission, transport_from_options(a), a.seed, base_timeout=a.base_timeout, recover=a.recover, peer_wait=a.peer_wait,
+                          ros2=ros2_from_options(a)))
 
 
 def cmd_router(a) -> int:
@@ -277,9 +280,10 @@ def cmd_mission(a) -> int:
     _check_clock(a)
     foxglove_address(a.foxglove)  # a bad address or a missing foxglove-sdk is reported before any process starts
     refit = _refit_config(a)  # bad --refit-* values are reported before any process starts
+    ros2_from_options(a)  # a bad --ros2 domain too
     return launch(LaunchConfig(a.scenario, a.algorithm, a.log, a.seed, a.mission, a.timeout, quiet_robots=not a.verbose, zenoh_config=a.zenoh_config,
                                pace=a.pace, stall_timeout=a.stall_timeout, recover=a.recover, foxglove=a.foxglove,
-                               refit=_refit_args(a) if refit is not None else ()))
+                               refit=_refit_args(a) if refit is not None else (), ros2=ros2_args(a)))
 
 
 # ------------------------------------------------------------------ parser
@@ -420,6 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_refit(ms)
     _add_clock(ms)
     _add_foxglove(ms, "the mission (map, robots, paths, links, goals, relays, events)")
+    add_ros2_options(ms, "the mission (the base station publishes every robot's topics)")
     ms.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config for every process (user/password, TLS; see docs/security.md); "
                     "its mode then applies to every process (peer mode: each should listen on tcp/127.0.0.1:0 so robots can link "
                     "to each other; without a file the base station is the router and the robots its clients)")
@@ -439,6 +444,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_refit(bs)
     _add_clock(bs)
     _add_foxglove(bs, "the mission (map, robots, paths, links, goals, relays, events)")
+    add_ros2_options(bs, "the mission (every robot's topics, as the base station receives them)")
     add_transport_options(bs, "Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (default tcp/127.0.0.1:<any>)", "Zenoh endpoint to connect to, e.g. a zenohd router")
     bs.set_defaults(func=cmd_basestation)
 
@@ -457,6 +463,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "CA-FMM leg waits for the paths of the peers' legs planned before it (the plan's priority order); past "
                     "that it is planned from the paths it has, and the robot says so on stderr (default 5)")
     add_transport_options(rb, "Zenoh endpoint to listen on (default tcp/127.0.0.1:<any>)", "Zenoh endpoint of the base station or router, e.g. tcp/HOST:7447")
+    add_ros2_options(rb, "this robot's pose, paths and RSS")
     rb.set_defaults(func=cmd_robot)
 
     ro = sub.add_parser("router", help="a Zenoh router (stand-in for zenohd, field set-up)", description="Run a Zenoh "

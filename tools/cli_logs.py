@@ -271,6 +271,9 @@ def cmd_replay(a) -> int:
         check_name(a.mission, "--mission name")
     speed = _speed(a.speed)
     foxglove = foxglove_address(a.foxglove)
+    from .cli_ros2 import ros2_from_options
+
+    ros2 = ros2_from_options(a)
     if a.wait is not None and a.wait < 0:
         raise FleetError(f"--wait: must be >= 0, got {a.wait}")
     if a.rss and rerun_out is None:
@@ -292,6 +295,11 @@ def cmd_replay(a) -> int:
         served, came, dropped = serve_foxglove(ml, foxglove, speed=speed, wait=60.0 if a.wait is None else a.wait)
         pace = "as fast as possible" if math.isinf(speed) else f"at {speed:g}x the logged pace"
         print(f"served {served} messages to Foxglove {pace}" + (f"; {dropped} dropped (the server fell behind)" if dropped else ""))
+    if ros2 is not None:
+        from .cli_ros2 import serve_ros2
+
+        fed, published = serve_ros2(ml, ros2, lambda items: paced(items, speed))
+        print(f"published {published} ROS 2 messages (from {fed} logged) on ROS domain {ros2.domain} through {ros2.router}")
     if a.zenoh:
         sent, skipped, matched = republish(ml, transport_from_options(a), mission=a.mission, speed=speed, wait=2.0 if a.wait is None else a.wait)
         target = f"fleet/{a.mission or ml.mission}/**"
@@ -492,7 +500,10 @@ def register(sub) -> None:
     rp.add_argument("--mission", metavar="NEW", help="with --zenoh: republish under this mission name (keys and mission fields rewritten)")
     rp.add_argument("--foxglove", metavar="[HOST:]PORT", help="serve the log live over the Foxglove WebSocket protocol on PORT, at --speed "
                     "(127.0.0.1 unless HOST is given); open ws://HOST:PORT in the Foxglove app")
-    rp.add_argument("--speed", default="1", metavar="1|10|max", help="with --zenoh or --foxglove: pace factor on the logged receive times, or max (default 1)")
+    from .cli_ros2 import add_ros2_options
+
+    add_ros2_options(rp, "the log (its ROS 2 view, paced by --speed)")
+    rp.add_argument("--speed", default="1", metavar="1|10|max", help="with --zenoh, --foxglove or --ros2: pace factor on the logged receive times, or max (default 1)")
     rp.add_argument("--wait", type=float, default=None, metavar="S", help="wait up to S seconds for a subscriber before publishing "
                     "(default 2 with --zenoh, 60 for a Foxglove viewer with --foxglove)")
     add_transport_options(rp, "Zenoh endpoint to listen on (default tcp/127.0.0.1:<any>)", "Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 or a router")

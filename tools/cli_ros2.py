@@ -6,7 +6,49 @@ from pathlib import Path
 
 from fleet.errors import FleetError
 
-__all__ = ["register", "cmd_export"]
+__all__ = ["register", "cmd_export", "add_ros2_options", "ros2_from_options", "ros2_args", "serve_ros2"]
+
+_ROS2_HELP = ("also publish {what} as ROS 2 topics in rmw_zenoh's wire format on ROS domain DOMAIN (default 0), through the "
+              "Zenoh router of --ros2-router, so that `ros2 topic list/echo` and RViz with RMW_IMPLEMENTATION=rmw_zenoh_cpp "
+              "see them (README, Use with ROS 2); the mission's own topics are unchanged")
+
+
+def add_ros2_options(p, what: str = "the mission") -> None:
+    """``--ros2 [DOMAIN]`` and ``--ros2-router ENDPOINT`` on a parser."""
+    p.add_argument("--ros2", nargs="?", type=int, const=0, default=None, metavar="DOMAIN", help=_ROS2_HELP.format(what=what))
+    p.add_argument("--ros2-router", default=None, metavar="ENDPOINT", help="with --ros2: the Zenoh router ROS 2 nodes use "
+                   "(default tcp/127.0.0.1:7447, rmw_zenoh's: ros2 run rmw_zenoh_cpp rmw_zenohd, or fleet router --listen tcp/127.0.0.1:7447)")
+
+
+def ros2_from_options(a):
+    """The :class:`fleet.ros2.rmw_zenoh.Ros2Config` of the options (None without --ros2)."""
+    from fleet.ros2.rmw_zenoh import DEFAULT_ROUTER, Ros2Config, check_domain
+
+    if a.ros2 is None:
+        if a.ros2_router is not None:
+            raise FleetError("--ros2-router: needs --ros2")
+        return None
+    return Ros2Config(check_domain(a.ros2), a.ros2_router or DEFAULT_ROUTER)
+
+
+def ros2_args(a) -> tuple:
+    """The --ros2 options again, for a child process (fleet mission -> its base station)."""
+    if a.ros2 is None:
+        return ()
+    return ("--ros2", str(a.ros2)) + (("--ros2-router", a.ros2_router) if a.ros2_router else ())
+
+
+def serve_ros2(ml, cfg, pace, *, out=None) -> tuple[int, int]:
+    """Publish a log's ROS 2 view live (``fleet replay --ros2``), each message when
+    ``pace`` (``tools.cli_logs.paced`` at the replay's speed) lets it through. Returns
+    (mission messages fed, ROS 2 messages published)."""
+    from fleet.ros2.rmw_zenoh import ros2_live
+
+    items = [(m.topic, m.schema_name, m.data, m.log_time_ns) for m in ml.messages]
+    with ros2_live(cfg, out, name="fleet_replay", what=f"the log of mission {ml.mission}", block=True) as live:
+        for topic, schema_name, data, t in pace(items):
+            live.write(topic, schema_name, data, t)
+    return len(items), live.node.published
 
 
 def cmd_export(a) -> int:
