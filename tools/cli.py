@@ -18,7 +18,7 @@ from fleet.files import read_yaml_file, write_output
 from fleet.live import foxglove_address
 from fleet.transport import add_transport_options, transport_from_options
 
-from .cli_ros2 import add_ros2_options, ros2_args, ros2_from_options
+from .cli_ros2 import add_bridge_options, add_ros2_options, ros2_args, ros2_from_options
 
 __all__ = ["main"]
 
@@ -238,8 +238,15 @@ def cmd_robot(a) -> int:
         raise FleetError(f"--base-timeout: must be a finite number > 0, got {a.base_timeout}")
     if not math.isfinite(a.peer_wait) or a.peer_wait < 0:
         raise FleetError(f"--peer-wait: must be a finite number >= 0, got {a.peer_wait}")
-    return run(RobotConfig(a.id, a.mission, transport_from_options(a), a.seed, base_timeout=a.base_timeout, recover=a.recover, peer_wait=a.peer_wait,
-                          ros2=ros2_from_options(a)))
+    cfg = RobotConfig(a.id, a.mission, transport_from_options(a), a.seed, base_timeout=a.base_timeout, recover=a.recover, peer_wait=a.peer_wait,
+                      ros2=ros2_from_options(a))
+    if a.ros2_robot is not None:
+        from robot_agent.bridge import run_bridge
+
+        from .cli_ros2 import bridge_from_options
+
+        return run_bridge(cfg, bridge_from_options(a))
+    return run(cfg)
 
 
 def cmd_router(a) -> int:
@@ -464,6 +471,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "that it is planned from the paths it has, and the robot says so on stderr (default 5)")
     add_transport_options(rb, "Zenoh endpoint to listen on (default tcp/127.0.0.1:<any>)", "Zenoh endpoint of the base station or router, e.g. tcp/HOST:7447")
     add_ros2_options(rb, "this robot's pose, paths and RSS")
+    add_bridge_options(rb)
     rb.set_defaults(func=cmd_robot)
 
     ro = sub.add_parser("router", help="a Zenoh router (stand-in for zenohd, field set-up)", description="Run a Zenoh "

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from fleet.errors import FleetError
 
-__all__ = ["register", "cmd_export", "add_ros2_options", "ros2_from_options", "ros2_args", "serve_ros2"]
+__all__ = ["register", "cmd_export", "add_ros2_options", "ros2_from_options", "ros2_args", "serve_ros2", "add_bridge_options", "bridge_from_options"]
 
 _ROS2_HELP = ("also publish {what} as ROS 2 topics in rmw_zenoh's wire format on ROS domain DOMAIN (default 0), through the "
               "Zenoh router of --ros2-router, so that `ros2 topic list/echo` and RViz with RMW_IMPLEMENTATION=rmw_zenoh_cpp "
@@ -25,10 +26,39 @@ def ros2_from_options(a):
     from fleet.ros2.rmw_zenoh import DEFAULT_ROUTER, Ros2Config, check_domain
 
     if a.ros2 is None:
-        if a.ros2_router is not None:
-            raise FleetError("--ros2-router: needs --ros2")
+        if a.ros2_router is not None and getattr(a, "ros2_robot", None) is None:
+            raise FleetError("--ros2-router: needs --ros2" + (" or --ros2-robot" if hasattr(a, "ros2_robot") else ""))
         return None
     return Ros2Config(check_domain(a.ros2), a.ros2_router or DEFAULT_ROUTER)
+
+
+def add_bridge_options(p) -> None:
+    """``fleet robot --ros2-robot NAMESPACE`` and its tuning options."""
+    p.add_argument("--ros2-robot", metavar="NAMESPACE", help="bridge to a real ROS 2 (Nav2) robot instead of simulating the motion: "
+                   "send the plan's next point on NAMESPACE/goal_pose (geometry_msgs/PoseStamped, frame map) and the leg's path on "
+                   "NAMESPACE/fleet_path (nav_msgs/Path), take the pose from NAMESPACE/amcl_pose (PoseWithCovarianceStamped) and, "
+                   "when the robot publishes one, the RSS from NAMESPACE/fleet_rss (fleet_msgs/RssReport); a tick is answered once "
+                   "the robot is within --ros2-tolerance of the plan. ROS domain and router: --ros2 DOMAIN, --ros2-router. "
+                   "Exit status 6 when the robot publishes no pose for --ros2-lease seconds (the base station then finds it lost)")
+    p.add_argument("--ros2-tolerance", type=float, default=0.5, metavar="M", help="with --ros2-robot: how near the plan's position the robot must be for a tick [m] (default 0.5)")
+    p.add_argument("--ros2-lookahead", type=float, default=1.0, metavar="S", help="with --ros2-robot: how far ahead on the plan goal_pose is [s of mission time] (default 1)")
+    p.add_argument("--ros2-lease", type=float, default=2.0, metavar="S", help="with --ros2-robot: seconds without a pose from the robot before it counts as lost (default 2)")
+
+
+def bridge_from_options(a):
+    """The :class:`robot_agent.bridge.BridgeConfig` of ``--ros2-robot`` and its options."""
+    from fleet.ros2.rmw_zenoh import DEFAULT_ROUTER, Ros2Config, check_domain
+    from robot_agent.bridge import BridgeConfig
+
+    for name in ("ros2_tolerance", "ros2_lookahead", "ros2_lease"):
+        v = getattr(a, name)
+        if not math.isfinite(v) or v <= 0:
+            raise FleetError(f"--{name.replace('_', '-')}: must be a finite number > 0, got {v}")
+    ns = a.ros2_robot
+    if not ns or any(c not in "/_" and not c.isalnum() for c in ns) or "//" in ns:
+        raise FleetError(f"--ros2-robot: {ns!r} is not a ROS namespace (letters, digits, '_' and '/', e.g. /robot1)")
+    ros2 = Ros2Config(check_domain(0 if a.ros2 is None else a.ros2), a.ros2_router or DEFAULT_ROUTER)
+    return BridgeConfig("/" + ns.strip("/"), ros2, tolerance=a.ros2_tolerance, lookahead=a.ros2_lookahead, lease=a.ros2_lease)
 
 
 def ros2_args(a) -> tuple:
