@@ -27,6 +27,7 @@ import argparse
 import shutil
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -130,6 +131,9 @@ def main() -> None:
             stats.update(export_rosbag2(read_mission_log(log, rss=False) if read else ml, out))
 
         t_exp = best(lambda: export(False), a.repeat)
+        c0 = time.process_time()
+        export(False)
+        c_exp = time.process_time() - c0  # CPU s of this process: less sensitive to the others' load
         t_cmd = best(lambda: export(True), a.repeat)
         n = stats["messages"]
         print(f"log {log.name}: {n_log} logged messages -> {n} ROS 2 messages on {len(stats['by_topic'])} topics "
@@ -138,6 +142,7 @@ def main() -> None:
         print(f"{'bare mcap read (logged msgs)':34s} {n_log / t_bare:10.0f} {1.0:12.2f}")
         print(f"{'export (ROS 2 msgs written)':34s} {n / t_exp:10.0f} {(n / t_exp) / (n_log / t_bare):12.2f}")
         print(f"{'read + export (whole command)':34s} {n / t_cmd:10.0f} {(n / t_cmd) / (n_log / t_bare):12.2f}")
+        print(f"{'export per CPU second':34s} {n / c_exp:10.0f}")
         print(f"target: export >= 20000 msg/s: {'met' if n / t_exp >= 20000 else 'MISSED'}")
 
 

@@ -228,3 +228,31 @@ def test_bad_ros2_options_exit_2(tmp_path):
 
     assert main(["replay", str(DATA), "--ros2", "300"]) == 2
     assert main(["replay", str(DATA), "--ros2-router", "tcp/127.0.0.1:1"]) == 2
+
+
+@pytest.mark.slow
+def test_zenoh_ros2_sdk_lists_the_topics_with_their_types():
+    """A second, independent peer: zenoh-ros2-sdk's `ros2 topic list --show-types`
+    (it discovers topics from the liveliness tokens alone)."""
+    from zenoh_ros2_sdk import get_topic_names_and_types
+
+    from fleet.recording import read_log
+
+    port = free_port()
+    router = _session("router", listen=(f"tcp/127.0.0.1:{port}",))
+    try:
+        with Ros2Live(Ros2Config(0, f"tcp/127.0.0.1:{port}"), "fleet_test") as live:
+            for m in read_log(DATA).messages[:300]:
+                live.write(m.topic, m.schema_name, m.data, m.log_time_ns)
+            deadline = time.monotonic() + 20
+            while live._queue.qsize() and time.monotonic() < deadline:
+                time.sleep(0.05)
+            topics = dict(get_topic_names_and_types(domain_id=0, router_ip="127.0.0.1", router_port=port, timeout=1.0))
+            assert get_topic_names_and_types(domain_id=1, router_ip="127.0.0.1", router_port=port, timeout=0.5) == []  # another domain sees none
+    finally:
+        router.close()
+    want = {"/clock": "rosgraph_msgs/msg/Clock", "/map": "nav_msgs/msg/OccupancyGrid", "/tf": "tf2_msgs/msg/TFMessage", "/rosout": "rcl_interfaces/msg/Log",
+            "/fleet/map_markers": "visualization_msgs/msg/MarkerArray", "/fleet/r0/pose": "geometry_msgs/msg/PoseStamped",
+            "/fleet/r0/path": "nav_msgs/msg/Path", "/fleet/r0/rss": "fleet_msgs/msg/RssReport"}
+    for topic, typ in want.items():
+        assert topics.get(topic) == [typ], (topic, topics.get(topic))

@@ -23,7 +23,7 @@ import msgspec
 from fleet.errors import FleetError
 from fleet.messages import MessageError, parse_key
 from fleet.ros2 import types as rt
-from fleet.ros2.view import Ros2View
+from fleet.ros2.view import ROS2_VIEW_VERSION, Ros2View
 
 from .logdata import MissionLog
 
@@ -62,6 +62,7 @@ def export_rosbag2(ml: MissionLog, out) -> dict:
             writer.set_custom_data("fleet.mission", ml.mission)
             writer.set_custom_data("fleet.algorithm", ml.algorithm)
             writer.set_custom_data("fleet.time", "simulation time [s] from the mission start")
+            writer.set_custom_data("fleet.ros2_view", str(ROS2_VIEW_VERSION))
             for m in ml.messages:
                 topic = m.topic
                 if topic == "/log":
@@ -87,7 +88,8 @@ def export_rosbag2(ml: MissionLog, out) -> dict:
                 for o in outs:
                     conn = conns.get(o.topic)
                     if conn is None:
-                        conn = conns[o.topic] = writer.add_connection(o.topic, o.msgtype, typestore=ts)
+                        # (definitions and hashes computed once per type, not per topic)
+                        conn = conns[o.topic] = writer.add_connection(o.topic, o.msgtype, msgdef=rt.msgdef(o.msgtype), rihs01=rt.type_hash(o.msgtype))
                     writer.write(conn, int(round(o.t * 1e9)), serialize(o.msg, o.msgtype))
                     counts[o.topic] = counts.get(o.topic, 0) + 1
                     stats["messages"] += 1

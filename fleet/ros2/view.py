@@ -41,7 +41,9 @@ import numpy as np
 from ..walls import Wall
 from .types import RSS_REPORT, cls, make, stamp
 
-__all__ = ["Out", "Ros2View", "TOPIC_TYPES", "robot_topics", "MAP_FRAME"]
+__all__ = ["Out", "Ros2View", "TOPIC_TYPES", "robot_topics", "MAP_FRAME", "ROS2_VIEW_VERSION"]
+
+ROS2_VIEW_VERSION = 1  # the topics, types and frames below (docs/contracts.md, "ROS 2 view")
 
 MAP_FRAME = "map"
 POSE = "geometry_msgs/msg/PoseStamped"
