@@ -60,6 +60,7 @@ TOPIC_TYPES = {"/clock": CLOCK, "/map": GRID, "/fleet/map_markers": MARKERS, "/f
 # rcl_interfaces/msg/Log levels of foxglove.Log levels (0 unknown .. 5 fatal)
 # the classes of the hot paths, looked up once
 _POINT = cls("geometry_msgs/msg/Point")
+_RSS = cls(RSS_REPORT)
 
 _LEVELS = {0: 20, 1: 10, 2: 20, 3: 30, 4: 40, 5: 50}
 _WARN_EVENTS = {"robot_lost", "mission_aborted", "obstacle"}
@@ -183,16 +184,15 @@ class Ros2View:
         x, y = obj["position"]
         x, y = float(x), float(y)
         peers = [-1 if m["peer"] == "base" else int(m["peer"][1:]) for m in ms]
-        px = [float(m["position"][0]) for m in ms]
-        py = [float(m["position"][1]) for m in ms]
-        rss = [float(m["rss_dbm"]) for m in ms]
-        report = cls(RSS_REPORT)(
+        cols = np.array([(m["position"][0], m["position"][1], m["rss_dbm"]) for m in ms], float).reshape(-1, 3).T.copy()  # rows contiguous
+        px, py, rss = cols
+        report = _RSS(
             header=_header(st), mission=str(obj.get("mission", "")), robot=robot, tick=int(obj.get("tick", 0)),
-            position=_point(x, y), peers=np.array(peers, np.int16), peer_x=np.array(px), peer_y=np.array(py), rss_dbm=np.array(rss),
+            position=_point(x, y), peers=np.array(peers, np.int16), peer_x=px, peer_y=py, rss_dbm=rss,
         )
         me = int(robot[1:])
         # each pair once (a robot and the base station, or a robot and a higher-numbered one)
-        self.links[robot] = [(x, y, px[k], py[k]) for k in range(len(ms)) if rss[k] >= self.gamma and peers[k] < me]
+        self.links[robot] = [(x, y, float(px[k]), float(py[k])) for k in range(len(ms)) if rss[k] >= self.gamma and peers[k] < me]
         return [Out(f"/fleet/{robot}/rss", RSS_REPORT, report, st)]
 
     def _links(self, st: float) -> Out:
