@@ -130,7 +130,7 @@ class Ros2View:
         self.obstacles: list[Wall] = []
         self.reached: set[int] = set()
         self.gamma = -70.0  # [dBm] the links drawn are those measured at or above it
-        self.links: dict[str, list] = {}  # robot -> [(x, y, peer x, peer y)] [m] of its last measured links
+        self.links: dict[str, list[tuple[float, float, float, float]]] = {}  # robot -> [(x, y, peer x, peer y)] [m] of its last measured links
 
     def message(self, kind: str, robot: str | None, obj: Mapping[str, Any], t: float | None = None) -> list[Out]:
         """The ROS 2 messages of one mission message: ``kind`` and ``robot`` as
