@@ -33,12 +33,15 @@ SCENARIO = {
 
 
 def _mission(tmp: Path, silent: dict | None = None):
-    """Run the bridged mission; (base station exit, bridge exits, the log)."""
+    """Run the bridged mission; (base station exit, bridge exits, the log, its output,
+    how many of r0's poses the ROS 2 side got)."""
     silent = silent or {}
     (tmp / "s.yaml").write_text(yaml.safe_dump(SCENARIO))
     ros_port, port = free_port(), free_port()
     router = zenoh.open(TransportConfig(mode="router", listen=(f"tcp/127.0.0.1:{ros_port}",)).zenoh_config())
     ros_router = f"tcp/127.0.0.1:{ros_port}"
+    seen: list[str] = []  # r0 runs with --ros2 too: its own pose, published as a ROS 2 topic
+    sub = router.declare_subscriber("0/fleet/r0/pose/**", lambda s: seen.append(str(s.key_expr)))
     log = tmp / "m.mcap"
     procs = []
     try:
@@ -53,7 +56,8 @@ def _mission(tmp: Path, silent: dict | None = None):
             procs.append(subprocess.Popen([sys.executable, str(ROOT / "harness" / "nav2_standin.py"), "--namespace", f"/robot{i}", "--start", str(x), str(y),
                                            "--router", ros_router, "--speed", str(PACE * 1.6), "--timeout", "240", *extra]))
             b = subprocess.Popen([sys.executable, "-m", "fleet", "robot", "--id", f"r{i}", "--mission", "bridge", "--mode", "client", "--connect", f"tcp/127.0.0.1:{port}",
-                                  "--ros2-robot", f"/robot{i}", "--ros2-router", ros_router], stderr=open(tmp / f"r{i}.err", "w"))
+                                  "--ros2-robot", f"/robot{i}", "--ros2-router", ros_router, *(["--ros2", "0"] if i == 0 else [])],
+                                 stderr=open(tmp / f"r{i}.err", "w"))
             procs.append(b)
             bridges.append(b)
         out, _ = base.communicate(timeout=300)
@@ -64,19 +68,22 @@ def _mission(tmp: Path, silent: dict | None = None):
             except subprocess.TimeoutExpired:
                 codes.append(None)
         out += "".join(f"\n--- r{i} stderr:\n" + (tmp / f"r{i}.err").read_text()[-1500:] for i in range(len(bridges)))
-        return base.returncode, codes, read_mission_log(log), out
+        return base.returncode, codes, read_mission_log(log), out, len(seen)
     finally:
         reap(procs)
+        sub.undeclare()
         router.close()
 
 
 @pytest.mark.slow
 def test_bridged_mission_visits_every_goal(tmp_path):
-    code, bridges, ml, out = _mission(tmp_path)
+    code, bridges, ml, out, ros2_r0 = _mission(tmp_path)
     assert code == 0, out[-3000:]
     assert bridges == [0, 0]
     assert sorted(v.goal for v in ml.visits) == [0, 1, 2]
     assert not ml.lost
+    logged_r0 = sum(1 for m in ml.messages if m.topic == "fleet/bridge/robot/r0/pose")
+    assert ros2_r0 == logged_r0 > 0  # fleet robot --ros2: every pose it sent, on ROS 2 too
     # the poses logged are the stand-ins' (the plan's within the tolerance, never equal all along)
     for i in range(2):
         poses = [m.obj for m in ml.messages if m.topic == f"fleet/bridge/robot/r{i}/pose"]
@@ -94,7 +101,7 @@ def test_bridged_mission_visits_every_goal(tmp_path):
 
 @pytest.mark.slow
 def test_a_robot_whose_pose_stops_is_lost(tmp_path):
-    code, bridges, ml, out = _mission(tmp_path, silent={1: 3.0})
+    code, bridges, ml, out, _ = _mission(tmp_path, silent={1: 3.0})
     assert bridges[1] == 6, bridges  # the bridge gave up on its robot
     assert 1 in ml.lost, out[-3000:]
     assert code in (0, 5), out[-3000:]

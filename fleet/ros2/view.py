@@ -32,6 +32,7 @@ named by its id (``r0``), its pose in ``map``. Stamps are the mission's simulati
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -130,6 +131,7 @@ class Ros2View:
         self.obstacles: list[Wall] = []
         self.reached: set[int] = set()
         self.gamma = -70.0  # [dBm] the links drawn are those measured at or above it
+        self._hdr: tuple[float, Any] = (math.nan, None)
         self.links: dict[str, list[tuple[float, float, float, float]]] = {}  # robot -> [(x, y, peer x, peer y)] [m] of its last measured links
 
     def message(self, kind: str, robot: str | None, obj: Mapping[str, Any], t: float | None = None) -> list[Out]:
@@ -172,7 +174,7 @@ class Ros2View:
     def _pose(self, robot: str, obj: Mapping[str, Any], st: float) -> list[Out]:
         pose = _pose(obj["pose"])
         p, q = pose.position, pose.orientation
-        header = _header(st)  # (shared: messages are never mutated)
+        header = self._header(st)
         tf = cls("geometry_msgs/msg/TransformStamped")(
             header=header, child_frame_id=robot,
             transform=cls("geometry_msgs/msg/Transform")(translation=cls("geometry_msgs/msg/Vector3")(x=p.x, y=p.y, z=p.z), rotation=q),
@@ -187,7 +189,7 @@ class Ros2View:
         cols = np.array([(m["position"][0], m["position"][1], m["rss_dbm"]) for m in ms], float).reshape(-1, 3).T.copy()  # rows contiguous
         px, py, rss = cols
         report = _RSS(
-            header=_header(st), mission=str(obj.get("mission", "")), robot=robot, tick=int(obj.get("tick", 0)),
+            header=self._header(st), mission=str(obj.get("mission", "")), robot=robot, tick=int(obj.get("tick", 0)),
             position=_point(x, y), peers=np.array(peers, np.int16), peer_x=px, peer_y=py, rss_dbm=rss,
         )
         me = int(robot[1:])
@@ -230,6 +232,13 @@ class Ros2View:
         return out
 
     # -- shared
+
+    def _header(self, st: float) -> Any:
+        """The ``map`` header at ``st``, one per sim time (every robot's messages of a tick
+        share it: messages are built, serialized and dropped, never mutated)."""
+        if self._hdr[0] != st:
+            self._hdr = (st, _header(st))
+        return self._hdr[1]
 
     def _log(self, st: float, level: int, name: str, text: str) -> Out:
         return Out("/rosout", LOG, make(LOG, stamp=stamp(st), level=level, name=name, msg=text, file="", function="", line=0), st)
