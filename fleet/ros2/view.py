@@ -132,7 +132,7 @@ class Ros2View:
         self.reached: set[int] = set()
         self.gamma = -70.0  # [dBm] the links drawn are those measured at or above it
         self._hdr: tuple[float, Any] = (math.nan, None)
-        self.links: dict[str, list[tuple[float, float, float, float]]] = {}  # robot -> [(x, y, peer x, peer y)] [m] of its last measured links
+        self.links: dict[str, list[tuple[Any, Any]]] = {}  # robot -> [(its Point, the peer's)] of its last measured links
 
     def message(self, kind: str, robot: str | None, obj: Mapping[str, Any], t: float | None = None) -> list[Out]:
         """The ROS 2 messages of one mission message: ``kind`` and ``robot`` as
@@ -188,22 +188,20 @@ class Ros2View:
         peers = [-1 if m["peer"] == "base" else int(m["peer"][1:]) for m in ms]
         cols = np.array([(m["position"][0], m["position"][1], m["rss_dbm"]) for m in ms], float).reshape(-1, 3).T.copy()  # rows contiguous
         px, py, rss = cols
+        here = _point(x, y)
         report = _RSS(
             header=self._header(st), mission=str(obj.get("mission", "")), robot=robot, tick=int(obj.get("tick", 0)),
-            position=_point(x, y), peers=np.array(peers, np.int16), peer_x=px, peer_y=py, rss_dbm=rss,
+            position=here, peers=np.array(peers, np.int16), peer_x=px, peer_y=py, rss_dbm=rss,
         )
         me = int(robot[1:])
         # each pair once (a robot and the base station, or a robot and a higher-numbered one)
-        self.links[robot] = [(x, y, float(px[k]), float(py[k])) for k in range(len(ms)) if rss[k] >= self.gamma and peers[k] < me]
+        self.links[robot] = [(here, _point(px[k], py[k])) for k in range(len(ms)) if rss[k] >= self.gamma and peers[k] < me]
         return [Out(f"/fleet/{robot}/rss", RSS_REPORT, report, st)]
 
     def _links(self, st: float) -> Out:
         """Every robot's links as it last measured them (>= gamma), one LINE_LIST."""
-        pts = []
-        for seg in self.links.values():
-            for x, y, qx, qy in seg:
-                pts += [_point(x, y, 0.05), _point(qx, qy, 0.05)]
-        marker = _marker(st, "links", 0, _LINE_LIST, pts, _color(0.24, 0.78, 0.35, 0.8), 0.05)
+        pts = [p for seg in self.links.values() for pair in seg for p in pair]  # (the points are never mutated: shared)
+        marker = _marker(st, "links", 0, _LINE_LIST, pts, _color(0.24, 0.78, 0.35, 0.8), 0.05, at=(0.0, 0.0, 0.05))
         return Out("/fleet/links", MARKERS, make(MARKERS, markers=[marker]), st)
 
     def _scenario(self, obj: Mapping[str, Any], st: float) -> list[Out]:
