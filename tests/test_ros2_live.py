@@ -238,6 +238,9 @@ def test_zenoh_ros2_sdk_lists_the_topics_with_their_types():
 
     from fleet.recording import read_log
 
+    want = {"/clock": "rosgraph_msgs/msg/Clock", "/map": "nav_msgs/msg/OccupancyGrid", "/tf": "tf2_msgs/msg/TFMessage", "/rosout": "rcl_interfaces/msg/Log",
+            "/fleet/map_markers": "visualization_msgs/msg/MarkerArray", "/fleet/r0/pose": "geometry_msgs/msg/PoseStamped",
+            "/fleet/r0/path": "nav_msgs/msg/Path", "/fleet/r0/rss": "fleet_msgs/msg/RssReport"}
     port = free_port()
     router = _session("router", listen=(f"tcp/127.0.0.1:{port}",))
     try:
@@ -247,12 +250,15 @@ def test_zenoh_ros2_sdk_lists_the_topics_with_their_types():
             deadline = time.monotonic() + 20
             while live._queue.qsize() and time.monotonic() < deadline:
                 time.sleep(0.05)
-            topics = dict(get_topic_names_and_types(domain_id=0, router_ip="127.0.0.1", router_port=port, timeout=1.0))
-            assert get_topic_names_and_types(domain_id=1, router_ip="127.0.0.1", router_port=port, timeout=0.5) == []  # another domain sees none
+            # (a discovery is a liveliness query from a fresh session: on a loaded machine
+            # one may end before every reply came, as `ros2 topic list` can; ask again)
+            deadline = time.monotonic() + 30
+            while True:
+                topics = dict(get_topic_names_and_types(domain_id=0, router_ip="127.0.0.1", router_port=port, timeout=2.0))
+                if set(want) <= set(topics) or time.monotonic() > deadline:
+                    break
+            assert get_topic_names_and_types(domain_id=1, router_ip="127.0.0.1", router_port=port, timeout=1.0) == []  # another domain sees none
     finally:
         router.close()
-    want = {"/clock": "rosgraph_msgs/msg/Clock", "/map": "nav_msgs/msg/OccupancyGrid", "/tf": "tf2_msgs/msg/TFMessage", "/rosout": "rcl_interfaces/msg/Log",
-            "/fleet/map_markers": "visualization_msgs/msg/MarkerArray", "/fleet/r0/pose": "geometry_msgs/msg/PoseStamped",
-            "/fleet/r0/path": "nav_msgs/msg/Path", "/fleet/r0/rss": "fleet_msgs/msg/RssReport"}
     for topic, typ in want.items():
         assert topics.get(topic) == [typ], (topic, topics.get(topic))
