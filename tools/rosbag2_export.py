@@ -39,7 +39,7 @@ def export_rosbag2(ml: MissionLog, out) -> dict:
     counts: ``messages`` written, ``by_topic``, ``skipped`` (log messages of no ROS 2
     topic), ``invalid`` (messages that could not be translated: a damaged or hand-made
     message; the rest goes in)."""
-    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 
     out = Path(out)
     if out.exists():
@@ -95,6 +95,9 @@ def export_rosbag2(ml: MissionLog, out) -> dict:
                     stats["messages"] += 1
         finally:
             writer.close()
+    except (OSError, WriterError) as e:
+        shutil.rmtree(out, ignore_errors=True)
+        raise Rosbag2Error(f"{out}: cannot write the bag: {e}") from None
     except BaseException:
         shutil.rmtree(out, ignore_errors=True)
         raise
