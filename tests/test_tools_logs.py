@@ -633,6 +633,17 @@ def test_a_message_version_1_log_reads_as_version_2():
     assert rc == 0 and "goal 0 reached by r1" in out and "invalid" not in out + err, out + err
 
 
+def test_replay_over_zenoh_without_a_subscriber_and_without_wait_says_so():
+    """No --wait and nobody subscribed: the replay waits its default 2 s, publishes
+    anyway and says that no subscriber showed up (it crashed with a TypeError, formatting
+    the missing --wait). A real Zenoh peer listens on loopback; it subscribes to nothing."""
+    port = free_port()
+    with Bus(TransportConfig(listen=(f"tcp/127.0.0.1:{port}",))):
+        rc, out, err = _run(["replay", V1_LOG, "--zenoh", "--speed", "max", "--connect", f"tcp/127.0.0.1:{port}"])
+    assert rc == 0, err
+    assert "no subscriber showed up within 2 s" in out, out
+
+
 def test_replay_says_the_robots_planned_their_paths_in_priority_order(logs):
     """Reading a mission log shows the distributed planning: each plan round's leg paths
     came from the robots' own topics, every CA-FMM leg after the legs before it."""

@@ -293,12 +293,13 @@ def cmd_replay(a) -> int:
         pace = "as fast as possible" if math.isinf(speed) else f"at {speed:g}x the logged pace"
         print(f"served {served} messages to Foxglove {pace}" + (f"; {dropped} dropped (the server fell behind)" if dropped else ""))
     if a.zenoh:
-        sent, skipped, matched = republish(ml, transport_from_options(a), mission=a.mission, speed=speed, wait=2.0 if a.wait is None else a.wait)
+        zenoh_wait = 2.0 if a.wait is None else a.wait
+        sent, skipped, matched = republish(ml, transport_from_options(a), mission=a.mission, speed=speed, wait=zenoh_wait)
         target = f"fleet/{a.mission or ml.mission}/**"
         pace = "as fast as possible" if math.isinf(speed) else f"at {speed:g}x the logged pace"
         note = f"; {skipped} skipped (/log and other topics outside the fleet key space)" if skipped else ""
         if not matched:
-            note += f"; no subscriber showed up within {a.wait:g} s"
+            note += f"; no subscriber showed up within {zenoh_wait:g} s"
         print(f"republished {sent} messages on {target} {pace}{note}")
     return 0
 
