@@ -10,6 +10,7 @@ base station still closes its log.
 from __future__ import annotations
 
 import ctypes
+import math
 import os
 import signal
 import subprocess
@@ -19,11 +20,16 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from basestation.run import EXIT_ABORTED, EXIT_INTERRUPTED
+from fleet.errors import FleetError
 from fleet.interrupt import InterruptSignals
-from fleet.scenario import load_scenario
+from fleet.live import foxglove_address
+from fleet.messages import check_name
+from fleet.names import ALGORITHMS, RECOVER_MODES, mission_name
+from fleet.refit import RefitConfig
+from fleet.scenario import Scenario, load_scenario
 from fleet.transport import free_port
 
-__all__ = ["LaunchConfig", "launch", "spawn_robot", "spawn_base", "stop_all", "wait_listening"]
+__all__ = ["LaunchConfig", "check_launch", "launch", "spawn_robot", "spawn_base", "stop_all", "wait_listening"]
 
 _PR_SET_PDEATHSIG = 1
 
@@ -100,10 +106,65 @@ def stop_all(procs, grace: float = 5.0) -> None:
             p.wait()
 
 
-def launch(cfg: LaunchConfig) -> int:
+_REFIT_FLAGS = {"--refit-every": ("every_reports", int), "--refit-seconds": ("every_seconds", float), "--refit-min": ("min_los", int)}
+
+
+def _check_refit(args: tuple) -> None:
+    """The base station's --refit options as ``LaunchConfig.refit`` holds them."""
+    if not args:
+        return
+    if args[0] != "--refit" or len(args) % 2 != 1:
+        raise FleetError(f"refit: expected ('--refit', [--refit-every K, --refit-seconds S, --refit-min M]), got {args!r}")
+    kw = {}
+    for flag, text in zip(args[1::2], args[2::2]):
+        if flag not in _REFIT_FLAGS:
+            raise FleetError(f"refit: unknown option {flag!r} (allowed: {', '.join(_REFIT_FLAGS)})")
+        field, kind = _REFIT_FLAGS[flag]
+        try:
+            kw[field] = kind(text)
+        except ValueError:
+            raise FleetError(f"{flag}: expected {'an integer' if kind is int else 'a number'}, got {text!r}") from None
+    if "min_los" in kw:
+        kw["min_nlos"] = kw["min_los"]
+    try:
+        RefitConfig(**kw)
+    except FleetError as e:
+        raise FleetError(f"--refit: {e}") from None
+
+
+def check_launch(cfg: LaunchConfig) -> tuple[Scenario, str, str]:
+    """(scenario, mission name, log path) of a mission, after checking everything the
+    base station and the robots would refuse: a bad item is a :class:`FleetError` naming
+    it, raised before any process starts. Without ``cfg.mission`` the mission is named
+    after the scenario (``fleet.names.mission_name``: 'office.a' -> 'office-a-<pid>')."""
+    if cfg.algorithm not in ALGORITHMS:
+        raise FleetError(f"--algorithm: unknown planner {cfg.algorithm!r} (one of {', '.join(ALGORITHMS)})")
+    if cfg.recover not in RECOVER_MODES:
+        raise FleetError(f"--recover: expected one of {', '.join(RECOVER_MODES)}, got {cfg.recover!r}")
+    for what, v, low in (("--timeout", cfg.timeout, 0.0), ("--stall-timeout", cfg.stall_timeout, 0.0)):
+        if not math.isfinite(v) or v <= low:
+            raise FleetError(f"{what}: must be a finite number > 0, got {v}")
+    if not math.isfinite(cfg.pace) or cfg.pace < 0:
+        raise FleetError(f"--pace: must be a finite number >= 0, got {cfg.pace}")
+    if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int):
+        raise FleetError(f"--seed: expected an integer, got {cfg.seed!r}")
+    if cfg.zenoh_config and not Path(cfg.zenoh_config).is_file():
+        raise FleetError(f"{cfg.zenoh_config}: no such Zenoh config file")
+    foxglove_address(cfg.foxglove)
+    _check_refit(tuple(cfg.refit))
     scn = load_scenario(cfg.scenario)
-    mission = cfg.mission or f"{scn.name}-{os.getpid()}"
+    mission = cfg.mission if cfg.mission is not None else mission_name(scn.name, str(os.getpid()))
+    check_name(mission, "mission name")
     log = cfg.log or str(Path("logs") / f"{mission}.mcap")
+    if Path(log).exists():
+        raise FleetError(f"{log}: already exists (logs are never overwritten)")
+    if Path(log).parent.exists() and not Path(log).parent.is_dir():
+        raise FleetError(f"{log}: {Path(log).parent} is not a directory")
+    return scn, mission, log
+
+
+def launch(cfg: LaunchConfig) -> int:
+    scn, mission, log = check_launch(cfg)  # before any process starts
     Path(log).parent.mkdir(parents=True, exist_ok=True)
     port = free_port()
     zc = ("--zenoh-config", cfg.zenoh_config) if cfg.zenoh_config else ()

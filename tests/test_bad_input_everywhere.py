@@ -37,7 +37,10 @@ def no_processes(monkeypatch, tmp_path):
     def refuse(*a, **k):
         raise _Started("a mission/base station/robot process would have started")
 
-    monkeypatch.setattr(basestation.launch, "launch", refuse)
+    # fleet mission's launcher checks everything before it spawns (check_launch): the
+    # spawning is what is stubbed, so those checks are under test too.
+    monkeypatch.setattr(basestation.launch, "spawn_base", refuse)
+    monkeypatch.setattr(basestation.launch, "spawn_robot", refuse)
     # basestation.run.run loads the scenario first (that is where a bad file is refused),
     # then opens the log and the Zenoh session: those two are stubbed.
     monkeypatch.setattr(basestation.run, "Recorder", refuse)

@@ -202,6 +202,15 @@ def _check_mission(name):
         check_name(name, "mission name")
 
 
+def _mission_of(scenario: str) -> str:
+    """The default mission name of ``fleet basestation``: the scenario's name, made a
+    mission name (fleet.names.mission_name: 'office.a' -> 'office-a')."""
+    from fleet.names import mission_name
+    from fleet.scenario import load_scenario
+
+    return mission_name(load_scenario(scenario).name)
+
+
 def _check_clock(a) -> None:
     if not math.isfinite(a.pace) or a.pace < 0:
         raise FleetError(f"--pace: must be a finite number >= 0, got {a.pace}")
@@ -219,7 +228,8 @@ def cmd_basestation(a) -> int:
     if not load_check.exists():
         raise ScenarioError(f"{load_check}: no such file")
     _check_clock(a)
-    return run(BaseConfig(a.scenario, a.algorithm, a.mission, transport_from_options(a), a.log, a.seed, a.dt, timeout=a.timeout, progress=not a.quiet,
+    mission = a.mission if a.mission is not None else _mission_of(a.scenario)
+    return run(BaseConfig(a.scenario, a.algorithm, mission, transport_from_options(a), a.log, a.seed, a.dt, timeout=a.timeout, progress=not a.quiet,
                           pace=a.pace, stall_timeout=a.stall_timeout, foxglove=foxglove_address(a.foxglove), refit=_refit_config(a)))
 
 
@@ -266,17 +276,7 @@ def cmd_router(a) -> int:
 def cmd_mission(a) -> int:
     from basestation.launch import LaunchConfig, launch
 
-    _check_mission(a.mission)
-    if a.log and Path(a.log).exists():
-        raise FleetError(f"{a.log}: already exists (logs are never overwritten)")
-    from fleet.scenario import load_scenario
-
-    load_scenario(a.scenario)  # bad input is reported here, before any process starts
-    if a.zenoh_config and not Path(a.zenoh_config).is_file():
-        raise FleetError(f"{a.zenoh_config}: no such Zenoh config file")
-    _check_clock(a)
-    foxglove_address(a.foxglove)  # a bad address or a missing foxglove-sdk is reported before any process starts
-    refit = _refit_config(a)  # bad --refit-* values are reported before any process starts
+    refit = _refit_config(a)  # the rest is checked by launch (check_launch) before any process starts
     return launch(LaunchConfig(a.scenario, a.algorithm, a.log, a.seed, a.mission, a.timeout, quiet_robots=not a.verbose, zenoh_config=a.zenoh_config,
                                pace=a.pace, stall_timeout=a.stall_timeout, recover=a.recover, foxglove=a.foxglove,
                                refit=_refit_args(a) if refit is not None else ()))
@@ -430,7 +430,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "record every message of the mission to MCAP. Robots join with `fleet robot`.", epilog=_exit_codes_help())
     bs.add_argument("scenario", help="scenario YAML (format v1); robots r0..rN-1 are expected, N from the scenario")
     bs.add_argument("--algorithm", "-a", default="dpa-fmm", choices=tuple(ALGORITHMS), help="planner (default dpa-fmm)")
-    bs.add_argument("--mission", help="mission name, the Zenoh namespace (default: the scenario name)")
+    bs.add_argument("--mission", help="mission name, the Zenoh namespace (default: the scenario name, each run of characters other than [A-Za-z0-9_-] made a '-')")
     bs.add_argument("--log", metavar="FILE", help="MCAP log (default logs/<mission>-<time>.mcap)")
     bs.add_argument("--seed", type=int, default=0, help="recorded; seeds the robots' multipath draws (default 0)")
     bs.add_argument("--dt", type=float, default=0.5, help="simulation time per clock tick [s] (default 0.5)")
