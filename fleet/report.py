@@ -81,8 +81,8 @@ def _world_fields(res: MissionResult) -> dict[str, Any]:
 
 
 def results_document(results: list[dict[str, Any]]) -> dict[str, Any]:
-    if len(results) == 1:
-        return results[0]
+    """The document of ``--algorithm all``: ``{"version": 1, "results": [...]}``, also
+    when only one planner gave a result (fewer robots than goals: DPA-FMM alone)."""
     return {"version": RESULT_VERSION, "results": results}
 
 

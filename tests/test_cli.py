@@ -12,7 +12,9 @@ import pytest
 import yaml
 
 from fleet.experiment import ROW_FIELDS
+from fleet.generate import random_office
 from fleet.planning import ALGORITHMS
+from fleet.scenario import scenario_to_dict
 from tools.cli import main
 
 SIGNAL_NAMES = {"tx_power_dbm", "l0_db", "n_los", "n_nlos", "wall_db", "glass_db", "sigma2_los", "sigma2_nlos", "gamma_dbm"}
@@ -110,6 +112,22 @@ def test_plan_one_algorithm_writes_one_object(planned, tmp_path, capsys):
     # same result as inside the 'all' document
     alld = json.loads(planned["out"].read_text())
     assert [r for r in alld["results"] if r["algorithm"] == "dpa-fmm"][0] == doc
+
+
+def test_plan_all_with_fewer_robots_writes_the_results_document(tmp_path, capsys):
+    """--algorithm all with fewer robots than goals: only DPA-FMM plans it, and the file
+    is still {"version": 1, "results": [...]} (docs/contracts.md; it was the bare object)."""
+    d = scenario_to_dict(random_office(4, 0, width=30.0, height=20.0, resolution=0.5))
+    d["robots"] = [d["base_station"]] * 3
+    scn, out = tmp_path / "few.yaml", tmp_path / "few.json"
+    scn.write_text(yaml.safe_dump(d))
+    assert main(["plan", str(scn), "-a", "all", "--json", str(out)]) == 0
+    assert "fmm needs one robot per goal" in capsys.readouterr().out
+    doc = json.loads(out.read_text())
+    assert set(doc) == {"version", "results"} and doc["version"] == 1
+    (r,) = doc["results"]
+    assert r["algorithm"] == "dpa-fmm" and r["scenario"] == d["name"] and len(r["robots"]) == 3
+    assert sorted(v["goal"] for rob in r["robots"] for v in rob["visits"]) == [0, 1, 2, 3]
 
 
 # ------------------------------------------------------------------ bad input

@@ -105,7 +105,7 @@ def cmd_plan(a) -> int:
     algorithms = list(ALGORITHMS) if a.algorithm == "all" else [a.algorithm]
     results, rows, notes, rows_prior = _plan_results(scn, algorithms, a.seed)
     if a.json and results:
-        write_output(Path(a.json), dumps(results_document(results)))
+        write_output(Path(a.json), dumps(results_document(results) if a.algorithm == "all" else results[0]))
     world = " (links judged under the world's radio, scenario world.signal)" if rows_prior else ""
     print(metrics_table(rows, title=f"{scn.name}: {len(scn.goals)} goals, {len(scn.robots)} robots{world}"))
     if rows_prior:
@@ -342,6 +342,14 @@ def _exit_codes_help() -> str:
     return "exit status: " + "; ".join(f"{code} {what}" for code, what in sorted(EXIT_CODES.items())) + "."
 
 
+def _robot_exit_codes_help() -> str:
+    from robot_agent.run import EXIT_BASE_LOST, EXIT_NO_MISSION, EXIT_OK
+
+    return (f"exit status: {EXIT_OK} the mission ended; 1 several missions on the network and no --mission (it names them); "
+            f"{EXIT_USAGE} usage error: bad arguments, nothing started; {EXIT_NO_MISSION} no mission found; "
+            f"{EXIT_BASE_LOST} gave up on a lost base station (--base-timeout).")
+
+
 _RECOVER_HELP = ("what a robot does when it loses its link (the base station's liveliness gone, or its own coverage "
                  "check says it is out of coverage where its map says it is in): back = drive back along its own path to the last point where it was "
                  "connected, rejoin there and get its remaining goals replanned; hold = stand where it is (default back)")
@@ -384,7 +392,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "paper's Table 1.")
     pl.add_argument("scenario", help="scenario YAML (format v1)")
     pl.add_argument("--algorithm", "-a", default="all", choices=("all",) + tuple(ALGORITHMS), help="planner (default all)")
-    pl.add_argument("--json", metavar="FILE", help="write the plan/result JSON (v1) with timed trajectories")
+    pl.add_argument("--json", metavar="FILE", help="write the plan/result JSON (v1) with timed trajectories: one planner's object, "
+                    "or with --algorithm all {\"version\": 1, \"results\": [...]} (also when only one planner can plan the scenario)")
     pl.add_argument("--seed", type=int, default=0, help="recorded in the JSON; the planners themselves are deterministic")
     pl.add_argument("--signal", metavar="FILE", help="YAML with a signal: section (e.g. from fleet fit) overriding the scenario's")
     pl.set_defaults(func=cmd_plan)
@@ -445,7 +454,7 @@ def build_parser() -> argparse.ArgumentParser:
     rb = sub.add_parser("robot", help="one robot-agent process (field set-up)", description="Join a mission: fetch the "
                         "scenario from the base station, compute its own CA-FMM paths from the tasks it gets and its peers' "
                         "published paths (in the plan's priority order), move on the "
-                        "base station's clock, publish pose, path and RSS reports, report new obstacles.")
+                        "base station's clock, publish pose, path and RSS reports, report new obstacles.", epilog=_robot_exit_codes_help())
     rb.add_argument("--id", required=True, help="robot id, r0 .. rN-1 (its index in the scenario's robots)")
     rb.add_argument("--mission", help="mission name (default: the only base station found)")
     rb.add_argument("--seed", type=int, default=0, help="mission seed for the multipath draws (default 0)")
