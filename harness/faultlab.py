@@ -48,6 +48,7 @@ import subprocess
 import sys
 import time
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -58,7 +59,7 @@ from fleet.generate import random_office
 from fleet.messages import decode
 from fleet.planning import ALGORITHMS
 from fleet.recording import read_log
-from fleet.scenario import scenario_from_dict, scenario_to_dict
+from fleet.scenario import Scenario, scenario_from_dict, scenario_to_dict
 
 from .netlab import Star
 from .procs import Watch, processes_named, reap, wait_listening, wait_scenario
@@ -121,126 +122,217 @@ def _spawn(args, out: Path) -> subprocess.Popen:
         f.close()
 
 
+@dataclass
+class _Mission:
+    """The processes of one fault run, on its star network, and the observer."""
+
+    net: Star
+    workdir: Path
+    mission: str
+    base_timeout: float
+    base: subprocess.Popen | None = None
+    obs: Watch | None = None
+    procs: list = field(default_factory=list)
+    agents: dict = field(default_factory=dict)
+
+    def start_robot(self, r: str, out: str) -> None:
+        self.agents[r] = _spawn(
+            self.net.exec_args(r) + [PY, "-m", "robot_agent", "--id", r, "--mode", "client", "--connect", f"tcp/{self.net.router_ip(r)}:{PORT}",
+                                     "--mission", self.mission, "--base-timeout", str(self.base_timeout)],
+            self.workdir / out,
+        )
+        self.procs.append(self.agents[r])
+
+
+# ---------------------------------------------------------------- the fault kinds
+
+
+def _kill(m: _Mission, victims: list[str]) -> None:
+    for v in victims:
+        m.agents[v].kill()
+
+
+def _stop(m: _Mission, victims: list[str]) -> None:
+    os.kill(m.agents[victims[0]].pid, signal.SIGSTOP)
+
+
+def _cut(m: _Mission, victims: list[str]) -> None:
+    m.net.cut(victims[0])
+
+
+def _kill_base(m: _Mission, victims: list[str]) -> None:
+    m.base.kill()
+
+
+def _restore_when_back(m: _Mission, victim: str) -> int:
+    """shadow-cut: its radio is back once it is back where it was connected."""
+    said = m.workdir / f"{victim}.txt"
+    m.obs.wait_for(lambda: "back at its last connected point" in said.read_text(), 30, [m.base], f"{victim} back")
+    t_restore = time.time_ns()
+    m.net.restore(victim)
+    return t_restore
+
+
+def _once_lost(m: _Mission, victim: str) -> int:
+    """Wait until the base station declares ``victim`` lost, then a second more of mission."""
+    others = [p for r, p in m.agents.items() if r != victim] + [m.base]
+    m.obs.wait_for(lambda: victim in m.obs.lost_robots, 15, others, f"{victim} declared lost")
+    t_end = time.monotonic() + 1.0  # the mission goes on without it for a second
+    while time.monotonic() < t_end:
+        m.obs.pump(0.05)
+    return time.time_ns()
+
+
+def _restore_once_lost(m: _Mission, victim: str) -> int:
+    t_restore = _once_lost(m, victim)
+    m.net.restore(victim)
+    return t_restore
+
+
+def _restart_once_lost(m: _Mission, victim: str) -> int:
+    t_restore = _once_lost(m, victim)
+    m.start_robot(victim, f"{victim}-restarted.txt")  # a new process, same robot
+    return t_restore
+
+
+def _one(rng: random.Random, robots: list[str]) -> str:
+    return rng.choice(robots)
+
+
+@dataclass(frozen=True)
+class _Kind:
+    """One fault kind: what is done to whom, when, and what follows it."""
+
+    inject: Callable[[_Mission, list[str]], None]
+    window: tuple[float, float] = (1.0, 40.0)  # [s] of mission time the fault is drawn from
+    # A robot whose link is cut for good gives up after base_timeout; one that will be
+    # restored must hold on longer than detection + restore + reconnection.
+    base_timeout: float = 60.0
+    victim: Callable[[random.Random, list[str]], str] = _one
+    then: Callable[[_Mission, str], int] | None = None  # after the fault: the restore's wall time [ns]
+
+
+# Robot faults early enough that goals are left to replan; the base station late enough
+# that over a second of mission is on the wire before it dies; issue 11's before the first visit.
+_KINDS = {
+    "kill": _Kind(_kill),
+    "stop": _Kind(_stop),
+    "cut": _Kind(_cut, base_timeout=4.0),
+    "cut-restore": _Kind(_cut, then=_restore_once_lost),
+    "kill-restart": _Kind(_kill, then=_restart_once_lost),
+    "base-kill": _Kind(_kill_base, window=(15.0, 60.0), base_timeout=4.0, victim=lambda rng, robots: "base"),
+    "kill-early": _Kind(_kill, window=(1.0, 5.0)),
+    "kill-two": _Kind(_kill, window=(1.0, 8.0), victim=lambda rng, robots: ",".join(sorted(rng.sample(robots, 2)))),
+    "cut-early": _Kind(_cut, window=(1.0, 5.0), base_timeout=4.0),
+    "shadow-cut": _Kind(_cut, base_timeout=10.0, victim=lambda rng, robots: "r0", then=_restore_when_back),
+}
+assert tuple(_KINDS) == FAULTS
+
+
+def _scenario(fault: str) -> Scenario:
+    if fault == "shadow-cut":
+        return scenario_from_dict(dict(SHADOW, robots=[[4.0, 1.0], [3.0, 1.0]]))  # r1 is left to try again
+    # Fault timings were laid out on the tree layout's offices (see test_runtime.FAULT_LAYOUT).
+    return random_office(*(SCENARIO_TWO if fault == "kill-two" else SCENARIO), layout="tree")
+
+
+# ---------------------------------------------------------------- one run
+
+
 def run_fault(fault: str, seed: int, workdir: Path, timeout: float = 150.0) -> FaultRun:
     """One mission with one ``fault`` (see the module's docstring), everything cleaned up."""
     if fault not in FAULTS:
         raise ValueError(f"fault {fault!r}: not one of {FAULTS}")
+    kind = _KINDS[fault]
     rng = random.Random(f"{fault}-{seed}")
-    if fault == "shadow-cut":
-        d = dict(SHADOW, robots=[[4.0, 1.0], [3.0, 1.0]])  # r1 is left to try again
-        scn = scenario_from_dict(d)
-    else:
-        # Fault timings were laid out on the tree layout's offices (see test_runtime.FAULT_LAYOUT).
-        scn = random_office(*(SCENARIO_TWO if fault == "kill-two" else SCENARIO), layout="tree")
+    scn = _scenario(fault)
     robots = [f"r{i}" for i in range(len(scn.robots))]
-    # Robot faults early enough that goals are left to replan; the base station late
-    # enough that over a second of mission is on the wire before it dies; issue 11's
-    # before the first visit.
-    lo, hi = {"base-kill": (15.0, 60.0), "kill-early": (1.0, 5.0), "cut-early": (1.0, 5.0), "kill-two": (1.0, 8.0)}.get(fault, (1.0, 40.0))
-    victim = "base" if fault == "base-kill" else "r0" if fault == "shadow-cut" else ",".join(sorted(rng.sample(robots, 2))) if fault == "kill-two" else rng.choice(robots)
-    run = FaultRun(fault, seed, victim, round(rng.uniform(lo, hi) * 2) / 2, algorithm=ALGORITHMS[seed % len(ALGORITHMS)] if fault in ROTATE else "dpa-fmm")
-    victims = run.victim.split(",")
+    victim = kind.victim(rng, robots)
+    run = FaultRun(fault, seed, victim, round(rng.uniform(*kind.window) * 2) / 2, algorithm=ALGORITHMS[seed % len(ALGORITHMS)] if fault in ROTATE else "dpa-fmm")
     workdir.mkdir(parents=True, exist_ok=True)
     scn_path = workdir / "scenario.yaml"
     scn_path.write_text(yaml.safe_dump(scenario_to_dict(scn)))
     mission = f"fault-{fault}-{seed}-{uuid.uuid4().hex[:6]}"
     log = workdir / f"{mission}.mcap"
-    # A robot whose link is cut for good gives up after base_timeout; one that will be
-    # restored must hold on longer than detection + restore + reconnection.
-    base_timeout = {"cut": 4.0, "base-kill": 4.0, "cut-early": 4.0, "shadow-cut": 10.0}.get(fault, 60.0)
     t_wall = time.monotonic()
-    procs: list[subprocess.Popen] = []
     with contextlib.ExitStack() as stack:
-        net = stack.enter_context(Star(["base", *robots, "obs"], root_hosts=("obs",)))
-        listen = [a for h in net.hosts for a in ("--listen", f"tcp/{net.router_ip(h)}:{PORT}")]
-        router = _spawn(net.exec_args("router") + [PY, "-m", "fleet", "router", *listen], workdir / "router.txt")
-        procs.append(router)
-        stack.callback(reap, procs)
-        wait_listening(PORT, router, 30, host=net.router_ip("obs"))
-        base = _spawn(
-            net.exec_args("base") + [PY, "-m", "basestation", str(scn_path), "--mode", "client", "--connect", f"tcp/{net.router_ip('base')}:{PORT}",
-                                     "--mission", mission, "--log", str(log), "--quiet", "--timeout", str(timeout), "--pace", str(PACE),
-                                     "--algorithm", run.algorithm],
-            workdir / "base.txt",
-        )
-        procs.append(base)
-        # The observer: a client of the router that sees every message of the mission.
-        obs = stack.enter_context(Watch(f"tcp/{net.router_ip('obs')}:{PORT}", mission, keys="**", mode="client"))
-        stack.callback(reap, procs)  # (runs before the observer closes: a close waits for stopped peers)
-        wait_scenario(obs.bus, mission, 60, alive=[base])
-        agents = {}
-
-        def start_robot(r: str, out: str) -> None:
-            agents[r] = _spawn(
-                net.exec_args(r) + [PY, "-m", "robot_agent", "--id", r, "--mode", "client", "--connect", f"tcp/{net.router_ip(r)}:{PORT}",
-                                    "--mission", mission, "--base-timeout", str(base_timeout)],
-                workdir / out,
-            )
-            procs.append(agents[r])
-
+        m = _start(stack, Star(["base", *robots, "obs"], root_hosts=("obs",)), run, scn_path, log, mission, kind.base_timeout, timeout, workdir)
         for r in robots:
-            start_robot(r, f"{r}.txt")
-        if fault == "shadow-cut":
-            # the fault is the robot's own: its first pose that says it drives back
-            obs.wait_for(lambda: _recovering(obs, run.victim), 90, procs, f"{run.victim} driving back")
-            run.t_fault_sim = obs.sim_time
-        else:
-            obs.wait_for(lambda: obs.sim_time >= run.t_fault_sim, 90, procs, f"mission time {run.t_fault_sim} s")
+            m.start_robot(r, f"{r}.txt")
+        _wait_for_the_fault(m, run)
         t_fault = time.time_ns()
-        t_restore = None
-        if fault in ("kill", "kill-restart", "kill-early", "kill-two"):
-            for v in victims:
-                agents[v].kill()
-        elif fault == "stop":
-            os.kill(agents[run.victim].pid, signal.SIGSTOP)
-        elif fault in ("cut", "cut-restore", "cut-early", "shadow-cut"):
-            net.cut(run.victim)
-        elif fault == "base-kill":
-            base.kill()
-        if fault == "shadow-cut":
-            # its radio is back once it is back where it was connected
-            said = workdir / f"{run.victim}.txt"
-            obs.wait_for(lambda: "back at its last connected point" in said.read_text(), 30, [base], f"{run.victim} back")
-            t_restore = time.time_ns()
-            net.restore(run.victim)
-        if fault in ("cut-restore", "kill-restart"):
-            others = [p for r, p in agents.items() if r != run.victim] + [base]
-            obs.wait_for(lambda: run.victim in obs.lost_robots, 15, others, f"{run.victim} declared lost")
-            t_end = time.monotonic() + 1.0  # the mission goes on without it for a second
-            while time.monotonic() < t_end:
-                obs.pump(0.05)
-            t_restore = time.time_ns()
-            if fault == "cut-restore":
-                net.restore(run.victim)
-            else:
-                start_robot(run.victim, f"{run.victim}-restarted.txt")  # a new process, same robot
-        # The end: the base station finishes (or, killed, the robots leave by themselves).
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            obs.pump(0.05)
-            live = [p for r, p in agents.items() if p.poll() is None and not (fault == "stop" and r == run.victim)]
-            if base.poll() is not None and not live:
-                break
-        run.base_code = base.poll()
-        run.robot_codes = {r: p.poll() for r, p in agents.items()}
-        obs.pump(0.0)
-        seen = list(obs.seen)
-        outputs = {r: (workdir / f"{r}.txt") for r in robots}
+        kind.inject(m, run.victim.split(","))
+        t_restore = kind.then(m, run.victim) if kind.then is not None else None
+        seen = _wait_for_the_end(m, run, timeout)
     run.left_behind = processes_named(mission)
     run.wall_s = time.monotonic() - t_wall
+    ev = _read_the_log(run, read_log(log), seen, {r: (workdir / f"{r}.txt") for r in robots}, t_fault, t_restore, workdir)
+    _outcome(run, ev, len(scn.goals))
+    return run
 
-    # ---------------------------------------------------------------- what the log says
-    lg = read_log(log)
+
+def _start(stack: contextlib.ExitStack, star: Star, run: FaultRun, scn_path: Path, log: Path, mission: str, base_timeout: float, timeout: float, workdir: Path) -> _Mission:
+    """The router, the base station and the observer, up and seeing the mission's scenario."""
+    net = stack.enter_context(star)
+    m = _Mission(net, workdir, mission, base_timeout)
+    listen = [a for h in net.hosts for a in ("--listen", f"tcp/{net.router_ip(h)}:{PORT}")]
+    router = _spawn(net.exec_args("router") + [PY, "-m", "fleet", "router", *listen], workdir / "router.txt")
+    m.procs.append(router)
+    stack.callback(reap, m.procs)
+    wait_listening(PORT, router, 30, host=net.router_ip("obs"))
+    m.base = _spawn(
+        net.exec_args("base") + [PY, "-m", "basestation", str(scn_path), "--mode", "client", "--connect", f"tcp/{net.router_ip('base')}:{PORT}",
+                                 "--mission", mission, "--log", str(log), "--quiet", "--timeout", str(timeout), "--pace", str(PACE),
+                                 "--algorithm", run.algorithm],
+        workdir / "base.txt",
+    )
+    m.procs.append(m.base)
+    # The observer: a client of the router that sees every message of the mission.
+    m.obs = stack.enter_context(Watch(f"tcp/{net.router_ip('obs')}:{PORT}", mission, keys="**", mode="client"))
+    stack.callback(reap, m.procs)  # (runs before the observer closes: a close waits for stopped peers)
+    wait_scenario(m.obs.bus, mission, 60, alive=[m.base])
+    return m
+
+
+def _wait_for_the_fault(m: _Mission, run: FaultRun) -> None:
+    if run.fault == "shadow-cut":
+        # the fault is the robot's own: its first pose that says it drives back
+        m.obs.wait_for(lambda: _recovering(m.obs, run.victim), 90, m.procs, f"{run.victim} driving back")
+        run.t_fault_sim = m.obs.sim_time
+    else:
+        m.obs.wait_for(lambda: m.obs.sim_time >= run.t_fault_sim, 90, m.procs, f"mission time {run.t_fault_sim} s")
+
+
+def _wait_for_the_end(m: _Mission, run: FaultRun, timeout: float) -> list:
+    """The base station finishes (or, killed, the robots leave by themselves); the exit
+    codes go into ``run``; returns what the observer saw."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        m.obs.pump(0.05)
+        live = [p for r, p in m.agents.items() if p.poll() is None and not (run.fault == "stop" and r == run.victim)]
+        if m.base.poll() is not None and not live:
+            break
+    run.base_code = m.base.poll()
+    run.robot_codes = {r: p.poll() for r, p in m.agents.items()}
+    m.obs.pump(0.0)
+    return list(m.obs.seen)
+
+
+def _read_the_log(run: FaultRun, lg, seen: list, outputs: dict, t_fault: int, t_restore: int | None, workdir: Path) -> list:
+    """Detection, rejoin and drive-back times and the messages lost, from the log, the
+    robots' outputs and what the observer saw; returns the log's events
+    ((log_time_ns, event dict), in log-time order)."""
+    victims = run.victim.split(",")
     run.log_complete = lg.complete
     ev = sorted((m.log_time_ns, decode(m.topic, m.data)) for m in lg.messages if m.topic.endswith("/base/event"))
     run.events = [(t, e["type"], e["robot"], e["detail"]) for t, e in ev]
-    if fault == "base-kill":
+    if run.fault == "base-kill":
         lost_at = []
         for path in outputs.values():
             m = re.search(r"base station lost at ([0-9.]+)", path.read_text())
             if m:
                 lost_at.append(float(m.group(1)) - t_fault / 1e9)
-        run.detect_s = max(lost_at) if len(lost_at) == len(robots) else None
+        run.detect_s = max(lost_at) if len(lost_at) == len(outputs) else None
         cutoff = t_fault - 1_000_000_000
     else:
         lost = {e["robot"]: t for t, e in reversed(ev) if e["type"] == "robot_lost" and e["robot"] in victims}
@@ -250,7 +342,7 @@ def run_fault(fault: str, seed: int, workdir: Path, timeout: float = 150.0) -> F
             run.rejoin_s = (back[0] - t_restore) / 1e9
         cutoff = None
     run.recoveries = sum(1 for _, e in ev if e["type"] == "recovery")
-    if fault == "shadow-cut":
+    if run.fault == "shadow-cut":
         said = (workdir / f"{run.victim}.txt").read_text()
         m = re.search(r"back at its last connected point .* at ([0-9.]+);", said)
         run.back_s = float(m.group(1)) - t_fault / 1e9 if m else None
@@ -264,25 +356,28 @@ def run_fault(fault: str, seed: int, workdir: Path, timeout: float = 150.0) -> F
     want = collections.Counter((k, p) for ns, k, p in seen if (cutoff is None or ns < cutoff) and ns <= last)
     run.observed = sum(want.values())
     run.lost = sum((want - recorded).values())
+    return ev
 
-    # ---------------------------------------------------------------- completed?
+
+def _outcome(run: FaultRun, ev: list, n_goals: int) -> None:
+    """Whether the mission completed, and the outcome's words, from its events
+    ((log_time_ns, event dict), in log-time order)."""
     types = [e["type"] for _, e in ev]
-    if fault == "base-kill":
+    if run.fault == "base-kill":
         run.completed = False
         run.outcome = "base station killed: robots left by themselves" if all(c == 4 for c in run.robot_codes.values()) else f"robots ended {run.robot_codes}"
     elif "mission_done" in types:
         unserv = set([e for _, e in ev if e["type"] == "mission_done"][-1].get("unserved", ()))
         run.unserved = sorted(unserv)
         reached = {e["goals"][0] for _, e in ev if e["type"] == "goal_reached"}
-        run.completed = set(range(len(scn.goals))) - unserv <= reached
+        run.completed = set(range(n_goals)) - unserv <= reached
         run.outcome = "completed" if not unserv else f"completed; goals {sorted(unserv)} reported unservable"
         if not run.completed:
-            run.outcome = f"done, goals {sorted(set(range(len(scn.goals))) - reached - unserv)} not reached"
+            run.outcome = f"done, goals {sorted(set(range(n_goals)) - reached - unserv)} not reached"
     elif "mission_aborted" in types:
         run.outcome = "aborted: " + [e for _, e in ev if e["type"] == "mission_aborted"][-1]["detail"]
     else:
         run.outcome = f"no end event (base exit {run.base_code})"
-    return run
 
 
 def table(runs: list[FaultRun]) -> str:
