@@ -142,13 +142,11 @@ def test_a_viewer_gets_poses_the_scene_the_map_and_events(tmp_path):
 def test_writing_never_blocks_it_drops_when_the_queue_is_full():
     _, smsg = _scenario_msg()
     data = encode("fleet.Scenario", smsg)
+    # What a write costs its caller is measured by bench/live.py (a ratio to a bare put).
     with LiveView("127.0.0.1", 0, queue_size=4) as live:
-        t = time.perf_counter()
         for _ in range(2000):
             live.write("fleet/m1/base/scenario", "fleet.Scenario", data, time.time_ns())
-        elapsed = time.perf_counter() - t
     assert live.dropped > 0 and live.served + live.dropped == 2000
-    assert elapsed < 0.5, elapsed  # 2000 puts; the server thread's work is not the caller's
 
 
 def test_an_address_in_use_is_one_line(tmp_path, capsys):
