@@ -18,7 +18,7 @@ segment cell by cell.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import skfmm
@@ -204,6 +204,9 @@ def descend(grid: Grid, T: np.ndarray, start: Point, source: Point, walls: np.nd
     ``T`` comes from :func:`travel_time_field` with the same ``source``; ``walls`` are the
     cells the path must avoid (defaults to the grid's walls). The first row is ``start``,
     the last ``source``. Raises :class:`NoPathError` when ``start`` is unreachable.
+
+    Each step follows the interpolated gradient (:func:`_descent_steps`); where that
+    climbs or hits a wall, it moves to the lowest neighbouring cell's centre instead.
     """
     walls = grid.walls if walls is None else walls
     ny, nx = T.shape
@@ -215,17 +218,62 @@ def descend(grid: Grid, T: np.ndarray, start: Point, source: Point, walls: np.nd
     si, sj = grid.cell_of(start)
     if not (0 <= si < ny and 0 <= sj < nx) or not np.isfinite(T[si, sj]):
         raise NoPathError(f"no path from ({start[0]:g}, {start[1]:g}) to ({source[0]:g}, {source[1]:g})")
-    gx, gy = _cropped_gradient(T, r)
-    # Flat memoryviews: scalar reads from Python without converting whole arrays.
-    Tf = np.ascontiguousarray(T, dtype=np.float64).ravel().data
-    gxf = np.ascontiguousarray(gx, dtype=np.float64).ravel().data
-    gyf = np.ascontiguousarray(gy, dtype=np.float64).ravel().data
-    wf = np.ascontiguousarray(walls, dtype=np.uint8).ravel().data
+    cell, clear, gradient_step, lowest_neighbour = _descent_steps(grid, T, walls, h)
     x, y = float(start[0]), float(start[1])
     tx, ty = float(source[0]), float(source[1])
     pts = [(x, y)]
     budget = 50 * (nx + ny) + 100  # a descent never needs more steps than this
     end_radius = max(1.5 * h, 0.75 * r)
+    ci, cj = cell(x, y)
+    for _ in range(budget):
+        if math.hypot(x - tx, y - ty) <= end_radius and clear(x, y, tx, ty):
+            if (x, y) != (tx, ty):
+                pts.append((tx, ty))
+            return np.asarray(pts)
+        moved = gradient_step(x, y, ci, cj)
+        if moved is not None:
+            x, y, ci, cj = moved
+        else:
+            best = lowest_neighbour(ci, cj)
+            if best is None:
+                # At the source cell (local minimum): go straight in if clear.
+                if clear(x, y, tx, ty):
+                    pts.append((tx, ty))
+                    return np.asarray(pts)
+                raise NoPathError(f"path descent stuck at ({x:.2f}, {y:.2f}) towards ({tx:g}, {ty:g})")
+            ci, cj = best
+            x = ox + (cj + 0.5) * r
+            y = oy + (ci + 0.5) * r
+        pts.append((x, y))
+    raise NoPathError(f"path descent from ({start[0]:g}, {start[1]:g}) to ({tx:g}, {ty:g}) did not converge")
+
+
+_Cell = Callable[[float, float], tuple[int, int]]
+_Clear = Callable[[float, float, float, float], bool]
+_GradientStep = Callable[[float, float, int, int], "tuple[float, float, int, int] | None"]
+_LowestNeighbour = Callable[[int, int], "tuple[int, int] | None"]
+
+
+def _descent_steps(grid: Grid, T: np.ndarray, walls: np.ndarray, h: float) -> tuple[_Cell, _Clear, _GradientStep, _LowestNeighbour]:
+    """The steps of :func:`descend` over one field ``T`` (closures over flat views of
+    ``T``, its gradient and ``walls``: scalar reads from Python, no array conversions):
+
+    - ``cell(x, y)``: the (i, j) cell of a point;
+    - ``clear(ax, ay, bx, by)``: the segment crosses no wall cell and stays on the grid;
+    - ``gradient_step(x, y, ci, cj)``: a step of ``h`` [m] down the interpolated
+      gradient (next to a wall, slid along it), as (x, y, i, j); None if every try
+      climbs or is blocked;
+    - ``lowest_neighbour(ci, cj)``: the 8-neighbour with the lowest T below the cell's
+      (no diagonal past a wall corner), or None at a local minimum.
+    """
+    ny, nx = T.shape
+    r = grid.resolution
+    ox, oy = grid.origin
+    gx, gy = _cropped_gradient(T, r)
+    Tf = np.ascontiguousarray(T, dtype=np.float64).ravel().data
+    gxf = np.ascontiguousarray(gx, dtype=np.float64).ravel().data
+    gyf = np.ascontiguousarray(gy, dtype=np.float64).ravel().data
+    wf = np.ascontiguousarray(walls, dtype=np.uint8).ravel().data
 
     def cell(xx: float, yy: float) -> tuple[int, int]:
         return int(math.floor((yy - oy) / r)), int(math.floor((xx - ox) / r))
@@ -258,54 +306,47 @@ def descend(grid: Grid, T: np.ndarray, start: Point, source: Point, walls: np.nd
                 return False
         return True
 
-    ci, cj = cell(x, y)
-    for _ in range(budget):
-        if math.hypot(x - tx, y - ty) <= end_radius and clear(x, y, tx, ty):
-            if (x, y) != (tx, ty):
-                pts.append((tx, ty))
-            return np.asarray(pts)
+    def gradient_step(x: float, y: float, ci: int, cj: int) -> tuple[float, float, int, int] | None:
         gxv, gyv = interp_grad(x, y)
         gn = math.hypot(gxv, gyv)
-        moved = False
-        if gn > 1e-12:
-            ux, uy = -gxv / gn, -gyv / gn
-            # The gradient step; next to a wall, the step slid along it (its component
-            # along each axis), so that the path hugs the wall instead of zig-zagging.
-            tries = [(ux, uy)]
-            if abs(ux) > 1e-6 and abs(uy) > 1e-6:
-                tries += sorted([(math.copysign(1.0, ux), 0.0), (0.0, math.copysign(1.0, uy))], key=lambda v: -abs(v[0] * ux + v[1] * uy))
-            for vx, vy in tries:
-                nxp = x + h * vx
-                nyp = y + h * vy
-                ni, nj = cell(nxp, nyp)
-                # Accept only if not climbing: T at the new cell no higher than here.
-                if 0 <= ni < ny and 0 <= nj < nx and Tf[ni * nx + nj] <= Tf[ci * nx + cj] + 1e-9 and clear(x, y, nxp, nyp):
-                    x, y, ci, cj = nxp, nyp, ni, nj
-                    moved = True
-                    break
-        if not moved:
-            best = None
-            bt = Tf[ci * nx + cj]
-            for di, dj in _NEIGH:
-                ii, jj = ci + di, cj + dj
-                if not (0 <= ii < ny and 0 <= jj < nx) or wf[ii * nx + jj]:
-                    continue
-                if di and dj and (wf[(ci + di) * nx + cj] or wf[ci * nx + cj + dj]):
-                    continue
-                if Tf[ii * nx + jj] < bt:
-                    bt = Tf[ii * nx + jj]
-                    best = (ii, jj)
-            if best is None:
-                # At the source cell (local minimum): go straight in if clear.
-                if clear(x, y, tx, ty):
-                    pts.append((tx, ty))
-                    return np.asarray(pts)
-                raise NoPathError(f"path descent stuck at ({x:.2f}, {y:.2f}) towards ({tx:g}, {ty:g})")
-            ci, cj = best
-            x = ox + (cj + 0.5) * r
-            y = oy + (ci + 0.5) * r
-        pts.append((x, y))
-    raise NoPathError(f"path descent from ({start[0]:g}, {start[1]:g}) to ({tx:g}, {ty:g}) did not converge")
+        if gn <= 1e-12:
+            return None
+        ux, uy = -gxv / gn, -gyv / gn
+        # The gradient step; next to a wall, the step slid along it (its component
+        # along each axis), so that the path hugs the wall instead of zig-zagging.
+        tries = [(ux, uy)]
+        if abs(ux) > 1e-6 and abs(uy) > 1e-6:
+            tries += sorted([(math.copysign(1.0, ux), 0.0), (0.0, math.copysign(1.0, uy))], key=lambda v: -abs(v[0] * ux + v[1] * uy))
+        for vx, vy in tries:
+            nxp = x + h * vx
+            nyp = y + h * vy
+            ni, nj = cell(nxp, nyp)
+            # Accept only if not climbing: T at the new cell no higher than here.
+            if 0 <= ni < ny and 0 <= nj < nx and Tf[ni * nx + nj] <= Tf[ci * nx + cj] + 1e-9 and clear(x, y, nxp, nyp):
+                return nxp, nyp, ni, nj
+        return None
+
+    def lowest_neighbour(ci: int, cj: int) -> tuple[int, int] | None:
+        return _lowest_neighbour(Tf, wf, ny, nx, ci, cj)
+
+    return cell, clear, gradient_step, lowest_neighbour
+
+
+def _lowest_neighbour(Tf: memoryview, wf: memoryview, ny: int, nx: int, ci: int, cj: int) -> tuple[int, int] | None:
+    """The 8-neighbour of cell (ci, cj) with the lowest T below its own, on the flat
+    views of T and the walls of a (ny, nx) grid; no diagonal past a wall corner."""
+    best = None
+    bt = Tf[ci * nx + cj]
+    for di, dj in _NEIGH:
+        ii, jj = ci + di, cj + dj
+        if not (0 <= ii < ny and 0 <= jj < nx) or wf[ii * nx + jj]:
+            continue
+        if di and dj and (wf[(ci + di) * nx + cj] or wf[ci * nx + cj + dj]):
+            continue
+        if Tf[ii * nx + jj] < bt:
+            bt = Tf[ii * nx + jj]
+            best = (ii, jj)
+    return best
 
 
 def simplify_path(grid: Grid, path: np.ndarray, tol: float, walls: np.ndarray | None = None) -> np.ndarray:
