@@ -27,6 +27,9 @@ from tools.cli import main
 pytest.importorskip("foxglove")
 pytest.importorskip("websockets")
 
+# One worker for the whole module under pytest-xdist: its module/session fixture runs once.
+pytestmark = pytest.mark.xdist_group("test_live")
+
 MISSION_TIMEOUT = 240.0  # [s] a 4-goal mission takes about 30 s here, alone
 
 

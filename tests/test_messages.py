@@ -750,6 +750,7 @@ def node_payloads():
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("node_payloads")  # one worker: the fixture (in-process missions) runs once
 def test_the_base_station_reads_records_and_decoded_dicts_alike(node_payloads):
     """basestation.run hands the base station decoded dicts, the loopback bus records:
     the same missions send the same bytes either way."""
@@ -757,6 +758,7 @@ def test_the_base_station_reads_records_and_decoded_dicts_alike(node_payloads):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("node_payloads")  # one worker: the fixture (in-process missions) runs once
 def test_typed_records_reproduce_every_payload_the_nodes_publish(node_payloads):
     kinds, optional = collections.Counter(), set()
     for key, data in node_payloads:

@@ -25,7 +25,7 @@ import pytest
 from harness import netlab
 from harness.faultlab import FAULTS, LEASE_S, run_fault
 
-SEEDS = (0, 1, 2)
+SEEDS = (0, 1)  # bench/faults.py --seeds N runs more
 
 pytestmark = [
     pytest.mark.slow,
@@ -64,9 +64,11 @@ def test_star_network_links_cut_and_restore(tmp_path):
     assert net.tag not in out, out
 
 
-# Issue 11's faults: every planner once (kill and cut before the first visit), two
-# robots at once twice, the recovery once.
-ISSUE11 = {"kill-early": (0, 1, 2, 3), "cut-early": (0, 1, 2, 3), "kill-two": (0, 2), "shadow-cut": (0,)}
+# Issue 11's faults: every planner once for a robot lost before the first visit (the
+# planner of the seed: kill-early fmm and dp-fmm, cut-early ca-fmm and dpa-fmm; on
+# loopback tests/test_lost.py kills one early under every planner), two robots at once
+# once (and on loopback), the recovery once.
+ISSUE11 = {"kill-early": (0, 2), "cut-early": (1, 3), "kill-two": (0,), "shadow-cut": (0,)}
 CASES = [(f, s) for f in FAULTS for s in ISSUE11.get(f, SEEDS)]
 
 

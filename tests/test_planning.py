@@ -23,6 +23,9 @@ from fleet.scenario import build_grid, scenario_from_dict, scenario_to_dict
 from fleet.signal import linked
 from fleet.simulate import MAX_STEP, SENSING_RANGE, TICK, position_at, positions_at, segment_distance
 
+# One worker for the whole module under pytest-xdist: its module/session fixture runs once.
+pytestmark = pytest.mark.xdist_group("test_planning")
+
 # (goals, seed): 8-15 goals, several seeds
 SCENARIOS = [(10, 0), (12, 1), (8, 2), (15, 3), (9, 6), (13, 7), (11, 8)]
 DEPLOY = ("dp-fmm", "dpa-fmm")

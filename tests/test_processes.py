@@ -38,6 +38,9 @@ from fleet.transport import Bus, TransportConfig, free_port
 from harness.procs import processes_named, reap, wait_listening, wait_scenario
 from tools.cli import main
 
+# One worker for the whole module under pytest-xdist: its module/session fixture runs once.
+pytestmark = pytest.mark.xdist_group("test_processes")
+
 
 def _handler_a(signum, frame):  # installed, never called
     raise AssertionError("the stop context's handler should be the one in force")

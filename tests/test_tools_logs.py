@@ -46,6 +46,9 @@ from tools.logdata import (
     timeline,
 )
 
+# One worker for the whole module under pytest-xdist: its module/session fixture runs once.
+pytestmark = pytest.mark.xdist_group("test_tools_logs")
+
 METRICS = ("d_max", "d_tot", "T", "C_mean", "C_min", "O_mean", "R", "goal_link")
 SEED = 1
 
