@@ -10,13 +10,33 @@ import io
 import json
 import math
 import os
+import signal
 import sys
+import threading
+import time
 from pathlib import Path
 
-from fleet.errors import FleetError, ScenarioError
+import yaml
+
+from basestation import run as base_run
+from basestation.launch import LaunchConfig, launch
+from fleet.errors import FleetError, InfeasibleDeployment, ScenarioError
+from fleet.experiment import NORMALISED, ROW_FIELDS, Case, aggregate, case_seed
 from fleet.files import read_yaml_file, write_output
+from fleet.generate import LAYOUTS, random_office
 from fleet.live import foxglove_address
-from fleet.transport import add_transport_options, transport_from_options
+from fleet.messages import check_name, robot_index
+from fleet.mission import field_cache, run_mission
+from fleet.names import mission_name
+from fleet.planning import ALGORITHMS
+from fleet.refit import RefitConfig
+from fleet.report import dumps, metrics_table, paper_trends, result_to_dict, results_document
+from fleet.scenario import load_scenario, scenario_to_dict
+from fleet.signal import signal_from_mapping
+from fleet.transport import Bus, TransportConfig, add_transport_options, transport_from_options
+from robot_agent import run as robot_run
+from tools.commands import register
+from tools.sweep import run_cases
 
 __all__ = ["main"]
 
@@ -26,7 +46,6 @@ EXIT_USAGE = 2
 def _load_signal(path: str | None):
     if path is None:
         return None
-    from fleet.signal import signal_from_mapping
 
     p = Path(path)
     d = read_yaml_file(p, "signal file")
@@ -44,11 +63,6 @@ def _load_signal(path: str | None):
 
 
 def cmd_scenario_new(a) -> int:
-    import yaml
-
-    from fleet.generate import random_office
-    from fleet.scenario import scenario_to_dict
-
     scn = random_office(a.goals, a.seed, width=a.width, height=a.height, resolution=a.resolution, name=a.name, layout=a.layout)
     text = yaml.safe_dump(scenario_to_dict(scn), sort_keys=False, default_flow_style=None, width=120)
     if a.output == "-":
@@ -60,10 +74,6 @@ def cmd_scenario_new(a) -> int:
 
 
 def _plan_results(scn, algorithms, seed):
-    from fleet.errors import InfeasibleDeployment
-    from fleet.mission import field_cache, run_mission
-    from fleet.report import result_to_dict
-
     results, rows, notes, rows_prior = [], [], [], []
     cache = field_cache(scn)
     for alg in algorithms:
@@ -97,10 +107,6 @@ def _plan_results(scn, algorithms, seed):
 
 
 def cmd_plan(a) -> int:
-    from fleet.planning import ALGORITHMS
-    from fleet.report import dumps, metrics_table, results_document
-    from fleet.scenario import load_scenario
-
     scn = load_scenario(a.scenario, signal_override=_load_signal(a.signal))
     algorithms = list(ALGORITHMS) if a.algorithm == "all" else [a.algorithm]
     results, rows, notes, rows_prior = _plan_results(scn, algorithms, a.seed)
@@ -121,10 +127,6 @@ def cmd_plan(a) -> int:
 
 
 def cmd_experiment(a) -> int:
-    from fleet.experiment import NORMALISED, ROW_FIELDS, Case, aggregate, case_seed
-    from fleet.report import metrics_table
-    from tools.sweep import run_cases
-
     if a.runs < 1:
         raise FleetError(f"--runs: must be >= 1, got {a.runs}")
     if a.jobs < 0:
@@ -163,11 +165,6 @@ def cmd_experiment(a) -> int:
 
 
 def cmd_demo(a) -> int:
-    import yaml
-
-    from fleet.generate import random_office
-    from fleet.scenario import scenario_to_dict
-
     out = Path(a.dir)
     out.mkdir(parents=True, exist_ok=True)
     scn_path = out / "demo-office.yaml"
@@ -178,7 +175,6 @@ def cmd_demo(a) -> int:
     code = cmd_plan(ns)
     if code:
         return code
-    from fleet.report import paper_trends
 
     doc = json.loads(Path(ns.json).read_text())
     print("\nthe paper's trends (Sect. 6) on this office:")
@@ -186,9 +182,6 @@ def cmd_demo(a) -> int:
         print(f"  {'yes' if ok else 'NO '}  {text}" + ("" if ok else "  (not on this office)"))
     if a.no_mission:
         return 0
-    import time
-
-    from basestation.launch import LaunchConfig, launch
 
     log = out / f"demo-mission-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
     print(f"\nthe same office as a mission: 1 base-station process + {len(scn.robots)} robot processes over Zenoh (dpa-fmm)")
@@ -197,17 +190,12 @@ def cmd_demo(a) -> int:
 
 def _check_mission(name):
     if name is not None:
-        from fleet.messages import check_name
-
         check_name(name, "mission name")
 
 
 def _mission_of(scenario: str) -> str:
     """The default mission name of ``fleet basestation``: the scenario's name, made a
     mission name (fleet.names.mission_name: 'office.a' -> 'office-a')."""
-    from fleet.names import mission_name
-    from fleet.scenario import load_scenario
-
     return mission_name(load_scenario(scenario).name)
 
 
@@ -219,8 +207,6 @@ def _check_clock(a) -> None:
 
 
 def cmd_basestation(a) -> int:
-    from basestation.run import BaseConfig, run
-
     _check_mission(a.mission)
     if not math.isfinite(a.dt) or a.dt <= 0:
         raise FleetError(f"--dt: must be a finite number > 0, got {a.dt}")
@@ -229,14 +215,11 @@ def cmd_basestation(a) -> int:
         raise ScenarioError(f"{load_check}: no such file")
     _check_clock(a)
     mission = a.mission if a.mission is not None else _mission_of(a.scenario)
-    return run(BaseConfig(a.scenario, a.algorithm, mission, transport_from_options(a), a.log, a.seed, a.dt, timeout=a.timeout, progress=not a.quiet,
+    return base_run.run(base_run.BaseConfig(a.scenario, a.algorithm, mission, transport_from_options(a), a.log, a.seed, a.dt, timeout=a.timeout, progress=not a.quiet,
                           pace=a.pace, stall_timeout=a.stall_timeout, foxglove=foxglove_address(a.foxglove), refit=_refit_config(a)))
 
 
 def cmd_robot(a) -> int:
-    from fleet.messages import robot_index
-    from robot_agent.run import RobotConfig, run
-
     _check_mission(a.mission)
     try:
         robot_index(a.id)
@@ -246,15 +229,10 @@ def cmd_robot(a) -> int:
         raise FleetError(f"--base-timeout: must be a finite number > 0, got {a.base_timeout}")
     if not math.isfinite(a.peer_wait) or a.peer_wait < 0:
         raise FleetError(f"--peer-wait: must be a finite number >= 0, got {a.peer_wait}")
-    return run(RobotConfig(a.id, a.mission, transport_from_options(a), a.seed, base_timeout=a.base_timeout, recover=a.recover, peer_wait=a.peer_wait))
+    return robot_run.run(robot_run.RobotConfig(a.id, a.mission, transport_from_options(a), a.seed, base_timeout=a.base_timeout, recover=a.recover, peer_wait=a.peer_wait))
 
 
 def cmd_router(a) -> int:
-    import signal
-    import threading
-
-    from fleet.transport import Bus, TransportConfig
-
     if not a.listen and not a.zenoh_config:
         raise FleetError("--listen: give the endpoint(s) to serve, e.g. --listen tcp/0.0.0.0:7447 (or a --zenoh-config)")
     stop = threading.Event()
@@ -274,8 +252,6 @@ def cmd_router(a) -> int:
 
 
 def cmd_mission(a) -> int:
-    from basestation.launch import LaunchConfig, launch
-
     refit = _refit_config(a)  # the rest is checked by launch (check_launch) before any process starts
     return launch(LaunchConfig(a.scenario, a.algorithm, a.log, a.seed, a.mission, a.timeout, quiet_robots=not a.verbose, zenoh_config=a.zenoh_config,
                                pace=a.pace, stall_timeout=a.stall_timeout, recover=a.recover, foxglove=a.foxglove,
@@ -287,8 +263,6 @@ def cmd_mission(a) -> int:
 
 def _refit_config(a):
     """The RefitConfig of --refit and its --refit-* options (None without --refit)."""
-    from fleet.refit import RefitConfig
-
     given = [f for f in ("refit_every", "refit_seconds", "refit_min") if getattr(a, f) is not None]
     if not a.refit:
         if given:
@@ -314,8 +288,6 @@ def _refit_args(a) -> tuple:
 
 
 def _add_refit(p):
-    from fleet.refit import RefitConfig
-
     d = RefitConfig()
     p.add_argument("--refit", action="store_true", help="refit the path-loss model to the robots' RSS reports while they deploy (the estimator "
                    "of fleet fit), record each fit on the refit topic, and replan the remaining goals when a fit breaks a link the plan relies on")
@@ -337,17 +309,13 @@ def _add_clock(p):
 
 
 def _exit_codes_help() -> str:
-    from basestation.run import EXIT_CODES
-
-    return "exit status: " + "; ".join(f"{code} {what}" for code, what in sorted(EXIT_CODES.items())) + "."
+    return "exit status: " + "; ".join(f"{code} {what}" for code, what in sorted(base_run.EXIT_CODES.items())) + "."
 
 
 def _robot_exit_codes_help() -> str:
-    from robot_agent.run import EXIT_BASE_LOST, EXIT_NO_MISSION, EXIT_OK
-
-    return (f"exit status: {EXIT_OK} the mission ended; 1 several missions on the network and no --mission (it names them); "
-            f"{EXIT_USAGE} usage error: bad arguments, nothing started; {EXIT_NO_MISSION} no mission found; "
-            f"{EXIT_BASE_LOST} gave up on a lost base station (--base-timeout).")
+    return (f"exit status: {robot_run.EXIT_OK} the mission ended; 1 several missions on the network and no --mission (it names them); "
+            f"{EXIT_USAGE} usage error: bad arguments, nothing started; {robot_run.EXIT_NO_MISSION} no mission found; "
+            f"{robot_run.EXIT_BASE_LOST} gave up on a lost base station (--base-timeout).")
 
 
 _RECOVER_HELP = ("what a robot does when it loses its link (the base station's liveliness gone, or its own coverage "
@@ -356,14 +324,11 @@ _RECOVER_HELP = ("what a robot does when it loses its link (the base station's l
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from fleet.planning import ALGORITHMS
-
     p = argparse.ArgumentParser(
         prog="fleet",
         description="Communication-aware deployment of robot teams: plan (FMM, CA-FMM, DP-FMM, DPA-FMM), "
         "compare on the paper's metrics, sweep random offices.",
     )
-    from fleet.generate import LAYOUTS
 
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
@@ -477,8 +442,6 @@ def build_parser() -> argparse.ArgumentParser:
     ro.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config used instead of the defaults (user/password, TLS)")
     ro.add_argument("--lease-ms", type=int, default=2000, help="Zenoh link lease [ms]: a silent client is dropped after it (default 2000)")
     ro.set_defaults(func=cmd_router)
-
-    from tools.commands import register
 
     register(sub)
 
