@@ -15,6 +15,7 @@ a figure like the paper's Fig. 4(b) (needs matplotlib).
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import csv
 import io
@@ -22,9 +23,11 @@ import math
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from fleet.errors import FleetError, ScenarioError
 from fleet.files import write_atomic as _write_atomic
@@ -40,7 +43,12 @@ from fleet.fit import (
     report_samples,
     transmitter_links,
 )
+from fleet.messages import MessageError
+from fleet.recording import LogError, read_log
+from fleet.scenario import build_grid, load_scenario, scenario_from_message
 from fleet.signal import SignalParams
+
+from .logdata import map_epochs, obstacle_epochs
 
 __all__ = ["register", "cmd_fit"]
 
@@ -82,8 +90,6 @@ from the regression residuals instead (the output says which).
 
 def register(sub) -> None:
     """Add ``fit`` to the ``fleet`` subparsers ``sub``."""
-    import argparse
-
     p = sub.add_parser(
         "fit",
         help="fit the path-loss model to measured RSS (mission log or CSV)",
@@ -156,8 +162,6 @@ def _outside_error(mp, tx, rx, where, source: str) -> None:
 
 
 def _load_map(path: str):
-    from fleet.scenario import load_scenario
-
     return load_scenario(path)
 
 
@@ -337,8 +341,6 @@ def _numbers(path: Path, tab: _Table, col: dict[str, int], role: str) -> np.ndar
 
 def _clock_times(cells) -> np.ndarray | None:
     """Wall-clock timestamps (ISO 8601 text or datetimes) as seconds from the first; None if they are not."""
-    from datetime import datetime, timezone
-
     out = []
     for c in cells:
         if isinstance(c, str):
@@ -353,8 +355,6 @@ def _clock_times(cells) -> np.ndarray | None:
 
 
 def _read_csv(path: Path, a) -> _Data:
-    from fleet.scenario import build_grid
-
     if not a.map:
         raise FleetError(f"{path}: {'Parquet' if _is_parquet(path) else 'CSV'} input needs --map SCENARIO.yaml (the walls, and the prior signal parameters)")
     given = parse_columns(a.columns)
@@ -427,9 +427,6 @@ class _LogContent:
 
 
 def _log_content(log) -> _LogContent:
-    from fleet.messages import MessageError
-    from fleet.recording import LogError
-
     content = _LogContent()
     for m in log.messages:
         if m.schema_name not in ("fleet.Scenario", "fleet.RssReport"):
@@ -458,8 +455,6 @@ def _pick_mission(path: Path, a, content: _LogContent) -> str | None:
 
 def _map_and_prior(path: Path, a, content: _LogContent, mission: str | None, damage: str):
     """(scenario, prior, where the prior comes from): --map, else the mission's scenario message."""
-    from fleet.scenario import scenario_from_message
-
     if a.map:
         scn = _load_map(a.map)
         return scn, scn.signal, f"the scenario {a.map} (--map)"
@@ -482,10 +477,6 @@ def _wall_epochs(path: Path, a, log, content: _LogContent, mission: str | None, 
     base station (tools.logdata.obstacle_epochs; which robots count: the log's scenario's).
     Returns the times from which each further grid holds, the grids (the map's first) and
     the number of walls added."""
-    from fleet.scenario import scenario_from_message
-
-    from .logdata import map_epochs, obstacle_epochs
-
     robots_of = scn
     if a.map and mission in content.scenarios:
         with contextlib.suppress(ScenarioError):
@@ -498,8 +489,6 @@ def _wall_epochs(path: Path, a, log, content: _LogContent, mission: str | None, 
 
 
 def _read_mcap(path: Path, a) -> _Data:
-    from fleet.recording import read_log
-
     log = read_log(path)  # LogError: not an MCAP file at all
     content = _log_content(log)
     damage = "" if log.complete else f"; the log is damaged ({log.error})"
@@ -630,8 +619,6 @@ def _report(res: FitResult, data: _Data) -> str:
 
 
 def _signal_yaml(res: FitResult, source: str) -> bytes:
-    import yaml
-
     vals = {k: round(float(v), 4) for k, v in res.params.to_dict().items()}
     kept = [k for k in PARAM_NAMES if k not in res.fitted]
     head = (

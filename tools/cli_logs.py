@@ -19,10 +19,16 @@ import time
 from pathlib import Path
 
 from fleet.errors import FleetError
-from fleet.files import write_output
-from fleet.live import foxglove_address
+from fleet.files import atomic_path, write_output
+from fleet.live import foxglove_address, live_view
+from fleet.messages import MessageError, check_name, parse_key
 from fleet.names import METRICS
-from fleet.transport import add_transport_options, transport_from_options
+from fleet.recording import read_log, recover
+from fleet.report import metrics_table
+from fleet.transport import Bus, add_transport_options, transport_from_options
+
+from .figure import load_panels, render
+from .logdata import link_states, map_epochs, mission_of, read_mission_log, recompute_metrics, robot_summaries, tick_times, timeline
 
 __all__ = ["register", "cmd_metrics", "cmd_replay", "cmd_figure", "cmd_recover", "republish"]
 
@@ -57,8 +63,6 @@ def _damage_line(ml) -> str | None:
 
 
 def _load(path: str, *, rss: bool = False):
-    from .logdata import read_mission_log
-
     ml = read_mission_log(path, rss=rss)
     line = _damage_line(ml)
     if line:
@@ -97,8 +101,6 @@ def _recorded_diff(ml, metrics: dict) -> list[str]:
 
 def log_entries(paths) -> list[dict]:
     """Read every log and recompute its metrics: [{ml, metrics (MissionMetrics), row}]."""
-    from .logdata import recompute_metrics
-
     logs = [_load(p) for p in paths]
     out = []
     for ml in logs:
@@ -153,8 +155,6 @@ def _refit_json(ml) -> dict:
 
 
 def cmd_metrics(a) -> int:
-    from fleet.report import metrics_table
-
     outs = [(_check_output(f, "--" + flag), flag) for f, flag in ((a.json, "json"), (a.csv, "csv")) if f]
     entries = log_entries(a.logs)
     labels = _labels([e["ml"] for e in entries])
@@ -260,10 +260,6 @@ def format_timeline(ml, entries, summaries) -> str:
 
 
 def cmd_replay(a) -> int:
-    from fleet.messages import check_name
-
-    from .logdata import link_states, map_epochs, recompute_metrics, robot_summaries, tick_times, timeline
-
     rerun_out = _check_output(a.rerun, "--rerun") if a.rerun else None
     if a.mission is not None:
         if not a.zenoh:
@@ -307,8 +303,6 @@ def cmd_replay(a) -> int:
 def _republish_items(ml, mission: str | None):
     """(key, payload, log_time_ns) of every message to republish, file order; and the
     number of messages skipped (topics outside the fleet key space, such as /log)."""
-    from fleet.messages import MessageError, parse_key
-
     old_pfx = f"fleet/{ml.mission}/"
     items, skipped = [], 0
     for m in ml.messages:
@@ -352,8 +346,6 @@ def serve_foxglove(ml, address, *, speed: float = 1.0, wait: float = 60.0, out=N
     Waits up to ``wait`` seconds for a viewer to subscribe first. Returns (messages
     served, whether a viewer came, messages dropped because the server fell behind).
     """
-    from fleet.live import live_view
-
     items = [(m.topic, m.schema_name, m.data, m.log_time_ns) for m in ml.messages]
     with live_view(address, out, what=f"the log of mission {ml.mission}") as live:
         live.advertise(dict.fromkeys((topic, schema_name) for topic, schema_name, _, _ in items))
@@ -375,8 +367,6 @@ def republish(ml, transport, *, mission: str | None = None, speed: float = 1.0, 
     match. Returns (messages sent, messages skipped, whether a subscriber matched).
     """
     import zenoh
-
-    from fleet.transport import Bus
 
     items, skipped = _republish_items(ml, mission)
     sent = 0
@@ -415,8 +405,6 @@ def republish(ml, transport, *, mission: str | None = None, speed: float = 1.0, 
 
 
 def cmd_figure(a) -> int:
-    from .figure import load_panels, render
-
     out = _check_output(a.output, "-o")
     fmt = out.suffix.lower().lstrip(".")
     if fmt not in ("png", "pdf", "svg"):
@@ -433,10 +421,6 @@ def cmd_figure(a) -> int:
 
 
 def cmd_recover(a) -> int:
-    from fleet.recording import read_log, recover
-
-    from .logdata import mission_of
-
     src = Path(a.log)
     dst = Path(a.output)
     if dst.exists():
@@ -446,7 +430,6 @@ def cmd_recover(a) -> int:
     mission, _, _ = mission_of(log)
     if src.resolve() == dst.resolve():
         raise FleetError(f"{dst}: is the source log")
-    from fleet.files import atomic_path
 
     with atomic_path(dst) as tmp:
         n = recover(src, tmp)

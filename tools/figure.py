@@ -19,14 +19,15 @@ from pathlib import Path
 import numpy as np
 
 from fleet.errors import FleetError
+from fleet.files import atomic_path
 from fleet.metrics import DT, mission_metrics
 from fleet.recording import MAGIC
-from fleet.scenario import Scenario, Wall
+from fleet.scenario import Scenario, Wall, load_scenario
 from fleet.signal import SignalParams
 from fleet.simulate import Visit
 from fleet.state import MissionState
 
-from .logdata import link_states, map_epochs, recompute_metrics, relay_robots
+from .logdata import link_states, map_epochs, read_mission_log, recompute_metrics, relay_robots
 
 __all__ = ["Panel", "load_panels", "panel_from_log", "panels_from_plan", "connected_segments", "render", "MATPLOTLIB_HINT"]
 
@@ -157,7 +158,7 @@ def load_panels(path, scenario_path=None, loader=None) -> tuple[list[Panel], lis
     notes = []
     if head == MAGIC:
         if loader is None:
-            from .logdata import read_mission_log as loader
+            loader = read_mission_log
         ml = loader(p)
         if scenario_path:
             notes.append(f"--scenario {scenario_path} ignored: the log carries its scenario")
@@ -168,7 +169,6 @@ def load_panels(path, scenario_path=None, loader=None) -> tuple[list[Panel], lis
         raise FleetError(f"{p}: neither a plan/result JSON nor an MCAP log") from None
     if not scenario_path:
         raise FleetError(f"{p}: a plan JSON holds no map: pass the scenario with --scenario FILE")
-    from fleet.scenario import load_scenario
 
     scn = load_scenario(scenario_path)
     return panels_from_plan(doc, scn, where=str(p)), notes
@@ -306,7 +306,6 @@ def render(panels: list[Panel], out, *, fmt: str = "png", dpi: int = 150) -> Non
         _draw_bars(fig.add_subplot(gs[k, 1]), p)
         if p.refits:
             _draw_refits(fig.add_subplot(gs[k, 2]), p)
-    from fleet.files import atomic_path
 
     with atomic_path(out) as tmp:
         fig.savefig(tmp, format=fmt, dpi=dpi, bbox_inches="tight")

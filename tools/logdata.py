@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from fleet.errors import FleetError
 from fleet.grid import Grid
@@ -250,8 +251,6 @@ def mission_of(log: LogRead) -> tuple[str, dict, dict]:
             raise LogDataError(f"{path}: the scenario message on {m.topic} holds no scenario mapping")
         return mission, obj, meta
     if meta.get("yaml") and meta.get("mission"):
-        import yaml
-
         try:
             d = yaml.safe_load(meta["yaml"])
         except yaml.YAMLError as e:
