@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from .errors import FleetError
+from .generate import random_office
 from .mission import field_cache, run_mission
 from .names import METRICS
 from .planning import ALGORITHMS
@@ -37,8 +38,6 @@ def case_seed(base_seed: int, goals: int, run: int) -> int:
 
 
 def run_case(case: Case, algorithms: Sequence[str] = ALGORITHMS) -> list[dict[str, Any]]:
-    from .generate import random_office
-
     scn = random_office(case.goals, case.seed, layout=case.layout)
     cache = field_cache(scn)
     rows: list[dict[str, Any]] = []

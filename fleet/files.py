@@ -10,6 +10,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from .errors import FleetError, ScenarioError
 
 __all__ = ["atomic_path", "read_yaml_file", "write_atomic", "write_output"]
@@ -52,8 +54,6 @@ def write_output(path: str | Path, data: str | bytes) -> None:
 
 def read_yaml_file(path: str | Path, what: str = "scenario YAML file") -> Any:
     """Parse a YAML file; every failure is a one-line :class:`ScenarioError` naming it."""
-    import yaml
-
     path = Path(path)
     if not path.exists():
         raise ScenarioError(f"{path}: no such {what}")

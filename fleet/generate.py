@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ScenarioError
+from .fmm import travel_time_field
 from .grid import Grid, Point, free_components
 from .scenario import SCENARIO_VERSION, Scenario, build_grid, scenario_from_dict
 
@@ -290,8 +291,6 @@ def _entrance_robots(grid: Grid, door: Point, n: int) -> list[tuple[float, float
     the free points of a ``_ROBOT_SPACING`` lattice, clear of walls, nearest to it along
     free space."""
     from scipy import ndimage
-
-    from .fmm import travel_time_field
 
     door = np.asarray(door, dtype=float)
     xc = float(door[0])

@@ -32,9 +32,13 @@ import threading
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from urllib.parse import quote
+
+import numpy as np
 
 from .errors import FleetError
 from .messages import EventMsg, PlanMsg, RssMsg, schema_json
+from .scenario import build_grid, scenario_from_message
 
 __all__ = ["LiveView", "live_view", "tee", "parse_address", "foxglove_address", "DEFAULT_HOST", "rss_color"]
 
@@ -136,8 +140,6 @@ class _Scene:
             self.links[rss.robot] = [(rss.position, m.position, float(m.rss_dbm)) for m in rss.measurements]
 
     def _scenario(self, obj: dict) -> None:
-        from .scenario import build_grid, scenario_from_message
-
         scn = scenario_from_message(obj)
         self.walls = [(w.start, w.end, w.material) for w in scn.map.walls]
         self.base = scn.base_station
@@ -148,7 +150,6 @@ class _Scene:
 
 
 def _grid_message(grid, stamp):
-    import numpy as np
     from foxglove import messages as fm
 
     # RGBA per cell: free transparent, concrete dark grey, glass light blue.
@@ -270,8 +271,6 @@ class LiveView:
     @property
     def app_url(self) -> str:
         """A link that opens this connection in the Foxglove web app."""
-        from urllib.parse import quote
-
         return f"https://app.foxglove.dev/?ds=foxglove-websocket&ds.url={quote(self.url, safe='')}"
 
     def wait_for_viewer(self, timeout: float) -> bool:

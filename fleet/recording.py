@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, NamedTuple, cast
 
+from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Message, Metadata, Schema
@@ -40,7 +41,7 @@ from mcap.writer import CompressionType, Writer
 
 from . import __version__
 from .errors import FleetError
-from .messages import MessageError, decode, decode_as, parse_key, schema_json
+from .messages import MessageError, decode, decode_as, encode, parse_key, schema_for_key, schema_json
 
 __all__ = [
     "DEFAULT_CHUNK_SIZE",
@@ -283,8 +284,6 @@ class Recorder:
 
     def write_obj(self, key: str, obj: Mapping[str, Any], log_time_ns: int) -> None:
         """Encode ``obj`` with the schema ``key`` implies (validating it) and write it."""
-        from .messages import encode, schema_for_key
-
         name = schema_for_key(key)
         self.write(key, name, encode(name, obj), log_time_ns)
 
@@ -646,8 +645,6 @@ def _scan(f, size: int, st: _ScanState) -> Iterator[LogMessage]:
 
 
 def _stream(body: bytes):
-    from mcap.data_stream import ReadDataStream
-
     return ReadDataStream(io.BytesIO(body))
 
 

@@ -8,10 +8,11 @@ only I/O here.
 
 from __future__ import annotations
 
+import base64
 import math
 import os
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +21,7 @@ import numpy as np
 from .errors import ScenarioError
 from .files import read_yaml_file
 from .grid import Grid, Material, free_components, rasterize_walls
+from .mapimage import downsample, load_ros_map
 from .messages import wall_message  # the one wall <-> message conversion (wall_to_obj writes non-default walls as messages do)
 from .signal import SignalParams, signal_from_mapping
 from .walls import DEFAULT_THICKNESS, Wall, WallSet
@@ -175,7 +177,6 @@ def _map(d: Any, base_dir: Path | None) -> MapSpec:
         for k in ("width", "height", "walls"):
             if k in d:
                 raise ScenarioError(f"map.{k}: not allowed together with map.image (the image defines the map)")
-        from .mapimage import downsample, load_ros_map
 
         img = d["image"]
         if not isinstance(img, str) or not img:
@@ -375,8 +376,6 @@ def load_scenario(path: str | os.PathLike[str], signal_override: SignalParams | 
     except ScenarioError as e:
         raise ScenarioError(f"{path}: {e}") from None
     if signal_override is not None:
-        from dataclasses import replace
-
         scn = replace(scn, signal=signal_override)
     return scn
 
@@ -387,8 +386,6 @@ def scenario_message_fields(scn: Scenario) -> dict[str, Any]:
     or a log alone, has the map without the image file)."""
     out: dict[str, Any] = {"scenario": scenario_to_dict(scn)}
     if scn.map.occupancy is not None:
-        import base64
-
         occ = np.asarray(scn.map.occupancy, dtype=bool)
         out["map_image"] = {
             "width": int(occ.shape[1]),
@@ -405,8 +402,6 @@ def scenario_from_message(obj: Mapping[str, Any], base_dir: Path | None = None) 
     img = obj.get("map_image")
     if img is None:
         return scenario_from_dict(obj["scenario"], base_dir=base_dir, check=False)
-    import base64
-    from dataclasses import replace
 
     nx, ny = int(img["width"]), int(img["height"])
     try:

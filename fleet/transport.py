@@ -22,6 +22,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import zenoh
+
 from .errors import FleetError
 
 __all__ = ["TransportConfig", "Inbound", "Bus", "free_port", "TransportError", "DROP_ENV", "add_transport_options", "transport_from_options"]
@@ -49,8 +51,6 @@ class TransportConfig:
     lease_ms: int = 2000
 
     def zenoh_config(self):
-        import zenoh
-
         if self.config_file:
             p = Path(self.config_file)
             if not p.is_file():
@@ -112,8 +112,6 @@ class Bus:
         self.dropped_by_hook = 0
 
     def __enter__(self) -> Bus:
-        import zenoh
-
         if os.environ.get("RUST_LOG"):
             zenoh.try_init_log_from_env()  # Zenoh's own log on stderr, e.g. RUST_LOG=zenoh=debug
         try:
@@ -163,8 +161,6 @@ class Bus:
         self._decls.append(self._session.declare_subscriber(key_expr, cb))
 
     def watch_liveliness(self, key_expr: str) -> None:
-        import zenoh
-
         q = self.inbox
 
         def cb(sample):
@@ -179,8 +175,6 @@ class Bus:
     def put(self, key: str, payload: bytes) -> None:
         pub = self._pubs.get(key)
         if pub is None:
-            import zenoh
-
             # Block rather than drop when the link is congested: a lost pose would stall
             # the lockstep clock, a lost plan would strand a robot.
             pub = self._session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)

@@ -18,6 +18,8 @@ import sys
 import time
 from pathlib import Path
 
+import zenoh
+
 from fleet.errors import FleetError
 from fleet.files import atomic_path, write_output
 from fleet.live import foxglove_address, live_view
@@ -366,8 +368,6 @@ def republish(ml, transport, *, mission: str | None = None, speed: float = 1.0, 
     messages). Before the first put it waits up to ``wait`` seconds for a subscriber to
     match. Returns (messages sent, messages skipped, whether a subscriber matched).
     """
-    import zenoh
-
     items, skipped = _republish_items(ml, mission)
     sent = 0
     with Bus(transport) as bus:
