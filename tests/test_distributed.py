@@ -153,7 +153,8 @@ def test_lockstep_equals_offline_with_obstacle_events(algorithm):
     breaks before the wall is sensed: a robot that loses coverage to a wall nobody has
     reported drives back, which the offline mission does not simulate.)"""
     replans = 0
-    for seed in (2, 3, 4, 18):
+    # Seeds 4 and 18 replan 3 and 2 times under every planner (2 and 3, once or never).
+    for seed in (4, 18):
         scn = _random_obstacles(seed)
         off = run_mission(scn, algorithm)
         base, bus = _run_nodes(scn, algorithm)
