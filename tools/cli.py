@@ -386,7 +386,7 @@ def build_parser() -> argparse.ArgumentParser:
     ms.add_argument("scenario", help="scenario YAML (format v1)")
     ms.add_argument("--algorithm", "-a", default="dpa-fmm", choices=tuple(ALGORITHMS), help="planner (default dpa-fmm)")
     ms.add_argument("--log", metavar="FILE", help="MCAP log to write (default logs/<mission>.mcap)")
-    ms.add_argument("--mission", help="mission name, the Zenoh namespace (default <scenario>-<pid>)")
+    ms.add_argument("--mission", help="mission name, the Zenoh namespace (default <scenario>-<pid>, each run of characters of the scenario's name other than [A-Za-z0-9_-] made a '-')")
     ms.add_argument("--seed", type=int, default=0, help="seeds the robots' multipath draws (default 0)")
     ms.add_argument("--timeout", type=float, default=3600.0, help="wall-time limit of the mission [s] (default 3600)")
     ms.add_argument("--verbose", action="store_true", help="show the robot processes' output")
