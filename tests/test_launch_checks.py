@@ -11,6 +11,7 @@ thread watches this process's children (psutil) while the launcher runs.
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -152,3 +153,17 @@ def test_a_scenario_named_office_a_runs_as_a_mission(office_a, tmp_path):
     assert yaml.safe_load(log.metadata["fleet.scenario"]["yaml"])["name"] == "office.a"
     assert any(m.topic.startswith(f"fleet/{mission}/robot/r1/pose") for m in log.messages)
     assert "Traceback" not in r.stderr
+
+
+def test_fleet_basestation_names_its_mission_after_a_dotted_scenario(office_a, tmp_path):
+    """fleet basestation without --mission: the scenario's name made a mission name (it
+    exited 2, 'invalid mission name', on a scenario named office.a)."""
+    p = subprocess.Popen([sys.executable, "-m", "fleet", "basestation", str(office_a), "--listen", "tcp/127.0.0.1:0", "--quiet"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    try:
+        first = p.stdout.readline()  # its first line names the mission; then it waits for robots
+    finally:
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=60)
+    assert first.startswith("base station: mission office-a,"), (first, err)
+    assert list((tmp_path / "logs").glob("office-a-*.mcap")), out + err
