@@ -23,8 +23,11 @@ __all__ = ["Star", "available", "cleanup_stale"]
 
 def _subnet() -> str:
     # 10.X.k.0/30 per link; X from the pid, so that two labs at once (their links in the
-    # calling namespace) do not share routes.
-    return f"10.{100 + os.getpid() % 150}"
+    # calling namespace) do not share routes; under pytest-xdist the worker's number
+    # picks X's parity, so the two workers of one run never share it.
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    parity = int(worker[2:]) % 2 if worker[2:].isdigit() else os.getpid() % 2
+    return f"10.{100 + (os.getpid() % 75) * 2 + parity}"
 
 
 def available() -> str | None:
