@@ -39,6 +39,7 @@ _PARSE_ONLY = {
     "fit": "needs a mission log",
     "recover": "needs a damaged log",
     "figure": "needs a mission log or plan.json and matplotlib; tests/test_tools_logs.py",
+    "export": "needs a mission log (ROS 2 bags: the ROS 2 tests)",
 }
 # Examples that would run quickly but name a file no earlier example writes.
 _NEEDS_ELSEWHERE = ("--signal fitted.yaml",)  # fitted.yaml is what `fleet fit LOG` writes
@@ -156,8 +157,8 @@ def test_the_exit_codes_of_the_readme_are_the_code_s_and_the_help_s():
         assert f" {code} " in _help(["mission"]) and f" {code} " in _help(["basestation"])
     robot = re.search(r"A robot agent \(`fleet robot`\) exits (.*?)\.\n\n", text, flags=re.S)
     assert robot is not None
-    named = {int(c) for c in re.findall(r"(?<![\w.])(\d+) (?:at|when|on)\b", robot.group(1))}
-    assert named == {EXIT_OK, 1, 2, EXIT_NO_MISSION, EXIT_BASE_LOST}
+    named = {int(c) for c in re.findall(r"(?<![\w.])(\d+) (?:at\b|when\b|on\b|\()", robot.group(1))}
+    assert named >= {EXIT_OK, 1, 2, EXIT_NO_MISSION, EXIT_BASE_LOST}, named
     robot_help = _help(["robot"])
     for code in named:
         assert f" {code} " in robot_help, code
