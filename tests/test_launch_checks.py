@@ -64,16 +64,19 @@ def test_every_valid_scenario_name_gives_a_valid_mission_name(name, pid):
 
 
 class _Children:
-    """The most child processes this process had at once while the block ran (polled
-    every 5 ms; a Python child lives far longer than that before it could fail)."""
+    """The most child processes this process had at once while the block ran, besides
+    those it had before (a multiprocessing resource tracker that an earlier test of this
+    worker left); polled every 5 ms: a Python child lives far longer than that before it
+    could fail."""
 
     def __enter__(self):
         self.most, self._stop = 0, threading.Event()
         me = psutil.Process()
+        before = {p.pid for p in me.children(recursive=True)}
 
         def watch():
             while not self._stop.is_set():
-                self.most = max(self.most, len(me.children(recursive=True)))
+                self.most = max(self.most, len([p for p in me.children(recursive=True) if p.pid not in before]))
                 self._stop.wait(0.005)
 
         self._t = threading.Thread(target=watch, daemon=True)
@@ -113,7 +116,6 @@ def _bad_configs(scn: Path, tmp: Path):
 
 
 def test_a_bad_launch_is_refused_before_any_process_starts(office_a, tmp_path):
-    assert psutil.Process().children() == []
     for change, text in _bad_configs(office_a, tmp_path):
         cfg = LaunchConfig(**{"scenario": str(office_a), "log": str(tmp_path / "m.mcap"), "timeout": 60.0, **change})
         with _Children() as seen, pytest.raises(FleetError) as e:
