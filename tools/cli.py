@@ -10,15 +10,36 @@ import io
 import json
 import math
 import os
+import signal
 import sys
+import threading
+import time
 from pathlib import Path
 
-from fleet.errors import FleetError, ScenarioError
-from fleet.files import read_yaml_file, write_output
-from fleet.live import foxglove_address
-from fleet.transport import add_transport_options, transport_from_options
+import yaml
 
-from .cli_ros2 import add_bridge_options, add_ros2_options, ros2_args, ros2_from_options
+from basestation import run as base_run
+from basestation.launch import LaunchConfig, launch
+from fleet.errors import FleetError, InfeasibleDeployment, ScenarioError
+from fleet.experiment import NORMALISED, ROW_FIELDS, Case, aggregate, case_seed
+from fleet.files import read_yaml_file, write_output
+from fleet.generate import LAYOUTS, random_office
+from fleet.live import foxglove_address
+from fleet.messages import check_name, robot_index
+from fleet.mission import field_cache, run_mission
+from fleet.names import mission_name
+from fleet.planning import ALGORITHMS
+from fleet.refit import RefitConfig
+from fleet.report import dumps, metrics_table, paper_trends, result_to_dict, results_document
+from fleet.scenario import load_scenario, scenario_to_dict
+from fleet.signal import signal_from_mapping
+from fleet.transport import Bus, TransportConfig, add_transport_options, transport_from_options
+from robot_agent import run as robot_run
+from robot_agent.bridge import EXIT_ROBOT_SILENT, run_bridge
+from tools.commands import register
+from tools.sweep import run_cases
+
+from .cli_ros2 import add_bridge_options, add_ros2_options, bridge_from_options, ros2_args, ros2_from_options
 
 __all__ = ["main"]
 
@@ -28,7 +49,6 @@ EXIT_USAGE = 2
 def _load_signal(path: str | None):
     if path is None:
         return None
-    from fleet.signal import signal_from_mapping
 
     p = Path(path)
     d = read_yaml_file(p, "signal file")
@@ -46,11 +66,6 @@ def _load_signal(path: str | None):
 
 
 def cmd_scenario_new(a) -> int:
-    import yaml
-
-    from fleet.generate import random_office
-    from fleet.scenario import scenario_to_dict
-
     scn = random_office(a.goals, a.seed, width=a.width, height=a.height, resolution=a.resolution, name=a.name, layout=a.layout)
     text = yaml.safe_dump(scenario_to_dict(scn), sort_keys=False, default_flow_style=None, width=120)
     if a.output == "-":
@@ -62,10 +77,6 @@ def cmd_scenario_new(a) -> int:
 
 
 def _plan_results(scn, algorithms, seed):
-    from fleet.errors import InfeasibleDeployment
-    from fleet.mission import field_cache, run_mission
-    from fleet.report import result_to_dict
-
     results, rows, notes, rows_prior = [], [], [], []
     cache = field_cache(scn)
     for alg in algorithms:
@@ -99,15 +110,11 @@ def _plan_results(scn, algorithms, seed):
 
 
 def cmd_plan(a) -> int:
-    from fleet.planning import ALGORITHMS
-    from fleet.report import dumps, metrics_table, results_document
-    from fleet.scenario import load_scenario
-
     scn = load_scenario(a.scenario, signal_override=_load_signal(a.signal))
     algorithms = list(ALGORITHMS) if a.algorithm == "all" else [a.algorithm]
     results, rows, notes, rows_prior = _plan_results(scn, algorithms, a.seed)
     if a.json and results:
-        write_output(Path(a.json), dumps(results_document(results)))
+        write_output(Path(a.json), dumps(results_document(results) if a.algorithm == "all" else results[0]))
     world = " (links judged under the world's radio, scenario world.signal)" if rows_prior else ""
     print(metrics_table(rows, title=f"{scn.name}: {len(scn.goals)} goals, {len(scn.robots)} robots{world}"))
     if rows_prior:
@@ -123,10 +130,6 @@ def cmd_plan(a) -> int:
 
 
 def cmd_experiment(a) -> int:
-    from fleet.experiment import NORMALISED, ROW_FIELDS, Case, aggregate, case_seed
-    from fleet.report import metrics_table
-    from tools.sweep import run_cases
-
     if a.runs < 1:
         raise FleetError(f"--runs: must be >= 1, got {a.runs}")
     if a.jobs < 0:
@@ -165,11 +168,6 @@ def cmd_experiment(a) -> int:
 
 
 def cmd_demo(a) -> int:
-    import yaml
-
-    from fleet.generate import random_office
-    from fleet.scenario import scenario_to_dict
-
     out = Path(a.dir)
     out.mkdir(parents=True, exist_ok=True)
     scn_path = out / "demo-office.yaml"
@@ -180,7 +178,6 @@ def cmd_demo(a) -> int:
     code = cmd_plan(ns)
     if code:
         return code
-    from fleet.report import paper_trends
 
     doc = json.loads(Path(ns.json).read_text())
     print("\nthe paper's trends (Sect. 6) on this office:")
@@ -188,9 +185,6 @@ def cmd_demo(a) -> int:
         print(f"  {'yes' if ok else 'NO '}  {text}" + ("" if ok else "  (not on this office)"))
     if a.no_mission:
         return 0
-    import time
-
-    from basestation.launch import LaunchConfig, launch
 
     log = out / f"demo-mission-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
     print(f"\nthe same office as a mission: 1 base-station process + {len(scn.robots)} robot processes over Zenoh (dpa-fmm)")
@@ -199,9 +193,13 @@ def cmd_demo(a) -> int:
 
 def _check_mission(name):
     if name is not None:
-        from fleet.messages import check_name
-
         check_name(name, "mission name")
+
+
+def _mission_of(scenario: str) -> str:
+    """The default mission name of ``fleet basestation``: the scenario's name, made a
+    mission name (fleet.names.mission_name: 'office.a' -> 'office-a')."""
+    return mission_name(load_scenario(scenario).name)
 
 
 def _check_clock(a) -> None:
@@ -212,8 +210,6 @@ def _check_clock(a) -> None:
 
 
 def cmd_basestation(a) -> int:
-    from basestation.run import BaseConfig, run
-
     _check_mission(a.mission)
     if not math.isfinite(a.dt) or a.dt <= 0:
         raise FleetError(f"--dt: must be a finite number > 0, got {a.dt}")
@@ -221,14 +217,12 @@ def cmd_basestation(a) -> int:
     if not load_check.exists():
         raise ScenarioError(f"{load_check}: no such file")
     _check_clock(a)
-    return run(BaseConfig(a.scenario, a.algorithm, a.mission, transport_from_options(a), a.log, a.seed, a.dt, timeout=a.timeout, progress=not a.quiet,
+    mission = a.mission if a.mission is not None else _mission_of(a.scenario)
+    return base_run.run(base_run.BaseConfig(a.scenario, a.algorithm, mission, transport_from_options(a), a.log, a.seed, a.dt, timeout=a.timeout, progress=not a.quiet,
                           pace=a.pace, stall_timeout=a.stall_timeout, foxglove=foxglove_address(a.foxglove), refit=_refit_config(a), ros2=ros2_from_options(a)))
 
 
 def cmd_robot(a) -> int:
-    from fleet.messages import robot_index
-    from robot_agent.run import RobotConfig, run
-
     _check_mission(a.mission)
     try:
         robot_index(a.id)
@@ -238,23 +232,14 @@ def cmd_robot(a) -> int:
         raise FleetError(f"--base-timeout: must be a finite number > 0, got {a.base_timeout}")
     if not math.isfinite(a.peer_wait) or a.peer_wait < 0:
         raise FleetError(f"--peer-wait: must be a finite number >= 0, got {a.peer_wait}")
-    cfg = RobotConfig(a.id, a.mission, transport_from_options(a), a.seed, base_timeout=a.base_timeout, recover=a.recover, peer_wait=a.peer_wait,
-                      ros2=ros2_from_options(a))
+    cfg = robot_run.RobotConfig(a.id, a.mission, transport_from_options(a), a.seed, base_timeout=a.base_timeout, recover=a.recover, peer_wait=a.peer_wait,
+                                ros2=ros2_from_options(a))
     if a.ros2_robot is not None:
-        from robot_agent.bridge import run_bridge
-
-        from .cli_ros2 import bridge_from_options
-
         return run_bridge(cfg, bridge_from_options(a))
-    return run(cfg)
+    return robot_run.run(cfg)
 
 
 def cmd_router(a) -> int:
-    import signal
-    import threading
-
-    from fleet.transport import Bus, TransportConfig
-
     if not a.listen and not a.zenoh_config:
         raise FleetError("--listen: give the endpoint(s) to serve, e.g. --listen tcp/0.0.0.0:7447 (or a --zenoh-config)")
     stop = threading.Event()
@@ -274,19 +259,7 @@ def cmd_router(a) -> int:
 
 
 def cmd_mission(a) -> int:
-    from basestation.launch import LaunchConfig, launch
-
-    _check_mission(a.mission)
-    if a.log and Path(a.log).exists():
-        raise FleetError(f"{a.log}: already exists (logs are never overwritten)")
-    from fleet.scenario import load_scenario
-
-    load_scenario(a.scenario)  # bad input is reported here, before any process starts
-    if a.zenoh_config and not Path(a.zenoh_config).is_file():
-        raise FleetError(f"{a.zenoh_config}: no such Zenoh config file")
-    _check_clock(a)
-    foxglove_address(a.foxglove)  # a bad address or a missing foxglove-sdk is reported before any process starts
-    refit = _refit_config(a)  # bad --refit-* values are reported before any process starts
+    refit = _refit_config(a)  # the rest is checked by launch (check_launch) before any process starts
     ros2_from_options(a)  # a bad --ros2 domain too
     return launch(LaunchConfig(a.scenario, a.algorithm, a.log, a.seed, a.mission, a.timeout, quiet_robots=not a.verbose, zenoh_config=a.zenoh_config,
                                pace=a.pace, stall_timeout=a.stall_timeout, recover=a.recover, foxglove=a.foxglove,
@@ -298,8 +271,6 @@ def cmd_mission(a) -> int:
 
 def _refit_config(a):
     """The RefitConfig of --refit and its --refit-* options (None without --refit)."""
-    from fleet.refit import RefitConfig
-
     given = [f for f in ("refit_every", "refit_seconds", "refit_min") if getattr(a, f) is not None]
     if not a.refit:
         if given:
@@ -325,8 +296,6 @@ def _refit_args(a) -> tuple:
 
 
 def _add_refit(p):
-    from fleet.refit import RefitConfig
-
     d = RefitConfig()
     p.add_argument("--refit", action="store_true", help="refit the path-loss model to the robots' RSS reports while they deploy (the estimator "
                    "of fleet fit), record each fit on the refit topic, and replan the remaining goals when a fit breaks a link the plan relies on")
@@ -348,9 +317,14 @@ def _add_clock(p):
 
 
 def _exit_codes_help() -> str:
-    from basestation.run import EXIT_CODES
+    return "exit status: " + "; ".join(f"{code} {what}" for code, what in sorted(base_run.EXIT_CODES.items())) + "."
 
-    return "exit status: " + "; ".join(f"{code} {what}" for code, what in sorted(EXIT_CODES.items())) + "."
+
+def _robot_exit_codes_help() -> str:
+    return (f"exit status: {robot_run.EXIT_OK} the mission ended; 1 several missions on the network and no --mission (it names them); "
+            f"{EXIT_USAGE} usage error: bad arguments, nothing started; {robot_run.EXIT_NO_MISSION} no mission found; "
+            f"{robot_run.EXIT_BASE_LOST} gave up on a lost base station (--base-timeout); "
+            f"{EXIT_ROBOT_SILENT} (bridged with --ros2-robot) its real robot published no pose for a lease.")
 
 
 _RECOVER_HELP = ("what a robot does when it loses its link (the base station's liveliness gone, or its own coverage "
@@ -359,14 +333,11 @@ _RECOVER_HELP = ("what a robot does when it loses its link (the base station's l
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from fleet.planning import ALGORITHMS
-
     p = argparse.ArgumentParser(
         prog="fleet",
         description="Communication-aware deployment of robot teams: plan (FMM, CA-FMM, DP-FMM, DPA-FMM), "
         "compare on the paper's metrics, sweep random offices.",
     )
-    from fleet.generate import LAYOUTS
 
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
@@ -395,7 +366,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "paper's Table 1.")
     pl.add_argument("scenario", help="scenario YAML (format v1)")
     pl.add_argument("--algorithm", "-a", default="all", choices=("all",) + tuple(ALGORITHMS), help="planner (default all)")
-    pl.add_argument("--json", metavar="FILE", help="write the plan/result JSON (v1) with timed trajectories")
+    pl.add_argument("--json", metavar="FILE", help="write the plan/result JSON (v1) with timed trajectories: one planner's object, "
+                    "or with --algorithm all {\"version\": 1, \"results\": [...]} (also when only one planner can plan the scenario)")
     pl.add_argument("--seed", type=int, default=0, help="recorded in the JSON; the planners themselves are deterministic")
     pl.add_argument("--signal", metavar="FILE", help="YAML with a signal: section (e.g. from fleet fit) overriding the scenario's")
     pl.set_defaults(func=cmd_plan)
@@ -423,7 +395,7 @@ def build_parser() -> argparse.ArgumentParser:
     ms.add_argument("scenario", help="scenario YAML (format v1)")
     ms.add_argument("--algorithm", "-a", default="dpa-fmm", choices=tuple(ALGORITHMS), help="planner (default dpa-fmm)")
     ms.add_argument("--log", metavar="FILE", help="MCAP log to write (default logs/<mission>.mcap)")
-    ms.add_argument("--mission", help="mission name, the Zenoh namespace (default <scenario>-<pid>)")
+    ms.add_argument("--mission", help="mission name, the Zenoh namespace (default <scenario>-<pid>, each run of characters of the scenario's name other than [A-Za-z0-9_-] made a '-')")
     ms.add_argument("--seed", type=int, default=0, help="seeds the robots' multipath draws (default 0)")
     ms.add_argument("--timeout", type=float, default=3600.0, help="wall-time limit of the mission [s] (default 3600)")
     ms.add_argument("--verbose", action="store_true", help="show the robot processes' output")
@@ -442,7 +414,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "record every message of the mission to MCAP. Robots join with `fleet robot`.", epilog=_exit_codes_help())
     bs.add_argument("scenario", help="scenario YAML (format v1); robots r0..rN-1 are expected, N from the scenario")
     bs.add_argument("--algorithm", "-a", default="dpa-fmm", choices=tuple(ALGORITHMS), help="planner (default dpa-fmm)")
-    bs.add_argument("--mission", help="mission name, the Zenoh namespace (default: the scenario name)")
+    bs.add_argument("--mission", help="mission name, the Zenoh namespace (default: the scenario name, each run of characters other than [A-Za-z0-9_-] made a '-')")
     bs.add_argument("--log", metavar="FILE", help="MCAP log (default logs/<mission>-<time>.mcap)")
     bs.add_argument("--seed", type=int, default=0, help="recorded; seeds the robots' multipath draws (default 0)")
     bs.add_argument("--dt", type=float, default=0.5, help="simulation time per clock tick [s] (default 0.5)")
@@ -458,7 +430,7 @@ def build_parser() -> argparse.ArgumentParser:
     rb = sub.add_parser("robot", help="one robot-agent process (field set-up)", description="Join a mission: fetch the "
                         "scenario from the base station, compute its own CA-FMM paths from the tasks it gets and its peers' "
                         "published paths (in the plan's priority order), move on the "
-                        "base station's clock, publish pose, path and RSS reports, report new obstacles.")
+                        "base station's clock, publish pose, path and RSS reports, report new obstacles.", epilog=_robot_exit_codes_help())
     rb.add_argument("--id", required=True, help="robot id, r0 .. rN-1 (its index in the scenario's robots)")
     rb.add_argument("--mission", help="mission name (default: the only base station found)")
     rb.add_argument("--seed", type=int, default=0, help="mission seed for the multipath draws (default 0)")
@@ -483,8 +455,6 @@ def build_parser() -> argparse.ArgumentParser:
     ro.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config used instead of the defaults (user/password, TLS)")
     ro.add_argument("--lease-ms", type=int, default=2000, help="Zenoh link lease [ms]: a silent client is dropped after it (default 2000)")
     ro.set_defaults(func=cmd_router)
-
-    from tools.commands import register
 
     register(sub)
 
