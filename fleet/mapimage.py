@@ -114,15 +114,35 @@ def load_ros_map(path: str | Path) -> tuple[np.ndarray, float, tuple[float, floa
     """
     path = Path(path)
     d = _read_yaml(path)
+    # The checks run in this order, so that a file with several faults is always
+    # reported by the same first one.
     for key in ("image", "resolution"):
         if key not in d:
             raise ScenarioError(f"{path}: missing key '{key}'")
+    res = _resolution(d, path)
+    ox, oy = _origin_xy(d, path)
+    negate = _negate(d, path)
+    free_t = _thresholds(d, path)[1]  # occupied_thresh is only validated (see _free_cells)
+    mode = d.get("mode", "trinary")
+    if mode not in _MODES:
+        raise ScenarioError(f"{path}: mode: unknown map mode {mode!r} (known: {', '.join(_MODES)})")
+    grey, alpha = _read_image(_image_path(d, path), path)
+    free = _free_cells(grey, alpha, mode, negate, free_t)
+    # Occupied (p > occupied_thresh) and unknown (in between) are both walls.
+    occupancy = np.ascontiguousarray(~free[::-1, :])
+    return occupancy, res, (ox, oy)
 
+
+def _resolution(d: dict[str, Any], path: Path) -> float:
+    """The YAML's ``resolution`` [m/cell], a positive finite number."""
     res = d["resolution"]
     if isinstance(res, bool) or not isinstance(res, (int, float)) or not math.isfinite(float(res)) or float(res) <= 0:
         raise ScenarioError(f"{path}: resolution must be a positive number [m/cell], got {res!r}")
-    res = float(res)
+    return float(res)
 
+
+def _origin_xy(d: dict[str, Any], path: Path) -> tuple[float, float]:
+    """(x, y) [m] of the YAML's ``origin`` pose; its yaw, if given, must be 0."""
     origin = d.get("origin", [0.0, 0.0, 0.0])
     if (
         not isinstance(origin, (list, tuple))
@@ -132,46 +152,55 @@ def load_ros_map(path: str | Path) -> tuple[np.ndarray, float, tuple[float, floa
         raise ScenarioError(f"{path}: origin: expected [x, y, yaw] of finite numbers, got {origin!r}")
     if len(origin) == 3 and float(origin[2]) != 0.0:
         raise ScenarioError(f"{path}: origin yaw is {float(origin[2])} rad: rotated maps are not supported")
-    ox, oy = float(origin[0]), float(origin[1])
+    return float(origin[0]), float(origin[1])
 
+
+def _negate(d: dict[str, Any], path: Path) -> bool:
+    """The YAML's ``negate`` flag: 0, 1 or a YAML boolean (1.0 is refused)."""
     negate = d.get("negate", 0)
     if negate in (0, 1, False, True) and not isinstance(negate, float):
-        negate = bool(negate)
-    else:
-        raise ScenarioError(f"{path}: negate: expected 0 or 1, got {negate!r}")
+        return bool(negate)
+    raise ScenarioError(f"{path}: negate: expected 0 or 1, got {negate!r}")
 
+
+def _thresholds(d: dict[str, Any], path: Path) -> tuple[float, float]:
+    """(occupied_thresh, free_thresh), both in [0, 1] and free <= occupied."""
     occ_t = _yaml_number(d, "occupied_thresh", path, _DEFAULT_OCCUPIED)
     free_t = _yaml_number(d, "free_thresh", path, _DEFAULT_FREE)
     if not (0.0 <= free_t <= 1.0 and 0.0 <= occ_t <= 1.0):
         raise ScenarioError(f"{path}: free_thresh {free_t} and occupied_thresh {occ_t} must lie in [0, 1]")
     if free_t > occ_t:
         raise ScenarioError(f"{path}: free_thresh {free_t} is above occupied_thresh {occ_t}")
+    return occ_t, free_t
 
-    mode = d.get("mode", "trinary")
-    if mode not in _MODES:
-        raise ScenarioError(f"{path}: mode: unknown map mode {mode!r} (known: {', '.join(_MODES)})")
 
+def _image_path(d: dict[str, Any], path: Path) -> Path:
+    """The image file the YAML names; a relative name is relative to the YAML's folder."""
     img = d["image"]
     if not isinstance(img, str) or not img:
         raise ScenarioError(f"{path}: image: expected the image file name, got {img!r}")
     img_path = Path(img)
     if not img_path.is_absolute():
         img_path = path.parent / img_path
-    grey, alpha = _read_image(img_path, path)
+    return img_path
 
+
+def _free_cells(grey: np.ndarray, alpha: np.ndarray | None, mode: str, negate: bool, free_t: float) -> np.ndarray:
+    """(ny, nx) bool in image order: pixels known to be free under ``mode``.
+
+    Only the free threshold matters: occupied and unknown pixels both become walls,
+    so ``occupied_thresh`` only has to be valid, never compared.
+    """
     if mode == "raw":
         value = grey.astype(float)
         known = value <= 100.0
-        free = known & (value < free_t * 100.0)
-    else:
-        value = grey.astype(float) / 255.0
-        p = value if negate else 1.0 - value
-        free = p < free_t
-        if mode == "scale" and alpha is not None:
-            free &= alpha == 255
-    # Occupied (p > occupied_thresh) and unknown (in between) are both walls.
-    occupancy = np.ascontiguousarray(~free[::-1, :])
-    return occupancy, res, (ox, oy)
+        return known & (value < free_t * 100.0)
+    value = grey.astype(float) / 255.0
+    p = value if negate else 1.0 - value
+    free = p < free_t
+    if mode == "scale" and alpha is not None:
+        free &= alpha == 255
+    return free
 
 
 def downsample(occupancy: np.ndarray, resolution: float, planning_resolution: float, robot_width: float = ROBOT_WIDTH) -> np.ndarray:
