@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -155,84 +155,141 @@ def wall_crossings(grid: Grid, p: ArrayLike, q: ArrayLike) -> tuple[Any, Any]:
     q = np.asarray(q, dtype=float)
     scalar = p.ndim == 1 and q.ndim == 1
     p, q = np.broadcast_arrays(np.atleast_2d(p), np.atleast_2d(q))
-    m = p.shape[0]
-    nc = np.zeros(m, dtype=np.int64)
-    ng = np.zeros(m, dtype=np.int64)
-    if m == 0:
-        return nc, ng
+    if p.shape[0] == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    # Both directions of a segment are counted from the same end: exact symmetry.
     swap = (p[:, 0] > q[:, 0]) | ((p[:, 0] == q[:, 0]) & (p[:, 1] > q[:, 1]))
     a = np.where(swap[:, None], q, p)
     b = np.where(swap[:, None], p, q)
     if grid.vector is not None:
         nc, ng = segment_crossings(grid.vector, a, b, (Material.CONCRETE, Material.GLASS))
-        if scalar:
-            return int(nc[0]), int(ng[0])
-        return nc, ng
-    r = grid.resolution
+    else:
+        nc, ng = _raster_crossings(grid, a, b)
+    if scalar:
+        return int(nc[0]), int(ng[0])
+    return nc, ng
+
+
+class _Scratch(NamedTuple):
+    """Flat buffers of one image-map call, allocated once and reused by each of its
+    blocks of samples: float32 sample positions [cells], int32 flat and column
+    indices, uint8 material codes and run starts, bool code changes."""
+
+    fj: np.ndarray
+    fi: np.ndarray
+    lin: np.ndarray
+    col: np.ndarray
+    codes: np.ndarray
+    st: np.ndarray
+    ne: np.ndarray
+
+    @staticmethod
+    def of(n: int) -> _Scratch:
+        """Buffers for blocks of at most ``n`` samples."""
+        fj, fi = np.empty(n, np.float32), np.empty(n, np.float32)
+        lin, col = np.empty(n, np.int32), np.empty(n, np.int32)
+        return _Scratch(fj, fi, lin, col, np.empty(n, np.uint8), np.empty(n, np.uint8), np.empty(n, bool))
+
+
+def _material_codes(pad: np.ndarray, nx: int, ny: int, fj: np.ndarray, fi: np.ndarray, lin: np.ndarray, col: np.ndarray, codes: np.ndarray) -> None:
+    """Fill ``codes`` with the padded grid's code (:func:`_raster_codes` ``pad``) under
+    each sample at column ``fj``, row ``fi`` [cells of the padded grid], all of one
+    shape. fj and fi are clipped in place (the one-cell border is FREE, so a clipped
+    sample reads FREE); lin and col are scratch of the same shape."""
+    np.clip(fj, 0, nx + 1, out=fj)
+    np.clip(fi, 0, ny + 1, out=fi)
+    np.copyto(lin, fi, casting="unsafe")
+    lin *= nx + 2
+    np.copyto(col, fj, casting="unsafe")
+    lin += col
+    np.take(pad, lin, out=codes, mode="clip")  # in range: "clip" only skips the check
+
+
+def _raster_crossings(grid: Grid, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`wall_crossings` on an image map, for segments a -> b (M, 2) [m], M >= 1:
+    runs of consecutive samples in concrete and in glass, two (M,) int64 arrays."""
+    m = a.shape[0]
+    nc = np.zeros(m, dtype=np.int64)
+    ng = np.zeros(m, dtype=np.int64)
     ny, nx = grid.shape
-    x0, y0 = grid.origin
-    # Positions in cell units of the padded grid (one-cell border, so clipping lands
-    # on FREE): column = x / r + 1.
-    ax = (a[:, 0] - x0) / r + 1.0
-    ay = (a[:, 1] - y0) / r + 1.0
-    dx = (b[:, 0] - x0) / r + 1.0 - ax
-    dy = (b[:, 1] - y0) / r + 1.0 - ay
-    length = np.hypot(dx, dy)  # in cells
-    nsamp = np.maximum(np.ceil(length * SAMPLES_PER_CELL).astype(np.int64), 1) + 1
+    ax, ay, dx, dy, nsamp = _cell_segments(grid, a, b)
     order = np.argsort(nsamp, kind="stable")
     pad = _raster_codes(grid)
-    W = nx + 2
     n_max = min(max(_CHUNK, int(nsamp.max())), m * int(nsamp.max()))
-    t_b, fj_b, fi_b = (np.empty(n_max, np.float32) for _ in range(3))
-    lin_b, col_b = np.empty(n_max, np.int32), np.empty(n_max, np.int32)
-    codes_b, st_b = np.empty(n_max, np.uint8), np.empty(n_max, np.uint8)
-    ne_b = np.empty(n_max, bool)
+    t_b = np.empty(n_max, np.float32)
+    buf = _Scratch.of(n_max)
     k = 0
     while k < m:
         # Sorted by length: size the block by its longest member.
         guess = min(k + max(_CHUNK // int(nsamp[order[k]]), 1), m)
         cnt = max(_CHUNK // int(nsamp[order[guess - 1]]), 1)
         idx = order[k : k + cnt]
-        rows = len(idx)
-        s = int(nsamp[idx[-1]])
-        n = rows * s
-        ns = nsamp[idx][None, :].astype(np.float32)
-        # Sample j of segment i at [j, i] (samples along the first axis: the sums below
-        # run over long rows whatever the segments' length). Padding repeats the end
-        # point, which cannot start a new run; t >= 0, so clip is min(t, 1).
-        shape = (s, rows)
-        t = t_b[:n].reshape(shape)
-        np.divide(np.arange(s, dtype=np.float32)[:, None], np.maximum(ns - 1.0, 1.0), out=t)
-        np.clip(t, 0.0, 1.0, out=t)
-        fj, fi = fj_b[:n].reshape(shape), fi_b[:n].reshape(shape)
-        np.multiply(dx[None, idx].astype(np.float32), t, out=fj)
-        fj += ax[None, idx].astype(np.float32)
-        np.multiply(dy[None, idx].astype(np.float32), t, out=fi)
-        fi += ay[None, idx].astype(np.float32)
-        np.clip(fj, 0, nx + 1, out=fj)
-        np.clip(fi, 0, ny + 1, out=fi)
-        lin, col = lin_b[:n].reshape(shape), col_b[:n].reshape(shape)
-        np.copyto(lin, fi, casting="unsafe")
-        lin *= W
-        np.copyto(col, fj, casting="unsafe")
-        lin += col
-        codes = codes_b[:n].reshape(shape)
-        np.take(pad, lin, out=codes, mode="clip")  # in range: "clip" only skips the check
-        # Run starts after the first sample: st = the code where it differs from the
-        # one before, else 0; its sums are concrete + 2 glass, and of (st >> 1) glass.
-        ne = ne_b[: n - rows].reshape(s - 1, rows)
-        np.not_equal(codes[1:], codes[:-1], out=ne)
-        st = st_b[: n - rows].reshape(s - 1, rows)
-        np.multiply(codes[1:], ne, out=st)
-        both = st.sum(axis=0, dtype=np.int32)
-        np.right_shift(st, 1, out=st)
-        glass = st.sum(axis=0, dtype=np.int32)
+        fj, fi = _segment_samples(ax, ay, dx, dy, nsamp, idx, t_b, buf)
+        n, shape = fj.size, fj.shape
+        codes = buf.codes[:n].reshape(shape)
+        _material_codes(pad, nx, ny, fj, fi, buf.lin[:n].reshape(shape), buf.col[:n].reshape(shape), codes)
+        both, glass = _runs_after_first(codes, buf)
         nc[idx] = both - 2 * glass + (codes[0] == Material.CONCRETE)
         ng[idx] = glass + (codes[0] == Material.GLASS)
         k += cnt
-    if scalar:
-        return int(nc[0]), int(ng[0])
     return nc, ng
+
+
+def _cell_segments(grid: Grid, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Segments a -> b (M, 2) [m] in cells of the padded grid: start column ax and row
+    ay, extents dx and dy (M,) float64, and each segment's number of samples (M,) int64
+    (at most a quarter cell apart, both ends included)."""
+    r = grid.resolution
+    x0, y0 = grid.origin
+    # One-cell border, so that clipping lands on FREE: column = x / r + 1.
+    ax = (a[:, 0] - x0) / r + 1.0
+    ay = (a[:, 1] - y0) / r + 1.0
+    dx = (b[:, 0] - x0) / r + 1.0 - ax
+    dy = (b[:, 1] - y0) / r + 1.0 - ay
+    length = np.hypot(dx, dy)  # in cells
+    nsamp = np.maximum(np.ceil(length * SAMPLES_PER_CELL).astype(np.int64), 1) + 1
+    return ax, ay, dx, dy, nsamp
+
+
+def _segment_samples(ax: np.ndarray, ay: np.ndarray, dx: np.ndarray, dy: np.ndarray, nsamp: np.ndarray, idx: np.ndarray,
+                     t_b: np.ndarray, buf: _Scratch) -> tuple[np.ndarray, np.ndarray]:
+    """Float32 sample positions (column, row) [cells] of the segments ``idx`` (sorted by
+    length), views into ``buf`` of shape (samples of the longest, len(idx)); ``t_b`` is
+    scratch for the parameters along the segments."""
+    rows = len(idx)
+    s = int(nsamp[idx[-1]])
+    n = rows * s
+    ns = nsamp[idx][None, :].astype(np.float32)
+    # Sample j of segment i at [j, i] (samples along the first axis: the sums of
+    # _runs_after_first run over long rows whatever the segments' length). Padding
+    # repeats the end point, which cannot start a new run; t >= 0, so clip is min(t, 1).
+    shape = (s, rows)
+    t = t_b[:n].reshape(shape)
+    np.divide(np.arange(s, dtype=np.float32)[:, None], np.maximum(ns - 1.0, 1.0), out=t)
+    np.clip(t, 0.0, 1.0, out=t)
+    fj, fi = buf.fj[:n].reshape(shape), buf.fi[:n].reshape(shape)
+    np.multiply(dx[None, idx].astype(np.float32), t, out=fj)
+    fj += ax[None, idx].astype(np.float32)
+    np.multiply(dy[None, idx].astype(np.float32), t, out=fi)
+    fi += ay[None, idx].astype(np.float32)
+    return fj, fi
+
+
+def _runs_after_first(codes: np.ndarray, buf: _Scratch) -> tuple[np.ndarray, np.ndarray]:
+    """Runs starting after the first sample of each column of ``codes`` (samples, M):
+    (M,) int32 concrete + 2 glass, and (M,) int32 glass."""
+    s, rows = codes.shape
+    n = s * rows
+    # st = the code where it differs from the one before, else 0: its sum is
+    # concrete + 2 glass, and the sum of (st >> 1) is glass.
+    ne = buf.ne[: n - rows].reshape(s - 1, rows)
+    np.not_equal(codes[1:], codes[:-1], out=ne)
+    st = buf.st[: n - rows].reshape(s - 1, rows)
+    np.multiply(codes[1:], ne, out=st)
+    both = st.sum(axis=0, dtype=np.int32)
+    np.right_shift(st, 1, out=st)
+    glass = st.sum(axis=0, dtype=np.int32)
+    return both, glass
 
 
 def rss(grid: Grid, params: SignalParams, p: ArrayLike, q: ArrayLike) -> Any:
@@ -346,6 +403,48 @@ def _raster_runs(grid: Grid, tx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     one cumulative sum over all), bit for bit: tests/test_signal.py keeps that as the
     reference.
     """
+    rays = _ray_fan(grid, tx)
+    ray, k, logd = _nearest_samples(grid, rays)
+    block, kb, first, ray_at = _ray_blocks(ray, k, rays.nrays, rays.nsamp)
+    cum = np.empty(int(first[-1]), np.int32)  # each ray's running counts, block after block
+    pad = _raster_codes(grid)
+    ny, nx = grid.shape
+    buf = _Scratch.of(block * int(kb.max()))
+    tjf, tif = np.float32(rays.tj), np.float32(rays.ti)
+    for b in range(len(kb)):
+        r0, r1 = b * block, min((b + 1) * block, rays.nrays)
+        K = int(kb[b])
+        n = (r1 - r0) * K
+        shape = (r1 - r0, K)
+        fj, fi = buf.fj[:n].reshape(shape), buf.fi[:n].reshape(shape)
+        np.multiply(rays.cos[r0:r1], rays.dist[:K], out=fj)
+        fj += tjf
+        np.multiply(rays.sin[r0:r1], rays.dist[:K], out=fi)
+        fi += tif
+        lin, col = buf.lin[:n].reshape(shape), buf.col[:n].reshape(shape)
+        codes = buf.codes[:n].reshape(shape)
+        _material_codes(pad, nx, ny, fj, fi, lin, col, codes)
+        ne = buf.ne[: n - (r1 - r0)].reshape(r1 - r0, K - 1)
+        _cumulative_runs(codes, buf.st[:n].reshape(shape), ne, col, cum[first[b] : first[b] + n].reshape(shape))
+    return cum[ray_at[ray] + k], logd
+
+
+class _RayFan(NamedTuple):
+    """The rays of :func:`_raster_runs` from a transmitter at column ``tj``, row ``ti``
+    [cells of the padded grid]: ``nrays`` directions (float32 ``cos``, ``sin``, (nrays, 1))
+    sampled at float32 distances ``dist`` (nsamp,) [cells] out to past the far corner."""
+
+    tj: float
+    ti: float
+    nrays: int
+    nsamp: int
+    cos: np.ndarray
+    sin: np.ndarray
+    dist: np.ndarray
+
+
+def _ray_fan(grid: Grid, tx: np.ndarray) -> _RayFan:
+    """The rays from ``tx`` (2,) [m]: at most RAY_SPACING cells apart at the far corner."""
     ny, nx = grid.shape
     r = grid.resolution
     x0, y0 = grid.origin
@@ -360,10 +459,17 @@ def _raster_runs(grid: Grid, tx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     dist = np.arange(nsamp, dtype=np.float32) / np.float32(SAMPLES_PER_CELL)
     cos = np.cos(theta).astype(np.float32)[:, None]
     sin = np.sin(theta).astype(np.float32)[:, None]
+    return _RayFan(tj, ti, nrays, nsamp, cos, sin, dist)
 
-    # Per cell: nearest ray and sample, and log10 of the distance [m] (clamped to 1 m).
-    cj = (np.arange(nx, dtype=np.float64) + 1.5) - tj
-    ci = (np.arange(ny, dtype=np.float64) + 1.5) - ti
+
+def _nearest_samples(grid: Grid, rays: _RayFan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per cell (ny, nx): its nearest ray and the sample on it nearest its centre
+    (intp), and log10 of its distance [m] to the transmitter, clamped to 1 m (float64).
+    By blocks of rows, whose arrays stay in cache."""
+    ny, nx = grid.shape
+    nrays, nsamp = rays.nrays, rays.nsamp
+    cj = (np.arange(nx, dtype=np.float64) + 1.5) - rays.tj
+    ci = (np.arange(ny, dtype=np.float64) + 1.5) - rays.ti
     ray = np.empty((ny, nx), np.intp)
     k = np.empty((ny, nx), np.intp)
     logd = np.empty((ny, nx), np.float64)
@@ -384,62 +490,43 @@ def _raster_runs(grid: Grid, tx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         np.rint(f, out=f)
         np.minimum(f, nsamp - 1, out=f)
         np.copyto(k[i0:i1], f, casting="unsafe")
-        d *= r
+        d *= grid.resolution
         np.maximum(d, 1.0, out=d)
         np.log10(d, out=logd[i0:i1])
+    return ray, k, logd
 
-    # Blocks of rays, each sampled up to the farthest sample a cell reads on it.
+
+def _ray_blocks(ray: np.ndarray, k: np.ndarray, nrays: int, nsamp: int) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """How the rays are cast in blocks of ``block`` rays, each block sampled only up to
+    the farthest sample ``k`` a cell reads on one of its rays (``ray``): ``kb`` samples
+    per ray of each block (nb,), each block's first index in the flat counts (nb + 1,)
+    int64, and each ray's first index there (nb * block,)."""
     block = max(_BLOCK_SAMPLES // nsamp, 1)
     nb = -(-nrays // block)
     need = np.zeros(nb * block, np.intp)
     np.maximum.at(need, ray.ravel(), k.ravel())  # one dtype: ufunc.at's fast loop
     kb = need.reshape(nb, block).max(axis=1) + 1
-    first = np.zeros(nb + 1, np.int64)  # of each block in ``cum``
+    first = np.zeros(nb + 1, np.int64)
     np.cumsum(kb * block, out=first[1:])
-    # Each ray's first sample in ``cum``; the block's rays are rows of kb[b] samples.
+    # The block's rays are rows of kb[b] samples.
     ray_at = (first[:-1, None] + np.arange(block)[None, :] * kb[:, None]).ravel()
-    cum = np.empty(int(first[-1]), np.int32)
-    pad = _raster_codes(grid)
-    W = nx + 2
-    n_max = block * int(kb.max())
-    fj_b, fi_b = np.empty(n_max, np.float32), np.empty(n_max, np.float32)
-    lin_b, col_b = np.empty(n_max, np.int32), np.empty(n_max, np.int32)
-    codes_b, st_b = np.empty(n_max, np.uint8), np.empty(n_max, np.uint8)
-    ne_b = np.empty(n_max, bool)
-    tjf, tif = np.float32(tj), np.float32(ti)
-    for b in range(nb):
-        r0, r1 = b * block, min((b + 1) * block, nrays)
-        K = int(kb[b])
-        n = (r1 - r0) * K
-        shape = (r1 - r0, K)
-        fj, fi = fj_b[:n].reshape(shape), fi_b[:n].reshape(shape)
-        np.multiply(cos[r0:r1], dist[:K], out=fj)
-        fj += tjf
-        np.multiply(sin[r0:r1], dist[:K], out=fi)
-        fi += tif
-        np.clip(fj, 0, nx + 1, out=fj)
-        np.clip(fi, 0, ny + 1, out=fi)
-        lin, col = lin_b[:n].reshape(shape), col_b[:n].reshape(shape)
-        np.copyto(lin, fi, casting="unsafe")
-        lin *= W
-        np.copyto(col, fj, casting="unsafe")
-        lin += col
-        codes = codes_b[:n].reshape(shape)
-        np.take(pad, lin, out=codes, mode="clip")  # in range: "clip" only skips the check
-        # A run of material m starts where the code is m and the previous one is not:
-        # st = m there, else 0; its weight is 1 for concrete, 1 << 16 for glass.
-        st = st_b[:n].reshape(shape)
-        ne = ne_b[: n - (r1 - r0)].reshape(r1 - r0, K - 1)
-        np.not_equal(codes[:, 1:], codes[:, :-1], out=ne)
-        np.multiply(codes[:, 1:], ne, out=st[:, 1:])
-        st[:, 0] = codes[:, 0]
-        out = cum[first[b] : first[b] + n].reshape(shape)
-        np.copyto(out, st)
-        np.right_shift(out, 1, out=col)
-        col *= (1 << 16) - 2
-        out += col
-        np.cumsum(out, axis=1, out=out)
-    return cum[ray_at[ray] + k], logd
+    return block, kb, first, ray_at
+
+
+def _cumulative_runs(codes: np.ndarray, st: np.ndarray, ne: np.ndarray, col: np.ndarray, out: np.ndarray) -> None:
+    """``out`` (rays, K) int32: the runs each ray (a row of ``codes``) has entered up to
+    each sample, concrete in the low 16 bits and glass in the high ones. st (rays, K),
+    ne (rays, K - 1) and col (rays, K) are scratch."""
+    # A run of material m starts where the code is m and the previous one is not:
+    # st = m there, else 0; its weight is 1 for concrete, 1 << 16 for glass.
+    np.not_equal(codes[:, 1:], codes[:, :-1], out=ne)
+    np.multiply(codes[:, 1:], ne, out=st[:, 1:])
+    st[:, 0] = codes[:, 0]
+    np.copyto(out, st)
+    np.right_shift(out, 1, out=col)
+    col *= (1 << 16) - 2
+    out += col
+    np.cumsum(out, axis=1, out=out)
 
 
 def measure_rss(grid: Grid, params: SignalParams, p: ArrayLike, q: ArrayLike, rng: np.random.Generator) -> np.ndarray:
