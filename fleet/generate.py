@@ -380,6 +380,7 @@ def random_office(
     resolution: float = 0.25,
     name: str | None = None,
     layout: str = "office",
+    n_robots: int | None = None,
 ) -> Scenario:
     """A random office floor scenario with ``n_goals`` goals.
 
@@ -390,6 +391,11 @@ def random_office(
     start positions, and reachable from it. ``office``: one robot per goal, listed, at
     the entrance; ``tree``: robots not listed (one per goal at the base station). Signal
     parameters are the defaults. Coordinates are multiples of 0.01 m.
+
+    n_robots: the team size (default: one robot per goal). The floor and the goals are
+    those of the full team (same seed, same goals); the team is its first ``n_robots``
+    start positions (``office``: the first at the entrance; ``tree``: listed, at the
+    base station); at most ``n_goals``.
 
     The scenario is built as a mapping and validated by
     :func:`~fleet.scenario.scenario_from_dict`, exactly like a file, so
@@ -411,6 +417,10 @@ def random_office(
     if layout not in LAYOUTS:
         raise ScenarioError(f"random_office: unknown layout {layout!r} (known: {', '.join(LAYOUTS)})")
     n_goals = int(n_goals)
+    if n_robots is not None and (isinstance(n_robots, bool) or not isinstance(n_robots, (int, np.integer)) or n_robots < 1):
+        raise ScenarioError(f"random_office: n_robots must be an integer >= 1, got {n_robots!r}")
+    if n_robots is not None and n_robots > n_goals:
+        raise ScenarioError(f"random_office: n_robots must be at most n_goals ({n_goals}; one start position per goal), got {n_robots}")
     if name is None:
         name = f"{layout}-s{int(seed)}-g{n_goals}"
     rng = np.random.default_rng(int(seed))
@@ -438,6 +448,8 @@ def random_office(
             raise ScenarioError(f"random_office: the floor holds only {len(robots)} of {n_goals} robots {_ROBOT_SPACING} m apart")
     goals = _place_goals(rng, grid, [base, *robots], n_goals)
     d["goals"] = [[x, y] for x, y in goals]
+    if n_robots is not None:
+        robots = (robots or [(float(base[0]), float(base[1]))] * n_goals)[: int(n_robots)]
     if robots:
         d["robots"] = [[x, y] for x, y in robots]
     return scenario_from_dict(d)

@@ -9,10 +9,13 @@ from __future__ import annotations
 import re
 from typing import Any
 
-__all__ = ["ALGORITHMS", "METRICS", "robot_id", "robot_index", "mission_robot"]
+__all__ = ["ALGORITHMS", "PAPER_ALGORITHMS", "METRICS", "robot_id", "robot_index", "mission_robot"]
 
-ALGORITHMS = ("fmm", "ca-fmm", "dp-fmm", "dpa-fmm")
-"""The planners, in the paper's order."""
+PAPER_ALGORITHMS = ("fmm", "ca-fmm", "dp-fmm", "dpa-fmm")
+"""The paper's four planners, in the paper's order."""
+
+ALGORITHMS = (*PAPER_ALGORITHMS, "chain-vrp")
+"""Every planner: the paper's four, then ours (fleet.planning.chains)."""
 
 METRICS = ("d_max", "d_tot", "T", "C_mean", "C_min", "O_mean", "R", "goal_link")
 """A mission's metrics (docs/metrics.md), in the order of the paper's tables."""

@@ -13,7 +13,7 @@ from typing import Any, SupportsFloat
 import numpy as np
 
 from .mission import MissionResult
-from .names import ALGORITHMS, METRICS
+from .names import METRICS, PAPER_ALGORITHMS
 
 __all__ = ["RESULT_VERSION", "result_to_dict", "results_document", "dumps", "metrics_table", "METRIC_COLUMNS", "paper_trends"]
 
@@ -139,7 +139,7 @@ def paper_trends(metrics: Mapping[str, Mapping[str, Any]]) -> list[tuple[bool, s
     Returns (holds, sentence) per trend, with the figures that decide it.
     """
     m = metrics
-    need = ALGORITHMS
+    need = PAPER_ALGORITHMS
     if any(a not in m or m[a] is None for a in need):
         return [(False, "the four planners are needed to compare trends (" + ", ".join(a for a in need if not m.get(a)) + " missing)")]
     fmm, ca, dp, dpa = (m[a] for a in need)
@@ -159,3 +159,18 @@ def paper_trends(metrics: Mapping[str, Mapping[str, Any]]) -> list[tuple[bool, s
         (fmm["d_max"] <= min(o["d_max"] for o in (ca, dp, dpa)),
          f"FMM has the shortest longest trip: d_max {fmm['d_max']:.1f} m against {ca['d_max']:.1f} / {dp['d_max']:.1f} / {dpa['d_max']:.1f}"),
     ]
+
+
+def bound_lines(bound: Mapping[str, float], rows: Sequence[tuple[str, Mapping[str, Any] | None]]) -> list[str]:
+    """The lower bound (routing without connectivity, :mod:`fleet.planning.bounds`) and
+    each planner's gap to it: (value / bound - 1) for d_tot, d_max and T."""
+    keys = ("d_tot", "d_max", "T")
+    out = ["lower bound (routing without the connectivity requirement): " + ", ".join(f"{k} >= {bound[k]:.1f}" for k in keys)]
+    for label, m in rows:
+        if not m:
+            continue
+        gaps = ", ".join(f"{k} {100 * (m[k] / bound[k] - 1):+.0f} %" if bound[k] > 0 else f"{k} -" for k in keys)
+        if m.get("goal_link", 1.0) < 1.0:
+            gaps += f" (goal_link {m['goal_link']:.2f}: not every goal visited connected)"
+        out.append(f"  gap of {label}: {gaps}")
+    return out

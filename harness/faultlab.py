@@ -56,7 +56,7 @@ import yaml
 from basestation.launch import die_with_parent
 from fleet.generate import random_office
 from fleet.messages import decode
-from fleet.planning import ALGORITHMS
+from fleet.planning import PAPER_ALGORITHMS as ALGORITHMS  # the rotation of issue 11's cases: the paper's four
 from fleet.recording import read_log
 from fleet.scenario import scenario_from_dict, scenario_to_dict
 

@@ -49,7 +49,7 @@ def cmd_scenario_new(a) -> int:
     from fleet.generate import random_office
     from fleet.scenario import scenario_to_dict
 
-    scn = random_office(a.goals, a.seed, width=a.width, height=a.height, resolution=a.resolution, name=a.name, layout=a.layout)
+    scn = random_office(a.goals, a.seed, width=a.width, height=a.height, resolution=a.resolution, name=a.name, layout=a.layout, n_robots=a.robots)
     text = yaml.safe_dump(scenario_to_dict(scn), sort_keys=False, default_flow_style=None, width=120)
     if a.output == "-":
         sys.stdout.write(text)
@@ -113,6 +113,12 @@ def cmd_plan(a) -> int:
         print(metrics_table(rows_prior, title="the same trajectories as the planner saw them (links under the prior, scenario signal)"))
     if scn.events:
         print(f"replanned at t = {', '.join(f'{e.time:g} s' for e in scn.events)} (obstacle events)")
+    else:
+        from fleet.mission import problem_of
+        from fleet.planning.bounds import lower_bound
+        from fleet.report import bound_lines
+
+        print("\n".join(bound_lines(lower_bound(problem_of(scn)).as_dict(), rows)))
     for n in notes:
         print(n)
     if a.json and results:
@@ -121,8 +127,8 @@ def cmd_plan(a) -> int:
 
 
 def cmd_experiment(a) -> int:
-    from fleet.experiment import NORMALISED, ROW_FIELDS, Case, aggregate, case_seed
-    from fleet.report import metrics_table
+    from fleet.experiment import BOUND, NORMALISED, ROW_FIELDS, Case, aggregate, case_seed
+    from fleet.report import bound_lines, metrics_table
     from tools.sweep import run_cases
 
     if a.runs < 1:
@@ -136,14 +142,24 @@ def cmd_experiment(a) -> int:
             raise FleetError(f"{out}: folder {Path(out).parent} does not exist")
     if a.scheduler is not None and a.jobs:
         raise FleetError("--jobs: counts local processes; with --scheduler the cluster's workers run the cases")
-    cases = [Case(n, k, case_seed(a.seed, n, k), a.layout) for n in a.goals for k in range(a.runs)]
+    if a.robots is not None and (a.robots < 1 or a.robots > min(a.goals)):
+        raise FleetError(f"--robots: must be between 1 and the smallest goal count ({min(a.goals)}), got {a.robots}")
+    cases = [Case(n, k, case_seed(a.seed, n, k), a.layout, a.robots) for n in a.goals for k in range(a.runs)]
     # In case order whatever ran them, so the same seed gives the same table.
     rows = run_cases(cases, jobs=a.jobs or os.cpu_count() or 1, scheduler=a.scheduler, quiet=a.quiet)
     agg = aggregate(rows)
+    team = f"{a.robots} robots" if a.robots else "one robot per goal"
     for n in a.goals:
-        sub = [(alg, dict(m, **{k: m[f"{k}_norm"] for k in NORMALISED})) for (g, alg, m, k) in agg if g == n]
-        print(metrics_table(sub, title=f"N = {n} goals, {a.runs} runs ({a.layout} offices; T, C and O normalised per scenario "
-                            "to the largest of the four planners, as in the paper; raw values in --csv/--json)", t_norm=False))
+        sub = [(alg, dict(m, **{k: m[f"{k}_norm"] for k in NORMALISED})) for (g, alg, m, k) in agg if g == n and alg != BOUND]
+        print(metrics_table(sub, title=f"N = {n} goals, {team}, {a.runs} runs ({a.layout} offices; T, C and O normalised per scenario "
+                            "to the largest of the planners, as in the paper; raw values in --csv/--json)", t_norm=False))
+        failed = {alg for (g, alg) in {(r["goals"], r["algorithm"]) for r in rows if r.get("error")} if g == n}
+        if failed:
+            print(f"refused or failed on some runs: {', '.join(sorted(failed))} (see below)")
+        bound = [m for (g, alg, m, k) in agg if g == n and alg == BOUND]
+        if bound:
+            raw = [(alg, m) for (g, alg, m, k) in agg if g == n and alg != BOUND]
+            print("\n".join(bound_lines(bound[0], raw)) + "  (raw means; T in s)")
         print()
     errors = [r for r in rows if r.get("error")]
     if errors:
@@ -352,7 +368,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = argparse.ArgumentParser(
         prog="fleet",
-        description="Communication-aware deployment of robot teams: plan (FMM, CA-FMM, DP-FMM, DPA-FMM), "
+        description="Communication-aware deployment of robot teams: plan (FMM, CA-FMM, DP-FMM, DPA-FMM of the paper; CHAIN-VRP, ours), "
         "compare on the paper's metrics, sweep random offices.",
     )
     from fleet.generate import LAYOUTS
@@ -368,6 +384,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "The same seed gives the same file.")
     new.add_argument("--goals", type=int, required=True, help="number of goals")
     new.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    new.add_argument("--robots", type=int, default=None, metavar="K", help="team size, at most --goals (default one robot per goal); the floor and "
+                     "goals are those of the full team, the team the first K start positions")
     new.add_argument("--width", type=float, default=70.0, help="map width [m] (default 70)")
     new.add_argument("--height", type=float, default=50.0, help="map height [m] (default 50)")
     new.add_argument("--resolution", type=float, default=0.25, help="cell size [m] (default 0.25)")
@@ -389,12 +407,14 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--signal", metavar="FILE", help="YAML with a signal: section (e.g. from fleet fit) overriding the scenario's")
     pl.set_defaults(func=cmd_plan)
 
-    ex = sub.add_parser("experiment", help="the paper's Table 3 sweep", description="Random offices x goal counts x the four "
-                        "planners, in parallel over the cores (or on a Dask cluster: --scheduler), averaged as in the paper's Table 3; "
+    ex = sub.add_parser("experiment", help="the paper's Table 3 sweep", description="Random offices x goal counts x the five "
+                        "planners (and the lower bound of routing without connectivity), in parallel over the cores (or on a Dask cluster: --scheduler), averaged as in the paper's Table 3; "
                         "the same --seed gives the same table whatever ran it.")
     ex.add_argument("--goals", type=int, nargs="+", default=[15, 20, 30], help="goal counts (default 15 20 30)")
     ex.add_argument("--runs", type=int, default=50, help="scenarios per goal count (default 50)")
     ex.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+    ex.add_argument("--robots", type=int, default=None, metavar="K", help="team size of every scenario (default one robot per goal; "
+                    "at most the smallest --goals); planners that need one robot per goal refuse, with their reason")
     ex.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
     ex.add_argument("--scheduler", metavar="tcp://HOST:8786", help="run the cases on the workers of this Dask scheduler instead "
                     "(needs pip install 'fleet-deploy[cluster]' here and fleet-deploy on every worker)")
@@ -473,7 +493,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     register(sub)
 
-    de = sub.add_parser("demo", help="generate an office, plan it with all four planners, run it as processes")
+    de = sub.add_parser("demo", help="generate an office, plan it with all five planners (the paper's four and chain-vrp), run it as processes")
     de.add_argument("--goals", type=int, default=15)
     de.add_argument("--seed", type=int, default=3)
     de.add_argument("--dir", default="logs", help="where to write the scenario, plan JSON and mission log (default logs/)")

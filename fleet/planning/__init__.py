@@ -1,13 +1,15 @@
-"""The four planners of the paper: FMM, CA-FMM (Sect. 4), DP-FMM (Sect. 5.1), DPA-FMM (Sect. 5.2)."""
+"""The four planners of the paper: FMM, CA-FMM (Sect. 4), DP-FMM (Sect. 5.1), DPA-FMM (Sect. 5.2);
+and ours, CHAIN-VRP (:mod:`fleet.planning.chains`)."""
 
-from ..names import ALGORITHMS
+from ..names import ALGORITHMS, PAPER_ALGORITHMS
 from .baselines import plan_ca_fmm, plan_fmm
+from .chains import plan_chain_vrp
 from .common import FieldCache, Leg, Plan, Problem, RobotPlan
 from .deploy import plan_dp_fmm, plan_dpa_fmm
 
-__all__ = ["ALGORITHMS", "FieldCache", "Leg", "Plan", "Problem", "RobotPlan", "plan", "plan_fmm", "plan_ca_fmm", "plan_dp_fmm", "plan_dpa_fmm"]
+__all__ = ["ALGORITHMS", "PAPER_ALGORITHMS", "plan_chain_vrp", "FieldCache", "Leg", "Plan", "Problem", "RobotPlan", "plan", "plan_fmm", "plan_ca_fmm", "plan_dp_fmm", "plan_dpa_fmm"]
 
-_PLANNERS = {"fmm": plan_fmm, "ca-fmm": plan_ca_fmm, "dp-fmm": plan_dp_fmm, "dpa-fmm": plan_dpa_fmm}
+_PLANNERS = {"fmm": plan_fmm, "ca-fmm": plan_ca_fmm, "dp-fmm": plan_dp_fmm, "dpa-fmm": plan_dpa_fmm, "chain-vrp": plan_chain_vrp}
 
 
 def plan(problem: Problem, algorithm: str, cache: FieldCache | None = None) -> Plan:
