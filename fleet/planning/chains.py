@@ -354,10 +354,11 @@ def plan_chain_vrp(problem: Problem, cache: FieldCache | None = None, budget: So
     deepest = max((len(tree.ancestors(v)) for v in range(1, G + 1) if v in tree.depth), default=0)
     cap = min(K - 1, max(int(math.floor(HOLD_SHARE * K)), deepest))
     phases, too_deep = _phases(tree, cap)
-    # Goals below an inner node too deep to serve are unserved.
+    # Goals below an inner node too deep to hold are unserved (the node itself, a goal,
+    # is still visited: that needs only its ancestors).
     lost: set[int] = set()
     for v in range(1, G + 1):
-        if v in tree.depth and (len(tree.ancestors(v)) > cap or any(u in too_deep for u in [v, *tree.ancestors(v)])):
+        if v in tree.depth and (len(tree.ancestors(v)) > cap or any(u in too_deep for u in tree.ancestors(v))):
             lost.add(v)
     unserved = sorted(set(unserved) | {v - 1 for v in lost})
     phase_of: dict[int, int] = {}
