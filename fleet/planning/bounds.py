@@ -69,4 +69,5 @@ def lower_bound(problem: Problem, cache: FieldCache | None = None, goals: list[i
     W[(W == 0) & ~np.eye(n, dtype=bool)] = 1e-9
     mst = float(minimum_spanning_tree(W).sum())
     far = float(from_starts.max())
+    mst = max(mst, far)  # the tree reaches the farthest goal too (FMM's asymmetry aside)
     return Bound(mst, far, max(far, mst / K) / problem.speed)
