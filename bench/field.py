@@ -111,11 +111,14 @@ def _plan_time(scn, alg):
     return time.perf_counter() - t, p
 
 
-def timing(results, big):
+def timing(results, big, small=True):
     from fleet.generate import random_office
-    from fleet.mission import run_mission
 
     print("\n4. planning time (cold field cache each; shared, loaded machine: ratios only)")
+    if not small:
+        tot = {OURS: 1.0, DPA: 1.0}
+        big_only(results)
+        return
     tot = {OURS: 0.0, DPA: 0.0}
     for s in range(5):
         scn = random_office(30, 100 + s)
@@ -123,8 +126,14 @@ def timing(results, big):
             tot[alg] += _plan_time(scn, alg)[0]
     r = tot[OURS] / tot[DPA]
     _check(results, f"30 goals: planning time ratio ours / DPA-FMM {r:.2f} <= 2.0 (5 offices)", r <= 2.0)
-    if not big:
-        return
+    if big:
+        big_only(results)
+
+
+def big_only(results):
+    from fleet.generate import random_office
+    from fleet.mission import run_mission
+
     scn = random_office(300, 2, width=140.0, height=100.0, n_robots=30)
     t_ours, _ = _plan_time(scn, OURS)
     t_dpa, _ = _plan_time(scn, DPA)
@@ -143,8 +152,13 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=0)
     ap.add_argument("--skip-sweeps", action="store_true")
     ap.add_argument("--skip-big", action="store_true")
+    ap.add_argument("--only", choices=("floors", "timing", "big"), help="run one part only")
     a = ap.parse_args()
     results: list[bool] = []
+    if a.only:
+        {"floors": lambda: floors(results), "timing": lambda: timing(results, False), "big": lambda: big_only(results)}[a.only]()
+        print(f"\n{sum(results)} of {len(results)} targets met")
+        return 0
     if not a.skip_sweeps:
         full_teams(results, a.runs, a.jobs)
         few_robots(results, a.runs_few, a.jobs)

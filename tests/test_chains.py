@@ -124,8 +124,8 @@ def test_same_seed_same_bytes_and_time_limit_changes_nothing():
     b = dumps(result_to_dict(run_mission(scn, "chain-vrp"), 0))
     assert a == b
     prob = problem_of(scn)
-    p1 = chains.plan_chain_vrp(prob, None, chains.SolverBudget(solutions=200, time_limit=600.0))
-    p2 = chains.plan_chain_vrp(prob, None, chains.SolverBudget(solutions=200, time_limit=60.0))
+    p1 = chains.plan_chain_vrp(prob, None, chains.SolverBudget(solutions=30, time_limit=600.0))
+    p2 = chains.plan_chain_vrp(prob, None, chains.SolverBudget(solutions=30, time_limit=60.0))
     legs = lambda p: [(r, l.goal, l.kind, round(l.depart, 9), l.path.tobytes()) for r, rp in enumerate(p.robots) for l in rp.legs]  # noqa: E731
     assert legs(p1) == legs(p2)
 

@@ -69,10 +69,12 @@ from .deploy import _Deploy
 __all__ = ["plan_chain_vrp", "SolverBudget", "SPAN_WEIGHT", "ROUTE_CAP", "CAP_PENALTY", "HOLD_SHARE", "relay_tree"]
 
 SPAN_WEIGHT = 1.0  # cost of a metre of makespan against a metre of total distance
-ROUTE_CAP = 1.3  # soft cap on a route: ROUTE_CAP x the farthest goal's geodesic distance from the starts
+ROUTE_CAP = 1.4  # soft cap on a route: ROUTE_CAP x the farthest goal's geodesic distance from the starts
 CAP_PENALTY = 4  # cost per metre of route over the cap
+CHAIN_SHARE = 0.5  # chains longer than this share of the robots are shortened with relays where possible
 HOLD_SHARE = 0.5  # a phase holds at most this share of the robots as relays (at least the deepest chain)
 CA_LEGS = True
+METAHEURISTIC = "GUIDED_LOCAL_SEARCH"  # OR-Tools local search metaheuristic
 _SCALE = 10  # solver units per metre (integers: decimetres)
 
 
@@ -83,7 +85,7 @@ class SolverBudget:
     result never depends on the machine's speed (a test checks that changing it changes
     nothing)."""
 
-    solutions: int = 200
+    solutions: int = 30
     time_limit: float = 600.0
 
 
@@ -137,10 +139,11 @@ def _bfs_tree(A: np.ndarray, R: np.ndarray, nodes: list[int]) -> tuple[dict[int,
     return parent, depth
 
 
-def relay_tree(problem: Problem, pl: Planner) -> tuple[_Tree, list[int]]:
+def relay_tree(problem: Problem, pl: Planner, max_depth: int | None = None) -> tuple[_Tree, list[int]]:
     """Step 1 of the module docstring: the tree of chains over the base station (node 0),
     the goals (1..G) and relay positions (G+1..); and the goals (indices) no chain
-    reaches."""
+    reaches. With ``max_depth``, goals deeper than it get relay positions that shorten
+    their chains (linked to nodes at most ``max_depth`` - 2 hops out), while that helps."""
     G = len(problem.goals)
     dep = _Deploy(problem, pl, "dpa")
     nodes = list(range(G + 1))
@@ -155,6 +158,22 @@ def relay_tree(problem: Problem, pl: Planner) -> tuple[_Tree, list[int]]:
             break
         for xy, _up in chosen:
             nodes.append(dep.add_node(xy))
+    if max_depth is not None and max_depth >= 2:
+        for _ in range(G + 1):
+            parent, depth = _bfs_tree(dep.A, dep.R, nodes)
+            deep = [v for v in range(1, G + 1) if depth.get(v, 0) > max_depth]
+            if not deep:
+                break
+            S = sorted(v for v, d in depth.items() if d <= max_depth - 2)
+            chosen = dep.choose_relays(S, deep, [problem.base], len(deep))
+            if not chosen:
+                break
+            before = sum(depth[v] for v in deep)
+            added = [dep.add_node(xy) for xy, _up in chosen]
+            _, d2 = _bfs_tree(dep.A, dep.R, nodes + added)
+            if sum(d2[v] for v in deep) >= before:
+                break  # no shorter chain: the relays stay out of the tree
+            nodes += added
     parent, depth = _bfs_tree(dep.A, dep.R, nodes)
     # Drop relays with no goal below them (repeat: a chain of such relays).
     while True:
@@ -309,7 +328,9 @@ def _route(sched: _Schedule, vehicles: list[int], clients: list[int], release: d
     horizon = int(min(4e8, (max(sched.free) + max(release.values(), default=0.0) + float(Dm.sum()) / speed + 10) * _SCALE))
     rm.AddDimension(tcb, horizon, 2 * horizon, False, "time")
     td = rm.GetDimensionOrDie("time")
-    td.SetGlobalSpanCostCoefficient(max(int(round(SPAN_WEIGHT * speed)), 0))
+    # A metre of makespan weighs as much as the goals each robot has to share it (few robots:
+    # T is what they are short of; one goal per robot: distance is).
+    td.SetGlobalSpanCostCoefficient(max(int(round(SPAN_WEIGHT * max(1.0, nc / nv) * speed)), 0))
     for k, r in enumerate(vehicles):
         t0 = int(round(sched.free[r] * _SCALE))
         td.CumulVar(rm.Start(k)).SetRange(t0, t0)
@@ -324,7 +345,7 @@ def _route(sched: _Schedule, vehicles: list[int], clients: list[int], release: d
         dd.SetCumulVarSoftUpperBound(rm.End(k), max(cap, d0), CAP_PENALTY)
     prm = pywrapcp.DefaultRoutingSearchParameters()
     prm.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PARALLEL_CHEAPEST_INSERTION
-    prm.local_search_metaheuristic = routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
+    prm.local_search_metaheuristic = getattr(routing_enums_pb2.LocalSearchMetaheuristic, METAHEURISTIC)
     prm.solution_limit = int(budget.solutions)
     prm.time_limit.FromMilliseconds(int(budget.time_limit * 1000))
     sol = rm.SolveWithParameters(prm)
@@ -348,7 +369,7 @@ def plan_chain_vrp(problem: Problem, cache: FieldCache | None = None, budget: So
     K, G = len(problem.robots), len(problem.goals)
     if K < 1:
         raise InfeasibleDeployment("chain-vrp needs at least one robot", unserved=tuple(range(G)))
-    tree, unserved = relay_tree(problem, pl)
+    tree, unserved = relay_tree(problem, pl, max(2, int(math.ceil(CHAIN_SHARE * K))))
     # Inner nodes held per phase: a share of the team, at least the deepest chain, and one
     # robot always left to visit.
     deepest = max((len(tree.ancestors(v)) for v in range(1, G + 1) if v in tree.depth), default=0)
