@@ -223,3 +223,36 @@ def test_plan_dispatch_and_budget_validation():
     scn = _scn(6, 11, 2)
     p = plan(problem_of(scn), "chain-vrp")
     assert p.algorithm == "chain-vrp" and p.diagnostics["solver"]["name"] == "ortools-routing"
+
+
+def test_scenario_new_and_experiment_robots_flag(tmp_path, capsys):
+    from tools.cli import main
+
+    out = tmp_path / "s.yaml"
+    assert main(["scenario", "new", "--goals", "5", "--seed", "3", "--robots", "2", "-o", str(out)]) == 0
+    from fleet.scenario import load_scenario
+
+    scn = load_scenario(out)
+    assert len(scn.robots) == 2 and len(scn.goals) == 5
+    assert main(["scenario", "new", "--goals", "5", "--robots", "6", "-o", str(out)]) == 2
+    assert "n_robots must be at most n_goals" in capsys.readouterr().err
+    assert main(["experiment", "--goals", "5", "--runs", "1", "--robots", "0", "--quiet"]) == 2
+    assert "--robots: must be between 1" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("floor", ["corridor-l", "warehouse"])
+def test_hand_drawn_floors(floor):
+    """The corridor and the rack warehouse (bench/floors): chain-vrp visits every goal
+    connected for less total distance than FMM; on the warehouse, the CA-FMM baseline is
+    as connected as FMM (docs/benchmarks.md: the issue's 0.31 against 0.58 not reproduced)."""
+    from pathlib import Path
+
+    from fleet.scenario import load_scenario
+
+    scn = load_scenario(Path(__file__).resolve().parents[1] / "bench" / "floors" / f"{floor}.yaml")
+    cache = field_cache(scn)
+    m = {alg: run_mission(scn, alg, cache).metrics for alg in ("fmm", "ca-fmm", "chain-vrp")}
+    assert m["chain-vrp"].goal_link == 1.0
+    assert m["chain-vrp"].d_tot <= m["fmm"].d_tot
+    assert m["ca-fmm"].C_mean >= m["fmm"].C_mean - 0.01
