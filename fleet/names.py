@@ -9,13 +9,16 @@ from __future__ import annotations
 import re
 from typing import Any
 
-__all__ = ["ALGORITHMS", "PAPER_ALGORITHMS", "METRICS", "robot_id", "robot_index", "mission_robot"]
+__all__ = ["ALGORITHMS", "PAPER_ALGORITHMS", "FEW_ROBOTS", "METRICS", "robot_id", "robot_index", "mission_robot"]
 
 PAPER_ALGORITHMS = ("fmm", "ca-fmm", "dp-fmm", "dpa-fmm")
 """The paper's four planners, in the paper's order."""
 
 ALGORITHMS = (*PAPER_ALGORITHMS, "chain-vrp")
 """Every planner: the paper's four, then ours (fleet.planning.chains)."""
+
+FEW_ROBOTS = ("dpa-fmm", "chain-vrp")
+"""The planners that plan with fewer robots than goals (the others need one per goal)."""
 
 METRICS = ("d_max", "d_tot", "T", "C_mean", "C_min", "O_mean", "R", "goal_link")
 """A mission's metrics (docs/metrics.md), in the order of the paper's tables."""

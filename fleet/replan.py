@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .errors import InfeasibleDeployment
+from .names import FEW_ROBOTS
 from .planning import FieldCache, Plan, Problem, plan
 
 __all__ = ["Replan", "replan", "FALLBACK", "FALLBACK_METHOD"]
@@ -46,7 +47,7 @@ def replan(problem: Problem, algorithm: str, cache: FieldCache | None = None) ->
     n_robots, n_goals = len(problem.robots), len(problem.goals)
     if algorithm == FALLBACK:
         return Replan(plan(problem, algorithm, cache), algorithm)
-    if n_robots < n_goals:
+    if n_robots < n_goals and algorithm not in FEW_ROBOTS:
         why = f"{algorithm} needs one robot per goal: {n_robots} robots for {n_goals} goals"
         return Replan(plan(problem, FALLBACK, cache), FALLBACK_METHOD, why)
     try:
