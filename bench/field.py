@@ -11,6 +11,7 @@ missed with its figure, ratios measured in one run, and the gap to the lower bou
    <= 60 s, T <= 0.75 x DPA-FMM's.
 
 Usage: python bench/field.py [--runs 50] [--runs-few 20] [--skip-sweeps] [--skip-big] [--jobs N]
+       [--csv-full runs.csv] [--csv-few few.csv] [--only floors|timing|big]
 """
 
 from __future__ import annotations
@@ -27,7 +28,9 @@ HERE = Path(__file__).resolve().parent
 OURS, DPA = "chain-vrp", "dpa-fmm"
 
 
-def _sweep(goals, runs, robots, jobs):
+def _sweep(goals, runs, robots, jobs, csv_in=None):
+    if csv_in:
+        return list(csv.DictReader(open(csv_in)))
     path = str(Path(tempfile.mkdtemp()) / "runs.csv")
     argv = [sys.executable, "-m", "fleet", "experiment", "--goals", *map(str, goals), "--runs", str(runs), "--seed", "0", "--csv", path, "--quiet"]
     if robots:
@@ -59,9 +62,9 @@ def _gap_lines(rows, n):
                   + f"  (goal_link {_mean(rows, n, alg, 'goal_link'):.3f})")
 
 
-def full_teams(results, runs, jobs):
-    print(f"\n1. full teams, --goals 15 20 30 --runs {runs} --seed 0")
-    rows = _sweep([15, 20, 30], runs, None, jobs)
+def full_teams(results, runs, jobs, csv_in=None):
+    print(f"\n1. full teams, --goals 15 20 30 --runs {runs} --seed 0" + (f" (rows of {csv_in})" if csv_in else ""))
+    rows = _sweep([15, 20, 30], runs, None, jobs, csv_in)
     for n in (15, 20, 30):
         m = {k: (_mean(rows, n, OURS, k), _mean(rows, n, DPA, k)) for k in ("d_tot", "d_max", "goal_link", "C_min", "T", "R")}
         print(f"  N={n}: ours / DPA-FMM: d_tot {m['d_tot'][0]:.1f} / {m['d_tot'][1]:.1f}, d_max {m['d_max'][0]:.1f} / {m['d_max'][1]:.1f}, "
@@ -73,9 +76,9 @@ def full_teams(results, runs, jobs):
         _gap_lines(rows, n)
 
 
-def few_robots(results, runs, jobs):
-    print(f"\n2. few robots, --goals 30 60 --robots 8 --runs {runs} --seed 0")
-    rows = _sweep([30, 60], runs, 8, jobs)
+def few_robots(results, runs, jobs, csv_in=None):
+    print(f"\n2. few robots, --goals 30 60 --robots 8 --runs {runs} --seed 0" + (f" (rows of {csv_in})" if csv_in else ""))
+    rows = _sweep([30, 60], runs, 8, jobs, csv_in)
     for n in (30, 60):
         m = {k: (_mean(rows, n, OURS, k), _mean(rows, n, DPA, k)) for k in ("d_tot", "T", "goal_link", "C_min")}
         print(f"  N={n}: ours / DPA-FMM: T {m['T'][0]:.1f} / {m['T'][1]:.1f}, d_tot {m['d_tot'][0]:.1f} / {m['d_tot'][1]:.1f}, "
@@ -132,17 +135,23 @@ def timing(results, big, small=True):
 
 def big_only(results):
     from fleet.generate import random_office
-    from fleet.mission import run_mission
+    from fleet.metrics import mission_metrics
+    from fleet.simulate import simulate
 
     scn = random_office(300, 2, width=140.0, height=100.0, n_robots=30)
-    t_ours, _ = _plan_time(scn, OURS)
-    t_dpa, _ = _plan_time(scn, DPA)
-    m_ours = run_mission(scn, OURS).metrics
-    m_dpa = run_mission(scn, DPA).metrics
-    print(f"  300 goals, 30 robots, 140 x 100 m: plan {t_ours:.1f} s (DPA-FMM {t_dpa:.1f} s, ratio {t_ours / t_dpa:.2f}); T {m_ours.T:.0f} / {m_dpa.T:.0f} s, "
-          f"d_max {m_ours.d_max:.0f} / {m_dpa.d_max:.0f} m, d_tot {m_ours.d_tot:.0f} / {m_dpa.d_tot:.0f} m, goal_link {m_ours.goal_link:.3f} / {m_dpa.goal_link:.3f}")
-    _check(results, f"300 goals: plan {t_ours:.1f} s <= 60 s (loaded machine)", t_ours <= 60.0)
-    _check(results, f"300 goals: T ratio {m_ours.T / m_dpa.T:.3f} <= 0.75", m_ours.T <= 0.75 * m_dpa.T)
+    m, t = {}, {}
+    for alg in (OURS, DPA):
+        t[alg], p = _plan_time(scn, alg)
+        tr = simulate(p, scn.speed)
+        from fleet.scenario import build_grid
+
+        m[alg] = mission_metrics(tr.rows, tr.visits, len(scn.goals), scn.base_station, scn.signal, [(0.0, build_grid(scn.map))])
+        print(f"  {alg}: planned in {t[alg]:.1f} s", flush=True)
+    mo, md = m[OURS], m[DPA]
+    print(f"  300 goals, 30 robots, 140 x 100 m: plan {t[OURS]:.1f} s (DPA-FMM {t[DPA]:.1f} s, ratio {t[OURS] / t[DPA]:.2f}); T {mo.T:.0f} / {md.T:.0f} s, "
+          f"d_max {mo.d_max:.0f} / {md.d_max:.0f} m, d_tot {mo.d_tot:.0f} / {md.d_tot:.0f} m, goal_link {mo.goal_link:.3f} / {md.goal_link:.3f}")
+    _check(results, f"300 goals: plan {t[OURS]:.1f} s <= 60 s (loaded machine)", t[OURS] <= 60.0)
+    _check(results, f"300 goals: T ratio {mo.T / md.T:.3f} <= 0.75", mo.T <= 0.75 * md.T)
 
 
 def main() -> int:
@@ -153,6 +162,8 @@ def main() -> int:
     ap.add_argument("--skip-sweeps", action="store_true")
     ap.add_argument("--skip-big", action="store_true")
     ap.add_argument("--only", choices=("floors", "timing", "big"), help="run one part only")
+    ap.add_argument("--csv-full", help="rows of a finished `fleet experiment --goals 15 20 30 --csv` instead of running it")
+    ap.add_argument("--csv-few", help="rows of a finished `fleet experiment --goals 30 60 --robots 8 --csv` instead of running it")
     a = ap.parse_args()
     results: list[bool] = []
     if a.only:
@@ -160,8 +171,8 @@ def main() -> int:
         print(f"\n{sum(results)} of {len(results)} targets met")
         return 0
     if not a.skip_sweeps:
-        full_teams(results, a.runs, a.jobs)
-        few_robots(results, a.runs_few, a.jobs)
+        full_teams(results, a.runs, a.jobs, a.csv_full)
+        few_robots(results, a.runs_few, a.jobs, a.csv_few)
     floors(results)
     timing(results, not a.skip_big)
     print(f"\n{sum(results)} of {len(results)} targets met")

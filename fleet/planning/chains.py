@@ -44,8 +44,11 @@ for the order. This planner splits the three:
    the next phase's new inner nodes take robots by the Hungarian method on arrival time
    (where it is, when it is free, how far), and every robot left becomes a visitor.
 
-Paths are shortest paths (plain FMM legs, ``planner='fmm'``: a robot agent rebuilds
-them alone, no peers' paths needed). Departures are set from the real path lengths:
+Paths are CA-FMM legs (eq. 3, Alg. 1) over the coverage of the base station and of the
+robots holding nodes (``relays``: the holders; the rule the robot agents share,
+:func:`~fleet.planning.common.leg_coverage`), which keeps a visitor in coverage between
+goals more often than a shortest path would; above ``CA_LEGS_MAX_GOALS`` goals they are
+plain FMM legs (``planner='fmm'``), whose fields the routing has solved already. Departures are set from the real path lengths:
 a robot leaves so that it reaches a goal no earlier than the goal's chain is in place
 (it waits where it is), and a holder leaves its node only after the last goal below it
 is visited. The plan is the same record as the paper's planners (legs, departures,
@@ -73,7 +76,7 @@ ROUTE_CAP = 1.4  # soft cap on a route: ROUTE_CAP x the farthest goal's geodesic
 CAP_PENALTY = 4  # cost per metre of route over the cap
 CHAIN_SHARE = 0.5  # chains longer than this share of the robots are shortened with relays where possible
 HOLD_SHARE = 0.5  # a phase holds at most this share of the robots as relays (at least the deepest chain)
-CA_LEGS = True
+CA_LEGS_MAX_GOALS = 100  # above: plain FMM legs (their fields are solved for the routing anyway; a CA-FMM solve per leg would double the time)
 METAHEURISTIC = "GUIDED_LOCAL_SEARCH"  # OR-Tools local search metaheuristic
 _SCALE = 10  # solver units per metre (integers: decimetres)
 
@@ -239,7 +242,7 @@ class _Schedule:
         self.t_in: dict[int, float] = {0: 0.0}
         self.visit_t: dict[int, float] = {}  # goal node -> visit time
         self.order = 0
-        self.ca = CA_LEGS
+        self.ca = len(problem.goals) <= CA_LEGS_MAX_GOALS
         self.before: list[PeerLeg] = []
 
     def geo(self, targets: list[int], starts: list[np.ndarray]) -> np.ndarray:
