@@ -83,9 +83,21 @@ def few_robots(results, runs, jobs, csv_in=None):
         m = {k: (_mean(rows, n, OURS, k), _mean(rows, n, DPA, k)) for k in ("d_tot", "T", "goal_link", "C_min")}
         print(f"  N={n}: ours / DPA-FMM: T {m['T'][0]:.1f} / {m['T'][1]:.1f}, d_tot {m['d_tot'][0]:.1f} / {m['d_tot'][1]:.1f}, "
               f"goal_link {m['goal_link'][0]:.3f} / {m['goal_link'][1]:.3f}, C_min {m['C_min'][0]:.3f} / {m['C_min'][1]:.3f}")
-        _check(results, f"N={n} T ratio {m['T'][0] / m['T'][1]:.3f} <= 0.75", m["T"][0] <= 0.75 * m["T"][1])
-        _check(results, f"N={n} d_tot ratio {m['d_tot'][0] / m['d_tot'][1]:.3f} <= 1.0", m["d_tot"][0] <= m["d_tot"][1])
+        _check(results, f"N={n} T ratio {m['T'][0] / m['T'][1]:.3f} <= 0.75 (all runs)", m["T"][0] <= 0.75 * m["T"][1])
+        _check(results, f"N={n} d_tot ratio {m['d_tot'][0] / m['d_tot'][1]:.3f} <= 1.0 (all runs)", m["d_tot"][0] <= m["d_tot"][1])
         _check(results, f"N={n} goal_link {m['goal_link'][0]:.4f} == 1.0", m["goal_link"][0] >= 1.0 - 1e-9)
+        # DPA-FMM leaves goals unserved with 8 robots: its T and d_tot are then those of a
+        # smaller job. The same ratios on the runs where it visits every goal connected:
+        full = {r["run"] for r in rows if int(r["goals"]) == n and r["algorithm"] == DPA and not r.get("error") and float(r["goal_link"]) >= 1.0 - 1e-9}
+        sub = [r for r in rows if r["run"] in full]
+        if full:
+            t = (_mean(sub, n, OURS, "T"), _mean(sub, n, DPA, "T"))
+            d = (_mean(sub, n, OURS, "d_tot"), _mean(sub, n, DPA, "d_tot"))
+            print(f"  N={n}, the {len(full)} runs where DPA-FMM visits every goal connected: T {t[0]:.1f} / {t[1]:.1f}, d_tot {d[0]:.1f} / {d[1]:.1f}")
+            _check(results, f"N={n} T ratio {t[0] / t[1]:.3f} <= 0.75 (runs DPA-FMM serves whole)", t[0] <= 0.75 * t[1])
+            _check(results, f"N={n} d_tot ratio {d[0] / d[1]:.3f} <= 1.0 (runs DPA-FMM serves whole)", d[0] <= d[1])
+        else:
+            print(f"  N={n}: DPA-FMM leaves goals unserved on every run")
         _gap_lines(rows, n)
 
 
