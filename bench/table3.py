@@ -70,6 +70,10 @@ def main() -> int:
         ratios[("dpa-fmm", "R", n)] = _means(rows, n, "dpa-fmm", "R") / n
         line += f"{ratios[('dpa-fmm', 'R', n)]:>10.2f}{(PAPER[n]['dpa-fmm'][2] / n if n in PAPER else float('nan')):>8.2f}"
     print(line)
+    # Ours beside them (no paper figure; bench/field.py holds its targets).
+    for key in ("d_max", "d_tot"):
+        if any(r["algorithm"] == "chain-vrp" for r in rows):
+            print(f"{'chain-vrp ' + key:<16}" + "".join(f"{_means(rows, n, 'chain-vrp', key) / _means(rows, n, 'fmm', key):>10.2f}{'-':>8}" for n in ns))
     fm = {n: (_means(rows, n, "fmm", "d_tot") / n, _means(rows, n, "fmm", "d_max")) for n in ns}
     print("FMM mean path per robot / d_max [m]: " + ", ".join(f"N={n}: {p:.1f} / {d:.1f}" for n, (p, d) in fm.items())
           + " (paper: about 35 / 60)")
