@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from fleet.experiment import ROW_FIELDS
+from fleet.experiment import BOUND, ROW_FIELDS
 from fleet.planning import ALGORITHMS
 from tools.cli import main
 
@@ -256,16 +256,22 @@ def test_experiment_sweep(tmp_path, capsys):
         assert any(line.split()[:1] == [alg] for line in out.splitlines())
     with c.open(newline="") as fh:
         rows = list(csv.DictReader(fh))
-    assert len(rows) == 2 * 4
+    # every planner and the lower bound (fleet.experiment.BOUND), per run
+    assert len(rows) == 2 * (len(ALGORITHMS) + 1)
     assert tuple(rows[0].keys()) == tuple(ROW_FIELDS)
-    assert sorted((r["run"], r["algorithm"]) for r in rows) == sorted((str(k), a) for k in range(2) for a in ALGORITHMS)
-    assert all(r["goals"] == "4" and r["error"] == "" for r in rows)
+    assert sorted((r["run"], r["algorithm"]) for r in rows) == sorted((str(k), a) for k in range(2) for a in (*ALGORITHMS, BOUND))
+    assert all(r["goals"] == "4" and r["error"] == "" and r["robots"] == "4" for r in rows)
+    assert "lower bound (routing without the connectivity requirement)" in out
     doc = json.loads(j.read_text())
-    assert doc["version"] == 1 and len(doc["rows"]) == 8
+    assert doc["version"] == 1 and len(doc["rows"]) == 2 * (len(ALGORITHMS) + 1)
     for r_csv, r_json in zip(rows, doc["rows"]):
         assert r_csv["algorithm"] == r_json["algorithm"]
         assert float(r_csv["d_tot"]) == pytest.approx(r_json["d_tot"])
-        assert r_json["T_norm"] <= 1.0
+        if r_json["algorithm"] != BOUND:
+            assert r_json["T_norm"] <= 1.0
+        else:
+            planners = [r for r in doc["rows"] if r["run"] == r_json["run"] and r["algorithm"] != BOUND]
+            assert all(r_json[k] <= r[k] + 1e-9 for r in planners for k in ("d_tot", "d_max", "T"))
     # one scenario per run: the same seed for the four algorithms of a run
     seeds = {}
     for r in doc["rows"]:

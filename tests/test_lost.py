@@ -30,6 +30,7 @@ from basestation.node import BaseStation
 from basestation.run import EXIT_OK, EXIT_UNVISITED
 from fleet.generate import random_office
 from fleet.mission import problem_of, run_mission
+from fleet.names import FEW_ROBOTS
 from fleet.planning import ALGORITHMS
 from fleet.recording import read_log
 from fleet.replan import FALLBACK_METHOD, replan
@@ -57,11 +58,11 @@ def test_replan_with_fewer_robots_than_goals_uses_dpa_clustering(algorithm):
     assert full.method == algorithm and full.why == "" and not full.plan.unserved
     fewer = type(prob)(prob.grid, prob.signal, prob.base, prob.goals, prob.robots[:2], prob.speed)
     r = replan(fewer, algorithm)
-    if algorithm == "dpa-fmm":
-        assert r.method == "dpa-fmm" and r.why == ""
+    if algorithm in FEW_ROBOTS:  # dpa-fmm, chain-vrp: they plan with fewer robots than goals
+        assert r.method == algorithm and r.why == ""
     else:
         assert r.method == FALLBACK_METHOD and f"{algorithm} needs one robot per goal: 2 robots for 3 goals" in r.why
-    assert r.plan.algorithm == "dpa-fmm" and len(r.plan.robots) == 2
+    assert r.plan.algorithm == (algorithm if algorithm in FEW_ROBOTS else "dpa-fmm") and len(r.plan.robots) == 2
     visited = sorted(leg.goal for rp in r.plan.robots for leg in rp.legs if leg.goal is not None)
     assert visited == [0, 1, 2] and not r.plan.unserved
 
@@ -138,7 +139,7 @@ def test_kill_before_the_first_visit_completes_with_the_robots_left(tmp_path, sc
     assert code == EXIT_OK, out
     assert others == [0, 0]
     assert "goals not visited" not in out, out
-    ev, reached, lost = _check_completed(m, len(scn.goals), [1], "dpa-fmm" if algorithm == "dpa-fmm" else FALLBACK_METHOD)
+    ev, reached, lost = _check_completed(m, len(scn.goals), [1], algorithm if algorithm in FEW_ROBOTS else FALLBACK_METHOD)
     assert min(t for t, _ in reached.values()) > lost["r1"], "a goal was visited before the kill: it came too late"
     _assert_all_ended(m["procs"], m["mission"])
 
