@@ -16,7 +16,10 @@ for the order. This planner splits the three:
    base station; in each layer the parents by greedy set cover, so that as few nodes as
    possible must keep a robot standing) gives each goal its chain: its ancestors. A
    goal's visit needs every ancestor occupied at that instant (``goal_link`` 1.0 by
-   construction). Relays with no goal below are dropped.
+   construction). A chain of goals can be long (goal linked to goal across a floor): goals
+   deeper than ``CHAIN_SHARE`` x K get relay positions that shortcut their chain, kept
+   while they shorten it, since every hop is a robot standing. Relays with no goal below
+   are dropped.
 
 2. **Phases of the tree, so that K robots suffice.** The inner nodes (relay positions,
    and goals that others hang from) are taken in depth-first order and cut into phases:
@@ -34,10 +37,13 @@ for the order. This planner splits the three:
    per-vehicle start times and a global span cost (the makespan T: what few robots
    are short of) in one model, and its search is deterministic with a fixed solution
    budget (``solution_limit``); PyVRP would need its own seed and a duration objective
-   it does not have. Objective: total distance (d_tot) + ``SPAN_WEIGHT`` x makespan +
-   ``CAP_PENALTY`` x route length over ``ROUTE_CAP`` x the farthest goal's distance
-   (keeps d_max near FMM's when robots are plenty). Costs are geodesic distances (plain
-   FMM fields, eq. 2) between the goals and the robots' positions.
+   it does not have. Objective: total distance (d_tot) + ``SPAN_WEIGHT`` x (goals per
+   robot) x makespan (few robots: T is what they are short of; one goal per robot:
+   distance is) + ``CAP_PENALTY`` x route length over ``ROUTE_CAP`` x the farthest goal's
+   distance (keeps d_max near FMM's when robots are plenty). Costs are geodesic distances
+   (plain FMM fields, eq. 2) between the goals and the robots' positions, in decimetres.
+   A budget of solutions found (``SolverBudget``, 30: guided local search adds nothing
+   measured past about 20 and slows down) decides; the time limit is a safety net only.
 
 4. **Freed robots reassigned.** Between phases, a robot whose inner node is not in the
    next phase is free from the instant the last goal hanging from its node is visited;
