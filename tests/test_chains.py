@@ -219,10 +219,18 @@ def test_lower_bound_below_every_plan(results, case):
     assert 0 < b.d_tot <= m.d_tot and 0 < b.d_max <= m.d_max and 0 < b.T <= m.T
 
 
-def test_plan_dispatch_and_budget_validation():
+def test_plan_dispatch_and_a_single_robot():
     scn = _scn(6, 11, 2)
     p = plan(problem_of(scn), "chain-vrp")
     assert p.algorithm == "chain-vrp" and p.diagnostics["solver"]["name"] == "ortools-routing"
+    # One robot: only the goals the base station links directly; the rest named unserved.
+    one = _scn(6, 11, 1)
+    res = run_mission(one, "chain-vrp")
+    q = res.parts[0].plan
+    assert len(q.robots) == 1 and q.diagnostics["hold_cap"] == 0
+    assert sorted(q.unserved) == [g for g in range(6) if q.tree_depth[g + 1] != 1]
+    assert 0 < len(res.visits) == 6 - len(q.unserved) < 6
+    assert res.metrics.goal_link == pytest.approx(len(res.visits) / 6)
 
 
 def test_scenario_new_and_experiment_robots_flag(tmp_path, capsys):

@@ -425,6 +425,8 @@ def plan_chain_vrp(problem: Problem, cache: FieldCache | None = None, budget: So
         new.sort(key=lambda u: (tree.depth[u], H.index(u)))
         while new:
             layer = [u for u in new if all(a in sched.holding for a in tree.ancestors(u))]
+            if not layer:
+                raise AssertionError("chain-vrp: a hold set is not ancestor-closed")  # _phases builds them closed
             idle = [r for r in range(K) if r not in sched.holding.values()]
             C = sched.geo(layer, [sched.pos[r] for r in idle]) / problem.speed + np.asarray([sched.free[r] for r in idle])[:, None]
             for a, b in hungarian(C):
