@@ -59,13 +59,13 @@ def cmd_scenario_new(a) -> int:
     return 0
 
 
-def _plan_results(scn, algorithms, seed):
+def _plan_results(scn, algorithms, seed, cache=None):
     from fleet.errors import InfeasibleDeployment
     from fleet.mission import field_cache, run_mission
     from fleet.report import result_to_dict
 
     results, rows, notes, rows_prior = [], [], [], []
-    cache = field_cache(scn)
+    cache = cache or field_cache(scn)
     for alg in algorithms:
         try:
             res = run_mission(scn, alg, cache)
@@ -103,7 +103,10 @@ def cmd_plan(a) -> int:
 
     scn = load_scenario(a.scenario, signal_override=_load_signal(a.signal))
     algorithms = list(ALGORITHMS) if a.algorithm == "all" else [a.algorithm]
-    results, rows, notes, rows_prior = _plan_results(scn, algorithms, a.seed)
+    from fleet.mission import field_cache
+
+    cache = field_cache(scn)  # shared with the lower bound below: no field solved twice
+    results, rows, notes, rows_prior = _plan_results(scn, algorithms, a.seed, cache)
     if a.json and results:
         write_output(Path(a.json), dumps(results_document(results)))
     world = " (links judged under the world's radio, scenario world.signal)" if rows_prior else ""
@@ -118,7 +121,7 @@ def cmd_plan(a) -> int:
         from fleet.planning.bounds import lower_bound
         from fleet.report import bound_lines
 
-        print("\n".join(bound_lines(lower_bound(problem_of(scn)).as_dict(), rows)))
+        print("\n".join(bound_lines(lower_bound(problem_of(scn, cache.grid), cache).as_dict(), rows)))
     for n in notes:
         print(n)
     if a.json and results:
