@@ -15,6 +15,7 @@ writer's folder is removed when the export fails).
 
 from __future__ import annotations
 
+import math
 import shutil
 from pathlib import Path
 
@@ -32,6 +33,17 @@ __all__ = ["export_rosbag2", "Rosbag2Error"]
 
 class Rosbag2Error(FleetError):
     """The bag cannot be written there."""
+
+
+def _key(topic: str, pfx: str) -> tuple[str, str | None] | None:
+    """(kind, robot) of a log topic of the mission (prefix ``pfx``), None if it has no ROS 2 topic."""
+    if not topic.startswith(pfx):
+        return None
+    try:
+        _, kind, robot = parse_key(topic)
+    except MessageError:
+        return None
+    return kind, robot
 
 
 def export_rosbag2(ml: MissionLog, out) -> dict:
@@ -53,6 +65,7 @@ def export_rosbag2(ml: MissionLog, out) -> dict:
     stats = {"messages": 0, "skipped": 0, "invalid": 0}
     pfx = f"fleet/{ml.mission}/"
     now = 0.0
+    t_last, t_ns = math.nan, 0
     serialize = ts.serialize_cdr
     decode = msgspec.json.decode  # (4 x json.loads on these messages; the same objects)
     try:
@@ -63,19 +76,17 @@ def export_rosbag2(ml: MissionLog, out) -> dict:
             writer.set_custom_data("fleet.algorithm", ml.algorithm)
             writer.set_custom_data("fleet.time", "simulation time [s] from the mission start")
             writer.set_custom_data("fleet.ros2_view", str(ROS2_VIEW_VERSION))
+            keys: dict[str, tuple[str, str | None] | None] = {"/log": ("log", None)}  # topic -> (kind, robot), None: no ROS 2 topic
             for m in ml.messages:
                 topic = m.topic
-                if topic == "/log":
-                    kind, robot = "log", None
-                elif topic.startswith(pfx):
-                    try:
-                        _, kind, robot = parse_key(topic)
-                    except MessageError:
-                        stats["skipped"] += 1
-                        continue
-                else:
+                try:
+                    key = keys[topic]  # (a log has a few topics per robot: each parsed once)
+                except KeyError:
+                    key = keys[topic] = _key(topic, pfx)
+                if key is None:
                     stats["skipped"] += 1
                     continue
+                kind, robot = key
                 try:
                     outs = view.message(kind, robot, decode(m.data), now)
                 except (msgspec.DecodeError, ValueError, KeyError, TypeError, IndexError, AttributeError, FleetError):
@@ -90,9 +101,12 @@ def export_rosbag2(ml: MissionLog, out) -> dict:
                     if conn is None:
                         # (definitions and hashes computed once per type, not per topic)
                         conn = conns[o.topic] = writer.add_connection(o.topic, o.msgtype, msgdef=rt.msgdef(o.msgtype), rihs01=rt.type_hash(o.msgtype))
-                    writer.write(conn, int(round(o.t * 1e9)), serialize(o.msg, o.msgtype))
-                    counts[o.topic] = counts.get(o.topic, 0) + 1
-                    stats["messages"] += 1
+                        counts[o.topic] = 0
+                    if o.t != t_last:  # (a tick's messages share their time)
+                        t_last, t_ns = o.t, int(round(o.t * 1e9))
+                    writer.write(conn, t_ns, serialize(o.msg, o.msgtype))
+                    counts[o.topic] += 1
+                stats["messages"] += len(outs)
         finally:
             writer.close()
     except (OSError, WriterError) as e:

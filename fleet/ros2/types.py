@@ -135,4 +135,9 @@ def dds_type_name(msgtype: str) -> str:
 def stamp(t: float) -> Any:
     """``builtin_interfaces/msg/Time`` of ``t`` [s] (a sim time, >= 0)."""
     ns = int(round(float(t) * 1e9))
-    return _classes()["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    return _time_class()(*divmod(ns, 1_000_000_000))  # (sec, nanosec)
+
+
+@lru_cache(maxsize=1)
+def _time_class() -> Any:
+    return _classes()["builtin_interfaces/msg/Time"]

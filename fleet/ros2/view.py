@@ -34,8 +34,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -59,8 +58,18 @@ CLOCK = "rosgraph_msgs/msg/Clock"
 TOPIC_TYPES = {"/clock": CLOCK, "/map": GRID, "/fleet/map_markers": MARKERS, "/fleet/links": MARKERS, "/tf": TF, "/rosout": LOG}
 
 # rcl_interfaces/msg/Log levels of foxglove.Log levels (0 unknown .. 5 fatal)
-# the classes of the hot paths, looked up once
-_POINT = cls("geometry_msgs/msg/Point")
+# the classes of the hot paths, looked up once (called with positional fields, in
+# their definitions' order: faster than keywords; the export's speed is these paths)
+_POINT = cls("geometry_msgs/msg/Point")  # (x, y, z)
+_QUAT = cls("geometry_msgs/msg/Quaternion")  # (x, y, z, w)
+_POSE = cls("geometry_msgs/msg/Pose")  # (position, orientation)
+_VEC3 = cls("geometry_msgs/msg/Vector3")  # (x, y, z)
+_TRANSFORM = cls("geometry_msgs/msg/Transform")  # (translation, rotation)
+_TF_STAMPED = cls("geometry_msgs/msg/TransformStamped")  # (header, child_frame_id, transform)
+_TF_MSG = cls(TF)  # (transforms)
+_POSE_STAMPED = cls(POSE)  # (header, pose)
+_HEADER = cls("std_msgs/msg/Header")  # (stamp, frame_id)
+_CLOCK = cls(CLOCK)  # (clock)
 _RSS = cls(RSS_REPORT)
 
 _LEVELS = {0: 20, 1: 10, 2: 20, 3: 30, 4: 40, 5: 50}
@@ -73,8 +82,7 @@ def robot_topics(robot: str) -> dict[str, str]:
     return {f"/fleet/{robot}/pose": POSE, f"/fleet/{robot}/path": PATH, f"/fleet/{robot}/rss": RSS_REPORT}
 
 
-@dataclass(frozen=True)
-class Out:
+class Out(NamedTuple):
     """One ROS 2 message of the view: on ``topic``, of ``msgtype``, at sim time ``t`` [s]."""
 
     topic: str
@@ -84,7 +92,7 @@ class Out:
 
 
 def _header(t: float, frame: str = MAP_FRAME) -> Any:
-    return cls("std_msgs/msg/Header")(stamp=stamp(t), frame_id=frame)
+    return _HEADER(stamp(t), frame)
 
 
 def _point(x: float, y: float, z: float = 0.0) -> Any:
@@ -98,10 +106,7 @@ def _color(r: float, g: float, b: float, a: float = 1.0) -> Any:
 def _pose(d: Mapping[str, Any]) -> Any:
     """``geometry_msgs/msg/Pose`` of a Foxglove ``Pose`` dict."""
     p, q = d["position"], d["orientation"]
-    return cls("geometry_msgs/msg/Pose")(
-        position=_point(p["x"], p["y"], p.get("z", 0.0)),
-        orientation=cls("geometry_msgs/msg/Quaternion")(x=float(q["x"]), y=float(q["y"]), z=float(q["z"]), w=float(q["w"])),
-    )
+    return _POSE(_POINT(float(p["x"]), float(p["y"]), float(p.get("z", 0.0))), _QUAT(float(q["x"]), float(q["y"]), float(q["z"]), float(q["w"])))
 
 
 def _marker(t: float, ns: str, ident: int, kind: int, points: Iterable[Any], color: Any, scale: float, at: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Any:
@@ -133,6 +138,8 @@ class Ros2View:
         self.gamma = -70.0  # [dBm] the links drawn are those measured at or above it
         self._hdr: tuple[float, Any] = (math.nan, None)
         self.links: dict[str, list[tuple[Any, Any]]] = {}  # robot -> [(its Point, the peer's)] of its last measured links
+        self._topics: dict[str, tuple[str, str, str]] = {}  # robot -> its (pose, path, rss) topics
+        self._peer_ids: dict[str, int] = {}  # an RSS report's peer ("base", "r3") -> its id in RssReport.peers (-1, 3)
 
     def message(self, kind: str, robot: str | None, obj: Mapping[str, Any], t: float | None = None) -> list[Out]:
         """The ROS 2 messages of one mission message: ``kind`` and ``robot`` as
@@ -147,9 +154,9 @@ class Ros2View:
             return self._rss(robot, obj, st)
         if kind == "path" and robot is not None:
             header = _header(st)
-            return [Out(f"/fleet/{robot}/path", PATH, make(PATH, header=header, poses=[make(POSE, header=header, pose=_pose(p)) for p in obj["poses"]]), st)]
+            return [Out(self._robot_topics(robot)[1], PATH, make(PATH, header=header, poses=[make(POSE, header=header, pose=_pose(p)) for p in obj["poses"]]), st)]
         if kind == "clock":
-            out = [Out("/clock", CLOCK, cls(CLOCK)(clock=stamp(st)), st)]
+            out = [Out("/clock", CLOCK, _CLOCK(stamp(st)), st)]
             if self.links:
                 out.append(self._links(st))
             return out
@@ -173,30 +180,36 @@ class Ros2View:
 
     def _pose(self, robot: str, obj: Mapping[str, Any], st: float) -> list[Out]:
         pose = _pose(obj["pose"])
-        p, q = pose.position, pose.orientation
+        p = pose.position
         header = self._header(st)
-        tf = cls("geometry_msgs/msg/TransformStamped")(
-            header=header, child_frame_id=robot,
-            transform=cls("geometry_msgs/msg/Transform")(translation=cls("geometry_msgs/msg/Vector3")(x=p.x, y=p.y, z=p.z), rotation=q),
-        )
-        return [Out(f"/fleet/{robot}/pose", POSE, cls(POSE)(header=header, pose=pose), st), Out("/tf", TF, cls(TF)(transforms=[tf]), st)]
+        tf = _TF_STAMPED(header, robot, _TRANSFORM(_VEC3(p.x, p.y, p.z), pose.orientation))
+        return [Out(self._robot_topics(robot)[0], POSE, _POSE_STAMPED(header, pose), st), Out("/tf", TF, _TF_MSG([tf]), st)]
 
     def _rss(self, robot: str, obj: Mapping[str, Any], st: float) -> list[Out]:
         ms = obj["measurements"]
         x, y = obj["position"]
         x, y = float(x), float(y)
-        peers = [-1 if m["peer"] == "base" else int(m["peer"][1:]) for m in ms]
-        cols = np.array([(m["position"][0], m["position"][1], m["rss_dbm"]) for m in ms], float).reshape(-1, 3).T.copy()  # rows contiguous
-        px, py, rss = cols
-        here = _point(x, y)
+        ids = self._peer_ids
+        try:
+            peers = [ids[m["peer"]] for m in ms]
+        except KeyError:  # a peer not seen before (a few per mission)
+            for m in ms:
+                if m["peer"] not in ids:
+                    ids[m["peer"]] = -1 if m["peer"] == "base" else int(m["peer"][1:])
+            peers = [ids[m["peer"]] for m in ms]
+        pos = [m["position"] for m in ms]
+        cols = np.array([[q[0] for q in pos], [q[1] for q in pos], [m["rss_dbm"] for m in ms]], float)  # rows contiguous
+        here = _POINT(x, y, 0.0)
         report = _RSS(
             header=self._header(st), mission=str(obj.get("mission", "")), robot=robot, tick=int(obj.get("tick", 0)),
-            position=here, peers=np.array(peers, np.int16), peer_x=px, peer_y=py, rss_dbm=rss,
+            position=here, peers=np.array(peers, np.int16), peer_x=cols[0], peer_y=cols[1], rss_dbm=cols[2],
         )
         me = int(robot[1:])
+        gamma = self.gamma
+        px, py, rss = cols.tolist()  # (Python floats: numpy scalars are slow to index and compare one by one)
         # each pair once (a robot and the base station, or a robot and a higher-numbered one)
-        self.links[robot] = [(here, _point(px[k], py[k])) for k in range(len(ms)) if rss[k] >= self.gamma and peers[k] < me]
-        return [Out(f"/fleet/{robot}/rss", RSS_REPORT, report, st)]
+        self.links[robot] = [(here, _POINT(qx, qy, 0.0)) for qx, qy, r, k in zip(px, py, rss, peers) if r >= gamma and k < me]
+        return [Out(self._robot_topics(robot)[2], RSS_REPORT, report, st)]
 
     def _links(self, st: float) -> Out:
         """Every robot's links as it last measured them (>= gamma), one LINE_LIST."""
@@ -230,6 +243,12 @@ class Ros2View:
         return out
 
     # -- shared
+
+    def _robot_topics(self, robot: str) -> tuple[str, str, str]:
+        t = self._topics.get(robot)
+        if t is None:
+            t = self._topics[robot] = (f"/fleet/{robot}/pose", f"/fleet/{robot}/path", f"/fleet/{robot}/rss")
+        return t
 
     def _header(self, st: float) -> Any:
         """The ``map`` header at ``st``, one per sim time (every robot's messages of a tick
