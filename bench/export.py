@@ -1,11 +1,18 @@
-"""Export benchmark: ``fleet export --rosbag2`` in messages written per second, against a
-bare mcap read of the same log in the same run.
+"""Export benchmark: ``fleet export --rosbag2`` in messages written per second, in wall
+time and per CPU second of this process, each against baselines measured in the same run
+(the machine may be shared: read the ratios, not the rates alone).
 
-- bare read: ``mcap.reader.make_reader(f).iter_messages()``, nothing decoded (baseline);
-- export: ``tools.rosbag2_export.export_rosbag2`` of the log already read (translate
-  each message, CDR by rosbags, rosbag2 writer with mcap storage), ROS 2 messages
-  written per second; and the whole command (``read_mission_log`` + export).
-Target: export >= 20 000 messages/s. Each figure is the best of ``--repeat`` runs.
+- baseline, bare mcap read + write: ``mcap.reader.make_reader(f).iter_messages()`` of the
+  log and ``mcap.writer.Writer`` of the same messages (raw, nothing decoded or encoded),
+  logged messages per second: what the machine does with this file's I/O right now;
+- baseline, rosbags alone: the export's own ROS 2 messages, already translated,
+  serialized by rosbags (``Typestore.serialize_cdr``) and written by its rosbag2 writer
+  (mcap storage): the floor that the translation adds to;
+- export: ``tools.rosbag2_export.export_rosbag2`` of the log already read (decode and
+  translate each message, CDR by rosbags, rosbag2 writer with mcap storage), ROS 2
+  messages written per second; and the whole command (``read_mission_log`` + export).
+Target: export >= 20 000 messages/s. Each figure is the best of ``--repeat`` runs (wall
+and CPU time taken separately).
 
 The log is a real mission (``fleet mission``, processes over Zenoh) on a random office,
 unless ``--log`` names one.
@@ -32,7 +39,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from logs import best, make_log  # noqa: E402  (bench/logs.py: the same mission log)
+from logs import make_log  # noqa: E402  (bench/logs.py: the same mission log)
 
 
 def _mission(path: Path, log: Path, router: str | None) -> tuple[float, float]:
@@ -108,7 +115,9 @@ def main() -> None:
         bench_live(a.robots, a.repeat if a.repeat != 3 else 2)
         return
     from mcap.reader import make_reader
+    from mcap.writer import Writer as McapWriter
 
+    from fleet.ros2 import types as rt
     from tools.logdata import read_mission_log
     from tools.rosbag2_export import export_rosbag2
 
@@ -117,11 +126,20 @@ def main() -> None:
         log = a.log or make_log(tmp, a.goals, a.seed, a.algorithm)
 
         def bare():
-            with open(log, "rb") as f:
-                return sum(1 for _ in make_reader(f).iter_messages())
+            with open(log, "rb") as f, open(tmp / "bare.mcap", "wb") as g:
+                w = McapWriter(g)
+                w.start()
+                chans: dict[int, int] = {}
+                count = 0
+                for sch, ch, m in make_reader(f).iter_messages():
+                    count += 1
+                    if ch.id not in chans:
+                        sid = w.register_schema(sch.name, sch.encoding, sch.data) if sch is not None else 0
+                        chans[ch.id] = w.register_channel(ch.topic, ch.message_encoding, sid)
+                    w.add_message(chans[ch.id], m.log_time, m.data, m.publish_time)
+                w.finish()
+                return count
 
-        n_log = bare()
-        t_bare = best(bare, a.repeat)
         ml = read_mission_log(log, rss=False)
         stats = {}
 
@@ -130,21 +148,77 @@ def main() -> None:
             shutil.rmtree(out, ignore_errors=True)
             stats.update(export_rosbag2(read_mission_log(log, rss=False) if read else ml, out))
 
-        t_exp = best(lambda: export(False), a.repeat)
-        c0 = time.process_time()
-        export(False)
-        c_exp = time.process_time() - c0  # CPU s of this process: less sensitive to the others' load
-        t_cmd = best(lambda: export(True), a.repeat)
-        n = stats["messages"]
-        print(f"log {log.name}: {n_log} logged messages -> {n} ROS 2 messages on {len(stats['by_topic'])} topics "
-              "(shared machine: other jobs run beside this one)")
-        print(f"{'step':34s} {'msg/s':>10s} {'x bare read':>12s}")
-        print(f"{'bare mcap read (logged msgs)':34s} {n_log / t_bare:10.0f} {1.0:12.2f}")
-        print(f"{'export (ROS 2 msgs written)':34s} {n / t_exp:10.0f} {(n / t_exp) / (n_log / t_bare):12.2f}")
-        print(f"{'read + export (whole command)':34s} {n / t_cmd:10.0f} {(n / t_cmd) / (n_log / t_bare):12.2f}")
-        print(f"{'export per CPU second':34s} {n / c_exp:10.0f}")
-        print(f"target: export >= 20000 msg/s: {'met' if n / t_exp >= 20000 else 'MISSED'}")
+        outs = _translated(ml)  # the export's messages, for "rosbags alone"
 
+        def rosbags_alone():
+            from rosbags.rosbag2 import StoragePlugin, Writer
+
+            out = tmp / "alone"
+            shutil.rmtree(out, ignore_errors=True)
+            ser = rt.typestore().serialize_cdr
+            w = Writer(out, version=9, storage_plugin=StoragePlugin.MCAP)
+            w.open()
+            conns = {}
+            for o in outs:
+                c = conns.get(o.topic)
+                if c is None:
+                    c = conns[o.topic] = w.add_connection(o.topic, o.msgtype, msgdef=rt.msgdef(o.msgtype), rihs01=rt.type_hash(o.msgtype))
+                w.write(c, int(round(o.t * 1e9)), ser(o.msg, o.msgtype))
+            w.close()
+
+        n_log = bare()
+        rows = [  # (name, messages per run, (best wall s, best CPU s))
+            ("bare mcap read + write (baseline)", n_log, best2(bare, a.repeat)),
+            ("rosbags alone: CDR + bag writer", len(outs), best2(rosbags_alone, a.repeat)),
+        ]
+        rows.append(("export (ROS 2 msgs written)", 0, best2(lambda: export(False), a.repeat)))
+        rows.append(("read + export (whole command)", 0, best2(lambda: export(True), a.repeat)))
+        n = stats["messages"]
+        rows = [(name, k or n, t) for name, k, t in rows]
+        (_, nb, (wb, cb)), (_, na, (wa, ca)) = rows[0], rows[1]
+        print(f"log {log.name}: {n_log} logged messages -> {n} ROS 2 messages on {len(stats['by_topic'])} topics "
+              "(shared machine: other jobs run beside this one; best of "
+              f"{a.repeat} runs)")
+        print(f"{'step':34s} {'wall msg/s':>10s} {'x bare':>7s} {'x rosbags':>9s} {'CPU msg/s':>10s} {'x bare':>7s} {'x rosbags':>9s}")
+        for name, k, (w, c) in rows:
+            print(f"{name:34s} {k / w:10.0f} {(k / w) / (nb / wb):7.2f} {(k / w) / (na / wa):9.2f} {k / c:10.0f} {(k / c) / (nb / cb):7.2f} {(k / c) / (na / ca):9.2f}")
+        we, ce = rows[2][2]
+        print(f"target: export >= 20000 msg/s: per CPU second {'met' if n / ce >= 20000 else 'MISSED'} ({n / ce:.0f}); "
+              f"in wall time {'met' if n / we >= 20000 else 'MISSED'} ({n / we:.0f}, {ce / we:.0%} of a core on this run)")
+
+
+def best2(fn, repeat: int) -> tuple[float, float]:
+    """(best wall s, best CPU s of this process) of ``repeat`` runs of ``fn``."""
+    bw = bc = float("inf")
+    for _ in range(repeat):
+        w, c = time.perf_counter(), time.process_time()
+        fn()
+        bc = min(bc, time.process_time() - c)
+        bw = min(bw, time.perf_counter() - w)
+    return bw, bc
+
+
+def _translated(ml) -> list:
+    """The ROS 2 messages the export writes, translated once (as the export does)."""
+    import msgspec
+
+    from fleet.ros2.view import Ros2View
+    from tools.rosbag2_export import _key
+
+    view, now, outs = Ros2View(), 0.0, []
+    pfx = f"fleet/{ml.mission}/"
+    for m in ml.messages:
+        key = ("log", None) if m.topic == "/log" else _key(m.topic, pfx)
+        if key is None:
+            continue
+        try:
+            got = view.message(key[0], key[1], msgspec.json.decode(m.data), now)
+        except Exception:  # (counted as invalid by the export; not written)
+            continue
+        if key[0] == "clock" and got:
+            now = got[0].t
+        outs += got
+    return outs
 
 if __name__ == "__main__":
     main()
