@@ -202,20 +202,23 @@ def _translated(ml) -> list:
     """The ROS 2 messages the export writes, translated once (as the export does)."""
     import msgspec
 
+    from fleet.messages import MessageError, parse_key
     from fleet.ros2.view import Ros2View
-    from tools.rosbag2_export import _key
 
     view, now, outs = Ros2View(), 0.0, []
     pfx = f"fleet/{ml.mission}/"
     for m in ml.messages:
-        key = ("log", None) if m.topic == "/log" else _key(m.topic, pfx)
-        if key is None:
+        try:
+            kind, robot = ("log", None) if m.topic == "/log" else parse_key(m.topic)[1:] if m.topic.startswith(pfx) else (None, None)
+        except MessageError:
+            continue
+        if kind is None:
             continue
         try:
-            got = view.message(key[0], key[1], msgspec.json.decode(m.data), now)
+            got = view.message(kind, robot, msgspec.json.decode(m.data), now)
         except Exception:  # (counted as invalid by the export; not written)
             continue
-        if key[0] == "clock" and got:
+        if kind == "clock" and got:
             now = got[0].t
         outs += got
     return outs
