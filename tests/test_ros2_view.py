@@ -80,6 +80,40 @@ def test_rss_report_keeps_every_measurement_and_links_are_those_above_gamma_once
     assert segs == want and len(pts) == 2 * len(want)
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_hot_paths_equal_messages_built_by_field_name(seed):
+    """The view builds poses, transforms, RSS reports and the clock with positional fields
+    (for the export's speed): their CDR bytes are those of the same messages built by
+    field name, every field distinct, so a field given in the wrong place shows."""
+    rng = np.random.default_rng(seed)
+    v = Ros2View()
+    ser, mk = rt.serialize, rt.make
+    for k in range(10):
+        robot, t = f"r{rng.integers(0, 30)}", float(rng.uniform(0, 500))
+        x, y, z = rng.uniform(-50, 50, 3)
+        qx, qy, qz, qw = rng.normal(size=4)
+        d = {"pose": {"position": {"x": x, "y": y, "z": z}, "orientation": {"x": qx, "y": qy, "z": qz, "w": qw}}, "sim_time": t}
+        ps, tf = v.message("pose", robot, d)
+        header = mk("std_msgs/msg/Header", stamp=rt.stamp(t), frame_id="map")
+        pose = mk("geometry_msgs/msg/Pose", position=mk("geometry_msgs/msg/Point", x=x, y=y, z=z),
+                  orientation=mk("geometry_msgs/msg/Quaternion", x=qx, y=qy, z=qz, w=qw))
+        want_tf = mk("tf2_msgs/msg/TFMessage", transforms=[mk(
+            "geometry_msgs/msg/TransformStamped", header=header, child_frame_id=robot,
+            transform=mk("geometry_msgs/msg/Transform", translation=mk("geometry_msgs/msg/Vector3", x=x, y=y, z=z), rotation=pose.orientation))])
+        assert ser(ps.msg, ps.msgtype) == ser(mk(ps.msgtype, header=header, pose=pose), ps.msgtype)
+        assert ser(tf.msg, tf.msgtype) == ser(want_tf, tf.msgtype)
+        n = int(rng.integers(0, 6))
+        ms = [{"peer": "base" if j == 0 else f"r{j}", "position": list(rng.uniform(0, 40, 2)), "rss_dbm": float(rng.uniform(-90, -50))} for j in range(n)]
+        (o,) = v.message("rss", robot, {"mission": "m", "robot": robot, "tick": k, "sim_time": t, "position": [x, y], "measurements": ms})
+        want = mk(rt.RSS_REPORT, header=header, mission="m", robot=robot, tick=k, position=mk("geometry_msgs/msg/Point", x=x, y=y),
+                  peers=np.array([-1 if m["peer"] == "base" else int(m["peer"][1:]) for m in ms], np.int16),
+                  peer_x=np.array([m["position"][0] for m in ms], float), peer_y=np.array([m["position"][1] for m in ms], float),
+                  rss_dbm=np.array([m["rss_dbm"] for m in ms], float))
+        assert ser(o.msg, o.msgtype) == ser(want, o.msgtype)
+        clock = v.message("clock", None, {"sim_time": t})[0]
+        assert ser(clock.msg, clock.msgtype) == ser(mk(clock.msgtype, clock=rt.stamp(t)), clock.msgtype)
+
+
 def test_scenario_map_markers_obstacles_and_reached_goals():
     scn = random_office(5, 3)
     obj = scenario_message_fields(scn)
