@@ -23,7 +23,7 @@ from fleet.interrupt import InterruptSignals
 from fleet.scenario import load_scenario
 from fleet.transport import free_port
 
-__all__ = ["LaunchConfig", "launch", "spawn_robot", "spawn_base", "stop_all", "wait_listening"]
+__all__ = ["LaunchConfig", "launch", "launch_with_standby", "spawn_robot", "spawn_base", "spawn_router", "standby_log", "stop_all", "wait_listening"]
 
 _PR_SET_PDEATHSIG = 1
 
@@ -52,13 +52,16 @@ class LaunchConfig:
     recover: str = "back"  # every robot's --recover
     foxglove: str | None = None  # [HOST:]PORT: the base station serves a live view there
     refit: tuple = ()  # the base station's --refit options (empty: no refit)
+    standby: bool = False  # --standby: a standby base station beside the primary, and the router a process of its own
 
 
-def spawn_base(cfg: LaunchConfig, port: int, mission: str, log: str, extra=()) -> subprocess.Popen:
+def spawn_base(cfg: LaunchConfig, port: int, mission: str, log: str, extra=(), client: bool = False) -> subprocess.Popen:
     # The base station is the mission's Zenoh router and the robots are its clients: a
     # star, as in the field with zenohd. (Robots as peers would also dial each other:
-    # N^2 links whose keep-alives alone take a core at 50 robots.)
-    args = [sys.executable, "-m", "basestation", cfg.scenario, "--algorithm", cfg.algorithm, "--mode", "router", "--listen", f"tcp/127.0.0.1:{port}",
+    # N^2 links whose keep-alives alone take a core at 50 robots.) ``client``: a client
+    # of a router of its own (fleet mission --standby).
+    net = ["--mode", "client", "--connect", f"tcp/127.0.0.1:{port}"] if client else ["--mode", "router", "--listen", f"tcp/127.0.0.1:{port}"]
+    args = [sys.executable, "-m", "basestation", cfg.scenario, "--algorithm", cfg.algorithm, *net,
             "--mission", mission, "--log", log, "--seed", str(cfg.seed), "--timeout", str(cfg.timeout),
             "--pace", str(cfg.pace), "--stall-timeout", str(cfg.stall_timeout), *extra]
     return subprocess.Popen(args, preexec_fn=die_with_parent)
@@ -100,6 +103,68 @@ def stop_all(procs, grace: float = 5.0) -> None:
             p.wait()
 
 
+def spawn_router(port: int, extra=()) -> subprocess.Popen:
+    """``fleet router`` on loopback ``port``: the mission's network, a process of its own so
+    that it outlives either base station."""
+    args = [sys.executable, "-m", "tools.cli", "router", "--listen", f"tcp/127.0.0.1:{port}", *extra]
+    return subprocess.Popen(args, preexec_fn=die_with_parent, stdout=subprocess.DEVNULL)
+
+
+def standby_log(log: str) -> str:
+    """The standby's log beside the primary's: ``x.mcap`` -> ``x-standby.mcap``."""
+    p = Path(log)
+    return str(p.with_name(p.stem + "-standby" + (p.suffix or ".mcap")))
+
+
+def launch_with_standby(cfg: LaunchConfig, scn, mission: str, log: str, zc=(), fg=()) -> int:
+    """A router process, the primary and a standby base station (its clients), the robots.
+
+    The mission's status is the primary's, or, once the primary died or stepped down, the
+    standby's (which took over)."""
+    from basestation.run import EXIT_STEPPED_DOWN
+
+    port = free_port()
+    slog = standby_log(log)
+    common = zc + tuple(cfg.refit)
+    with InterruptSignals():
+        router = spawn_router(port, zc)
+        procs = [router]
+        base = standby = None
+        robots: list[subprocess.Popen] = []
+        try:
+            wait_listening(port, router, timeout=60.0)
+            standby = spawn_base(cfg, port, mission, slog, extra=(*common, "--standby", "--quiet"), client=True)
+            base = spawn_base(cfg, port, mission, log, extra=(*common, *fg, "--expect-standby"), client=True)
+            procs += [standby, base]
+            print(f"mission {mission}: router pid {router.pid} (tcp/127.0.0.1:{port}), primary base station pid {base.pid}, standby pid {standby.pid}",
+                  file=sys.stderr, flush=True)
+            robot_extra = (*zc, "--recover", cfg.recover)
+            robots = [spawn_robot(f"r{i}", port, mission, cfg.seed, cfg.quiet_robots, extra=robot_extra) for i in range(len(scn.robots))]
+            procs += robots
+            code = base.wait()
+            if code < 0 or code == EXIT_STEPPED_DOWN:
+                why = f"killed by signal {-code}" if code < 0 else "stepped down"
+                print(f"mission {mission}: the primary base station was {why}; the standby carries on (log {slog})", file=sys.stderr, flush=True)
+                code = standby.wait()
+                if code < 0:
+                    print(f"mission aborted: the standby base station was killed by signal {-code}; logs: {log}, {slog}", file=sys.stderr)
+                    return EXIT_ABORTED
+            else:
+                try:
+                    standby.wait(timeout=30.0)  # it ends with the primary's last message
+                except subprocess.TimeoutExpired:
+                    pass
+        except KeyboardInterrupt:
+            stop_all([p for p in (base, standby) if p is not None], grace=10.0)
+            stop_all(robots)
+            print("mission interrupted; logs:", log, slog, file=sys.stderr)
+            return EXIT_INTERRUPTED
+        finally:
+            stop_all(procs)
+    print(f"standby log: {slog}", file=sys.stderr)
+    return code
+
+
 def launch(cfg: LaunchConfig) -> int:
     scn = load_scenario(cfg.scenario)
     mission = cfg.mission or f"{scn.name}-{os.getpid()}"
@@ -108,6 +173,8 @@ def launch(cfg: LaunchConfig) -> int:
     port = free_port()
     zc = ("--zenoh-config", cfg.zenoh_config) if cfg.zenoh_config else ()
     fg = ("--foxglove", cfg.foxglove) if cfg.foxglove else ()
+    if cfg.standby:
+        return launch_with_standby(cfg, scn, mission, log, zc, fg)
     # Ctrl-C and SIGTERM stop the mission in order, even where this process inherited
     # them ignored (started in a shell's background or under nohup); the children then
     # start with them at their default, not ignored.

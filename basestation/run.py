@@ -4,6 +4,9 @@ the MCAP recorder. ``run(config)`` is the whole process; ``__main__`` parses arg
 
 from __future__ import annotations
 
+import io
+import os
+import socket
 import sys
 import time
 from dataclasses import dataclass, field
@@ -12,9 +15,10 @@ from pathlib import Path
 import yaml
 
 from fleet.errors import FleetError
+from fleet.fencing import term_of
 from fleet.interrupt import StopSignals
 from fleet.live import live_view, tee
-from fleet.messages import MessageError, decode, encode, key_for, parse_key, schema_for_kind
+from fleet.messages import STANDBY, MessageError, decode, encode, key_for, parse_key, schema_for_kind
 from fleet.metrics import MissionMetrics
 from fleet.recording import LogError, Recorder
 from fleet.refit import RefitConfig
@@ -22,17 +26,20 @@ from fleet.scenario import load_scenario, scenario_to_dict
 from fleet.transport import Bus, TransportConfig
 
 from .node import DT, BaseStation, _index
+from .standby import Replica
 
-__all__ = ["BaseConfig", "BaseStationProcess", "run", "EXIT_OK", "EXIT_ABORTED", "EXIT_UNVISITED", "EXIT_INTERRUPTED", "EXIT_CODES"]
+__all__ = ["BaseConfig", "BaseStationProcess", "run", "EXIT_OK", "EXIT_ABORTED", "EXIT_UNVISITED", "EXIT_INTERRUPTED", "EXIT_STEPPED_DOWN", "EXIT_CODES"]
 
 # The exit status of `fleet basestation` and of `fleet mission` (which returns the base
 # station's). A robot agent has its own: 3 no mission found, 4 base station lost.
 EXIT_OK = 0  # the mission ended with every goal visited
 EXIT_ABORTED = 1  # aborted: robots never came, a stalled tick, the wall-time limit, a base-station error (the log failing too)
 EXIT_UNVISITED = 5  # the mission ended with goals unvisited (no robot left can serve them connected, or walls shut them off)
+EXIT_STEPPED_DOWN = 6  # a base station of a higher term took over (fencing): this one stepped down, publishing nothing more
 EXIT_INTERRUPTED = 130  # Ctrl-C (SIGINT) or SIGTERM
 EXIT_CODES = {EXIT_OK: "every goal visited", EXIT_ABORTED: "aborted (robots did not join, a stall, the wall-time limit, a base-station error)",
               2: "usage error (bad arguments or input file)", EXIT_UNVISITED: "ended with goals unvisited (the output and the log name them and say why)",
+              EXIT_STEPPED_DOWN: "stepped down: a standby took over under a higher term (this base station was hung or cut off)",
               EXIT_INTERRUPTED: "interrupted (Ctrl-C)"}
 
 
@@ -52,6 +59,13 @@ class BaseConfig:
     pace: float = 0.0  # simulated seconds per wall-clock second; 0: as fast as the robots go
     foxglove: tuple[str, int] | None = None  # (host, port) of a live view, fed what the log gets
     refit: RefitConfig | None = None  # --refit: refit the signal model to the robots' RSS, replan when it breaks the plan
+    standby: bool = False  # --standby: follow the primary base station, take over when its token goes
+    expect_standby: bool = False  # --expect-standby: the start-up also waits for a standby's token
+    term: int = 1  # this base station's term (fleet.fencing); a standby takes the primary's + 1
+
+
+class _SteppedDown(Exception):
+    """A base station of a higher term is publishing: this one must stop at once."""
 
 
 class _Stop(Exception):
@@ -106,6 +120,14 @@ class BaseStationProcess:
         self.rec = None  # the recorder teed to the live view, what every message goes to
         self.bus: Bus | None = None
         self.last_progress = 0.0  # [s] monotonic time of the last pose or path from a robot
+        self.term = cfg.term  # fencing: every message it publishes carries it
+        self.stale = 0  # base-station messages of a lower term it ignored (an old primary's)
+        self.standby_seen = False  # a standby's token is up
+        self.following = cfg.standby  # a standby that has not taken over
+        self.replica = Replica(self.node) if cfg.standby else None
+        self.primary_gone: float | None = None  # monotonic time the primary's token went (a standby's cue)
+        self.robots_alive: set[int] = set()  # (while following) the robots whose tokens this process sees
+        self.took_over = False
 
     # ------------------------------------------------------------------ the process
 
@@ -121,8 +143,11 @@ class BaseStationProcess:
                     self.bus = bus
                     self._open()
                     try:
-                        startup = self._start_up()
-                        outcome = self._drive(startup)
+                        if cfg.standby:
+                            outcome = self._stand_by()
+                        else:
+                            startup = self._start_up()
+                            outcome = self._drive(startup)
                     except _Stop as e:
                         if self.node.aborted is None:
                             self.aborted_in_log(str(e))
@@ -131,6 +156,9 @@ class BaseStationProcess:
                         if self.node.aborted is None:
                             self.aborted_in_log(self._recording_failed())  # to the robots and a live view; the log takes no more
                         raise
+            except _SteppedDown as e:
+                print(f"base station: stepped down: {e}", file=sys.stderr, flush=True)
+                status = EXIT_STEPPED_DOWN
             except _Stop as e:
                 print(f"base station: mission aborted: {e}", file=sys.stderr, flush=True)
                 status = e.code
@@ -143,38 +171,59 @@ class BaseStationProcess:
                 status = EXIT_ABORTED
                 outcome = None
         if outcome is not None:
-            status = self._report(outcome)
+            if self.cfg.standby and not self.took_over:
+                out, self.out = self.out, io.StringIO()  # the primary printed the mission's account
+                status = self._report(outcome)
+                self.out = out
+            else:
+                status = self._report(outcome)
         print(f"log: {self.log_path}", file=self.out, flush=True)
         return status
 
     def _open(self) -> None:
-        """The log's metadata, the subscriptions, the scenario (queryable and put), the token."""
+        """The log's metadata, the subscriptions, the scenario (queryable and put), the token
+        (a standby: its own token, and nothing published)."""
         node, mission, bus, rec = self.node, self.mission, self.bus, self.rec
         rec.add_metadata(
             "fleet.scenario",
             {"yaml": yaml.safe_dump(scenario_to_dict(self.scn), sort_keys=False), "mission": mission, "algorithm": self.cfg.algorithm, "seed": str(self.cfg.seed)},
         )
         pfx = f"fleet/{mission}/"
-        scen = encode("fleet.Scenario", node.scenario_msg())
+        scen = encode("fleet.Scenario", node.scenario_msg())  # (of term 1, as the first primary's)
         bus.subscribe(pfx + "robot/**")
+        bus.subscribe(pfx + "base/**", remote_only=True)  # another base station's: a higher term, or the primary a standby follows
         bus.watch_liveliness(pfx + "alive/*")
-        bus.queryable(key_for(mission, "scenario"), lambda: scen)
-        bus.token(key_for(mission, "alive"))
-        bus.put(key_for(mission, "scenario"), scen)
         rec.write(key_for(mission, "scenario"), "fleet.Scenario", scen, time.time_ns())
-        print(f"base station: mission {mission}, {node.n} robots expected, {self.cfg.algorithm}, log {self.log_path}", file=self.out, flush=True)
+        if self.cfg.standby:
+            bus.token(key_for(mission, "alive", STANDBY))
+            print(f"base station: standby of mission {mission}, {node.n} robots, {self.cfg.algorithm}, log {self.log_path}", file=self.out, flush=True)
+        else:
+            self._serve()
+            bus.put(key_for(mission, "scenario"), self._scenario_bytes())
+            print(f"base station: mission {mission}, {node.n} robots expected, {self.cfg.algorithm}, log {self.log_path}", file=self.out, flush=True)
         self.last_progress = time.monotonic()
+
+    def _scenario_bytes(self) -> bytes:
+        return encode("fleet.Scenario", {**self.node.scenario_msg(), "term": self.term})
+
+    def _serve(self) -> None:
+        """What an active base station offers: the scenario to late joiners, its token."""
+        scen = self._scenario_bytes()
+        self.bus.queryable(key_for(self.mission, "scenario"), lambda: scen)
+        self.bus.token(key_for(self.mission, "alive"))
 
     def _start_up(self) -> float:
         """Until every robot is alive (its subscriptions are declared before its token);
         returns the wall time it took."""
         node = self.node
         t0 = time.monotonic()
-        while len(node.alive) < node.n:
+        while len(node.alive) < node.n or (self.cfg.expect_standby and not self.standby_seen):
             if self.stop.stopped:
                 raise _Stop("interrupted during start-up", EXIT_INTERRUPTED)
             if time.monotonic() - t0 > self.cfg.startup_timeout:
                 missing = sorted(set(range(node.n)) - node.alive)
+                if not missing:
+                    raise _Stop(f"the standby base station (--expect-standby) did not join within {self.cfg.startup_timeout:g} s")
                 raise _Stop(f"robots {[f'r{i}' for i in missing]} did not join within {self.cfg.startup_timeout:g} s")
             item = self.bus.get(0.2)
             if item is not None:
@@ -183,12 +232,14 @@ class BaseStationProcess:
         print(f"base station: all {node.n} robots joined in {startup:.1f} s", file=self.out, flush=True)
         return startup
 
-    def _drive(self, startup: float) -> _Outcome:
-        """The first plan, then the clock to the mission's end; its result into the log."""
+    def _drive(self, startup: float, resume: bool = False) -> _Outcome:
+        """The first plan (unless ``resume``: a standby that took over goes on from its
+        replica's state), then the clock to the mission's end; its result into the log."""
         cfg, node, scn, bus = self.cfg, self.node, self.scn, self.bus
-        self.publish([("event", None, node.event("mission_start", None, [], f"{node.n} robots, {len(scn.goals)} goals"))])
-        self.publish(node.plan_round("initial plan"))
-        self.publish(node.next())
+        if not resume:
+            self.publish([("event", None, node.event("mission_start", None, [], f"{node.n} robots, {len(scn.goals)} goals"))])
+            self.publish(node.plan_round("initial plan"))
+            self.publish(node.next())
         t_start = time.monotonic()
         t_tick = t_start
         last_print = 0.0
@@ -238,8 +289,83 @@ class BaseStationProcess:
         m = node.metrics()
         m_prior = None if scn.world_signal == scn.signal else node.metrics(scn.signal)
         self.log(2, f"mission done: {m.as_dict()}")
-        self.rec.add_metadata("fleet.result", {k: str(v) for k, v in m.as_dict().items()} | {"wall_s": f"{wall:.3f}", "startup_s": f"{startup:.3f}", "invalid_messages": str(node.invalid)})
+        self.rec.add_metadata("fleet.result", {k: str(v) for k, v in m.as_dict().items()} | {"wall_s": f"{wall:.3f}", "startup_s": f"{startup:.3f}", "invalid_messages": str(node.invalid),
+                                                                                          "term": str(self.term), "stale_messages": str(self.stale)})
         return _Outcome(m, m_prior, wall)
+
+    # ------------------------------------------------------------------ standby
+
+    def _stand_by(self) -> _Outcome:
+        """Follow the primary (its replica fed what its node was fed, every message
+        recorded) until the mission ends, or its token goes: then take over."""
+        cfg, rep, bus = self.cfg, self.replica, self.bus
+        t0 = time.monotonic()
+        t_start = None
+        while True:
+            if self.stop.stopped:
+                raise _Stop("interrupted while standing by", EXIT_INTERRUPTED)
+            if time.monotonic() - t0 > cfg.timeout:
+                raise _Stop(f"the mission ran past its {cfg.timeout:g} s wall-time limit (standby)")
+            item = bus.get(0.05)
+            while item is not None:
+                self.handle(item)
+                item = bus.get(0.0)
+            if rep.started and t_start is None:
+                t_start = time.monotonic()
+                print(f"base station: standby: the mission started; following the primary (term {rep.term})", file=self.out, flush=True)
+            if rep.ended == "aborted":
+                raise _Stop("the primary aborted the mission (see its log); the standby does not take over an aborted mission")
+            if rep.ended == "done":
+                return self._followed_to_end(t_start or t0)
+            if self.primary_gone is not None:
+                return self._take_over(t0)
+
+    def _followed_to_end(self, t_start: float) -> _Outcome:
+        node, scn = self.node, self.scn
+        wall = time.monotonic() - t_start
+        m = node.metrics()
+        m_prior = None if scn.world_signal == scn.signal else node.metrics(scn.signal)
+        self.log(2, f"standby: the primary ended the mission; replica diverged {self.replica.diverged} times; mission done: {m.as_dict()}")
+        self.rec.add_metadata("fleet.result", {k: str(v) for k, v in m.as_dict().items()} | {"wall_s": f"{wall:.3f}", "startup_s": "0.000", "invalid_messages": str(node.invalid),
+                                                                                          "term": str(self.replica.term), "stale_messages": str(self.stale),
+                                                                                          "replica_diverged": str(self.replica.diverged)})
+        print(f"base station: standby: the primary ended the mission (replica diverged {self.replica.diverged} times)", file=self.out, flush=True)
+        return _Outcome(m, m_prior, wall)
+
+    def _take_over(self, t0: float) -> _Outcome:
+        """The primary's token went: this process becomes the primary under the next term,
+        sends what the primary did not get out, and drives the clock on."""
+        node, rep = self.node, self.replica
+        gone_for = time.monotonic() - self.primary_gone
+        since_last = (time.time_ns() - rep.last_primary_ns) / 1e9 if rep.last_primary_ns else float("nan")
+        self.following = False
+        self.took_over = True
+        self.term = rep.term + 1
+        self._serve()
+        t = max(node.tick, 0) * node.dt
+        who = f"standby {socket.gethostname()}:{os.getpid()}"
+        detail = (f"{who} took over as the base station under term {self.term} at t = {t:g} s (tick {node.tick}), "
+                  f"{gone_for:.3f} s after the primary's token went, {since_last:.3f} s after its last message")
+        if rep.diverged:
+            detail += f"; its replica diverged {rep.diverged} times from the primary ({rep.divergence[0]})"
+        self.publish([("event", None, node.event("takeover", None, [], detail))])
+        self.log(3, detail)
+        print(f"base station: {detail}", file=self.out, flush=True)
+        self.publish(rep.takeover_items())
+        # What its own view says of the robots from here on (a robot lost in the gap).
+        for i in sorted(node.alive - self.robots_alive):
+            items = node.on_gone(i)
+            for _, _, ev in items:
+                self.log(3, ev["detail"])
+            self.publish(items)
+        for i in sorted(self.robots_alive & set(node.lost)):
+            self.publish(node.on_alive(i))
+        self.last_progress = time.monotonic()
+        if not rep.started:
+            # The primary went before the mission started: this one starts it.
+            node.alive = set(self.robots_alive)
+            return self._drive(self._start_up())
+        return self._drive(time.monotonic() - t0, resume=True)
 
     def _report(self, outcome: _Outcome) -> int:
         """The terminal's account of a mission that ran to its end; its exit status."""
@@ -283,7 +409,7 @@ class BaseStationProcess:
         """Put each (kind, robot, message) on the bus and into the log."""
         for kind, robot, obj in items:
             key = key_for(self.mission, kind, robot)
-            data = encode(schema_for_kind(kind), obj)
+            data = encode(schema_for_kind(kind), {**obj, "term": self.term})
             self.bus.put(key, data)
             self.rec.write(key, schema_for_kind(kind), data, time.time_ns())
 
@@ -302,11 +428,41 @@ class BaseStationProcess:
             pass  # the transport may be gone: the stderr line still says it
 
     def handle(self, item) -> None:
-        """One item from the bus: a robot's liveliness, or a message from a robot."""
+        """One item from the bus: a token, a message from a robot, or another base station's."""
         if item.kind in ("alive", "gone"):
             self._on_liveliness(item)
+        elif "/base/" in item.key:
+            self._on_base(item)
         else:
             self._on_message(item)
+
+    def _on_base(self, item) -> None:
+        """Another base station's message: the primary's (a standby follows it), an old
+        primary's (a lower term: ignored) or a new one's (a higher term: step down)."""
+        try:
+            _, kind, _ = parse_key(item.key)
+            msg = decode(item.key, item.payload)
+        except MessageError as e:
+            self.node.invalid += 1
+            self.log(3, f"dropped invalid base-station message: {e}")
+            return
+        t = term_of(msg)
+        if self.following:
+            rep = self.replica
+            if t < rep.term:
+                self._stale(kind, t, rep.term)
+                return
+            self.rec.write(item.key, schema_for_kind(kind), item.payload, item.recv_ns)
+            rep.on_primary(kind, msg, item.recv_ns)
+            return
+        if t > self.term:
+            raise _SteppedDown(f"a base station of term {t} has taken over (this one is of term {self.term}): it publishes nothing more")
+        self._stale(kind, t, self.term)
+
+    def _stale(self, kind: str, t: int, now: int) -> None:
+        self.stale += 1
+        if self.stale == 1:
+            self.log(3, f"ignored a {kind} message of term {t} (the term now is {now}): a replaced base station; further ones counted")
 
     def _on_liveliness(self, item) -> None:
         node = self.node
@@ -314,8 +470,20 @@ class BaseStationProcess:
             _, _, who = parse_key(item.key)
         except MessageError:
             return
-        i = None if who is None else _index(who, node.n)
+        if who == STANDBY:
+            self.standby_seen = item.kind == "alive"
+            return
+        if who is None:
+            if self.following and item.kind == "gone" and self.primary_gone is None:
+                self.primary_gone = time.monotonic()
+            return
+        i = _index(who, node.n)
         if i is None:
+            return
+        if self.following:
+            # The primary's node decides when a robot is lost (its robot_lost event);
+            # this process's own view counts from a takeover on.
+            (self.robots_alive.add if item.kind == "alive" else self.robots_alive.discard)(i)
             return
         items = node.on_alive(i) if item.kind == "alive" else node.on_gone(i)
         for _, _, ev in items:
@@ -337,6 +505,13 @@ class BaseStationProcess:
         except MessageError as e:
             node.invalid += 1
             self.log(3, f"dropped invalid message: {e}")
+            return
+        if self.following:
+            try:
+                self.replica.on_robot(kind, msg)
+            except (FleetError, ValueError) as e:
+                node.invalid += 1
+                self.log(3, f"dropped {kind} message it cannot act on: {e}")
             return
         try:
             if kind == "pose":

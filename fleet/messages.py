@@ -100,6 +100,7 @@ class MessageError(FleetError, ValueError):
 
 _NAME_RE = re.compile(r"[A-Za-z0-9_-]{1,64}")
 BASE = "base"  # the base station's name in alive/<...> and as an RSS peer; no robot may use it
+STANDBY = "standby"  # alive/standby: the token of a standby base station (fleet basestation --standby)
 
 # JSON Schema patterns are searched (re.search) and Python's `$` also matches before a
 # final "\n": `(?![\s\S])` is an end-of-string anchor that ECMA-262 and Python agree on.
@@ -236,6 +237,9 @@ _NUMBER = {"type": "number", "minimum": -1e12, "maximum": 1e12}
 _DBM = {"type": "number", "minimum": -1000, "maximum": 1000}
 _COUNT = {"type": "integer", "minimum": 0, "maximum": _MAX_INT}
 _INDEX = {"type": "integer", "minimum": 0, "maximum": 2**31 - 1}
+# The base station's term (fencing, docs/contracts.md): 1 for the first primary, one more at
+# each takeover; optional and additive to version 2 (a message without it is of term 1).
+_TERM = {"type": "integer", "minimum": 1, "maximum": _MAX_INT}
 _MISSION = {"type": "string", "pattern": _NAME_PATTERN, "maxLength": _MAX_ID}
 _ROBOT = {"type": "string", "pattern": _ROBOT_PATTERN, "maxLength": _MAX_ID}
 _PEER = {"type": "string", "pattern": _NAME_PATTERN, "maxLength": _MAX_ID}
@@ -277,7 +281,7 @@ _SIGNAL_NAMES = (
 )
 _EVENT_TYPES = (
     "mission_start", "plan", "replan", "robot_lost", "robot_rejoined", "obstacle",
-    "goal_reached", "mission_done", "mission_aborted", "recovery",
+    "goal_reached", "mission_done", "mission_aborted", "recovery", "takeover",
 )
 _POSE_STATES = ("moving", "waiting", "idle", "lost", "recovering")
 _RECOVER_MODES = ("back", "hold")
@@ -321,6 +325,7 @@ _BODIES: dict[str, tuple[str, dict[str, Any]]] = {
                 # optional (added in v1): the signal model the plan was made with, when
                 # the base station refitted it to the robots' RSS (--refit)
                 "signal": _obj({name: _NUMBER for name in _SIGNAL_NAMES}),
+                "term": _TERM,
             },
             required=["mission", "robot", "seq", "sim_time", "algorithm", "start", "legs", "relay_at"],
         ),
@@ -334,7 +339,9 @@ _BODIES: dict[str, tuple[str, dict[str, Any]]] = {
                 "sim_time": _TIME,
                 "dt": {"type": "number", "exclusiveMinimum": 0, "maximum": 1e6},
                 "stop": {"type": "boolean"},
-            }
+                "term": _TERM,
+            },
+            required=["mission", "tick", "sim_time", "dt", "stop"],
         ),
     ),
     "fleet.Event": (
@@ -354,6 +361,7 @@ _BODIES: dict[str, tuple[str, dict[str, Any]]] = {
                 # optional (added in v2): of a goal_reached event, the visit instant [s]
                 # (the trajectory row's time; sim_time is the tick's)
                 "visit_time": _TIME,
+                "term": _TERM,
             },
             required=["mission", "sim_time", "type", "robot", "goals", "detail"],
         ),
@@ -452,6 +460,7 @@ _BODIES: dict[str, tuple[str, dict[str, Any]]] = {
                 "signal": _obj({name: _NUMBER for name in _SIGNAL_NAMES}),
                 "algorithm": {"enum": list(ALGORITHMS)},
                 "seed": {"type": "integer", "minimum": 0, "maximum": 2**64 - 1},
+                "term": _TERM,
             },
             required=["mission", "sim_time", "scenario", "signal", "algorithm", "seed"],
         ),
@@ -480,6 +489,7 @@ _BODIES: dict[str, tuple[str, dict[str, Any]]] = {
                 "detail": {"type": "string", "maxLength": _MAX_TEXT},
                 # optional: why the fit failed (params are then the model planning keeps)
                 "error": {"type": "string", "maxLength": _MAX_TEXT},
+                "term": _TERM,
             },
             required=["mission", "sim_time", "seq", "samples", "samples_los", "samples_nlos", "samples_total", "params", "prior",
                       "stderr", "fitted", "rmse", "notes", "legs_checked", "legs_broken", "replan", "detail"],
@@ -1090,6 +1100,7 @@ class PlanMsg(_Message):
     relay_at: tuple[float, float] | None = field(metadata=_ARRAY)
     walls: tuple[Wall, ...] | None = field(default=None, metadata=_WALLS)
     signal: dict[str, float] | None = None
+    term: int | None = None
 
 
 @dataclass(frozen=True)
@@ -1108,6 +1119,7 @@ class EventMsg(_Message):
     method: str | None = None
     unserved: tuple[int, ...] | None = field(default=None, metadata=_ARRAY)
     visit_time: float | None = None
+    term: int | None = None
 
 
 @dataclass(frozen=True)

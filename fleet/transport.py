@@ -147,7 +147,8 @@ class Bus:
     def session(self):
         return self._session
 
-    def subscribe(self, key_expr: str) -> None:
+    def subscribe(self, key_expr: str, remote_only: bool = False) -> None:
+        """Queue every sample on ``key_expr``; ``remote_only``: not this session's own puts."""
         q = self.inbox
 
         drop = self.drop_patterns
@@ -160,7 +161,12 @@ class Bus:
                 return
             q.put(Inbound("put", key, sample.payload.to_bytes(), time.time_ns()))
 
-        self._decls.append(self._session.declare_subscriber(key_expr, cb))
+        if remote_only:
+            import zenoh
+
+            self._decls.append(self._session.declare_subscriber(key_expr, cb, allowed_origin=zenoh.Locality.REMOTE))
+        else:
+            self._decls.append(self._session.declare_subscriber(key_expr, cb))
 
     def watch_liveliness(self, key_expr: str) -> None:
         import zenoh

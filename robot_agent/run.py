@@ -9,8 +9,9 @@ import time
 from dataclasses import dataclass, field
 
 from fleet.errors import FleetError
+from fleet.fencing import BASE_KINDS, Fence
 from fleet.interrupt import StopSignals
-from fleet.messages import MessageError, decode, encode, key_for, parse_key, schema_for_kind
+from fleet.messages import STANDBY, MessageError, decode, encode, key_for, parse_key, schema_for_kind
 from fleet.transport import Bus, TransportConfig
 
 from .node import AgentConfig, RobotAgent
@@ -19,7 +20,13 @@ __all__ = ["RobotConfig", "RobotProcess", "run", "EXIT_OK", "EXIT_BASE_LOST", "E
 
 EXIT_OK = 0
 EXIT_NO_MISSION = 3  # no base station answered
-EXIT_BASE_LOST = 4  # the base station went away; the robot held its position
+EXIT_BASE_LOST = 4  # the base station went away (and no standby took over in time); the robot held its position
+
+
+def say(line: str) -> None:
+    """One whole line on stderr in one write (robots sharing a terminal never mix lines)."""
+    sys.stderr.write(line.rstrip("\n") + "\n")
+    sys.stderr.flush()
 
 
 @dataclass(frozen=True)
@@ -33,6 +40,7 @@ class RobotConfig:
     idle_timeout: float = 120.0  # [s] without a clock tick before giving up
     recover: str = "back"  # on losing the link: "back" drives back to its last connected point, "hold" stands
     peer_wait: float = 5.0  # [s] without a new peer's path while a CA-FMM leg waits for some
+    takeover_timeout: float = 10.0  # [s] waiting for a standby base station to take over, when one was seen
 
 
 def _discover(bus: Bus, deadline: float) -> str | None:
@@ -90,6 +98,10 @@ class RobotProcess:
         self.pace = _Pace()
         self.back: tuple[float, float] | None = None  # driving back cut off from the clock: (wall time it is there, sim time it is there)
         self.waiting_since: float | None = None  # wall time its plan began to wait for peers' paths
+        self.fence = Fence()  # the highest base-station term seen; stale messages dropped (fleet.fencing)
+        self.standby = False  # a standby base station's token is up: a lost base station is waited for
+        self.takeover_wait: float | None = None  # monotonic time it began to wait for a takeover
+        self.clock_seen = -1  # the highest clock tick received (a tick re-sent after a takeover is a repeat)
 
     def run(self) -> int:
         cfg, me = self.cfg, self.me
@@ -104,9 +116,11 @@ class RobotProcess:
             # robot rejoin and this robot sees the base station again.
             code = self._loop()
             if bus.dropped_by_hook:
-                print(f"{me}: the transport's test hook dropped {bus.dropped_by_hook} messages", file=sys.stderr, flush=True)
+                say(f"{me}: the transport's test hook dropped {bus.dropped_by_hook} messages")
             if self.agent.dropped:
-                print(f"{me}: peers' paths dropped: {dict(sorted(self.agent.dropped.items()))}", file=sys.stderr, flush=True)
+                say(f"{me}: peers' paths dropped: {dict(sorted(self.agent.dropped.items()))}")
+            if self.fence.stale:
+                say(f"{me}: dropped {self.fence.stale} stale base-station messages (of a term below {self.fence.term})")
             return code
 
     def _join(self) -> int | None:
@@ -116,7 +130,7 @@ class RobotProcess:
         deadline = time.monotonic() + cfg.join_timeout
         mission = cfg.mission or _discover(bus, deadline)
         if mission is None:
-            print(f"{me}: no base station found within {cfg.join_timeout:g} s", file=sys.stderr)
+            say(f"{me}: no base station found within {cfg.join_timeout:g} s")
             return EXIT_NO_MISSION
         self.mission = mission
         agent = self.agent = RobotAgent(AgentConfig(me, mission, cfg.seed, recover=cfg.recover))
@@ -129,14 +143,14 @@ class RobotProcess:
         bus.watch_liveliness(pfx + "alive/*")
         while not agent.ready:
             if self.stop.stopped or time.monotonic() > deadline:
-                print(f"{me}: no scenario from mission {mission}", file=sys.stderr)
+                say(f"{me}: no scenario from mission {mission}")
                 return EXIT_NO_MISSION
             data = bus.query(key_for(mission, "scenario"), timeout=1.0)
             if data is not None:
                 try:
                     agent.on_scenario(decode(key_for(mission, "scenario"), data))
                 except (MessageError, ValueError) as e:
-                    print(f"{me}: bad scenario from the base station: {e}", file=sys.stderr)
+                    say(f"{me}: bad scenario from the base station: {e}")
                     return EXIT_NO_MISSION
         bus.token(key_for(mission, "alive", me))
         return None
@@ -148,7 +162,7 @@ class RobotProcess:
     def say(self) -> None:
         """The agent's notes, on stderr."""
         for line in self.agent.notes:
-            print(line, file=sys.stderr, flush=True)
+            say(line)
         self.agent.notes.clear()
 
     def _loop(self) -> int:
@@ -178,14 +192,19 @@ class RobotProcess:
         self.waiting_since = self.waiting_since if agent.waiting else None
         if self.back is not None and now >= self.back[0]:
             x, y = agent.recovery["to"] if agent.recovery else agent.position(self.back[1])
-            print(f"{me}: back at its last connected point ({x:.2f}, {y:.2f}) at {time.time():.3f}; waiting for the base station", file=sys.stderr, flush=True)
+            say(f"{me}: back at its last connected point ({x:.2f}, {y:.2f}) at t = {self.back[1]:g} s; waiting for the base station")
             self.back = None
             self.base_lost_at = now  # --base-timeout counts from here
+        if self.takeover_wait is not None and now - self.takeover_wait > cfg.takeover_timeout:
+            # No standby took over in time: what a robot does without one.
+            say(f"{me}: no base station took over within {cfg.takeover_timeout:g} s (--takeover-timeout)")
+            self.takeover_wait = None
+            self._base_lost()
         if self.base_lost_at is not None and self.back is None and now - self.base_lost_at > cfg.base_timeout:
-            print(f"{me}: base station lost; held position for {cfg.base_timeout:g} s, exiting", file=sys.stderr)
+            say(f"{me}: base station lost; held position for {cfg.base_timeout:g} s, exiting")
             return EXIT_BASE_LOST
         if now - self.last_clock > cfg.idle_timeout:
-            print(f"{me}: no clock for {cfg.idle_timeout:g} s, exiting", file=sys.stderr)
+            say(f"{me}: no clock for {cfg.idle_timeout:g} s, exiting")
             return EXIT_BASE_LOST
         return None
 
@@ -211,6 +230,14 @@ class RobotProcess:
         except MessageError:
             self.invalid += 1  # counted and dropped, never a crash
             return None
+        if kind in BASE_KINDS:
+            if not self.fence.admit(msg):
+                if self.fence.stale == 1:
+                    t, now = self.fence.first_stale
+                    say(f"{self.me}: dropped a {kind} message of term {t}: a base station of term {now} has taken over (further ones counted)")
+                return None
+            if self.takeover_wait is not None:
+                self._taken_over(f"its {kind} came")
         try:
             code = self._on_message(kind, who, msg)
             if code is not None:
@@ -218,30 +245,50 @@ class RobotProcess:
         except (FleetError, ValueError) as e:
             # A well-formed message the robot cannot act on: counted, said, dropped.
             self.invalid += 1
-            print(f"{self.me}: dropped {kind} message: {e}", file=sys.stderr)
+            say(f"{self.me}: dropped {kind} message: {e}")
         self.say()
         return None
 
     def _on_liveliness(self, change: str, kind: str, who: str | None) -> None:
-        """A token came (``change`` "alive") or went ("gone"): the base station's or a peer's."""
-        me, agent, cfg = self.me, self.agent, self.cfg
-        if kind == "alive" and who is None:
-            if change == "gone" and self.base_lost_at is None:
-                self.base_lost_at = time.monotonic()
-                print(f"{me}: base station lost at {time.time():.3f}; holding position for up to {cfg.base_timeout:g} s", file=sys.stderr, flush=True)
-                if agent.seq >= 0:
-                    # No clock while cut off: it drives back on its own wall clock at
-                    # the mission's pace (the sim time of the drive is its own motion).
-                    d = agent.recovery["end"] - agent.last_t if agent.recovery else agent.begin_recovery(agent.last_t, "base station lost")
-                    if d > 0:
-                        self.back = (time.monotonic() + d / self.pace.rate(), agent.last_t + d)
-                        print(f"{me}: driving back {agent.recovery['distance']:.1f} m to its last connected point ({d:.1f} s at pace {self.pace.rate():.1f})", file=sys.stderr, flush=True)
+        """A token came (``change`` "alive") or went ("gone"): the base station's, a standby's or a peer's."""
+        me, agent = self.me, self.agent
+        if kind == "alive" and who == STANDBY:
+            self.standby = change == "alive"
+        elif kind == "alive" and who is None:
+            if change == "gone" and self.base_lost_at is None and self.takeover_wait is None:
+                if self.standby:
+                    # A standby follows the mission: it takes over under a higher term, and
+                    # the clock goes on where it stopped. Nothing moves meanwhile (lockstep).
+                    self.takeover_wait = time.monotonic()
+                    say(f"{me}: base station lost at t = {max(agent.last_t, 0.0):g} s; waiting up to {self.cfg.takeover_timeout:g} s for the standby to take over")
+                else:
+                    self._base_lost()
+            elif change == "alive" and self.takeover_wait is not None:
+                self._taken_over("its token is back")
             elif change == "alive" and (self.base_lost_at is not None or self.back is not None):
-                print(f"{me}: base station back at {time.time():.3f}", file=sys.stderr, flush=True)
+                say(f"{me}: base station back at t = {max(agent.last_t, 0.0):g} s")
                 self.base_lost_at = self.back = None
                 self.publish([agent.hello()])  # (ignored by a base station that did not miss it)
         elif kind == "alive" and who != me:
             (agent.on_peer_gone if change == "gone" else agent.on_peer_alive)(who)
+
+    def _base_lost(self) -> None:
+        """The base station is gone and no standby takes over: hold, or drive back (--recover back)."""
+        me, agent, cfg = self.me, self.agent, self.cfg
+        self.base_lost_at = time.monotonic()
+        say(f"{me}: base station lost at t = {max(agent.last_t, 0.0):g} s; holding position for up to {cfg.base_timeout:g} s")
+        if agent.seq >= 0:
+            # No clock while cut off: it drives back on its own wall clock at
+            # the mission's pace (the sim time of the drive is its own motion).
+            d = agent.recovery["end"] - agent.last_t if agent.recovery else agent.begin_recovery(agent.last_t, "base station lost")
+            if d > 0:
+                self.back = (time.monotonic() + d / self.pace.rate(), agent.last_t + d)
+                say(f"{me}: driving back {agent.recovery['distance']:.1f} m to its last connected point ({d:.1f} s at pace {self.pace.rate():.1f})")
+
+    def _taken_over(self, how: str) -> None:
+        if self.takeover_wait is not None:
+            say(f"{self.me}: a standby took over (term {self.fence.term}, {how}) after {time.monotonic() - self.takeover_wait:.2f} s; going on at t = {max(self.agent.last_t, 0.0):g} s")
+            self.takeover_wait = None
 
     def _on_message(self, kind: str, who: str | None, msg: dict) -> int | None:
         """A decoded message from the base station or a peer; EXIT_OK at the clock's stop."""
@@ -253,6 +300,9 @@ class RobotProcess:
             self.last_clock = time.monotonic()
             if msg["stop"]:
                 return EXIT_OK
+            if int(msg["tick"]) <= self.clock_seen:
+                return None  # a tick re-sent by a base station that took over: answered already
+            self.clock_seen = int(msg["tick"])
             self.pace.tick(float(msg["sim_time"]))
             self.publish(agent.on_clock(msg))
         elif kind == "path" and who != me:  # (its own come back on robot/*/path)

@@ -220,7 +220,8 @@ def cmd_basestation(a) -> int:
         raise ScenarioError(f"{load_check}: no such file")
     _check_clock(a)
     return run(BaseConfig(a.scenario, a.algorithm, a.mission, transport_from_options(a), a.log, a.seed, a.dt, timeout=a.timeout, progress=not a.quiet,
-                          pace=a.pace, stall_timeout=a.stall_timeout, foxglove=foxglove_address(a.foxglove), refit=_refit_config(a)))
+                          pace=a.pace, stall_timeout=a.stall_timeout, foxglove=foxglove_address(a.foxglove), refit=_refit_config(a),
+                          standby=a.standby, expect_standby=a.expect_standby))
 
 
 def cmd_robot(a) -> int:
@@ -236,7 +237,10 @@ def cmd_robot(a) -> int:
         raise FleetError(f"--base-timeout: must be a finite number > 0, got {a.base_timeout}")
     if not math.isfinite(a.peer_wait) or a.peer_wait < 0:
         raise FleetError(f"--peer-wait: must be a finite number >= 0, got {a.peer_wait}")
-    return run(RobotConfig(a.id, a.mission, transport_from_options(a), a.seed, base_timeout=a.base_timeout, recover=a.recover, peer_wait=a.peer_wait))
+    if not math.isfinite(a.takeover_timeout) or a.takeover_timeout <= 0:
+        raise FleetError(f"--takeover-timeout: must be a finite number > 0, got {a.takeover_timeout}")
+    return run(RobotConfig(a.id, a.mission, transport_from_options(a), a.seed, base_timeout=a.base_timeout, recover=a.recover, peer_wait=a.peer_wait,
+                           takeover_timeout=a.takeover_timeout))
 
 
 def cmd_router(a) -> int:
@@ -279,7 +283,7 @@ def cmd_mission(a) -> int:
     refit = _refit_config(a)  # bad --refit-* values are reported before any process starts
     return launch(LaunchConfig(a.scenario, a.algorithm, a.log, a.seed, a.mission, a.timeout, quiet_robots=not a.verbose, zenoh_config=a.zenoh_config,
                                pace=a.pace, stall_timeout=a.stall_timeout, recover=a.recover, foxglove=a.foxglove,
-                               refit=_refit_args(a) if refit is not None else ()))
+                               refit=_refit_args(a) if refit is not None else (), standby=a.standby))
 
 
 # ------------------------------------------------------------------ parser
@@ -423,6 +427,9 @@ def build_parser() -> argparse.ArgumentParser:
     ms.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config for every process (user/password, TLS; see docs/security.md); "
                     "its mode then applies to every process (peer mode: each should listen on tcp/127.0.0.1:0 so robots can link "
                     "to each other; without a file the base station is the router and the robots its clients)")
+    ms.add_argument("--standby", action="store_true", help="also start a standby base station that follows the mission and takes over "
+                    "under a higher term if the primary dies or hangs (its own log: <log>-standby.mcap); the Zenoh router is then a "
+                    "process of its own (fleet router) that both base stations and the robots are clients of (README, 'A standby base station')")
     ms.set_defaults(func=cmd_mission)
 
     bs = sub.add_parser("basestation", help="the base-station process (field set-up)", description="Plan centrally, "
@@ -440,6 +447,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_clock(bs)
     _add_foxglove(bs, "the mission (map, robots, paths, links, goals, relays, events)")
     add_transport_options(bs, "Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (default tcp/127.0.0.1:<any>)", "Zenoh endpoint to connect to, e.g. a zenohd router")
+    bs.add_argument("--standby", action="store_true", help="join the mission as a standby: follow the primary base station (record every "
+                    "message, keep a replica of its state), publish nothing, and take over under the next term when the primary's "
+                    "liveliness token goes; the primary then steps down if it comes back (exit status 6)")
+    bs.add_argument("--expect-standby", action="store_true", help="the primary's start-up also waits for a standby's token (what fleet mission --standby passes)")
     bs.set_defaults(func=cmd_basestation)
 
     rb = sub.add_parser("robot", help="one robot-agent process (field set-up)", description="Join a mission: fetch the "
@@ -453,6 +464,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "losing it (with --recover back: once back at its last connected point) before giving up (exit status 4); "
                     "if the link comes back sooner the robot rejoins the mission (default 30)")
     rb.add_argument("--recover", choices=("back", "hold"), default="back", help=_RECOVER_HELP)
+    rb.add_argument("--takeover-timeout", type=float, default=10.0, metavar="S", help="with a standby base station up, seconds to wait "
+                    "for it to take over after the base station is lost, holding still (the clock stops meanwhile); past that, or "
+                    "with no standby, the robot does what --recover and --base-timeout say (default 10)")
     rb.add_argument("--peer-wait", type=float, default=5.0, metavar="S", help="seconds without a new path from a peer that a "
                     "CA-FMM leg waits for the paths of the peers' legs planned before it (the plan's priority order); past "
                     "that it is planned from the paths it has, and the robot says so on stderr (default 5)")
