@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import io
 import os
+import signal
 import socket
 import sys
 import time
@@ -62,6 +63,9 @@ class BaseConfig:
     standby: bool = False  # --standby: follow the primary base station, take over when its token goes
     expect_standby: bool = False  # --expect-standby: the start-up also waits for a standby's token
     term: int = 1  # this base station's term (fleet.fencing); a standby takes the primary's + 1
+
+
+DIE_ENV = "FLEET_TEST_DIE"  # test hook: "tick=T,after=J" or "seq=S,after=J" (BaseStationProcess._maybe_die)
 
 
 class _SteppedDown(Exception):
@@ -128,6 +132,9 @@ class BaseStationProcess:
         self.primary_gone: float | None = None  # monotonic time the primary's token went (a standby's cue)
         self.robots_alive: set[int] = set()  # (while following) the robots whose tokens this process sees
         self.took_over = False
+        # ($FLEET_TEST_DIE: a test hook, see _maybe_die; never set outside tests)
+        hook = os.environ.get(DIE_ENV, "") if not cfg.standby else ""
+        self.die_hook = {k: int(v) for k, v in (kv.split("=") for kv in hook.split(","))} if hook else None
 
     # ------------------------------------------------------------------ the process
 
@@ -408,10 +415,26 @@ class BaseStationProcess:
     def publish(self, items) -> None:
         """Put each (kind, robot, message) on the bus and into the log."""
         for kind, robot, obj in items:
+            if self.die_hook is not None:
+                self._maybe_die(kind, obj)
             key = key_for(self.mission, kind, robot)
             data = encode(schema_for_kind(kind), {**obj, "term": self.term})
             self.bus.put(key, data)
             self.rec.write(key, schema_for_kind(kind), data, time.time_ns())
+
+    def _maybe_die(self, kind: str, obj: dict) -> None:
+        """Test hook ($FLEET_TEST_DIE, harness/failover.py): SIGKILL itself in the middle of
+        a step, ``tick=T,after=J`` (J messages out once the clock is at T) or ``seq=S,after=J``
+        (J messages out once plan S is being sent): a primary dying mid-tick or mid-plan-round."""
+        hook = self.die_hook
+        if "seq" in hook and kind == "plan" and int(obj["seq"]) >= hook["seq"]:
+            hook["armed"] = True
+        if "tick" in hook and self.node.tick >= hook["tick"]:
+            hook["armed"] = True
+        if hook.get("armed"):
+            if hook["after"] <= 0:
+                os.kill(os.getpid(), signal.SIGKILL)
+            hook["after"] -= 1
 
     def log(self, level: int, text: str) -> None:
         """A line of the base station's own on the log's /log topic (foxglove.Log)."""

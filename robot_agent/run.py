@@ -237,7 +237,7 @@ class RobotProcess:
                     say(f"{self.me}: dropped a {kind} message of term {t}: a base station of term {now} has taken over (further ones counted)")
                 return None
             if self.takeover_wait is not None:
-                self._taken_over(f"its {kind} came")
+                self._taken_over(f"its {kind} of term {self.fence.term} came")
         try:
             code = self._on_message(kind, who, msg)
             if code is not None:
@@ -287,7 +287,7 @@ class RobotProcess:
 
     def _taken_over(self, how: str) -> None:
         if self.takeover_wait is not None:
-            say(f"{self.me}: a standby took over (term {self.fence.term}, {how}) after {time.monotonic() - self.takeover_wait:.2f} s; going on at t = {max(self.agent.last_t, 0.0):g} s")
+            say(f"{self.me}: a standby took over ({how}) after {time.monotonic() - self.takeover_wait:.2f} s; going on at t = {max(self.agent.last_t, 0.0):g} s")
             self.takeover_wait = None
 
     def _on_message(self, kind: str, who: str | None, msg: dict) -> int | None:

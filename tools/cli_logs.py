@@ -174,6 +174,9 @@ def cmd_metrics(a) -> int:
                 print(f"{lab}: differs from the mission's recorded result: {', '.join(diff)}")
         if ml.invalid:
             print(f"{lab}: {ml.invalid} invalid messages ignored (as the base station ignored them)")
+        for ev in ml.events:
+            if ev.type == "takeover":  # a standby base station took over (fleet mission --standby)
+                print(f"{lab}: takeover at t = {ev.sim_time:g} s: {ev.detail}")
         left = sorted(set(range(ml.n_goals)) - {v.goal for v in ml.visits})
         if left:
             print(f"{lab}: goals not visited: {left}")
@@ -431,8 +434,35 @@ def cmd_figure(a) -> int:
 # ------------------------------------------------------------------ recover
 
 
+def cmd_recover_merge(a) -> int:
+    """``fleet recover --merge PRIMARY STANDBY -o OUT``: one log of a mission with a standby."""
+    from fleet.files import atomic_path
+    from fleet.logmerge import merge_logs
+
+    if len(a.log) != 2:
+        raise FleetError(f"--merge: give two logs, the primary's and the standby's (got {len(a.log)})")
+    dst = Path(a.output)
+    if dst.exists():
+        raise FleetError(f"{dst}: already exists (recover never overwrites)")
+    _check_output(a.output, "-o")
+    for src in a.log:
+        if Path(src).resolve() == dst.resolve():
+            raise FleetError(f"{dst}: is a source log")
+    with atomic_path(dst) as tmp:
+        c = merge_logs(a.log[0], a.log[1], tmp)
+    print(f"merged {a.log[0]} and {a.log[1]} into {dst}: {c['messages']} messages ({c['from_standby']} from the standby's log, "
+          f"{c['from_primary']} only in the primary's; {c['duplicates_dropped']} duplicates and {c['stale_dropped']} messages of a replaced term left out)")
+    return 0
+
+
 def cmd_recover(a) -> int:
     from fleet.recording import read_log, recover
+
+    if a.merge:
+        return cmd_recover_merge(a)
+    if len(a.log) != 1:
+        raise FleetError(f"recover: one log (or --merge PRIMARY STANDBY), got {len(a.log)}")
+    a.log = a.log[0]
 
     from .logdata import mission_of
 
@@ -518,6 +548,8 @@ def register(sub) -> None:
         description="Salvage every whole message, the metadata and the schemas of a truncated or damaged log into a "
         "new, complete, indexed MCAP file (never over an existing file), and say what was lost.",
     )
-    rc.add_argument("log", metavar="LOG.mcap", help="damaged (or complete) mission log")
+    rc.add_argument("log", metavar="LOG.mcap", nargs="+", help="damaged (or complete) mission log (with --merge: PRIMARY.mcap STANDBY.mcap)")
+    rc.add_argument("--merge", action="store_true", help="merge the primary's log (salvaged up to its crash) and the standby's of one "
+                    "mission (fleet mission --standby) into one log: no message twice, none of a replaced term")
     rc.add_argument("-o", "--output", required=True, metavar="FIXED.mcap", help="new file to write (must not exist)")
     rc.set_defaults(func=cmd_recover)

@@ -1,0 +1,181 @@
+"""A mission survives its base station (issue 20): a standby follows it and takes over.
+
+- real processes over real Zenoh (harness/failover.py: a router process, primary and
+  standby base stations, robot agents): the primary killed (SIGKILL) at the first tick,
+  mid-mission and one tick before the last visit; killed by its own hook in the middle
+  of the replan after a robot was lost (the replan's event and one plan out, the rest
+  not); hung (SIGSTOP) until the standby took over, then resumed (SIGCONT): it steps
+  down with exit status 6. Without another fault the mission is the same as without
+  the fault (trajectories, visits, metrics), read from the standby's log alone;
+- the reducer: a standby's replica fed a primary's recorded stream produces, at every
+  tick, exactly what the primary published (0 divergences) and ends in its state;
+- fencing: a base-station message of a lower term is dropped and counted, never obeyed;
+  a forged term (not a positive integer) is refused at the boundary;
+- exit codes: every one in --help and in the README.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from basestation.run import EXIT_CODES, EXIT_OK, EXIT_STEPPED_DOWN
+from fleet.fencing import Fence, term_of
+from fleet.generate import random_office
+from fleet.messages import MessageError, decode, encode, key_for
+from fleet.scenario import scenario_to_dict
+from harness.failover import replica_of_log, run_failover, same_mission
+from tools.logdata import read_mission_log
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def office(tmp_path_factory):
+    import yaml
+
+    d = tmp_path_factory.mktemp("failover")
+    p = d / "office.yaml"
+    p.write_text(yaml.safe_dump(scenario_to_dict(random_office(4, seed=2)), sort_keys=False))
+    return p
+
+
+@pytest.fixture(scope="module")
+def reference(office, tmp_path_factory):
+    """The mission without a fault (a standby following it to the end)."""
+    run = run_failover(str(office), "dpa-fmm", tmp_path_factory.mktemp("ref"))
+    assert run.code == EXIT_OK and run.standby_code == EXIT_OK, run.stderr
+    return run
+
+
+def _last_visit_tick(log: Path) -> int:
+    ml = read_mission_log(log, rss=False)
+    return int(max(v.time for v in ml.visits) / ml.dt)
+
+
+def _check_takeover(run, reference):
+    assert run.code == EXIT_OK, run.stderr
+    assert run.robot_codes == [0] * len(run.robot_codes), run.stderr
+    assert run.takeover is not None and run.takeover["term"] == 2
+    ml = read_mission_log(run.standby_log, rss=False)
+    assert any(ev.type == "takeover" for ev in ml.events)
+    assert {v.goal for v in ml.visits} == set(range(ml.n_goals))
+    assert ml.result is not None and ml.result["term"] == "2"
+    if reference is not None:
+        assert same_mission(reference.log, run.standby_log) == []
+
+
+def test_standby_log_alone_is_the_mission(reference):
+    """Healthy mission: the standby's log gives the same mission as the primary's, and
+    its replica never diverged."""
+    assert same_mission(reference.log, reference.standby_log) == []
+    ml = read_mission_log(reference.standby_log, rss=False)
+    assert ml.result is not None and ml.result["replica_diverged"] == "0"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("when", ["first", "mid", "before-last-visit"])
+def test_kill_primary(office, reference, tmp_path, when):
+    last = _last_visit_tick(reference.log)
+    tick = {"first": 0, "mid": last // 2, "before-last-visit": last - 1}[when]
+    run = run_failover(str(office), "dpa-fmm", tmp_path, fault="kill", at_tick=tick)
+    assert run.primary_code == -9
+    _check_takeover(run, reference)
+    assert run.takeover_s is not None and run.takeover_s < 5.0
+
+
+@pytest.mark.slow
+def test_die_mid_tick(office, reference, tmp_path):
+    """The primary dies with tick 10's plans... its clock not out: the standby sends it."""
+    run = run_failover(str(office), "dpa-fmm", tmp_path, die="tick=10,after=0")
+    assert run.primary_code == -9
+    _check_takeover(run, reference)
+
+
+@pytest.mark.slow
+def test_die_mid_replan_after_robot_lost(office, tmp_path):
+    """A robot is lost, the primary replans and dies with the replan's event and one plan
+    out: the standby sends the other plans (the robot that has its plan drops the
+    repeat) and the mission ends with every goal visited."""
+    run = run_failover(str(office), "dpa-fmm", tmp_path, die="seq=1,after=2", lose=("r1", 6))
+    assert run.primary_code == -9, run.stderr
+    assert run.code == EXIT_OK, run.stderr
+    ml = read_mission_log(run.standby_log, rss=False)
+    assert any(ev.type == "robot_lost" for ev in ml.events) and any(ev.type == "takeover" for ev in ml.events)
+    assert {p.robot for p in ml.plans if p.seq == 1} == {0, 2, 3}
+    assert {v.goal for v in ml.visits} == set(range(ml.n_goals))
+
+
+@pytest.mark.slow
+def test_stop_primary_steps_down(office, reference, tmp_path):
+    """SIGSTOP until the standby took over (after the lease), SIGCONT: the old primary
+    sees the higher term and exits 6; robots obeyed none of its messages (the mission is
+    the same as without the fault)."""
+    last = _last_visit_tick(reference.log)
+    run = run_failover(str(office), "dpa-fmm", tmp_path, fault="stop", at_tick=last // 2)
+    assert run.primary_code == EXIT_STEPPED_DOWN, run.stderr["primary"]
+    assert "stepped down" in run.stderr["primary"]
+    _check_takeover(run, reference)
+
+
+def test_replica_reduces_the_primary_stream(reference):
+    """The reducer: fed the primary's recorded stream, a replica publishes at every tick
+    exactly what the primary did, and ends with the primary's state."""
+    ticks = []
+
+    def check(rep, clock):
+        assert rep.node.tick == clock["tick"] and rep.unconfirmed == [] and rep.diverged == 0
+        ticks.append(clock["tick"])
+
+    rep = replica_of_log(reference.log, check)
+    ml = read_mission_log(reference.log, rss=False)
+    assert len(ticks) == len(ml.ticks) and rep.node.done
+    assert sorted((v.goal, v.robot, v.time) for v in rep.node.visits) == sorted((v.goal, v.robot, v.time) for v in ml.visits)
+    assert rep.node.metrics().as_dict() == {k: type(v)(ml.result[k]) for k, v in rep.node.metrics().as_dict().items()}
+
+
+# ------------------------------------------------------------------ fencing
+
+
+@settings(max_examples=200, deadline=None, database=None)
+@given(st.lists(st.one_of(st.none(), st.integers(1, 6)), max_size=40))
+def test_fence_obeys_only_the_highest_term(terms):
+    fence = Fence()
+    high, stale = 1, 0
+    for t in terms:
+        msg = {} if t is None else {"term": t}
+        ok = fence.admit(msg)
+        eff = term_of(msg)
+        assert ok == (eff >= high)
+        stale += not ok
+        high = max(high, eff)
+        assert fence.term == high
+    assert fence.stale == stale
+
+
+@settings(max_examples=100, deadline=None, database=None)
+@given(st.one_of(st.integers(max_value=0), st.floats(allow_nan=False, allow_infinity=False).filter(lambda x: not float(x).is_integer()),
+                 st.text(max_size=5), st.booleans(), st.integers(min_value=2**53)))
+def test_forged_term_refused(bad):
+    clock = {"mission": "m", "tick": 3, "sim_time": 1.5, "dt": 0.5, "stop": False}
+    data = json.dumps(clock | {"term": bad}).encode()
+    with pytest.raises(MessageError):
+        decode(key_for("m", "clock"), data)
+    assert decode(key_for("m", "clock"), encode("fleet.Clock", clock | {"term": 3}))["term"] == 3
+
+
+def test_exit_codes_documented():
+    import subprocess
+    import sys
+
+    readme = (ROOT / "README.md").read_text()
+    for cmd in ("basestation", "mission"):
+        out = subprocess.run([sys.executable, "-m", "tools.cli", cmd, "--help"], capture_output=True, text=True, cwd=ROOT, check=True).stdout
+        flat = " ".join(out.split())
+        for code in EXIT_CODES:
+            assert f"{code} " in flat, (cmd, code)
+    assert "stepped down" in " ".join(readme.split()) and "--takeover-timeout" in readme and "--standby" in readme
