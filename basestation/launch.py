@@ -134,6 +134,11 @@ def launch_with_standby(cfg: LaunchConfig, scn, mission: str, log: str, zc=(), f
         try:
             wait_listening(port, router, timeout=60.0)
             standby = spawn_base(cfg, port, mission, slog, extra=(*common, "--standby", "--quiet"), client=True)
+            # Its log file exists once it can take a SIGUSR1 (the primary gone) and is
+            # about to join; the primary waits for its token anyway (--expect-standby).
+            deadline = time.monotonic() + 120.0
+            while not Path(slog).exists() and standby.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.05)
             base = spawn_base(cfg, port, mission, log, extra=(*common, *fg, "--expect-standby"), client=True)
             procs += [standby, base]
             print(f"mission {mission}: router pid {router.pid} (tcp/127.0.0.1:{port}), primary base station pid {base.pid}, standby pid {standby.pid}",
@@ -142,6 +147,8 @@ def launch_with_standby(cfg: LaunchConfig, scn, mission: str, log: str, zc=(), f
             robots = [spawn_robot(f"r{i}", port, mission, cfg.seed, cfg.quiet_robots, extra=robot_extra) for i in range(len(scn.robots))]
             procs += robots
             code = base.wait()
+            if code < 0 and standby.poll() is None:
+                standby.send_signal(signal.SIGUSR1)  # the primary is gone, even if it never got on the network
             if code < 0 or code == EXIT_STEPPED_DOWN:
                 why = f"killed by signal {-code}" if code < 0 else "stepped down"
                 print(f"mission {mission}: the primary base station was {why}; the standby carries on (log {slog})", file=sys.stderr, flush=True)

@@ -132,6 +132,14 @@ class BaseStationProcess:
         self.primary_gone: float | None = None  # monotonic time the primary's token went (a standby's cue)
         self.robots_alive: set[int] = set()  # (while following) the robots whose tokens this process sees
         self.took_over = False
+        self.primary_exited = False  # (a standby) SIGUSR1: the primary's process ended
+        self.gone_how = ""  # how the standby learnt the primary was gone
+        self.t_started: float | None = None  # (a standby) monotonic time it saw the mission start
+        if cfg.standby:
+            # SIGUSR1: the primary's process is known to have ended (fleet mission saw it
+            # exit), also when it never got as far as its token (killed in its start-up).
+            # Installed before the log file exists: what the launcher waits for.
+            signal.signal(signal.SIGUSR1, lambda *_: setattr(self, "primary_exited", True))
         # ($FLEET_TEST_DIE: a test hook, see _maybe_die; never set outside tests)
         hook = os.environ.get(DIE_ENV, "") if not cfg.standby else ""
         self.die_hook = {k: int(v) for k, v in (kv.split("=") for kv in hook.split(","))} if hook else None
@@ -239,7 +247,7 @@ class BaseStationProcess:
         print(f"base station: all {node.n} robots joined in {startup:.1f} s", file=self.out, flush=True)
         return startup
 
-    def _drive(self, startup: float, resume: bool = False) -> _Outcome:
+    def _drive(self, startup: float, resume: bool = False, t_start: float | None = None) -> _Outcome:
         """The first plan (unless ``resume``: a standby that took over goes on from its
         replica's state), then the clock to the mission's end; its result into the log."""
         cfg, node, scn, bus = self.cfg, self.node, self.scn, self.bus
@@ -247,7 +255,7 @@ class BaseStationProcess:
             self.publish([("event", None, node.event("mission_start", None, [], f"{node.n} robots, {len(scn.goals)} goals"))])
             self.publish(node.plan_round("initial plan"))
             self.publish(node.next())
-        t_start = time.monotonic()
+        t_start = time.monotonic() if t_start is None else t_start
         t_tick = t_start
         last_print = 0.0
         while not node.done:
@@ -309,6 +317,9 @@ class BaseStationProcess:
         t0 = time.monotonic()
         t_start = None
         while True:
+            if self.primary_exited and self.primary_gone is None:
+                self.primary_gone = time.monotonic()
+                self.gone_how = "fleet mission saw the primary's process end"
             if self.stop.stopped:
                 raise _Stop("interrupted while standing by", EXIT_INTERRUPTED)
             if time.monotonic() - t0 > cfg.timeout:
@@ -318,7 +329,7 @@ class BaseStationProcess:
                 self.handle(item)
                 item = bus.get(0.0)
             if rep.started and t_start is None:
-                t_start = time.monotonic()
+                t_start = self.t_started = time.monotonic()
                 print(f"base station: standby: the mission started; following the primary (term {rep.term})", file=self.out, flush=True)
             if rep.ended == "aborted":
                 raise _Stop("the primary aborted the mission (see its log); the standby does not take over an aborted mission")
@@ -351,8 +362,8 @@ class BaseStationProcess:
         self._serve()
         t = max(node.tick, 0) * node.dt
         who = f"standby {socket.gethostname()}:{os.getpid()}"
-        detail = (f"{who} took over as the base station under term {self.term} at t = {t:g} s (tick {node.tick}), "
-                  f"{gone_for:.3f} s after the primary's token went, {since_last:.3f} s after its last message")
+        detail = f"{who} took over as the base station under term {self.term} at t = {t:g} s (tick {node.tick}), {gone_for:.3f} s after {self.gone_how}"
+        detail += f", {since_last:.3f} s after its last message" if rep.last_primary_ns else " (the primary had not started the mission)"
         if rep.diverged:
             detail += f"; its replica diverged {rep.diverged} times from the primary ({rep.divergence[0]})"
         self.publish([("event", None, node.event("takeover", None, [], detail))])
@@ -372,7 +383,7 @@ class BaseStationProcess:
             # The primary went before the mission started: this one starts it.
             node.alive = set(self.robots_alive)
             return self._drive(self._start_up())
-        return self._drive(time.monotonic() - t0, resume=True)
+        return self._drive(time.monotonic() - t0, resume=True, t_start=self.t_started)
 
     def _report(self, outcome: _Outcome) -> int:
         """The terminal's account of a mission that ran to its end; its exit status."""
@@ -499,6 +510,7 @@ class BaseStationProcess:
         if who is None:
             if self.following and item.kind == "gone" and self.primary_gone is None:
                 self.primary_gone = time.monotonic()
+                self.gone_how = "the primary's token went"
             return
         i = _index(who, node.n)
         if i is None:

@@ -179,3 +179,35 @@ def test_exit_codes_documented():
         for code in EXIT_CODES:
             assert f"{code} " in flat, (cmd, code)
     assert "stepped down" in " ".join(readme.split()) and "--takeover-timeout" in readme and "--standby" in readme
+
+
+@pytest.mark.slow
+def test_fleet_mission_standby_survives_kill_in_start_up(office, reference, tmp_path):
+    """`fleet mission --standby` as a user runs it, the primary killed -9 as soon as its pid
+    is printed (before it is even on the network): the standby starts the mission itself,
+    exit 0, the same mission, and `fleet replay` of its log shows the takeover."""
+    import re
+    import signal
+    import subprocess
+    import sys
+    log = tmp_path / "m.mcap"
+    p = subprocess.Popen([sys.executable, "-m", "tools.cli", "mission", str(office), "-a", "dpa-fmm", "--standby", "--log", str(log)],
+                         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = p.stderr.readline()
+        m = re.search(r"primary base station pid (\d+)", line)
+        assert m, line
+        import os
+
+        os.kill(int(m.group(1)), signal.SIGKILL)
+        out, err = p.communicate(timeout=240)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 0, err
+    slog = tmp_path / "m-standby.mcap"
+    assert "the standby carries on" in err and f"standby log: {slog}" in err
+    assert same_mission(reference.log, slog) == []
+    replay = subprocess.run([sys.executable, "-m", "tools.cli", "replay", str(slog)], capture_output=True, text=True, check=True).stdout
+    assert "takeover: standby" in replay
