@@ -65,6 +65,7 @@ class BaseConfig:
     term: int = 1  # this base station's term (fleet.fencing); a standby takes the primary's + 1
 
 
+_GRACE = 0.03  # [s] a standby takes in what is still in flight from the primary before it takes over
 DIE_ENV = "FLEET_TEST_DIE"  # test hook: "tick=T,after=J" or "seq=S,after=J" (BaseStationProcess._maybe_die)
 
 
@@ -287,6 +288,9 @@ class BaseStationProcess:
                 if time.monotonic() >= due:
                     items = node.next()
                     self.publish(items)
+                    if self.replica is not None and self.replica.early:
+                        for kind, msg in self.replica.ready():  # (came before the primary's tick they answer, which never came)
+                            self._act(kind, msg)
                     for kind, _, obj in items:
                         if kind == "refit":
                             self.log(3 if obj.get("error") else 2, obj["detail"])
@@ -335,7 +339,7 @@ class BaseStationProcess:
                 raise _Stop("the primary aborted the mission (see its log); the standby does not take over an aborted mission")
             if rep.ended == "done":
                 return self._followed_to_end(t_start or t0)
-            if self.primary_gone is not None:
+            if self.primary_gone is not None and time.monotonic() - self.primary_gone >= _GRACE:
                 return self._take_over(t0)
 
     def _followed_to_end(self, t_start: float) -> _Outcome:
@@ -548,6 +552,11 @@ class BaseStationProcess:
                 node.invalid += 1
                 self.log(3, f"dropped {kind} message it cannot act on: {e}")
             return
+        self._act(kind, msg)
+
+    def _act(self, kind: str, msg: dict) -> None:
+        """What the node does with a robot's decoded message; what it says goes out."""
+        node = self.node
         try:
             if kind == "pose":
                 self.publish(node.on_pose(msg))

@@ -55,7 +55,8 @@ class Replica:
     ended: str | None = None  # "done" or "aborted": the primary ended the mission
     stepped: bool = False  # the replica took the step of the primary's tick under way
     step_due: bool = False  # the primary's step showed, the replica's tick is not complete yet
-    held: list = field(default_factory=list)  # robot messages waiting for a due step
+    held: list = field(default_factory=list)  # the primary's messages waiting for a due step
+    early: list = field(default_factory=list)  # robot messages of a tick or plan the replica has not reached
     unconfirmed: list = field(default_factory=list)  # [(kind, robot, obj, bare payload)] not seen from the primary
     diverged: int = 0  # the primary's messages the replica did not produce
     divergence: list = field(default_factory=list)  # the first few, for the log
@@ -64,11 +65,35 @@ class Replica:
     # ------------------------------------------------------------------ robots
     def on_robot(self, kind: str, msg: dict) -> None:
         """A robot's decoded message (pose, path, rss, obstacle); outputs are matched later."""
-        if self.step_due and not (kind == "pose" and int(msg["tick"]) <= self.node.tick):
-            self.held.append(("robot", kind, msg))  # after the step it waits for
+        if self._is_early(kind, msg):
+            self.early.append((kind, msg))  # the primary's step it answers has not shown here yet
             return
         self._feed(kind, msg)
         self._try_step()
+
+    def _is_early(self, kind: str, msg: dict) -> bool:
+        """A robot's message answering a tick or plan the replica has not reached: samples
+        from different sources may come out of order (a pose before the tick it answers)."""
+        node = self.node
+        if kind in ("pose", "rss"):
+            return int(msg["tick"]) > node.tick
+        if kind == "path":
+            return int(msg["seq"]) > node.seq
+        if kind == "obstacle":
+            return float(msg["sim_time"]) > max(node.tick, 0) * node.dt + 1e-9
+        return False
+
+    def ready(self) -> list:
+        """(After a takeover) the robot messages held as early that no longer are, in order:
+        the process acts on them as on any."""
+        out = [(k, m) for k, m in self.early if not self._is_early(k, m)]
+        self.early = [(k, m) for k, m in self.early if self._is_early(k, m)]
+        return out
+
+    def _release_early(self) -> None:
+        early, self.early = self.early, []
+        for kind, msg in early:
+            self.on_robot(kind, msg)
 
     def _feed(self, kind: str, msg: dict) -> None:
         node = self.node
@@ -87,7 +112,7 @@ class Replica:
         self.term = max(self.term, term_of(msg))
         self.last_primary_ns = max(self.last_primary_ns, recv_ns)
         if self.step_due:
-            self.held.append(("primary", kind, msg))  # matched once the replica took the step too
+            self.held.append((kind, msg))  # matched once the replica took the step too
             return
         self._on_primary(kind, msg)
 
@@ -105,6 +130,7 @@ class Replica:
                 self._expect(node.plan_round("initial plan"))
                 self._expect(node.next())
                 self.stepped = True
+                self._release_early()
             elif typ == "robot_lost" and i is not None:
                 self._expect(node.on_gone(i))
             elif typ == "robot_rejoined" and i is not None:
@@ -116,7 +142,7 @@ class Replica:
         elif kind in ("plan", "refit", "clock"):
             self._step_shows()
         if self.step_due:
-            self.held.append(("primary", kind, msg))  # the replica's tick is not complete yet
+            self.held.append((kind, msg))  # the replica's tick is not complete yet
             return
         self._match(kind, msg)
         if kind == "clock":
@@ -136,12 +162,11 @@ class Replica:
         self.step_due = False
         self.stepped = True
         self._expect(node.next())
+        self._release_early()
         held, self.held = self.held, []
-        for src, kind, msg in held:
+        for kind, msg in held:
             if self.step_due:  # (a step shown again among them waits once more)
-                self.held.append((src, kind, msg))
-            elif src == "robot":
-                self.on_robot(kind, msg)
+                self.held.append((kind, msg))
             else:
                 self._on_primary(kind, msg)
 
