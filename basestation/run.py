@@ -432,6 +432,8 @@ class BaseStationProcess:
         for kind, robot, obj in items:
             if self.die_hook is not None:
                 self._maybe_die(kind, obj)
+            if self.took_over and self.replica.already_sent(kind, obj):
+                continue
             key = key_for(self.mission, kind, robot)
             data = encode(schema_for_kind(kind), {**obj, "term": self.term})
             self.bus.put(key, data)

@@ -30,7 +30,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from fleet.fencing import term_of
-from fleet.messages import encode, key_for, schema_for_kind
+from fleet.messages import encode, schema_for_kind
 from fleet.names import mission_robot
 
 from .node import BaseStation
@@ -58,7 +58,8 @@ class Replica:
     held: list = field(default_factory=list)  # the primary's messages waiting for a due step
     early: list = field(default_factory=list)  # robot messages of a tick or plan the replica has not reached
     unconfirmed: list = field(default_factory=list)  # [(kind, robot, obj, bare payload)] not seen from the primary
-    diverged: int = 0  # the primary's messages the replica did not produce
+    unmatched: list = field(default_factory=list)  # [(kind, bare payload)] the primary's, not produced here (yet)
+    diverged: int = 0  # the primary's messages the replica did not produce by the primary's next tick
     divergence: list = field(default_factory=list)  # the first few, for the log
     last_primary_ns: int = 0  # receive time of the primary's last message
 
@@ -173,19 +174,40 @@ class Replica:
     # ------------------------------------------------------------------ matching
     def _expect(self, items) -> None:
         for kind, robot, obj in items:
-            self.unconfirmed.append((kind, robot, obj, _bare(kind, obj)))
+            bare = _bare(kind, obj)
+            if (kind, bare) in self.unmatched:  # the primary's came first (its input came late here)
+                self.unmatched.remove((kind, bare))
+            else:
+                self.unconfirmed.append((kind, robot, obj, bare))
 
     def _match(self, kind: str, msg: dict) -> None:
         bare = _bare(kind, msg)
         for k, (kd, _, _, b) in enumerate(self.unconfirmed):
             if kd == kind and b == bare:
                 del self.unconfirmed[k]
-                return
-        if kind == "event" and msg["type"] in ("mission_start", "mission_aborted", "takeover"):
-            return  # the process's, not the node's
-        self.diverged += 1
-        if len(self.divergence) < 5:
-            self.divergence.append(f"{key_for(self.node.mission, kind, msg.get('robot') if kind == 'plan' else None)}: {bare[:200]!r}")
+                break
+        else:
+            if kind == "event" and msg["type"] in ("mission_start", "mission_aborted", "takeover"):
+                return  # the process's, not the node's
+            self.unmatched.append((kind, bare))
+        if kind == "clock" and self.unmatched:
+            # Everything the primary sent before its tick the replica has produced by now
+            # (it took the step once its own tick was complete): what is left is a divergence.
+            self.diverged += len(self.unmatched)
+            for k, b in self.unmatched[: max(0, 5 - len(self.divergence))]:
+                self.divergence.append(f"{k}: {b[:200]!r}")
+            self.unmatched = []
+
+    def already_sent(self, kind: str, obj: dict) -> bool:
+        """(After a takeover) whether the primary had sent this output already (its input
+        came here late): then it must not go out twice. Consumes the match."""
+        if not self.unmatched:
+            return False
+        key = (kind, _bare(kind, obj))
+        if key in self.unmatched:
+            self.unmatched.remove(key)
+            return True
+        return False
 
     def takeover_items(self) -> list:
         """What the primary did not get out: the replica's unconfirmed outputs, in order."""

@@ -16,11 +16,13 @@ from fleet.transport import Bus, TransportConfig
 
 from .node import AgentConfig, RobotAgent
 
-__all__ = ["RobotConfig", "RobotProcess", "run", "EXIT_OK", "EXIT_BASE_LOST", "EXIT_NO_MISSION"]
+__all__ = ["RobotConfig", "RobotProcess", "run", "EXIT_OK", "EXIT_BASE_LOST", "EXIT_NO_MISSION", "EXIT_CODES"]
 
 EXIT_OK = 0
 EXIT_NO_MISSION = 3  # no base station answered
 EXIT_BASE_LOST = 4  # the base station went away (and no standby took over in time); the robot held its position
+EXIT_CODES = {EXIT_OK: "the mission ended (the base station's clock stopped)", 2: "usage error", EXIT_NO_MISSION: "no mission (no base station answered)",
+              EXIT_BASE_LOST: "base station lost: no standby took over within --takeover-timeout, then --base-timeout ran out (or no clock for 120 s)"}
 
 
 def say(line: str) -> None:

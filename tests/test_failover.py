@@ -128,14 +128,19 @@ def test_replica_reduces_the_primary_stream(reference):
     ticks = []
 
     def check(rep, clock):
-        assert rep.node.tick == clock["tick"] and rep.unconfirmed == [] and rep.diverged == 0
+        assert rep.node.tick == clock["tick"] and rep.unconfirmed == [] and rep.unmatched == [] and rep.diverged == 0
         ticks.append(clock["tick"])
 
-    rep = replica_of_log(reference.log, check)
     ml = read_mission_log(reference.log, rss=False)
-    assert len(ticks) == len(ml.ticks) and rep.node.done
-    assert sorted((v.goal, v.robot, v.time) for v in rep.node.visits) == sorted((v.goal, v.robot, v.time) for v in ml.visits)
-    assert rep.node.metrics().as_dict() == {k: type(v)(ml.result[k]) for k, v in rep.node.metrics().as_dict().items()}
+    # The primary's log is in the order its node was fed; the standby's in the order the
+    # standby received (samples from robots and from the primary interleaved otherwise).
+    for log, chk in ((reference.log, check), (reference.standby_log, None)):
+        rep = replica_of_log(log, chk)
+        assert rep.node.done and rep.diverged == 0 and rep.unconfirmed == [] and rep.unmatched == [] and rep.early == []
+        assert sorted((v.goal, v.robot, v.time) for v in rep.node.visits) == sorted((v.goal, v.robot, v.time) for v in ml.visits)
+        assert [r.tolist() for r in rep.node.trajectories()] == [r.tolist() for r in ml.rows]
+        assert rep.node.metrics().as_dict() == {k: type(v)(ml.result[k]) for k, v in rep.node.metrics().as_dict().items()}
+    assert len(ticks) == len(ml.ticks)
 
 
 # ------------------------------------------------------------------ fencing
@@ -173,11 +178,13 @@ def test_exit_codes_documented():
     import sys
 
     readme = (ROOT / "README.md").read_text()
-    for cmd in ("basestation", "mission"):
+    from robot_agent.run import EXIT_CODES as ROBOT_EXIT_CODES
+
+    for cmd, codes in (("basestation", EXIT_CODES), ("mission", EXIT_CODES), ("robot", ROBOT_EXIT_CODES)):
         out = subprocess.run([sys.executable, "-m", "tools.cli", cmd, "--help"], capture_output=True, text=True, cwd=ROOT, check=True).stdout
         flat = " ".join(out.split())
-        for code in EXIT_CODES:
-            assert f"{code} " in flat, (cmd, code)
+        for code, what in codes.items():
+            assert f"{code} {' '.join(what.split())}" in flat, (cmd, code)
     assert "stepped down" in " ".join(readme.split()) and "--takeover-timeout" in readme and "--standby" in readme
 
 

@@ -346,6 +346,12 @@ def _exit_codes_help() -> str:
     return "exit status: " + "; ".join(f"{code} {what}" for code, what in sorted(EXIT_CODES.items())) + "."
 
 
+def _robot_exit_codes_help() -> str:
+    from robot_agent.run import EXIT_CODES
+
+    return "exit status: " + "; ".join(f"{code} {what}" for code, what in sorted(EXIT_CODES.items())) + "."
+
+
 _RECOVER_HELP = ("what a robot does when it loses its link (the base station's liveliness gone, or its own coverage "
                  "check says it is out of coverage where its map says it is in): back = drive back along its own path to the last point where it was "
                  "connected, rejoin there and get its remaining goals replanned; hold = stand where it is (default back)")
@@ -456,7 +462,7 @@ def build_parser() -> argparse.ArgumentParser:
     rb = sub.add_parser("robot", help="one robot-agent process (field set-up)", description="Join a mission: fetch the "
                         "scenario from the base station, compute its own CA-FMM paths from the tasks it gets and its peers' "
                         "published paths (in the plan's priority order), move on the "
-                        "base station's clock, publish pose, path and RSS reports, report new obstacles.")
+                        "base station's clock, publish pose, path and RSS reports, report new obstacles.", epilog=_robot_exit_codes_help())
     rb.add_argument("--id", required=True, help="robot id, r0 .. rN-1 (its index in the scenario's robots)")
     rb.add_argument("--mission", help="mission name (default: the only base station found)")
     rb.add_argument("--seed", type=int, default=0, help="mission seed for the multipath draws (default 0)")
