@@ -128,6 +128,7 @@ class BaseStationProcess:
         self.term = cfg.term  # fencing: every message it publishes carries it
         self.stale = 0  # base-station messages of a lower term it ignored (an old primary's)
         self.standby_seen = False  # a standby's token is up
+        self.had_standby = False  # a standby's token was up once (a primary alone with it gone and every robot gone is cut off)
         self.following = cfg.standby  # a standby that has not taken over
         self.replica = Replica(self.node) if cfg.standby else None
         self.primary_gone: float | None = None  # monotonic time the primary's token went (a standby's cue)
@@ -512,6 +513,8 @@ class BaseStationProcess:
             return
         if who == STANDBY:
             self.standby_seen = item.kind == "alive"
+            self.had_standby = self.had_standby or self.standby_seen
+            self._cut_off()
             return
         if who is None:
             if self.following and item.kind == "gone" and self.primary_gone is None:
@@ -526,10 +529,23 @@ class BaseStationProcess:
             # this process's own view counts from a takeover on.
             (self.robots_alive.add if item.kind == "alive" else self.robots_alive.discard)(i)
             return
+        if item.kind == "gone" and not self.following and self.had_standby and not self.standby_seen and node.alive == {i} and node.tick >= 0:
+            self._cut_off(last=i)
         items = node.on_alive(i) if item.kind == "alive" else node.on_gone(i)
         for _, _, ev in items:
             self.log(3 if item.kind == "gone" else 2, ev["detail"])
         self.publish(items)
+
+    def _cut_off(self, last: int | None = None) -> None:
+        """A primary that had a standby and sees it and every robot go at once is the one
+        cut off (its own link is down): the standby takes over, and this one steps down
+        rather than end the mission alone with no robot (what it would do next)."""
+        node = self.node
+        if self.following or not self.had_standby or self.standby_seen or node.tick < 0 or node.done:
+            return
+        if last is None and node.alive:
+            return
+        raise _SteppedDown("cut off: the standby and every robot went at once (this base station's own link is down); the standby takes over")
 
     def _on_message(self, item) -> None:
         node = self.node

@@ -203,3 +203,74 @@ def replica_of_log(path: Path, check=None):
         else:
             rep.on_robot(kind, msg)
     return rep
+
+
+def run_partition(scenario: str, algorithm: str, workdir: Path, *, at_tick: int, pace: float = 10.0, heal_after: float = 1.0,
+                  timeout: float = 180.0) -> FailoverRun:
+    """The primary cut off in a network partition (network namespaces, root; the
+    multi-host lab of harness/netlab.py): router, primary, standby and every robot each in
+    a namespace of its own, the observer in this one. At tick ``at_tick`` the primary's
+    link goes down; ``heal_after`` seconds after the takeover event it comes back up."""
+    from fleet.scenario import load_scenario
+
+    from .netlab import Star
+
+    workdir.mkdir(parents=True, exist_ok=True)
+    robots = [f"r{i}" for i in range(len(load_scenario(scenario).robots))]
+    mission = f"fp-{uuid.uuid4().hex[:8]}"
+    port = 7447
+    log, slog = workdir / f"{mission}.mcap", workdir / f"{mission}-standby.mcap"
+    py = sys.executable
+    procs: list[subprocess.Popen] = []
+    t0 = time.monotonic()
+    with Star(["base", "standby", *robots, "obs"], root_hosts=("obs",)) as net:
+        try:
+            listen = [a for h in net.hosts for a in ("--listen", f"tcp/{net.router_ip(h)}:{port}")]
+            router = _popen(net.exec_args("router") + [py, "-m", "tools.cli", "router", *listen], workdir / "router.err")
+            procs.append(router)
+            wait_listening(port, router, 30, host=net.router_ip("obs"))
+
+            def client(h):
+                return ["--mode", "client", "--connect", f"tcp/{net.router_ip(h)}:{port}"]
+
+            common = [scenario, "--algorithm", algorithm, "--mission", mission, "--pace", str(pace), "--timeout", str(timeout), "--quiet"]
+            with Watch(f"tcp/{net.router_ip('obs')}:{port}", mission, mode="client") as obs:
+                sb = _popen(net.exec_args("standby") + [py, "-m", "basestation", *common, *client("standby"), "--log", str(slog), "--standby"], workdir / "standby.err")
+                base = _popen(net.exec_args("base") + [py, "-m", "basestation", *common, *client("base"), "--log", str(log), "--expect-standby"], workdir / "primary.err")
+                procs += [sb, base]
+                agents = {r: _popen(net.exec_args(r) + [py, "-m", "robot_agent", "--id", r, *client(r), "--mission", mission], workdir / f"{r}.err") for r in robots}
+                procs += list(agents.values())
+                run = FailoverRun(-1, None, None, [], log, slog)
+                deadline = time.monotonic() + timeout
+                tick, seen, healed_at = -1, 0, None
+                while time.monotonic() < deadline:
+                    obs.pump(0.02)
+                    for recv, key, payload in obs.seen[seen:]:
+                        msg = decode(key, payload)
+                        if key.endswith("/base/clock"):
+                            tick = max(tick, int(msg["tick"]))
+                            if term_of(msg) > 1 and run.first_new_tick_ns is None:
+                                run.first_new_tick_ns = recv
+                        if key.endswith("/base/event") and msg["type"] == "takeover" and run.takeover is None:
+                            run.takeover = msg | {"recv_ns": recv}
+                        if run.takeover is not None and term_of(msg) < term_of(run.takeover) and recv > run.takeover["recv_ns"]:
+                            run.old_term_after += 1
+                    seen = len(obs.seen)
+                    if run.fault_ns is None and tick >= at_tick:
+                        run.fault_ns = time.time_ns()
+                        net.cut("base")
+                    if run.takeover is not None and healed_at is None and time.time_ns() - run.takeover["recv_ns"] > heal_after * 1e9:
+                        healed_at = time.monotonic()
+                        net.restore("base")
+                    if all(p.poll() is not None for p in [sb, base, *agents.values()]):
+                        break
+                run.wall = time.monotonic() - t0
+        finally:
+            reap(procs)
+    run.primary_code, run.standby_code = base.returncode, sb.returncode
+    run.robot_codes = [p.returncode for p in agents.values()]
+    run.code = run.standby_code
+    for f in workdir.glob("*.err"):
+        run.stderr[f.stem] = f.read_text(errors="replace")
+        f.unlink()
+    return run
