@@ -69,6 +69,23 @@ def _popen(args, err: Path, env=None) -> subprocess.Popen:
     return subprocess.Popen(args, preexec_fn=die_with_parent, stdout=subprocess.DEVNULL, stderr=open(err, "wb"), env=env)
 
 
+def _observe(obs, run: FailoverRun, tick: int, seen: int) -> tuple[int, int]:
+    """Pump the observer once: the highest tick out, the first tick of a higher term, the
+    takeover event, the old term's messages after it; returns (tick, messages read)."""
+    obs.pump(0.02)
+    for recv, key, payload in obs.seen[seen:]:
+        msg = decode(key, payload)
+        if key.endswith("/base/clock"):
+            tick = max(tick, int(msg["tick"]))
+            if term_of(msg) > 1 and run.first_new_tick_ns is None:
+                run.first_new_tick_ns = recv
+        if key.endswith("/base/event") and msg["type"] == "takeover" and run.takeover is None:
+            run.takeover = msg | {"recv_ns": recv}
+        if run.takeover is not None and term_of(msg) < term_of(run.takeover) and recv > run.takeover["recv_ns"]:
+            run.old_term_after += 1
+    return tick, len(obs.seen)
+
+
 def run_failover(scenario: str, algorithm: str, workdir: Path, *, fault: str | None = None, at_tick: int = 0, die: str | None = None,
                  lose: tuple[str, int] | None = None, standby: bool = True, pace: float = 0.0, timeout: float = 180.0) -> FailoverRun:
     """One mission with ``fault`` ("kill" / "stop" / None) of the primary at tick ``at_tick``,
@@ -106,18 +123,7 @@ def run_failover(scenario: str, algorithm: str, workdir: Path, *, fault: str | N
             stopped = False
             seen_ev = 0
             while time.monotonic() < deadline:
-                obs.pump(0.02)
-                for recv, key, payload in obs.seen[seen_ev:]:
-                    msg = decode(key, payload)
-                    if key.endswith("/base/clock"):
-                        tick = max(tick, int(msg["tick"]))
-                        if term_of(msg) > 1 and run.first_new_tick_ns is None:
-                            run.first_new_tick_ns = recv
-                    if key.endswith("/base/event") and msg["type"] == "takeover" and run.takeover is None:
-                        run.takeover = msg | {"recv_ns": recv}
-                    if run.takeover is not None and term_of(msg) < term_of(run.takeover) and recv > run.takeover["recv_ns"]:
-                        run.old_term_after += 1
-                seen_ev = len(obs.seen)
+                tick, seen_ev = _observe(obs, run, tick, seen_ev)
                 if lose is not None and tick >= lose[1] and robots[lose[0]].poll() is None:
                     robots[lose[0]].kill()
                 if fault and run.fault_ns is None and tick >= at_tick:
@@ -244,18 +250,7 @@ def run_partition(scenario: str, algorithm: str, workdir: Path, *, at_tick: int,
                 deadline = time.monotonic() + timeout
                 tick, seen, healed_at = -1, 0, None
                 while time.monotonic() < deadline:
-                    obs.pump(0.02)
-                    for recv, key, payload in obs.seen[seen:]:
-                        msg = decode(key, payload)
-                        if key.endswith("/base/clock"):
-                            tick = max(tick, int(msg["tick"]))
-                            if term_of(msg) > 1 and run.first_new_tick_ns is None:
-                                run.first_new_tick_ns = recv
-                        if key.endswith("/base/event") and msg["type"] == "takeover" and run.takeover is None:
-                            run.takeover = msg | {"recv_ns": recv}
-                        if run.takeover is not None and term_of(msg) < term_of(run.takeover) and recv > run.takeover["recv_ns"]:
-                            run.old_term_after += 1
-                    seen = len(obs.seen)
+                    tick, seen = _observe(obs, run, tick, seen)
                     if run.fault_ns is None and tick >= at_tick:
                         run.fault_ns = time.time_ns()
                         net.cut("base")

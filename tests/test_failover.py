@@ -86,6 +86,24 @@ def test_kill_primary(office, reference, tmp_path, when):
     assert run.primary_code == -9
     _check_takeover(run, reference)
     assert run.takeover_s is not None and run.takeover_s < 5.0
+    if when == "mid":
+        _check_merge(run, reference, tmp_path)
+
+
+def _check_merge(run, reference, tmp_path):
+    """`fleet recover --merge`: one log, the primary's salvaged part and the standby's, no
+    message twice that neither log had twice; the same mission."""
+    from collections import Counter
+
+    from fleet.recording import read_log
+    from tools.cli import main
+
+    out = tmp_path / "merged.mcap"
+    assert main(["recover", "--merge", str(run.log), str(run.standby_log), "-o", str(out)]) == 0
+    merged, p, s = (Counter((m.topic, m.data) for m in read_log(f).messages) for f in (out, run.log, run.standby_log))
+    assert merged == p | s  # each message as often as the log that has it most often
+    assert not read_log(run.log).complete  # the primary's was salvaged (killed: no footer)
+    assert same_mission(reference.log, out) == []
 
 
 @pytest.mark.slow
@@ -218,3 +236,54 @@ def test_fleet_mission_standby_survives_kill_in_start_up(office, reference, tmp_
     assert same_mission(reference.log, slog) == []
     replay = subprocess.run([sys.executable, "-m", "tools.cli", "replay", str(slog)], capture_output=True, text=True, check=True).stdout
     assert "takeover: standby" in replay
+
+
+@pytest.fixture(scope="module")
+def robot_process():
+    """A robot agent's process object on a real (unconnected) Zenoh session, joined to a
+    mission from its scenario message: what `fleet robot` runs, items fed by hand."""
+    from basestation.node import BaseStation
+    from fleet.transport import Bus, TransportConfig
+    from robot_agent.node import AgentConfig, RobotAgent
+    from robot_agent.run import RobotConfig, RobotProcess
+
+    scn = random_office(3, seed=2)
+    rp = RobotProcess(RobotConfig("r0", "m"))
+    with Bus(TransportConfig()) as bus:
+        rp.bus, rp.mission = bus, "m"
+        rp.agent = RobotAgent(AgentConfig("r0", "m"))
+        rp.agent.on_scenario(decode(key_for("m", "scenario"), encode("fleet.Scenario", BaseStation(scn, "dpa-fmm", "m").scenario_msg())))
+        yield rp
+
+
+@settings(max_examples=60, deadline=None, database=None)
+@given(st.lists(st.tuples(st.integers(1, 4), st.integers(0, 30)), min_size=1, max_size=30))
+def test_robot_obeys_no_stale_term(robot_process, clocks):
+    """Clock ticks of mixed terms into a robot process: one of a term below the highest
+    seen is dropped and counted, never obeyed (its tick never reaches the agent); a tick
+    it has had already (re-sent after a takeover) is a repeat."""
+    from fleet.transport import Inbound
+
+    rp = robot_process
+    rp.fence.term, rp.fence.stale, rp.clock_seen = 1, 0, -1
+    high, last, stale, obeyed = 1, -1, 0, []
+    for term, tick in clocks:
+        msg = {"mission": "m", "tick": tick, "sim_time": tick * 0.5, "dt": 0.5, "stop": False, "term": term}
+        before = rp.clock_seen
+        assert rp._on_item(Inbound("put", key_for("m", "clock"), encode("fleet.Clock", msg))) is None
+        if term < high:
+            stale += 1
+            assert rp.clock_seen == before
+        else:
+            high = term
+            if tick > last:
+                last = tick
+                obeyed.append(tick)
+            assert rp.clock_seen == last
+    assert rp.fence.stale == stale and rp.fence.term == high
+    # a stale plan is never obeyed either
+    seq = rp.agent.seq
+    plan = {"mission": "m", "robot": "r0", "seq": seq + 1, "sim_time": 0.0, "algorithm": "dpa-fmm", "start": [1.0, 1.0], "legs": [], "relay_at": None,
+            "term": max(1, high - 1)}
+    rp._on_item(Inbound("put", key_for("m", "plan", "r0"), encode("fleet.Plan", plan)))
+    assert rp.agent.seq == (seq if high > 1 else seq + 1)
