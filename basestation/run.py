@@ -333,6 +333,11 @@ class BaseStationProcess:
             while item is not None:
                 self.handle(item)
                 item = bus.get(0.0)
+            if rep.late:
+                # What the primary's node was fed before it joined is gone: it could not carry
+                # the mission on exactly, so it does not pretend to stand by.
+                raise _Stop("this standby joined after the mission started: it cannot take over (start it before the mission: "
+                            "fleet basestation --expect-standby makes the primary wait for it)")
             if rep.started and t_start is None:
                 t_start = self.t_started = time.monotonic()
                 print(f"base station: standby: the mission started; following the primary (term {rep.term})", file=self.out, flush=True)

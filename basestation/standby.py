@@ -52,6 +52,7 @@ class Replica:
     node: BaseStation
     term: int = 1  # the highest term the primary published under
     started: bool = False  # mission_start seen
+    late: bool = False  # joined after the mission started (a clock or plan before mission_start): it cannot take over
     ended: str | None = None  # "done" or "aborted": the primary ended the mission
     stepped: bool = False  # the replica took the step of the primary's tick under way
     step_due: bool = False  # the primary's step showed, the replica's tick is not complete yet
@@ -120,6 +121,9 @@ class Replica:
     def _on_primary(self, kind: str, msg: dict) -> None:
         node = self.node
         if kind == "scenario":
+            return
+        if not self.started and (kind in ("clock", "plan", "refit") or (kind == "event" and msg["type"] not in ("mission_start", "robot_lost", "robot_rejoined"))):
+            self.late = True  # what the primary's node was fed before is gone: a recorder only
             return
         if kind == "event":
             typ = msg["type"]

@@ -15,8 +15,8 @@ generated offices:
   ratio of the base station's mission wall times (``fleet.result`` ``wall_s``), both
   measured in this run.
 
-Usage: python bench/failover.py [--planners dpa-fmm ...] [--seeds 10] [--goals 5]
-                                [--stops 10] [--cost-robots 30] [--json FILE]
+Usage: python bench/failover.py [--planners dpa-fmm ...] [--seeds 10] [--first-seed 0]
+                                [--goals 5] [--stops 10] [--cost-robots 30] [--json FILE]
 The machine may be loaded by other work: the timings say so next to them.
 """
 
@@ -72,6 +72,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--planners", nargs="+", choices=tuple(ALGORITHMS), default=list(ALGORITHMS))
     ap.add_argument("--seeds", type=int, default=10, help="generated offices per planner (seeds 0..N-1, default 10)")
+    ap.add_argument("--first-seed", type=int, default=0, help="start the seeds (and the SIGSTOP runs' seeds) here, to extend an earlier run (default 0)")
     ap.add_argument("--goals", type=int, default=5, help="goals per office (default 5)")
     ap.add_argument("--stops", type=int, default=10, help="SIGSTOP/SIGCONT runs (seeds 0..N-1, planner dpa-fmm; default 10)")
     ap.add_argument("--cost-robots", type=int, default=30, help="robots of the healthy mission the standby's cost is measured on (0: skip)")
@@ -83,7 +84,7 @@ def main(argv=None) -> int:
         d = Path(tmp)
         refs: dict = {}
         for alg in a.planners:
-            for seed in range(a.seeds):
+            for seed in range(a.first_seed, a.first_seed + a.seeds):
                 scn = _office(d, a.goals, seed)
                 ref = run_failover(scn, alg, d / f"ref-{alg}-{seed}")
                 refs[(alg, seed)] = (scn, ref)
@@ -95,7 +96,7 @@ def main(argv=None) -> int:
                 rows.append(row)
                 print(f"kill  {alg:<8} seed {seed}  tick {tick:4d}  exit {run.code}  complete {row['complete']}  same {row['same']}  "
                       f"kill->new tick {run.takeover_s if run.takeover_s is None else round(run.takeover_s, 3)} s", flush=True)
-        for seed in range(a.stops):
+        for seed in range(a.first_seed, a.first_seed + a.stops):
             alg = "dpa-fmm"
             scn, ref = refs.get((alg, seed)) or (None, None)
             if scn is None:

@@ -87,10 +87,12 @@ def _observe(obs, run: FailoverRun, tick: int, seen: int) -> tuple[int, int]:
 
 
 def run_failover(scenario: str, algorithm: str, workdir: Path, *, fault: str | None = None, at_tick: int = 0, die: str | None = None,
-                 lose: tuple[str, int] | None = None, standby: bool = True, pace: float = 0.0, timeout: float = 180.0) -> FailoverRun:
+                 lose: tuple[str, int] | None = None, standby: bool = True, pace: float = 0.0, timeout: float = 180.0,
+                 late_standby: int | None = None) -> FailoverRun:
     """One mission with ``fault`` ("kill" / "stop" / None) of the primary at tick ``at_tick``,
     its ``die`` hook, and ``lose`` = (robot, tick) killed. ``standby`` False: no standby (the
-    baseline of the standby's cost)."""
+    baseline of the standby's cost); ``late_standby``: the standby starts only once tick
+    ``late_standby`` is out (the primary does not wait for it)."""
     from fleet.scenario import load_scenario
 
     workdir.mkdir(parents=True, exist_ok=True)
@@ -109,11 +111,12 @@ def run_failover(scenario: str, algorithm: str, workdir: Path, *, fault: str | N
         procs.append(router)
         wait_listening(port, router, 60.0)
         with Watch(ep, mission, mode="client") as obs:
-            sb = _popen([py, "-m", "basestation", *common, "--log", str(slog), "--standby"], workdir / "standby.err") if standby else None
+            sb_args = [py, "-m", "basestation", *common, "--log", str(slog), "--standby"]
+            sb = _popen(sb_args, workdir / "standby.err") if standby and late_standby is None else None
             env = dict(os.environ)
             if die:
                 env["FLEET_TEST_DIE"] = die
-            base = _popen([py, "-m", "basestation", *common, "--log", str(log), *(["--expect-standby"] if standby else [])], workdir / "primary.err", env=env)
+            base = _popen([py, "-m", "basestation", *common, "--log", str(log), *(["--expect-standby"] if sb is not None else [])], workdir / "primary.err", env=env)
             procs += [p for p in (sb, base) if p is not None]
             robots = {f"r{i}": _popen([py, "-m", "robot_agent", "--id", f"r{i}", *net, "--mission", mission], workdir / f"r{i}.err") for i in range(n)}
             procs += list(robots.values())
@@ -124,6 +127,9 @@ def run_failover(scenario: str, algorithm: str, workdir: Path, *, fault: str | N
             seen_ev = 0
             while time.monotonic() < deadline:
                 tick, seen_ev = _observe(obs, run, tick, seen_ev)
+                if late_standby is not None and sb is None and tick >= late_standby:
+                    sb = _popen(sb_args, workdir / "standby.err")
+                    procs.append(sb)
                 if lose is not None and tick >= lose[1] and robots[lose[0]].poll() is None:
                     robots[lose[0]].kill()
                 if fault and run.fault_ns is None and tick >= at_tick:

@@ -287,3 +287,12 @@ def test_robot_obeys_no_stale_term(robot_process, clocks):
             "term": max(1, high - 1)}
     rp._on_item(Inbound("put", key_for("m", "plan", "r0"), encode("fleet.Plan", plan)))
     assert rp.agent.seq == (seq if high > 1 else seq + 1)
+
+
+@pytest.mark.slow
+def test_late_standby_refuses(office, tmp_path):
+    """A standby started after the mission began cannot carry it on exactly: it says so and
+    exits 1; the mission goes on without it."""
+    run = run_failover(str(office), "dpa-fmm", tmp_path, late_standby=5, pace=20.0)
+    assert run.primary_code == EXIT_OK, run.stderr
+    assert run.standby_code == 1 and "joined after the mission started" in run.stderr["standby"]
