@@ -25,6 +25,12 @@ EXIT_CODES = {EXIT_OK: "the mission ended (the base station's clock stopped)", 2
               EXIT_BASE_LOST: "base station lost: no standby took over within --takeover-timeout, then --base-timeout ran out (or no clock for 120 s)"}
 
 
+def _wall() -> str:
+    """The wall-clock stamp at the end of a line about the link: what a harness measures
+    detection times from (the mission time t leads the line, for people)."""
+    return f" [wall {time.time():.3f}]"
+
+
 def say(line: str) -> None:
     """One whole line on stderr in one write (robots sharing a terminal never mix lines)."""
     sys.stderr.write(line.rstrip("\n") + "\n")
@@ -194,7 +200,7 @@ class RobotProcess:
         self.waiting_since = self.waiting_since if agent.waiting else None
         if self.back is not None and now >= self.back[0]:
             x, y = agent.recovery["to"] if agent.recovery else agent.position(self.back[1])
-            say(f"{me}: back at its last connected point ({x:.2f}, {y:.2f}) at t = {self.back[1]:g} s; waiting for the base station")
+            say(f"{me}: back at its last connected point ({x:.2f}, {y:.2f}) at t = {self.back[1]:g} s; waiting for the base station{_wall()}")
             self.back = None
             self.base_lost_at = now  # --base-timeout counts from here
         if self.takeover_wait is not None and now - self.takeover_wait > cfg.takeover_timeout:
@@ -262,7 +268,7 @@ class RobotProcess:
                     # A standby follows the mission: it takes over under a higher term, and
                     # the clock goes on where it stopped. Nothing moves meanwhile (lockstep).
                     self.takeover_wait = time.monotonic()
-                    say(f"{me}: base station lost at t = {max(agent.last_t, 0.0):g} s; waiting up to {self.cfg.takeover_timeout:g} s for the standby to take over")
+                    say(f"{me}: base station lost at t = {max(agent.last_t, 0.0):g} s; waiting up to {self.cfg.takeover_timeout:g} s for the standby to take over{_wall()}")
                 else:
                     self._base_lost()
             elif change == "alive" and self.takeover_wait is not None:
@@ -278,7 +284,7 @@ class RobotProcess:
         """The base station is gone and no standby takes over: hold, or drive back (--recover back)."""
         me, agent, cfg = self.me, self.agent, self.cfg
         self.base_lost_at = time.monotonic()
-        say(f"{me}: base station lost at t = {max(agent.last_t, 0.0):g} s; holding position for up to {cfg.base_timeout:g} s")
+        say(f"{me}: base station lost at t = {max(agent.last_t, 0.0):g} s; holding position for up to {cfg.base_timeout:g} s{_wall()}")
         if agent.seq >= 0:
             # No clock while cut off: it drives back on its own wall clock at
             # the mission's pace (the sim time of the drive is its own motion).
