@@ -206,7 +206,7 @@ class BaseStationProcess:
             {"yaml": yaml.safe_dump(scenario_to_dict(self.scn), sort_keys=False), "mission": mission, "algorithm": self.cfg.algorithm, "seed": str(self.cfg.seed)},
         )
         pfx = f"fleet/{mission}/"
-        scen = encode("fleet.Scenario", node.scenario_msg())  # (of term 1, as the first primary's)
+        scen = self._scenario_bytes()  # (a standby's: of term 1, the bytes the primary's is)
         bus.subscribe(pfx + "robot/**")
         bus.subscribe(pfx + "base/**", remote_only=True)  # another base station's: a higher term, or the primary a standby follows
         bus.watch_liveliness(pfx + "alive/*")
@@ -216,7 +216,7 @@ class BaseStationProcess:
             print(f"base station: standby of mission {mission}, {node.n} robots, {self.cfg.algorithm}, log {self.log_path}", file=self.out, flush=True)
         else:
             self._serve()
-            bus.put(key_for(mission, "scenario"), self._scenario_bytes())
+            bus.put(key_for(mission, "scenario"), scen)
             print(f"base station: mission {mission}, {node.n} robots expected, {self.cfg.algorithm}, log {self.log_path}", file=self.out, flush=True)
         self.last_progress = time.monotonic()
 
