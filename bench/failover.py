@@ -92,10 +92,11 @@ def main(argv=None) -> int:
                 run = run_failover(scn, alg, d / f"kill-{alg}-{seed}", fault="kill", at_tick=tick)
                 diff = same_mission(ref.log, run.standby_log)
                 row = {"case": "kill", "planner": alg, "seed": seed, "tick": tick, "code": run.code, "complete": _complete(run),
-                       "same": not diff, "diff": diff, "takeover_s": run.takeover_s, "ref_code": ref.code}
+                       "same": not diff, "diff": diff, "takeover_s": run.takeover_s, "announce_s": run.announce_s, "ref_code": ref.code}
                 rows.append(row)
                 print(f"kill  {alg:<8} seed {seed}  tick {tick:4d}  exit {run.code}  complete {row['complete']}  same {row['same']}  "
-                      f"kill->new tick {run.takeover_s if run.takeover_s is None else round(run.takeover_s, 3)} s", flush=True)
+                      f"kill->new tick {run.takeover_s if run.takeover_s is None else round(run.takeover_s, 3)} s  "
+                      f"kill->takeover event {run.announce_s if run.announce_s is None else round(run.announce_s, 3)} s", flush=True)
         for seed in range(a.first_seed, a.first_seed + a.stops):
             alg = "dpa-fmm"
             scn, ref = refs.get((alg, seed)) or (None, None)
@@ -132,6 +133,8 @@ def main(argv=None) -> int:
           f"{sum(r['complete'] for r in kills)} of {len(kills)} ({len(a.planners)} planners x {a.seeds} seeds, {a.goals} goals) |")
     print(f"| ... trajectories, visits and metrics identical to the run without the fault | {sum(r['same'] for r in kills)} of {len(kills)} |")
     print(f"| kill -> first tick under the new term (target: median <= 0.3 s, max <= 1 s) | {_stats([r['takeover_s'] for r in kills if r['takeover_s'] is not None])} |")
+    print(f"| kill -> the takeover event (the standby leads; the tick then waits for the robots' answers to the tick under way) | "
+          f"{_stats([r['announce_s'] for r in kills if r.get('announce_s') is not None])} |")
     print(f"| SIGSTOP -> first tick under the new term (target <= lease {LEASE_S:g} s + 1 s) | {_stats([r['takeover_s'] for r in stops if r['takeover_s'] is not None])} |")
     print(f"| SIGSTOP/SIGCONT: old primary exits 6 (stepped down), no old-term message obeyed | "
           f"{sum(r['old_primary_code'] == 6 and r['same'] for r in stops)} of {len(stops)} |")

@@ -58,6 +58,13 @@ class FailoverRun:
     stderr: dict = field(default_factory=dict)  # process name -> its stderr
 
     @property
+    def announce_s(self) -> float | None:
+        """From the fault to the takeover event (the standby leading) [s]."""
+        if self.fault_ns is None or self.takeover is None:
+            return None
+        return (self.takeover["recv_ns"] - self.fault_ns) / 1e9
+
+    @property
     def takeover_s(self) -> float | None:
         """From the fault to the first tick under the new term [s]."""
         if self.fault_ns is None or self.first_new_tick_ns is None:
