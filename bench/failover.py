@@ -64,6 +64,17 @@ def _complete(run) -> bool:
     return run.code == 0 and {v.goal for v in ml.visits} == set(range(ml.n_goals))
 
 
+def _reference(scn: str, alg: str, d: Path):
+    """The mission without a fault; one where the standby took over all the same (the
+    loaded machine starved the primary past its lease: a real hang) is no reference, and is
+    run again (twice at most)."""
+    for k in range(3):
+        ref = run_failover(scn, alg, d / f"try{k}")
+        if ref.takeover is None and ref.primary_code == 0:
+            return ref, k
+    return ref, k
+
+
 def _stats(xs: list[float]) -> str:
     return f"median {statistics.median(xs):.3f} s, max {max(xs):.3f} s (n = {len(xs)})" if xs else "-"
 
@@ -86,7 +97,9 @@ def main(argv=None) -> int:
         for alg in a.planners:
             for seed in range(a.first_seed, a.first_seed + a.seeds):
                 scn = _office(d, a.goals, seed)
-                ref = run_failover(scn, alg, d / f"ref-{alg}-{seed}")
+                ref, retried = _reference(scn, alg, d / f"ref-{alg}-{seed}")
+                if retried:
+                    print(f"ref   {alg:<8} seed {seed}: {retried} reference run(s) had a takeover without a fault (the primary starved past its lease); run again", flush=True)
                 refs[(alg, seed)] = (scn, ref)
                 tick = random.Random(f"{alg}-{seed}").randrange(0, max(1, _last_visit_tick(ref.log)))
                 run = run_failover(scn, alg, d / f"kill-{alg}-{seed}", fault="kill", at_tick=tick)
@@ -102,7 +115,7 @@ def main(argv=None) -> int:
             scn, ref = refs.get((alg, seed)) or (None, None)
             if scn is None:
                 scn = _office(d, a.goals, seed)
-                ref = run_failover(scn, alg, d / f"ref-{alg}-{seed}")
+                ref, _ = _reference(scn, alg, d / f"ref-{alg}-{seed}")
             tick = random.Random(f"stop-{seed}").randrange(0, max(1, _last_visit_tick(ref.log)))
             run = run_failover(scn, alg, d / f"stop-{seed}", fault="stop", at_tick=tick)
             diff = same_mission(ref.log, run.standby_log)
