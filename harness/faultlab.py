@@ -60,6 +60,7 @@ from fleet.messages import decode
 from fleet.planning import PAPER_ALGORITHMS as ALGORITHMS  # the rotation of issue 11's cases: the paper's four
 from fleet.recording import read_log
 from fleet.scenario import Scenario, scenario_from_dict, scenario_to_dict
+from robot_agent.run import WALL_ENV
 
 from .netlab import Star
 from .procs import Watch, processes_named, reap, wait_listening, wait_scenario
@@ -117,7 +118,8 @@ def _recovering(obs: Watch, robot: str) -> bool:
 def _spawn(args, out: Path) -> subprocess.Popen:
     f = open(out, "w")
     try:
-        return subprocess.Popen(args, stdout=f, stderr=subprocess.STDOUT, preexec_fn=die_with_parent)
+        # the robots' lines about the link end with their wall time, which detect_s and back_s are measured from
+        return subprocess.Popen(args, stdout=f, stderr=subprocess.STDOUT, preexec_fn=die_with_parent, env={**os.environ, WALL_ENV: "1"})
     finally:
         f.close()
 
@@ -329,7 +331,7 @@ def _read_the_log(run: FaultRun, lg, seen: list, outputs: dict, t_fault: int, t_
     if run.fault == "base-kill":
         lost_at = []
         for path in outputs.values():
-            m = re.search(r"base station lost at ([0-9.]+)", path.read_text())
+            m = re.search(r"base station lost at .*\[wall ([0-9.]+)\]", path.read_text())
             if m:
                 lost_at.append(float(m.group(1)) - t_fault / 1e9)
         run.detect_s = max(lost_at) if len(lost_at) == len(outputs) else None
@@ -344,7 +346,7 @@ def _read_the_log(run: FaultRun, lg, seen: list, outputs: dict, t_fault: int, t_
     run.recoveries = sum(1 for _, e in ev if e["type"] == "recovery")
     if run.fault == "shadow-cut":
         said = (workdir / f"{run.victim}.txt").read_text()
-        m = re.search(r"back at its last connected point .* at ([0-9.]+);", said)
+        m = re.search(r"back at its last connected point .*\[wall ([0-9.]+)\]", said)
         run.back_s = float(m.group(1)) - t_fault / 1e9 if m else None
         m = re.search(r"driving back [0-9.]+ m to its last connected point \(([0-9.]+) s at pace ([0-9.]+)\)", said)
         run.drive_s = float(m.group(1)) / float(m.group(2)) if m else None
