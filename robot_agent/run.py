@@ -23,7 +23,8 @@ __all__ = ["RobotConfig", "RobotProcess", "run", "EXIT_OK", "EXIT_BASE_LOST", "E
 EXIT_OK = 0
 EXIT_NO_MISSION = 3  # no base station answered
 EXIT_BASE_LOST = 4  # the base station went away (and no standby took over in time); the robot held its position
-EXIT_CODES = {EXIT_OK: "the mission ended (the base station's clock stopped)", 2: "usage error", EXIT_NO_MISSION: "no mission (no base station answered)",
+EXIT_CODES = {EXIT_OK: "the mission ended (the base station's clock stopped)", 1: "several missions on the network and no --mission (it names them)",
+              2: "usage error: bad arguments, nothing started", EXIT_NO_MISSION: "no mission (no base station answered)",
               EXIT_BASE_LOST: "base station lost: no standby took over within --takeover-timeout, then --base-timeout ran out (or no clock for 120 s)"}
 
 

@@ -13,6 +13,7 @@ import yaml
 
 from fleet.experiment import BOUND, ROW_FIELDS
 from fleet.generate import random_office
+from fleet.names import FEW_ROBOTS
 from fleet.planning import ALGORITHMS
 from fleet.scenario import scenario_to_dict
 from tools.cli import main
@@ -115,8 +116,9 @@ def test_plan_one_algorithm_writes_one_object(planned, tmp_path, capsys):
 
 
 def test_plan_all_with_fewer_robots_writes_the_results_document(tmp_path, capsys):
-    """--algorithm all with fewer robots than goals: only DPA-FMM plans it, and the file
-    is still {"version": 1, "results": [...]} (docs/contracts.md; it was the bare object)."""
+    """--algorithm all with fewer robots than goals: only the planners that can plan it
+    (DPA-FMM, chain-vrp) do, and the file is still {"version": 1, "results": [...]}
+    (docs/contracts.md; with one planner left it was the bare object)."""
     d = scenario_to_dict(random_office(4, 0, width=30.0, height=20.0, resolution=0.5))
     d["robots"] = [d["base_station"]] * 3
     scn, out = tmp_path / "few.yaml", tmp_path / "few.json"
@@ -125,9 +127,10 @@ def test_plan_all_with_fewer_robots_writes_the_results_document(tmp_path, capsys
     assert "fmm needs one robot per goal" in capsys.readouterr().out
     doc = json.loads(out.read_text())
     assert set(doc) == {"version", "results"} and doc["version"] == 1
-    (r,) = doc["results"]
-    assert r["algorithm"] == "dpa-fmm" and r["scenario"] == d["name"] and len(r["robots"]) == 3
-    assert sorted(v["goal"] for rob in r["robots"] for v in rob["visits"]) == [0, 1, 2, 3]
+    assert [r["algorithm"] for r in doc["results"]] == [a for a in ALGORITHMS if a in FEW_ROBOTS]
+    for r in doc["results"]:
+        assert r["scenario"] == d["name"] and len(r["robots"]) == 3
+        assert sorted(v["goal"] for rob in r["robots"] for v in rob["visits"]) == [0, 1, 2, 3]
 
 
 # ------------------------------------------------------------------ bad input

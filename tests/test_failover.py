@@ -200,9 +200,9 @@ def test_exit_codes_documented():
 
     for cmd, codes in (("basestation", EXIT_CODES), ("mission", EXIT_CODES), ("robot", ROBOT_EXIT_CODES)):
         out = subprocess.run([sys.executable, "-m", "tools.cli", cmd, "--help"], capture_output=True, text=True, cwd=ROOT, check=True).stdout
-        flat = " ".join(out.split())
+        flat = "".join(out.split())  # argparse wraps the epilog, at hyphens too ("--base-\ntimeout")
         for code, what in codes.items():
-            assert f"{code} {' '.join(what.split())}" in flat, (cmd, code)
+            assert f"{code}{''.join(what.split())}" in flat, (cmd, code)
     assert "stepped down" in " ".join(readme.split()) and "--takeover-timeout" in readme and "--standby" in readme
 
 

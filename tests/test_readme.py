@@ -22,6 +22,7 @@ from pathlib import Path
 
 import pytest
 
+from fleet.planning import ALGORITHMS
 from tools.cli import build_parser, main
 
 README = Path(__file__).resolve().parent.parent / "README.md"
@@ -105,7 +106,7 @@ def test_the_quick_readme_examples_run(tmp_path, monkeypatch):
         ran.append(argv[:2])
     assert ["scenario", "new"] in ran and ["plan", "office.yaml"] in ran
     doc = json.loads((tmp_path / "plan.json").read_text())
-    assert doc["version"] == 1 and [r["algorithm"] for r in doc["results"]] == ["fmm", "ca-fmm", "dp-fmm", "dpa-fmm"]
+    assert doc["version"] == 1 and [r["algorithm"] for r in doc["results"]] == list(ALGORITHMS)
 
 
 def _inline_commands(text: str) -> list[list[str]]:

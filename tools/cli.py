@@ -338,10 +338,8 @@ def _exit_codes_help() -> str:
 
 
 def _robot_exit_codes_help() -> str:
-    return (f"exit status: {robot_run.EXIT_OK} the mission ended; 1 several missions on the network and no --mission (it names them); "
-            f"{EXIT_USAGE} usage error: bad arguments, nothing started; {robot_run.EXIT_NO_MISSION} no mission found; "
-            f"{robot_run.EXIT_BASE_LOST} gave up on a lost base station (no standby took over within --takeover-timeout, then --base-timeout ran out); "
-            f"{EXIT_ROBOT_SILENT} (bridged with --ros2-robot) its real robot published no pose for a lease.")
+    codes = {**robot_run.EXIT_CODES, EXIT_ROBOT_SILENT: "(bridged with --ros2-robot) its real robot published no pose for a lease"}
+    return "exit status: " + "; ".join(f"{code} {what}" for code, what in sorted(codes.items())) + "."
 
 
 _RECOVER_HELP = ("what a robot does when it loses its link (the base station's liveliness gone, or its own coverage "
