@@ -29,7 +29,7 @@ from fleet.refit import RefitConfig
 from fleet.scenario import Scenario, load_scenario
 from fleet.transport import free_port
 
-__all__ = ["LaunchConfig", "check_launch", "launch", "launch_with_standby", "spawn_robot", "spawn_base", "spawn_router", "standby_log", "stop_all", "wait_listening"]
+__all__ = ["LaunchConfig", "check_launch", "launch", "launch_with_standby", "spawn_robot", "spawn_base", "spawn_router", "standby_foxglove", "standby_log", "stop_all", "wait_listening"]
 
 _PR_SET_PDEATHSIG = 1
 
@@ -180,6 +180,14 @@ def standby_log(log: str) -> str:
     return str(p.with_name(p.stem + "-standby" + (p.suffix or ".mcap")))
 
 
+def standby_foxglove(address: str) -> str:
+    """The standby's live view (``--foxglove``) beside the primary's, on the next port:
+    it serves the whole mission from the standby's own stream, so a viewer of it sees the
+    takeover and what follows when the primary (and its view) are gone."""
+    host, port = foxglove_address(address)
+    return f"{host}:{port + 1 if port else 0}"
+
+
 def launch_with_standby(cfg: LaunchConfig, scn, mission: str, log: str, zc=(), fg=()) -> int:
     """A router process, the primary and a standby base station (its clients), the robots.
 
@@ -195,7 +203,8 @@ def launch_with_standby(cfg: LaunchConfig, scn, mission: str, log: str, zc=(), f
         robots: list[subprocess.Popen] = []
         try:
             wait_listening(port, router, timeout=60.0)
-            standby = spawn_base(cfg, port, mission, slog, extra=(*common, "--standby", "--quiet"), client=True)
+            sfg = ("--foxglove", standby_foxglove(cfg.foxglove)) if cfg.foxglove else ()
+            standby = spawn_base(cfg, port, mission, slog, extra=(*common, *sfg, "--standby", "--quiet"), client=True)
             # Its log file exists once it can take a SIGUSR1 (the primary gone) and is
             # about to join; the primary waits for its token anyway (--expect-standby).
             deadline = time.monotonic() + 120.0

@@ -68,6 +68,7 @@ class BaseConfig:
 
 
 _GRACE = 0.03  # [s] a standby takes in what is still in flight from the primary before it takes over
+_LIVE_WHAT = {False: "the mission", True: "the mission from the standby (it goes on after a takeover)"}  # --foxglove
 DIE_ENV = "FLEET_TEST_DIE"  # test hook: "tick=T,after=J" or "seq=S,after=J" (BaseStationProcess._maybe_die)
 
 
@@ -156,7 +157,7 @@ class BaseStationProcess:
         outcome = None
         with self.stop:
             try:
-                with live_view(cfg.foxglove, self.out) as live, ros2_live(cfg.ros2, self.out, name="fleet_base") as ros2, \
+                with live_view(cfg.foxglove, self.out, what=_LIVE_WHAT[cfg.standby]) as live, ros2_live(cfg.ros2, self.out, name="fleet_base") as ros2, \
                         Recorder(self.log_path) as rec, Bus(cfg.transport) as bus:
                     self.recorder = rec
                     self.rec = tee(tee(rec, live), ros2)  # the live views (if any) are fed every message the log gets

@@ -23,7 +23,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from basestation.run import EXIT_CODES, EXIT_OK, EXIT_STEPPED_DOWN
+from basestation.run import DIE_ENV, EXIT_CODES, EXIT_OK, EXIT_STEPPED_DOWN
 from fleet.fencing import Fence, term_of
 from fleet.generate import random_office
 from fleet.messages import MessageError, decode, encode, key_for
@@ -296,3 +296,35 @@ def test_late_standby_refuses(office, tmp_path):
     run = run_failover(str(office), "dpa-fmm", tmp_path, late_standby=5, pace=20.0)
     assert run.primary_code == EXIT_OK, run.stderr
     assert run.standby_code == 1 and "joined after the mission started" in run.stderr["standby"]
+
+
+@pytest.mark.slow
+def test_fleet_mission_standby_live_view_shows_the_takeover(office, tmp_path):
+    """`fleet mission --standby --foxglove P`: the primary serves P, the standby P + 1 from
+    its own stream, so when the primary dies mid-mission (and its view with it) a viewer
+    of P + 1 sees the takeover event and the mission going on."""
+    import os
+    import subprocess
+    import sys
+
+    from fleet.transport import free_port
+    from harness.foxglove_watch import Watch
+
+    port = free_port()
+    env = {**os.environ, DIE_ENV: "tick=8,after=2"}  # the primary kills itself mid-tick at tick 8
+    p = subprocess.Popen([sys.executable, "-m", "tools.cli", "mission", str(office), "-a", "dpa-fmm", "--standby", "--log", str(tmp_path / "m.mcap"),
+                          "--foxglove", str(port)], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    watch = Watch(f"ws://127.0.0.1:{port + 1}", wanted=lambda t: t == "/fleet/events", timeout=240).start()
+    try:
+        out, err = p.communicate(timeout=240)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+        watch.stop()
+    assert p.returncode == 0, err
+    assert f"ws://127.0.0.1:{port + 1}" in out and "from the standby" in out
+    assert "the standby carries on" in err
+    texts = [m.payload for m in watch.messages]
+    assert any(b"takeover" in t for t in texts), texts[-5:]
+    assert any(b"mission_done" in t or b"mission done" in t for t in texts), texts[-5:]
