@@ -674,13 +674,13 @@ def test_dp_relays_between_depths_shorten_the_chains(n, seed, monkeypatch):
     only for goals out of reach, and fewer in sum; every goal is still visited
     connected."""
     from fleet.mission import field_cache, problem_of
-    from fleet.planning import deploy, plan
+    from fleet.planning import links, plan
 
     scn = random_office(n, seed)
     cache = field_cache(scn)
     prob = problem_of(scn, cache.grid)
     with_hops = plan(prob, "dp-fmm", cache)
-    monkeypatch.setattr(deploy, "HOP_SAVING_MIN", 10**9)  # relays only where a goal is newly linked
+    monkeypatch.setattr(links, "HOP_SAVING_MIN", 10**9)  # relays only where a goal is newly linked
     without = plan(prob, "dp-fmm", cache)
     a, b = with_hops.diagnostics["goal_depth"], without.diagnostics["goal_depth"]
     assert min(a) >= 1 and min(b) >= 1

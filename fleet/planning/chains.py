@@ -10,7 +10,7 @@ for the order. This planner splits the three:
 1. **Relay structure: a tree of chains.** The link graph (both directions >= gamma,
    the paper's Sect. 2.2 rule and the same mean signal model the metrics judge) over
    the base station and the goals. Goals no chain reaches get relay positions, chosen
-   as DPA-FMM chooses them (:meth:`~fleet.planning.deploy._Deploy.choose_relays`: the
+   as DPA-FMM chooses them (:meth:`~fleet.planning.links.RelaySites.choose`: the
    candidate that links the most unreachable goals, else a chain extension towards the
    nearest), until every goal is linked or none can be. A min-hop tree (BFS from the
    base station; in each layer the parents by greedy set cover, so that as few nodes as
@@ -73,7 +73,7 @@ import numpy as np
 from ..errors import InfeasibleDeployment
 from ..fmm import path_length
 from .common import UNREACHABLE, FieldCache, Leg, PeerLeg, Plan, Planner, Problem, RobotPlan, hungarian, leg_coverage, peer_leg, point_tuples
-from .deploy import _Deploy
+from .links import LinkGraph, RelaySites
 
 __all__ = ["plan_chain_vrp", "SolverBudget", "SPAN_WEIGHT", "ROUTE_CAP", "CAP_PENALTY", "HOLD_SHARE", "relay_tree"]
 
@@ -154,36 +154,37 @@ def relay_tree(problem: Problem, pl: Planner, max_depth: int | None = None) -> t
     reaches. With ``max_depth``, goals deeper than it get relay positions that shorten
     their chains (linked to nodes at most ``max_depth`` - 2 hops out), while that helps."""
     G = len(problem.goals)
-    dep = _Deploy(problem, pl, "dpa")
+    graph = LinkGraph(problem)
+    sites = RelaySites(problem, pl, graph)
     nodes = list(range(G + 1))
     for _ in range(G + 1):
-        parent, depth = _bfs_tree(dep.A, dep.R, nodes)
+        parent, depth = _bfs_tree(graph.A, graph.R, nodes)
         U = [v for v in range(1, G + 1) if v not in depth]
         if not U:
             break
         S = sorted(depth)
-        chosen = dep.choose_relays(S, U, [problem.base], len(U))
+        chosen = sites.choose(S, U, [problem.base], len(U), held=())
         if not chosen:
             break
         for xy, _up in chosen:
-            nodes.append(dep.add_node(xy))
+            nodes.append(graph.add_node(xy))
     if max_depth is not None and max_depth >= 2:
         for _ in range(G + 1):
-            parent, depth = _bfs_tree(dep.A, dep.R, nodes)
+            parent, depth = _bfs_tree(graph.A, graph.R, nodes)
             deep = [v for v in range(1, G + 1) if depth.get(v, 0) > max_depth]
             if not deep:
                 break
             S = sorted(v for v, d in depth.items() if d <= max_depth - 2)
-            chosen = dep.choose_relays(S, deep, [problem.base], len(deep))
+            chosen = sites.choose(S, deep, [problem.base], len(deep), held=())
             if not chosen:
                 break
             before = sum(depth[v] for v in deep)
-            added = [dep.add_node(xy) for xy, _up in chosen]
-            _, d2 = _bfs_tree(dep.A, dep.R, nodes + added)
+            added = [graph.add_node(xy) for xy, _up in chosen]
+            _, d2 = _bfs_tree(graph.A, graph.R, nodes + added)
             if sum(d2[v] for v in deep) >= before:
                 break  # no shorter chain: the relays stay out of the tree
             nodes += added
-    parent, depth = _bfs_tree(dep.A, dep.R, nodes)
+    parent, depth = _bfs_tree(graph.A, graph.R, nodes)
     # Drop relays with no goal below them (repeat: a chain of such relays).
     while True:
         kids: dict[int, list[int]] = {}
@@ -199,7 +200,7 @@ def relay_tree(problem: Problem, pl: Planner, max_depth: int | None = None) -> t
     for v in sorted(parent):
         children.setdefault(parent[v], []).append(v)
     unserved = [v - 1 for v in range(1, G + 1) if v not in depth]
-    return _Tree([np.asarray(p, float) for p in dep.nodes], parent, depth, children), unserved
+    return _Tree([np.asarray(p, float) for p in graph.nodes], parent, depth, children), unserved
 
 
 def _phases(tree: _Tree, cap: int) -> tuple[list[list[int]], set[int]]:

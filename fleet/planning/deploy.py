@@ -69,75 +69,19 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from ..errors import InfeasibleDeployment
-from ..signal import linked, los_range, rss
+from ..signal import los_range
 from .common import UNREACHABLE, FieldCache, Leg, PeerLeg, Plan, Planner, Problem, RobotPlan, hungarian, leg_coverage, peer_leg, point_tuples
+from .links import HOP_SAVING_MIN, LinkGraph, RelaySites, min_hop_tree
 
 __all__ = ["dp_condition", "plan_dp_fmm", "plan_dpa_fmm", "best_order", "EXACT_ORDER_LIMIT", "OPEN_DETOUR", "REUSE_BOUND", "HOP_SAVING_MIN"]
 
 EXACT_ORDER_LIMIT = 8  # 8! = 40320 orders, evaluated at once with numpy in a few ms
-CANDIDATE_SPACING = 2.0  # [m] lattice of candidate relay positions
-CANDIDATE_CLEARANCE = 0.5  # [m] distance a candidate keeps from any wall cell
 OPEN_DETOUR = 1.5  # open tour length <= OPEN_DETOUR x direct cost to its farthest member
 REUSE_BOUND = 1.5  # DPA: a used robot's route <= REUSE_BOUND x the longest direct trip
-HOP_SAVING_MIN = 1  # DP: hops a relay between depths must save, summed over the goals it brings nearer
 _FRESH_TIE = 1e-3  # [m] DPA: ties go to robots already in use
 _OVER_BOUND = 1e9  # [m] cost of a task past REUSE_BOUND (taken only when nothing else can)
-
-
-def _candidates(problem: Problem) -> np.ndarray:
-    from scipy import ndimage
-
-    g = problem.grid
-    r = g.resolution
-    clear = ndimage.distance_transform_edt(~g.walls) * r
-    k = max(int(round(CANDIDATE_SPACING / r)), 1)
-    ii, jj = np.mgrid[k // 2 : g.shape[0] : k, k // 2 : g.shape[1] : k]
-    ok = clear[ii, jj] >= CANDIDATE_CLEARANCE + 0.5 * r
-    pts = g.center_of(ii[ok], jj[ok])
-    # Only candidates a robot can reach from the base station's region.
-    return pts
-
-
-def _components(adj: np.ndarray) -> list[list[int]]:
-    n = len(adj)
-    seen = np.zeros(n, bool)
-    comps = []
-    for s in range(n):
-        if seen[s]:
-            continue
-        stack = [s]
-        seen[s] = True
-        comp = []
-        while stack:
-            u = stack.pop()
-            comp.append(u)
-            for v in np.flatnonzero(adj[u] & ~seen):
-                seen[v] = True
-                stack.append(int(v))
-        comps.append(sorted(comp))
-    return comps
-
-
-def _hops(adj: np.ndarray) -> np.ndarray:
-    """(n, n) hop distances of a boolean adjacency matrix (inf where unreachable)."""
-    n = len(adj)
-    H = np.full((n, n), np.inf)
-    for s in range(n):
-        H[s, s] = 0.0
-        front = np.zeros(n, bool)
-        front[s] = True
-        seen = front.copy()
-        d = 0
-        while front.any():
-            d += 1
-            nxt = adj[front].any(axis=0) & ~seen
-            H[s, nxt] = d
-            seen |= nxt
-            front = nxt
-    return H
 
 
 # ----------------------------------------------------------------- visit order
@@ -204,8 +148,8 @@ class _Deploy:
         self.mode = mode
         self.G = len(problem.goals)
         N = len(problem.robots)
-        self.nodes: list[np.ndarray] = [problem.base] + [g for g in problem.goals]
-        self.A, self.R = self._links(np.asarray(self.nodes))
+        self.graph = LinkGraph(problem)
+        self.sites = RelaySites(problem, planner, self.graph)
         self.t_in: dict[int, float] = {0: 0.0}
         self.occupant: dict[int, int] = {}  # node -> robot standing on it
         self.held: set[int] = set()  # occupied nodes whose robot must stay
@@ -219,50 +163,19 @@ class _Deploy:
         self.route = [0.0] * N  # straight-line length of the route so far [m]
         self.primary: dict[int, int] = {}  # DP: goal node -> its robot
         self._hold: set[int] = set()  # nodes of this round that others hang from
-        self._K: np.ndarray | None = None  # candidate relay positions (candidates)
-        self._krss: dict[int, np.ndarray] = {}  # node -> RSS to every candidate (cand_rss)
         self.hop_relays = 0  # DP: relays placed between depths (hop_relay)
         self.before: list[PeerLeg] = []  # every leg planned so far, in planning order
         d = np.hypot(problem.goals[:, None, 0] - problem.robots[None, :, 0], problem.goals[:, None, 1] - problem.robots[None, :, 1])
         self.d_ref = float(d.min(axis=1).max()) if d.size else 0.0
 
-    # -- links ----------------------------------------------------------------
-    def _links(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n = len(pts)
-        iu, ju = np.triu_indices(n, 1)
-        R = np.full((n, n), -np.inf)
-        if len(iu):
-            v = rss(self.p.grid, self.p.signal, pts[iu], pts[ju])
-            R[iu, ju] = v
-            R[ju, iu] = v
-        return R >= self.p.signal.gamma_dbm, R
-
-    def add_node(self, xy: ArrayLike) -> int:
-        xy = np.asarray(xy, dtype=float)
-        old = np.asarray(self.nodes)
-        r = np.full(len(old), -np.inf)
-        r[:] = rss(self.p.grid, self.p.signal, old, np.broadcast_to(xy, old.shape))
-        n = len(old)
-        R = np.full((n + 1, n + 1), -np.inf)
-        R[:n, :n] = self.R
-        R[n, :n] = r
-        R[:n, n] = r
-        self.R = R
-        self.A = R >= self.p.signal.gamma_dbm
-        self.nodes.append(xy)
-        return n
-
     def hops_to_base(self, v: int) -> int:
         """Hops from node v in place to the base station along its tree parents."""
         d, guard = 0, 0
-        while v > 0 and v in self.parent_of and guard <= len(self.nodes):
+        while v > 0 and v in self.parent_of and guard <= len(self.graph.nodes):
             v = self.parent_of[v]
             d += 1
             guard += 1
         return d
-
-    def is_goal(self, v: int) -> bool:
-        return 1 <= v <= self.G
 
     def todo(self) -> list[int]:
         return [v for v in range(1, self.G + 1) if v not in self.visited and v not in self.unserved]
@@ -271,41 +184,7 @@ class _Deploy:
     def tree(self) -> tuple[dict[int, int], dict[int, int]]:
         """Min-hop tree from the nodes in place through the goals still to visit:
         (parent, depth) of each goal it reaches."""
-        in_place = sorted({0} | set(self.occupant))
-        todo = self.todo()
-        depth = {v: 0 for v in in_place}
-        parent: dict[int, int] = {}
-        frontier = in_place
-        d = 0
-        left = set(todo)
-        while frontier and left:
-            d += 1
-            nxt = sorted(v for v in left if self.A[frontier, v].any())
-            if not nxt:
-                break
-            for v in nxt:
-                depth[v] = d
-            # Parents by greedy set cover: every goal that becomes a parent must keep a
-            # robot standing, so use as few as possible. Nodes already occupied come
-            # first (held ones before free ones); a child's link to its parent is its
-            # strongest among them.
-            todo_v = set(nxt)
-            occupied = [u for u in frontier if u == 0 or u in self.occupant]
-            for v in sorted(todo_v):
-                ups = [u for u in occupied if self.A[u, v]]
-                if ups:
-                    parent[v] = max(ups, key=lambda u: (u == 0 or u in self.held, self.R[u, v], -u))
-            todo_v = {v for v in todo_v if v not in parent}
-            goal_parents = [u for u in frontier if u not in occupied]
-            while todo_v:
-                u = max(goal_parents, key=lambda u: (sum(1 for v in todo_v if self.A[u, v]), -u))
-                mine = sorted(v for v in todo_v if self.A[u, v])
-                for v in mine:
-                    parent[v] = u
-                todo_v -= set(mine)
-            left -= set(nxt)
-            frontier = nxt
-        return parent, {v: depth[v] for v in todo if v in depth}
+        return min_hop_tree(self.graph, self.occupant, self.held, self.todo())
 
     # -- legs -------------------------------------------------------------------
     def _relays(self, v: int, parent: dict[int, int]) -> tuple[int, ...]:
@@ -315,7 +194,7 @@ class _Deploy:
         :func:`~fleet.planning.common.leg_coverage`)."""
         chain: list[int] = []
         u, guard = parent.get(v, self.parent_of.get(v, 0)), 0
-        while u > 0 and guard <= len(self.nodes):
+        while u > 0 and guard <= len(self.graph.nodes):
             r = self.occupant.get(u)
             if r is not None and r not in chain:
                 chain.append(r)
@@ -335,7 +214,7 @@ class _Deploy:
             self.occupant.pop(held, None)
             self.node_of[r] = None
         for v in seq:
-            target = self.nodes[v]
+            target = self.graph.nodes[v]
             relays = self._relays(v, parent)
             src, stand = leg_coverage(self.p.base, self.before, r, relays)
             sources = point_tuples(src)
@@ -344,7 +223,7 @@ class _Deploy:
             travel = float(np.hypot(*np.diff(path, axis=0).T).sum()) / speed
             up = parent[v]
             depart = max(t, self.t_in[up] - travel)
-            kind = "visit" if self.is_goal(v) else "relay"
+            kind = "visit" if self.graph.is_goal(v) else "relay"
             k = len(self.before)
             self.robots[r].legs.append(Leg(path, depart, kind, v - 1 if kind == "visit" else None, "ca-fmm", sources, standing, k, relays))
             self.before.append(peer_leg(self.pl, r, k, path))
@@ -371,7 +250,7 @@ class _Deploy:
         for v, r in self.occupant.items():
             if v in self.held:
                 self.free_at[r] = None
-                self.robots[r].relay_at = self.nodes[v].copy()
+                self.robots[r].relay_at = self.graph.nodes[v].copy()
             else:
                 self.robots[r].relay_at = None
 
@@ -385,14 +264,14 @@ class _Deploy:
         todo = self.todo()
         for v in sorted(self.held):
             r = self.occupant.get(v)
-            if r is None or not self.is_goal(v) and not kids.get(v):
+            if r is None or not self.graph.is_goal(v) and not kids.get(v):
                 continue
             sub, stack = [], list(kids.get(v, []))
             while stack:
                 u = stack.pop()
                 sub.append(u)
                 stack.extend(kids.get(u, []))
-            if todo and self.A[np.ix_([v, *sub], todo)].any():
+            if todo and self.graph.A[np.ix_([v, *sub], todo)].any():
                 continue  # goals still to visit may hang from it or from below it
             if all(u in self.t_in for u in sub):
                 self.held.discard(v)
@@ -445,8 +324,8 @@ class _Deploy:
         relays: list[int] = []
         if unreached:
             S = sorted({0} | self.held | set(reached))
-            for xy, up in self.choose_relays(S, unreached, list(self.pos), len(unreached)):
-                v = self.add_node(xy)
+            for xy, up in self.sites.choose(S, unreached, list(self.pos), len(unreached), self.held):
+                v = self.graph.add_node(xy)
                 parent[v] = up if up >= 0 else relays[-up - 1]
                 relays.append(v)
         tasks = self.clusters(reached + relays, parent)
@@ -480,18 +359,15 @@ class _Deploy:
         if len(way) <= 1:
             return seq
         tail = [dest] if dest is not None else []
-        pts = np.vstack([self.pos[r][None, :], self.nodes_of(way + tail)])
+        pts = np.vstack([self.pos[r][None, :], self.graph.nodes_of(way + tail)])
         C = self.pl.cost(pts, pts)
         idx = best_order(C, 0, list(range(1, len(way) + 1)), len(way) + 1 if tail else None)
         return [way[i - 1] for i in idx] + tail
 
-    def nodes_of(self, vs: Iterable[int]) -> np.ndarray:
-        return np.asarray([self.nodes[v] for v in vs], dtype=float).reshape(-1, 2)
-
     def task_costs(self, pool: list[int], tasks: list[list[int]], parent: dict[int, int]) -> np.ndarray:
-        firsts = self.nodes_of([s[0] for s in tasks])
+        firsts = self.graph.nodes_of([s[0] for s in tasks])
         C = self.pl.cost(np.asarray([self.pos[r] for r in pool]), firsts)
-        lengths = [float(np.hypot(*np.diff(self.nodes_of(s), axis=0).T).sum()) if len(s) > 1 else 0.0 for s in tasks]
+        lengths = [float(np.hypot(*np.diff(self.graph.nodes_of(s), axis=0).T).sum()) if len(s) > 1 else 0.0 for s in tasks]
         for a, r in enumerate(pool):
             used = bool(self.robots[r].legs)
             for b, s in enumerate(tasks):
@@ -522,13 +398,13 @@ class _Deploy:
                 stack.extend(kids.get(w, []))
             return out
 
-        dests = [v for v in reached if kids.get(v) or not self.is_goal(v)]
+        dests = [v for v in reached if kids.get(v) or not self.graph.is_goal(v)]
         self._hold = set(dests)
         way = [v for v in reached if v not in self._hold]
         ids = sorted(set(reached) | {parent[v] for v in reached})
         pos = {v: i for i, v in enumerate(ids)}
-        C = self.pl.cost(self.nodes_of(ids), self.nodes_of(ids))
-        P = self.nodes_of(ids)
+        C = self.pl.cost(self.graph.nodes_of(ids), self.graph.nodes_of(ids))
+        P = self.graph.nodes_of(ids)
         E = np.hypot(P[:, None, 0] - P[None, :, 0], P[:, None, 1] - P[None, :, 1])
         starts = self.p.robots
         reach = np.hypot(P[:, None, 0] - starts[None, :, 0], P[:, None, 1] - starts[None, :, 1]).min(axis=1)
@@ -596,38 +472,10 @@ class _Deploy:
 
     def give_up(self, vs: Iterable[int]) -> None:
         for v in vs:
-            if self.is_goal(v):
+            if self.graph.is_goal(v):
                 self.unserved.add(v)
 
     # -- relays -------------------------------------------------------------------
-    def candidates(self) -> np.ndarray:
-        """(K, 2) [m] candidate relay positions reachable from the base station."""
-        if self._K is None:
-            K = _candidates(self.p)
-            self._K = K[self.pl._labels_of(K) == self.pl._labels_of(self.p.base[None, :])[0]]
-        return self._K
-
-    def cand_rss(self, v: int) -> np.ndarray:
-        """(K,) mean RSS [dBm] between every candidate and node v (cached per plan)."""
-        got = self._krss.get(v)
-        if got is None:
-            self.prefetch([v])
-            got = self._krss[v]
-        return got
-
-    def prefetch(self, vs: Iterable[int]) -> None:
-        """Compute :meth:`cand_rss` of the nodes ``vs`` not cached yet in one call (the
-        wall crossings of many segments at once cost a fraction of one call each; each
-        segment's count is its own, so the values are the same)."""
-        todo = sorted({int(v) for v in vs} - set(self._krss))
-        if not todo:
-            return
-        K = self.candidates()
-        P = np.vstack([np.broadcast_to(self.nodes[v], K.shape) for v in todo])
-        vals = rss(self.p.grid, self.p.signal, np.tile(K, (len(todo), 1)), P).reshape(len(todo), len(K))
-        for v, row in zip(todo, vals):
-            self._krss[v] = row
-
     def hop_relay(self, depth: dict[int, int]) -> bool:
         """DP-FMM, between depths (Sect. 2.2, Fig. 2(d), g1'): a robot that has done its
         primary goal moves to a relay position that links goals out of reach, or that
@@ -640,137 +488,18 @@ class _Deploy:
         todo = self.todo()
         if not pool or not todo or not any(d >= 2 for d in depth.values()) and len(depth) == len(todo):
             return False
-        K = self.candidates()
-        if not len(K):
-            return False
-        g = self.p.signal.gamma_dbm
-        H = _hops(self.A[np.ix_(todo, todo)])  # hops among the goals still to visit
-
-        def via(L: np.ndarray) -> np.ndarray:
-            """Depth of each todo goal through sources that link the goals L (.., n)."""
-            Hm = np.where(L[..., :, None], H, np.inf)
-            return 1.0 + Hm.min(axis=-2)
-
-        # Hops counted from the base station (n(x_g) of Sect. 2.2): a node in place is
-        # as many hops from it as its chain of tree parents.
         placed = sorted({0} | set(self.occupant))
-        self.prefetch(todo + placed)
-        da = np.array([self.hops_to_base(u) for u in placed], dtype=float)
-        D = {u: da[i] + via(self.A[u, todo]) for i, u in enumerate(placed)}
-        d_old = np.min([D[u] for u in placed], axis=0)
-        LK = np.column_stack([self.cand_rss(v) >= g for v in todo])  # (K, n)
-        DK = via(LK)  # (K, n): hops from the candidate
-        KP = np.column_stack([self.cand_rss(u) >= g for u in placed])  # (K, |placed|)
-        best = None
-        for r in pool:
-            q = self.node_of[r]
-            rest = [i for i, u in enumerate(placed) if u != q]
-            if not rest:
-                continue
-            d_rest = np.min([D[placed[i]] for i in rest], axis=0)
-            dk = np.where(KP[:, rest], da[rest][None, :], np.inf).min(axis=1) + 1.0  # (K,) the candidate's own hops
-            ok = np.isfinite(dk)
-            d_new = np.where(ok[:, None], np.minimum(d_rest[None, :], np.where(ok, dk, 0.0)[:, None] + DK), d_rest[None, :])
-            fin_old = np.isfinite(d_old)[None, :]
-            fin_new = np.isfinite(d_new)
-            lost = (fin_old & ~fin_new).any(axis=1)
-            newly = (~fin_old & fin_new).sum(axis=1)
-            both = fin_old & fin_new
-            saved = np.where(both, np.where(both, d_old[None, :], 0.0) - np.where(both, d_new, 0.0), 0.0).sum(axis=1)
-            good = ok & ~lost & ((newly > 0) | (saved >= HOP_SAVING_MIN))
-            if not good.any():
-                continue
-            disp = np.hypot(*(K - self.pos[r]).T)
-            for k in np.flatnonzero(good).tolist():
-                key = (-int(newly[k]), -float(saved[k]), float(disp[k]), r, int(k))
-                if best is None or key < best[0]:
-                    best = (key, r, int(k), rest)
-        if best is None:
+        hops = {u: self.hops_to_base(u) for u in placed}
+        got = self.sites.between_depths(pool, todo, placed, hops, self.pos, self.node_of, self.held)
+        if got is None:
             return False
-        _, r, k, rest = best
-        ups = [placed[i] for i in rest if KP[k, i]]
-        low = min(self.hops_to_base(u) for u in ups)
-        up = max((u for u in ups if self.hops_to_base(u) == low), key=lambda u: (u == 0 or u in self.held, float(self.cand_rss(u)[k]), -u))
-        v = self.add_node(K[k])
+        r, xy, up = got
+        v = self.graph.add_node(xy)
         self.run_task(r, [v], {v: up})
         self.held.add(v)
         self.refresh()
         self.hop_relays += 1
         return True
-
-    def choose_relays(self, S: list[int], U: list[int], robots_at: Sequence[ArrayLike], limit: int) -> list[tuple[np.ndarray, int]]:
-        """Relay positions for the goals ``U``, greedily, linked to the nodes ``S`` (or
-        to relays chosen before them): [(position, parent)], parent a node id, or
-        -1 - k for the k-th position of the list. See the module docstring, step 3."""
-        prob, pl = self.p, self.pl
-        K = self.candidates()
-        if not len(K) or not U or limit < 1:
-            return []
-        self.prefetch(list(S) + list(U))
-        linkS = np.zeros(len(K), bool)
-        par = np.full(len(K), -1)
-        best_r = np.full(len(K), -np.inf)
-        for s in S:
-            rs = self.cand_rss(s)
-            ok = rs >= prob.signal.gamma_dbm
-            pref = rs + np.where(s == 0 or s in self.held, 1e3, 0.0)
-            better = ok & (pref > best_r)
-            par[better] = s
-            best_r[better] = pref[better]
-            linkS |= ok
-        LU = np.zeros((len(K), len(U)), bool)
-        for c, u in enumerate(U):
-            LU[:, c] = self.cand_rss(u) >= prob.signal.gamma_dbm
-        AU = self.A[np.ix_(U, U)]
-        H = _hops(AU)
-        near = np.min([np.hypot(*(K - np.asarray(p)).T) for p in robots_at], axis=0)
-        chosen: list[tuple[np.ndarray, int]] = []
-        left = list(range(len(U)))
-        dist_to_U = None
-        for _ in range(limit):
-            if not left:
-                break
-            comps = _components(AU[np.ix_(left, left)])
-            M = np.zeros((len(left), len(comps)), bool)
-            for ci, comp in enumerate(comps):
-                M[comp, ci] = True
-            touched = (LU[:, left].astype(np.int32) @ M.astype(np.int32)) > 0
-            gain = touched.astype(np.int32) @ np.array([len(c) for c in comps])
-            gain = np.where(linkS, gain, -1)
-            if gain.max() > 0:
-                # Among the candidates of most gain: most hops saved (a goal it links
-                # directly is one hop from a node in place, the others of its group as
-                # many hops further as they are from those), then the nearest robot.
-                best = np.flatnonzero(gain == gain.max())
-                Hl = H[np.ix_(left, left)]
-                direct = LU[np.ix_(best, np.asarray(left, dtype=np.intp))]
-                hop = np.where(direct[:, :, None], Hl[None, :, :], np.inf).min(axis=1) + 1.0
-                saved = np.where(np.isfinite(hop), len(left) + 1.0 - hop, 0.0).sum(axis=1)
-                k = int(best[np.lexsort((near[best], -saved))[0]])
-                newly: set[int] = set()
-                for ci in np.flatnonzero(touched[k]).tolist():
-                    newly.update(left[i] for i in comps[ci])
-            else:
-                # Chain extension towards the nearest unreachable goal.
-                if dist_to_U is None or dist_to_U[1] != tuple(left):
-                    fields = [pl.plain_field(self.nodes[U[c]]) for c in left]
-                    dmin = np.min(fields, axis=0)
-                    i, j = prob.grid.cell_of(K)
-                    dist_to_U = (dmin[i, j], tuple(left))
-                d = np.where(linkS, dist_to_U[0], np.inf)
-                k = int(np.argmin(d))
-                placed = [self.nodes[s] for s in S] + [c[0] for c in chosen]
-                current = min(float(dist_to_U[0][int(np.argmin(np.hypot(*(K - s).T)))]) for s in placed)
-                if not np.isfinite(d[k]) or d[k] >= current - 1e-6:
-                    break
-                newly = set()
-            chosen.append((K[k].copy(), int(par[k])))
-            lk = linked(prob.grid, prob.signal, K, np.broadcast_to(K[k], K.shape))
-            fresh = lk & ~linkS
-            par[fresh] = -len(chosen)
-            linkS |= lk
-            left = [c for c in left if c not in newly]
-        return chosen
 
     def place_relays(self, U: list[int]) -> bool:
         """Relay positions for the goals ``U`` no node in place reaches, served by the
@@ -784,14 +513,14 @@ class _Deploy:
             # of the goal nearest to the base station goes ahead as the first relay and
             # its goal passes to a robot freed later.
             waiting = sorted((g for g, r in self.primary.items() if not self.robots[r].legs),
-                             key=lambda g: (float(np.hypot(*(self.nodes[g] - self.p.base))), g))
+                             key=lambda g: (float(np.hypot(*(self.graph.nodes[g] - self.p.base))), g))
             if waiting:
                 r = self.primary.pop(waiting[0])
                 pool = [r]
         if not pool:
             return False
         S = sorted({0} | {v for v in self.occupant if self.occupant[v] not in pool or v in self.held})
-        chosen = self.choose_relays(S, U, [self.pos[r] for r in pool], len(pool))
+        chosen = self.sites.choose(S, U, [self.pos[r] for r in pool], len(pool), self.held)
         held_parents = {self.occupant.get(up) for _, up in chosen if up > 0}
         movers = [r for r in pool if r not in held_parents]
         if not chosen or not movers:
@@ -807,7 +536,7 @@ class _Deploy:
         for b, (xy, up) in enumerate(chosen):
             if b not in take or (up < 0 and -up - 1 >= len(ids)):
                 break
-            v = self.add_node(xy)
+            v = self.graph.add_node(xy)
             ids.append(v)
             parent = {v: up if up >= 0 else ids[-up - 1]}
             self.run_task(take[b], [v], parent)
@@ -861,7 +590,7 @@ def _plan(problem: Problem, mode: str, cache: FieldCache | None = None) -> Plan:
             dep.give_up(U)
             break
     unserved = tuple(sorted(v - 1 for v in dep.unserved))
-    n = len(dep.nodes)
+    n = len(dep.graph.nodes)
     tree_parent = [-1] + [dep.parent_of.get(v, -2) for v in range(1, n)]
     tdepth = [0] * n
     for v in range(1, n):
@@ -872,7 +601,7 @@ def _plan(problem: Problem, mode: str, cache: FieldCache | None = None) -> Plan:
             guard += 1
         tdepth[v] = d if v in dep.parent_of else -1
     # Relay positions a robot reached (a DPA-FMM proposal no robot was left for is not one).
-    relays = np.asarray([dep.nodes[v] for v in range(G + 1, n) if v in dep.t_in], dtype=float).reshape(-1, 2)
+    relays = np.asarray([dep.graph.nodes[v] for v in range(G + 1, n) if v in dep.t_in], dtype=float).reshape(-1, 2)
     diag = {
         "dp_condition": dp_condition(problem, pl),
         "relay_positions": int(len(relays)),
