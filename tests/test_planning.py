@@ -16,8 +16,8 @@ from fleet.generate import random_office
 from fleet.grid import free_components
 from fleet.mission import field_cache, problem_of, run_mission
 from fleet.planning import ALGORITHMS
+from fleet.planning.clusters import EXACT_ORDER_LIMIT, best_order
 from fleet.planning.common import Planner, eq4_cost
-from fleet.planning.deploy import EXACT_ORDER_LIMIT, best_order
 from fleet.report import dumps, result_to_dict
 from fleet.scenario import build_grid, scenario_from_dict, scenario_to_dict
 from fleet.signal import linked

@@ -59,77 +59,31 @@ station (Alg. 2 l.8: "r_l is the relay of the goals of s_i"; see
 the robots standing at nodes as obstacles. The baseline CA-FMM, without a deployment planner, uses every teammate's
 trajectory instead. Hence at each goal's visit instant the chain of tree links to the base
 station is in place, which is what ``goal_link`` measures.
+
+The parts: the link graph, the min-hop tree and where relays go (``HOP_SAVING_MIN``,
+the candidate lattice) are :mod:`fleet.planning.links`; the clustering and visit
+order (``OPEN_DETOUR``, ``EXACT_ORDER_LIMIT``, ``REUSE_BOUND``) :mod:`fleet.planning.clusters`;
+this module runs the rounds over them.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
 
 from ..errors import InfeasibleDeployment
 from ..signal import los_range
+from .clusters import REUSE_BOUND, Clustering, longest_direct_trip
 from .common import UNREACHABLE, FieldCache, Leg, PeerLeg, Plan, Planner, Problem, RobotPlan, hungarian, leg_coverage, peer_leg, point_tuples
-from .links import HOP_SAVING_MIN, LinkGraph, RelaySites, min_hop_tree
+from .links import LinkGraph, RelaySites, min_hop_tree
 
-__all__ = ["dp_condition", "plan_dp_fmm", "plan_dpa_fmm", "best_order", "EXACT_ORDER_LIMIT", "OPEN_DETOUR", "REUSE_BOUND", "HOP_SAVING_MIN"]
+__all__ = ["dp_condition", "plan_dp_fmm", "plan_dpa_fmm"]
 
-EXACT_ORDER_LIMIT = 8  # 8! = 40320 orders, evaluated at once with numpy in a few ms
-OPEN_DETOUR = 1.5  # open tour length <= OPEN_DETOUR x direct cost to its farthest member
-REUSE_BOUND = 1.5  # DPA: a used robot's route <= REUSE_BOUND x the longest direct trip
 _FRESH_TIE = 1e-3  # [m] DPA: ties go to robots already in use
 _OVER_BOUND = 1e9  # [m] cost of a task past REUSE_BOUND (taken only when nothing else can)
-
-
-# ----------------------------------------------------------------- visit order
-
-
-def _order_cost(C: np.ndarray, start: int, seq: Sequence[int], end: int | None) -> float:
-    c = C[start, seq[0]] + sum(C[a, b] for a, b in zip(seq[:-1], seq[1:]))
-    if end is not None:
-        c += C[seq[-1], end]
-    return float(c)
-
-
-def best_order(C: np.ndarray, start: int, way: list[int], end: int | None) -> list[int]:
-    """Order of the waypoints ``way`` from ``start`` (to ``end``, if given) of least
-    total cost under the matrix C. Exact up to EXACT_ORDER_LIMIT waypoints; above,
-    nearest neighbour followed by 2-opt (a local optimum, not guaranteed best)."""
-    k = len(way)
-    if k <= 1:
-        return list(way)
-    w = np.asarray(way)
-    if k <= EXACT_ORDER_LIMIT:
-        perms = np.array(list(itertools.permutations(range(k))), dtype=np.int64)
-        seq = w[perms]
-        tot = C[start, seq[:, 0]] + C[seq[:, :-1], seq[:, 1:]].sum(axis=1)
-        if end is not None:
-            tot = tot + C[seq[:, -1], end]
-        return [int(x) for x in seq[int(np.argmin(tot))]]
-    rest = list(way)
-    order = []
-    cur = start
-    while rest:
-        nxt = min(rest, key=lambda v: (C[cur, v], v))
-        order.append(nxt)
-        rest.remove(nxt)
-        cur = nxt
-    improved = True
-    rounds = 0
-    while improved and rounds < 50:
-        improved = False
-        rounds += 1
-        best = _order_cost(C, start, order, end)
-        for a in range(k - 1):
-            for b in range(a + 1, k):
-                cand = order[:a] + order[a : b + 1][::-1] + order[b + 1 :]
-                c = _order_cost(C, start, cand, end)
-                if c < best - 1e-9:
-                    order, best, improved = cand, c, True
-    return order
 
 
 # ----------------------------------------------------------------- the rounds
@@ -165,8 +119,8 @@ class _Deploy:
         self._hold: set[int] = set()  # nodes of this round that others hang from
         self.hop_relays = 0  # DP: relays placed between depths (hop_relay)
         self.before: list[PeerLeg] = []  # every leg planned so far, in planning order
-        d = np.hypot(problem.goals[:, None, 0] - problem.robots[None, :, 0], problem.goals[:, None, 1] - problem.robots[None, :, 1])
-        self.d_ref = float(d.min(axis=1).max()) if d.size else 0.0
+        self.d_ref = longest_direct_trip(problem)
+        self.clustering = Clustering(problem, planner, self.graph)
 
     def hops_to_base(self, v: int) -> int:
         """Hops from node v in place to the base station along its tree parents."""
@@ -328,7 +282,7 @@ class _Deploy:
                 v = self.graph.add_node(xy)
                 parent[v] = up if up >= 0 else relays[-up - 1]
                 relays.append(v)
-        tasks = self.clusters(reached + relays, parent)
+        tasks, self._hold = self.clustering.clusters(reached + relays, parent)
         pending = list(tasks)
         for _ in range(len(tasks) + len(self.robots) + 2):
             if not pending:
@@ -345,24 +299,12 @@ class _Deploy:
                 if C[a, b] >= UNREACHABLE:
                     continue
                 r = pool[a]
-                self.run_task(r, self.ordered(r, ready[b]), parent)
+                self.run_task(r, self.clustering.ordered(self.pos[r], ready[b], self._hold), parent)
                 done.append(id(ready[b]))
             if not done:
                 break
             pending = [s for s in pending if id(s) not in done]
         self.give_up([v for s in pending for v in s])
-
-    def ordered(self, r: int, seq: list[int]) -> list[int]:
-        """The cluster's visit order of least eq. 4 cost from robot r's position."""
-        dest = seq[-1] if seq[-1] in self._hold else None
-        way = seq[:-1] if dest is not None else list(seq)
-        if len(way) <= 1:
-            return seq
-        tail = [dest] if dest is not None else []
-        pts = np.vstack([self.pos[r][None, :], self.graph.nodes_of(way + tail)])
-        C = self.pl.cost(pts, pts)
-        idx = best_order(C, 0, list(range(1, len(way) + 1)), len(way) + 1 if tail else None)
-        return [way[i - 1] for i in idx] + tail
 
     def task_costs(self, pool: list[int], tasks: list[list[int]], parent: dict[int, int]) -> np.ndarray:
         firsts = self.graph.nodes_of([s[0] for s in tasks])
@@ -382,93 +324,6 @@ class _Deploy:
                 elif self.route[r] + float(np.hypot(*(firsts[b] - self.pos[r]))) + lengths[b] > REUSE_BOUND * self.d_ref:
                     C[a, b] += _OVER_BOUND
         return C
-
-    def clusters(self, reached: list[int], parent: dict[int, int]) -> list[list[int]]:
-        """Eq. 5 clustering of the goals a round reaches into visit sequences."""
-        kids: dict[int, list[int]] = {}
-        for v in reached:
-            kids.setdefault(parent[v], []).append(v)
-
-        def below(u: int) -> list[int]:
-            out: list[int] = []
-            stack = list(kids.get(u, []))
-            while stack:
-                w = stack.pop()
-                out.append(w)
-                stack.extend(kids.get(w, []))
-            return out
-
-        dests = [v for v in reached if kids.get(v) or not self.graph.is_goal(v)]
-        self._hold = set(dests)
-        way = [v for v in reached if v not in self._hold]
-        ids = sorted(set(reached) | {parent[v] for v in reached})
-        pos = {v: i for i, v in enumerate(ids)}
-        C = self.pl.cost(self.graph.nodes_of(ids), self.graph.nodes_of(ids))
-        P = self.graph.nodes_of(ids)
-        E = np.hypot(P[:, None, 0] - P[None, :, 0], P[:, None, 1] - P[None, :, 1])
-        starts = self.p.robots
-        reach = np.hypot(P[:, None, 0] - starts[None, :, 0], P[:, None, 1] - starts[None, :, 1]).min(axis=1)
-        budget = REUSE_BOUND * self.d_ref
-
-        def route(l: int, seq: list[int], end: int | None) -> tuple[float, list[int]]:
-            """Straight-line route from the nearest start through l, seq (in the
-            order of least eq. 4 cost) and end: what REUSE_BOUND bounds."""
-            order = best_order(C, pos[l], [pos[u] for u in seq], None if end is None else pos[end])
-            chain = [pos[l]] + order + ([] if end is None else [pos[end]])
-            return reach[pos[l]] + float(sum(E[a, b] for a, b in zip(chain[:-1], chain[1:]))), order
-
-        members: dict[int, list[int]] = {i: [] for i in dests}
-        open_groups: dict[int, list[int]] = {}
-        joins = []
-        for p in way:
-            l = parent[p]
-            cand = [i for i in below(l) if i in self._hold]
-            if cand:
-                det = [C[pos[l], pos[p]] + C[pos[p], pos[i]] - C[pos[l], pos[i]] for i in cand]
-                joins.append((float(min(det)), p, cand[int(np.argmin(det))]))
-            else:
-                open_groups.setdefault(l, []).append(p)
-        # Least detour first; a waypoint that would take its destination's route past
-        # the bound goes to the open tours of its link instead.
-        for _, p, i in sorted(joins):
-            if route(parent[i], members[i] + [p], i)[0] <= budget or not members[i] and route(parent[i], [p], i)[0] <= route(parent[p], [p], None)[0]:
-                members[i].append(p)
-            else:
-                open_groups.setdefault(parent[p], []).append(p)
-        tasks = []
-        for i in sorted(dests, key=lambda i: (len(below(i)) == 0, i)):
-            order = route(parent[i], members[i], i)[1]
-            tasks.append([ids[k] for k in order] + [i])
-        for l in sorted(open_groups):
-            tasks.extend(self._open_tours(C, pos, ids, l, open_groups[l], route, budget))
-        return tasks
-
-    @staticmethod
-    def _open_tours(
-        C: np.ndarray, pos: dict[int, int], ids: list[int], l: int, group: list[int], route: Callable[[int, list[int], int | None], tuple[float, list[int]]], budget: float
-    ) -> list[list[int]]:
-        """Split the waypoints of link l that have no destination into open tours from
-        l: each within OPEN_DETOUR x the direct cost to its farthest member, and its
-        straight-line route within the REUSE_BOUND budget."""
-        rest = sorted(group, key=lambda v: (-C[pos[l], pos[v]], v))
-        tours = []
-        while rest:
-            anchor = rest.pop(0)
-            tour = [anchor]
-            limit = OPEN_DETOUR * C[pos[l], pos[anchor]]
-            while rest:
-                best = None
-                for v in rest:
-                    length, order = route(l, tour + [v], None)
-                    c = _order_cost(C, pos[l], order, None)
-                    if c <= limit and length <= budget and (best is None or c < best[0]):
-                        best = (c, v)
-                if best is None:
-                    break
-                tour.append(best[1])
-                rest.remove(best[1])
-            tours.append([ids[k] for k in route(l, tour, None)[1]])
-        return tours
 
     def give_up(self, vs: Iterable[int]) -> None:
         for v in vs:
