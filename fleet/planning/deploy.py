@@ -69,203 +69,90 @@ this module runs the rounds over them.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
 
 from ..errors import InfeasibleDeployment
 from ..signal import los_range
-from .clusters import REUSE_BOUND, Clustering, longest_direct_trip
-from .common import UNREACHABLE, FieldCache, Leg, PeerLeg, Plan, Planner, Problem, RobotPlan, hungarian, leg_coverage, peer_leg, point_tuples
+from .clusters import Clustering
+from .common import UNREACHABLE, FieldCache, Plan, Planner, Problem, hungarian
 from .links import LinkGraph, RelaySites, min_hop_tree
+from .team import TeamSchedule
 
 __all__ = ["dp_condition", "plan_dp_fmm", "plan_dpa_fmm"]
-
-_FRESH_TIE = 1e-3  # [m] DPA: ties go to robots already in use
-_OVER_BOUND = 1e9  # [m] cost of a task past REUSE_BOUND (taken only when nothing else can)
 
 
 # ----------------------------------------------------------------- the rounds
 
 
 class _Deploy:
-    """State of one deployment plan while its rounds run (see the module docstring).
-
-    Nodes: 0 the base station, 1..G the goals, then the relay positions in the order
-    they are placed. ``t_in[v]``: time [s] node v is in place (its robot arrived).
-    """
+    """The rounds of one DP-FMM / DPA-FMM plan (see the module docstring): a thin
+    coordinator over the link graph and relay sites (:mod:`.links`), the clustering
+    (:mod:`.clusters`) and the team's schedule (:mod:`.team`)."""
 
     def __init__(self, problem: Problem, planner: Planner, mode: str):
         self.p = problem
         self.pl = planner
         self.mode = mode
-        self.G = len(problem.goals)
-        N = len(problem.robots)
         self.graph = LinkGraph(problem)
         self.sites = RelaySites(problem, planner, self.graph)
-        self.t_in: dict[int, float] = {0: 0.0}
-        self.occupant: dict[int, int] = {}  # node -> robot standing on it
-        self.held: set[int] = set()  # occupied nodes whose robot must stay
-        self.visited: set[int] = set()  # goal nodes done
-        self.unserved: set[int] = set()
-        self.parent_of: dict[int, int] = {}  # node -> tree parent when it was reached
-        self.robots = [RobotPlan(start=problem.robots[r].copy()) for r in range(N)]
-        self.pos = [problem.robots[r].copy() for r in range(N)]
-        self.free_at: list[float | None] = [0.0] * N  # None: standing as a relay
-        self.node_of: list[int | None] = [None] * N
-        self.route = [0.0] * N  # straight-line length of the route so far [m]
-        self.primary: dict[int, int] = {}  # DP: goal node -> its robot
-        self._hold: set[int] = set()  # nodes of this round that others hang from
-        self.hop_relays = 0  # DP: relays placed between depths (hop_relay)
-        self.before: list[PeerLeg] = []  # every leg planned so far, in planning order
-        self.d_ref = longest_direct_trip(problem)
         self.clustering = Clustering(problem, planner, self.graph)
+        self.team = TeamSchedule(problem, planner, self.graph, mode)
+        self.hop_relays = 0  # DP: relays placed between depths (hop_relay)
+        self.rounds = 0
 
-    def hops_to_base(self, v: int) -> int:
-        """Hops from node v in place to the base station along its tree parents."""
-        d, guard = 0, 0
-        while v > 0 and v in self.parent_of and guard <= len(self.graph.nodes):
-            v = self.parent_of[v]
-            d += 1
-            guard += 1
-        return d
-
-    def todo(self) -> list[int]:
-        return [v for v in range(1, self.G + 1) if v not in self.visited and v not in self.unserved]
-
-    # -- the tree ---------------------------------------------------------------
     def tree(self) -> tuple[dict[int, int], dict[int, int]]:
         """Min-hop tree from the nodes in place through the goals still to visit:
         (parent, depth) of each goal it reaches."""
-        return min_hop_tree(self.graph, self.occupant, self.held, self.todo())
+        return min_hop_tree(self.graph, self.team.occupant, self.team.held, self.team.todo())
 
-    # -- legs -------------------------------------------------------------------
-    def _relays(self, v: int, parent: dict[int, int]) -> tuple[int, ...]:
-        """The robots on node v's chain of links to the base station (its relays r_l of
-        Alg. 2 l.8, CA-FMM(x_j, x_j+1, tau_rl)): whose trajectories, with the base
-        station and every node a robot stands on, cover a leg to v (the rule of
-        :func:`~fleet.planning.common.leg_coverage`)."""
-        chain: list[int] = []
-        u, guard = parent.get(v, self.parent_of.get(v, 0)), 0
-        while u > 0 and guard <= len(self.graph.nodes):
-            r = self.occupant.get(u)
-            if r is not None and r not in chain:
-                chain.append(r)
-            u = parent.get(u, self.parent_of.get(u, 0))
-            guard += 1
-        return tuple(sorted(chain))
-
-    def run_task(self, r: int, seq: list[int], parent: dict[int, int]) -> None:
-        """Robot r visits the nodes ``seq`` in order, each no earlier than its parent is
-        in place, and stays on the last one."""
-        t = self.free_at[r]
-        assert t is not None
-        pos = self.pos[r]
-        speed = self.p.speed
-        held = self.node_of[r]
-        if held is not None:
-            self.occupant.pop(held, None)
-            self.node_of[r] = None
-        for v in seq:
-            target = self.graph.nodes[v]
-            relays = self._relays(v, parent)
-            src, stand = leg_coverage(self.p.base, self.before, r, relays)
-            sources = point_tuples(src)
-            standing = point_tuples(stand)
-            path = self.pl.leg_path(pos, target, "ca-fmm", sources, standing)
-            travel = float(np.hypot(*np.diff(path, axis=0).T).sum()) / speed
-            up = parent[v]
-            depart = max(t, self.t_in[up] - travel)
-            kind = "visit" if self.graph.is_goal(v) else "relay"
-            k = len(self.before)
-            self.robots[r].legs.append(Leg(path, depart, kind, v - 1 if kind == "visit" else None, "ca-fmm", sources, standing, k, relays))
-            self.before.append(peer_leg(self.pl, r, k, path))
-            self.route[r] += float(np.hypot(*(target - pos)))
-            t = depart + travel
-            self.t_in[v] = t
-            self.parent_of[v] = up
-            if up != 0:
-                self.held.add(up)
-            if kind == "visit":
-                self.visited.add(v)
-            pos = target
-        last = seq[-1]
-        if last in self._hold:
-            self.held.add(last)
-        self.pos[r] = pos.copy()
-        self.node_of[r] = last
-        self.occupant[last] = r
-        self.free_at[r] = t
-        self.refresh()
-
-    def refresh(self) -> None:
-        """Robots on held nodes stand as relays; the others are free."""
-        for v, r in self.occupant.items():
-            if v in self.held:
-                self.free_at[r] = None
-                self.robots[r].relay_at = self.graph.nodes[v].copy()
-            else:
-                self.robots[r].relay_at = None
-
-    def release(self) -> bool:
-        """Out of robots: take back relays whose dependants are all in place (the nodes
-        below them lose their link once they leave, so only now)."""
-        done = False
-        kids: dict[int, list[int]] = {}
-        for v, u in self.parent_of.items():
-            kids.setdefault(u, []).append(v)
-        todo = self.todo()
-        for v in sorted(self.held):
-            r = self.occupant.get(v)
-            if r is None or not self.graph.is_goal(v) and not kids.get(v):
-                continue
-            sub, stack = [], list(kids.get(v, []))
-            while stack:
-                u = stack.pop()
-                sub.append(u)
-                stack.extend(kids.get(u, []))
-            if todo and self.graph.A[np.ix_([v, *sub], todo)].any():
-                continue  # goals still to visit may hang from it or from below it
-            if all(u in self.t_in for u in sub):
-                self.held.discard(v)
-                self.free_at[r] = max([self.t_in[v]] + [self.t_in[u] for u in sub])
-                self.robots[r].relay_at = None
-                done = True
-        return done
-
-    def _waiting(self) -> set[int]:
-        """DP-FMM: robots whose primary goal is still to visit."""
-        return {r for g, r in self.primary.items() if g not in self.visited}
-
-    def pool(self) -> list[int]:
-        """Robots free for a task now."""
-        out = []
-        for r in range(len(self.robots)):
-            if self.free_at[r] is None:
-                continue
-            if self.mode == "dp" and r in self._waiting():
-                continue  # DP-FMM: its primary goal comes first
-            out.append(r)
-        return out
+    def run(self) -> None:
+        """Rounds until every goal is visited or given up."""
+        team, dp = self.team, self.mode == "dp"
+        for rounds in range(1, 3 * self.graph.G + 200):
+            self.rounds = rounds
+            U = team.todo()
+            if not U:
+                break
+            parent, depth = self.tree()
+            if dp and self.hop_relay(depth):
+                continue  # a relay moved in: the tree changes
+            reached = [v for v in U if v in depth]
+            if dp:
+                reached = [v for v in reached if depth[v] == 1]  # depth by depth (hop_relay between)
+            # A robot standing where this round's goals hang from stays there: it must not
+            # take another task of the round and leave before they are visited.
+            team.held |= {u for v, u in parent.items() if v in depth and u in team.occupant}
+            team.refresh()
+            if reached:
+                if dp:
+                    if not self.visit_dp(reached, parent, depth):
+                        team.give_up(reached)  # no robot can come for them: nothing would change
+                else:
+                    self.visit_dpa(reached, parent, [v for v in U if v not in depth])
+            elif not self.place_relays(U):
+                team.give_up(U)
+                break
 
     # -- a round's goals ---------------------------------------------------------
     def visit_dp(self, reached: list[int], parent: dict[int, int], depth: dict[int, int]) -> int:
-        self._hold = {parent[v] for v in reached}
+        team = self.team
+        team.round_hold = {parent[v] for v in reached}
         ran = 0
         # Goals whose robot went ahead as the first relay (see place_relays) come last,
         # when this round's robots are free: the nearest free robot takes each.
-        for v in sorted(reached, key=lambda v: (v not in self.primary, depth[v], v)):
-            if parent[v] not in self.t_in:
+        for v in sorted(reached, key=lambda v: (v not in team.primary, depth[v], v)):
+            if parent[v] not in team.t_in:
                 continue  # it hangs from one of those: a later round
-            r = self.primary.get(v)
+            r = team.primary.get(v)
             if r is None:
-                pool = self.pool() or (self.pool() if self.release() else [])
+                pool = team.pool_or_release()
                 if not pool:
                     continue  # a later round, when a robot is free
-                C = self.task_costs(pool, [[v]], parent)
+                C = team.task_costs(pool, [[v]], parent)
                 r = pool[int(np.argmin(C[:, 0]))]
-            self.run_task(r, [v], parent)
+            team.run_task(r, [v], parent)
             ran += 1
         return ran
 
@@ -275,115 +162,98 @@ class _Deploy:
         that they are destinations of clusters like the goals that others hang from
         (Fig. 2(f): {g4, g3, g2, g2'}); then the round's nodes are clustered (eq. 5) and
         served wave by wave."""
+        team = self.team
         relays: list[int] = []
         if unreached:
-            S = sorted({0} | self.held | set(reached))
-            for xy, up in self.sites.choose(S, unreached, list(self.pos), len(unreached), self.held):
+            S = sorted({0} | team.held | set(reached))
+            for xy, up in self.sites.choose(S, unreached, list(team.pos), len(unreached), team.held):
                 v = self.graph.add_node(xy)
                 parent[v] = up if up >= 0 else relays[-up - 1]
                 relays.append(v)
-        tasks, self._hold = self.clustering.clusters(reached + relays, parent)
+        tasks, team.round_hold = self.clustering.clusters(reached + relays, parent)
         pending = list(tasks)
-        for _ in range(len(tasks) + len(self.robots) + 2):
+        for _ in range(len(tasks) + len(team.robots) + 2):
             if not pending:
                 return
-            ready = [s for s in pending if all(parent[v] in self.t_in or _before(s, parent[v], v) for v in s)]
+            ready = [s for s in pending if all(parent[v] in team.t_in or _before(s, parent[v], v) for v in s)]
             if not ready:
                 break
-            pool = self.pool() or (self.pool() if self.release() else [])
+            pool = team.pool_or_release()
             if not pool:
                 break
-            C = self.task_costs(pool, ready, parent)
+            C = team.task_costs(pool, ready, parent)
             done = []
             for a, b in hungarian(C):
                 if C[a, b] >= UNREACHABLE:
                     continue
                 r = pool[a]
-                self.run_task(r, self.clustering.ordered(self.pos[r], ready[b], self._hold), parent)
+                team.run_task(r, self.clustering.ordered(team.pos[r], ready[b], team.round_hold), parent)
                 done.append(id(ready[b]))
             if not done:
                 break
             pending = [s for s in pending if id(s) not in done]
-        self.give_up([v for s in pending for v in s])
-
-    def task_costs(self, pool: list[int], tasks: list[list[int]], parent: dict[int, int]) -> np.ndarray:
-        firsts = self.graph.nodes_of([s[0] for s in tasks])
-        C = self.pl.cost(np.asarray([self.pos[r] for r in pool]), firsts)
-        lengths = [float(np.hypot(*np.diff(self.graph.nodes_of(s), axis=0).T).sum()) if len(s) > 1 else 0.0 for s in tasks]
-        for a, r in enumerate(pool):
-            used = bool(self.robots[r].legs)
-            for b, s in enumerate(tasks):
-                if self.mode == "dp":
-                    # DP-FMM minimises time: waiting counts, as distance.
-                    ready = self.t_in.get(parent[s[0]], 0.0)
-                    free = self.free_at[r]
-                    assert free is not None  # the pool holds free robots only
-                    C[a, b] += self.p.speed * max(0.0, free - ready)
-                if not used:
-                    C[a, b] += _FRESH_TIE
-                elif self.route[r] + float(np.hypot(*(firsts[b] - self.pos[r]))) + lengths[b] > REUSE_BOUND * self.d_ref:
-                    C[a, b] += _OVER_BOUND
-        return C
-
-    def give_up(self, vs: Iterable[int]) -> None:
-        for v in vs:
-            if self.graph.is_goal(v):
-                self.unserved.add(v)
+        team.give_up([v for s in pending for v in s])
 
     # -- relays -------------------------------------------------------------------
     def hop_relay(self, depth: dict[int, int]) -> bool:
         """DP-FMM, between depths (Sect. 2.2, Fig. 2(d), g1'): a robot that has done its
         primary goal moves to a relay position that links goals out of reach, or that
-        brings goals already linked fewer hops from the nodes in place. Candidates
-        (position, robot) are scored by goals newly linked, then hops saved, then the
-        robot's displacement; the robot's own node stops being a link, so no goal
-        may lose its link. One relay per call (the tree is then recomputed). False
-        when no candidate links a new goal or saves HOP_SAVING_MIN hops."""
-        pool = self.pool()  # DP: robots that have done their primary goal (or have none)
-        todo = self.todo()
+        brings goals already linked fewer hops from the nodes in place (chosen by
+        :meth:`~fleet.planning.links.RelaySites.between_depths`). One relay per call
+        (the tree is then recomputed). False when no candidate links a new goal or
+        saves HOP_SAVING_MIN hops."""
+        team = self.team
+        pool = team.pool()  # DP: robots that have done their primary goal (or have none)
+        todo = team.todo()
         if not pool or not todo or not any(d >= 2 for d in depth.values()) and len(depth) == len(todo):
             return False
-        placed = sorted({0} | set(self.occupant))
-        hops = {u: self.hops_to_base(u) for u in placed}
-        got = self.sites.between_depths(pool, todo, placed, hops, self.pos, self.node_of, self.held)
+        placed = sorted({0} | set(team.occupant))
+        hops = {u: team.hops_to_base(u) for u in placed}
+        got = self.sites.between_depths(pool, todo, placed, hops, team.pos, team.node_of, team.held)
         if got is None:
             return False
         r, xy, up = got
         v = self.graph.add_node(xy)
-        self.run_task(r, [v], {v: up})
-        self.held.add(v)
-        self.refresh()
+        team.run_task(r, [v], {v: up})
+        team.held.add(v)
+        team.refresh()
         self.hop_relays += 1
         return True
 
-    def place_relays(self, U: list[int]) -> bool:
-        """Relay positions for the goals ``U`` no node in place reaches, served by the
-        robots free now; False when none could be placed."""
-        pool = self.pool()
-        if not pool and self.release():
-            pool = self.pool()
+    def _relay_pool(self) -> list[int]:
+        """Robots that may go to relay positions now (DP-FMM: see place_relays)."""
+        team = self.team
+        pool = team.pool()
+        if not pool and team.release():
+            pool = team.pool()
         if not pool and self.mode == "dp":
             # No goal is reachable and no robot has visited one (the base station
             # links to no goal): the only exception to "primary goal first". The robot
             # of the goal nearest to the base station goes ahead as the first relay and
             # its goal passes to a robot freed later.
-            waiting = sorted((g for g, r in self.primary.items() if not self.robots[r].legs),
-                             key=lambda g: (float(np.hypot(*(self.graph.nodes[g] - self.p.base))), g))
+            waiting = sorted((g for g, r in team.primary.items() if not team.robots[r].legs), key=lambda g: (float(np.hypot(*(self.graph.nodes[g] - self.p.base))), g))
             if waiting:
-                r = self.primary.pop(waiting[0])
+                r = team.primary.pop(waiting[0])
                 pool = [r]
+        return pool
+
+    def place_relays(self, U: list[int]) -> bool:
+        """Relay positions for the goals ``U`` no node in place reaches, served by the
+        robots free now; False when none could be placed."""
+        team = self.team
+        pool = self._relay_pool()
         if not pool:
             return False
-        S = sorted({0} | {v for v in self.occupant if self.occupant[v] not in pool or v in self.held})
-        chosen = self.sites.choose(S, U, [self.pos[r] for r in pool], len(pool), self.held)
-        held_parents = {self.occupant.get(up) for _, up in chosen if up > 0}
+        S = sorted({0} | {v for v in team.occupant if team.occupant[v] not in pool or v in team.held})
+        chosen = self.sites.choose(S, U, [team.pos[r] for r in pool], len(pool), team.held)
+        held_parents = {team.occupant.get(up) for _, up in chosen if up > 0}
         movers = [r for r in pool if r not in held_parents]
         if not chosen or not movers:
             return False
         chosen = chosen[: len(movers)]
-        C = self.pl.cost(np.asarray([self.pos[r] for r in movers]), np.asarray([c[0] for c in chosen]))
+        C = self.pl.cost(np.asarray([team.pos[r] for r in movers]), np.asarray([c[0] for c in chosen]))
         for a, r in enumerate(movers):
-            free = self.free_at[r]
+            free = team.free_at[r]
             assert free is not None  # movers are free robots
             C[a] += self.p.speed * free
         take = {b: movers[a] for a, b in hungarian(C) if C[a, b] < UNREACHABLE}
@@ -394,9 +264,9 @@ class _Deploy:
             v = self.graph.add_node(xy)
             ids.append(v)
             parent = {v: up if up >= 0 else ids[-up - 1]}
-            self.run_task(take[b], [v], parent)
-            self.held.add(v)
-            self.refresh()
+            team.run_task(take[b], [v], parent)
+            team.held.add(v)
+            team.refresh()
         return bool(ids)
 
 
@@ -415,48 +285,24 @@ def _plan(problem: Problem, mode: str, cache: FieldCache | None = None) -> Plan:
             unserved=tuple(range(G)),
         )
     dep = _Deploy(problem, pl, mode)
+    team = dep.team
     if mode == "dp":
         for r, g in hungarian(pl.cost(problem.robots, problem.goals)):
-            dep.primary[g + 1] = r
-    rounds = 0
-    max_depth = 0
-    for rounds in range(1, 3 * G + 200):
-        U = dep.todo()
-        if not U:
-            break
-        parent, depth = dep.tree()
-        if mode == "dp" and dep.hop_relay(depth):
-            continue  # a relay moved in: the tree changes
-        reached = [v for v in U if v in depth]
-        if mode == "dp":
-            reached = [v for v in reached if depth[v] == 1]  # depth by depth (hop_relay between)
-        # A robot standing where this round's goals hang from stays there: it must not
-        # take another task of the round and leave before they are visited.
-        dep.held |= {u for v, u in parent.items() if v in depth and u in dep.occupant}
-        dep.refresh()
-        if reached:
-            max_depth = max(max_depth, max(depth[v] for v in reached))
-            if mode == "dp":
-                if not dep.visit_dp(reached, parent, depth):
-                    dep.give_up(reached)  # no robot can come for them: nothing would change
-            else:
-                dep.visit_dpa(reached, parent, [v for v in U if v not in depth])
-        elif not dep.place_relays(U):
-            dep.give_up(U)
-            break
-    unserved = tuple(sorted(v - 1 for v in dep.unserved))
+            team.primary[g + 1] = r
+    dep.run()
+    unserved = tuple(sorted(v - 1 for v in team.unserved))
     n = len(dep.graph.nodes)
-    tree_parent = [-1] + [dep.parent_of.get(v, -2) for v in range(1, n)]
+    tree_parent = [-1] + [team.parent_of.get(v, -2) for v in range(1, n)]
     tdepth = [0] * n
     for v in range(1, n):
         d, u, guard = 0, v, 0
-        while u > 0 and u in dep.parent_of and guard < n:
-            u = dep.parent_of[u]
+        while u > 0 and u in team.parent_of and guard < n:
+            u = team.parent_of[u]
             d += 1
             guard += 1
-        tdepth[v] = d if v in dep.parent_of else -1
+        tdepth[v] = d if v in team.parent_of else -1
     # Relay positions a robot reached (a DPA-FMM proposal no robot was left for is not one).
-    relays = np.asarray([dep.graph.nodes[v] for v in range(G + 1, n) if v in dep.t_in], dtype=float).reshape(-1, 2)
+    relays = np.asarray([dep.graph.nodes[v] for v in range(G + 1, n) if v in team.t_in], dtype=float).reshape(-1, 2)
     diag = {
         "dp_condition": dp_condition(problem, pl),
         "relay_positions": int(len(relays)),
@@ -464,9 +310,9 @@ def _plan(problem: Problem, mode: str, cache: FieldCache | None = None) -> Plan:
         "tree_depth_max": int(max(tdepth)),
         "goal_depth": [int(d) for d in tdepth[1 : G + 1]],
         "unserved_goals": list(unserved),
-        "rounds": int(rounds),
+        "rounds": int(dep.rounds),
     }
-    return Plan(algorithm, dep.robots, relays, tree_parent, tdepth, unserved, diag)
+    return Plan(algorithm, team.robots, relays, tree_parent, tdepth, unserved, diag)
 
 
 def plan_dp_fmm(problem: Problem, cache: FieldCache | None = None) -> Plan:
