@@ -372,6 +372,48 @@ def _route(sched: _Schedule, vehicles: list[int], clients: list[int], release: d
     return routes
 
 
+def _phase_leaves(tree: _Tree, phases: list[list[int]], phase_of: dict[int, int], served: list[int]) -> list[list[int]]:
+    """The leaves (goals ``served`` that no phase holds) each phase visits: a goal's
+    leaves go with its parent's first phase; goals hanging from the base station join
+    the phase of the nearest inner node."""
+    leaves: list[list[int]] = [[] for _ in range(max(len(phases), 1))]
+    inner_goals = {u for H in phases for u in H}
+    base_leaves = [v for v in served if v not in inner_goals and tree.parent[v] == 0]
+    if phases and base_leaves:
+        H_nodes = [u for H in phases for u in H]
+        Dn = np.array([[float(np.hypot(*(tree.nodes[v] - tree.nodes[u]))) for u in H_nodes] for v in base_leaves])
+        flat = [phase_of[u] for u in H_nodes]
+        for a, v in enumerate(base_leaves):
+            leaves[flat[int(np.argmin(Dn[a]))]].append(v)
+    elif base_leaves:
+        leaves[0].extend(base_leaves)
+    for v in served:
+        if v not in inner_goals and tree.parent[v] != 0:
+            leaves[phase_of[tree.parent[v]]].append(v)
+    return leaves
+
+
+def _hold_phase(sched: _Schedule, tree: _Tree, H: list[int], K: int, speed: float) -> None:
+    """Start a phase: release the inner nodes it does not hold; its new inner nodes,
+    shallowest first, take robots by arrival time (Hungarian)."""
+    for u in sorted(sched.holding):
+        if u not in H:
+            sched.release(u)
+    new = [u for u in H if u not in sched.holding]
+    new.sort(key=lambda u: (tree.depth[u], H.index(u)))
+    while new:
+        layer = [u for u in new if all(a in sched.holding for a in tree.ancestors(u))]
+        if not layer:
+            raise AssertionError("chain-vrp: a hold set is not ancestor-closed")  # _phases builds them closed
+        idle = [r for r in range(K) if r not in sched.holding.values()]
+        C = sched.geo(layer, [sched.pos[r] for r in idle]) / speed + np.asarray([sched.free[r] for r in idle])[:, None]
+        for a, b in hungarian(C):
+            r, u = idle[a], layer[b]
+            sched.t_in[u] = sched.go(r, u, sched.ready(u), "hold")
+            sched.holding[u] = r
+        new = [u for u in new if u not in sched.holding]
+
+
 def plan_chain_vrp(problem: Problem, cache: FieldCache | None = None, budget: SolverBudget | None = None) -> Plan:
     """CHAIN-VRP (see the module docstring): any number of robots >= 1."""
     budget = budget or SolverBudget()
@@ -397,44 +439,12 @@ def plan_chain_vrp(problem: Problem, cache: FieldCache | None = None, budget: So
         for u in H:
             phase_of.setdefault(u, k)  # the phase that brings it in
     sched = _Schedule(problem, pl, tree)
-    # The leaves of each phase: a goal's leaves go with its parent's first phase; goals
-    # hanging from the base station join the phase of the nearest inner node.
-    leaves: list[list[int]] = [[] for _ in range(max(len(phases), 1))]
     served = [v for v in range(1, G + 1) if v in tree.depth and v not in lost]
-    inner_goals = {u for H in phases for u in H}
-    base_leaves = [v for v in served if v not in inner_goals and tree.parent[v] == 0]
-    if phases and base_leaves:
-        H_nodes = [u for H in phases for u in H]
-        Dn = np.array([[float(np.hypot(*(tree.nodes[v] - tree.nodes[u]))) for u in H_nodes] for v in base_leaves])
-        flat = [phase_of[u] for u in H_nodes]
-        for a, v in enumerate(base_leaves):
-            leaves[flat[int(np.argmin(Dn[a]))]].append(v)
-    elif base_leaves:
-        leaves[0].extend(base_leaves)
-    for v in served:
-        if v not in inner_goals and tree.parent[v] != 0:
-            leaves[phase_of[tree.parent[v]]].append(v)
+    leaves = _phase_leaves(tree, phases, phase_of, served)
     far = sched.geo(served, [problem.robots[r] for r in range(K)]).min(axis=0).max() if served else 0.0
     cap_m = ROUTE_CAP * float(far)
     for k in range(len(leaves)):
-        H = phases[k] if k < len(phases) else []
-        for u in sorted(sched.holding):
-            if u not in H:
-                sched.release(u)
-        new = [u for u in H if u not in sched.holding]
-        # New inner nodes, shallowest first, take robots by arrival time (Hungarian).
-        new.sort(key=lambda u: (tree.depth[u], H.index(u)))
-        while new:
-            layer = [u for u in new if all(a in sched.holding for a in tree.ancestors(u))]
-            if not layer:
-                raise AssertionError("chain-vrp: a hold set is not ancestor-closed")  # _phases builds them closed
-            idle = [r for r in range(K) if r not in sched.holding.values()]
-            C = sched.geo(layer, [sched.pos[r] for r in idle]) / problem.speed + np.asarray([sched.free[r] for r in idle])[:, None]
-            for a, b in hungarian(C):
-                r, u = idle[a], layer[b]
-                sched.t_in[u] = sched.go(r, u, sched.ready(u), "hold")
-                sched.holding[u] = r
-            new = [u for u in new if u not in sched.holding]
+        _hold_phase(sched, tree, phases[k] if k < len(phases) else [], K, problem.speed)
         vehicles = [r for r in range(K) if r not in sched.holding.values()]
         clients = sorted(leaves[k])
         release = {v: sched.ready(v) for v in clients}
