@@ -10,7 +10,7 @@ for the order. This planner splits the three:
 1. **Relay structure: a tree of chains.** The link graph (both directions >= gamma,
    the paper's Sect. 2.2 rule and the same mean signal model the metrics judge) over
    the base station and the goals. Goals no chain reaches get relay positions, chosen
-   as DPA-FMM chooses them (:meth:`~fleet.planning.deploy._Deploy.choose_relays`: the
+   as DPA-FMM chooses them (:meth:`~fleet.planning.links.RelaySites.choose`: the
    candidate that links the most unreachable goals, else a chain extension towards the
    nearest), until every goal is linked or none can be. A min-hop tree (BFS from the
    base station; in each layer the parents by greedy set cover, so that as few nodes as
@@ -73,7 +73,7 @@ import numpy as np
 from ..errors import InfeasibleDeployment
 from ..fmm import path_length
 from .common import UNREACHABLE, FieldCache, Leg, PeerLeg, Plan, Planner, Problem, RobotPlan, hungarian, leg_coverage, peer_leg, point_tuples
-from .deploy import _Deploy
+from .links import LinkGraph, RelaySites
 
 __all__ = ["plan_chain_vrp", "SolverBudget", "SPAN_WEIGHT", "ROUTE_CAP", "CAP_PENALTY", "HOLD_SHARE", "relay_tree"]
 
@@ -154,36 +154,37 @@ def relay_tree(problem: Problem, pl: Planner, max_depth: int | None = None) -> t
     reaches. With ``max_depth``, goals deeper than it get relay positions that shorten
     their chains (linked to nodes at most ``max_depth`` - 2 hops out), while that helps."""
     G = len(problem.goals)
-    dep = _Deploy(problem, pl, "dpa")
+    graph = LinkGraph(problem)
+    sites = RelaySites(problem, pl, graph)
     nodes = list(range(G + 1))
     for _ in range(G + 1):
-        parent, depth = _bfs_tree(dep.A, dep.R, nodes)
+        parent, depth = _bfs_tree(graph.A, graph.R, nodes)
         U = [v for v in range(1, G + 1) if v not in depth]
         if not U:
             break
         S = sorted(depth)
-        chosen = dep.choose_relays(S, U, [problem.base], len(U))
+        chosen = sites.choose(S, U, [problem.base], len(U), held=())
         if not chosen:
             break
         for xy, _up in chosen:
-            nodes.append(dep.add_node(xy))
+            nodes.append(graph.add_node(xy))
     if max_depth is not None and max_depth >= 2:
         for _ in range(G + 1):
-            parent, depth = _bfs_tree(dep.A, dep.R, nodes)
+            parent, depth = _bfs_tree(graph.A, graph.R, nodes)
             deep = [v for v in range(1, G + 1) if depth.get(v, 0) > max_depth]
             if not deep:
                 break
             S = sorted(v for v, d in depth.items() if d <= max_depth - 2)
-            chosen = dep.choose_relays(S, deep, [problem.base], len(deep))
+            chosen = sites.choose(S, deep, [problem.base], len(deep), held=())
             if not chosen:
                 break
             before = sum(depth[v] for v in deep)
-            added = [dep.add_node(xy) for xy, _up in chosen]
-            _, d2 = _bfs_tree(dep.A, dep.R, nodes + added)
+            added = [graph.add_node(xy) for xy, _up in chosen]
+            _, d2 = _bfs_tree(graph.A, graph.R, nodes + added)
             if sum(d2[v] for v in deep) >= before:
                 break  # no shorter chain: the relays stay out of the tree
             nodes += added
-    parent, depth = _bfs_tree(dep.A, dep.R, nodes)
+    parent, depth = _bfs_tree(graph.A, graph.R, nodes)
     # Drop relays with no goal below them (repeat: a chain of such relays).
     while True:
         kids: dict[int, list[int]] = {}
@@ -199,7 +200,7 @@ def relay_tree(problem: Problem, pl: Planner, max_depth: int | None = None) -> t
     for v in sorted(parent):
         children.setdefault(parent[v], []).append(v)
     unserved = [v - 1 for v in range(1, G + 1) if v not in depth]
-    return _Tree([np.asarray(p, float) for p in dep.nodes], parent, depth, children), unserved
+    return _Tree([np.asarray(p, float) for p in graph.nodes], parent, depth, children), unserved
 
 
 def _phases(tree: _Tree, cap: int) -> tuple[list[list[int]], set[int]]:
@@ -371,6 +372,48 @@ def _route(sched: _Schedule, vehicles: list[int], clients: list[int], release: d
     return routes
 
 
+def _phase_leaves(tree: _Tree, phases: list[list[int]], phase_of: dict[int, int], served: list[int]) -> list[list[int]]:
+    """The leaves (goals ``served`` that no phase holds) each phase visits: a goal's
+    leaves go with its parent's first phase; goals hanging from the base station join
+    the phase of the nearest inner node."""
+    leaves: list[list[int]] = [[] for _ in range(max(len(phases), 1))]
+    inner_goals = {u for H in phases for u in H}
+    base_leaves = [v for v in served if v not in inner_goals and tree.parent[v] == 0]
+    if phases and base_leaves:
+        H_nodes = [u for H in phases for u in H]
+        Dn = np.array([[float(np.hypot(*(tree.nodes[v] - tree.nodes[u]))) for u in H_nodes] for v in base_leaves])
+        flat = [phase_of[u] for u in H_nodes]
+        for a, v in enumerate(base_leaves):
+            leaves[flat[int(np.argmin(Dn[a]))]].append(v)
+    elif base_leaves:
+        leaves[0].extend(base_leaves)
+    for v in served:
+        if v not in inner_goals and tree.parent[v] != 0:
+            leaves[phase_of[tree.parent[v]]].append(v)
+    return leaves
+
+
+def _hold_phase(sched: _Schedule, tree: _Tree, H: list[int], K: int, speed: float) -> None:
+    """Start a phase: release the inner nodes it does not hold; its new inner nodes,
+    shallowest first, take robots by arrival time (Hungarian)."""
+    for u in sorted(sched.holding):
+        if u not in H:
+            sched.release(u)
+    new = [u for u in H if u not in sched.holding]
+    new.sort(key=lambda u: (tree.depth[u], H.index(u)))
+    while new:
+        layer = [u for u in new if all(a in sched.holding for a in tree.ancestors(u))]
+        if not layer:
+            raise AssertionError("chain-vrp: a hold set is not ancestor-closed")  # _phases builds them closed
+        idle = [r for r in range(K) if r not in sched.holding.values()]
+        C = sched.geo(layer, [sched.pos[r] for r in idle]) / speed + np.asarray([sched.free[r] for r in idle])[:, None]
+        for a, b in hungarian(C):
+            r, u = idle[a], layer[b]
+            sched.t_in[u] = sched.go(r, u, sched.ready(u), "hold")
+            sched.holding[u] = r
+        new = [u for u in new if u not in sched.holding]
+
+
 def plan_chain_vrp(problem: Problem, cache: FieldCache | None = None, budget: SolverBudget | None = None) -> Plan:
     """CHAIN-VRP (see the module docstring): any number of robots >= 1."""
     budget = budget or SolverBudget()
@@ -396,44 +439,12 @@ def plan_chain_vrp(problem: Problem, cache: FieldCache | None = None, budget: So
         for u in H:
             phase_of.setdefault(u, k)  # the phase that brings it in
     sched = _Schedule(problem, pl, tree)
-    # The leaves of each phase: a goal's leaves go with its parent's first phase; goals
-    # hanging from the base station join the phase of the nearest inner node.
-    leaves: list[list[int]] = [[] for _ in range(max(len(phases), 1))]
     served = [v for v in range(1, G + 1) if v in tree.depth and v not in lost]
-    inner_goals = {u for H in phases for u in H}
-    base_leaves = [v for v in served if v not in inner_goals and tree.parent[v] == 0]
-    if phases and base_leaves:
-        H_nodes = [u for H in phases for u in H]
-        Dn = np.array([[float(np.hypot(*(tree.nodes[v] - tree.nodes[u]))) for u in H_nodes] for v in base_leaves])
-        flat = [phase_of[u] for u in H_nodes]
-        for a, v in enumerate(base_leaves):
-            leaves[flat[int(np.argmin(Dn[a]))]].append(v)
-    elif base_leaves:
-        leaves[0].extend(base_leaves)
-    for v in served:
-        if v not in inner_goals and tree.parent[v] != 0:
-            leaves[phase_of[tree.parent[v]]].append(v)
+    leaves = _phase_leaves(tree, phases, phase_of, served)
     far = sched.geo(served, [problem.robots[r] for r in range(K)]).min(axis=0).max() if served else 0.0
     cap_m = ROUTE_CAP * float(far)
     for k in range(len(leaves)):
-        H = phases[k] if k < len(phases) else []
-        for u in sorted(sched.holding):
-            if u not in H:
-                sched.release(u)
-        new = [u for u in H if u not in sched.holding]
-        # New inner nodes, shallowest first, take robots by arrival time (Hungarian).
-        new.sort(key=lambda u: (tree.depth[u], H.index(u)))
-        while new:
-            layer = [u for u in new if all(a in sched.holding for a in tree.ancestors(u))]
-            if not layer:
-                raise AssertionError("chain-vrp: a hold set is not ancestor-closed")  # _phases builds them closed
-            idle = [r for r in range(K) if r not in sched.holding.values()]
-            C = sched.geo(layer, [sched.pos[r] for r in idle]) / problem.speed + np.asarray([sched.free[r] for r in idle])[:, None]
-            for a, b in hungarian(C):
-                r, u = idle[a], layer[b]
-                sched.t_in[u] = sched.go(r, u, sched.ready(u), "hold")
-                sched.holding[u] = r
-            new = [u for u in new if u not in sched.holding]
+        _hold_phase(sched, tree, phases[k] if k < len(phases) else [], K, problem.speed)
         vehicles = [r for r in range(K) if r not in sched.holding.values()]
         clients = sorted(leaves[k])
         release = {v: sched.ready(v) for v in clients}

@@ -59,380 +59,100 @@ station (Alg. 2 l.8: "r_l is the relay of the goals of s_i"; see
 the robots standing at nodes as obstacles. The baseline CA-FMM, without a deployment planner, uses every teammate's
 trajectory instead. Hence at each goal's visit instant the chain of tree links to the base
 station is in place, which is what ``goal_link`` measures.
+
+The parts: the link graph, the min-hop tree and where relays go (``HOP_SAVING_MIN``,
+the candidate lattice) are :mod:`fleet.planning.links`; the clustering and visit
+order (``OPEN_DETOUR``, ``EXACT_ORDER_LIMIT``, ``REUSE_BOUND``) :mod:`fleet.planning.clusters`;
+this module runs the rounds over them.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
-from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from ..errors import InfeasibleDeployment
-from ..signal import linked, los_range, rss
-from .common import UNREACHABLE, FieldCache, Leg, PeerLeg, Plan, Planner, Problem, RobotPlan, hungarian, leg_coverage, peer_leg, point_tuples
+from ..signal import los_range
+from .clusters import Clustering
+from .common import UNREACHABLE, FieldCache, Plan, Planner, Problem, hungarian
+from .links import LinkGraph, RelaySites, min_hop_tree
+from .team import TeamSchedule
 
-__all__ = ["dp_condition", "plan_dp_fmm", "plan_dpa_fmm", "best_order", "EXACT_ORDER_LIMIT", "OPEN_DETOUR", "REUSE_BOUND", "HOP_SAVING_MIN"]
-
-EXACT_ORDER_LIMIT = 8  # 8! = 40320 orders, evaluated at once with numpy in a few ms
-CANDIDATE_SPACING = 2.0  # [m] lattice of candidate relay positions
-CANDIDATE_CLEARANCE = 0.5  # [m] distance a candidate keeps from any wall cell
-OPEN_DETOUR = 1.5  # open tour length <= OPEN_DETOUR x direct cost to its farthest member
-REUSE_BOUND = 1.5  # DPA: a used robot's route <= REUSE_BOUND x the longest direct trip
-HOP_SAVING_MIN = 1  # DP: hops a relay between depths must save, summed over the goals it brings nearer
-_FRESH_TIE = 1e-3  # [m] DPA: ties go to robots already in use
-_OVER_BOUND = 1e9  # [m] cost of a task past REUSE_BOUND (taken only when nothing else can)
-
-
-def _candidates(problem: Problem) -> np.ndarray:
-    from scipy import ndimage
-
-    g = problem.grid
-    r = g.resolution
-    clear = ndimage.distance_transform_edt(~g.walls) * r
-    k = max(int(round(CANDIDATE_SPACING / r)), 1)
-    ii, jj = np.mgrid[k // 2 : g.shape[0] : k, k // 2 : g.shape[1] : k]
-    ok = clear[ii, jj] >= CANDIDATE_CLEARANCE + 0.5 * r
-    pts = g.center_of(ii[ok], jj[ok])
-    # Only candidates a robot can reach from the base station's region.
-    return pts
-
-
-def _components(adj: np.ndarray) -> list[list[int]]:
-    n = len(adj)
-    seen = np.zeros(n, bool)
-    comps = []
-    for s in range(n):
-        if seen[s]:
-            continue
-        stack = [s]
-        seen[s] = True
-        comp = []
-        while stack:
-            u = stack.pop()
-            comp.append(u)
-            for v in np.flatnonzero(adj[u] & ~seen):
-                seen[v] = True
-                stack.append(int(v))
-        comps.append(sorted(comp))
-    return comps
-
-
-def _hops(adj: np.ndarray) -> np.ndarray:
-    """(n, n) hop distances of a boolean adjacency matrix (inf where unreachable)."""
-    n = len(adj)
-    H = np.full((n, n), np.inf)
-    for s in range(n):
-        H[s, s] = 0.0
-        front = np.zeros(n, bool)
-        front[s] = True
-        seen = front.copy()
-        d = 0
-        while front.any():
-            d += 1
-            nxt = adj[front].any(axis=0) & ~seen
-            H[s, nxt] = d
-            seen |= nxt
-            front = nxt
-    return H
-
-
-# ----------------------------------------------------------------- visit order
-
-
-def _order_cost(C: np.ndarray, start: int, seq: Sequence[int], end: int | None) -> float:
-    c = C[start, seq[0]] + sum(C[a, b] for a, b in zip(seq[:-1], seq[1:]))
-    if end is not None:
-        c += C[seq[-1], end]
-    return float(c)
-
-
-def best_order(C: np.ndarray, start: int, way: list[int], end: int | None) -> list[int]:
-    """Order of the waypoints ``way`` from ``start`` (to ``end``, if given) of least
-    total cost under the matrix C. Exact up to EXACT_ORDER_LIMIT waypoints; above,
-    nearest neighbour followed by 2-opt (a local optimum, not guaranteed best)."""
-    k = len(way)
-    if k <= 1:
-        return list(way)
-    w = np.asarray(way)
-    if k <= EXACT_ORDER_LIMIT:
-        perms = np.array(list(itertools.permutations(range(k))), dtype=np.int64)
-        seq = w[perms]
-        tot = C[start, seq[:, 0]] + C[seq[:, :-1], seq[:, 1:]].sum(axis=1)
-        if end is not None:
-            tot = tot + C[seq[:, -1], end]
-        return [int(x) for x in seq[int(np.argmin(tot))]]
-    rest = list(way)
-    order = []
-    cur = start
-    while rest:
-        nxt = min(rest, key=lambda v: (C[cur, v], v))
-        order.append(nxt)
-        rest.remove(nxt)
-        cur = nxt
-    improved = True
-    rounds = 0
-    while improved and rounds < 50:
-        improved = False
-        rounds += 1
-        best = _order_cost(C, start, order, end)
-        for a in range(k - 1):
-            for b in range(a + 1, k):
-                cand = order[:a] + order[a : b + 1][::-1] + order[b + 1 :]
-                c = _order_cost(C, start, cand, end)
-                if c < best - 1e-9:
-                    order, best, improved = cand, c, True
-    return order
+__all__ = ["dp_condition", "plan_dp_fmm", "plan_dpa_fmm"]
 
 
 # ----------------------------------------------------------------- the rounds
 
 
 class _Deploy:
-    """State of one deployment plan while its rounds run (see the module docstring).
-
-    Nodes: 0 the base station, 1..G the goals, then the relay positions in the order
-    they are placed. ``t_in[v]``: time [s] node v is in place (its robot arrived).
-    """
+    """The rounds of one DP-FMM / DPA-FMM plan (see the module docstring): a thin
+    coordinator over the link graph and relay sites (:mod:`.links`), the clustering
+    (:mod:`.clusters`) and the team's schedule (:mod:`.team`)."""
 
     def __init__(self, problem: Problem, planner: Planner, mode: str):
         self.p = problem
         self.pl = planner
         self.mode = mode
-        self.G = len(problem.goals)
-        N = len(problem.robots)
-        self.nodes: list[np.ndarray] = [problem.base] + [g for g in problem.goals]
-        self.A, self.R = self._links(np.asarray(self.nodes))
-        self.t_in: dict[int, float] = {0: 0.0}
-        self.occupant: dict[int, int] = {}  # node -> robot standing on it
-        self.held: set[int] = set()  # occupied nodes whose robot must stay
-        self.visited: set[int] = set()  # goal nodes done
-        self.unserved: set[int] = set()
-        self.parent_of: dict[int, int] = {}  # node -> tree parent when it was reached
-        self.robots = [RobotPlan(start=problem.robots[r].copy()) for r in range(N)]
-        self.pos = [problem.robots[r].copy() for r in range(N)]
-        self.free_at: list[float | None] = [0.0] * N  # None: standing as a relay
-        self.node_of: list[int | None] = [None] * N
-        self.route = [0.0] * N  # straight-line length of the route so far [m]
-        self.primary: dict[int, int] = {}  # DP: goal node -> its robot
-        self._hold: set[int] = set()  # nodes of this round that others hang from
-        self._K: np.ndarray | None = None  # candidate relay positions (candidates)
-        self._krss: dict[int, np.ndarray] = {}  # node -> RSS to every candidate (cand_rss)
+        self.graph = LinkGraph(problem)
+        self.sites = RelaySites(problem, planner, self.graph)
+        self.clustering = Clustering(problem, planner, self.graph)
+        self.team = TeamSchedule(problem, planner, self.graph, mode)
         self.hop_relays = 0  # DP: relays placed between depths (hop_relay)
-        self.before: list[PeerLeg] = []  # every leg planned so far, in planning order
-        d = np.hypot(problem.goals[:, None, 0] - problem.robots[None, :, 0], problem.goals[:, None, 1] - problem.robots[None, :, 1])
-        self.d_ref = float(d.min(axis=1).max()) if d.size else 0.0
+        self.rounds = 0
 
-    # -- links ----------------------------------------------------------------
-    def _links(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n = len(pts)
-        iu, ju = np.triu_indices(n, 1)
-        R = np.full((n, n), -np.inf)
-        if len(iu):
-            v = rss(self.p.grid, self.p.signal, pts[iu], pts[ju])
-            R[iu, ju] = v
-            R[ju, iu] = v
-        return R >= self.p.signal.gamma_dbm, R
-
-    def add_node(self, xy: ArrayLike) -> int:
-        xy = np.asarray(xy, dtype=float)
-        old = np.asarray(self.nodes)
-        r = np.full(len(old), -np.inf)
-        r[:] = rss(self.p.grid, self.p.signal, old, np.broadcast_to(xy, old.shape))
-        n = len(old)
-        R = np.full((n + 1, n + 1), -np.inf)
-        R[:n, :n] = self.R
-        R[n, :n] = r
-        R[:n, n] = r
-        self.R = R
-        self.A = R >= self.p.signal.gamma_dbm
-        self.nodes.append(xy)
-        return n
-
-    def hops_to_base(self, v: int) -> int:
-        """Hops from node v in place to the base station along its tree parents."""
-        d, guard = 0, 0
-        while v > 0 and v in self.parent_of and guard <= len(self.nodes):
-            v = self.parent_of[v]
-            d += 1
-            guard += 1
-        return d
-
-    def is_goal(self, v: int) -> bool:
-        return 1 <= v <= self.G
-
-    def todo(self) -> list[int]:
-        return [v for v in range(1, self.G + 1) if v not in self.visited and v not in self.unserved]
-
-    # -- the tree ---------------------------------------------------------------
     def tree(self) -> tuple[dict[int, int], dict[int, int]]:
         """Min-hop tree from the nodes in place through the goals still to visit:
         (parent, depth) of each goal it reaches."""
-        in_place = sorted({0} | set(self.occupant))
-        todo = self.todo()
-        depth = {v: 0 for v in in_place}
-        parent: dict[int, int] = {}
-        frontier = in_place
-        d = 0
-        left = set(todo)
-        while frontier and left:
-            d += 1
-            nxt = sorted(v for v in left if self.A[frontier, v].any())
-            if not nxt:
+        return min_hop_tree(self.graph, self.team.occupant, self.team.held, self.team.todo())
+
+    def run(self) -> None:
+        """Rounds until every goal is visited or given up."""
+        team, dp = self.team, self.mode == "dp"
+        for rounds in range(1, 3 * self.graph.G + 200):
+            self.rounds = rounds
+            U = team.todo()
+            if not U:
                 break
-            for v in nxt:
-                depth[v] = d
-            # Parents by greedy set cover: every goal that becomes a parent must keep a
-            # robot standing, so use as few as possible. Nodes already occupied come
-            # first (held ones before free ones); a child's link to its parent is its
-            # strongest among them.
-            todo_v = set(nxt)
-            occupied = [u for u in frontier if u == 0 or u in self.occupant]
-            for v in sorted(todo_v):
-                ups = [u for u in occupied if self.A[u, v]]
-                if ups:
-                    parent[v] = max(ups, key=lambda u: (u == 0 or u in self.held, self.R[u, v], -u))
-            todo_v = {v for v in todo_v if v not in parent}
-            goal_parents = [u for u in frontier if u not in occupied]
-            while todo_v:
-                u = max(goal_parents, key=lambda u: (sum(1 for v in todo_v if self.A[u, v]), -u))
-                mine = sorted(v for v in todo_v if self.A[u, v])
-                for v in mine:
-                    parent[v] = u
-                todo_v -= set(mine)
-            left -= set(nxt)
-            frontier = nxt
-        return parent, {v: depth[v] for v in todo if v in depth}
-
-    # -- legs -------------------------------------------------------------------
-    def _relays(self, v: int, parent: dict[int, int]) -> tuple[int, ...]:
-        """The robots on node v's chain of links to the base station (its relays r_l of
-        Alg. 2 l.8, CA-FMM(x_j, x_j+1, tau_rl)): whose trajectories, with the base
-        station and every node a robot stands on, cover a leg to v (the rule of
-        :func:`~fleet.planning.common.leg_coverage`)."""
-        chain: list[int] = []
-        u, guard = parent.get(v, self.parent_of.get(v, 0)), 0
-        while u > 0 and guard <= len(self.nodes):
-            r = self.occupant.get(u)
-            if r is not None and r not in chain:
-                chain.append(r)
-            u = parent.get(u, self.parent_of.get(u, 0))
-            guard += 1
-        return tuple(sorted(chain))
-
-    def run_task(self, r: int, seq: list[int], parent: dict[int, int]) -> None:
-        """Robot r visits the nodes ``seq`` in order, each no earlier than its parent is
-        in place, and stays on the last one."""
-        t = self.free_at[r]
-        assert t is not None
-        pos = self.pos[r]
-        speed = self.p.speed
-        held = self.node_of[r]
-        if held is not None:
-            self.occupant.pop(held, None)
-            self.node_of[r] = None
-        for v in seq:
-            target = self.nodes[v]
-            relays = self._relays(v, parent)
-            src, stand = leg_coverage(self.p.base, self.before, r, relays)
-            sources = point_tuples(src)
-            standing = point_tuples(stand)
-            path = self.pl.leg_path(pos, target, "ca-fmm", sources, standing)
-            travel = float(np.hypot(*np.diff(path, axis=0).T).sum()) / speed
-            up = parent[v]
-            depart = max(t, self.t_in[up] - travel)
-            kind = "visit" if self.is_goal(v) else "relay"
-            k = len(self.before)
-            self.robots[r].legs.append(Leg(path, depart, kind, v - 1 if kind == "visit" else None, "ca-fmm", sources, standing, k, relays))
-            self.before.append(peer_leg(self.pl, r, k, path))
-            self.route[r] += float(np.hypot(*(target - pos)))
-            t = depart + travel
-            self.t_in[v] = t
-            self.parent_of[v] = up
-            if up != 0:
-                self.held.add(up)
-            if kind == "visit":
-                self.visited.add(v)
-            pos = target
-        last = seq[-1]
-        if last in self._hold:
-            self.held.add(last)
-        self.pos[r] = pos.copy()
-        self.node_of[r] = last
-        self.occupant[last] = r
-        self.free_at[r] = t
-        self.refresh()
-
-    def refresh(self) -> None:
-        """Robots on held nodes stand as relays; the others are free."""
-        for v, r in self.occupant.items():
-            if v in self.held:
-                self.free_at[r] = None
-                self.robots[r].relay_at = self.nodes[v].copy()
-            else:
-                self.robots[r].relay_at = None
-
-    def release(self) -> bool:
-        """Out of robots: take back relays whose dependants are all in place (the nodes
-        below them lose their link once they leave, so only now)."""
-        done = False
-        kids: dict[int, list[int]] = {}
-        for v, u in self.parent_of.items():
-            kids.setdefault(u, []).append(v)
-        todo = self.todo()
-        for v in sorted(self.held):
-            r = self.occupant.get(v)
-            if r is None or not self.is_goal(v) and not kids.get(v):
-                continue
-            sub, stack = [], list(kids.get(v, []))
-            while stack:
-                u = stack.pop()
-                sub.append(u)
-                stack.extend(kids.get(u, []))
-            if todo and self.A[np.ix_([v, *sub], todo)].any():
-                continue  # goals still to visit may hang from it or from below it
-            if all(u in self.t_in for u in sub):
-                self.held.discard(v)
-                self.free_at[r] = max([self.t_in[v]] + [self.t_in[u] for u in sub])
-                self.robots[r].relay_at = None
-                done = True
-        return done
-
-    def _waiting(self) -> set[int]:
-        """DP-FMM: robots whose primary goal is still to visit."""
-        return {r for g, r in self.primary.items() if g not in self.visited}
-
-    def pool(self) -> list[int]:
-        """Robots free for a task now."""
-        out = []
-        for r in range(len(self.robots)):
-            if self.free_at[r] is None:
-                continue
-            if self.mode == "dp" and r in self._waiting():
-                continue  # DP-FMM: its primary goal comes first
-            out.append(r)
-        return out
+            parent, depth = self.tree()
+            if dp and self.hop_relay(depth):
+                continue  # a relay moved in: the tree changes
+            reached = [v for v in U if v in depth]
+            if dp:
+                reached = [v for v in reached if depth[v] == 1]  # depth by depth (hop_relay between)
+            # A robot standing where this round's goals hang from stays there: it must not
+            # take another task of the round and leave before they are visited.
+            team.held |= {u for v, u in parent.items() if v in depth and u in team.occupant}
+            team.refresh()
+            if reached:
+                if dp:
+                    if not self.visit_dp(reached, parent, depth):
+                        team.give_up(reached)  # no robot can come for them: nothing would change
+                else:
+                    self.visit_dpa(reached, parent, [v for v in U if v not in depth])
+            elif not self.place_relays(U):
+                team.give_up(U)
+                break
 
     # -- a round's goals ---------------------------------------------------------
     def visit_dp(self, reached: list[int], parent: dict[int, int], depth: dict[int, int]) -> int:
-        self._hold = {parent[v] for v in reached}
+        team = self.team
+        team.round_hold = {parent[v] for v in reached}
         ran = 0
         # Goals whose robot went ahead as the first relay (see place_relays) come last,
         # when this round's robots are free: the nearest free robot takes each.
-        for v in sorted(reached, key=lambda v: (v not in self.primary, depth[v], v)):
-            if parent[v] not in self.t_in:
+        for v in sorted(reached, key=lambda v: (v not in team.primary, depth[v], v)):
+            if parent[v] not in team.t_in:
                 continue  # it hangs from one of those: a later round
-            r = self.primary.get(v)
+            r = team.primary.get(v)
             if r is None:
-                pool = self.pool() or (self.pool() if self.release() else [])
+                pool = team.pool_or_release()
                 if not pool:
                     continue  # a later round, when a robot is free
-                C = self.task_costs(pool, [[v]], parent)
+                C = team.task_costs(pool, [[v]], parent)
                 r = pool[int(np.argmin(C[:, 0]))]
-            self.run_task(r, [v], parent)
+            team.run_task(r, [v], parent)
             ran += 1
         return ran
 
@@ -442,364 +162,98 @@ class _Deploy:
         that they are destinations of clusters like the goals that others hang from
         (Fig. 2(f): {g4, g3, g2, g2'}); then the round's nodes are clustered (eq. 5) and
         served wave by wave."""
+        team = self.team
         relays: list[int] = []
         if unreached:
-            S = sorted({0} | self.held | set(reached))
-            for xy, up in self.choose_relays(S, unreached, list(self.pos), len(unreached)):
-                v = self.add_node(xy)
+            S = sorted({0} | team.held | set(reached))
+            for xy, up in self.sites.choose(S, unreached, list(team.pos), len(unreached), team.held):
+                v = self.graph.add_node(xy)
                 parent[v] = up if up >= 0 else relays[-up - 1]
                 relays.append(v)
-        tasks = self.clusters(reached + relays, parent)
+        tasks, team.round_hold = self.clustering.clusters(reached + relays, parent)
         pending = list(tasks)
-        for _ in range(len(tasks) + len(self.robots) + 2):
+        for _ in range(len(tasks) + len(team.robots) + 2):
             if not pending:
                 return
-            ready = [s for s in pending if all(parent[v] in self.t_in or _before(s, parent[v], v) for v in s)]
+            ready = [s for s in pending if all(parent[v] in team.t_in or _before(s, parent[v], v) for v in s)]
             if not ready:
                 break
-            pool = self.pool() or (self.pool() if self.release() else [])
+            pool = team.pool_or_release()
             if not pool:
                 break
-            C = self.task_costs(pool, ready, parent)
+            C = team.task_costs(pool, ready, parent)
             done = []
             for a, b in hungarian(C):
                 if C[a, b] >= UNREACHABLE:
                     continue
                 r = pool[a]
-                self.run_task(r, self.ordered(r, ready[b]), parent)
+                team.run_task(r, self.clustering.ordered(team.pos[r], ready[b], team.round_hold), parent)
                 done.append(id(ready[b]))
             if not done:
                 break
             pending = [s for s in pending if id(s) not in done]
-        self.give_up([v for s in pending for v in s])
-
-    def ordered(self, r: int, seq: list[int]) -> list[int]:
-        """The cluster's visit order of least eq. 4 cost from robot r's position."""
-        dest = seq[-1] if seq[-1] in self._hold else None
-        way = seq[:-1] if dest is not None else list(seq)
-        if len(way) <= 1:
-            return seq
-        tail = [dest] if dest is not None else []
-        pts = np.vstack([self.pos[r][None, :], self.nodes_of(way + tail)])
-        C = self.pl.cost(pts, pts)
-        idx = best_order(C, 0, list(range(1, len(way) + 1)), len(way) + 1 if tail else None)
-        return [way[i - 1] for i in idx] + tail
-
-    def nodes_of(self, vs: Iterable[int]) -> np.ndarray:
-        return np.asarray([self.nodes[v] for v in vs], dtype=float).reshape(-1, 2)
-
-    def task_costs(self, pool: list[int], tasks: list[list[int]], parent: dict[int, int]) -> np.ndarray:
-        firsts = self.nodes_of([s[0] for s in tasks])
-        C = self.pl.cost(np.asarray([self.pos[r] for r in pool]), firsts)
-        lengths = [float(np.hypot(*np.diff(self.nodes_of(s), axis=0).T).sum()) if len(s) > 1 else 0.0 for s in tasks]
-        for a, r in enumerate(pool):
-            used = bool(self.robots[r].legs)
-            for b, s in enumerate(tasks):
-                if self.mode == "dp":
-                    # DP-FMM minimises time: waiting counts, as distance.
-                    ready = self.t_in.get(parent[s[0]], 0.0)
-                    free = self.free_at[r]
-                    assert free is not None  # the pool holds free robots only
-                    C[a, b] += self.p.speed * max(0.0, free - ready)
-                if not used:
-                    C[a, b] += _FRESH_TIE
-                elif self.route[r] + float(np.hypot(*(firsts[b] - self.pos[r]))) + lengths[b] > REUSE_BOUND * self.d_ref:
-                    C[a, b] += _OVER_BOUND
-        return C
-
-    def clusters(self, reached: list[int], parent: dict[int, int]) -> list[list[int]]:
-        """Eq. 5 clustering of the goals a round reaches into visit sequences."""
-        kids: dict[int, list[int]] = {}
-        for v in reached:
-            kids.setdefault(parent[v], []).append(v)
-
-        def below(u: int) -> list[int]:
-            out: list[int] = []
-            stack = list(kids.get(u, []))
-            while stack:
-                w = stack.pop()
-                out.append(w)
-                stack.extend(kids.get(w, []))
-            return out
-
-        dests = [v for v in reached if kids.get(v) or not self.is_goal(v)]
-        self._hold = set(dests)
-        way = [v for v in reached if v not in self._hold]
-        ids = sorted(set(reached) | {parent[v] for v in reached})
-        pos = {v: i for i, v in enumerate(ids)}
-        C = self.pl.cost(self.nodes_of(ids), self.nodes_of(ids))
-        P = self.nodes_of(ids)
-        E = np.hypot(P[:, None, 0] - P[None, :, 0], P[:, None, 1] - P[None, :, 1])
-        starts = self.p.robots
-        reach = np.hypot(P[:, None, 0] - starts[None, :, 0], P[:, None, 1] - starts[None, :, 1]).min(axis=1)
-        budget = REUSE_BOUND * self.d_ref
-
-        def route(l: int, seq: list[int], end: int | None) -> tuple[float, list[int]]:
-            """Straight-line route from the nearest start through l, seq (in the
-            order of least eq. 4 cost) and end: what REUSE_BOUND bounds."""
-            order = best_order(C, pos[l], [pos[u] for u in seq], None if end is None else pos[end])
-            chain = [pos[l]] + order + ([] if end is None else [pos[end]])
-            return reach[pos[l]] + float(sum(E[a, b] for a, b in zip(chain[:-1], chain[1:]))), order
-
-        members: dict[int, list[int]] = {i: [] for i in dests}
-        open_groups: dict[int, list[int]] = {}
-        joins = []
-        for p in way:
-            l = parent[p]
-            cand = [i for i in below(l) if i in self._hold]
-            if cand:
-                det = [C[pos[l], pos[p]] + C[pos[p], pos[i]] - C[pos[l], pos[i]] for i in cand]
-                joins.append((float(min(det)), p, cand[int(np.argmin(det))]))
-            else:
-                open_groups.setdefault(l, []).append(p)
-        # Least detour first; a waypoint that would take its destination's route past
-        # the bound goes to the open tours of its link instead.
-        for _, p, i in sorted(joins):
-            if route(parent[i], members[i] + [p], i)[0] <= budget or not members[i] and route(parent[i], [p], i)[0] <= route(parent[p], [p], None)[0]:
-                members[i].append(p)
-            else:
-                open_groups.setdefault(parent[p], []).append(p)
-        tasks = []
-        for i in sorted(dests, key=lambda i: (len(below(i)) == 0, i)):
-            order = route(parent[i], members[i], i)[1]
-            tasks.append([ids[k] for k in order] + [i])
-        for l in sorted(open_groups):
-            tasks.extend(self._open_tours(C, pos, ids, l, open_groups[l], route, budget))
-        return tasks
-
-    @staticmethod
-    def _open_tours(
-        C: np.ndarray, pos: dict[int, int], ids: list[int], l: int, group: list[int], route: Callable[[int, list[int], int | None], tuple[float, list[int]]], budget: float
-    ) -> list[list[int]]:
-        """Split the waypoints of link l that have no destination into open tours from
-        l: each within OPEN_DETOUR x the direct cost to its farthest member, and its
-        straight-line route within the REUSE_BOUND budget."""
-        rest = sorted(group, key=lambda v: (-C[pos[l], pos[v]], v))
-        tours = []
-        while rest:
-            anchor = rest.pop(0)
-            tour = [anchor]
-            limit = OPEN_DETOUR * C[pos[l], pos[anchor]]
-            while rest:
-                best = None
-                for v in rest:
-                    length, order = route(l, tour + [v], None)
-                    c = _order_cost(C, pos[l], order, None)
-                    if c <= limit and length <= budget and (best is None or c < best[0]):
-                        best = (c, v)
-                if best is None:
-                    break
-                tour.append(best[1])
-                rest.remove(best[1])
-            tours.append([ids[k] for k in route(l, tour, None)[1]])
-        return tours
-
-    def give_up(self, vs: Iterable[int]) -> None:
-        for v in vs:
-            if self.is_goal(v):
-                self.unserved.add(v)
+        team.give_up([v for s in pending for v in s])
 
     # -- relays -------------------------------------------------------------------
-    def candidates(self) -> np.ndarray:
-        """(K, 2) [m] candidate relay positions reachable from the base station."""
-        if self._K is None:
-            K = _candidates(self.p)
-            self._K = K[self.pl._labels_of(K) == self.pl._labels_of(self.p.base[None, :])[0]]
-        return self._K
-
-    def cand_rss(self, v: int) -> np.ndarray:
-        """(K,) mean RSS [dBm] between every candidate and node v (cached per plan)."""
-        got = self._krss.get(v)
-        if got is None:
-            self.prefetch([v])
-            got = self._krss[v]
-        return got
-
-    def prefetch(self, vs: Iterable[int]) -> None:
-        """Compute :meth:`cand_rss` of the nodes ``vs`` not cached yet in one call (the
-        wall crossings of many segments at once cost a fraction of one call each; each
-        segment's count is its own, so the values are the same)."""
-        todo = sorted({int(v) for v in vs} - set(self._krss))
-        if not todo:
-            return
-        K = self.candidates()
-        P = np.vstack([np.broadcast_to(self.nodes[v], K.shape) for v in todo])
-        vals = rss(self.p.grid, self.p.signal, np.tile(K, (len(todo), 1)), P).reshape(len(todo), len(K))
-        for v, row in zip(todo, vals):
-            self._krss[v] = row
-
     def hop_relay(self, depth: dict[int, int]) -> bool:
         """DP-FMM, between depths (Sect. 2.2, Fig. 2(d), g1'): a robot that has done its
         primary goal moves to a relay position that links goals out of reach, or that
-        brings goals already linked fewer hops from the nodes in place. Candidates
-        (position, robot) are scored by goals newly linked, then hops saved, then the
-        robot's displacement; the robot's own node stops being a link, so no goal
-        may lose its link. One relay per call (the tree is then recomputed). False
-        when no candidate links a new goal or saves HOP_SAVING_MIN hops."""
-        pool = self.pool()  # DP: robots that have done their primary goal (or have none)
-        todo = self.todo()
+        brings goals already linked fewer hops from the nodes in place (chosen by
+        :meth:`~fleet.planning.links.RelaySites.between_depths`). One relay per call
+        (the tree is then recomputed). False when no candidate links a new goal or
+        saves HOP_SAVING_MIN hops."""
+        team = self.team
+        pool = team.pool()  # DP: robots that have done their primary goal (or have none)
+        todo = team.todo()
         if not pool or not todo or not any(d >= 2 for d in depth.values()) and len(depth) == len(todo):
             return False
-        K = self.candidates()
-        if not len(K):
+        placed = sorted({0} | set(team.occupant))
+        hops = {u: team.hops_to_base(u) for u in placed}
+        got = self.sites.between_depths(pool, todo, placed, hops, team.pos, team.node_of, team.held)
+        if got is None:
             return False
-        g = self.p.signal.gamma_dbm
-        H = _hops(self.A[np.ix_(todo, todo)])  # hops among the goals still to visit
-
-        def via(L: np.ndarray) -> np.ndarray:
-            """Depth of each todo goal through sources that link the goals L (.., n)."""
-            Hm = np.where(L[..., :, None], H, np.inf)
-            return 1.0 + Hm.min(axis=-2)
-
-        # Hops counted from the base station (n(x_g) of Sect. 2.2): a node in place is
-        # as many hops from it as its chain of tree parents.
-        placed = sorted({0} | set(self.occupant))
-        self.prefetch(todo + placed)
-        da = np.array([self.hops_to_base(u) for u in placed], dtype=float)
-        D = {u: da[i] + via(self.A[u, todo]) for i, u in enumerate(placed)}
-        d_old = np.min([D[u] for u in placed], axis=0)
-        LK = np.column_stack([self.cand_rss(v) >= g for v in todo])  # (K, n)
-        DK = via(LK)  # (K, n): hops from the candidate
-        KP = np.column_stack([self.cand_rss(u) >= g for u in placed])  # (K, |placed|)
-        best = None
-        for r in pool:
-            q = self.node_of[r]
-            rest = [i for i, u in enumerate(placed) if u != q]
-            if not rest:
-                continue
-            d_rest = np.min([D[placed[i]] for i in rest], axis=0)
-            dk = np.where(KP[:, rest], da[rest][None, :], np.inf).min(axis=1) + 1.0  # (K,) the candidate's own hops
-            ok = np.isfinite(dk)
-            d_new = np.where(ok[:, None], np.minimum(d_rest[None, :], np.where(ok, dk, 0.0)[:, None] + DK), d_rest[None, :])
-            fin_old = np.isfinite(d_old)[None, :]
-            fin_new = np.isfinite(d_new)
-            lost = (fin_old & ~fin_new).any(axis=1)
-            newly = (~fin_old & fin_new).sum(axis=1)
-            both = fin_old & fin_new
-            saved = np.where(both, np.where(both, d_old[None, :], 0.0) - np.where(both, d_new, 0.0), 0.0).sum(axis=1)
-            good = ok & ~lost & ((newly > 0) | (saved >= HOP_SAVING_MIN))
-            if not good.any():
-                continue
-            disp = np.hypot(*(K - self.pos[r]).T)
-            for k in np.flatnonzero(good).tolist():
-                key = (-int(newly[k]), -float(saved[k]), float(disp[k]), r, int(k))
-                if best is None or key < best[0]:
-                    best = (key, r, int(k), rest)
-        if best is None:
-            return False
-        _, r, k, rest = best
-        ups = [placed[i] for i in rest if KP[k, i]]
-        low = min(self.hops_to_base(u) for u in ups)
-        up = max((u for u in ups if self.hops_to_base(u) == low), key=lambda u: (u == 0 or u in self.held, float(self.cand_rss(u)[k]), -u))
-        v = self.add_node(K[k])
-        self.run_task(r, [v], {v: up})
-        self.held.add(v)
-        self.refresh()
+        r, xy, up = got
+        v = self.graph.add_node(xy)
+        team.run_task(r, [v], {v: up})
+        team.held.add(v)
+        team.refresh()
         self.hop_relays += 1
         return True
 
-    def choose_relays(self, S: list[int], U: list[int], robots_at: Sequence[ArrayLike], limit: int) -> list[tuple[np.ndarray, int]]:
-        """Relay positions for the goals ``U``, greedily, linked to the nodes ``S`` (or
-        to relays chosen before them): [(position, parent)], parent a node id, or
-        -1 - k for the k-th position of the list. See the module docstring, step 3."""
-        prob, pl = self.p, self.pl
-        K = self.candidates()
-        if not len(K) or not U or limit < 1:
-            return []
-        self.prefetch(list(S) + list(U))
-        linkS = np.zeros(len(K), bool)
-        par = np.full(len(K), -1)
-        best_r = np.full(len(K), -np.inf)
-        for s in S:
-            rs = self.cand_rss(s)
-            ok = rs >= prob.signal.gamma_dbm
-            pref = rs + np.where(s == 0 or s in self.held, 1e3, 0.0)
-            better = ok & (pref > best_r)
-            par[better] = s
-            best_r[better] = pref[better]
-            linkS |= ok
-        LU = np.zeros((len(K), len(U)), bool)
-        for c, u in enumerate(U):
-            LU[:, c] = self.cand_rss(u) >= prob.signal.gamma_dbm
-        AU = self.A[np.ix_(U, U)]
-        H = _hops(AU)
-        near = np.min([np.hypot(*(K - np.asarray(p)).T) for p in robots_at], axis=0)
-        chosen: list[tuple[np.ndarray, int]] = []
-        left = list(range(len(U)))
-        dist_to_U = None
-        for _ in range(limit):
-            if not left:
-                break
-            comps = _components(AU[np.ix_(left, left)])
-            M = np.zeros((len(left), len(comps)), bool)
-            for ci, comp in enumerate(comps):
-                M[comp, ci] = True
-            touched = (LU[:, left].astype(np.int32) @ M.astype(np.int32)) > 0
-            gain = touched.astype(np.int32) @ np.array([len(c) for c in comps])
-            gain = np.where(linkS, gain, -1)
-            if gain.max() > 0:
-                # Among the candidates of most gain: most hops saved (a goal it links
-                # directly is one hop from a node in place, the others of its group as
-                # many hops further as they are from those), then the nearest robot.
-                best = np.flatnonzero(gain == gain.max())
-                Hl = H[np.ix_(left, left)]
-                direct = LU[np.ix_(best, np.asarray(left, dtype=np.intp))]
-                hop = np.where(direct[:, :, None], Hl[None, :, :], np.inf).min(axis=1) + 1.0
-                saved = np.where(np.isfinite(hop), len(left) + 1.0 - hop, 0.0).sum(axis=1)
-                k = int(best[np.lexsort((near[best], -saved))[0]])
-                newly: set[int] = set()
-                for ci in np.flatnonzero(touched[k]).tolist():
-                    newly.update(left[i] for i in comps[ci])
-            else:
-                # Chain extension towards the nearest unreachable goal.
-                if dist_to_U is None or dist_to_U[1] != tuple(left):
-                    fields = [pl.plain_field(self.nodes[U[c]]) for c in left]
-                    dmin = np.min(fields, axis=0)
-                    i, j = prob.grid.cell_of(K)
-                    dist_to_U = (dmin[i, j], tuple(left))
-                d = np.where(linkS, dist_to_U[0], np.inf)
-                k = int(np.argmin(d))
-                placed = [self.nodes[s] for s in S] + [c[0] for c in chosen]
-                current = min(float(dist_to_U[0][int(np.argmin(np.hypot(*(K - s).T)))]) for s in placed)
-                if not np.isfinite(d[k]) or d[k] >= current - 1e-6:
-                    break
-                newly = set()
-            chosen.append((K[k].copy(), int(par[k])))
-            lk = linked(prob.grid, prob.signal, K, np.broadcast_to(K[k], K.shape))
-            fresh = lk & ~linkS
-            par[fresh] = -len(chosen)
-            linkS |= lk
-            left = [c for c in left if c not in newly]
-        return chosen
-
-    def place_relays(self, U: list[int]) -> bool:
-        """Relay positions for the goals ``U`` no node in place reaches, served by the
-        robots free now; False when none could be placed."""
-        pool = self.pool()
-        if not pool and self.release():
-            pool = self.pool()
+    def _relay_pool(self) -> list[int]:
+        """Robots that may go to relay positions now (DP-FMM: see place_relays)."""
+        team = self.team
+        pool = team.pool()
+        if not pool and team.release():
+            pool = team.pool()
         if not pool and self.mode == "dp":
             # No goal is reachable and no robot has visited one (the base station
             # links to no goal): the only exception to "primary goal first". The robot
             # of the goal nearest to the base station goes ahead as the first relay and
             # its goal passes to a robot freed later.
-            waiting = sorted((g for g, r in self.primary.items() if not self.robots[r].legs),
-                             key=lambda g: (float(np.hypot(*(self.nodes[g] - self.p.base))), g))
+            waiting = sorted((g for g, r in team.primary.items() if not team.robots[r].legs), key=lambda g: (float(np.hypot(*(self.graph.nodes[g] - self.p.base))), g))
             if waiting:
-                r = self.primary.pop(waiting[0])
+                r = team.primary.pop(waiting[0])
                 pool = [r]
+        return pool
+
+    def place_relays(self, U: list[int]) -> bool:
+        """Relay positions for the goals ``U`` no node in place reaches, served by the
+        robots free now; False when none could be placed."""
+        team = self.team
+        pool = self._relay_pool()
         if not pool:
             return False
-        S = sorted({0} | {v for v in self.occupant if self.occupant[v] not in pool or v in self.held})
-        chosen = self.choose_relays(S, U, [self.pos[r] for r in pool], len(pool))
-        held_parents = {self.occupant.get(up) for _, up in chosen if up > 0}
+        S = sorted({0} | {v for v in team.occupant if team.occupant[v] not in pool or v in team.held})
+        chosen = self.sites.choose(S, U, [team.pos[r] for r in pool], len(pool), team.held)
+        held_parents = {team.occupant.get(up) for _, up in chosen if up > 0}
         movers = [r for r in pool if r not in held_parents]
         if not chosen or not movers:
             return False
         chosen = chosen[: len(movers)]
-        C = self.pl.cost(np.asarray([self.pos[r] for r in movers]), np.asarray([c[0] for c in chosen]))
+        C = self.pl.cost(np.asarray([team.pos[r] for r in movers]), np.asarray([c[0] for c in chosen]))
         for a, r in enumerate(movers):
-            free = self.free_at[r]
+            free = team.free_at[r]
             assert free is not None  # movers are free robots
             C[a] += self.p.speed * free
         take = {b: movers[a] for a, b in hungarian(C) if C[a, b] < UNREACHABLE}
@@ -807,12 +261,12 @@ class _Deploy:
         for b, (xy, up) in enumerate(chosen):
             if b not in take or (up < 0 and -up - 1 >= len(ids)):
                 break
-            v = self.add_node(xy)
+            v = self.graph.add_node(xy)
             ids.append(v)
             parent = {v: up if up >= 0 else ids[-up - 1]}
-            self.run_task(take[b], [v], parent)
-            self.held.add(v)
-            self.refresh()
+            team.run_task(take[b], [v], parent)
+            team.held.add(v)
+            team.refresh()
         return bool(ids)
 
 
@@ -831,48 +285,24 @@ def _plan(problem: Problem, mode: str, cache: FieldCache | None = None) -> Plan:
             unserved=tuple(range(G)),
         )
     dep = _Deploy(problem, pl, mode)
+    team = dep.team
     if mode == "dp":
         for r, g in hungarian(pl.cost(problem.robots, problem.goals)):
-            dep.primary[g + 1] = r
-    rounds = 0
-    max_depth = 0
-    for rounds in range(1, 3 * G + 200):
-        U = dep.todo()
-        if not U:
-            break
-        parent, depth = dep.tree()
-        if mode == "dp" and dep.hop_relay(depth):
-            continue  # a relay moved in: the tree changes
-        reached = [v for v in U if v in depth]
-        if mode == "dp":
-            reached = [v for v in reached if depth[v] == 1]  # depth by depth (hop_relay between)
-        # A robot standing where this round's goals hang from stays there: it must not
-        # take another task of the round and leave before they are visited.
-        dep.held |= {u for v, u in parent.items() if v in depth and u in dep.occupant}
-        dep.refresh()
-        if reached:
-            max_depth = max(max_depth, max(depth[v] for v in reached))
-            if mode == "dp":
-                if not dep.visit_dp(reached, parent, depth):
-                    dep.give_up(reached)  # no robot can come for them: nothing would change
-            else:
-                dep.visit_dpa(reached, parent, [v for v in U if v not in depth])
-        elif not dep.place_relays(U):
-            dep.give_up(U)
-            break
-    unserved = tuple(sorted(v - 1 for v in dep.unserved))
-    n = len(dep.nodes)
-    tree_parent = [-1] + [dep.parent_of.get(v, -2) for v in range(1, n)]
+            team.primary[g + 1] = r
+    dep.run()
+    unserved = tuple(sorted(v - 1 for v in team.unserved))
+    n = len(dep.graph.nodes)
+    tree_parent = [-1] + [team.parent_of.get(v, -2) for v in range(1, n)]
     tdepth = [0] * n
     for v in range(1, n):
         d, u, guard = 0, v, 0
-        while u > 0 and u in dep.parent_of and guard < n:
-            u = dep.parent_of[u]
+        while u > 0 and u in team.parent_of and guard < n:
+            u = team.parent_of[u]
             d += 1
             guard += 1
-        tdepth[v] = d if v in dep.parent_of else -1
+        tdepth[v] = d if v in team.parent_of else -1
     # Relay positions a robot reached (a DPA-FMM proposal no robot was left for is not one).
-    relays = np.asarray([dep.nodes[v] for v in range(G + 1, n) if v in dep.t_in], dtype=float).reshape(-1, 2)
+    relays = np.asarray([dep.graph.nodes[v] for v in range(G + 1, n) if v in team.t_in], dtype=float).reshape(-1, 2)
     diag = {
         "dp_condition": dp_condition(problem, pl),
         "relay_positions": int(len(relays)),
@@ -880,9 +310,9 @@ def _plan(problem: Problem, mode: str, cache: FieldCache | None = None) -> Plan:
         "tree_depth_max": int(max(tdepth)),
         "goal_depth": [int(d) for d in tdepth[1 : G + 1]],
         "unserved_goals": list(unserved),
-        "rounds": int(rounds),
+        "rounds": int(dep.rounds),
     }
-    return Plan(algorithm, dep.robots, relays, tree_parent, tdepth, unserved, diag)
+    return Plan(algorithm, team.robots, relays, tree_parent, tdepth, unserved, diag)
 
 
 def plan_dp_fmm(problem: Problem, cache: FieldCache | None = None) -> Plan:
