@@ -32,6 +32,7 @@ from fleet.generate import random_office
 from fleet.interrupt import StopSignals
 from fleet.messages import decode, encode, key_for
 from fleet.mission import run_mission
+from fleet.planning import ALGORITHMS
 from fleet.recording import Recorder, read_log
 from fleet.scenario import load_scenario, scenario_to_dict
 from fleet.transport import Bus, TransportConfig, free_port
@@ -351,6 +352,6 @@ def test_experiment_on_two_local_processes_gives_the_rows_of_one(tmp_path):
     out1, err1, rows1 = _experiment(tmp_path, 1)
     out2, err2, rows2 = _experiment(tmp_path, 2)
     assert "scenarios on 1 local process" in err1 and "scenarios on 2 local processes" in err2, (err1, err2)
-    assert len(rows1) == 2 * 4 and all(r["error"] == "" for r in rows1)
+    assert len(rows1) == 2 * (len(ALGORITHMS) + 1) and all(r["error"] == "" for r in rows1)
     assert rows2 == rows1  # every metric of every run, in the same order
     assert out2 == out1

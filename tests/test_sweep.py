@@ -9,6 +9,7 @@ import csv
 
 import pytest
 
+from fleet.planning import ALGORITHMS
 from fleet.transport import free_port
 from tools.cli import main
 
@@ -40,7 +41,7 @@ def test_cluster_gives_the_local_table(cluster, tmp_path, capsys):
     assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
     local_out, local_rows = sweep(["--jobs", "1"], tmp_path / "local.csv", capsys)
     dask_out, dask_rows = sweep(["--scheduler", cluster.scheduler_address], tmp_path / "dask.csv", capsys)
-    assert len(local_rows) == 2 * 4 and all(r["error"] == "" for r in local_rows)
+    assert len(local_rows) == 2 * (len(ALGORITHMS) + 1) and all(r["error"] == "" for r in local_rows)
     assert dask_rows == local_rows  # every metric of every run, in the same order
     assert dask_out.replace(str(tmp_path / "dask.csv"), "X") == local_out.replace(str(tmp_path / "local.csv"), "X")
     # The cluster really had two workers to spread the two cases over.

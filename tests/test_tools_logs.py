@@ -30,6 +30,7 @@ import yaml
 from fleet.generate import random_office
 from fleet.messages import decode, encode, key_for, parse_key, timestamp
 from fleet.mission import run_mission
+from fleet.planning import ALGORITHMS
 from fleet.recording import Recorder, read_log
 from fleet.scenario import build_grid, scenario_from_dict, scenario_to_dict
 from fleet.signal import linked
@@ -377,9 +378,9 @@ def test_figure_of_a_plan_json_and_of_a_log(logs, tmp_path):
     rc2, out2, err2 = _run(["figure", logs["dpa"], "-o", fig_log])
     if _has_matplotlib():
         assert (rc1, rc2) == (0, 0), (err1, err2)
-        _check_png(fig_plan, 4)
+        _check_png(fig_plan, len(ALGORITHMS))
         _check_png(fig_log, 1)
-        assert "4 panels (fmm, ca-fmm, dp-fmm, dpa-fmm)" in out1
+        assert f"{len(ALGORITHMS)} panels ({', '.join(ALGORITHMS)})" in out1
     else:
         assert (rc1, rc2) == (2, 2)
         assert "pip install matplotlib" in err1 and len(err1.strip().splitlines()) == 1

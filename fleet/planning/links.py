@@ -13,7 +13,6 @@ from collections.abc import Collection, Container, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import ndimage
 
 from ..signal import linked, rss
 from .common import Planner, Problem
@@ -152,6 +151,8 @@ def min_hop_tree(graph: LinkGraph, occupant: Collection[int], held: Container[in
 
 
 def _candidates(problem: Problem) -> np.ndarray:
+    from scipy import ndimage  # here, not at the top: 15 x a bare interpreter to import, and fleet --help loads fleet.planning
+
     g = problem.grid
     r = g.resolution
     clear = ndimage.distance_transform_edt(~g.walls) * r
