@@ -21,6 +21,7 @@ from fleet.interrupt import StopSignals
 from fleet.live import live_view, tee
 from fleet.messages import STANDBY, MessageError, decode, encode, key_for, parse_key, schema_for_kind
 from fleet.metrics import MissionMetrics
+from fleet.names import mission_name
 from fleet.recording import LogError, Recorder
 from fleet.refit import RefitConfig
 from fleet.ros2.rmw_zenoh import Ros2Config, ros2_live
@@ -119,7 +120,7 @@ class BaseStationProcess:
         self.cfg = cfg
         self.out = out
         self.scn = load_scenario(cfg.scenario)
-        self.mission = cfg.mission or self.scn.name
+        self.mission = cfg.mission or mission_name(self.scn.name)  # 'office.a' -> 'office-a', as fleet basestation names it
         self.log_path = Path(cfg.log) if cfg.log else Path("logs") / f"{self.mission}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         self.node = BaseStation(self.scn, cfg.algorithm, self.mission, cfg.seed, cfg.dt, refit=cfg.refit)

@@ -24,6 +24,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from basestation.launch import LaunchConfig, check_launch, launch
+from basestation.run import BaseConfig, BaseStationProcess
 from fleet.errors import FleetError
 from fleet.generate import random_office
 from fleet.messages import check_name
@@ -169,3 +170,15 @@ def test_fleet_basestation_names_its_mission_after_a_dotted_scenario(office_a, t
         out, err = p.communicate(timeout=60)
     assert first.startswith("base station: mission office-a,"), (first, err)
     assert list((tmp_path / "logs").glob("office-a-*.mcap")), out + err
+
+
+def test_a_base_station_process_names_its_mission_after_a_dotted_scenario(tmp_path):
+    """BaseConfig without a mission (the Python API, not the CLI): the process names the
+    mission as fleet basestation does ('office.a' -> 'office-a'); it used the scenario's
+    name as it was, which the key space refuses."""
+    d = scenario_to_dict(random_office(2, 0, width=30.0, height=20.0, resolution=0.5))
+    d["name"] = "office.a"
+    p = tmp_path / "s.yaml"
+    p.write_text(yaml.safe_dump(d))
+    proc = BaseStationProcess(BaseConfig(str(p), log=str(tmp_path / "m.mcap")))
+    assert proc.mission == "office-a" and check_name(proc.mission, "mission") == "office-a"
