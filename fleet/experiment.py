@@ -16,7 +16,7 @@ from .errors import FleetError
 from .generate import random_office
 from .mission import field_cache, run_mission
 from .names import METRICS
-from .planning import ALGORITHMS
+from .planning import ALGORITHMS, PAPER_ALGORITHMS
 
 __all__ = ["Case", "case_seed", "run_case", "aggregate", "ROW_FIELDS", "NORMALISED", "BOUND", "BOUND_METRICS"]
 
@@ -52,8 +52,11 @@ def run_case(case: Case, algorithms: Sequence[str] = ALGORITHMS) -> list[dict[st
         except FleetError as e:
             row["error"] = str(e)
         rows.append(row)
+    # Normalised to the largest of the paper's four planners, as the paper's Table 3 is, so
+    # adding a planner of ours does not move their figures; chain-vrp is scaled by the same top.
+    paper = [r for r in rows if r["algorithm"] in PAPER_ALGORITHMS] or rows
     for k in NORMALISED:
-        top = max([r[k] for r in rows if k in r] + [0.0])
+        top = max([r[k] for r in paper if k in r] + [0.0])
         for r in rows:
             if k in r:
                 r[f"{k}_norm"] = round(r[k] / top, 4) if top > 0 else 1.0
