@@ -56,6 +56,7 @@ class LaunchConfig:
     pace: float = 0.0  # simulated s per wall s (0: as fast as the robots report)
     stall_timeout: float = 30.0  # [s] without a pose or path before the base station aborts
     recover: str = "back"  # every robot's --recover
+    peer_wait: float = 5.0  # every robot's --peer-wait [s]
     foxglove: str | None = None  # [HOST:]PORT: the base station serves a live view there
     refit: tuple = ()  # the base station's --refit options (empty: no refit)
     ros2: tuple = ()  # the base station's --ros2 options (empty: no ROS 2 view)
@@ -136,6 +137,11 @@ def _check_refit(args: tuple) -> None:
         raise FleetError(f"--refit: {e}") from None
 
 
+def _robot_extra(cfg: LaunchConfig, zc: tuple) -> tuple:
+    """The options every robot process of a mission gets."""
+    return (*zc, "--recover", cfg.recover, "--peer-wait", repr(cfg.peer_wait))
+
+
 def check_launch(cfg: LaunchConfig) -> tuple[Scenario, str, str]:
     """(scenario, mission name, log path) of a mission, after checking everything the
     base station and the robots would refuse: a bad item is a :class:`FleetError` naming
@@ -143,6 +149,8 @@ def check_launch(cfg: LaunchConfig) -> tuple[Scenario, str, str]:
     after the scenario (``fleet.names.mission_name``: 'office.a' -> 'office-a-<pid>')."""
     if cfg.algorithm not in ALGORITHMS:
         raise FleetError(f"--algorithm: unknown planner {cfg.algorithm!r} (one of {', '.join(ALGORITHMS)})")
+    if not math.isfinite(cfg.peer_wait) or cfg.peer_wait < 0:
+        raise FleetError(f"--peer-wait: must be a finite number >= 0, got {cfg.peer_wait}")
     if cfg.recover not in RECOVER_MODES:
         raise FleetError(f"--recover: expected one of {', '.join(RECOVER_MODES)}, got {cfg.recover!r}")
     for what, v, low in (("--timeout", cfg.timeout, 0.0), ("--stall-timeout", cfg.stall_timeout, 0.0)):
@@ -214,7 +222,7 @@ def launch_with_standby(cfg: LaunchConfig, scn, mission: str, log: str, zc=(), f
             procs += [standby, base]
             print(f"mission {mission}: router pid {router.pid} (tcp/127.0.0.1:{port}), primary base station pid {base.pid}, standby pid {standby.pid}",
                   file=sys.stderr, flush=True)
-            robot_extra = (*zc, "--recover", cfg.recover)
+            robot_extra = _robot_extra(cfg, zc)
             robots = [spawn_robot(f"r{i}", port, mission, cfg.seed, cfg.quiet_robots, extra=robot_extra) for i in range(len(scn.robots))]
             procs += robots
             code = base.wait()
@@ -261,7 +269,7 @@ def launch(cfg: LaunchConfig) -> int:
         try:
             # Robots that dial before the base station listens back off for seconds.
             wait_listening(port, base, timeout=120.0)
-            robots = [spawn_robot(f"r{i}", port, mission, cfg.seed, cfg.quiet_robots, extra=(*zc, "--recover", cfg.recover)) for i in range(len(scn.robots))]
+            robots = [spawn_robot(f"r{i}", port, mission, cfg.seed, cfg.quiet_robots, extra=_robot_extra(cfg, zc)) for i in range(len(scn.robots))]
             procs += robots
             code = base.wait()
         except KeyboardInterrupt:

@@ -75,6 +75,13 @@ def _offline(off) -> dict:
     return {k: str(v) for k, v in off.metrics.as_dict().items()}
 
 
+# These missions are compared with the offline run, so no robot may give up waiting for a
+# peer's path: on a loaded machine (CI runs two workers) the last robot to join can take
+# longer than the default 5 s to publish its first path, and a robot that plans without
+# it takes other legs (a true behaviour, but not the one under test here).
+_PATIENT = ("--peer-wait", "60")
+
+
 def _listen_ports(pid: int) -> list[int]:
     """TCP ports process ``pid`` listens on (a robot agent's own Zenoh listener)."""
     p = psutil.Process(pid)
@@ -132,7 +139,7 @@ def test_two_missions_at_once_stay_apart(tmp_path, scenarios, shared):
         for k in labels:
             n = len(load_scenario(scenarios[k][0]).robots)
             for i in range(n):
-                r = spawn_robot(f"r{i}", dial[k], missions[k])
+                r = spawn_robot(f"r{i}", dial[k], missions[k], extra=_PATIENT)
                 robots[k].append(r)
                 procs.append(r)
         codes = {k: bases[k].wait(timeout=90) for k in labels}
@@ -284,7 +291,7 @@ def test_mission_with_authentication_refuses_rogues(tmp_path, scenarios):
     marker = f"ROGUE-{uuid.uuid4().hex}"
     msgs = _rogue_messages(scn, mission, marker)
     cfg = LaunchConfig(str(scn_path), "dpa-fmm", timeout=90.0)
-    robot_extra = ("--zenoh-config", str(c["robot"]))
+    robot_extra = ("--zenoh-config", str(c["robot"]), *_PATIENT)
     procs, buses, rogues, watched = [], [], {}, []
     stop = threading.Event()
     sent = collections.Counter()

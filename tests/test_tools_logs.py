@@ -80,6 +80,11 @@ def _obstacle_near_path(scn, rows, t_e: float):
     raise AssertionError("no free spot for the test obstacle")
 
 
+# These missions are compared with the offline run: no robot may plan without a slow peer's
+# path on a loaded machine (a true behaviour past --peer-wait, not the one under test).
+_PATIENT = ("--peer-wait", "60")
+
+
 @pytest.fixture(scope="session")
 def logs(tmp_path_factory):
     d = tmp_path_factory.mktemp("logs")
@@ -87,7 +92,7 @@ def logs(tmp_path_factory):
     plain = d / "office.yaml"
     plain.write_text(yaml.safe_dump(scenario_to_dict(scn)))
     offline = run_mission(scn, "dp-fmm")
-    rc_a, out_a, _ = _run(["mission", plain, "-a", "dp-fmm", "--log", d / "dp.mcap"])
+    rc_a, out_a, _ = _run(["mission", plain, "-a", "dp-fmm", "--log", d / "dp.mcap", *_PATIENT])
     # Second mission: the same office with an obstacle event.
     dpa = run_mission(scn, "dpa-fmm")
     sd = scenario_to_dict(scn)
@@ -95,7 +100,7 @@ def logs(tmp_path_factory):
     scenario_from_dict(sd)  # still a valid scenario
     obs = d / "office-obstacle.yaml"
     obs.write_text(yaml.safe_dump(sd))
-    rc_b, out_b, _ = _run(["mission", obs, "-a", "dpa-fmm", "--log", d / "dpa-obstacle.mcap"])
+    rc_b, out_b, _ = _run(["mission", obs, "-a", "dpa-fmm", "--log", d / "dpa-obstacle.mcap", *_PATIENT])
     assert (rc_a, rc_b) == (0, 0), (out_a[-2000:], out_b[-2000:])
     for log in (d / "dp.mcap", d / "dpa-obstacle.mcap"):
         # A robot lost to its 2 s liveliness lease means the machine was overloaded

@@ -279,8 +279,8 @@ def cmd_mission(a) -> int:
     refit = _refit_config(a)  # the rest is checked by launch (check_launch) before any process starts
     ros2_from_options(a)  # a bad --ros2 domain too
     return launch(LaunchConfig(a.scenario, a.algorithm, a.log, a.seed, a.mission, a.timeout, quiet_robots=not a.verbose, zenoh_config=a.zenoh_config,
-                               pace=a.pace, stall_timeout=a.stall_timeout, recover=a.recover, foxglove=a.foxglove,
-                               refit=_refit_args(a) if refit is not None else (), ros2=ros2_args(a), standby=a.standby))
+                               pace=a.pace, stall_timeout=a.stall_timeout, recover=a.recover, peer_wait=a.peer_wait,
+                               foxglove=a.foxglove, refit=_refit_args(a) if refit is not None else (), ros2=ros2_args(a), standby=a.standby))
 
 
 # ------------------------------------------------------------------ parser
@@ -419,6 +419,9 @@ def build_parser() -> argparse.ArgumentParser:
     ms.add_argument("--timeout", type=float, default=3600.0, help="wall-time limit of the mission [s] (default 3600)")
     ms.add_argument("--verbose", action="store_true", help="show the robot processes' output")
     ms.add_argument("--recover", choices=("back", "hold"), default="back", help=_RECOVER_HELP)
+    ms.add_argument("--peer-wait", type=float, default=5.0, metavar="S", help="every robot's --peer-wait: seconds without a new "
+                    "path from a peer that a CA-FMM leg waits for the peers' legs planned before it (default 5; raise it on a "
+                    "loaded machine when the mission must equal the offline run)")
     _add_refit(ms)
     _add_clock(ms)
     _add_foxglove(ms, "the mission (map, robots, paths, links, goals, relays, events)")
