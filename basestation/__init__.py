@@ -1,1 +1,3 @@
-"""Base station: one process per mission (central planning, clock, liveliness, recording)."""
+"""fleet_basestation (folder ``basestation/``): the base station, one process per mission
+(central planning, clock, liveliness, recording), its standby replica, and ``fleet mission``'s
+launcher."""

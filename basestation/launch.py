@@ -19,7 +19,6 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from basestation.run import EXIT_ABORTED, EXIT_INTERRUPTED, EXIT_STEPPED_DOWN
 from fleet.errors import FleetError
 from fleet.interrupt import InterruptSignals
 from fleet.live import foxglove_address
@@ -28,6 +27,7 @@ from fleet.names import ALGORITHMS, RECOVER_MODES, mission_name
 from fleet.refit import RefitConfig
 from fleet.scenario import Scenario, load_scenario
 from fleet.transport import free_port
+from fleet_basestation.run import EXIT_ABORTED, EXIT_INTERRUPTED, EXIT_STEPPED_DOWN
 
 __all__ = ["LaunchConfig", "check_launch", "launch", "launch_with_standby", "spawn_robot", "spawn_base", "spawn_router", "standby_foxglove", "standby_log", "stop_all", "wait_listening"]
 
@@ -69,7 +69,7 @@ def spawn_base(cfg: LaunchConfig, port: int, mission: str, log: str, extra=(), c
     # N^2 links whose keep-alives alone take a core at 50 robots.) ``client``: a client
     # of a router of its own (fleet mission --standby).
     net = ["--mode", "client", "--connect", f"tcp/127.0.0.1:{port}"] if client else ["--mode", "router", "--listen", f"tcp/127.0.0.1:{port}"]
-    args = [sys.executable, "-m", "basestation", cfg.scenario, "--algorithm", cfg.algorithm, *net,
+    args = [sys.executable, "-m", "fleet_basestation", cfg.scenario, "--algorithm", cfg.algorithm, *net,
             "--mission", mission, "--log", log, "--seed", str(cfg.seed), "--timeout", str(cfg.timeout),
             "--pace", str(cfg.pace), "--stall-timeout", str(cfg.stall_timeout), *extra]
     return subprocess.Popen(args, preexec_fn=die_with_parent)
@@ -77,7 +77,7 @@ def spawn_base(cfg: LaunchConfig, port: int, mission: str, log: str, extra=(), c
 
 def spawn_robot(robot: str, port: int, mission: str, seed: int = 0, quiet: bool = True, extra=(), env=None) -> subprocess.Popen:
     """A robot-agent process; ``env``: its environment (default: this one's)."""
-    args = [sys.executable, "-m", "robot_agent", "--id", robot, "--mode", "client", "--connect", f"tcp/127.0.0.1:{port}", "--mission", mission, "--seed", str(seed), *extra]
+    args = [sys.executable, "-m", "fleet_robot_agent", "--id", robot, "--mode", "client", "--connect", f"tcp/127.0.0.1:{port}", "--mission", mission, "--seed", str(seed), *extra]
     return subprocess.Popen(args, preexec_fn=die_with_parent, stdout=subprocess.DEVNULL if quiet else None, env=env)
 
 
@@ -178,7 +178,7 @@ def check_launch(cfg: LaunchConfig) -> tuple[Scenario, str, str]:
 def spawn_router(port: int, extra=()) -> subprocess.Popen:
     """``fleet router`` on loopback ``port``: the mission's network, a process of its own so
     that it outlives either base station."""
-    args = [sys.executable, "-m", "tools.cli", "router", "--listen", f"tcp/127.0.0.1:{port}", *extra]
+    args = [sys.executable, "-m", "fleet_tools.cli", "router", "--listen", f"tcp/127.0.0.1:{port}", *extra]
     return subprocess.Popen(args, preexec_fn=die_with_parent, stdout=subprocess.DEVNULL)
 
 

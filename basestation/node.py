@@ -20,7 +20,7 @@
 
 Methods return ``[(kind, robot_or_None, obj)]`` to publish (``obj`` a message dict,
 built from its record in :mod:`fleet.messages` where the message has one); the process
-in ``basestation.run`` wires them to the transport and the recorder. The ``on_*``
+in ``fleet_basestation.run`` wires them to the transport and the recorder. The ``on_*``
 methods take the robots' messages as records (``PoseMsg``, ``PathMsg``, ...) or as the
 dicts :func:`fleet.messages.decode` returns, and read them through the records.
 """

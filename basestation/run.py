@@ -1,4 +1,4 @@
-"""The base-station process: wires :class:`basestation.node.BaseStation` to Zenoh and to
+"""The base-station process: wires :class:`fleet_basestation.node.BaseStation` to Zenoh and to
 the MCAP recorder. ``run(config)`` is the whole process; ``__main__`` parses arguments.
 """
 

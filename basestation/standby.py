@@ -1,7 +1,7 @@
 """A hot replica of the primary base station's node, for a standby base station.
 
 The standby (``fleet basestation --standby``) runs the same deterministic
-:class:`basestation.node.BaseStation` as the primary and feeds it what the primary's
+:class:`fleet_basestation.node.BaseStation` as the primary and feeds it what the primary's
 node was fed, in the same places:
 
 - the robots' messages (poses, paths, RSS reports, obstacle reports), as they come;

@@ -118,8 +118,8 @@ def main() -> None:
     from mcap.writer import Writer as McapWriter
 
     from fleet.ros2 import types as rt
-    from tools.logdata import read_mission_log
-    from tools.rosbag2_export import export_rosbag2
+    from fleet_tools.logdata import read_mission_log
+    from fleet_tools.rosbag2_export import export_rosbag2
 
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)

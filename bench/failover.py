@@ -38,8 +38,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository r
 from fleet.generate import random_office  # noqa: E402
 from fleet.planning import ALGORITHMS  # noqa: E402
 from fleet.scenario import scenario_to_dict  # noqa: E402
+from fleet_tools.logdata import read_mission_log  # noqa: E402
 from harness.failover import run_failover, same_mission  # noqa: E402
-from tools.logdata import read_mission_log  # noqa: E402
 
 LEASE_S = 2.0  # the link lease of the defaults (fleet.transport)
 

@@ -3,9 +3,9 @@ the same run.
 
 - bare read: ``mcap.reader.make_reader(f).iter_messages()``, nothing decoded (baseline);
 - metrics recompute: ``fleet metrics`` without printing: read the log
-  (``tools.logdata.read_mission_log``, no RSS), rebuild trajectories, visits and map
+  (``fleet_tools.logdata.read_mission_log``, no RSS), rebuild trajectories, visits and map
   epochs, ``fleet.metrics.mission_metrics``;
-- replay -> rerun: read the log, write the ``.rrd`` (``tools.rerun_export.export_rerun``:
+- replay -> rerun: read the log, write the ``.rrd`` (``fleet_tools.rerun_export.export_rerun``:
   map, RSS heatmap, poses, link graph per tick, plans, events); also with the measured
   RSS series (``fleet replay --rerun --rss``: every RSS report parsed);
 - ``fleet replay --rerun``: the whole command (timeline, summaries, metrics, export).
@@ -59,9 +59,9 @@ def make_log(tmp: Path, goals: int, seed: int, algorithm: str) -> Path:
 def bench_log(log: Path, repeat: int, tmp: Path) -> None:
     from mcap.reader import make_reader
 
-    from tools.cli import main
-    from tools.logdata import link_states, map_epochs, read_mission_log, recompute_metrics, tick_times
-    from tools.rerun_export import export_rerun
+    from fleet_tools.cli import main
+    from fleet_tools.logdata import link_states, map_epochs, read_mission_log, recompute_metrics, tick_times
+    from fleet_tools.rerun_export import export_rerun
 
     def bare():
         with open(log, "rb") as f:

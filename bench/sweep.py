@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from fleet.transport import free_port
-from tools.cli import main
+from fleet_tools.cli import main
 
 
 def timed(argv: list[str]) -> tuple[float, str]:

@@ -1,7 +1,7 @@
 """Fitting the path-loss model of eq. 1 to measured RSS, as the paper's Sect. 3 does it.
 
 Pure core: numpy arrays in, dataclasses out, no I/O (``fleet fit`` in
-:mod:`tools.cli_fit` reads logs and CSV files and prints).
+:mod:`fleet_tools.cli_fit` reads logs and CSV files and prints).
 
 The model (:mod:`fleet.signal`)::
 

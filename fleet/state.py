@@ -1,6 +1,6 @@
 """What a mission's state is at time t: one reducer, fed one message at a time.
 
-The base station (``basestation.node``), the log readers (``tools.logdata``, and
+The base station (``fleet_basestation.node``), the log readers (``fleet_tools.logdata``, and
 through it ``fleet metrics``, ``replay``, ``figure``, ``fit``) and the offline mission
 (:func:`fleet.mission.run_mission`) all keep the same account of a mission: each
 robot's trajectory rows, the goal visits, the extra walls and the map epochs they make,

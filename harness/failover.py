@@ -16,7 +16,7 @@ every clock tick and event with its term, and at most one fault of the primary:
   replans (the replan the ``die`` hook can cut in two).
 
 What a run gives back: the exit statuses, the logs, the mission read from the
-standby's log (``tools.logdata``) and from the primary's, the takeover event, the time
+standby's log (``fleet_tools.logdata``) and from the primary's, the takeover event, the time
 from the fault to the first tick under the new term (observer receive times), and the
 robots' stderr.
 """
@@ -32,10 +32,10 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from basestation.launch import die_with_parent
 from fleet.fencing import term_of
 from fleet.messages import decode
 from fleet.transport import free_port
+from fleet_basestation.launch import die_with_parent
 
 from .procs import Watch, reap, wait_listening
 
@@ -114,18 +114,18 @@ def run_failover(scenario: str, algorithm: str, workdir: Path, *, fault: str | N
     procs: list[subprocess.Popen] = []
     t0 = time.monotonic()
     try:
-        router = _popen([py, "-m", "tools.cli", "router", "--listen", ep], workdir / "router.err")
+        router = _popen([py, "-m", "fleet_tools.cli", "router", "--listen", ep], workdir / "router.err")
         procs.append(router)
         wait_listening(port, router, 60.0)
         with Watch(ep, mission, mode="client") as obs:
-            sb_args = [py, "-m", "basestation", *common, "--log", str(slog), "--standby"]
+            sb_args = [py, "-m", "fleet_basestation", *common, "--log", str(slog), "--standby"]
             sb = _popen(sb_args, workdir / "standby.err") if standby and late_standby is None else None
             env = dict(os.environ)
             if die:
                 env["FLEET_TEST_DIE"] = die
-            base = _popen([py, "-m", "basestation", *common, "--log", str(log), *(["--expect-standby"] if sb is not None else [])], workdir / "primary.err", env=env)
+            base = _popen([py, "-m", "fleet_basestation", *common, "--log", str(log), *(["--expect-standby"] if sb is not None else [])], workdir / "primary.err", env=env)
             procs += [p for p in (sb, base) if p is not None]
-            robots = {f"r{i}": _popen([py, "-m", "robot_agent", "--id", f"r{i}", *net, "--mission", mission], workdir / f"r{i}.err") for i in range(n)}
+            robots = {f"r{i}": _popen([py, "-m", "fleet_robot_agent", "--id", f"r{i}", *net, "--mission", mission], workdir / f"r{i}.err") for i in range(n)}
             procs += list(robots.values())
             run = FailoverRun(-1, None, None, [], log, slog)
             deadline = time.monotonic() + timeout
@@ -168,7 +168,7 @@ def same_mission(a: Path, b: Path) -> list[str]:
     import numpy as np
 
     from fleet.metrics import mission_metrics
-    from tools.logdata import read_mission_log
+    from fleet_tools.logdata import read_mission_log
 
     la, lb = read_mission_log(a, rss=False), read_mission_log(b, rss=False)
     out = []
@@ -183,7 +183,7 @@ def same_mission(a: Path, b: Path) -> list[str]:
         out.append(f"visits differ: {va} vs {vb}")
 
     def metrics(ml):
-        from tools.logdata import map_epochs
+        from fleet_tools.logdata import map_epochs
 
         return mission_metrics(ml.rows, ml.visits, ml.n_goals, ml.base, ml.world_signal, map_epochs(ml.scenario, ml.wall_epochs)).as_dict()
 
@@ -194,16 +194,16 @@ def same_mission(a: Path, b: Path) -> list[str]:
 
 
 def replica_of_log(path: Path, check=None):
-    """A standby's :class:`basestation.standby.Replica` fed a recorded log in its order
+    """A standby's :class:`fleet_basestation.standby.Replica` fed a recorded log in its order
     (a primary's log: what its node was fed, and what it published); ``check(replica,
     clock)`` is called at each of the primary's clock ticks, once the replica took it."""
     import yaml
 
-    from basestation.node import BaseStation
-    from basestation.standby import Replica
     from fleet.messages import MessageError, parse_key
     from fleet.recording import read_log
     from fleet.scenario import scenario_from_dict
+    from fleet_basestation.node import BaseStation
+    from fleet_basestation.standby import Replica
 
     log = read_log(path)
     md = log.metadata["fleet.scenario"]
@@ -245,7 +245,7 @@ def run_partition(scenario: str, algorithm: str, workdir: Path, *, at_tick: int,
     with Star(["base", "standby", *robots, "obs"], root_hosts=("obs",)) as net:
         try:
             listen = [a for h in net.hosts for a in ("--listen", f"tcp/{net.router_ip(h)}:{port}")]
-            router = _popen(net.exec_args("router") + [py, "-m", "tools.cli", "router", *listen], workdir / "router.err")
+            router = _popen(net.exec_args("router") + [py, "-m", "fleet_tools.cli", "router", *listen], workdir / "router.err")
             procs.append(router)
             wait_listening(port, router, 30, host=net.router_ip("obs"))
 
@@ -254,10 +254,10 @@ def run_partition(scenario: str, algorithm: str, workdir: Path, *, at_tick: int,
 
             common = [scenario, "--algorithm", algorithm, "--mission", mission, "--pace", str(pace), "--timeout", str(timeout), "--quiet"]
             with Watch(f"tcp/{net.router_ip('obs')}:{port}", mission, mode="client") as obs:
-                sb = _popen(net.exec_args("standby") + [py, "-m", "basestation", *common, *client("standby"), "--log", str(slog), "--standby"], workdir / "standby.err")
-                base = _popen(net.exec_args("base") + [py, "-m", "basestation", *common, *client("base"), "--log", str(log), "--expect-standby"], workdir / "primary.err")
+                sb = _popen(net.exec_args("standby") + [py, "-m", "fleet_basestation", *common, *client("standby"), "--log", str(slog), "--standby"], workdir / "standby.err")
+                base = _popen(net.exec_args("base") + [py, "-m", "fleet_basestation", *common, *client("base"), "--log", str(log), "--expect-standby"], workdir / "primary.err")
                 procs += [sb, base]
-                agents = {r: _popen(net.exec_args(r) + [py, "-m", "robot_agent", "--id", r, *client(r), "--mission", mission], workdir / f"{r}.err") for r in robots}
+                agents = {r: _popen(net.exec_args(r) + [py, "-m", "fleet_robot_agent", "--id", r, *client(r), "--mission", mission], workdir / f"{r}.err") for r in robots}
                 procs += list(agents.values())
                 run = FailoverRun(-1, None, None, [], log, slog)
                 deadline = time.monotonic() + timeout

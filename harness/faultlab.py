@@ -54,13 +54,13 @@ from pathlib import Path
 
 import yaml
 
-from basestation.launch import die_with_parent
 from fleet.generate import random_office
 from fleet.messages import decode
 from fleet.planning import PAPER_ALGORITHMS as ALGORITHMS  # the rotation of issue 11's cases: the paper's four
 from fleet.recording import read_log
 from fleet.scenario import Scenario, scenario_from_dict, scenario_to_dict
-from robot_agent.run import WALL_ENV
+from fleet_basestation.launch import die_with_parent
+from fleet_robot_agent.run import WALL_ENV
 
 from .netlab import Star
 from .procs import Watch, processes_named, reap, wait_listening, wait_scenario
@@ -139,7 +139,7 @@ class _Mission:
 
     def start_robot(self, r: str, out: str) -> None:
         self.agents[r] = _spawn(
-            self.net.exec_args(r) + [PY, "-m", "robot_agent", "--id", r, "--mode", "client", "--connect", f"tcp/{self.net.router_ip(r)}:{PORT}",
+            self.net.exec_args(r) + [PY, "-m", "fleet_robot_agent", "--id", r, "--mode", "client", "--connect", f"tcp/{self.net.router_ip(r)}:{PORT}",
                                      "--mission", self.mission, "--base-timeout", str(self.base_timeout)],
             self.workdir / out,
         )
@@ -283,7 +283,7 @@ def _start(stack: contextlib.ExitStack, star: Star, run: FaultRun, scn_path: Pat
     stack.callback(reap, m.procs)
     wait_listening(PORT, router, 30, host=net.router_ip("obs"))
     m.base = _spawn(
-        net.exec_args("base") + [PY, "-m", "basestation", str(scn_path), "--mode", "client", "--connect", f"tcp/{net.router_ip('base')}:{PORT}",
+        net.exec_args("base") + [PY, "-m", "fleet_basestation", str(scn_path), "--mode", "client", "--connect", f"tcp/{net.router_ip('base')}:{PORT}",
                                  "--mission", mission, "--log", str(log), "--quiet", "--timeout", str(timeout), "--pace", str(PACE),
                                  "--algorithm", run.algorithm],
         workdir / "base.txt",

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import collections
 
-from basestation.node import BaseStation
 from fleet.messages import TYPED, decode, encode, key_for, parse_key, schema_for_kind
-from robot_agent.node import AgentConfig, RobotAgent
+from fleet_basestation.node import BaseStation
+from fleet_robot_agent.node import AgentConfig, RobotAgent
 
 
 class LoopbackBus:
@@ -19,7 +19,7 @@ class LoopbackBus:
     (base/** and robot/**). encode on the way out, decode on the way in. A robot in
     ``cut`` is off the network: what it sends goes nowhere, it hears nothing.
     ``records``: the base station gets each robot message as its record (else as the
-    decoded dict, as ``basestation.run`` hands it on)."""
+    decoded dict, as ``fleet_basestation.run`` hands it on)."""
 
     records = True
 

@@ -1,5 +1,5 @@
 import sys
 
-from tools.cli import main
+from fleet_tools.cli import main
 
 sys.exit(main(["robot"] + sys.argv[1:]))

@@ -1,7 +1,7 @@
 """The bridge to a real robot (``fleet robot --ros2-robot NAMESPACE``): the robot agent
 plans and reports as it does, but a Nav2 robot moves, not its simulation.
 
-A :class:`BridgeProcess` is a :class:`robot_agent.run.RobotProcess` with one seam
+A :class:`BridgeProcess` is a :class:`fleet_robot_agent.run.RobotProcess` with one seam
 changed, the clock tick: the agent's plan says where the robot should be at each
 simulation time (its timed trajectory, planned as always), and the bridge
 

@@ -5,7 +5,7 @@ Each method takes one decoded message and returns the messages to publish as
 dict, built from its record: :data:`fleet.messages.TYPED`). Plans and peers' paths and
 obstacles are read through their records (``PlanMsg``, ``PathMsg``, ``ObstacleMsg``),
 given as records or as the dicts :func:`fleet.messages.decode` returns (what
-``robot_agent.run`` hands on). The process in ``robot_agent.run`` wires it to the
+``fleet_robot_agent.run`` hands on). The process in ``fleet_robot_agent.run`` wires it to the
 transport; tests drive it directly.
 
 What the agent does (paper Alg. 1 and 2, distributed part):

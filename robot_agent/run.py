@@ -1,4 +1,4 @@
-"""The robot-agent process: wires :class:`robot_agent.node.RobotAgent` to Zenoh.
+"""The robot-agent process: wires :class:`fleet_robot_agent.node.RobotAgent` to Zenoh.
 ``run(config)`` is the whole process; ``__main__`` parses arguments.
 """
 

@@ -15,9 +15,12 @@ import random
 import pytest
 import yaml
 
+import fleet_basestation.launch
+import fleet_basestation.run
+import fleet_robot_agent.run
 from fleet.generate import random_office
 from fleet.scenario import scenario_to_dict
-from tools.cli import main
+from fleet_tools.cli import main
 
 RANDOM_BYTES = random.Random(20261213).randbytes(4096)
 RANDOM_TEXT = "".join(random.Random(7).choice("{}[]:,-#&*!|>'\"%@` \n\tab01") for _ in range(2000))
@@ -30,22 +33,18 @@ class _Started(Exception):
 @pytest.fixture(autouse=True)
 def no_processes(monkeypatch, tmp_path):
     """Run in tmp_path (default log folders land there) and refuse to start anything."""
-    import basestation.launch
-    import basestation.run
-    import robot_agent.run
-
     def refuse(*a, **k):
         raise _Started("a mission/base station/robot process would have started")
 
     # fleet mission's launcher checks everything before it spawns (check_launch): the
     # spawning is what is stubbed, so those checks are under test too.
-    monkeypatch.setattr(basestation.launch, "spawn_base", refuse)
-    monkeypatch.setattr(basestation.launch, "spawn_robot", refuse)
+    monkeypatch.setattr(fleet_basestation.launch, "spawn_base", refuse)
+    monkeypatch.setattr(fleet_basestation.launch, "spawn_robot", refuse)
     # basestation.run.run loads the scenario first (that is where a bad file is refused),
     # then opens the log and the Zenoh session: those two are stubbed.
-    monkeypatch.setattr(basestation.run, "Recorder", refuse)
-    monkeypatch.setattr(basestation.run, "Bus", refuse)
-    monkeypatch.setattr(robot_agent.run, "run", refuse)
+    monkeypatch.setattr(fleet_basestation.run, "Recorder", refuse)
+    monkeypatch.setattr(fleet_basestation.run, "Bus", refuse)
+    monkeypatch.setattr(fleet_robot_agent.run, "run", refuse)
     monkeypatch.chdir(tmp_path)
 
 

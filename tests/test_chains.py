@@ -234,7 +234,7 @@ def test_plan_dispatch_and_a_single_robot():
 
 
 def test_scenario_new_and_experiment_robots_flag(tmp_path, capsys):
-    from tools.cli import main
+    from fleet_tools.cli import main
 
     out = tmp_path / "s.yaml"
     assert main(["scenario", "new", "--goals", "5", "--seed", "3", "--robots", "2", "-o", str(out)]) == 0

@@ -16,7 +16,7 @@ from fleet.generate import random_office
 from fleet.names import FEW_ROBOTS
 from fleet.planning import ALGORITHMS
 from fleet.scenario import scenario_to_dict
-from tools.cli import main
+from fleet_tools.cli import main
 
 SIGNAL_NAMES = {"tx_power_dbm", "l0_db", "n_los", "n_nlos", "wall_db", "glass_db", "sigma2_los", "sigma2_nlos", "gamma_dbm"}
 METRIC_NAMES = ("d_max", "d_tot", "T", "C_mean", "C_min", "O_mean", "R", "goal_link")

@@ -38,8 +38,8 @@ from test_recording import kill_9_after
 
 from fleet.messages import encode, key_for
 from fleet.recording import DEFAULT_CHUNK_SIZE, LogError, Recorder, read_log
+from fleet_tools.cli import main
 from harness.procs import reap
-from tools.cli import main
 
 MISSION = "crash"
 ROBOTS = 3

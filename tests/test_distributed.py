@@ -40,9 +40,9 @@ from fleet.planning import plan
 from fleet.scenario import build_grid, scenario_from_dict, scenario_to_dict
 from fleet.simulate import position_at
 from fleet.transport import DROP_ENV
+from fleet_tools.logdata import read_mission_log, timeline
 from harness.nodes import LoopbackBus as _LoopbackBus
 from harness.nodes import run_nodes as _run_nodes
-from tools.logdata import read_mission_log, timeline
 
 CA_PLANNERS = ("ca-fmm", "dp-fmm", "dpa-fmm")
 

@@ -23,13 +23,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from basestation.run import DIE_ENV, EXIT_CODES, EXIT_OK, EXIT_STEPPED_DOWN
 from fleet.fencing import Fence, term_of
 from fleet.generate import random_office
 from fleet.messages import MessageError, decode, encode, key_for
 from fleet.scenario import scenario_to_dict
+from fleet_basestation.run import DIE_ENV, EXIT_CODES, EXIT_OK, EXIT_STEPPED_DOWN
+from fleet_tools.logdata import read_mission_log
 from harness.failover import replica_of_log, run_failover, same_mission
-from tools.logdata import read_mission_log
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -96,7 +96,7 @@ def _check_merge(run, reference, tmp_path):
     from collections import Counter
 
     from fleet.recording import read_log
-    from tools.cli import main
+    from fleet_tools.cli import main
 
     out = tmp_path / "merged.mcap"
     assert main(["recover", "--merge", str(run.log), str(run.standby_log), "-o", str(out)]) == 0
@@ -196,10 +196,10 @@ def test_exit_codes_documented():
     import sys
 
     readme = (ROOT / "README.md").read_text()
-    from robot_agent.run import EXIT_CODES as ROBOT_EXIT_CODES
+    from fleet_robot_agent.run import EXIT_CODES as ROBOT_EXIT_CODES
 
     for cmd, codes in (("basestation", EXIT_CODES), ("mission", EXIT_CODES), ("robot", ROBOT_EXIT_CODES)):
-        out = subprocess.run([sys.executable, "-m", "tools.cli", cmd, "--help"], capture_output=True, text=True, cwd=ROOT, check=True).stdout
+        out = subprocess.run([sys.executable, "-m", "fleet_tools.cli", cmd, "--help"], capture_output=True, text=True, cwd=ROOT, check=True).stdout
         flat = "".join(out.split())  # argparse wraps the epilog, at hyphens too ("--base-\ntimeout")
         for code, what in codes.items():
             assert f"{code}{''.join(what.split())}" in flat, (cmd, code)
@@ -216,7 +216,7 @@ def test_fleet_mission_standby_survives_kill_in_start_up(office, reference, tmp_
     import subprocess
     import sys
     log = tmp_path / "m.mcap"
-    p = subprocess.Popen([sys.executable, "-m", "tools.cli", "mission", str(office), "-a", "dpa-fmm", "--standby", "--log", str(log)],
+    p = subprocess.Popen([sys.executable, "-m", "fleet_tools.cli", "mission", str(office), "-a", "dpa-fmm", "--standby", "--log", str(log)],
                          cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         line = p.stderr.readline()
@@ -234,7 +234,7 @@ def test_fleet_mission_standby_survives_kill_in_start_up(office, reference, tmp_
     slog = tmp_path / "m-standby.mcap"
     assert "the standby carries on" in err and f"standby log: {slog}" in err
     assert same_mission(reference.log, slog) == []
-    replay = subprocess.run([sys.executable, "-m", "tools.cli", "replay", str(slog)], capture_output=True, text=True, check=True).stdout
+    replay = subprocess.run([sys.executable, "-m", "fleet_tools.cli", "replay", str(slog)], capture_output=True, text=True, check=True).stdout
     assert "takeover: standby" in replay
 
 
@@ -242,10 +242,10 @@ def test_fleet_mission_standby_survives_kill_in_start_up(office, reference, tmp_
 def robot_process():
     """A robot agent's process object on a real (unconnected) Zenoh session, joined to a
     mission from its scenario message: what `fleet robot` runs, items fed by hand."""
-    from basestation.node import BaseStation
     from fleet.transport import Bus, TransportConfig
-    from robot_agent.node import AgentConfig, RobotAgent
-    from robot_agent.run import RobotConfig, RobotProcess
+    from fleet_basestation.node import BaseStation
+    from fleet_robot_agent.node import AgentConfig, RobotAgent
+    from fleet_robot_agent.run import RobotConfig, RobotProcess
 
     scn = random_office(3, seed=2)
     rp = RobotProcess(RobotConfig("r0", "m"))
@@ -312,7 +312,7 @@ def test_fleet_mission_standby_live_view_shows_the_takeover(office, tmp_path):
 
     port = free_port()
     env = {**os.environ, DIE_ENV: "tick=8,after=2"}  # the primary kills itself mid-tick at tick 8
-    p = subprocess.Popen([sys.executable, "-m", "tools.cli", "mission", str(office), "-a", "dpa-fmm", "--standby", "--log", str(tmp_path / "m.mcap"),
+    p = subprocess.Popen([sys.executable, "-m", "fleet_tools.cli", "mission", str(office), "-a", "dpa-fmm", "--standby", "--log", str(tmp_path / "m.mcap"),
                           "--foxglove", str(port)], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     watch = Watch(f"ws://127.0.0.1:{port + 1}", wanted=lambda t: t == "/fleet/events", timeout=240).start()
     try:

@@ -10,9 +10,9 @@ from __future__ import annotations
 import pytest
 import yaml
 
-from basestation.run import EXIT_OK, EXIT_STEPPED_DOWN
 from fleet.generate import random_office
 from fleet.scenario import scenario_to_dict
+from fleet_basestation.run import EXIT_OK, EXIT_STEPPED_DOWN
 from harness import netlab
 from harness.failover import run_failover, run_partition, same_mission
 

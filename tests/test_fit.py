@@ -21,7 +21,7 @@ from fleet.messages import encode, key_for
 from fleet.recording import Recorder
 from fleet.scenario import Wall, build_grid, scenario_to_dict
 from fleet.signal import SignalParams, measure_rss, signal_from_mapping, wall_crossings
-from tools.cli import main
+from fleet_tools.cli import main
 
 TRUE = SignalParams(
     tx_power_dbm=0.0, l0_db=42.0, n_los=2.0, n_nlos=1.6, wall_db=8.0, glass_db=3.0,

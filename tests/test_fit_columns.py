@@ -54,7 +54,7 @@ def reference(office, samples, tmp_path_factory):  # noqa: F811
     d = tmp_path_factory.mktemp("cols")
     src = write(d / "canonical.csv", CANON, text_rows(samples))
     rc_out = d / "canonical.yaml"
-    from tools.cli import main
+    from fleet_tools.cli import main
 
     assert main(["fit", str(src), "--map", str(office["path"]), "-o", str(rc_out)]) == 0
     return rc_out.read_text().split("\n", 1)[1]

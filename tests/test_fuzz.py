@@ -42,7 +42,7 @@ from fleet.messages import (
     validate,
 )
 from fleet.scenario import Scenario, scenario_from_dict, scenario_to_dict
-from tools.cli import main
+from fleet_tools.cli import main
 
 CASES: Counter = Counter()
 # No example database (nothing written to .hypothesis/) and no shrinking: a failure is
@@ -489,7 +489,7 @@ def _check_out(items):
 
 
 def _fresh_base():
-    from basestation.node import BaseStation
+    from fleet_basestation.node import BaseStation
 
     base = BaseStation(SMALL, "dpa-fmm", NODE_MISSION)
     for i in range(base.n):
@@ -548,8 +548,8 @@ def test_basestation_under_adversarial_messages(data):
 
 
 def _fresh_agent(name="r0"):
-    from basestation.node import BaseStation
-    from robot_agent.node import AgentConfig, RobotAgent
+    from fleet_basestation.node import BaseStation
+    from fleet_robot_agent.node import AgentConfig, RobotAgent
 
     base = BaseStation(SMALL, "dpa-fmm", NODE_MISSION)
     agent = RobotAgent(AgentConfig(name, NODE_MISSION, 0))

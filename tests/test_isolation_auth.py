@@ -32,14 +32,14 @@ import psutil
 import pytest
 import yaml
 
-from basestation.launch import LaunchConfig, spawn_base, spawn_robot
-from basestation.node import BaseStation
 from fleet.generate import random_office
 from fleet.messages import decode, encode, key_for
 from fleet.mission import run_mission
 from fleet.recording import read_log
 from fleet.scenario import load_scenario, scenario_to_dict
 from fleet.transport import Bus, TransportConfig, free_port
+from fleet_basestation.launch import LaunchConfig, spawn_base, spawn_robot
+from fleet_basestation.node import BaseStation
 from harness.procs import processes_named, reap
 from harness.procs import wait_listening as _wait_listening
 from harness.procs import wait_scenario as _wait_scenario

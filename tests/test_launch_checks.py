@@ -23,14 +23,14 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from basestation.launch import LaunchConfig, check_launch, launch
-from basestation.run import BaseConfig, BaseStationProcess
 from fleet.errors import FleetError
 from fleet.generate import random_office
 from fleet.messages import check_name
 from fleet.names import mission_name
 from fleet.recording import read_log
 from fleet.scenario import scenario_from_dict, scenario_to_dict
+from fleet_basestation.launch import LaunchConfig, check_launch, launch
+from fleet_basestation.run import BaseConfig, BaseStationProcess
 
 # ------------------------------------------------------------------ the name
 

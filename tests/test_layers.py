@@ -19,25 +19,27 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("fleet", "basestation", "robot_agent", "tools")
+# The import name of each folder (pyproject.toml's package-dir).
+FOLDERS = {"fleet": "fleet", "fleet_basestation": "basestation", "fleet_robot_agent": "robot_agent", "fleet_tools": "tools"}
+PACKAGES = tuple(FOLDERS)
 # What each package may import besides itself.
 ALLOWED = {
     "fleet": set(),
-    "basestation": {"fleet"},
-    "robot_agent": {"fleet"},
-    "tools": {"fleet", "basestation", "robot_agent"},
+    "fleet_basestation": {"fleet"},
+    "fleet_robot_agent": {"fleet"},
+    "fleet_tools": {"fleet", "fleet_basestation", "fleet_robot_agent"},
 }
 
 
-def _module_name(path: Path) -> str:
-    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+def _module_name(pkg: str, path: Path) -> str:
+    parts = [pkg, *path.relative_to(ROOT / FOLDERS[pkg]).with_suffix("").parts]
     if parts[-1] == "__init__":
         parts.pop()
     return ".".join(parts)
 
 
 def modules() -> dict[str, Path]:
-    return {_module_name(p): p for pkg in PACKAGES for p in sorted((ROOT / pkg).rglob("*.py"))}
+    return {_module_name(pkg, p): p for pkg in PACKAGES for p in sorted((ROOT / FOLDERS[pkg]).rglob("*.py"))}
 
 
 def _resolve(module: str, is_package: bool, level: int, target: str | None) -> str:
@@ -80,10 +82,10 @@ def _where(importer: str, line: int) -> str:
 
 def test_the_graph_is_read():
     """The walk sees the imports the layers are made of (a broken walk would pass every rule)."""
-    assert {"fleet.scenario", "basestation.node", "robot_agent.node", "tools.cli"} <= set(MODS)
+    assert {"fleet.scenario", "fleet_basestation.node", "fleet_robot_agent.node", "fleet_tools.cli"} <= set(MODS)
     edges = {(a, b) for a, b, _, _ in IMPORTS}
-    assert ("tools.cli", "basestation.launch") in edges
-    assert ("basestation.node", "fleet.planning") in edges
+    assert ("fleet_tools.cli", "fleet_basestation.launch") in edges
+    assert ("fleet_basestation.node", "fleet.planning") in edges
     assert ("fleet.planning.common", "fleet.fmm") in edges  # relative, two levels
 
 

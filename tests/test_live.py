@@ -20,9 +20,9 @@ from fleet.live import LiveView, parse_address, rss_color
 from fleet.messages import encode, key_for
 from fleet.recording import read_log
 from fleet.transport import free_port
+from fleet_tools.cli import main
 from harness.foxglove_watch import Watch
 from harness.procs import reap
-from tools.cli import main
 
 pytest.importorskip("foxglove")
 pytest.importorskip("websockets")

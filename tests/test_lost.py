@@ -26,8 +26,6 @@ import numpy as np
 import pytest
 from test_runtime import FAULT_LAYOUT, FAULT_SCN, _assert_all_ended, _events, _mission, _unique, _write_scenario
 
-from basestation.node import BaseStation
-from basestation.run import EXIT_OK, EXIT_UNVISITED
 from fleet.generate import random_office
 from fleet.mission import problem_of, run_mission
 from fleet.names import FEW_ROBOTS
@@ -36,6 +34,8 @@ from fleet.recording import read_log
 from fleet.replan import FALLBACK_METHOD, replan
 from fleet.scenario import scenario_from_dict
 from fleet.simulate import robot_rows, segment_distance, simulate
+from fleet_basestation.node import BaseStation
+from fleet_basestation.run import EXIT_OK, EXIT_UNVISITED
 from harness.faultlab import SHADOW
 from harness.nodes import run_nodes as _run_nodes
 from harness.procs import processes_named, reap
@@ -318,7 +318,7 @@ def test_fleet_mission_recover_flag(tmp_path, recover, code):
 
 @pytest.mark.parametrize("command", ["mission", "basestation"])
 def test_exit_codes_are_in_the_help(command):
-    from tools.cli import build_parser
+    from fleet_tools.cli import build_parser
 
     sub = next(a for a in build_parser()._actions if a.dest == "command").choices[command]
     text = " ".join(sub.format_help().split())
@@ -328,12 +328,12 @@ def test_exit_codes_are_in_the_help(command):
 
 def test_basestation_interrupted_exits_130(tmp_path):
     """`fleet basestation` Ctrl-C'd while it waits for its robots: 130, not 'aborted'."""
-    from basestation.launch import wait_listening
     from fleet.transport import free_port
+    from fleet_basestation.launch import wait_listening
 
     scn_path = _write_scenario(tmp_path / "s.yaml", *FAULT_SCN, layout=FAULT_LAYOUT)
     port = free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "basestation", str(scn_path), "--mode", "router", "--listen", f"tcp/127.0.0.1:{port}",
+    proc = subprocess.Popen([sys.executable, "-m", "fleet_basestation", str(scn_path), "--mode", "router", "--listen", f"tcp/127.0.0.1:{port}",
                              "--mission", _unique("int"), "--log", str(tmp_path / "b.mcap"), "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

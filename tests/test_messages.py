@@ -149,9 +149,9 @@ def test_foxglove_layouts():
                                          ("r-1", None), ("base", None), (12, None), (None, None), ("r1 ", None)])
 def test_one_rule_for_robot_ids(name, index):
     """The base station, the robot agents and the log reader read robot ids alike."""
-    from basestation import node as base_node
     from fleet.names import mission_robot, robot_id
-    from tools import logdata
+    from fleet_basestation import node as base_node
+    from fleet_tools import logdata
 
     assert mission_robot(name) == index
     assert logdata._index(name) == index

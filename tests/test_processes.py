@@ -27,7 +27,6 @@ import uuid
 import pytest
 import yaml
 
-from basestation.launch import LaunchConfig, spawn_base, spawn_robot
 from fleet.generate import random_office
 from fleet.interrupt import StopSignals
 from fleet.messages import decode, encode, key_for
@@ -36,8 +35,9 @@ from fleet.planning import ALGORITHMS
 from fleet.recording import Recorder, read_log
 from fleet.scenario import load_scenario, scenario_to_dict
 from fleet.transport import Bus, TransportConfig, free_port
+from fleet_basestation.launch import LaunchConfig, spawn_base, spawn_robot
+from fleet_tools.cli import main
 from harness.procs import processes_named, reap, wait_listening, wait_scenario
-from tools.cli import main
 
 # One worker for the whole module under pytest-xdist: its module/session fixture runs once.
 pytestmark = pytest.mark.xdist_group("test_processes")
@@ -101,7 +101,7 @@ def _python(code: str, **kw) -> subprocess.Popen:
 
 def _robot(robot: str, port: int, *extra, stderr=None) -> subprocess.Popen:
     """`fleet robot` as `fleet mission` starts it, but without --mission unless in ``extra``."""
-    return subprocess.Popen([PY, "-m", "robot_agent", "--id", robot, "--mode", "client", "--connect", f"tcp/127.0.0.1:{port}", *extra],
+    return subprocess.Popen([PY, "-m", "fleet_robot_agent", "--id", robot, "--mode", "client", "--connect", f"tcp/127.0.0.1:{port}", *extra],
                             stdout=subprocess.DEVNULL, stderr=stderr)
 
 
@@ -142,12 +142,12 @@ def test_a_robot_without_mission_on_a_network_of_two_missions_asks_for_one(tmp_p
     procs = [subprocess.Popen([PY, "-m", "fleet", "router", "--listen", ep], stdout=subprocess.DEVNULL)]
     try:
         wait_listening(port, procs[0], timeout=60)
-        procs += [subprocess.Popen([PY, "-m", "basestation", str(scn_path), "--mission", m, "--log", str(tmp_path / f"{m}.mcap"), "--mode", "client",
+        procs += [subprocess.Popen([PY, "-m", "fleet_basestation", str(scn_path), "--mission", m, "--log", str(tmp_path / f"{m}.mcap"), "--mode", "client",
                                     "--connect", ep, "--quiet"], stdout=subprocess.DEVNULL) for m in missions]
         with Bus(TransportConfig(mode="client", connect=(ep,))) as bus:
             for m in missions:
                 wait_scenario(bus, m, timeout=60, alive=procs)
-        r = subprocess.run([PY, "-m", "robot_agent", "--id", "r0", "--mode", "client", "--connect", ep], capture_output=True, text=True, timeout=60)
+        r = subprocess.run([PY, "-m", "fleet_robot_agent", "--id", "r0", "--mode", "client", "--connect", ep], capture_output=True, text=True, timeout=60)
         bases_running = all(p.poll() is None for p in procs[1:])
     finally:
         reap(procs)

@@ -1,7 +1,7 @@
 """The README's command examples against the code, so the two cannot drift.
 
 - Every ``fleet ...`` command in the README's code blocks parses with the real argument
-  parser (``tools.cli.build_parser``).
+  parser (``fleet_tools.cli.build_parser``).
 - The quick ones run for real, in order, in a scratch folder (each one's input is what
   the one before wrote): ``fleet scenario new`` and ``fleet plan`` on its office.
   The others are only parsed; ``_PARSE_ONLY`` says why for each subcommand.
@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 
 from fleet.planning import ALGORITHMS
-from tools.cli import build_parser, main
+from fleet_tools.cli import build_parser, main
 
 README = Path(__file__).resolve().parent.parent / "README.md"
 
@@ -147,8 +147,8 @@ def _help(argv: list[str]) -> str:
 
 
 def test_the_exit_codes_of_the_readme_are_the_code_s_and_the_help_s():
-    from basestation.run import EXIT_CODES
-    from robot_agent.run import EXIT_BASE_LOST, EXIT_NO_MISSION, EXIT_OK
+    from fleet_basestation.run import EXIT_CODES
+    from fleet_robot_agent.run import EXIT_BASE_LOST, EXIT_NO_MISSION, EXIT_OK
 
     text = README.read_text()
     table = re.search(r"^\| status \| the mission \|\n\|---\|---\|\n((?:\|.*\n)+)", text, flags=re.M)

@@ -17,8 +17,8 @@ import yaml
 import zenoh
 
 from fleet.transport import TransportConfig, free_port
+from fleet_tools.logdata import read_mission_log
 from harness.procs import reap, wait_listening
-from tools.logdata import read_mission_log
 
 ROOT = Path(__file__).resolve().parents[1]
 PACE = 4.0  # simulated s per wall s: the stand-ins drive at PACE x the plan's 1 m/s, and more

@@ -19,7 +19,7 @@ from mcap.stream_reader import StreamReader
 
 from fleet.generate import random_office
 from fleet.scenario import scenario_to_dict
-from tools.cli import main
+from fleet_tools.cli import main
 
 SEED = 11
 

@@ -215,7 +215,7 @@ def test_fleet_mission_ros2_shows_every_robot(tmp_path):
 @pytest.mark.slow
 def test_fleet_replay_ros2_publishes_every_pose(tmp_path):
     from fleet.recording import read_log
-    from tools.cli import main
+    from fleet_tools.cli import main
 
     with _ros2_peer("0/fleet/*/pose/**", with_tokens=False) as (port, poses, _):
         assert main(["replay", str(DATA), "--ros2", "--ros2-router", f"tcp/127.0.0.1:{port}", "--speed", "max"]) == 0
@@ -224,7 +224,7 @@ def test_fleet_replay_ros2_publishes_every_pose(tmp_path):
 
 
 def test_bad_ros2_options_exit_2(tmp_path):
-    from tools.cli import main
+    from fleet_tools.cli import main
 
     assert main(["replay", str(DATA), "--ros2", "300"]) == 2
     assert main(["replay", str(DATA), "--ros2-router", "tcp/127.0.0.1:1"]) == 2

@@ -30,8 +30,6 @@ import numpy as np
 import pytest
 import yaml
 
-from basestation.launch import LaunchConfig, spawn_base, spawn_robot
-from basestation.node import BaseStation
 from fleet.generate import random_office
 from fleet.messages import decode, encode, key_for
 from fleet.mission import run_mission
@@ -39,13 +37,15 @@ from fleet.planning import ALGORITHMS
 from fleet.recording import read_log, recover
 from fleet.scenario import load_scenario, scenario_from_dict, scenario_to_dict
 from fleet.transport import Bus, TransportConfig, free_port
+from fleet_basestation.launch import LaunchConfig, spawn_base, spawn_robot
+from fleet_basestation.node import BaseStation
+from fleet_robot_agent.node import AgentConfig, RobotAgent
+from fleet_tools.cli import main as cli_main
+from fleet_tools.logdata import read_mission_log
 from harness.nodes import run_nodes as _run_nodes
 from harness.nodes import start_nodes as _start_nodes
 from harness.procs import Watch, processes_named, reap
 from harness.procs import wait_listening as _wait_listening
-from robot_agent.node import AgentConfig, RobotAgent
-from tools.cli import main as cli_main
-from tools.logdata import read_mission_log
 
 PY = sys.executable
 METRICS = ("d_max", "d_tot", "T", "C_mean", "C_min", "O_mean", "R", "goal_link")
@@ -339,7 +339,7 @@ def test_fleet_mission_end_to_end(tmp_path, fault_scenario, capsys, algorithm):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("module", ["basestation", "robot_agent"])
+@pytest.mark.parametrize("module", ["fleet_basestation", "fleet_robot_agent"])
 def test_process_help(module):
     r = subprocess.run([PY, "-m", module, "--help"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr

@@ -28,8 +28,8 @@ from fleet.mission import run_mission
 from fleet.recording import Recorder, read_log
 from fleet.scenario import Wall, scenario_from_dict, scenario_to_dict
 from fleet.state import MissionState
+from fleet_tools.logdata import mission_log, recompute_metrics
 from harness.nodes import LoopbackBus, run_nodes, start_nodes
-from tools.logdata import mission_log, recompute_metrics
 
 
 @pytest.fixture(scope="module")

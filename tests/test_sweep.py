@@ -9,9 +9,10 @@ import csv
 
 import pytest
 
+import fleet_tools.sweep
 from fleet.planning import ALGORITHMS
 from fleet.transport import free_port
-from tools.cli import main
+from fleet_tools.cli import main
 
 distributed = pytest.importorskip("distributed")
 
@@ -55,9 +56,7 @@ def test_jobs_and_scheduler_together_is_an_error(cluster, capsys):
 
 
 def test_no_scheduler_there_is_one_line(monkeypatch, capsys):
-    import tools.sweep
-
-    monkeypatch.setattr(tools.sweep, "CONNECT_TIMEOUT", 2.0)
+    monkeypatch.setattr(fleet_tools.sweep, "CONNECT_TIMEOUT", 2.0)
     address = f"tcp://127.0.0.1:{free_port()}"
     rc = main([*SWEEP, "--scheduler", address])
     err = capsys.readouterr().err

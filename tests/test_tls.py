@@ -225,7 +225,7 @@ def test_mission_over_mtls_refuses_rogues(tmp_path, pki):
         watch = Bus(TransportConfig(config_file=str(cfg["watch"]))).__enter__()
         buses.append(watch)
         watch_routers = list(watch.session.info.routers_zid())
-        base = subprocess.Popen([sys.executable, "-m", "basestation", str(scn_path), "--zenoh-config", str(cfg["base"]), "--mission", mission,
+        base = subprocess.Popen([sys.executable, "-m", "fleet_basestation", str(scn_path), "--zenoh-config", str(cfg["base"]), "--mission", mission,
                                  "--log", str(log), "--timeout", "90", "--stall-timeout", "10", "--quiet"],
                                 stdout=subprocess.DEVNULL, stderr=err("base"))
         procs.append(base)
@@ -243,7 +243,7 @@ def test_mission_over_mtls_refuses_rogues(tmp_path, pki):
         while time.monotonic() < t_flood:
             assert all(p.poll() is None for p in procs), "a process ended while the rogues published"
             time.sleep(0.1)
-        robots = [subprocess.Popen([sys.executable, "-m", "robot_agent", "--id", f"r{i}", "--zenoh-config", str(cfg["robot"]), "--mission", mission],
+        robots = [subprocess.Popen([sys.executable, "-m", "fleet_robot_agent", "--id", f"r{i}", "--zenoh-config", str(cfg["robot"]), "--mission", mission],
                                    stdout=subprocess.DEVNULL, stderr=err(f"r{i}")) for i in range(n)]
         procs += robots
         # Until the base station ends; a stop clock that got through makes the robots leave early.

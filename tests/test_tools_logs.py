@@ -36,8 +36,8 @@ from fleet.scenario import build_grid, scenario_from_dict, scenario_to_dict
 from fleet.signal import linked
 from fleet.simulate import position_at
 from fleet.transport import Bus, TransportConfig, free_port
-from tools.cli import main
-from tools.logdata import (
+from fleet_tools.cli import main
+from fleet_tools.logdata import (
     link_states,
     map_epochs,
     mission_log,
@@ -397,7 +397,7 @@ def test_figure_of_a_plan_json_and_of_a_log(logs, tmp_path):
 
 @pytest.mark.slow
 def test_figure_dashed_stretches_are_the_disconnected_time(logs):
-    from tools.figure import load_panels
+    from fleet_tools.figure import load_panels
 
     panels, _ = load_panels(logs["dp"])
     (p,) = panels
@@ -622,7 +622,7 @@ def test_a_message_version_1_log_reads_as_version_2():
     is counted invalid, and the metrics are the ones its base station computed."""
     from fleet.messages import MESSAGE_VERSION, PlanMsg, stored_version, upgrade
     from fleet.recording import read_log
-    from tools.logdata import log_version
+    from fleet_tools.logdata import log_version
 
     log = read_log(V1_LOG)
     assert log_version(log) == 1 < MESSAGE_VERSION
@@ -658,7 +658,7 @@ def test_replay_says_the_robots_planned_their_paths_in_priority_order(logs):
     came from the robots' own topics, every CA-FMM leg after the legs before it."""
     import dataclasses
 
-    from tools.logdata import planning_entries
+    from fleet_tools.logdata import planning_entries
 
     ml = read_mission_log(logs["dp"])
     rounds = planning_entries(ml)

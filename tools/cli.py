@@ -18,8 +18,6 @@ from pathlib import Path
 
 import yaml
 
-from basestation import run as base_run
-from basestation.launch import LaunchConfig, launch
 from fleet.errors import FleetError, InfeasibleDeployment, ScenarioError
 from fleet.experiment import BOUND, NORMALISED, ROW_FIELDS, Case, aggregate, case_seed
 from fleet.files import read_yaml_file, write_output
@@ -35,10 +33,12 @@ from fleet.report import bound_lines, dumps, metrics_table, paper_trends, result
 from fleet.scenario import load_scenario, scenario_to_dict
 from fleet.signal import signal_from_mapping
 from fleet.transport import Bus, TransportConfig, add_transport_options, transport_from_options
-from robot_agent import run as robot_run
-from robot_agent.bridge import EXIT_ROBOT_SILENT, run_bridge
-from tools.commands import register
-from tools.sweep import run_cases
+from fleet_basestation import run as base_run
+from fleet_basestation.launch import LaunchConfig, launch
+from fleet_robot_agent import run as robot_run
+from fleet_robot_agent.bridge import EXIT_ROBOT_SILENT, run_bridge
+from fleet_tools.commands import register
+from fleet_tools.sweep import run_cases
 
 from .cli_ros2 import add_bridge_options, add_ros2_options, bridge_from_options, ros2_args, ros2_from_options
 

@@ -7,7 +7,7 @@ wall attenuations by least squares, separately for LoS and NLoS samples).
 Input is either a mission's MCAP log (the scenario, the signal parameters in use and
 the robots' ``fleet.RssReport`` messages are in it; obstacle walls from the robots'
 ``fleet.Obstacle`` reports, from the tick of each report on, the base station's map
-epochs: :func:`tools.logdata.obstacle_epochs`) or a CSV of measurements
+epochs: :func:`fleet_tools.logdata.obstacle_epochs`) or a CSV of measurements
 with ``--map SCENARIO.yaml`` for the walls. Output: a table of fitted vs prior
 parameters, ``-o`` a YAML ``signal:`` file that ``fleet plan --signal`` reads, ``--png``
 a figure like the paper's Fig. 4(b) (needs matplotlib).

@@ -1,7 +1,7 @@
 """``fleet metrics``, ``fleet replay``, ``fleet figure``, ``fleet recover``: the offline
 tools over mission logs (MCAP), added to the ``fleet`` command line by
 :func:`register`. Argument checks and file I/O live here; the work is done by
-:mod:`tools.logdata` (pure), :mod:`tools.rerun_export` and :mod:`tools.figure`.
+:mod:`fleet_tools.logdata` (pure), :mod:`fleet_tools.rerun_export` and :mod:`fleet_tools.figure`.
 
 Every tool reads a damaged log by salvaging what is whole and says in one line what was
 lost; bad input (a missing file, a directory, a file that is not MCAP, an MCAP without a

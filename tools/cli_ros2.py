@@ -46,9 +46,9 @@ def add_bridge_options(p) -> None:
 
 
 def bridge_from_options(a):
-    """The :class:`robot_agent.bridge.BridgeConfig` of ``--ros2-robot`` and its options."""
+    """The :class:`fleet_robot_agent.bridge.BridgeConfig` of ``--ros2-robot`` and its options."""
     from fleet.ros2.rmw_zenoh import DEFAULT_ROUTER, Ros2Config, check_domain
-    from robot_agent.bridge import BridgeConfig
+    from fleet_robot_agent.bridge import BridgeConfig
 
     for name in ("ros2_tolerance", "ros2_lookahead", "ros2_lease"):
         v = getattr(a, name)
@@ -70,7 +70,7 @@ def ros2_args(a) -> tuple:
 
 def serve_ros2(ml, cfg, pace, *, out=None) -> tuple[int, int]:
     """Publish a log's ROS 2 view live (``fleet replay --ros2``), each message when
-    ``pace`` (``tools.cli_logs.paced`` at the replay's speed) lets it through. Returns
+    ``pace`` (``fleet_tools.cli_logs.paced`` at the replay's speed) lets it through. Returns
     (mission messages fed, ROS 2 messages published)."""
     from fleet.ros2.rmw_zenoh import ros2_live
 

@@ -6,7 +6,7 @@ import importlib
 
 __all__ = ["register"]
 
-_MODULES = ("tools.cli_logs", "tools.cli_fit", "tools.cli_ros2")
+_MODULES = ("fleet_tools.cli_logs", "fleet_tools.cli_fit", "fleet_tools.cli_ros2")
 
 
 def register(sub) -> None:

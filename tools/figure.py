@@ -144,7 +144,7 @@ def panels_from_plan(doc, scn: Scenario, where: str = "plan") -> list[Panel]:
 def load_panels(path, scenario_path=None, loader=None) -> tuple[list[Panel], list[str]]:
     """Panels of ``path``: a mission log (by its MCAP magic) or a plan JSON (which needs
     ``scenario_path``). ``loader(path)`` reads a log (default
-    :func:`tools.logdata.read_mission_log`). Returns (panels, notes)."""
+    :func:`fleet_tools.logdata.read_mission_log`). Returns (panels, notes)."""
     p = Path(path)
     if not p.exists():
         raise FleetError(f"{p}: no such file")

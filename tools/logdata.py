@@ -6,7 +6,7 @@ other functions are pure: the epochs of the map (obstacle walls in force), the m
 metrics (docs/metrics.md), the link state of every robot at given times, and a
 timeline of what happened.
 
-The log is replayed the way the base station processed it (``basestation.node``), in
+The log is replayed the way the base station processed it (``fleet_basestation.node``), in
 file order, which is the base station's processing order (it records each robot
 message just before handling it, and what it publishes right after):
 

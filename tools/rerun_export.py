@@ -71,7 +71,7 @@ def export_rerun(ml: MissionLog, out, *, epochs=None, links=None, application_id
     """Write ``ml`` as a Rerun recording to ``out`` (all or nothing: a temporary file
     beside it, renamed at the end). Returns counts of what was logged.
 
-    links: ``link_states(..., with_links=True)`` at :func:`tools.logdata.tick_times`, if
+    links: ``link_states(..., with_links=True)`` at :func:`fleet_tools.logdata.tick_times`, if
     already computed. The measured RSS goes in when ``ml`` was read with ``rss=True``.
     """
     import rerun as rr  # rerun-sdk takes a while to import: only when a recording is asked for

@@ -3,7 +3,7 @@ their definitions and RIHS01 type hashes inside (``fleet export LOG --rosbag2 DI
 
 The messages are the translated view of :mod:`fleet.ros2.view` (topics, types and
 frames there), fed every message of the log in file order, as the base station
-recorded them; a damaged log is read up to the damage (:func:`tools.logdata.read_mission_log`
+recorded them; a damaged log is read up to the damage (:func:`fleet_tools.logdata.read_mission_log`
 salvages it), so the bag holds everything whole in it. Every robot pose of the log
 goes in (``/fleet/<r>/pose``, one ``PoseStamped`` per logged pose, with ``/tf``).
 Timestamps are the mission's simulation time (``sim_time`` [s] from the start): the
