@@ -81,9 +81,9 @@ def write_scenario(path, robots: int, seed: int = DEFAULT_SEED, goals: int | Non
 
 def _role(cmdline) -> str:
     cmd = " ".join(cmdline or ())
-    if "-m basestation" in cmd:
+    if "-m fleet_basestation" in cmd:
         return "base"
-    if "-m robot_agent" in cmd:
+    if "-m fleet_robot_agent" in cmd:
         return "robot"
     return "launcher"
 

@@ -160,7 +160,7 @@ def test_a_robot_that_finds_no_base_station_gives_up_after_its_join_timeout():
     """Exit status 3 after the join timeout: nothing on the network (no --mission), or a
     named mission whose base station never answers."""
     for mission, says in ((None, "r0: no base station found within 2 s"), (_unique("none"), "r0: no scenario from mission ")):
-        p = _python("import sys; from robot_agent.run import RobotConfig, run; "
+        p = _python("import sys; from fleet_robot_agent.run import RobotConfig, run; "
                     f"sys.exit(run(RobotConfig('r0', mission={mission!r}, join_timeout=2.0)))")
         t0 = time.monotonic()
         try:
@@ -178,7 +178,7 @@ def test_a_base_station_whose_robots_never_come_aborts_after_its_start_up_timeou
     with status 1, names the robots missing (only those), and closes a log that says so."""
     scn_path, scn, _ = office
     port, mission, log = free_port(), _unique("late"), tmp_path / "late.mcap"
-    base = _python("import sys; from basestation.run import BaseConfig, run; from fleet.transport import TransportConfig; "
+    base = _python("import sys; from fleet_basestation.run import BaseConfig, run; from fleet.transport import TransportConfig; "
                    f"sys.exit(run(BaseConfig({str(scn_path)!r}, mission={mission!r}, log={str(log)!r}, progress=False, startup_timeout=4.0, "
                    f"transport=TransportConfig(mode='router', listen=('tcp/127.0.0.1:{port}',)))))")
     procs = [base]

@@ -594,7 +594,7 @@ def test_ctrl_c_stops_every_process_and_leaves_a_readable_log(tmp_path, fault_sc
         while port is None:
             assert time.monotonic() < deadline and proc.poll() is None, "no base station process"
             for _, cmd in _processes_named(mission):
-                mm = re.search(r"-m basestation .*--listen tcp/127\.0\.0\.1:(\d+)", cmd)
+                mm = re.search(r"-m fleet_basestation .*--listen tcp/127\.0\.0\.1:(\d+)", cmd)
                 if mm:
                     port = int(mm.group(1))
             time.sleep(0.05)
