@@ -234,12 +234,12 @@ def test_a_lost_peer_path_gives_a_bounded_wait_and_a_plan_from_the_others(algori
     sent = collections.Counter((r, m["leg"]) for r, m in bus.paths)
     if not late:
         # planned from the other paths: not the offline coverage (the lost one's is not in it)
-        assert agent.round["used"][first] != (leg.sources, leg.standing)
+        assert agent.round.used[first] != (leg.sources, leg.standing)
         assert agent.revisions == 0 and max(sent.values()) == 1
     else:
         # The late path: the legs planned without it are planned again with it (the
         # coverage is the offline one), each leg published at most twice in the round.
-        assert agent.round["used"][first] == (leg.sources, leg.standing)
+        assert agent.round.used[first] == (leg.sources, leg.standing)
         assert max(sent.values()) <= 2, sent
         # It came before the leg began (right after the wait gave up): the mission is
         # the offline one again.
@@ -261,7 +261,7 @@ def test_a_late_path_starts_one_revision_pass_in_priority_order(algorithm, n_goa
     scn = random_office(n_goals, seed)
     base, bus = _run_nodes(scn, algorithm, bus_cls=type("Bus", (_DropBus,), {"src": src, "dst": dst, "late": True}))
     assert bus.stalls >= 1 and base.done and base.seq == 0
-    passes = {r: a.round["pass"]["from"] for r, a in bus.agents.items() if a.round["pass"] is not None}
+    passes = {r: a.round.revision.start for r, a in bus.agents.items() if a.round.revision is not None}
     assert dst in passes and len(passes) >= 2, passes  # the revision reached robots after it
     off = plan(problem_of(scn, build_grid(scn.map)), algorithm)
     final = _final_paths(bus)
