@@ -101,6 +101,91 @@ def bench_live(robots: int, repeat: int) -> None:
         router.close()
 
 
+def _bare_copy(log: Path, out: Path) -> int:
+    """Copy ``log`` to ``out`` message by message with plain mcap (nothing decoded); the
+    number of messages."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer as McapWriter
+
+    with open(log, "rb") as f, open(out, "wb") as g:
+        w = McapWriter(g)
+        w.start()
+        chans: dict[int, int] = {}
+        count = 0
+        for sch, ch, m in make_reader(f).iter_messages():
+            count += 1
+            if ch.id not in chans:
+                sid = w.register_schema(sch.name, sch.encoding, sch.data) if sch is not None else 0
+                chans[ch.id] = w.register_channel(ch.topic, ch.message_encoding, sid)
+            w.add_message(chans[ch.id], m.log_time, m.data, m.publish_time)
+        w.finish()
+        return count
+
+
+def _rosbags_alone(outs: list, out: Path) -> None:
+    """Serialize the translated messages ``outs`` by rosbags and write them as a rosbag2
+    (mcap storage) in ``out``: the export without its translation."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from fleet.ros2 import types as rt
+
+    shutil.rmtree(out, ignore_errors=True)
+    ser = rt.typestore().serialize_cdr
+    w = Writer(out, version=9, storage_plugin=StoragePlugin.MCAP)
+    w.open()
+    conns = {}
+    for o in outs:
+        c = conns.get(o.topic)
+        if c is None:
+            c = conns[o.topic] = w.add_connection(o.topic, o.msgtype, msgdef=rt.msgdef(o.msgtype), rihs01=rt.type_hash(o.msgtype))
+        w.write(c, int(round(o.t * 1e9)), ser(o.msg, o.msgtype))
+    w.close()
+
+
+def _print_rates(log: Path, n_log: int, stats: dict, rows: list, repeat: int) -> None:
+    """The table of messages/s per step, as is and against the two baselines (the first
+    two rows), and the verdict on the export's target."""
+    n = stats["messages"]
+    (_, nb, (wb, cb)), (_, na, (wa, ca)) = rows[0], rows[1]
+    print(f"log {log.name}: {n_log} logged messages -> {n} ROS 2 messages on {len(stats['by_topic'])} topics "
+          "(shared machine: other jobs run beside this one; best of "
+          f"{repeat} runs)")
+    print(f"{'step':34s} {'wall msg/s':>10s} {'x bare':>7s} {'x rosbags':>9s} {'CPU msg/s':>10s} {'x bare':>7s} {'x rosbags':>9s}")
+    for name, k, (w, c) in rows:
+        print(f"{name:34s} {k / w:10.0f} {(k / w) / (nb / wb):7.2f} {(k / w) / (na / wa):9.2f} {k / c:10.0f} {(k / c) / (nb / cb):7.2f} {(k / c) / (na / ca):9.2f}")
+    we, ce = rows[2][2]
+    print(f"target: export >= 20000 msg/s: per CPU second {'met' if n / ce >= 20000 else 'MISSED'} ({n / ce:.0f}); "
+          f"in wall time {'met' if n / we >= 20000 else 'MISSED'} ({n / we:.0f}, {ce / we:.0%} of a core on this run)")
+
+
+def bench_export(log: Path | None, goals: int, seed: int, algorithm: str, repeat: int) -> None:
+    """Time the export of ``log`` (or of a new mission's log) against its baselines."""
+    from fleet_tools.logdata import read_mission_log
+    from fleet_tools.rosbag2_export import export_rosbag2
+
+    with tempfile.TemporaryDirectory() as td:
+        tmp = Path(td)
+        log = log or make_log(tmp, goals, seed, algorithm)
+        ml = read_mission_log(log, rss=False)
+        stats: dict = {}
+
+        def export(read: bool):
+            out = tmp / "bag"
+            shutil.rmtree(out, ignore_errors=True)
+            stats.update(export_rosbag2(read_mission_log(log, rss=False) if read else ml, out))
+
+        outs = _translated(ml)  # the export's messages, for "rosbags alone"
+        n_log = _bare_copy(log, tmp / "bare.mcap")
+        rows = [  # (name, messages per run, (best wall s, best CPU s))
+            ("bare mcap read + write (baseline)", n_log, best2(lambda: _bare_copy(log, tmp / "bare.mcap"), repeat)),
+            ("rosbags alone: CDR + bag writer", len(outs), best2(lambda: _rosbags_alone(outs, tmp / "alone"), repeat)),
+        ]
+        rows.append(("export (ROS 2 msgs written)", 0, best2(lambda: export(False), repeat)))
+        rows.append(("read + export (whole command)", 0, best2(lambda: export(True), repeat)))
+        rows = [(name, k or stats["messages"], t) for name, k, t in rows]
+        _print_rates(log, n_log, stats, rows, repeat)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--goals", type=int, default=10)
@@ -114,77 +199,7 @@ def main() -> None:
     if a.live:
         bench_live(a.robots, a.repeat if a.repeat != 3 else 2)
         return
-    from mcap.reader import make_reader
-    from mcap.writer import Writer as McapWriter
-
-    from fleet.ros2 import types as rt
-    from fleet_tools.logdata import read_mission_log
-    from fleet_tools.rosbag2_export import export_rosbag2
-
-    with tempfile.TemporaryDirectory() as td:
-        tmp = Path(td)
-        log = a.log or make_log(tmp, a.goals, a.seed, a.algorithm)
-
-        def bare():
-            with open(log, "rb") as f, open(tmp / "bare.mcap", "wb") as g:
-                w = McapWriter(g)
-                w.start()
-                chans: dict[int, int] = {}
-                count = 0
-                for sch, ch, m in make_reader(f).iter_messages():
-                    count += 1
-                    if ch.id not in chans:
-                        sid = w.register_schema(sch.name, sch.encoding, sch.data) if sch is not None else 0
-                        chans[ch.id] = w.register_channel(ch.topic, ch.message_encoding, sid)
-                    w.add_message(chans[ch.id], m.log_time, m.data, m.publish_time)
-                w.finish()
-                return count
-
-        ml = read_mission_log(log, rss=False)
-        stats = {}
-
-        def export(read: bool):
-            out = tmp / "bag"
-            shutil.rmtree(out, ignore_errors=True)
-            stats.update(export_rosbag2(read_mission_log(log, rss=False) if read else ml, out))
-
-        outs = _translated(ml)  # the export's messages, for "rosbags alone"
-
-        def rosbags_alone():
-            from rosbags.rosbag2 import StoragePlugin, Writer
-
-            out = tmp / "alone"
-            shutil.rmtree(out, ignore_errors=True)
-            ser = rt.typestore().serialize_cdr
-            w = Writer(out, version=9, storage_plugin=StoragePlugin.MCAP)
-            w.open()
-            conns = {}
-            for o in outs:
-                c = conns.get(o.topic)
-                if c is None:
-                    c = conns[o.topic] = w.add_connection(o.topic, o.msgtype, msgdef=rt.msgdef(o.msgtype), rihs01=rt.type_hash(o.msgtype))
-                w.write(c, int(round(o.t * 1e9)), ser(o.msg, o.msgtype))
-            w.close()
-
-        n_log = bare()
-        rows = [  # (name, messages per run, (best wall s, best CPU s))
-            ("bare mcap read + write (baseline)", n_log, best2(bare, a.repeat)),
-            ("rosbags alone: CDR + bag writer", len(outs), best2(rosbags_alone, a.repeat)),
-        ]
-        rows.append(("export (ROS 2 msgs written)", 0, best2(lambda: export(False), a.repeat)))
-        rows.append(("read + export (whole command)", 0, best2(lambda: export(True), a.repeat)))
-        n = stats["messages"]
-        rows = [(name, k or n, t) for name, k, t in rows]
-        (_, nb, (wb, cb)), (_, na, (wa, ca)) = rows[0], rows[1]
-        print(f"log {log.name}: {n_log} logged messages -> {n} ROS 2 messages on {len(stats['by_topic'])} topics "
-              "(shared machine: other jobs run beside this one; best of "
-              f"{a.repeat} runs)")
-        print(f"{'step':34s} {'wall msg/s':>10s} {'x bare':>7s} {'x rosbags':>9s} {'CPU msg/s':>10s} {'x bare':>7s} {'x rosbags':>9s}")
-        for name, k, (w, c) in rows:
-            print(f"{name:34s} {k / w:10.0f} {(k / w) / (nb / wb):7.2f} {(k / w) / (na / wa):9.2f} {k / c:10.0f} {(k / c) / (nb / cb):7.2f} {(k / c) / (na / ca):9.2f}")
-        we, ce = rows[2][2]
-        print(f"target: export >= 20000 msg/s: per CPU second {'met' if n / ce >= 20000 else 'MISSED'} ({n / ce:.0f}); "
-              f"in wall time {'met' if n / we >= 20000 else 'MISSED'} ({n / we:.0f}, {ce / we:.0%} of a core on this run)")
+    bench_export(a.log, a.goals, a.seed, a.algorithm, a.repeat)
 
 
 def best2(fn, repeat: int) -> tuple[float, float]:

@@ -370,6 +370,53 @@ def _place_goals(rng: np.random.Generator, grid: Grid, avoid: Sequence[Point], n
     return [(float(x), float(y)) for x, y in pts[n_avoid:]]
 
 
+def _check_office_args(n_goals: int, seed: int, width: float, height: float, resolution: float, layout: str, n_robots: int | None) -> None:
+    """Raise ScenarioError naming the first bad argument of :func:`random_office` (its
+    arguments as the caller gave them, of any type)."""
+    if isinstance(n_goals, bool) or not isinstance(n_goals, (int, np.integer)) or n_goals < 1:
+        raise ScenarioError(f"random_office: n_goals must be an integer >= 1, got {n_goals!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ScenarioError(f"random_office: seed must be an integer >= 0, got {seed!r}")
+    for key, v in (("width", width), ("height", height), ("resolution", resolution)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+            raise ScenarioError(f"random_office: {key} must be a finite number, got {v!r}")
+    if width < 20.0 or height < 20.0:
+        raise ScenarioError(f"random_office: the map must be at least 20 x 20 m, got {width} x {height} m")
+    if not 0.0 < resolution <= 0.5:
+        raise ScenarioError(f"random_office: resolution must be in (0, 0.5] m, got {resolution}")
+    if layout not in LAYOUTS:
+        raise ScenarioError(f"random_office: unknown layout {layout!r} (known: {', '.join(LAYOUTS)})")
+    if n_robots is not None and (isinstance(n_robots, bool) or not isinstance(n_robots, (int, np.integer)) or n_robots < 1):
+        raise ScenarioError(f"random_office: n_robots must be an integer >= 1, got {n_robots!r}")
+    if n_robots is not None and n_robots > int(n_goals):
+        raise ScenarioError(f"random_office: n_robots must be at most n_goals ({int(n_goals)}; one start position per goal), got {n_robots}")
+
+
+def _connected_floor(rng: np.random.Generator, layout: str, name: str, width: float, height: float,
+                     resolution: float) -> tuple[dict[str, Any], Grid, tuple[float, float], tuple[float, float] | None]:
+    """(scenario mapping with the base station as its one goal, its grid, base station,
+    entrance or None): the first of ``_LAYOUT_TRIES`` drawn floors whose free space is one
+    component holding the base station."""
+    entrance = None
+    for _ in range(_LAYOUT_TRIES):
+        if layout == "office":
+            items, base, entrance = _layout_office(rng, float(width), float(height), float(resolution))
+        else:
+            items, base = _layout_tree(rng, float(width), float(height), float(resolution))
+        mp = _map_dict(items, width, height, resolution)
+        d = {"version": SCENARIO_VERSION, "name": name, "map": mp, "base_station": list(base), "goals": [list(base)]}
+        grid = build_grid(scenario_from_dict(d, check=False).map)
+        labels = free_components(grid)
+        if labels.max() == 1 and grid.is_free(base):
+            break
+    else:
+        raise ScenarioError(
+            f"random_office: no connected layout of a {width} x {height} m floor at {resolution} m "
+            f"in {_LAYOUT_TRIES} tries"
+        )
+    return d, grid, base, entrance
+
+
 def random_office(
     n_goals: int,
     seed: int,
@@ -402,45 +449,13 @@ def random_office(
     :class:`~fleet.errors.ScenarioError` for ``n_goals < 1``, bad sizes, or when the
     free space cannot hold the goals.
     """
-    if isinstance(n_goals, bool) or not isinstance(n_goals, (int, np.integer)) or n_goals < 1:
-        raise ScenarioError(f"random_office: n_goals must be an integer >= 1, got {n_goals!r}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ScenarioError(f"random_office: seed must be an integer >= 0, got {seed!r}")
-    for key, v in (("width", width), ("height", height), ("resolution", resolution)):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
-            raise ScenarioError(f"random_office: {key} must be a finite number, got {v!r}")
-    if width < 20.0 or height < 20.0:
-        raise ScenarioError(f"random_office: the map must be at least 20 x 20 m, got {width} x {height} m")
-    if not 0.0 < resolution <= 0.5:
-        raise ScenarioError(f"random_office: resolution must be in (0, 0.5] m, got {resolution}")
-    if layout not in LAYOUTS:
-        raise ScenarioError(f"random_office: unknown layout {layout!r} (known: {', '.join(LAYOUTS)})")
+    _check_office_args(n_goals, seed, width, height, resolution, layout, n_robots)
     n_goals = int(n_goals)
-    if n_robots is not None and (isinstance(n_robots, bool) or not isinstance(n_robots, (int, np.integer)) or n_robots < 1):
-        raise ScenarioError(f"random_office: n_robots must be an integer >= 1, got {n_robots!r}")
-    if n_robots is not None and n_robots > n_goals:
-        raise ScenarioError(f"random_office: n_robots must be at most n_goals ({n_goals}; one start position per goal), got {n_robots}")
     if name is None:
         name = f"{layout}-s{int(seed)}-g{n_goals}"
     rng = np.random.default_rng(int(seed))
+    d, grid, base, entrance = _connected_floor(rng, layout, name, width, height, resolution)
     robots: list[tuple[float, float]] = []
-    entrance = None
-    for _ in range(_LAYOUT_TRIES):
-        if layout == "office":
-            items, base, entrance = _layout_office(rng, float(width), float(height), float(resolution))
-        else:
-            items, base = _layout_tree(rng, float(width), float(height), float(resolution))
-        mp = _map_dict(items, width, height, resolution)
-        d = {"version": SCENARIO_VERSION, "name": name, "map": mp, "base_station": list(base), "goals": [list(base)]}
-        grid = build_grid(scenario_from_dict(d, check=False).map)
-        labels = free_components(grid)
-        if labels.max() == 1 and grid.is_free(base):
-            break
-    else:
-        raise ScenarioError(
-            f"random_office: no connected layout of a {width} x {height} m floor at {resolution} m "
-            f"in {_LAYOUT_TRIES} tries"
-        )
     if entrance is not None:
         robots = _entrance_robots(grid, entrance, n_goals)
         if len(robots) < n_goals:

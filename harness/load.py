@@ -371,11 +371,102 @@ def _ranges(ticks) -> str:
     return s + (f", ... ({len(runs)} runs)" if len(runs) > 8 else "")
 
 
+@dataclass
+class _Tally:
+    """What :func:`check_log` counts in one pass over the log's fleet messages."""
+
+    clock: list[int] = field(default_factory=list)  # tick of each clock message, in log order
+    stops: int = 0  # stop ticks
+    pose: dict[str, list[int]] = field(default_factory=dict)  # robot -> ticks of its poses
+    rss: dict[str, set[int]] = field(default_factory=dict)  # robot -> ticks of its RSS reports
+    plans: dict[int, dict[str, int]] = field(default_factory=dict)  # seq -> robot -> number of legs
+    paths: set[tuple[str, int, int]] = field(default_factory=set)  # (robot, seq, leg)
+    lost: list[str] = field(default_factory=list)  # robots of robot_lost events
+
+
+def _tally(lg, robots: list[str], c: LogCheck) -> _Tally:
+    """Count the clock, pose, RSS, plan, path and event messages of ``lg``; a foreign key
+    or a payload that is not JSON is one of ``c.problems``, the events go to ``c.events``."""
+    from fleet.messages import MessageError, parse_key
+
+    t = _Tally(pose={r: [] for r in robots}, rss={r: set() for r in robots})
+    for m in lg.messages:
+        if not m.topic.startswith("fleet/"):
+            continue
+        try:
+            _, kind, who = parse_key(m.topic)
+        except MessageError:
+            c.problems.append(f"message on a foreign key {m.topic!r}")
+            continue
+        if kind not in ("clock", "pose", "rss", "plan", "path", "event"):
+            continue
+        try:
+            obj = json.loads(m.data)
+        except ValueError:
+            c.problems.append(f"message on {m.topic} is not JSON")
+            continue
+        if kind == "clock":
+            if obj["stop"]:
+                t.stops += 1
+            else:
+                t.clock.append(int(obj["tick"]))
+        elif kind == "pose" and who in t.pose:
+            t.pose[who].append(int(obj["tick"]))
+        elif kind == "rss" and who in t.rss:
+            t.rss[who].add(int(obj["tick"]))
+        elif kind == "plan":
+            t.plans.setdefault(int(obj["seq"]), {})[obj["robot"]] = len(obj["legs"])
+        elif kind == "path":
+            t.paths.add((who, int(obj["seq"]), int(obj["leg"])))
+        elif kind == "event":
+            c.events.append(obj["type"])
+            if obj["type"] == "robot_lost":
+                t.lost.append(obj["robot"])
+    return t
+
+
+def _check_ticks(t: _Tally, robots: list[str], c: LogCheck) -> None:
+    """The clock ticks 0..K once each, and every robot's poses and RSS reports on them."""
+    p = c.problems
+    K = max(t.clock, default=-1)
+    want = set(range(K + 1))
+    c.ticks = len(want)
+    if t.clock != sorted(want):
+        p.append(f"clock ticks are not 0..{K} once each in order (missing {_ranges(want - set(t.clock))})")
+    for r in robots:
+        got = t.pose[r]
+        c.poses += len(got)
+        c.rss += len(t.rss[r])
+        if set(got) != want or len(got) != len(want):
+            miss, extra = want - set(got), set(got) - want
+            dup = len(got) - len(set(got))
+            p.append(f"{r}: poses for {len(set(got))} of {len(want)} ticks (missing {_ranges(miss) or '-'}, extra {_ranges(extra) or '-'}, {dup} repeated)")
+        miss = (want - {K}) - t.rss[r]  # the last tick's report may come after the end
+        if miss:
+            p.append(f"{r}: no RSS report for ticks {_ranges(miss)}")
+
+
+def _check_plans(t: _Tally, robots: list[str], c: LogCheck) -> None:
+    """Plan rounds 0..n, each with a plan for every robot, and a path for every leg."""
+    p = c.problems
+    c.rounds = len(t.plans)
+    if sorted(t.plans) != list(range(len(t.plans))) or not t.plans:
+        p.append(f"plan rounds {sorted(t.plans)} (want 0..{len(t.plans) - 1})")
+    for seq, per in sorted(t.plans.items()):
+        c.plans += len(per)
+        if sorted(per) != sorted(robots):
+            p.append(f"plan round {seq}: plans for {len(per)} of {len(robots)} robots (missing {sorted(set(robots) - set(per))})")
+        for r, legs in per.items():
+            c.paths += legs
+            miss = [k for k in range(legs) if (r, seq, k) not in t.paths]
+            if miss:
+                p.append(f"{r}: no path for legs {miss} of plan {seq}")
+
+
 def check_log(log, n_robots: int) -> LogCheck:
     """Check a mission log for completeness (see the module docstring). Pure but for
     one :func:`fleet.recording.read_log`; payloads are parsed as JSON (the base station
     validated every robot message it recorded when ``invalid_messages`` is 0)."""
-    from fleet.messages import MessageError, parse_key
     from fleet.recording import read_log
 
     lg = read_log(log)
@@ -389,79 +480,15 @@ def check_log(log, n_robots: int) -> LogCheck:
     elif c.result.get("invalid_messages") != "0":
         p.append(f"invalid_messages = {c.result.get('invalid_messages')}")
     robots = [f"r{i}" for i in range(n_robots)]
-    clock: list[int] = []
-    stops = 0
-    pose: dict[str, list[int]] = {r: [] for r in robots}
-    rss: dict[str, set[int]] = {r: set() for r in robots}
-    plans: dict[int, dict[str, int]] = {}  # seq -> robot -> number of legs
-    paths: set[tuple[str, int, int]] = set()  # (robot, seq, leg)
-    lost = []
-    for m in lg.messages:
-        if not m.topic.startswith("fleet/"):
-            continue
-        try:
-            _, kind, who = parse_key(m.topic)
-        except MessageError:
-            p.append(f"message on a foreign key {m.topic!r}")
-            continue
-        if kind not in ("clock", "pose", "rss", "plan", "path", "event"):
-            continue
-        try:
-            obj = json.loads(m.data)
-        except ValueError:
-            p.append(f"message on {m.topic} is not JSON")
-            continue
-        if kind == "clock":
-            if obj["stop"]:
-                stops += 1
-            else:
-                clock.append(int(obj["tick"]))
-        elif kind == "pose" and who in pose:
-            pose[who].append(int(obj["tick"]))
-        elif kind == "rss" and who in rss:
-            rss[who].add(int(obj["tick"]))
-        elif kind == "plan":
-            plans.setdefault(int(obj["seq"]), {})[obj["robot"]] = len(obj["legs"])
-        elif kind == "path":
-            paths.add((who, int(obj["seq"]), int(obj["leg"])))
-        elif kind == "event":
-            c.events.append(obj["type"])
-            if obj["type"] == "robot_lost":
-                lost.append(obj["robot"])
-    if lost:
-        p.append(f"robots lost: {lost}")
+    t = _tally(lg, robots, c)
+    if t.lost:
+        p.append(f"robots lost: {t.lost}")
     if not c.events or c.events[0] != "mission_start" or c.events[-1] != "mission_done":
         p.append(f"events do not run mission_start ... mission_done: {c.events[:3]} ... {c.events[-3:]}")
-    if stops != 1:
-        p.append(f"{stops} stop ticks (want 1)")
-    K = max(clock, default=-1)
-    want = set(range(K + 1))
-    c.ticks = len(want)
-    if clock != sorted(want):
-        p.append(f"clock ticks are not 0..{K} once each in order (missing {_ranges(want - set(clock))})")
-    for r in robots:
-        got = pose[r]
-        c.poses += len(got)
-        c.rss += len(rss[r])
-        if set(got) != want or len(got) != len(want):
-            miss, extra = want - set(got), set(got) - want
-            dup = len(got) - len(set(got))
-            p.append(f"{r}: poses for {len(set(got))} of {len(want)} ticks (missing {_ranges(miss) or '-'}, extra {_ranges(extra) or '-'}, {dup} repeated)")
-        miss = (want - {K}) - rss[r]  # the last tick's report may come after the end
-        if miss:
-            p.append(f"{r}: no RSS report for ticks {_ranges(miss)}")
-    c.rounds = len(plans)
-    if sorted(plans) != list(range(len(plans))) or not plans:
-        p.append(f"plan rounds {sorted(plans)} (want 0..{len(plans) - 1})")
-    for seq, per in sorted(plans.items()):
-        c.plans += len(per)
-        if sorted(per) != sorted(robots):
-            p.append(f"plan round {seq}: plans for {len(per)} of {n_robots} robots (missing {sorted(set(robots) - set(per))})")
-        for r, legs in per.items():
-            c.paths += legs
-            miss = [k for k in range(legs) if (r, seq, k) not in paths]
-            if miss:
-                p.append(f"{r}: no path for legs {miss} of plan {seq}")
+    if t.stops != 1:
+        p.append(f"{t.stops} stop ticks (want 1)")
+    _check_ticks(t, robots, c)
+    _check_plans(t, robots, c)
     return c
 
 

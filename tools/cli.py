@@ -347,16 +347,8 @@ _RECOVER_HELP = ("what a robot does when it loses its link (the base station's l
                  "connected, rejoin there and get its remaining goals replanned; hold = stand where it is (default back)")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="fleet",
-        description="Communication-aware deployment of robot teams: plan (FMM, CA-FMM, DP-FMM, DPA-FMM of the paper; CHAIN-VRP, ours), "
-        "compare on the paper's metrics, sweep random offices.",
-    )
-
-    sub = p.add_subparsers(dest="command", metavar="COMMAND")
-    sub.required = True
-
+def _add_scenario_command(sub) -> None:
+    """``fleet scenario new``: write a random office."""
     sc = sub.add_parser("scenario", help="make scenario files")
     scs = sc.add_subparsers(dest="scenario_command", metavar="SUBCOMMAND")
     scs.required = True
@@ -377,6 +369,9 @@ def build_parser() -> argparse.ArgumentParser:
     new.add_argument("-o", "--output", required=True, help="output YAML file, or - for stdout")
     new.set_defaults(func=cmd_scenario_new)
 
+
+def _add_plan_command(sub) -> None:
+    """``fleet plan``: plan a scenario offline and print the metrics table."""
     pl = sub.add_parser("plan", help="plan a scenario and print the metrics table", description="Plan a scenario with one "
                         "or all planners, simulate the mission offline (one speed for all robots, replanning at "
                         "obstacle events) and print d_max, d_tot, T, C_mean, C_min, O_mean, R, goal_link as in the "
@@ -389,6 +384,9 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--signal", metavar="FILE", help="YAML with a signal: section (e.g. from fleet fit) overriding the scenario's")
     pl.set_defaults(func=cmd_plan)
 
+
+def _add_experiment_command(sub) -> None:
+    """``fleet experiment``: the paper's Table 3 sweep."""
     ex = sub.add_parser("experiment", help="the paper's Table 3 sweep", description="Random offices x goal counts x the five "
                         "planners (and the lower bound of routing without connectivity), in parallel over the cores (or on a Dask cluster: --scheduler), averaged as in the paper's Table 3; "
                         "the same --seed gives the same table whatever ran it.")
@@ -407,6 +405,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "of fleet 0.1, rooms with one door and robots at the base station)")
     ex.set_defaults(func=cmd_experiment)
 
+
+def _add_mission_command(sub) -> None:
+    """``fleet mission``: a mission as real processes on loopback."""
     ms = sub.add_parser("mission", help="run a mission as real processes over Zenoh, recorded to MCAP", description="Start one "
                         "base-station process and one robot-agent process per robot on loopback (a free port, multicast "
                         "scouting off), run the mission to the end, print the metrics and the path of the MCAP log. "
@@ -434,6 +435,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "process of its own (fleet router) that both base stations and the robots are clients of (README, 'A standby base station')")
     ms.set_defaults(func=cmd_mission)
 
+
+def _add_basestation_command(sub) -> None:
+    """``fleet basestation``: the base-station process."""
     bs = sub.add_parser("basestation", help="the base-station process (field set-up)", description="Plan centrally, "
                         "send tasks, drive the clock, watch liveliness, replan on a lost robot or a new obstacle, and "
                         "record every message of the mission to MCAP. Robots join with `fleet robot`.", epilog=_exit_codes_help())
@@ -456,6 +460,9 @@ def build_parser() -> argparse.ArgumentParser:
     bs.add_argument("--expect-standby", action="store_true", help="the primary's start-up also waits for a standby's token (what fleet mission --standby passes)")
     bs.set_defaults(func=cmd_basestation)
 
+
+def _add_robot_command(sub) -> None:
+    """``fleet robot``: one robot-agent process."""
     rb = sub.add_parser("robot", help="one robot-agent process (field set-up)", description="Join a mission: fetch the "
                         "scenario from the base station, compute its own CA-FMM paths from the tasks it gets and its peers' "
                         "published paths (in the plan's priority order), move on the "
@@ -478,6 +485,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_bridge_options(rb)
     rb.set_defaults(func=cmd_robot)
 
+
+def _add_router_command(sub) -> None:
+    """``fleet router``: a Zenoh router."""
     ro = sub.add_parser("router", help="a Zenoh router (stand-in for zenohd, field set-up)", description="Run a Zenoh "
                         "session in router mode: base station and robots connect to it in client mode (--mode client "
                         "--connect tcp/ROUTER:7447). In the field zenohd does the same job; this one needs nothing but "
@@ -488,14 +498,36 @@ def build_parser() -> argparse.ArgumentParser:
     ro.add_argument("--lease-ms", type=int, default=2000, help="Zenoh link lease [ms]: a silent client is dropped after it (default 2000)")
     ro.set_defaults(func=cmd_router)
 
-    register(sub)
 
+def _add_demo_command(sub) -> None:
+    """``fleet demo``: generate, plan with every planner, run as processes."""
     de = sub.add_parser("demo", help="generate an office, plan it with all five planners (the paper's four and chain-vrp), run it as processes")
     de.add_argument("--goals", type=int, default=15)
     de.add_argument("--seed", type=int, default=3)
     de.add_argument("--dir", default="logs", help="where to write the scenario, plan JSON and mission log (default logs/)")
     de.add_argument("--no-mission", action="store_true", help="plan only; do not run the mission as processes")
     de.set_defaults(func=cmd_demo)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``fleet`` parser: one subcommand per ``_add_*`` step, in the order ``--help`` lists them."""
+    p = argparse.ArgumentParser(
+        prog="fleet",
+        description="Communication-aware deployment of robot teams: plan (FMM, CA-FMM, DP-FMM, DPA-FMM of the paper; CHAIN-VRP, ours), "
+        "compare on the paper's metrics, sweep random offices.",
+    )
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    _add_scenario_command(sub)
+    _add_plan_command(sub)
+    _add_experiment_command(sub)
+    _add_mission_command(sub)
+    _add_basestation_command(sub)
+    _add_robot_command(sub)
+    _add_router_command(sub)
+    register(sub)
+    _add_demo_command(sub)
     return p
 
 
