@@ -129,9 +129,16 @@ def _check_completed(m, n_goals: int, victims, method: str | None):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algorithm", ALGORITHMS)
+@pytest.mark.parametrize("algorithm", ["fmm", "chain-vrp"])
 def test_kill_before_the_first_visit_completes_with_the_robots_left(tmp_path, scenarios, algorithm, capfd):
-    """Issue 11's report: r1 killed at t ~ 1 s, before any visit; 2 robots for 3 goals."""
+    """Issue 11's report: r1 killed at t ~ 1 s, before any visit; 2 robots for 3 goals.
+
+    Real processes under two planners, one of each kind of replan: fmm needs one robot
+    per goal and gives way to DPA-FMM's clustering, chain-vrp plans the robots left
+    itself. What every planner's replan does is checked in-process
+    (test_replan_with_fewer_robots_than_goals_uses_dpa_clustering); the early loss under
+    fmm, ca-fmm, dp-fmm and dpa-fmm as processes, multi-host, in tests/test_netns.py
+    (kill-early, cut-early)."""
     scn = random_office(*FAULT_SCN, layout=FAULT_LAYOUT)
     with _mission(tmp_path, scenarios["fault"], len(scn.robots), algorithm, base_extra=("--pace", PACE)) as m:
         code, others = _kill_and_finish(m, [1], 1.0)

@@ -2,13 +2,14 @@
 
 The base station, a Zenoh router (``fleet router``, standing in for zenohd) and every
 robot run in network namespaces of their own, joined by veth pairs; base station and
-robots are Zenoh clients of the router. Over several seeds, each fault of
-``harness/faultlab.py`` is injected once at a random time of the mission: a robot killed
-(``kill -9``), hung (SIGSTOP), its link cut for good, its link cut and restored (the
-robot rejoins), the base station killed. Each run checks: detection within the lease,
-the fault in the log, the mission replanned and completed, no message seen on the
-network missing from the log, no process left behind. The figures table of
-docs/robustness.md comes from ``python bench/faults.py`` (the same harness, more seeds).
+robots are Zenoh clients of the router. Each fault of ``harness/faultlab.py`` is
+injected once (seed 0; issue 11's early losses under each paper planner) at a random
+time of the mission: a robot killed (``kill -9``), hung (SIGSTOP), its link cut for
+good, its link cut and restored (the robot rejoins), the base station killed. Each run
+checks: detection within the lease, the fault in the log, the mission replanned and
+completed, no message seen on the network missing from the log, no process left
+behind. The figures table of docs/robustness.md comes from ``python bench/faults.py``
+(the same harness, more seeds).
 
 Needs root (network namespaces); CI runs as root. Marked slow.
 """
@@ -25,7 +26,7 @@ import pytest
 from harness import netlab
 from harness.faultlab import FAULTS, LEASE_S, run_fault
 
-SEEDS = (0, 1)  # bench/faults.py --seeds N runs more
+SEEDS = (0,)  # each fault kind once, at the time seed 0 draws; bench/faults.py --seeds N runs more
 
 pytestmark = [
     pytest.mark.slow,
@@ -64,10 +65,10 @@ def test_star_network_links_cut_and_restore(tmp_path):
     assert net.tag not in out, out
 
 
-# Issue 11's faults: every planner once for a robot lost before the first visit (the
-# planner of the seed: kill-early fmm and dp-fmm, cut-early ca-fmm and dpa-fmm; on
-# loopback tests/test_lost.py kills one early under every planner), two robots at once
-# once (and on loopback), the recovery once.
+# Issue 11's faults: every paper planner once for a robot lost before the first visit
+# (the planner of the seed: kill-early fmm and dp-fmm, cut-early ca-fmm and dpa-fmm; on
+# loopback tests/test_lost.py kills one early under fmm and chain-vrp), two robots at
+# once once (and on loopback), the recovery once. The other faults once each (SEEDS).
 ISSUE11 = {"kill-early": (0, 2), "cut-early": (1, 3), "kill-two": (0,), "shadow-cut": (0,)}
 CASES = [(f, s) for f in FAULTS for s in ISSUE11.get(f, SEEDS)]
 

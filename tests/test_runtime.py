@@ -270,11 +270,16 @@ def _table(text: str, label: str) -> dict:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algorithm", ["ca-fmm", "dp-fmm", "dpa-fmm"])
+@pytest.mark.parametrize("algorithm", ["dpa-fmm"])
 def test_fleet_mission_end_to_end(tmp_path, fault_scenario, capsys, algorithm):
     """``fleet mission`` gives ``fleet plan``'s trajectories and metrics, with each robot's
     CA-FMM paths computed in its own process from its peers' published paths, in the
-    plan's priority order (the log's path messages, by receive time)."""
+    plan's priority order (the log's path messages, by receive time).
+
+    One planner as processes: dpa-fmm, the default, whose plan here has four CA-FMM legs
+    and a robot with two of them. Every planner's nodes give the offline mission
+    in-process (test_nodes_in_process_equal_offline_mission, through the real codec), and
+    tests/test_distributed.py checks the priority order of every CA-FMM planner's legs."""
     scn_path, scn, _ = fault_scenario
     off = run_mission(scn, algorithm)
     mission = _unique("cli")
