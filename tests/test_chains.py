@@ -25,6 +25,10 @@ from fleet.simulate import position_at
 # (goals, seed, robots): full teams and few robots
 CASES = [(8, 0, None), (10, 1, 4), (9, 2, 3), (9, 6, None), (7, 11, 2)]
 
+# One worker for the whole module under pytest-xdist: the chain-vrp plans of CASES (a
+# fixture) are computed once, not once per worker.
+pytestmark = pytest.mark.xdist_group("test_chains")
+
 
 def _scn(g, s, k):
     return random_office(g, s, n_robots=k)
@@ -118,9 +122,11 @@ def test_relays_stand_before_their_goals_are_visited(results, case):
             u = p.tree_parent[u]
 
 
-def test_same_seed_same_bytes_and_time_limit_changes_nothing():
-    scn = _scn(10, 1, 4)
-    a = dumps(result_to_dict(run_mission(scn, "chain-vrp"), 0))
+def test_same_seed_same_bytes_and_time_limit_changes_nothing(results):
+    """A second run of case (10, 1, 4) gives the fixture's bytes; so does a solver budget
+    with a tenth of the time limit."""
+    scn, first = results[(10, 1, 4)]
+    a = dumps(result_to_dict(first, 0))
     b = dumps(result_to_dict(run_mission(scn, "chain-vrp"), 0))
     assert a == b
     prob = problem_of(scn)

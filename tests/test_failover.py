@@ -33,6 +33,10 @@ from harness.failover import replica_of_log, run_failover, same_mission
 
 ROOT = Path(__file__).resolve().parent.parent
 
+# One worker for the whole module under pytest-xdist: the reference mission (a fixture)
+# runs once, not once per worker.
+pytestmark = pytest.mark.xdist_group("test_failover")
+
 
 @pytest.fixture(scope="module")
 def office(tmp_path_factory):

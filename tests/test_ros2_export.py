@@ -23,6 +23,9 @@ from fleet_tools.cli import main
 
 SEED = 11
 
+# One worker for the whole module under pytest-xdist: its mission (a fixture) runs once.
+pytestmark = pytest.mark.xdist_group("test_ros2_export")
+
 
 def _run(argv):
     out, err = io.StringIO(), io.StringIO()
