@@ -151,10 +151,14 @@ def test_lockstep_equals_offline_with_obstacle_events(algorithm):
     visits and metrics exactly: the offline mission replans at the tick a robot comes
     within sensing range of a new wall, as the robots report it. (Seeds where no link
     breaks before the wall is sensed: a robot that loses coverage to a wall nobody has
-    reported drives back, which the offline mission does not simulate.)"""
+    reported drives back, which the offline mission does not simulate.)
+
+    One seeded office per planner: seed 4, whose three obstacle events are each sensed
+    and replanned for under every planner. (Seed 18, two more events in another office,
+    ran too until CI had to finish in 10 minutes: the same property on a second sample.)"""
     replans = 0
-    # Seeds 4 and 18 replan 3 and 2 times under every planner (2 and 3, once or never).
-    for seed in (4, 18):
+    # Seed 4 replans 3 times under every planner (18: twice; 2 and 3: once or never).
+    for seed in (4,):
         scn = _random_obstacles(seed)
         off = run_mission(scn, algorithm)
         base, bus = _run_nodes(scn, algorithm)
@@ -170,7 +174,7 @@ def test_lockstep_equals_offline_with_obstacle_events(algorithm):
         # one map epoch per replan, from the tick the walls were sensed
         assert sorted({t for t, _ in base.epochs}) == [p.start for p in off.parts], seed
         replans += len(off.parts) - 1
-    assert replans >= 5  # the obstacles were sensed and replanned for
+    assert replans >= 3  # the obstacles were sensed and replanned for
 
 
 def _chain(scn, algorithm):
