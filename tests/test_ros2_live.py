@@ -125,7 +125,13 @@ def test_live_topics_decode_independently_with_tokens_and_attachments():
                 time.sleep(0.1)
             time.sleep(1.0)
             assert live.dropped == 0 and live.invalid == 0
-            published = live.node.published
+        # counted once the view is closed: its thread repeats the latched map and markers
+        # every 2 s, so a count taken while it runs can miss a repeat the peer then gets
+        published = live.node.published
+        deadline = time.monotonic() + 10
+        while samples.qsize() < published and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.2)  # (anything past the count would arrive now)
     got = _drain(samples)
     toks = _drain(tokens)
     assert len(got) == published > 100
