@@ -40,7 +40,11 @@ for the order. This planner splits the three:
    it does not have. Objective: total distance (d_tot) + ``SPAN_WEIGHT`` x (goals per
    robot) x makespan (few robots: T is what they are short of; one goal per robot:
    distance is) + ``CAP_PENALTY`` x route length over ``ROUTE_CAP`` x the farthest goal's
-   distance (keeps d_max near FMM's when robots are plenty). Costs are geodesic distances
+   distance, times the goals per robot when there are fewer robots than goals (keeps d_max
+   near FMM's when robots are plenty; with few robots every route is goals-per-robot times
+   longer, and a cap at one goal's reach made the robots that had driven far cost 5 x per
+   metre, so a phase's goals went to one fresh robot while the others idled and T grew).
+   Costs are geodesic distances
    (plain FMM fields, eq. 2) between the goals and the robots' positions, in decimetres.
    A budget of solutions found (``SolverBudget``, 30: guided local search adds nothing
    measured past about 20 and slows down) decides; the time limit is a safety net only.
@@ -78,7 +82,7 @@ from .links import LinkGraph, RelaySites
 __all__ = ["plan_chain_vrp", "SolverBudget", "SPAN_WEIGHT", "ROUTE_CAP", "CAP_PENALTY", "HOLD_SHARE", "relay_tree"]
 
 SPAN_WEIGHT = 1.0  # cost of a metre of makespan against a metre of total distance
-ROUTE_CAP = 1.4  # soft cap on a route: ROUTE_CAP x the farthest goal's geodesic distance from the starts
+ROUTE_CAP = 1.4  # soft cap on a route: ROUTE_CAP x the farthest goal's geodesic distance from the starts (x goals per robot when > 1)
 CAP_PENALTY = 4  # cost per metre of route over the cap
 CHAIN_SHARE = 0.5  # chains longer than this share of the robots are shortened with relays where possible
 HOLD_SHARE = 0.5  # a phase holds at most this share of the robots as relays (at least the deepest chain)
@@ -414,26 +418,17 @@ def _hold_phase(sched: _Schedule, tree: _Tree, H: list[int], K: int, speed: floa
         new = [u for u in new if u not in sched.holding]
 
 
-def plan_chain_vrp(problem: Problem, cache: FieldCache | None = None, budget: SolverBudget | None = None) -> Plan:
-    """CHAIN-VRP (see the module docstring): any number of robots >= 1."""
-    budget = budget or SolverBudget()
-    pl = Planner(problem, cache)
+def _schedule(problem: Problem, pl: Planner, tree: _Tree, phases: list[list[int]], too_deep: set[int], cap: int, unserved0: list[int], budget: SolverBudget) -> tuple[_Schedule, list[int]]:
+    """Steps 3 and 4 for one cut of the tree into ``phases``: the schedule, and the goals
+    (indices) left unserved."""
     K, G = len(problem.robots), len(problem.goals)
-    if K < 1:
-        raise InfeasibleDeployment("chain-vrp needs at least one robot", unserved=tuple(range(G)))
-    tree, unserved = relay_tree(problem, pl, max(2, int(math.ceil(CHAIN_SHARE * K))))
-    # Inner nodes held per phase: a share of the team, at least the deepest chain, and one
-    # robot always left to visit.
-    deepest = max((len(tree.ancestors(v)) for v in range(1, G + 1) if v in tree.depth), default=0)
-    cap = min(K - 1, max(int(math.floor(HOLD_SHARE * K)), deepest))
-    phases, too_deep = _phases(tree, cap)
     # Goals below an inner node too deep to hold are unserved (the node itself, a goal,
     # is still visited: that needs only its ancestors).
     lost: set[int] = set()
     for v in range(1, G + 1):
         if v in tree.depth and (len(tree.ancestors(v)) > cap or any(u in too_deep for u in tree.ancestors(v))):
             lost.add(v)
-    unserved = sorted(set(unserved) | {v - 1 for v in lost})
+    unserved = sorted(set(unserved0) | {v - 1 for v in lost})
     phase_of: dict[int, int] = {}
     for k, H in enumerate(phases):
         for u in H:
@@ -442,7 +437,9 @@ def plan_chain_vrp(problem: Problem, cache: FieldCache | None = None, budget: So
     served = [v for v in range(1, G + 1) if v in tree.depth and v not in lost]
     leaves = _phase_leaves(tree, phases, phase_of, served)
     far = sched.geo(served, [problem.robots[r] for r in range(K)]).min(axis=0).max() if served else 0.0
-    cap_m = ROUTE_CAP * float(far)
+    # The soft cap keeps d_max near FMM's when robots are plenty; with fewer robots than
+    # goals each robot's route is about goals-per-robot times longer, so the cap grows with it.
+    cap_m = ROUTE_CAP * float(far) * max(1.0, G / K)
     for k in range(len(leaves)):
         _hold_phase(sched, tree, phases[k] if k < len(phases) else [], K, problem.speed)
         vehicles = [r for r in range(K) if r not in sched.holding.values()]
@@ -452,6 +449,23 @@ def plan_chain_vrp(problem: Problem, cache: FieldCache | None = None, budget: So
         for r, seq in zip(vehicles, routes):
             for v in seq:
                 sched.go(r, v, release[v], "visit")
+    return sched, unserved
+
+
+def plan_chain_vrp(problem: Problem, cache: FieldCache | None = None, budget: SolverBudget | None = None) -> Plan:
+    """CHAIN-VRP (see the module docstring): any number of robots >= 1."""
+    budget = budget or SolverBudget()
+    pl = Planner(problem, cache)
+    K, G = len(problem.robots), len(problem.goals)
+    if K < 1:
+        raise InfeasibleDeployment("chain-vrp needs at least one robot", unserved=tuple(range(G)))
+    tree, unserved0 = relay_tree(problem, pl, max(2, int(math.ceil(CHAIN_SHARE * K))))
+    # Inner nodes held per phase: a share of the team, at least the deepest chain, and one
+    # robot always left to visit.
+    deepest = max((len(tree.ancestors(v)) for v in range(1, G + 1) if v in tree.depth), default=0)
+    cap = min(K - 1, max(int(math.floor(HOLD_SHARE * K)), deepest))
+    phases, too_deep = _phases(tree, cap)
+    sched, unserved = _schedule(problem, pl, tree, phases, too_deep, cap, unserved0, budget)
     for u in sorted(sched.holding):
         sched.robots[sched.holding[u]].relay_at = tree.nodes[u].copy()
     n = len(tree.nodes)
