@@ -86,6 +86,10 @@ def few_robots(results, runs, jobs, csv_in=None):
         _check(results, f"N={n} T ratio {m['T'][0] / m['T'][1]:.3f} <= 0.75 (all runs)", m["T"][0] <= 0.75 * m["T"][1])
         _check(results, f"N={n} d_tot ratio {m['d_tot'][0] / m['d_tot'][1]:.3f} <= 1.0 (all runs)", m["d_tot"][0] <= m["d_tot"][1])
         _check(results, f"N={n} goal_link {m['goal_link'][0]:.4f} == 1.0", m["goal_link"][0] >= 1.0 - 1e-9)
+        # Like with like: a planner that serves fewer goals is not better for its shorter T.
+        served = (n * m["goal_link"][0], n * m["goal_link"][1])
+        print(f"  N={n}: goals visited connected per run: ours {served[0]:.1f}, DPA-FMM {served[1]:.1f} of {n}; d_tot per goal so served: "
+              f"{m['d_tot'][0] / served[0]:.1f} / {m['d_tot'][1] / served[1]:.1f} m (ratio {m['d_tot'][0] / served[0] / (m['d_tot'][1] / served[1]):.3f}, not a target)")
         # DPA-FMM leaves goals unserved with 8 robots: its T and d_tot are then those of a
         # smaller job. The same ratios on the runs where it visits every goal connected:
         full = {r["run"] for r in rows if int(r["goals"]) == n and r["algorithm"] == DPA and not r.get("error") and float(r["goal_link"]) >= 1.0 - 1e-9}

@@ -264,3 +264,11 @@ def test_hand_drawn_floors(floor):
     assert m["chain-vrp"].goal_link == 1.0
     assert m["chain-vrp"].d_tot <= m["fmm"].d_tot
     assert m["ca-fmm"].C_mean >= m["fmm"].C_mean - 0.01
+
+
+def test_route_cap_grows_with_goals_per_robot():
+    # Full teams: the cap of the paper's regime (d_max near FMM's), unchanged.
+    assert chains.route_cap(50.0, 20, 20) == chains.ROUTE_CAP * 50.0
+    assert chains.route_cap(50.0, 10, 20) == chains.ROUTE_CAP * 50.0
+    # Few robots: every route is about goals-per-robot times one goal's reach.
+    assert chains.route_cap(50.0, 60, 8) == pytest.approx(chains.ROUTE_CAP * 50.0 * 7.5)

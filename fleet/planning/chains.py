@@ -79,7 +79,7 @@ from ..fmm import path_length
 from .common import UNREACHABLE, FieldCache, Leg, PeerLeg, Plan, Planner, Problem, RobotPlan, hungarian, leg_coverage, peer_leg, point_tuples
 from .links import LinkGraph, RelaySites
 
-__all__ = ["plan_chain_vrp", "SolverBudget", "SPAN_WEIGHT", "ROUTE_CAP", "CAP_PENALTY", "HOLD_SHARE", "relay_tree"]
+__all__ = ["plan_chain_vrp", "SolverBudget", "SPAN_WEIGHT", "ROUTE_CAP", "route_cap", "CAP_PENALTY", "HOLD_SHARE", "relay_tree"]
 
 SPAN_WEIGHT = 1.0  # cost of a metre of makespan against a metre of total distance
 ROUTE_CAP = 1.4  # soft cap on a route: ROUTE_CAP x the farthest goal's geodesic distance from the starts (x goals per robot when > 1)
@@ -418,6 +418,16 @@ def _hold_phase(sched: _Schedule, tree: _Tree, H: list[int], K: int, speed: floa
         new = [u for u in new if u not in sched.holding]
 
 
+def route_cap(far: float, goals: int, robots: int) -> float:
+    """The soft cap on a robot's whole route [m]: ``ROUTE_CAP`` x ``far`` (the farthest
+    goal's geodesic distance from the starts [m]), times the goals per robot when there
+    are fewer robots than goals. The cap keeps d_max near FMM's when robots are plenty;
+    with few robots every route is about goals-per-robot times longer, and a cap at one
+    goal's reach made every robot that had driven far cost ``CAP_PENALTY`` + 1 per metre,
+    so a phase's goals went to the one robot still under it while the others idled."""
+    return ROUTE_CAP * far * max(1.0, goals / max(robots, 1))
+
+
 def _schedule(problem: Problem, pl: Planner, tree: _Tree, phases: list[list[int]], too_deep: set[int], cap: int, unserved0: list[int], budget: SolverBudget) -> tuple[_Schedule, list[int]]:
     """Steps 3 and 4 for one cut of the tree into ``phases``: the schedule, and the goals
     (indices) left unserved."""
@@ -437,9 +447,7 @@ def _schedule(problem: Problem, pl: Planner, tree: _Tree, phases: list[list[int]
     served = [v for v in range(1, G + 1) if v in tree.depth and v not in lost]
     leaves = _phase_leaves(tree, phases, phase_of, served)
     far = sched.geo(served, [problem.robots[r] for r in range(K)]).min(axis=0).max() if served else 0.0
-    # The soft cap keeps d_max near FMM's when robots are plenty; with fewer robots than
-    # goals each robot's route is about goals-per-robot times longer, so the cap grows with it.
-    cap_m = ROUTE_CAP * float(far) * max(1.0, G / K)
+    cap_m = route_cap(float(far), G, K)
     for k in range(len(leaves)):
         _hold_phase(sched, tree, phases[k] if k < len(phases) else [], K, problem.speed)
         vehicles = [r for r in range(K) if r not in sched.holding.values()]
