@@ -125,9 +125,11 @@ def _plan_time(scn, alg):
 
     cache = field_cache(scn)
     prob = problem_of(scn, cache.grid)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     p = plan(prob, alg, cache)
-    return time.perf_counter() - t, p
+    # CPU seconds too: on a shared machine the load swings within a run, so the wall-clock
+    # ratio of two planners run one after the other swings with it.
+    return time.perf_counter() - t, time.process_time() - c, p
 
 
 def timing(results, big, small=True):
@@ -155,9 +157,9 @@ def big_only(results):
     from fleet.simulate import simulate
 
     scn = random_office(300, 2, width=140.0, height=100.0, n_robots=30)
-    m, t = {}, {}
+    m, t, cpu = {}, {}, {}
     for alg in (OURS, DPA):
-        t[alg], p = _plan_time(scn, alg)
+        t[alg], cpu[alg], p = _plan_time(scn, alg)
         tr = simulate(p, scn.speed)
         from fleet.scenario import build_grid
 
@@ -166,6 +168,7 @@ def big_only(results):
     mo, md = m[OURS], m[DPA]
     print(f"  300 goals, 30 robots, 140 x 100 m: plan {t[OURS]:.1f} s (DPA-FMM {t[DPA]:.1f} s, ratio {t[OURS] / t[DPA]:.2f}); T {mo.T:.0f} / {md.T:.0f} s, "
           f"d_max {mo.d_max:.0f} / {md.d_max:.0f} m, d_tot {mo.d_tot:.0f} / {md.d_tot:.0f} m, goal_link {mo.goal_link:.3f} / {md.goal_link:.3f}")
+    print(f"  CPU time: chain-vrp {cpu[OURS]:.1f} s, DPA-FMM {cpu[DPA]:.1f} s (ratio {cpu[OURS] / cpu[DPA]:.2f}; the wall ratio swings with the load)")
     _check(results, f"300 goals: plan {t[OURS]:.1f} s <= 60 s (loaded machine)", t[OURS] <= 60.0)
     _check(results, f"300 goals: T ratio {mo.T / md.T:.3f} <= 0.75", mo.T <= 0.75 * md.T)
 
