@@ -65,6 +65,7 @@ class Inbox:
                 self.fence.count_stale(kind, t, rep.term, self.outlet.log)
                 return
             self.outlet.record(item.key, schema_for_kind(kind), item.payload, item.recv_ns)
+            sb.primary_seen = True
             rep.on_primary(kind, msg, item.recv_ns)
             return
         self.fence.on_active(kind, t, self.outlet.log)
@@ -81,6 +82,8 @@ class Inbox:
             return
         sb = self._following()
         if who is None:
+            if sb is not None and item.kind == "alive":
+                sb.primary_seen = True
             if sb is not None and item.kind == "gone":
                 sb.primary_went("the primary's token went")
             return

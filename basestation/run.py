@@ -185,7 +185,7 @@ class BaseStationProcess:
         drive the clock on (start the mission, if the primary went before it started)."""
         sb = self.follower
         t0 = time.monotonic()
-        t_start = sb.follow(self.outlet.bus, self.inbox.handle, self.stop, self.cfg.timeout, self.out, t0)
+        t_start = sb.follow(self.outlet.bus, self.inbox.handle, self.stop, self.cfg.timeout, self.out, t0, self.cfg.startup_timeout)
         if t_start is not None:
             return sb.followed_to_end(t_start, self.scn, self.outlet, self.fence, self.out)
         sb.take_over(self.outlet, self.fence, self.out)

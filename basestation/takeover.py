@@ -48,6 +48,7 @@ class Follower:
         self.primary_exited = False
         self.robots_alive: set[int] = set()
         self.t_started: float | None = None
+        self.primary_seen = False  # the primary's token or one of its messages came
         # SIGUSR1: the primary's process is known to have ended (fleet mission saw it
         # exit), also when it never got as far as its token (killed in its start-up).
         # Installed before the log file exists: what the launcher waits for.
@@ -62,11 +63,12 @@ class Follower:
     def on_robot_token(self, i: int, alive: bool) -> None:
         (self.robots_alive.add if alive else self.robots_alive.discard)(i)
 
-    def follow(self, bus: Bus, handle: Callable, stop: StopSignals, timeout: float, out, t0: float) -> float | None:
+    def follow(self, bus: Bus, handle: Callable, stop: StopSignals, timeout: float, out, t0: float, startup_timeout: float = 120.0) -> float | None:
         """Take in what comes until the primary ends the mission (returns the monotonic time
         it started, or ``t0`` if it never saw it start) or goes (returns None: take over).
-        Raises :class:`MissionStop` on a stop signal, the wall-time limit, a late join or
-        the primary's abort."""
+        Raises :class:`MissionStop` on a stop signal, the wall-time limit, a late join,
+        the primary's abort, or no sign of a primary within ``startup_timeout`` seconds
+        (a standby started after its mission ended, or on another network)."""
         rep = self.replica
         t_start = None
         while True:
@@ -76,6 +78,9 @@ class Follower:
                 raise MissionStop("interrupted while standing by", EXIT_INTERRUPTED)
             if time.monotonic() - t0 > timeout:
                 raise MissionStop(f"the mission ran past its {timeout:g} s wall-time limit (standby)")
+            if not self.primary_seen and self.primary_gone is None and time.monotonic() - t0 > startup_timeout:
+                raise MissionStop(f"no primary base station of this mission was seen within {startup_timeout:g} s: nothing to stand by for "
+                                  "(is the primary running, on this network and mission? a mission that has ended cannot be joined)")
             item = bus.get(0.05)
             while item is not None:
                 handle(item)

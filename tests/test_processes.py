@@ -173,6 +173,24 @@ def test_a_robot_that_finds_no_base_station_gives_up_after_its_join_timeout():
         assert 2.0 <= took < 15, took
 
 
+def test_a_standby_that_sees_no_primary_stops_after_its_start_up_timeout(tmp_path, office):
+    """A standby started when no primary is there (its mission ended, or another network)
+    says so and exits 1 after the start-up timeout, rather than waiting out the mission's
+    wall-time limit; its log is whole."""
+    scn_path, _, _ = office
+    port, mission, log = free_port(), _unique("nop"), tmp_path / "nop.mcap"
+    sb = _python("import sys; from fleet_basestation.run import BaseConfig, run; from fleet.transport import TransportConfig; "
+                 f"sys.exit(run(BaseConfig({str(scn_path)!r}, mission={mission!r}, log={str(log)!r}, progress=False, standby=True, startup_timeout=3.0, "
+                 f"transport=TransportConfig(mode='router', listen=('tcp/127.0.0.1:{port}',)))))")
+    try:
+        out, err = sb.communicate(timeout=90)
+    finally:
+        reap([sb])
+    assert sb.returncode == 1, err
+    assert "no primary base station of this mission was seen within 3 s" in err, err
+    assert read_log(log).complete
+
+
 def test_a_base_station_whose_robots_never_come_aborts_after_its_start_up_timeout(tmp_path, office):
     """r0 joins, r1 and r2 never do: after the start-up timeout the base station exits
     with status 1, names the robots missing (only those), and closes a log that says so."""
