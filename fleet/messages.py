@@ -16,7 +16,8 @@ the mission's key space (docs/contracts.md, "Zenoh key space and messages")::
     fleet/<mission>/alive/<robot|base>      liveliness token, no payload
 
 The schemas are JSON Schema draft-07 and are what the MCAP log stores
-(:func:`schema_json`, schema encoding ``jsonschema``). The ``foxglove.*`` types keep the
+(:func:`schema_json`, schema encoding ``jsonschema``); :data:`STRUCTS` says the same as
+``msgspec.Struct`` types, with which :func:`decode` and :func:`encode` validate. The ``foxglove.*`` types keep the
 Foxglove field layout (timestamps ``{"sec", "nsec"}``) so Foxglove shows them, plus our
 fields; ``foxglove.Log`` is the Foxglove layout with optional ``mission``/``sim_time``.
 Every object is closed (``additionalProperties: false``), every number is finite and
@@ -36,7 +37,10 @@ import re
 from collections.abc import Callable, Mapping
 from dataclasses import MISSING, dataclass, field, fields
 from types import MappingProxyType
-from typing import Any, ClassVar, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal, TypeVar
+
+import msgspec
+from msgspec import UNSET, Meta, UnsetType
 
 from .errors import FleetError
 from .names import ALGORITHMS, robot_index  # re-exported: fleet.messages has always offered them
@@ -50,6 +54,7 @@ __all__ = [
     "MESSAGE_TYPES",
     "MessageError",
     "MessageType",
+    "STRUCTS",
     "key_for",
     "parse_key",
     "schema_for_key",
@@ -223,7 +228,7 @@ def schema_for_key(key: str) -> str:
 
 # --------------------------------------------------------------------------- schemas
 
-_MAX_ITEMS = 10_000  # arrays; jsonschema takes ~6 us per item, so 10k items cost ~0.1 s to check
+_MAX_ITEMS = 10_000  # arrays
 _MAX_ID = 64
 _MAX_SHORT = 256
 _MAX_TEXT = 4096
@@ -569,68 +574,289 @@ def schema_json(schema_name: str) -> bytes:
 
 
 # --------------------------------------------------------------------------- validation
-
-_VALIDATORS: dict[str, Any] = {}
-
-
-def _validator(schema_name: str) -> Callable[[Any], Any]:
-    """The compiled validator of ``schema_name``.
-
-    fastjsonschema compiles each schema to Python code once: a pose checks in ~10 us,
-    against ~200 us for the interpreting jsonschema validator, which matters when every
-    robot checks every peer's pose every tick.
-    """
-    v = _VALIDATORS.get(schema_name)
-    if v is None:
-        import fastjsonschema
-
-        code = fastjsonschema.compile_to_code(dict(_type_of(schema_name).schema), use_default=False)
-        # JSON integers only: draft-07 lets 3.0 pass as an integer, and a float tick or
-        # goal index would break the code that indexes with it. The generated check is
-        # `not isinstance(x, int) and not (isinstance(x, float) and x.is_integer())`;
-        # drop its second half (a test fails if a fastjsonschema release changes it).
-        code = _INT_LENIENCY.sub("", code)
-        namespace: dict[str, Any] = {}
-        exec(compile(code, f"<schema {schema_name}>", "exec"), namespace)
-        # The entry point is the first function defined (named after the schema's $id).
-        entry = re.search(r"^def (\w+)\(", code, re.M)
-        if entry is None:
-            raise RuntimeError(f"fastjsonschema generated no function for {schema_name}")
-        v = namespace[entry.group(1)]
-        _VALIDATORS[schema_name] = v
-    return v
+#
+# Each schema above as msgspec Structs: msgspec.json.Decoder(struct) checks a payload's
+# bytes against it in one pass in C (a pose in ~1 us, against ~10 us for the code
+# fastjsonschema generated). The schemas stay what the log stores (byte for byte, so old
+# logs and Foxglove read them as before); tests/test_messages.py checks that every struct
+# says what its schema says (msgspec.json.schema of the struct, normalised). The structs
+# only validate: :func:`decode` returns the dict the bytes carry, as they carry it (an
+# integer stays an integer where a number is allowed).
 
 
-_INT_LENIENCY = re.compile(r" and not \(isinstance\((\w+), float\) and \1\.is_integer\(\)\)")
+_ITEMS = Meta(max_length=_MAX_ITEMS)
+_SCoord = Annotated[float, Meta(ge=-1e7, le=1e7)]
+_STime = Annotated[float, Meta(ge=0, le=2**32 - 1)]
+_SNumber = Annotated[float, Meta(ge=-1e12, le=1e12)]
+_SDbm = Annotated[float, Meta(ge=-1000, le=1000)]
+_SCount = Annotated[int, Meta(ge=0, le=_MAX_INT)]
+_SIndex = Annotated[int, Meta(ge=0, le=2**31 - 1)]
+_STerm = Annotated[int, Meta(ge=1, le=_MAX_INT)]
+_SMission = Annotated[str, Meta(max_length=_MAX_ID, pattern=_NAME_PATTERN)]
+_SRobot = Annotated[str, Meta(max_length=_MAX_ID, pattern=_ROBOT_PATTERN)]
+_SPeer = _SMission
+_SPoint = tuple[_SCoord, _SCoord]
+_SFrameId = Annotated[str, Meta(max_length=_MAX_SHORT)]
+_SText = Annotated[str, Meta(max_length=_MAX_TEXT)]
+_SShort = _SFrameId
+_SOptNumber = _SNumber | None | UnsetType
+if TYPE_CHECKING:  # the enums of the schemas (mypy takes no Literal of a tuple)
+    _SAlgorithm = str
+    _SEventType = str
+    _SPoseState = str
+    _SRecover = str
+    _SSignalName = str
+else:
+    _SAlgorithm = Literal[ALGORITHMS]
+    _SEventType = Literal[_EVENT_TYPES]
+    _SPoseState = Literal[_POSE_STATES]
+    _SRecover = Literal[_RECOVER_MODES]
+    _SSignalName = Literal[_SIGNAL_NAMES]
 
 
-def _path_of(name: str | None) -> str:
-    """fastjsonschema's ``data.legs[0].kind`` as ``legs/0/kind``."""
-    p = re.sub(r"\[(\d+)\]", r".\1", name or "")
-    p = p.split(".", 1)[1] if "." in p else ""
-    return p.replace(".", "/") or "(top level)"
+class _Closed(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """A closed JSON object (``additionalProperties: false``)."""
+
+
+class _STimestamp(_Closed):
+    sec: Annotated[int, Meta(ge=0, le=2**32 - 1)]
+    nsec: Annotated[int, Meta(ge=0, le=999_999_999)]
+
+
+class _SVector3(_Closed):
+    x: _SNumber
+    y: _SNumber
+    z: _SNumber
+
+
+class _SQuaternion(_Closed):
+    x: _SNumber
+    y: _SNumber
+    z: _SNumber
+    w: _SNumber
+
+
+class _SPose(_Closed):
+    position: _SVector3
+    orientation: _SQuaternion
+
+
+class _SLeg(_Closed):
+    kind: Literal["visit", "relay"]
+    goal: _SIndex | None
+    target: _SPoint
+    depart: _STime
+    planner: Literal["fmm", "ca-fmm"]
+    priority: _SIndex
+    relays: Annotated[tuple[_SRobot, ...], _ITEMS] | None
+
+
+class _SWall(_Closed):
+    from_: _SPoint = msgspec.field(name="from")
+    to: _SPoint
+    material: Literal["concrete", "glass"]
+    thickness: Annotated[float, Meta(gt=0, le=10.0)] | UnsetType = UNSET
+
+
+# The signal model's parameters, all required (signal, params, prior) or each optional and
+# nullable (a fit's stderr), one field a name of _SIGNAL_NAMES.
+if TYPE_CHECKING:
+    _SSignal = Any
+    _SStderr = Any
+else:
+    _SSignal = msgspec.defstruct("_SSignal", [(n, _SNumber) for n in _SIGNAL_NAMES], bases=(_Closed,))
+    _SStderr = msgspec.defstruct("_SStderr", [(n, _SOptNumber, UNSET) for n in _SIGNAL_NAMES], bases=(_Closed,))
+
+
+class _SPlan(_Closed):
+    mission: _SMission
+    robot: _SRobot
+    seq: _SCount
+    sim_time: _STime
+    algorithm: _SAlgorithm
+    start: _SPoint
+    legs: Annotated[tuple[_SLeg, ...], _ITEMS]
+    relay_at: _SPoint | None
+    walls: Annotated[tuple[_SWall, ...], _ITEMS] | UnsetType = UNSET
+    signal: _SSignal | UnsetType = UNSET
+    term: _STerm | UnsetType = UNSET
+
+
+class _SClock(_Closed):
+    mission: _SMission
+    tick: _SCount
+    sim_time: _STime
+    dt: Annotated[float, Meta(gt=0, le=1e6)]
+    stop: bool
+    term: _STerm | UnsetType = UNSET
+
+
+class _SEvent(_Closed):
+    mission: _SMission
+    sim_time: _STime
+    type: _SEventType
+    robot: _SRobot | None
+    goals: Annotated[tuple[_SIndex, ...], _ITEMS]
+    detail: _SText
+    method: _SShort | UnsetType = UNSET
+    unserved: Annotated[tuple[_SIndex, ...], _ITEMS] | UnsetType = UNSET
+    visit_time: _STime | UnsetType = UNSET
+    term: _STerm | UnsetType = UNSET
+
+
+class _SPosesInFrame(_Closed):
+    timestamp: _STimestamp
+    frame_id: _SFrameId
+    poses: Annotated[tuple[_SPose, ...], _ITEMS]
+    mission: _SMission
+    robot: _SRobot
+    seq: _SCount
+    leg: _SIndex
+    priority: _SIndex
+    depart: _STime
+    sim_time: _STime
+
+
+class _SPoseInFrame(_Closed):
+    timestamp: _STimestamp
+    frame_id: _SFrameId
+    pose: _SPose
+    mission: _SMission
+    robot: _SRobot
+    tick: _SCount
+    sim_time: _STime
+    state: _SPoseState
+    trail: Annotated[tuple[tuple[_STime, _SCoord, _SCoord], ...], _ITEMS]
+    recover: _SRecover | UnsetType = UNSET
+    back_to: _SPoint | UnsetType = UNSET
+    rejoin: bool | UnsetType = UNSET
+
+
+class _SMeasurement(_Closed):
+    peer: _SPeer
+    position: _SPoint
+    rss_dbm: _SDbm
+
+
+class _SRssReport(_Closed):
+    mission: _SMission
+    robot: _SRobot
+    tick: _SCount
+    sim_time: _STime
+    position: _SPoint
+    measurements: Annotated[tuple[_SMeasurement, ...], _ITEMS]
+
+
+class _SObstacle(_Closed):
+    mission: _SMission
+    robot: _SRobot
+    sim_time: _STime
+    walls: Annotated[tuple[_SWall, ...], _ITEMS]
+
+
+class _SMapImage(_Closed):
+    width: Annotated[int, Meta(ge=1, le=100_000)]
+    height: Annotated[int, Meta(ge=1, le=100_000)]
+    resolution: Annotated[float, Meta(gt=0, le=1e3)]
+    origin: _SPoint
+    bits: Annotated[str, Meta(max_length=4_000_000)]
+
+
+class _SScenario(_Closed, kw_only=True):
+    mission: _SMission
+    sim_time: _STime
+    scenario: dict[str, Any]
+    map_image: _SMapImage | UnsetType = UNSET
+    signal: _SSignal
+    algorithm: _SAlgorithm
+    seed: Annotated[int, Meta(ge=0)]  # msgspec takes no bound over int64; it refuses any int over 2**64 - 1
+    term: _STerm | UnsetType = UNSET
+
+
+class _SRefit(_Closed):
+    mission: _SMission
+    sim_time: _STime
+    seq: _SCount
+    samples: _SCount
+    samples_los: _SCount
+    samples_nlos: _SCount
+    samples_total: _SCount
+    params: _SSignal
+    prior: _SSignal
+    stderr: _SStderr
+    fitted: Annotated[tuple[_SSignalName, ...], Meta(max_length=16)]
+    rmse: Annotated[float, Meta(ge=0, le=1e6)]
+    notes: Annotated[tuple[Annotated[str, Meta(max_length=512)], ...], Meta(max_length=64)]
+    legs_checked: _SCount
+    legs_broken: _SCount
+    replan: bool
+    detail: _SText
+    error: _SText | UnsetType = UNSET
+    term: _STerm | UnsetType = UNSET
+
+
+class _SLog(_Closed):
+    timestamp: _STimestamp
+    level: Literal[0, 1, 2, 3, 4, 5]
+    message: Annotated[str, Meta(max_length=_MAX_LOG_TEXT)]
+    name: _SShort
+    file: _SText
+    line: Annotated[int, Meta(ge=0, le=2**32 - 1)]
+    mission: _SMission | UnsetType = UNSET
+    sim_time: _STime | UnsetType = UNSET
+
+
+STRUCTS: Mapping[str, type[msgspec.Struct]] = MappingProxyType({
+    "fleet.Plan": _SPlan,
+    "fleet.Clock": _SClock,
+    "fleet.Event": _SEvent,
+    "foxglove.PosesInFrame": _SPosesInFrame,
+    "foxglove.PoseInFrame": _SPoseInFrame,
+    "fleet.RssReport": _SRssReport,
+    "fleet.Obstacle": _SObstacle,
+    "fleet.Scenario": _SScenario,
+    "fleet.Refit": _SRefit,
+    "foxglove.Log": _SLog,
+})
+"""Schema name -> the msgspec Struct that validates its messages (the schema's fields,
+types and bounds; a test checks them against :data:`MESSAGE_TYPES`)."""
+
+_DECODERS: dict[str, msgspec.json.Decoder[Any]] = {name: msgspec.json.Decoder(s) for name, s in STRUCTS.items()}
+_RAW = msgspec.json.Decoder()
+_RAW_ENCODE = msgspec.json.Encoder().encode
+_AT = re.compile(r" - at `\$((?:\.\w+|\[\d+\])*)[^`]*`$")
+
+
+def _schema_error(schema_name: str, err: msgspec.ValidationError) -> str:
+    """msgspec's ``Expected `int`, got `str` - at `$.legs[0].goal``` as ``fleet.Plan at
+    legs/0/goal: Expected `int`, got `str```, one line, at most ~200 characters."""
+    text = str(err)
+    m = _AT.search(text)
+    where = "(top level)"
+    if m is not None:
+        text = text[: m.start()]
+        path = re.sub(r"\[(\d+)\]", r".\1", m.group(1)).strip(".").replace(".", "/")
+        where = path or where
+    text = text.replace("\n", " ").replace("\r", " ")
+    if len(text) > 200:
+        text = text[:197] + "..."
+    return f"{schema_name} at {where}: {text}"
 
 
 def _validation_error(schema_name: str, obj: Any) -> str | None:
-    import fastjsonschema
-
+    """Why ``obj`` (parsed JSON) does not fit ``schema_name``, or None."""
     try:
-        _validator(schema_name)(obj)
-    except fastjsonschema.JsonSchemaValueException as err:
-        where = _path_of(err.name)
-        text = str(err.message).replace("\n", " ").replace("\r", " ")
-        if len(text) > 200:
-            text = text[:197] + "..."
-        return f"{schema_name} at {where}: {text}"
+        msgspec.convert(obj, STRUCTS[schema_name])
+    except msgspec.ValidationError as err:
+        return _schema_error(schema_name, err)
     return None
 
 
 def validate(schema_name: str, obj: Any) -> None:
     """Raise :class:`MessageError` unless ``obj`` (parsed JSON) fits ``schema_name``."""
-    reason = _validation_error(schema_name, obj)
+    reason = _validation_error(_type_of(schema_name).name, obj)
     if reason is not None:
         raise MessageError(reason)
-
 
 # --------------------------------------------------------------------------- JSON codec
 
@@ -702,19 +928,13 @@ def encode(schema_name: str, obj: Mapping[str, Any]) -> bytes:
         raise MessageError(f"{mt.name}: cannot encode as JSON: {_one_line(e)}") from None
     if len(data) > MAX_PAYLOAD_BYTES:
         raise MessageError(f"{mt.name}: encoded message is {len(data)} bytes, over {MAX_PAYLOAD_BYTES}")
-    # Fast path: the object itself fits (plain dicts, lists, tuples and numbers, which
-    # is what the nodes publish every tick). Otherwise check what the bytes carry, after
-    # a round trip, which also gives the precise reason.
+    # What is checked is what the bytes carry, by the struct decoder that decode uses.
     try:
-        if _validation_error(mt.name, obj) is None:
-            return data
-    except Exception:
-        pass
-    try:
-        wire = _loads(text)
-    except (_Reject, ValueError, RecursionError) as e:
+        _DECODERS[mt.name].decode(data)
+    except msgspec.ValidationError as err:
+        raise MessageError(_schema_error(mt.name, err)) from None
+    except (msgspec.DecodeError, RecursionError) as e:
         raise MessageError(f"{mt.name}: cannot encode as JSON: {_one_line(e)}") from None
-    validate(mt.name, wire)
     return data
 
 
@@ -725,13 +945,19 @@ def _one_line(e: BaseException) -> str:
     return text or type(e).__name__
 
 
-def _parse_payload(payload: Any, what: str) -> Any:
+def _payload_bytes(payload: Any, what: str) -> bytes:
     if isinstance(payload, (bytearray, memoryview)):
         payload = bytes(payload)
     if not isinstance(payload, bytes):
         raise MessageError(f"{what}: payload must be bytes, got {type(payload).__name__}")
     if len(payload) > MAX_PAYLOAD_BYTES:
         raise MessageError(f"{what}: payload of {len(payload)} bytes is over {MAX_PAYLOAD_BYTES}")
+    return payload
+
+
+def _parse_payload(payload: bytes, what: str) -> Any:
+    """The Python parser, with the hooks that refuse non-finite numbers, huge integer
+    literals and duplicate keys, each in its own words."""
     try:
         text = payload.decode("utf-8")
     except UnicodeDecodeError as e:
@@ -748,6 +974,30 @@ def _parse_payload(payload: Any, what: str) -> Any:
         raise MessageError(f"{what}: invalid JSON: {_one_line(e)}") from None
 
 
+def _checked(schema_name: str, payload: Any, what: str, on: str = "") -> dict[str, Any]:
+    """The message dict of ``payload``, validated against ``schema_name``.
+
+    Fast path (every payload :func:`encode` writes): the struct decoder validates the
+    bytes, msgspec parses them to the dict, and re-encoding that dict gives the payload
+    back, which proves that no key was repeated (msgspec keeps the last of duplicates).
+    Anything else (spaces, other number spellings, bad JSON) goes through the Python
+    parser, whose refusals keep their wording; JSON errors come before schema errors.
+    """
+    data = _payload_bytes(payload, what)
+    try:
+        _DECODERS[schema_name].decode(data)
+    except (msgspec.ValidationError, msgspec.DecodeError, RecursionError) as err:
+        obj = _parse_payload(data, what)
+        reason = _schema_error(schema_name, err) if isinstance(err, msgspec.ValidationError) else _validation_error(schema_name, obj)
+        if reason is not None:
+            raise MessageError(reason + on) from None
+        return obj  # a JSON object: the struct accepted it
+    obj = _RAW.decode(data)
+    if _RAW_ENCODE(obj) != data:
+        obj = _parse_payload(data, what)
+    return obj
+
+
 def decode(key: str, payload: bytes) -> dict[str, Any]:
     """Parse and check a payload received on ``key``; return the message dict.
 
@@ -759,10 +1009,7 @@ def decode(key: str, payload: bytes) -> dict[str, Any]:
     try:
         mission, kind, robot = parse_key(key)
         schema_name = schema_for_kind(kind)
-        obj = _parse_payload(payload, f"{schema_name} on {key}")
-        reason = _validation_error(schema_name, obj)
-        if reason is not None:
-            raise MessageError(f"{reason} (on {key})")
+        obj = _checked(schema_name, payload, f"{schema_name} on {key}", f" (on {key})")
         if obj["mission"] != mission:
             raise MessageError(
                 f"{schema_name} on {key}: mission {obj['mission']!r} does not match the key's {mission!r}"
@@ -820,9 +1067,7 @@ def decode_as(schema_name: str, payload: bytes) -> dict[str, Any]:
     outside the key space): no key checks, same parsing and validation."""
     try:
         mt = _type_of(schema_name)
-        obj = _parse_payload(payload, mt.name)
-        validate(mt.name, obj)
-        return obj
+        return _checked(mt.name, payload, mt.name)
     except MessageError:
         raise
     except Exception as e:

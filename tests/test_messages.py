@@ -145,6 +145,52 @@ def test_foxglove_layouts():
     assert set(log["required"]) == {"timestamp", "level", "message", "name", "file", "line"}
 
 
+def _shape(node: dict, defs: dict | None = None):
+    """A JSON Schema node, ours or msgspec's, as a comparable value: what it accepts,
+    without titles, descriptions and defaults, ``$ref`` resolved, a fixed-length array
+    (our ``items`` + ``minItems``/``maxItems``, msgspec's ``prefixItems``) as a tuple."""
+    if "$ref" in node:
+        return _shape(defs[node["$ref"].rsplit("/", 1)[1]], defs)
+    if "enum" in node:
+        return ("enum", frozenset(node["enum"]))
+    if "anyOf" in node:
+        return ("anyOf", frozenset(_shape(n, defs) for n in node["anyOf"]))
+    t = node["type"]
+    if t == "object":
+        if "properties" not in node:
+            return ("object",)
+        assert node["additionalProperties"] is False, node
+        props = frozenset((k, _shape(v, defs)) for k, v in node["properties"].items())
+        return ("object", props, frozenset(node.get("required", ())))
+    if t == "array":
+        items = node.get("prefixItems", node["items"])
+        if isinstance(items, list):
+            assert node.get("additionalItems", node.get("items")) is False and node["minItems"] == len(items), node
+            return ("tuple", tuple(_shape(n, defs) for n in items))
+        if node.get("minItems", 0) == node.get("maxItems"):
+            return ("tuple", (_shape(items, defs),) * node["maxItems"])
+        return ("array", _shape(items, defs), node.get("minItems", 0), node["maxItems"])
+    if t == "integer":  # msgspec sets no bound over int64, and refuses any int over 2**64 - 1
+        return ("integer", node["minimum"], node.get("maximum", 2**64 - 1))
+    if t == "number":
+        lo = ("exclusive", node["exclusiveMinimum"]) if "exclusiveMinimum" in node else node["minimum"]
+        return ("number", lo, node["maximum"])
+    if t == "string":
+        return ("string", node["maxLength"], node.get("pattern"))
+    assert t in ("boolean", "null"), node
+    return (t,)
+
+
+@pytest.mark.parametrize("name", sorted(MESSAGE_TYPES))
+def test_every_struct_accepts_what_its_recorded_schema_accepts(name):
+    """decode validates with msgspec Structs, the log records the JSON schemas (and
+    Foxglove reads them): the schema msgspec generates from each struct says the same."""
+    import msgspec
+
+    generated = msgspec.json.schema(M.STRUCTS[name])
+    assert _shape(generated, generated["$defs"]) == _shape(json.loads(schema_json(name)))
+
+
 @pytest.mark.parametrize("name, index", [("r0", 0), ("r7", 7), ("r12", 12), ("r012", None), ("r", None), ("R1", None),
                                          ("r-1", None), ("base", None), (12, None), (None, None), ("r1 ", None)])
 def test_one_rule_for_robot_ids(name, index):
