@@ -31,6 +31,7 @@ Breaking a schema needs a new :data:`MESSAGE_VERSION`.
 from __future__ import annotations
 
 import copy
+import functools
 import json
 import math
 import re
@@ -911,6 +912,13 @@ def _default(value: Any) -> Any:
     raise TypeError(f"{type(value).__name__} is not JSON serializable")
 
 
+# What json.dumps(obj, allow_nan=False, separators=(",", ":"), ensure_ascii=False,
+# default=_default) does, without building an encoder each call (a third of its time
+# for a pose). The wire format is these bytes: msgspec.json.encode spells some floats
+# otherwise (1e16 for 1e+16, 0.00001 for 1e-05) and writes NaN as null.
+_JSON_ENCODE = json.JSONEncoder(allow_nan=False, separators=(",", ":"), ensure_ascii=False, default=_default).encode
+
+
 def encode(schema_name: str, obj: Mapping[str, Any]) -> bytes:
     """Validate ``obj`` against ``schema_name`` and return compact UTF-8 JSON.
 
@@ -920,10 +928,7 @@ def encode(schema_name: str, obj: Mapping[str, Any]) -> bytes:
     """
     mt = _type_of(schema_name)
     try:
-        text = json.dumps(
-            obj, allow_nan=False, separators=(",", ":"), ensure_ascii=False, default=_default
-        )
-        data = text.encode("utf-8")
+        data = _JSON_ENCODE(obj).encode("utf-8")
     except (TypeError, ValueError, RecursionError, UnicodeError) as e:
         raise MessageError(f"{mt.name}: cannot encode as JSON: {_one_line(e)}") from None
     if len(data) > MAX_PAYLOAD_BYTES:
@@ -998,6 +1003,14 @@ def _checked(schema_name: str, payload: Any, what: str, on: str = "") -> dict[st
     return obj
 
 
+@functools.lru_cache(maxsize=4096)
+def _key_info(key: str) -> tuple[str, str | None, str]:
+    """(mission, robot or None, schema name) of a message key; cached: a node decodes
+    the same few keys every tick."""
+    mission, kind, robot = parse_key(key)
+    return mission, robot, schema_for_kind(kind)
+
+
 def decode(key: str, payload: bytes) -> dict[str, Any]:
     """Parse and check a payload received on ``key``; return the message dict.
 
@@ -1007,8 +1020,7 @@ def decode(key: str, payload: bytes) -> dict[str, Any]:
     Any failure raises :class:`MessageError`; no other exception escapes.
     """
     try:
-        mission, kind, robot = parse_key(key)
-        schema_name = schema_for_kind(kind)
+        mission, robot, schema_name = _key_info(key) if type(key) is str else _key_info.__wrapped__(key)
         obj = _checked(schema_name, payload, f"{schema_name} on {key}", f" (on {key})")
         if obj["mission"] != mission:
             raise MessageError(

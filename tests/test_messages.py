@@ -145,6 +145,42 @@ def test_foxglove_layouts():
     assert set(log["required"]) == {"timestamp", "level", "message", "name", "file", "line"}
 
 
+@pytest.mark.parametrize("name", ["foxglove.PoseInFrame", "foxglove.PosesInFrame", "foxglove.Log"])
+def test_foxglove_types_keep_the_official_layout(name):
+    """Every field of the official Foxglove message (foxglove-sdk's descriptor of it) is a
+    required property of ours, of the same kind in Foxglove's JSON form (a time as
+    ``{sec, nsec}``, an enum as its integer values), so Foxglove reads the messages as its
+    own; ours add the fleet's fields."""
+    descriptor_pb2 = pytest.importorskip("google.protobuf.descriptor_pb2")
+    official = pytest.importorskip("foxglove.messages")
+    fd_set = descriptor_pb2.FileDescriptorSet.FromString(getattr(official, name.split(".")[1]).get_schema().data)
+    protos = {f".{f.package}.{m.name}": m for f in fd_set.file for m in f.message_type}
+    F = descriptor_pb2.FieldDescriptorProto
+
+    def check(msg, node, where):
+        assert node["type"] == "object" and node["additionalProperties"] is False, where
+        for fd in msg.field:
+            at = f"{where}/{fd.name}"
+            assert fd.name in node["required"], at
+            sub = node["properties"][fd.name]
+            if fd.label == F.LABEL_REPEATED:
+                assert sub["type"] == "array", at
+                sub = sub["items"]
+            if fd.type_name == ".google.protobuf.Timestamp":
+                assert set(sub["properties"]) == set(sub["required"]) == {"sec", "nsec"}, at
+                assert all(p["type"] == "integer" and p["minimum"] == 0 for p in sub["properties"].values()), at
+            elif fd.type == F.TYPE_MESSAGE:
+                check(protos[fd.type_name], sub, at)
+            elif fd.type == F.TYPE_ENUM:
+                (enum,) = [e for e in msg.enum_type if fd.type_name.endswith("." + e.name)]
+                assert sub["enum"] == [v.number for v in enum.value], at
+            else:
+                kind = {F.TYPE_DOUBLE: "number", F.TYPE_STRING: "string", F.TYPE_FIXED32: "integer", F.TYPE_UINT32: "integer"}[fd.type]
+                assert sub["type"] == kind, at
+
+    check(protos[".foxglove." + name.split(".")[1]], json.loads(schema_json(name)), name)
+
+
 def _shape(node: dict, defs: dict | None = None):
     """A JSON Schema node, ours or msgspec's, as a comparable value: what it accepts,
     without titles, descriptions and defaults, ``$ref`` resolved, a fixed-length array
