@@ -979,28 +979,34 @@ def _parse_payload(payload: bytes, what: str) -> Any:
         raise MessageError(f"{what}: invalid JSON: {_one_line(e)}") from None
 
 
-def _checked(schema_name: str, payload: Any, what: str, on: str = "") -> dict[str, Any]:
-    """The message dict of ``payload``, validated against ``schema_name``.
+def _checked(schema_name: str, payload: Any, key: str | None = None) -> dict[str, Any]:
+    """The message dict of ``payload`` (received on ``key``, if given), validated
+    against ``schema_name``.
 
-    Fast path (every payload :func:`encode` writes): the struct decoder validates the
-    bytes, msgspec parses them to the dict, and re-encoding that dict gives the payload
-    back, which proves that no key was repeated (msgspec keeps the last of duplicates).
+    Fast path (every payload :func:`encode` writes): msgspec parses the bytes, the
+    dict re-encodes to the payload byte for byte, which proves that no key was repeated
+    (msgspec keeps the last of duplicates), and the schema's struct takes the dict.
     Anything else (spaces, other number spellings, bad JSON) goes through the Python
     parser, whose refusals keep their wording; JSON errors come before schema errors.
     """
-    data = _payload_bytes(payload, what)
+    what = schema_name if key is None else f"{schema_name} on {key}"
+    payload = _payload_bytes(payload, what)
+    canonical = False
+    if schema_name != "fleet.Scenario":  # its free-form scenario: the Python parser's limits apply
+        try:
+            obj = _RAW.decode(payload)
+            canonical = _RAW_ENCODE(obj) == payload
+        except (msgspec.DecodeError, msgspec.ValidationError, msgspec.EncodeError, RecursionError, OverflowError):
+            pass
+    if not canonical:
+        obj = _parse_payload(payload, what)
     try:
-        _DECODERS[schema_name].decode(data)
-    except (msgspec.ValidationError, msgspec.DecodeError, RecursionError) as err:
-        obj = _parse_payload(data, what)
-        reason = _schema_error(schema_name, err) if isinstance(err, msgspec.ValidationError) else _validation_error(schema_name, obj)
-        if reason is not None:
-            raise MessageError(reason + on) from None
-        return obj  # a JSON object: the struct accepted it
-    obj = _RAW.decode(data)
-    if _RAW_ENCODE(obj) != data:
-        obj = _parse_payload(data, what)
-    return obj
+        msgspec.convert(obj, STRUCTS[schema_name])
+    except msgspec.ValidationError as err:
+        if canonical:  # what the Python parser refuses (an integer of over 40 digits) it refuses first
+            _parse_payload(payload, what)
+        raise MessageError(_schema_error(schema_name, err) + ("" if key is None else f" (on {key})")) from None
+    return obj  # the struct took it: a JSON object
 
 
 @functools.lru_cache(maxsize=4096)
@@ -1021,7 +1027,7 @@ def decode(key: str, payload: bytes) -> dict[str, Any]:
     """
     try:
         mission, robot, schema_name = _key_info(key) if type(key) is str else _key_info.__wrapped__(key)
-        obj = _checked(schema_name, payload, f"{schema_name} on {key}", f" (on {key})")
+        obj = _checked(schema_name, payload, key)
         if obj["mission"] != mission:
             raise MessageError(
                 f"{schema_name} on {key}: mission {obj['mission']!r} does not match the key's {mission!r}"
@@ -1079,7 +1085,7 @@ def decode_as(schema_name: str, payload: bytes) -> dict[str, Any]:
     outside the key space): no key checks, same parsing and validation."""
     try:
         mt = _type_of(schema_name)
-        return _checked(mt.name, payload, mt.name)
+        return _checked(mt.name, payload)
     except MessageError:
         raise
     except Exception as e:
