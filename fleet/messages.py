@@ -36,7 +36,7 @@ import json
 import math
 import re
 from collections.abc import Callable, Mapping
-from dataclasses import MISSING, dataclass, field, fields
+from dataclasses import dataclass
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal, TypeVar
 
@@ -1126,7 +1126,7 @@ def from_timestamp(ts: Mapping[str, int]) -> float:
 
 # --------------------------------------------------------------------------- typed messages
 #
-# Frozen dataclasses over the dicts above, for the code that builds or reads messages.
+# Frozen msgspec Structs over the dicts above, for the code that builds or reads messages.
 # The wire format is the dicts': ``X.to_dict()`` gives the fields in schema order, a
 # field that is optional in the schema only when it is set (optional fields default to
 # None, so adding one to a schema is one line here), and keeps every value as it was
@@ -1150,41 +1150,48 @@ def _lists(value: Any) -> Any:
     return [_lists(v) for v in value] if isinstance(value, (list, tuple)) else value
 
 
-def _codec(read: Callable[[Any], Any], write: Callable[[Any], Any]) -> dict[str, Any]:
-    """Field metadata: how a field's JSON value becomes its attribute and back (None, a
-    JSON null or an absent optional field, passes through both untouched)."""
-    return {"codec": (read, write)}
+_Codec = tuple[Callable[[Any], Any], Callable[[Any], Any]]
+"""How a field's JSON value becomes its attribute and back (None, a JSON null or an
+absent optional field, passes through both untouched)."""
+
+_ARRAY: _Codec = (_tuples, _lists)
 
 
-_ARRAY = _codec(_tuples, _lists)
+def _one(cls: type[_Record]) -> _Codec:
+    return (cls._build, lambda r: r.to_dict())
 
 
-def _one(cls: type[_Record]) -> dict[str, Any]:
-    return _codec(cls._build, lambda r: r.to_dict())
-
-
-def _many(cls: type[_Record]) -> dict[str, Any]:
+def _many(cls: type[_Record]) -> _Codec:
     build = cls._build
-    return _codec(lambda v: tuple([build(x) for x in v]), lambda rs: [r.to_dict() for r in rs])
+    return (lambda v: tuple([build(x) for x in v]), lambda rs: [r.to_dict() for r in rs])
 
 
-_SPECS: dict[type, Any] = {}  # record class -> _Record._fields()
+_Spec = tuple[frozenset[str], tuple[tuple[str, bool, Callable[[Any], Any] | None, Callable[[Any], Any] | None], ...]]
+_SPECS: dict[type, _Spec] = {}  # record class -> _Record._fields()
 
 
-class _Record:
-    """A message object (or part of one) as a frozen dataclass: :meth:`from_dict` /
+class _Record(msgspec.Struct, frozen=True):
+    """A message object (or part of one) as a frozen msgspec Struct: :meth:`from_dict` /
     :meth:`to_dict`. A field with default None is optional: absent from the dict when
     None. A field without a default is required (its value may still be None where the
-    schema allows null)."""
+    schema allows null). ``_CODECS``: the fields whose JSON values are converted."""
+
+    _CODECS: ClassVar[Mapping[str, _Codec]] = {}
 
     @classmethod
-    def _fields(cls) -> tuple[frozenset[str], tuple[tuple[str, bool, Callable[[Any], Any] | None], ...]]:
-        """(field names, (name, required, reader or None) per field), worked out once per
+    def _fields(cls) -> _Spec:
+        """(field names, (name, required, reader, writer) per field), worked out once per
         class: a log tool builds a record per message."""
         spec = _SPECS.get(cls)
         if spec is None:
-            fs = fields(cls)  # type: ignore[arg-type]  # (every subclass is a dataclass)
-            spec = (frozenset(f.name for f in fs), tuple((f.name, f.default is MISSING, f.metadata["codec"][0] if "codec" in f.metadata else None) for f in fs))
+            names = cls.__struct_fields__
+            n_required = len(names) - len(cls.__struct_defaults__)
+            codecs = cls._CODECS
+            rows = []
+            for k, name in enumerate(names):
+                read, write = codecs[name] if name in codecs else (None, None)
+                rows.append((name, k < n_required, read, write))
+            spec = (frozenset(names), tuple(rows))
             _SPECS[cls] = spec
         return spec
 
@@ -1197,7 +1204,7 @@ class _Record:
             k = next(k for k in d if k not in names)
             raise MessageError(f"{cls.__name__} at {k}: unknown field (known: {', '.join(sorted(names))})")
         kw: dict[str, Any] = {}
-        for name, required, read in spec:
+        for name, required, read, _ in spec:
             if name in d:
                 v = d[name]
                 kw[name] = v if v is None or read is None else read(v)
@@ -1213,21 +1220,23 @@ class _Record:
     def to_dict(self) -> dict[str, Any]:
         """The message dict: JSON-ready, fields in schema order, unset optional fields left out."""
         out: dict[str, Any] = {}
-        for f in fields(self):  # type: ignore[arg-type]
-            v = getattr(self, f.name)
-            if v is None and f.default is None:
-                continue
-            codec = f.metadata.get("codec")
-            out[f.name] = v if v is None or codec is None else codec[1](v)
+        for name, required, _, write in self._fields()[1]:
+            v = getattr(self, name)
+            if v is None:
+                if required:
+                    out[name] = None
+            else:
+                out[name] = v if write is None else write(v)
         return out
 
 
-class _Message(_Record):
+class _Message(_Record, frozen=True):
     """A whole message: its schema (``SCHEMA``), key kind (``KIND``), encode/decode."""
 
     SCHEMA: ClassVar[str]
     KIND: ClassVar[str]
-    mission: str
+    if TYPE_CHECKING:  # every message has one (a field of each subclass)
+        mission: str
 
     @classmethod
     def from_dict(cls: type[_M], d: Mapping[str, Any], *, check: bool = True) -> _M:
@@ -1282,11 +1291,10 @@ def wall_from_message(obj: Mapping[str, Any]) -> Wall:
     )
 
 
-_WALLS = _codec(lambda v: tuple(wall_from_message(w) for w in v), lambda ws: [wall_message(w) for w in ws])
+_WALLS: _Codec = (lambda v: tuple(wall_from_message(w) for w in v), lambda ws: [wall_message(w) for w in ws])
 
 
-@dataclass(frozen=True)
-class Timestamp(_Record):
+class Timestamp(_Record, frozen=True):
     """Foxglove time (:func:`timestamp`, :func:`from_timestamp`)."""
 
     sec: int
@@ -1301,27 +1309,25 @@ class Timestamp(_Record):
         return from_timestamp({"sec": self.sec, "nsec": self.nsec})
 
 
-@dataclass(frozen=True)
-class Vector3(_Record):
+class Vector3(_Record, frozen=True):
     x: float
     y: float
     z: float
 
 
-@dataclass(frozen=True)
-class Quaternion(_Record):
+class Quaternion(_Record, frozen=True):
     x: float
     y: float
     z: float
     w: float
 
 
-@dataclass(frozen=True)
-class Pose3D(_Record):
+class Pose3D(_Record, frozen=True):
     """A Foxglove pose (``foxglove.Pose``): position and orientation."""
 
-    position: Vector3 = field(metadata=_one(Vector3))
-    orientation: Quaternion = field(metadata=_one(Quaternion))
+    position: Vector3
+    orientation: Quaternion
+    _CODECS: ClassVar[Mapping[str, _Codec]] = {"position": _one(Vector3), "orientation": _one(Quaternion)}
 
     @classmethod
     def planar(cls, x: float, y: float) -> Pose3D:
@@ -1333,21 +1339,20 @@ class Pose3D(_Record):
         return (self.position.x, self.position.y)
 
 
-@dataclass(frozen=True)
-class Leg(_Record):
+class Leg(_Record, frozen=True):
     """One leg of a plan (``fleet.Plan`` ``legs``)."""
 
     kind: str  # "visit" or "relay"
     goal: int | None
-    target: tuple[float, float] = field(metadata=_ARRAY)
+    target: tuple[float, float]
     depart: float
     planner: str  # "fmm" or "ca-fmm"
     priority: int
-    relays: tuple[str, ...] | None = field(metadata=_ARRAY)
+    relays: tuple[str, ...] | None
+    _CODECS: ClassVar[Mapping[str, _Codec]] = {"target": _ARRAY, "relays": _ARRAY}
 
 
-@dataclass(frozen=True)
-class PlanMsg(_Message):
+class PlanMsg(_Message, frozen=True):
     """``fleet.Plan``: one robot's legs, from the base station."""
 
     SCHEMA: ClassVar[str] = "fleet.Plan"
@@ -1358,16 +1363,16 @@ class PlanMsg(_Message):
     seq: int
     sim_time: float
     algorithm: str
-    start: tuple[float, float] = field(metadata=_ARRAY)
-    legs: tuple[Leg, ...] = field(metadata=_many(Leg))
-    relay_at: tuple[float, float] | None = field(metadata=_ARRAY)
-    walls: tuple[Wall, ...] | None = field(default=None, metadata=_WALLS)
+    start: tuple[float, float]
+    legs: tuple[Leg, ...]
+    relay_at: tuple[float, float] | None
+    walls: tuple[Wall, ...] | None = None
     signal: dict[str, float] | None = None
     term: int | None = None
+    _CODECS: ClassVar[Mapping[str, _Codec]] = {"start": _ARRAY, "legs": _many(Leg), "relay_at": _ARRAY, "walls": _WALLS}
 
 
-@dataclass(frozen=True)
-class EventMsg(_Message):
+class EventMsg(_Message, frozen=True):
     """``fleet.Event``: a mission event from the base station."""
 
     SCHEMA: ClassVar[str] = "fleet.Event"
@@ -1377,24 +1382,24 @@ class EventMsg(_Message):
     sim_time: float
     type: str
     robot: str | None
-    goals: tuple[int, ...] = field(metadata=_ARRAY)
+    goals: tuple[int, ...]
     detail: str
     method: str | None = None
-    unserved: tuple[int, ...] | None = field(default=None, metadata=_ARRAY)
+    unserved: tuple[int, ...] | None = None
     visit_time: float | None = None
     term: int | None = None
+    _CODECS: ClassVar[Mapping[str, _Codec]] = {"goals": _ARRAY, "unserved": _ARRAY}
 
 
-@dataclass(frozen=True)
-class PathMsg(_Message):
+class PathMsg(_Message, frozen=True):
     """``foxglove.PosesInFrame``: one planned leg of a robot."""
 
     SCHEMA: ClassVar[str] = "foxglove.PosesInFrame"
     KIND: ClassVar[str] = "path"
 
-    timestamp: Timestamp = field(metadata=_one(Timestamp))
+    timestamp: Timestamp
     frame_id: str
-    poses: tuple[Pose3D, ...] = field(metadata=_many(Pose3D))
+    poses: tuple[Pose3D, ...]
     mission: str
     robot: str
     seq: int
@@ -1402,6 +1407,7 @@ class PathMsg(_Message):
     priority: int
     depart: float
     sim_time: float
+    _CODECS: ClassVar[Mapping[str, _Codec]] = {"timestamp": _one(Timestamp), "poses": _many(Pose3D)}
 
     @property
     def points(self) -> tuple[tuple[float, float], ...]:
@@ -1409,38 +1415,37 @@ class PathMsg(_Message):
         return tuple(p.xy for p in self.poses)
 
 
-@dataclass(frozen=True)
-class PoseMsg(_Message):
+class PoseMsg(_Message, frozen=True):
     """``foxglove.PoseInFrame``: a robot's pose at one tick, with the trail since the last."""
 
     SCHEMA: ClassVar[str] = "foxglove.PoseInFrame"
     KIND: ClassVar[str] = "pose"
 
-    timestamp: Timestamp = field(metadata=_one(Timestamp))
+    timestamp: Timestamp
     frame_id: str
-    pose: Pose3D = field(metadata=_one(Pose3D))
+    pose: Pose3D
     mission: str
     robot: str
     tick: int
     sim_time: float
     state: str
-    trail: tuple[tuple[float, float, float], ...] = field(metadata=_ARRAY)  # (t, x, y) rows
+    trail: tuple[tuple[float, float, float], ...]  # (t, x, y) rows
     recover: str | None = None
-    back_to: tuple[float, float] | None = field(default=None, metadata=_ARRAY)
+    back_to: tuple[float, float] | None = None
     rejoin: bool | None = None
+    _CODECS: ClassVar[Mapping[str, _Codec]] = {"timestamp": _one(Timestamp), "pose": _one(Pose3D), "trail": _ARRAY, "back_to": _ARRAY}
 
 
-@dataclass(frozen=True)
-class RssMeasurement(_Record):
+class RssMeasurement(_Record, frozen=True):
     """One RSS a robot measured to a peer (a robot, or ``"base"``) [dBm]."""
 
     peer: str
-    position: tuple[float, float] = field(metadata=_ARRAY)
+    position: tuple[float, float]
     rss_dbm: float
+    _CODECS: ClassVar[Mapping[str, _Codec]] = {"position": _ARRAY}
 
 
-@dataclass(frozen=True)
-class RssMsg(_Message):
+class RssMsg(_Message, frozen=True):
     """``fleet.RssReport``: the RSS one robot measured at one tick."""
 
     SCHEMA: ClassVar[str] = "fleet.RssReport"
@@ -1450,12 +1455,12 @@ class RssMsg(_Message):
     robot: str
     tick: int
     sim_time: float
-    position: tuple[float, float] = field(metadata=_ARRAY)
-    measurements: tuple[RssMeasurement, ...] = field(metadata=_many(RssMeasurement))
+    position: tuple[float, float]
+    measurements: tuple[RssMeasurement, ...]
+    _CODECS: ClassVar[Mapping[str, _Codec]] = {"position": _ARRAY, "measurements": _many(RssMeasurement)}
 
 
-@dataclass(frozen=True)
-class ObstacleMsg(_Message):
+class ObstacleMsg(_Message, frozen=True):
     """``fleet.Obstacle``: walls one robot newly detected."""
 
     SCHEMA: ClassVar[str] = "fleet.Obstacle"
@@ -1464,7 +1469,8 @@ class ObstacleMsg(_Message):
     mission: str
     robot: str
     sim_time: float
-    walls: tuple[Wall, ...] = field(metadata=_WALLS)
+    walls: tuple[Wall, ...]
+    _CODECS: ClassVar[Mapping[str, _Codec]] = {"walls": _WALLS}
 
 
 TYPED: Mapping[str, type[_Message]] = MappingProxyType({c.SCHEMA: c for c in (PlanMsg, EventMsg, PathMsg, PoseMsg, RssMsg, ObstacleMsg)})
