@@ -16,7 +16,8 @@ the mission's key space (docs/contracts.md, "Zenoh key space and messages")::
     fleet/<mission>/alive/<robot|base>      liveliness token, no payload
 
 The schemas are JSON Schema draft-07 and are what the MCAP log stores
-(:func:`schema_json`, schema encoding ``jsonschema``). The ``foxglove.*`` types keep the
+(:func:`schema_json`, schema encoding ``jsonschema``); :data:`STRUCTS` says the same as
+``msgspec.Struct`` types, with which :func:`decode` and :func:`encode` validate. The ``foxglove.*`` types keep the
 Foxglove field layout (timestamps ``{"sec", "nsec"}``) so Foxglove shows them, plus our
 fields; ``foxglove.Log`` is the Foxglove layout with optional ``mission``/``sim_time``.
 Every object is closed (``additionalProperties: false``), every number is finite and
@@ -30,13 +31,17 @@ Breaking a schema needs a new :data:`MESSAGE_VERSION`.
 from __future__ import annotations
 
 import copy
+import functools
 import json
 import math
 import re
 from collections.abc import Callable, Mapping
-from dataclasses import MISSING, dataclass, field, fields
+from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Any, ClassVar, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal, TypeVar
+
+import msgspec
+from msgspec import UNSET, Meta, UnsetType
 
 from .errors import FleetError
 from .names import ALGORITHMS, robot_index  # re-exported: fleet.messages has always offered them
@@ -50,6 +55,7 @@ __all__ = [
     "MESSAGE_TYPES",
     "MessageError",
     "MessageType",
+    "STRUCTS",
     "key_for",
     "parse_key",
     "schema_for_key",
@@ -223,7 +229,7 @@ def schema_for_key(key: str) -> str:
 
 # --------------------------------------------------------------------------- schemas
 
-_MAX_ITEMS = 10_000  # arrays; jsonschema takes ~6 us per item, so 10k items cost ~0.1 s to check
+_MAX_ITEMS = 10_000  # arrays
 _MAX_ID = 64
 _MAX_SHORT = 256
 _MAX_TEXT = 4096
@@ -569,68 +575,289 @@ def schema_json(schema_name: str) -> bytes:
 
 
 # --------------------------------------------------------------------------- validation
-
-_VALIDATORS: dict[str, Any] = {}
-
-
-def _validator(schema_name: str) -> Callable[[Any], Any]:
-    """The compiled validator of ``schema_name``.
-
-    fastjsonschema compiles each schema to Python code once: a pose checks in ~10 us,
-    against ~200 us for the interpreting jsonschema validator, which matters when every
-    robot checks every peer's pose every tick.
-    """
-    v = _VALIDATORS.get(schema_name)
-    if v is None:
-        import fastjsonschema
-
-        code = fastjsonschema.compile_to_code(dict(_type_of(schema_name).schema), use_default=False)
-        # JSON integers only: draft-07 lets 3.0 pass as an integer, and a float tick or
-        # goal index would break the code that indexes with it. The generated check is
-        # `not isinstance(x, int) and not (isinstance(x, float) and x.is_integer())`;
-        # drop its second half (a test fails if a fastjsonschema release changes it).
-        code = _INT_LENIENCY.sub("", code)
-        namespace: dict[str, Any] = {}
-        exec(compile(code, f"<schema {schema_name}>", "exec"), namespace)
-        # The entry point is the first function defined (named after the schema's $id).
-        entry = re.search(r"^def (\w+)\(", code, re.M)
-        if entry is None:
-            raise RuntimeError(f"fastjsonschema generated no function for {schema_name}")
-        v = namespace[entry.group(1)]
-        _VALIDATORS[schema_name] = v
-    return v
+#
+# Each schema above as msgspec Structs: msgspec.json.Decoder(struct) checks a payload's
+# bytes against it in one pass in C (a pose in ~1 us, against ~10 us for the code
+# fastjsonschema generated). The schemas stay what the log stores (byte for byte, so old
+# logs and Foxglove read them as before); tests/test_messages.py checks that every struct
+# says what its schema says (msgspec.json.schema of the struct, normalised). The structs
+# only validate: :func:`decode` returns the dict the bytes carry, as they carry it (an
+# integer stays an integer where a number is allowed).
 
 
-_INT_LENIENCY = re.compile(r" and not \(isinstance\((\w+), float\) and \1\.is_integer\(\)\)")
+_ITEMS = Meta(max_length=_MAX_ITEMS)
+_SCoord = Annotated[float, Meta(ge=-1e7, le=1e7)]
+_STime = Annotated[float, Meta(ge=0, le=2**32 - 1)]
+_SNumber = Annotated[float, Meta(ge=-1e12, le=1e12)]
+_SDbm = Annotated[float, Meta(ge=-1000, le=1000)]
+_SCount = Annotated[int, Meta(ge=0, le=_MAX_INT)]
+_SIndex = Annotated[int, Meta(ge=0, le=2**31 - 1)]
+_STerm = Annotated[int, Meta(ge=1, le=_MAX_INT)]
+_SMission = Annotated[str, Meta(max_length=_MAX_ID, pattern=_NAME_PATTERN)]
+_SRobot = Annotated[str, Meta(max_length=_MAX_ID, pattern=_ROBOT_PATTERN)]
+_SPeer = _SMission
+_SPoint = tuple[_SCoord, _SCoord]
+_SFrameId = Annotated[str, Meta(max_length=_MAX_SHORT)]
+_SText = Annotated[str, Meta(max_length=_MAX_TEXT)]
+_SShort = _SFrameId
+_SOptNumber = _SNumber | None | UnsetType
+if TYPE_CHECKING:  # the enums of the schemas (mypy takes no Literal of a tuple)
+    _SAlgorithm = str
+    _SEventType = str
+    _SPoseState = str
+    _SRecover = str
+    _SSignalName = str
+else:
+    _SAlgorithm = Literal[ALGORITHMS]
+    _SEventType = Literal[_EVENT_TYPES]
+    _SPoseState = Literal[_POSE_STATES]
+    _SRecover = Literal[_RECOVER_MODES]
+    _SSignalName = Literal[_SIGNAL_NAMES]
 
 
-def _path_of(name: str | None) -> str:
-    """fastjsonschema's ``data.legs[0].kind`` as ``legs/0/kind``."""
-    p = re.sub(r"\[(\d+)\]", r".\1", name or "")
-    p = p.split(".", 1)[1] if "." in p else ""
-    return p.replace(".", "/") or "(top level)"
+class _Closed(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """A closed JSON object (``additionalProperties: false``)."""
+
+
+class _STimestamp(_Closed):
+    sec: Annotated[int, Meta(ge=0, le=2**32 - 1)]
+    nsec: Annotated[int, Meta(ge=0, le=999_999_999)]
+
+
+class _SVector3(_Closed):
+    x: _SNumber
+    y: _SNumber
+    z: _SNumber
+
+
+class _SQuaternion(_Closed):
+    x: _SNumber
+    y: _SNumber
+    z: _SNumber
+    w: _SNumber
+
+
+class _SPose(_Closed):
+    position: _SVector3
+    orientation: _SQuaternion
+
+
+class _SLeg(_Closed):
+    kind: Literal["visit", "relay"]
+    goal: _SIndex | None
+    target: _SPoint
+    depart: _STime
+    planner: Literal["fmm", "ca-fmm"]
+    priority: _SIndex
+    relays: Annotated[tuple[_SRobot, ...], _ITEMS] | None
+
+
+class _SWall(_Closed):
+    from_: _SPoint = msgspec.field(name="from")
+    to: _SPoint
+    material: Literal["concrete", "glass"]
+    thickness: Annotated[float, Meta(gt=0, le=10.0)] | UnsetType = UNSET
+
+
+# The signal model's parameters, all required (signal, params, prior) or each optional and
+# nullable (a fit's stderr), one field a name of _SIGNAL_NAMES.
+if TYPE_CHECKING:
+    _SSignal = Any
+    _SStderr = Any
+else:
+    _SSignal = msgspec.defstruct("_SSignal", [(n, _SNumber) for n in _SIGNAL_NAMES], bases=(_Closed,))
+    _SStderr = msgspec.defstruct("_SStderr", [(n, _SOptNumber, UNSET) for n in _SIGNAL_NAMES], bases=(_Closed,))
+
+
+class _SPlan(_Closed):
+    mission: _SMission
+    robot: _SRobot
+    seq: _SCount
+    sim_time: _STime
+    algorithm: _SAlgorithm
+    start: _SPoint
+    legs: Annotated[tuple[_SLeg, ...], _ITEMS]
+    relay_at: _SPoint | None
+    walls: Annotated[tuple[_SWall, ...], _ITEMS] | UnsetType = UNSET
+    signal: _SSignal | UnsetType = UNSET
+    term: _STerm | UnsetType = UNSET
+
+
+class _SClock(_Closed):
+    mission: _SMission
+    tick: _SCount
+    sim_time: _STime
+    dt: Annotated[float, Meta(gt=0, le=1e6)]
+    stop: bool
+    term: _STerm | UnsetType = UNSET
+
+
+class _SEvent(_Closed):
+    mission: _SMission
+    sim_time: _STime
+    type: _SEventType
+    robot: _SRobot | None
+    goals: Annotated[tuple[_SIndex, ...], _ITEMS]
+    detail: _SText
+    method: _SShort | UnsetType = UNSET
+    unserved: Annotated[tuple[_SIndex, ...], _ITEMS] | UnsetType = UNSET
+    visit_time: _STime | UnsetType = UNSET
+    term: _STerm | UnsetType = UNSET
+
+
+class _SPosesInFrame(_Closed):
+    timestamp: _STimestamp
+    frame_id: _SFrameId
+    poses: Annotated[tuple[_SPose, ...], _ITEMS]
+    mission: _SMission
+    robot: _SRobot
+    seq: _SCount
+    leg: _SIndex
+    priority: _SIndex
+    depart: _STime
+    sim_time: _STime
+
+
+class _SPoseInFrame(_Closed):
+    timestamp: _STimestamp
+    frame_id: _SFrameId
+    pose: _SPose
+    mission: _SMission
+    robot: _SRobot
+    tick: _SCount
+    sim_time: _STime
+    state: _SPoseState
+    trail: Annotated[tuple[tuple[_STime, _SCoord, _SCoord], ...], _ITEMS]
+    recover: _SRecover | UnsetType = UNSET
+    back_to: _SPoint | UnsetType = UNSET
+    rejoin: bool | UnsetType = UNSET
+
+
+class _SMeasurement(_Closed):
+    peer: _SPeer
+    position: _SPoint
+    rss_dbm: _SDbm
+
+
+class _SRssReport(_Closed):
+    mission: _SMission
+    robot: _SRobot
+    tick: _SCount
+    sim_time: _STime
+    position: _SPoint
+    measurements: Annotated[tuple[_SMeasurement, ...], _ITEMS]
+
+
+class _SObstacle(_Closed):
+    mission: _SMission
+    robot: _SRobot
+    sim_time: _STime
+    walls: Annotated[tuple[_SWall, ...], _ITEMS]
+
+
+class _SMapImage(_Closed):
+    width: Annotated[int, Meta(ge=1, le=100_000)]
+    height: Annotated[int, Meta(ge=1, le=100_000)]
+    resolution: Annotated[float, Meta(gt=0, le=1e3)]
+    origin: _SPoint
+    bits: Annotated[str, Meta(max_length=4_000_000)]
+
+
+class _SScenario(_Closed, kw_only=True):
+    mission: _SMission
+    sim_time: _STime
+    scenario: dict[str, Any]
+    map_image: _SMapImage | UnsetType = UNSET
+    signal: _SSignal
+    algorithm: _SAlgorithm
+    seed: Annotated[int, Meta(ge=0)]  # msgspec takes no bound over int64; it refuses any int over 2**64 - 1
+    term: _STerm | UnsetType = UNSET
+
+
+class _SRefit(_Closed):
+    mission: _SMission
+    sim_time: _STime
+    seq: _SCount
+    samples: _SCount
+    samples_los: _SCount
+    samples_nlos: _SCount
+    samples_total: _SCount
+    params: _SSignal
+    prior: _SSignal
+    stderr: _SStderr
+    fitted: Annotated[tuple[_SSignalName, ...], Meta(max_length=16)]
+    rmse: Annotated[float, Meta(ge=0, le=1e6)]
+    notes: Annotated[tuple[Annotated[str, Meta(max_length=512)], ...], Meta(max_length=64)]
+    legs_checked: _SCount
+    legs_broken: _SCount
+    replan: bool
+    detail: _SText
+    error: _SText | UnsetType = UNSET
+    term: _STerm | UnsetType = UNSET
+
+
+class _SLog(_Closed):
+    timestamp: _STimestamp
+    level: Literal[0, 1, 2, 3, 4, 5]
+    message: Annotated[str, Meta(max_length=_MAX_LOG_TEXT)]
+    name: _SShort
+    file: _SText
+    line: Annotated[int, Meta(ge=0, le=2**32 - 1)]
+    mission: _SMission | UnsetType = UNSET
+    sim_time: _STime | UnsetType = UNSET
+
+
+STRUCTS: Mapping[str, type[msgspec.Struct]] = MappingProxyType({
+    "fleet.Plan": _SPlan,
+    "fleet.Clock": _SClock,
+    "fleet.Event": _SEvent,
+    "foxglove.PosesInFrame": _SPosesInFrame,
+    "foxglove.PoseInFrame": _SPoseInFrame,
+    "fleet.RssReport": _SRssReport,
+    "fleet.Obstacle": _SObstacle,
+    "fleet.Scenario": _SScenario,
+    "fleet.Refit": _SRefit,
+    "foxglove.Log": _SLog,
+})
+"""Schema name -> the msgspec Struct that validates its messages (the schema's fields,
+types and bounds; a test checks them against :data:`MESSAGE_TYPES`)."""
+
+_DECODERS: dict[str, msgspec.json.Decoder[Any]] = {name: msgspec.json.Decoder(s) for name, s in STRUCTS.items()}
+_RAW = msgspec.json.Decoder()
+_RAW_ENCODE = msgspec.json.Encoder().encode
+_AT = re.compile(r" - at `\$((?:\.\w+|\[\d+\])*)[^`]*`$")
+
+
+def _schema_error(schema_name: str, err: msgspec.ValidationError) -> str:
+    """msgspec's ``Expected `int`, got `str` - at `$.legs[0].goal``` as ``fleet.Plan at
+    legs/0/goal: Expected `int`, got `str```, one line, at most ~200 characters."""
+    text = str(err)
+    m = _AT.search(text)
+    where = "(top level)"
+    if m is not None:
+        text = text[: m.start()]
+        path = re.sub(r"\[(\d+)\]", r".\1", m.group(1)).strip(".").replace(".", "/")
+        where = path or where
+    text = text.replace("\n", " ").replace("\r", " ")
+    if len(text) > 200:
+        text = text[:197] + "..."
+    return f"{schema_name} at {where}: {text}"
 
 
 def _validation_error(schema_name: str, obj: Any) -> str | None:
-    import fastjsonschema
-
+    """Why ``obj`` (parsed JSON) does not fit ``schema_name``, or None."""
     try:
-        _validator(schema_name)(obj)
-    except fastjsonschema.JsonSchemaValueException as err:
-        where = _path_of(err.name)
-        text = str(err.message).replace("\n", " ").replace("\r", " ")
-        if len(text) > 200:
-            text = text[:197] + "..."
-        return f"{schema_name} at {where}: {text}"
+        msgspec.convert(obj, STRUCTS[schema_name])
+    except msgspec.ValidationError as err:
+        return _schema_error(schema_name, err)
     return None
 
 
 def validate(schema_name: str, obj: Any) -> None:
     """Raise :class:`MessageError` unless ``obj`` (parsed JSON) fits ``schema_name``."""
-    reason = _validation_error(schema_name, obj)
+    reason = _validation_error(_type_of(schema_name).name, obj)
     if reason is not None:
         raise MessageError(reason)
-
 
 # --------------------------------------------------------------------------- JSON codec
 
@@ -685,6 +912,13 @@ def _default(value: Any) -> Any:
     raise TypeError(f"{type(value).__name__} is not JSON serializable")
 
 
+# What json.dumps(obj, allow_nan=False, separators=(",", ":"), ensure_ascii=False,
+# default=_default) does, without building an encoder each call (a third of its time
+# for a pose). The wire format is these bytes: msgspec.json.encode spells some floats
+# otherwise (1e16 for 1e+16, 0.00001 for 1e-05) and writes NaN as null.
+_JSON_ENCODE = json.JSONEncoder(allow_nan=False, separators=(",", ":"), ensure_ascii=False, default=_default).encode
+
+
 def encode(schema_name: str, obj: Mapping[str, Any]) -> bytes:
     """Validate ``obj`` against ``schema_name`` and return compact UTF-8 JSON.
 
@@ -694,27 +928,18 @@ def encode(schema_name: str, obj: Mapping[str, Any]) -> bytes:
     """
     mt = _type_of(schema_name)
     try:
-        text = json.dumps(
-            obj, allow_nan=False, separators=(",", ":"), ensure_ascii=False, default=_default
-        )
-        data = text.encode("utf-8")
+        data = _JSON_ENCODE(obj).encode("utf-8")
     except (TypeError, ValueError, RecursionError, UnicodeError) as e:
         raise MessageError(f"{mt.name}: cannot encode as JSON: {_one_line(e)}") from None
     if len(data) > MAX_PAYLOAD_BYTES:
         raise MessageError(f"{mt.name}: encoded message is {len(data)} bytes, over {MAX_PAYLOAD_BYTES}")
-    # Fast path: the object itself fits (plain dicts, lists, tuples and numbers, which
-    # is what the nodes publish every tick). Otherwise check what the bytes carry, after
-    # a round trip, which also gives the precise reason.
+    # What is checked is what the bytes carry, by the struct decoder that decode uses.
     try:
-        if _validation_error(mt.name, obj) is None:
-            return data
-    except Exception:
-        pass
-    try:
-        wire = _loads(text)
-    except (_Reject, ValueError, RecursionError) as e:
+        _DECODERS[mt.name].decode(data)
+    except msgspec.ValidationError as err:
+        raise MessageError(_schema_error(mt.name, err)) from None
+    except (msgspec.DecodeError, RecursionError) as e:
         raise MessageError(f"{mt.name}: cannot encode as JSON: {_one_line(e)}") from None
-    validate(mt.name, wire)
     return data
 
 
@@ -725,13 +950,19 @@ def _one_line(e: BaseException) -> str:
     return text or type(e).__name__
 
 
-def _parse_payload(payload: Any, what: str) -> Any:
+def _payload_bytes(payload: Any, what: str) -> bytes:
     if isinstance(payload, (bytearray, memoryview)):
         payload = bytes(payload)
     if not isinstance(payload, bytes):
         raise MessageError(f"{what}: payload must be bytes, got {type(payload).__name__}")
     if len(payload) > MAX_PAYLOAD_BYTES:
         raise MessageError(f"{what}: payload of {len(payload)} bytes is over {MAX_PAYLOAD_BYTES}")
+    return payload
+
+
+def _parse_payload(payload: bytes, what: str) -> Any:
+    """The Python parser, with the hooks that refuse non-finite numbers, huge integer
+    literals and duplicate keys, each in its own words."""
     try:
         text = payload.decode("utf-8")
     except UnicodeDecodeError as e:
@@ -748,6 +979,44 @@ def _parse_payload(payload: Any, what: str) -> Any:
         raise MessageError(f"{what}: invalid JSON: {_one_line(e)}") from None
 
 
+def _checked(schema_name: str, payload: Any, key: str | None = None) -> dict[str, Any]:
+    """The message dict of ``payload`` (received on ``key``, if given), validated
+    against ``schema_name``.
+
+    Fast path (every payload :func:`encode` writes): msgspec parses the bytes, the
+    dict re-encodes to the payload byte for byte, which proves that no key was repeated
+    (msgspec keeps the last of duplicates), and the schema's struct takes the dict.
+    Anything else (spaces, other number spellings, bad JSON) goes through the Python
+    parser, whose refusals keep their wording; JSON errors come before schema errors.
+    """
+    what = schema_name if key is None else f"{schema_name} on {key}"
+    payload = _payload_bytes(payload, what)
+    canonical = False
+    if schema_name != "fleet.Scenario":  # its free-form scenario: the Python parser's limits apply
+        try:
+            obj = _RAW.decode(payload)
+            canonical = _RAW_ENCODE(obj) == payload
+        except (msgspec.DecodeError, msgspec.ValidationError, msgspec.EncodeError, RecursionError, OverflowError):
+            pass
+    if not canonical:
+        obj = _parse_payload(payload, what)
+    try:
+        msgspec.convert(obj, STRUCTS[schema_name])
+    except msgspec.ValidationError as err:
+        if canonical:  # what the Python parser refuses (an integer of over 40 digits) it refuses first
+            _parse_payload(payload, what)
+        raise MessageError(_schema_error(schema_name, err) + ("" if key is None else f" (on {key})")) from None
+    return obj  # the struct took it: a JSON object
+
+
+@functools.lru_cache(maxsize=4096)
+def _key_info(key: str) -> tuple[str, str | None, str]:
+    """(mission, robot or None, schema name) of a message key; cached: a node decodes
+    the same few keys every tick."""
+    mission, kind, robot = parse_key(key)
+    return mission, robot, schema_for_kind(kind)
+
+
 def decode(key: str, payload: bytes) -> dict[str, Any]:
     """Parse and check a payload received on ``key``; return the message dict.
 
@@ -757,12 +1026,8 @@ def decode(key: str, payload: bytes) -> dict[str, Any]:
     Any failure raises :class:`MessageError`; no other exception escapes.
     """
     try:
-        mission, kind, robot = parse_key(key)
-        schema_name = schema_for_kind(kind)
-        obj = _parse_payload(payload, f"{schema_name} on {key}")
-        reason = _validation_error(schema_name, obj)
-        if reason is not None:
-            raise MessageError(f"{reason} (on {key})")
+        mission, robot, schema_name = _key_info(key) if type(key) is str else _key_info.__wrapped__(key)
+        obj = _checked(schema_name, payload, key)
         if obj["mission"] != mission:
             raise MessageError(
                 f"{schema_name} on {key}: mission {obj['mission']!r} does not match the key's {mission!r}"
@@ -820,9 +1085,7 @@ def decode_as(schema_name: str, payload: bytes) -> dict[str, Any]:
     outside the key space): no key checks, same parsing and validation."""
     try:
         mt = _type_of(schema_name)
-        obj = _parse_payload(payload, mt.name)
-        validate(mt.name, obj)
-        return obj
+        return _checked(mt.name, payload)
     except MessageError:
         raise
     except Exception as e:
@@ -863,7 +1126,7 @@ def from_timestamp(ts: Mapping[str, int]) -> float:
 
 # --------------------------------------------------------------------------- typed messages
 #
-# Frozen dataclasses over the dicts above, for the code that builds or reads messages.
+# Frozen msgspec Structs over the dicts above, for the code that builds or reads messages.
 # The wire format is the dicts': ``X.to_dict()`` gives the fields in schema order, a
 # field that is optional in the schema only when it is set (optional fields default to
 # None, so adding one to a schema is one line here), and keeps every value as it was
@@ -887,41 +1150,48 @@ def _lists(value: Any) -> Any:
     return [_lists(v) for v in value] if isinstance(value, (list, tuple)) else value
 
 
-def _codec(read: Callable[[Any], Any], write: Callable[[Any], Any]) -> dict[str, Any]:
-    """Field metadata: how a field's JSON value becomes its attribute and back (None, a
-    JSON null or an absent optional field, passes through both untouched)."""
-    return {"codec": (read, write)}
+_Codec = tuple[Callable[[Any], Any], Callable[[Any], Any]]
+"""How a field's JSON value becomes its attribute and back (None, a JSON null or an
+absent optional field, passes through both untouched)."""
+
+_ARRAY: _Codec = (_tuples, _lists)
 
 
-_ARRAY = _codec(_tuples, _lists)
+def _one(cls: type[_Record]) -> _Codec:
+    return (cls._build, lambda r: r.to_dict())
 
 
-def _one(cls: type[_Record]) -> dict[str, Any]:
-    return _codec(cls._build, lambda r: r.to_dict())
-
-
-def _many(cls: type[_Record]) -> dict[str, Any]:
+def _many(cls: type[_Record]) -> _Codec:
     build = cls._build
-    return _codec(lambda v: tuple([build(x) for x in v]), lambda rs: [r.to_dict() for r in rs])
+    return (lambda v: tuple([build(x) for x in v]), lambda rs: [r.to_dict() for r in rs])
 
 
-_SPECS: dict[type, Any] = {}  # record class -> _Record._fields()
+_Spec = tuple[frozenset[str], tuple[tuple[str, bool, Callable[[Any], Any] | None, Callable[[Any], Any] | None], ...]]
+_SPECS: dict[type, _Spec] = {}  # record class -> _Record._fields()
 
 
-class _Record:
-    """A message object (or part of one) as a frozen dataclass: :meth:`from_dict` /
+class _Record(msgspec.Struct, frozen=True):
+    """A message object (or part of one) as a frozen msgspec Struct: :meth:`from_dict` /
     :meth:`to_dict`. A field with default None is optional: absent from the dict when
     None. A field without a default is required (its value may still be None where the
-    schema allows null)."""
+    schema allows null). ``_CODECS``: the fields whose JSON values are converted."""
+
+    _CODECS: ClassVar[Mapping[str, _Codec]] = {}
 
     @classmethod
-    def _fields(cls) -> tuple[frozenset[str], tuple[tuple[str, bool, Callable[[Any], Any] | None], ...]]:
-        """(field names, (name, required, reader or None) per field), worked out once per
+    def _fields(cls) -> _Spec:
+        """(field names, (name, required, reader, writer) per field), worked out once per
         class: a log tool builds a record per message."""
         spec = _SPECS.get(cls)
         if spec is None:
-            fs = fields(cls)  # type: ignore[arg-type]  # (every subclass is a dataclass)
-            spec = (frozenset(f.name for f in fs), tuple((f.name, f.default is MISSING, f.metadata["codec"][0] if "codec" in f.metadata else None) for f in fs))
+            names = cls.__struct_fields__
+            n_required = len(names) - len(cls.__struct_defaults__)
+            codecs = cls._CODECS
+            rows = []
+            for k, name in enumerate(names):
+                read, write = codecs[name] if name in codecs else (None, None)
+                rows.append((name, k < n_required, read, write))
+            spec = (frozenset(names), tuple(rows))
             _SPECS[cls] = spec
         return spec
 
@@ -934,7 +1204,7 @@ class _Record:
             k = next(k for k in d if k not in names)
             raise MessageError(f"{cls.__name__} at {k}: unknown field (known: {', '.join(sorted(names))})")
         kw: dict[str, Any] = {}
-        for name, required, read in spec:
+        for name, required, read, _ in spec:
             if name in d:
                 v = d[name]
                 kw[name] = v if v is None or read is None else read(v)
@@ -950,21 +1220,23 @@ class _Record:
     def to_dict(self) -> dict[str, Any]:
         """The message dict: JSON-ready, fields in schema order, unset optional fields left out."""
         out: dict[str, Any] = {}
-        for f in fields(self):  # type: ignore[arg-type]
-            v = getattr(self, f.name)
-            if v is None and f.default is None:
-                continue
-            codec = f.metadata.get("codec")
-            out[f.name] = v if v is None or codec is None else codec[1](v)
+        for name, required, _, write in self._fields()[1]:
+            v = getattr(self, name)
+            if v is None:
+                if required:
+                    out[name] = None
+            else:
+                out[name] = v if write is None else write(v)
         return out
 
 
-class _Message(_Record):
+class _Message(_Record, frozen=True):
     """A whole message: its schema (``SCHEMA``), key kind (``KIND``), encode/decode."""
 
     SCHEMA: ClassVar[str]
     KIND: ClassVar[str]
-    mission: str
+    if TYPE_CHECKING:  # every message has one (a field of each subclass)
+        mission: str
 
     @classmethod
     def from_dict(cls: type[_M], d: Mapping[str, Any], *, check: bool = True) -> _M:
@@ -1019,11 +1291,10 @@ def wall_from_message(obj: Mapping[str, Any]) -> Wall:
     )
 
 
-_WALLS = _codec(lambda v: tuple(wall_from_message(w) for w in v), lambda ws: [wall_message(w) for w in ws])
+_WALLS: _Codec = (lambda v: tuple(wall_from_message(w) for w in v), lambda ws: [wall_message(w) for w in ws])
 
 
-@dataclass(frozen=True)
-class Timestamp(_Record):
+class Timestamp(_Record, frozen=True):
     """Foxglove time (:func:`timestamp`, :func:`from_timestamp`)."""
 
     sec: int
@@ -1038,27 +1309,25 @@ class Timestamp(_Record):
         return from_timestamp({"sec": self.sec, "nsec": self.nsec})
 
 
-@dataclass(frozen=True)
-class Vector3(_Record):
+class Vector3(_Record, frozen=True):
     x: float
     y: float
     z: float
 
 
-@dataclass(frozen=True)
-class Quaternion(_Record):
+class Quaternion(_Record, frozen=True):
     x: float
     y: float
     z: float
     w: float
 
 
-@dataclass(frozen=True)
-class Pose3D(_Record):
+class Pose3D(_Record, frozen=True):
     """A Foxglove pose (``foxglove.Pose``): position and orientation."""
 
-    position: Vector3 = field(metadata=_one(Vector3))
-    orientation: Quaternion = field(metadata=_one(Quaternion))
+    position: Vector3
+    orientation: Quaternion
+    _CODECS: ClassVar[Mapping[str, _Codec]] = {"position": _one(Vector3), "orientation": _one(Quaternion)}
 
     @classmethod
     def planar(cls, x: float, y: float) -> Pose3D:
@@ -1070,21 +1339,20 @@ class Pose3D(_Record):
         return (self.position.x, self.position.y)
 
 
-@dataclass(frozen=True)
-class Leg(_Record):
+class Leg(_Record, frozen=True):
     """One leg of a plan (``fleet.Plan`` ``legs``)."""
 
     kind: str  # "visit" or "relay"
     goal: int | None
-    target: tuple[float, float] = field(metadata=_ARRAY)
+    target: tuple[float, float]
     depart: float
     planner: str  # "fmm" or "ca-fmm"
     priority: int
-    relays: tuple[str, ...] | None = field(metadata=_ARRAY)
+    relays: tuple[str, ...] | None
+    _CODECS: ClassVar[Mapping[str, _Codec]] = {"target": _ARRAY, "relays": _ARRAY}
 
 
-@dataclass(frozen=True)
-class PlanMsg(_Message):
+class PlanMsg(_Message, frozen=True):
     """``fleet.Plan``: one robot's legs, from the base station."""
 
     SCHEMA: ClassVar[str] = "fleet.Plan"
@@ -1095,16 +1363,16 @@ class PlanMsg(_Message):
     seq: int
     sim_time: float
     algorithm: str
-    start: tuple[float, float] = field(metadata=_ARRAY)
-    legs: tuple[Leg, ...] = field(metadata=_many(Leg))
-    relay_at: tuple[float, float] | None = field(metadata=_ARRAY)
-    walls: tuple[Wall, ...] | None = field(default=None, metadata=_WALLS)
+    start: tuple[float, float]
+    legs: tuple[Leg, ...]
+    relay_at: tuple[float, float] | None
+    walls: tuple[Wall, ...] | None = None
     signal: dict[str, float] | None = None
     term: int | None = None
+    _CODECS: ClassVar[Mapping[str, _Codec]] = {"start": _ARRAY, "legs": _many(Leg), "relay_at": _ARRAY, "walls": _WALLS}
 
 
-@dataclass(frozen=True)
-class EventMsg(_Message):
+class EventMsg(_Message, frozen=True):
     """``fleet.Event``: a mission event from the base station."""
 
     SCHEMA: ClassVar[str] = "fleet.Event"
@@ -1114,24 +1382,24 @@ class EventMsg(_Message):
     sim_time: float
     type: str
     robot: str | None
-    goals: tuple[int, ...] = field(metadata=_ARRAY)
+    goals: tuple[int, ...]
     detail: str
     method: str | None = None
-    unserved: tuple[int, ...] | None = field(default=None, metadata=_ARRAY)
+    unserved: tuple[int, ...] | None = None
     visit_time: float | None = None
     term: int | None = None
+    _CODECS: ClassVar[Mapping[str, _Codec]] = {"goals": _ARRAY, "unserved": _ARRAY}
 
 
-@dataclass(frozen=True)
-class PathMsg(_Message):
+class PathMsg(_Message, frozen=True):
     """``foxglove.PosesInFrame``: one planned leg of a robot."""
 
     SCHEMA: ClassVar[str] = "foxglove.PosesInFrame"
     KIND: ClassVar[str] = "path"
 
-    timestamp: Timestamp = field(metadata=_one(Timestamp))
+    timestamp: Timestamp
     frame_id: str
-    poses: tuple[Pose3D, ...] = field(metadata=_many(Pose3D))
+    poses: tuple[Pose3D, ...]
     mission: str
     robot: str
     seq: int
@@ -1139,6 +1407,7 @@ class PathMsg(_Message):
     priority: int
     depart: float
     sim_time: float
+    _CODECS: ClassVar[Mapping[str, _Codec]] = {"timestamp": _one(Timestamp), "poses": _many(Pose3D)}
 
     @property
     def points(self) -> tuple[tuple[float, float], ...]:
@@ -1146,38 +1415,37 @@ class PathMsg(_Message):
         return tuple(p.xy for p in self.poses)
 
 
-@dataclass(frozen=True)
-class PoseMsg(_Message):
+class PoseMsg(_Message, frozen=True):
     """``foxglove.PoseInFrame``: a robot's pose at one tick, with the trail since the last."""
 
     SCHEMA: ClassVar[str] = "foxglove.PoseInFrame"
     KIND: ClassVar[str] = "pose"
 
-    timestamp: Timestamp = field(metadata=_one(Timestamp))
+    timestamp: Timestamp
     frame_id: str
-    pose: Pose3D = field(metadata=_one(Pose3D))
+    pose: Pose3D
     mission: str
     robot: str
     tick: int
     sim_time: float
     state: str
-    trail: tuple[tuple[float, float, float], ...] = field(metadata=_ARRAY)  # (t, x, y) rows
+    trail: tuple[tuple[float, float, float], ...]  # (t, x, y) rows
     recover: str | None = None
-    back_to: tuple[float, float] | None = field(default=None, metadata=_ARRAY)
+    back_to: tuple[float, float] | None = None
     rejoin: bool | None = None
+    _CODECS: ClassVar[Mapping[str, _Codec]] = {"timestamp": _one(Timestamp), "pose": _one(Pose3D), "trail": _ARRAY, "back_to": _ARRAY}
 
 
-@dataclass(frozen=True)
-class RssMeasurement(_Record):
+class RssMeasurement(_Record, frozen=True):
     """One RSS a robot measured to a peer (a robot, or ``"base"``) [dBm]."""
 
     peer: str
-    position: tuple[float, float] = field(metadata=_ARRAY)
+    position: tuple[float, float]
     rss_dbm: float
+    _CODECS: ClassVar[Mapping[str, _Codec]] = {"position": _ARRAY}
 
 
-@dataclass(frozen=True)
-class RssMsg(_Message):
+class RssMsg(_Message, frozen=True):
     """``fleet.RssReport``: the RSS one robot measured at one tick."""
 
     SCHEMA: ClassVar[str] = "fleet.RssReport"
@@ -1187,12 +1455,12 @@ class RssMsg(_Message):
     robot: str
     tick: int
     sim_time: float
-    position: tuple[float, float] = field(metadata=_ARRAY)
-    measurements: tuple[RssMeasurement, ...] = field(metadata=_many(RssMeasurement))
+    position: tuple[float, float]
+    measurements: tuple[RssMeasurement, ...]
+    _CODECS: ClassVar[Mapping[str, _Codec]] = {"position": _ARRAY, "measurements": _many(RssMeasurement)}
 
 
-@dataclass(frozen=True)
-class ObstacleMsg(_Message):
+class ObstacleMsg(_Message, frozen=True):
     """``fleet.Obstacle``: walls one robot newly detected."""
 
     SCHEMA: ClassVar[str] = "fleet.Obstacle"
@@ -1201,7 +1469,8 @@ class ObstacleMsg(_Message):
     mission: str
     robot: str
     sim_time: float
-    walls: tuple[Wall, ...] = field(metadata=_WALLS)
+    walls: tuple[Wall, ...]
+    _CODECS: ClassVar[Mapping[str, _Codec]] = {"walls": _WALLS}
 
 
 TYPED: Mapping[str, type[_Message]] = MappingProxyType({c.SCHEMA: c for c in (PlanMsg, EventMsg, PathMsg, PoseMsg, RssMsg, ObstacleMsg)})

@@ -145,6 +145,88 @@ def test_foxglove_layouts():
     assert set(log["required"]) == {"timestamp", "level", "message", "name", "file", "line"}
 
 
+@pytest.mark.parametrize("name", ["foxglove.PoseInFrame", "foxglove.PosesInFrame", "foxglove.Log"])
+def test_foxglove_types_keep_the_official_layout(name):
+    """Every field of the official Foxglove message (foxglove-sdk's descriptor of it) is a
+    required property of ours, of the same kind in Foxglove's JSON form (a time as
+    ``{sec, nsec}``, an enum as its integer values), so Foxglove reads the messages as its
+    own; ours add the fleet's fields."""
+    descriptor_pb2 = pytest.importorskip("google.protobuf.descriptor_pb2")
+    official = pytest.importorskip("foxglove.messages")
+    fd_set = descriptor_pb2.FileDescriptorSet.FromString(getattr(official, name.split(".")[1]).get_schema().data)
+    protos = {f".{f.package}.{m.name}": m for f in fd_set.file for m in f.message_type}
+    F = descriptor_pb2.FieldDescriptorProto
+
+    def check(msg, node, where):
+        assert node["type"] == "object" and node["additionalProperties"] is False, where
+        for fd in msg.field:
+            at = f"{where}/{fd.name}"
+            assert fd.name in node["required"], at
+            sub = node["properties"][fd.name]
+            if fd.label == F.LABEL_REPEATED:
+                assert sub["type"] == "array", at
+                sub = sub["items"]
+            if fd.type_name == ".google.protobuf.Timestamp":
+                assert set(sub["properties"]) == set(sub["required"]) == {"sec", "nsec"}, at
+                assert all(p["type"] == "integer" and p["minimum"] == 0 for p in sub["properties"].values()), at
+            elif fd.type == F.TYPE_MESSAGE:
+                check(protos[fd.type_name], sub, at)
+            elif fd.type == F.TYPE_ENUM:
+                (enum,) = [e for e in msg.enum_type if fd.type_name.endswith("." + e.name)]
+                assert sub["enum"] == [v.number for v in enum.value], at
+            else:
+                kind = {F.TYPE_DOUBLE: "number", F.TYPE_STRING: "string", F.TYPE_FIXED32: "integer", F.TYPE_UINT32: "integer"}[fd.type]
+                assert sub["type"] == kind, at
+
+    check(protos[".foxglove." + name.split(".")[1]], json.loads(schema_json(name)), name)
+
+
+def _shape(node: dict, defs: dict | None = None):
+    """A JSON Schema node, ours or msgspec's, as a comparable value: what it accepts,
+    without titles, descriptions and defaults, ``$ref`` resolved, a fixed-length array
+    (our ``items`` + ``minItems``/``maxItems``, msgspec's ``prefixItems``) as a tuple."""
+    if "$ref" in node:
+        return _shape(defs[node["$ref"].rsplit("/", 1)[1]], defs)
+    if "enum" in node:
+        return ("enum", frozenset(node["enum"]))
+    if "anyOf" in node:
+        return ("anyOf", frozenset(_shape(n, defs) for n in node["anyOf"]))
+    t = node["type"]
+    if t == "object":
+        if "properties" not in node:
+            return ("object",)
+        assert node["additionalProperties"] is False, node
+        props = frozenset((k, _shape(v, defs)) for k, v in node["properties"].items())
+        return ("object", props, frozenset(node.get("required", ())))
+    if t == "array":
+        items = node.get("prefixItems", node["items"])
+        if isinstance(items, list):
+            assert node.get("additionalItems", node.get("items")) is False and node["minItems"] == len(items), node
+            return ("tuple", tuple(_shape(n, defs) for n in items))
+        if node.get("minItems", 0) == node.get("maxItems"):
+            return ("tuple", (_shape(items, defs),) * node["maxItems"])
+        return ("array", _shape(items, defs), node.get("minItems", 0), node["maxItems"])
+    if t == "integer":  # msgspec sets no bound over int64, and refuses any int over 2**64 - 1
+        return ("integer", node["minimum"], node.get("maximum", 2**64 - 1))
+    if t == "number":
+        lo = ("exclusive", node["exclusiveMinimum"]) if "exclusiveMinimum" in node else node["minimum"]
+        return ("number", lo, node["maximum"])
+    if t == "string":
+        return ("string", node["maxLength"], node.get("pattern"))
+    assert t in ("boolean", "null"), node
+    return (t,)
+
+
+@pytest.mark.parametrize("name", sorted(MESSAGE_TYPES))
+def test_every_struct_accepts_what_its_recorded_schema_accepts(name):
+    """decode validates with msgspec Structs, the log records the JSON schemas (and
+    Foxglove reads them): the schema msgspec generates from each struct says the same."""
+    import msgspec
+
+    generated = msgspec.json.schema(M.STRUCTS[name])
+    assert _shape(generated, generated["$defs"]) == _shape(json.loads(schema_json(name)))
+
+
 @pytest.mark.parametrize("name, index", [("r0", 0), ("r7", 7), ("r12", 12), ("r012", None), ("r", None), ("R1", None),
                                          ("r-1", None), ("base", None), (12, None), (None, None), ("r1 ", None)])
 def test_one_rule_for_robot_ids(name, index):
