@@ -297,7 +297,7 @@ def test_robot_obeys_no_stale_term(robot_process, clocks):
 def test_late_standby_refuses(office, tmp_path):
     """A standby started after the mission began cannot carry it on exactly: it says so and
     exits 1; the mission goes on without it."""
-    run = run_failover(str(office), "dpa-fmm", tmp_path, late_standby=5, pace=20.0)
+    run = run_failover(str(office), "dpa-fmm", tmp_path, late_standby=5, pace=10.0)  # (at 20 a loaded machine started the standby after the mission ended)
     assert run.primary_code == EXIT_OK, run.stderr
     assert run.standby_code == 1 and "joined after the mission started" in run.stderr["standby"]
 
