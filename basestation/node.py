@@ -34,11 +34,10 @@ import numpy as np
 
 from fleet.errors import FleetError, InfeasibleDeployment
 from fleet.fit import FitError, report_samples
-from fleet.grid import free_components
 from fleet.messages import EventMsg, ObstacleMsg, PathMsg, PlanMsg, PoseMsg, RssMsg, as_record
 from fleet.messages import Leg as PlanLeg
 from fleet.metrics import MissionMetrics, mission_metrics
-from fleet.mission import snap_free
+from fleet.mission import cut_off_goals, snap_free
 from fleet.names import mission_robot, robot_id
 from fleet.planning import Problem, plan
 from fleet.planning.common import FieldCache, Leg
@@ -188,10 +187,8 @@ class BaseStation:
         remaining = [g for g in range(len(self.scn.goals)) if g not in self.visited and g not in self.cut_off and g not in self.shadowed()]
         grid = self.state.grid()
         here = {i: snap_free(grid, self.pos[i]) for i in live}
-        labels = free_components(grid)
-        regions = {int(labels[grid.cell_of(here[i])]) for i in live}
         # With no robot left nothing is shut off by walls: the goals are just unserved.
-        cut = [g for g in remaining if live and int(labels[grid.cell_of(self.scn.goal_array[g])]) not in regions]
+        cut = cut_off_goals(grid, np.array([here[i] for i in live]), self.scn.goal_array, remaining) if live else []
         self.state.cut_off(cut)
         remaining = [g for g in remaining if g not in cut]
         self.seq += 1

@@ -20,7 +20,7 @@ from .scenario import Event, Scenario, build_grid
 from .simulate import SENSING_RANGE, TICK, Visit, first_sensed, position_at, robot_rows, simulate
 from .state import MissionState
 
-__all__ = ["Part", "MissionResult", "run_mission", "problem_of", "field_cache", "snap_free"]
+__all__ = ["Part", "MissionResult", "run_mission", "problem_of", "field_cache", "snap_free", "cut_off_goals"]
 
 
 @dataclass
@@ -115,7 +115,7 @@ def run_mission(scn: Scenario, algorithm: str, cache: FieldCache | None = None, 
         remaining = [g for g in range(len(scn.goals)) if g not in done_before]
         at = np.array([position_at(r, t_e)[0] for r in rows])  # where the robots are
         here = np.array([snap_free(grid, q) for q in at])  # where their new plan starts (a free cell)
-        cut = _cut_off(grid, here, scn.goal_array, remaining)
+        cut = cut_off_goals(grid, here, scn.goal_array, remaining)
         state.cut_off(cut)
         remaining = [g for g in remaining if g not in cut]
         # What happened up to the sensing tick is told; what the old plan had after it
@@ -154,11 +154,14 @@ def _next_sensed(rows: list[np.ndarray], pending: list[Event], tick: float, sens
     return t_e, now, later
 
 
-def _cut_off(grid: Grid, here: np.ndarray, goal_array: np.ndarray, remaining: list[int]) -> list[int]:
-    """The goals of ``remaining`` in no free region that a robot (at ``here``) is in.
+def cut_off_goals(grid: Grid, here: np.ndarray, goal_array: np.ndarray, remaining: list[int]) -> list[int]:
+    """The goals of ``remaining`` in no free region that a robot (at ``here``, (N, 2)
+    [m], free cells) is in.
 
     A new wall may shut goals off from every robot: they leave the plan and the part
-    says so, instead of the replan failing on them.
+    says so, instead of the replan failing on them. The base station's replans apply
+    the same rule (with no robot at all every goal would be cut off: it asks only with
+    robots).
     """
     labels = free_components(grid)
     robot_regions = {int(labels[grid.cell_of(h)]) for h in here}
