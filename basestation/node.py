@@ -92,7 +92,7 @@ class BaseStation:
         # off, robots lost and back): the reducer every reader of a log shares.
         self.state = MissionState(self.scn)
         self.clock = Clock(self.mission, self.dt)
-        ask = self.pending_replan.append
+        ask = self.ask_replan
         self.roster = Roster(self.scn, self.state, self.clock, self.event, ask)
         self.rounds = PlanRounds(self.scn, self.algorithm, self.mission, self.state, self.clock, self.event)
         self.drivebacks = DriveBacks(self.rounds, self.event, ask)
@@ -161,6 +161,10 @@ class BaseStation:
         ).to_dict()
 
     # ------------------------------------------------------------- planning
+    def ask_replan(self, why: str) -> None:
+        """A replan at the next round (:meth:`next`), saying ``why``."""
+        self.pending_replan.append(why)
+
     def plan_round(self, reason: str) -> list:
         """Plan the goals not yet visited with the live robots from where they are."""
         live = self.roster.plannable()
@@ -192,7 +196,7 @@ class BaseStation:
         t = self.clock.now
         out = [("event", None, self.event("robot_lost", i, self.rounds.goals_of(i), f"r{i} lost at t = {t:g} s"))]
         if self.tick >= 0 and not self.done:
-            self.pending_replan.append(f"r{i} lost")
+            self.ask_replan(f"r{i} lost")
         return out
 
     def on_pose(self, msg: PoseMsg | Mapping) -> list:
@@ -238,7 +242,7 @@ class BaseStation:
         new = self.state.walls(t, m.walls)
         if not new:
             return []
-        self.pending_replan.append(f"obstacle reported by {m.robot}")
+        self.ask_replan(f"obstacle reported by {m.robot}")
         return [("event", None, self.event("obstacle", who, [], f"{len(new)} new walls reported by {m.robot} at t = {t:g} s"))]
 
     # ------------------------------------------------------------- clock

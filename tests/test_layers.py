@@ -85,7 +85,7 @@ def test_the_graph_is_read():
     assert {"fleet.scenario", "fleet_basestation.node", "fleet_robot_agent.node", "fleet_tools.cli"} <= set(MODS)
     edges = {(a, b) for a, b, _, _ in IMPORTS}
     assert ("fleet_tools.cli", "fleet_basestation.launch") in edges
-    assert ("fleet_basestation.node", "fleet.planning") in edges
+    assert ("fleet_basestation.rounds", "fleet.planning") in edges  # (the base station plans in its rounds part)
     assert ("fleet.planning.common", "fleet.fmm") in edges  # relative, two levels
 
 
