@@ -4,7 +4,7 @@ the MCAP recorder. ``run(config)`` is the whole process; ``__main__`` parses arg
 :class:`BaseStationProcess` is the coordinator; its parts, each with one job:
 :class:`~fleet_basestation.outlet.Outlet` (what it publishes and logs),
 :class:`~fleet_basestation.inbox.Inbox` (what comes in, routed),
-:class:`~fleet_basestation.clock.TickLoop` (the paced clock),
+:class:`~fleet_basestation.loop.TickLoop` (the paced clock),
 :class:`~fleet_basestation.fence.Fence` (its term, the other base stations'),
 :class:`~fleet_basestation.takeover.Follower` (a standby's following and takeover),
 :func:`~fleet_basestation.summary.print_summary` (the terminal's account). The exit
@@ -29,11 +29,11 @@ from fleet.ros2.rmw_zenoh import ros2_live
 from fleet.scenario import load_scenario, scenario_to_dict
 from fleet.transport import Bus
 
-from .clock import TickLoop
 from .config import BaseConfig
 from .exits import EXIT_ABORTED, EXIT_CODES, EXIT_INTERRUPTED, EXIT_OK, EXIT_STEPPED_DOWN, EXIT_UNVISITED, MissionStop, SteppedDown
 from .fence import Fence
 from .inbox import Inbox
+from .loop import TickLoop
 from .node import BaseStation
 from .outlet import DIE_ENV, Outlet, die_hook_from_env
 from .summary import Outcome, print_summary
