@@ -62,10 +62,11 @@ class TickLoop:
             if node.tick_complete():
                 # --pace: a tick no sooner than dt / pace after the previous one
                 due = self.t_tick + node.dt / cfg.pace if cfg.pace > 0 else 0.0
-                if time.monotonic() >= due:
+                now = time.monotonic()  # (read once: read again, it could be past due, and a negative sleep raises)
+                if now >= due:
                     self._tick()
                 else:
-                    time.sleep(min(0.01, due - time.monotonic()))
+                    time.sleep(min(0.01, due - now))
             if cfg.progress and (time.monotonic() - self.last_print > 1.0 or node.done):
                 self.last_print = time.monotonic()
                 c, n = node.connected_now()
