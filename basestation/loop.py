@@ -8,8 +8,6 @@ from __future__ import annotations
 import time
 
 from fleet.interrupt import StopSignals
-from fleet.scenario import Scenario
-from fleet.transport import Bus
 
 from .config import BaseConfig
 from .exits import EXIT_INTERRUPTED, MissionStop
@@ -31,11 +29,9 @@ class TickLoop:
     acted on once their tick has come.
     """
 
-    def __init__(self, cfg: BaseConfig, node: BaseStation, scn: Scenario, bus: Bus, inbox: Inbox, outlet: Outlet, stop: StopSignals, out, replica: Replica | None):
+    def __init__(self, cfg: BaseConfig, node: BaseStation, inbox: Inbox, outlet: Outlet, stop: StopSignals, out, replica: Replica | None):
         self.cfg = cfg
         self.node = node
-        self.scn = scn
-        self.bus = bus
         self.inbox = inbox
         self.outlet = outlet
         self.stop = stop
@@ -70,7 +66,7 @@ class TickLoop:
             if cfg.progress and (time.monotonic() - self.last_print > 1.0 or node.done):
                 self.last_print = time.monotonic()
                 c, n = node.connected_now()
-                print(f"  t = {node.tick * node.dt:7.1f} s   goals {len(node.visited)}/{len(self.scn.goals)}   connected {c}/{n}   lost {len(node.lost)}", file=self.out, flush=True)
+                print(f"  t = {node.tick * node.dt:7.1f} s   goals {len(node.visited)}/{len(node.scn.goals)}   connected {c}/{n}   lost {len(node.lost)}", file=self.out, flush=True)
 
     def _check(self) -> None:
         cfg, node = self.cfg, self.node
@@ -85,11 +81,11 @@ class TickLoop:
 
     def _take_in(self, wait: float) -> None:
         """What comes within ``wait`` [s], then what is queued: all of it before deciding on the tick."""
-        item = self.bus.get(wait)
+        item = self.outlet.bus.get(wait)
         if item is not None:
             self.inbox.handle(item)
             while True:
-                more = self.bus.get(0.0)
+                more = self.outlet.bus.get(0.0)
                 if more is None:
                     break
                 self.inbox.handle(more)

@@ -168,7 +168,7 @@ class BaseStationProcess:
             outlet.publish(node.next())
         t_start = time.monotonic() if t_start is None else t_start
         replica = self.follower.replica if self.follower is not None else None
-        TickLoop(self.cfg, node, self.scn, outlet.bus, self.inbox, outlet, self.stop, self.out, replica).run(t_start)
+        TickLoop(self.cfg, node, self.inbox, outlet, self.stop, self.out, replica).run(t_start)
         if node.aborted is not None:  # its mission_aborted event is out already
             outlet.log(4, f"mission aborted: {node.aborted}")
             raise MissionStop(node.aborted)
