@@ -151,8 +151,9 @@ def test_foxglove_types_keep_the_official_layout(name):
     required property of ours, of the same kind in Foxglove's JSON form (a time as
     ``{sec, nsec}``, an enum as its integer values), so Foxglove reads the messages as its
     own; ours add the fleet's fields."""
-    descriptor_pb2 = pytest.importorskip("google.protobuf.descriptor_pb2")
-    official = pytest.importorskip("foxglove.messages")
+    # (test dependencies, not optional: a missing one fails here rather than skip the check)
+    import foxglove.messages as official
+    from google.protobuf import descriptor_pb2
     fd_set = descriptor_pb2.FileDescriptorSet.FromString(getattr(official, name.split(".")[1]).get_schema().data)
     protos = {f".{f.package}.{m.name}": m for f in fd_set.file for m in f.message_type}
     F = descriptor_pb2.FieldDescriptorProto
