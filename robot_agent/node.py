@@ -51,6 +51,10 @@ from .world import AgentMap
 __all__ = ["AgentConfig", "RobotAgent", "robot_index"]
 
 RECOVER_MODES = ("back", "hold")
+# A leg's priority is its place in the team's planning order of the round: the planners
+# give a few legs per goal and robot, so 10 000 is far above any plan. A higher one is
+# refused (a robot would wait for every lower priority: 2**31 of them exhausts memory).
+MAX_PRIORITY = 10_000
 
 
 @dataclass(frozen=True)
@@ -187,6 +191,8 @@ class RobotAgent:
         mine = [leg.priority for leg in plan.legs]
         if len(set(mine)) != len(mine):
             raise ValueError(f"plan {plan.seq}: two legs with the same priority {mine}")
+        if mine and max(mine) >= MAX_PRIORITY:
+            raise ValueError(f"plan {plan.seq}: leg priority {max(mine)} is not below {MAX_PRIORITY} (a leg's place in the team's planning order)")
         t0 = float(plan.sim_time)
         mo, rec = self.motion, self.recovery_part
         if 0.0 <= mo.last_t < t0 - 1e-9 and not rec.drove_back:

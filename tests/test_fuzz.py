@@ -735,6 +735,15 @@ attempt(lambda: agent.on_plan(F._checked("plan", msg, "r0")))
 agent = F._fresh_agent("r0")
 attempt(lambda: agent.on_peer_path(F._checked("path", far_path, "r1")))
 """,
+    # a ca-fmm leg of priority 2**31 - 1 (schema-valid): the robot listed every priority
+    # below it that it lacked, 2**31 of them (an xdist worker grew to 24 GB and was killed)
+    "agent-plan-huge-priority": """
+agent = F._fresh_agent("r0")
+msg = {"mission": "fuzz", "robot": "r0", "seq": 0, "sim_time": 0.0, "algorithm": "dpa-fmm", "start": [1.0, 1.0],
+       "legs": [{"kind": "visit", "goal": None, "target": [2.0, 2.0], "depart": 0.0,
+                 "planner": "ca-fmm", "priority": 2**31 - 1, "relays": None}], "relay_at": None}
+attempt(lambda: agent.on_plan(F._checked("plan", msg, "r0")))
+""",
     "basestation-path-far-pose": """
 base = F._fresh_base()
 legs = sorted(l for (i, l) in base.pending_paths if i == 0)
