@@ -16,6 +16,7 @@ from fleet.messages import STANDBY, MessageError, decode, encode, key_for, parse
 from fleet.ros2.rmw_zenoh import Ros2Config, ros2_live
 from fleet.transport import Bus, TransportConfig
 
+from .gate import StartGate
 from .node import AgentConfig, RobotAgent
 
 __all__ = ["RobotConfig", "RobotProcess", "run", "EXIT_OK", "EXIT_BASE_LOST", "EXIT_NO_MISSION", "EXIT_CODES", "WALL_ENV"]
@@ -119,6 +120,7 @@ class RobotProcess:
         self.standby = False  # a standby base station's token is up: a lost base station is waited for
         self.takeover_wait: float | None = None  # monotonic time it began to wait for a takeover
         self.clock_seen = -1  # the highest clock tick received (a tick re-sent after a takeover is a repeat)
+        self.gate = StartGate(self.me, [], 0.0)  # its first messages wait for the peers' tokens (robot_agent.gate); open until it joins
 
     def run(self) -> int:
         cfg, me = self.cfg, self.me
@@ -170,10 +172,15 @@ class RobotProcess:
                 except (MessageError, ValueError) as e:
                     say(f"{me}: bad scenario from the base station: {e}")
                     return EXIT_NO_MISSION
+        self.gate = StartGate(me, [f"r{i}" for i in range(len(agent.map.scenario.robots))], cfg.peer_wait / 2)
         bus.token(key_for(mission, "alive", me))
         return None
 
     def publish(self, items) -> None:
+        """Its messages, once the start-up gate is open (until then they wait, in order)."""
+        self._send(self.gate.pass_through(list(items), time.monotonic()))
+
+    def _send(self, items) -> None:
         for kind, obj in items:
             key, payload = key_for(self.mission, kind, self.me), encode(schema_for_kind(kind), obj)
             self.bus.put(key, payload)
@@ -211,6 +218,11 @@ class RobotProcess:
                 self.publish(agent.stop_waiting(now - self.waiting_since))  # and says so (its notes)
                 self.say()
         self.waiting_since = self.waiting_since if agent.waiting else None
+        if self.gate.deadline() is not None:
+            released = self.gate.due(now)
+            if self.gate.open:
+                say(f"{me}: no token from {self.gate.timed_out} within {self.gate.bound:g} s of its first message (no link to them yet?); publishing what it held")
+                self._send(released)
         if self.back is not None and now >= self.back[0]:
             x, y = agent.recovery["to"] if agent.recovery else agent.position(self.back[1])
             say(f"{me}: back at its last connected point ({x:.2f}, {y:.2f}) at t = {self.back[1]:g} s; waiting for the base station{_wall()}")
@@ -235,6 +247,9 @@ class RobotProcess:
         wait = 0.2 if self.back is None else max(0.0, min(0.2, self.back[0] - now))
         if self.waiting_since is not None:
             wait = max(0.0, min(wait, self.waiting_since + self.cfg.peer_wait - now + 1e-3))
+        gate = self.gate.deadline()
+        if gate is not None:
+            wait = max(0.0, min(wait, gate - now + 1e-3))
         return wait
 
     def _on_item(self, item) -> int | None:
@@ -292,6 +307,7 @@ class RobotProcess:
                 self.publish([agent.hello()])  # (ignored by a base station that did not miss it)
         elif kind == "alive" and who != me:
             (agent.on_peer_gone if change == "gone" else agent.on_peer_alive)(who)
+            self._send(self.gate.on_token(who, change == "alive"))
 
     def _base_lost(self) -> None:
         """The base station is gone and no standby takes over: hold, or drive back (--recover back)."""
@@ -311,10 +327,18 @@ class RobotProcess:
             say(f"{self.me}: a standby took over ({how}) after {time.monotonic() - self.takeover_wait:.2f} s; going on at t = {max(self.agent.last_t, 0.0):g} s")
             self.takeover_wait = None
 
+    def _gate_on_clock(self, tick: int) -> None:
+        """Tick 0 waits for every robot's answer: a later tick before it has published
+        anything is a mission under way, and the start-up gate opens."""
+        if not self.gate.open and tick > 0:
+            self._send(self.gate.joined_under_way())
+
     def _on_message(self, kind: str, who: str | None, msg: dict) -> int | None:
         """A decoded message from the base station or a peer; EXIT_OK at the clock's stop."""
         me, agent = self.me, self.agent
         if kind == "plan" and who == me:
+            if not self.gate.open and float(msg["sim_time"]) > 0.0:
+                self._send(self.gate.joined_under_way())  # (its first plan is of a mission under way)
             self.publish(agent.on_plan(msg))
             self.waiting_since = time.monotonic() if agent.waiting else None
         elif kind == "clock":
@@ -324,6 +348,7 @@ class RobotProcess:
             if int(msg["tick"]) <= self.clock_seen:
                 return None  # a tick re-sent by a base station that took over: answered already
             self.clock_seen = int(msg["tick"])
+            self._gate_on_clock(self.clock_seen)
             self.pace.tick(float(msg["sim_time"]))
             self.publish(agent.on_clock(msg))
         elif kind == "path" and who != me:  # (its own come back on robot/*/path)

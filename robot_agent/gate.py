@@ -1,0 +1,87 @@
+"""The start-up gate: a robot's first messages wait until it can hear every peer.
+
+The base station starts a mission once it sees every robot's liveliness token. In a
+star (robots as clients of one router, what ``fleet mission`` starts) every message goes
+through the router, so a robot the base station sees is one every peer reaches. In a
+peer mesh (``mode: "peer"`` in a ``--zenoh-config``) each pair of robots has a link of
+its own, and the last robot to join dials the others only after it has reached the base
+station: the base station can see its token, and send the first plan, before those
+links are up. A path published then is lost for the peers it has no link to yet, and a
+peer waiting for it stalls the clock (seen: a loaded machine, 11 of 40 first puts lost).
+
+A peer's token arrives over the same link as its subscriptions, declared before it, so
+a robot that has seen a peer's token reaches it. The gate holds what the robot publishes
+(all of it, in order, so nothing is reordered) until it has seen the token of every
+peer of the mission not known to be gone, or until ``bound`` seconds have passed since
+the first message it held; then it opens for good. It is open from the start for a
+process that joins a mission under way (its first plan is not at t = 0): the peers lost
+before it joined would never show a token.
+
+Pure state: times come in as arguments; the process publishes what it returns.
+"""
+
+from __future__ import annotations
+
+__all__ = ["StartGate"]
+
+
+class StartGate:
+    """State: ``peers``, the mission's other robots; ``seen`` and ``gone``, the peers
+    whose token came and went; ``held``, the items waiting; ``since``, when the first
+    was held; ``open``; ``timed_out``, the peers not heard when the bound ran out."""
+
+    def __init__(self, me: str, robots: list[str], bound: float):
+        self.peers = [r for r in robots if r != me]
+        self.bound = bound
+        self.seen: set[str] = set()
+        self.gone: set[str] = set()
+        self.held: list = []
+        self.since: float | None = None
+        self.open = not self.peers
+        self.timed_out: list[str] = []
+
+    def missing(self) -> list[str]:
+        """The peers it still waits for, in robot order."""
+        return [r for r in self.peers if r not in self.seen and r not in self.gone]
+
+    def on_token(self, robot: str, alive: bool) -> list:
+        """A peer's token came (``alive``) or went; returns the items it releases."""
+        if alive:
+            self.seen.add(robot)
+            self.gone.discard(robot)
+        else:
+            self.gone.add(robot)
+        return self._release_if_ready()
+
+    def joined_under_way(self) -> list:
+        """Its first plan is of a mission under way: no gate (returns what was held)."""
+        return self._open()
+
+    def pass_through(self, items: list, now: float) -> list:
+        """The items to publish now, of ``items`` and those held before."""
+        if self.open:
+            return list(items)
+        if items and self.since is None:
+            self.since = now
+        self.held += items
+        return self._release_if_ready()
+
+    def due(self, now: float) -> list:
+        """At ``now``: everything held, when the bound has run out (``timed_out`` says
+        whom it did not hear)."""
+        if self.open or self.since is None or now - self.since < self.bound:
+            return []
+        self.timed_out = self.missing()
+        return self._open()
+
+    def deadline(self) -> float | None:
+        """When the bound runs out (None: nothing held)."""
+        return None if self.open or self.since is None else self.since + self.bound
+
+    def _release_if_ready(self) -> list:
+        return self._open() if not self.missing() else []
+
+    def _open(self) -> list:
+        self.open = True
+        out, self.held = self.held, []
+        return out
