@@ -66,17 +66,24 @@ class StartGate:
         self.held += items
         return self._release_if_ready()
 
-    def due(self, now: float) -> list:
+    def due(self, now: float, say=None) -> list:
         """At ``now``: everything held, when the bound has run out (``timed_out`` says
-        whom it did not hear)."""
+        whom it did not hear, and so does ``say(note)``)."""
         if self.open or self.since is None or now - self.since < self.bound:
             return []
         self.timed_out = self.missing()
+        if say is not None:
+            say(f"no token from {self.timed_out} within {self.bound:g} s of its first message (no link to them yet?); publishing what it held")
         return self._open()
 
     def deadline(self) -> float | None:
         """When the bound runs out (None: nothing held)."""
         return None if self.open or self.since is None else self.since + self.bound
+
+    def wait(self, now: float, wait: float) -> float:
+        """``wait`` [s], or less when the bound runs out sooner."""
+        end = self.deadline()
+        return wait if end is None else max(0.0, min(wait, end - now + 1e-3))
 
     def _release_if_ready(self) -> list:
         return self._open() if not self.missing() else []

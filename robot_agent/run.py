@@ -75,6 +75,23 @@ def _discover(bus: Bus, deadline: float) -> str | None:
     return None
 
 
+def _fetch_scenario(bus: Bus, agent: RobotAgent, stop: StopSignals, deadline: float) -> bool:
+    """Query the mission's scenario until the agent has it (True), or say why not."""
+    me, mission = agent.cfg.robot, agent.cfg.mission
+    while not agent.ready:
+        if stop.stopped or time.monotonic() > deadline:
+            say(f"{me}: no scenario from mission {mission}")
+            return False
+        data = bus.query(key_for(mission, "scenario"), timeout=1.0)
+        if data is not None:
+            try:
+                agent.on_scenario(decode(key_for(mission, "scenario"), data))
+            except (MessageError, ValueError) as e:
+                say(f"{me}: bad scenario from the base station: {e}")
+                return False
+    return True
+
+
 class _Pace:
     """Simulated seconds per wall second of the base station's clock, from the last ticks:
     a robot cut off from the clock drives back on its own wall clock at this rate."""
@@ -161,17 +178,8 @@ class RobotProcess:
         bus.subscribe(pfx + "robot/*/path")
         bus.subscribe(pfx + "robot/*/obstacle")
         bus.watch_liveliness(pfx + "alive/*")
-        while not agent.ready:
-            if self.stop.stopped or time.monotonic() > deadline:
-                say(f"{me}: no scenario from mission {mission}")
-                return EXIT_NO_MISSION
-            data = bus.query(key_for(mission, "scenario"), timeout=1.0)
-            if data is not None:
-                try:
-                    agent.on_scenario(decode(key_for(mission, "scenario"), data))
-                except (MessageError, ValueError) as e:
-                    say(f"{me}: bad scenario from the base station: {e}")
-                    return EXIT_NO_MISSION
+        if not _fetch_scenario(bus, agent, self.stop, deadline):
+            return EXIT_NO_MISSION
         self.gate = StartGate(me, [f"r{i}" for i in range(len(agent.map.scenario.robots))], cfg.peer_wait / 2)
         bus.token(key_for(mission, "alive", me))
         return None
@@ -219,10 +227,7 @@ class RobotProcess:
                 self.say()
         self.waiting_since = self.waiting_since if agent.waiting else None
         if self.gate.deadline() is not None:
-            released = self.gate.due(now)
-            if self.gate.open:
-                say(f"{me}: no token from {self.gate.timed_out} within {self.gate.bound:g} s of its first message (no link to them yet?); publishing what it held")
-                self._send(released)
+            self._send(self.gate.due(now, lambda note: say(f"{me}: {note}")))
         if self.back is not None and now >= self.back[0]:
             x, y = agent.recovery["to"] if agent.recovery else agent.position(self.back[1])
             say(f"{me}: back at its last connected point ({x:.2f}, {y:.2f}) at t = {self.back[1]:g} s; waiting for the base station{_wall()}")
@@ -247,10 +252,7 @@ class RobotProcess:
         wait = 0.2 if self.back is None else max(0.0, min(0.2, self.back[0] - now))
         if self.waiting_since is not None:
             wait = max(0.0, min(wait, self.waiting_since + self.cfg.peer_wait - now + 1e-3))
-        gate = self.gate.deadline()
-        if gate is not None:
-            wait = max(0.0, min(wait, gate - now + 1e-3))
-        return wait
+        return self.gate.wait(now, wait)
 
     def _on_item(self, item) -> int | None:
         try:
@@ -327,18 +329,12 @@ class RobotProcess:
             say(f"{self.me}: a standby took over ({how}) after {time.monotonic() - self.takeover_wait:.2f} s; going on at t = {max(self.agent.last_t, 0.0):g} s")
             self.takeover_wait = None
 
-    def _gate_on_clock(self, tick: int) -> None:
-        """Tick 0 waits for every robot's answer: a later tick before it has published
-        anything is a mission under way, and the start-up gate opens."""
-        if not self.gate.open and tick > 0:
-            self._send(self.gate.joined_under_way())
-
     def _on_message(self, kind: str, who: str | None, msg: dict) -> int | None:
         """A decoded message from the base station or a peer; EXIT_OK at the clock's stop."""
         me, agent = self.me, self.agent
         if kind == "plan" and who == me:
-            if not self.gate.open and float(msg["sim_time"]) > 0.0:
-                self._send(self.gate.joined_under_way())  # (its first plan is of a mission under way)
+            if float(msg["sim_time"]) > 0.0:
+                self._send(self.gate.joined_under_way())  # (a first plan after t = 0: a mission under way)
             self.publish(agent.on_plan(msg))
             self.waiting_since = time.monotonic() if agent.waiting else None
         elif kind == "clock":
@@ -348,7 +344,8 @@ class RobotProcess:
             if int(msg["tick"]) <= self.clock_seen:
                 return None  # a tick re-sent by a base station that took over: answered already
             self.clock_seen = int(msg["tick"])
-            self._gate_on_clock(self.clock_seen)
+            if self.clock_seen > 0:
+                self._send(self.gate.joined_under_way())  # (tick 0 waits for every robot: a later one, a mission under way)
             self.pace.tick(float(msg["sim_time"]))
             self.publish(agent.on_clock(msg))
         elif kind == "path" and who != me:  # (its own come back on robot/*/path)

@@ -174,3 +174,32 @@ def test_no_import_cycles():
 ])
 def test_the_cycle_finder_finds_cycles(edges, expect):
     assert _cycles(edges) == expect
+
+
+# Issue 24's limits on the product's code: a class over 250 lines or a function over 80
+# reads as one block (the four packages; tests, harness and bench are not the product).
+MAX_CLASS, MAX_FUNCTION = 250, 80
+
+
+def _long_definitions(tree: ast.AST, where: str) -> list[str]:
+    out = []
+    for node in ast.walk(tree):
+        limit = MAX_CLASS if isinstance(node, ast.ClassDef) else MAX_FUNCTION if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) else None
+        if limit is not None and node.end_lineno - node.lineno + 1 > limit:
+            out.append(f"{where}:{node.lineno} {node.name} ({node.end_lineno - node.lineno + 1} lines, limit {limit})")
+    return out
+
+
+def test_no_class_over_250_lines_and_no_function_over_80():
+    long = []
+    for folder in FOLDERS.values():
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            long += _long_definitions(ast.parse(path.read_text()), str(path.relative_to(ROOT)))
+    assert not long, "\n".join(long)
+
+
+def test_the_length_check_sees_a_long_class_and_function():
+    body = "\n".join(f"        x{i} = {i}" for i in range(MAX_FUNCTION))
+    src = f"class A:\n    def f(self):\n{body}\n" + "".join(f"    def g{i}(self):\n        pass\n" for i in range(90))
+    found = _long_definitions(ast.parse(src), "t.py")
+    assert [f.split()[1] for f in found] == ["A", "f"], found
