@@ -69,7 +69,7 @@ class Outlet:
     def log(self, level: int, text: str) -> None:
         """A line of the base station's own on the log's /log topic (foxglove.Log)."""
         now = time.time_ns()
-        obj = {"timestamp": {"sec": now // 10**9, "nsec": now % 10**9}, "level": level, "message": text[:4000], "name": "basestation", "file": "basestation/run.py", "line": 0}
+        obj = {"timestamp": {"sec": now // 10**9, "nsec": now % 10**9}, "level": level, "message": text[:4000], "name": "basestation", "file": "basestation/outlet.py", "line": 0}
         self.rec.write("/log", "foxglove.Log", encode("foxglove.Log", obj), now)
 
     def scenario(self) -> bytes:

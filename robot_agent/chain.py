@@ -250,4 +250,4 @@ class PeerPathChain:
         now = time.time_ns()
         t = max(self.motion.last_t, self.round.t0 if self.round is not None else 0.0, 0.0)
         return ("log", {"timestamp": {"sec": now // 10**9, "nsec": now % 10**9}, "level": level, "message": text[:4000],
-                        "name": self.robot, "file": "robot_agent/node.py", "line": 0, "mission": self.mission, "sim_time": t})
+                        "name": self.robot, "file": "robot_agent/chain.py", "line": 0, "mission": self.mission, "sim_time": t})
