@@ -2,7 +2,8 @@
 
 One base-station process (the mission's Zenoh router) and one robot-agent process per
 robot (its clients), talking only over Zenoh on loopback (a free port, multicast
-scouting off). Children die with the
+scouting off); with a peer-mode ``--zenoh-config`` file, a static mesh of peers
+(:func:`peer_mesh`). Children die with the
 launcher (PR_SET_PDEATHSIG); Ctrl-C stops every child (SIGINT, then SIGKILL) and the
 base station still closes its log.
 """
@@ -10,6 +11,7 @@ base station still closes its log.
 from __future__ import annotations
 
 import ctypes
+import json
 import math
 import os
 import signal
@@ -26,7 +28,7 @@ from fleet.messages import check_name
 from fleet.names import ALGORITHMS, RECOVER_MODES, mission_name
 from fleet.refit import RefitConfig
 from fleet.scenario import Scenario, load_scenario
-from fleet.transport import free_port
+from fleet.transport import TransportConfig, free_port
 from fleet_basestation.run import EXIT_ABORTED, EXIT_INTERRUPTED, EXIT_STEPPED_DOWN
 
 __all__ = ["LaunchConfig", "check_launch", "launch", "launch_with_standby", "spawn_robot", "spawn_base", "spawn_router", "standby_foxglove", "standby_log", "stop_all", "wait_listening"]
@@ -142,6 +144,22 @@ def _robot_extra(cfg: LaunchConfig, zc: tuple) -> tuple:
     return (*zc, "--recover", cfg.recover, "--peer-wait", repr(cfg.peer_wait))
 
 
+def config_mode(path: str) -> str:
+    """The Zenoh mode a config file sets ("peer" when it sets none, Zenoh's default); a
+    file Zenoh cannot read is a FleetError naming it."""
+    mode = json.loads(TransportConfig(config_file=path).zenoh_config().get_json("mode"))
+    return "peer" if mode is None else str(mode)
+
+
+def peer_mesh(ports: list[int]) -> list[tuple[str, ...]]:
+    """Each robot's ``--listen`` (a port of its own) and ``--connect`` (every other
+    robot's) in a peer-mode mission: links gossip alone opens were seen never to come
+    under load, and a ``connect`` endpoint is redialled until it answers (security.md,
+    "A peer mesh")."""
+    eps = [f"tcp/127.0.0.1:{p}" for p in ports]
+    return [("--listen", eps[i], *(a for j, e in enumerate(eps) if j != i for a in ("--connect", e))) for i in range(len(eps))]
+
+
 def check_launch(cfg: LaunchConfig) -> tuple[Scenario, str, str]:
     """(scenario, mission name, log path) of a mission, after checking everything the
     base station and the robots would refuse: a bad item is a :class:`FleetError` naming
@@ -162,6 +180,8 @@ def check_launch(cfg: LaunchConfig) -> tuple[Scenario, str, str]:
         raise FleetError(f"--seed: expected an integer, got {cfg.seed!r}")
     if cfg.zenoh_config and not Path(cfg.zenoh_config).is_file():
         raise FleetError(f"{cfg.zenoh_config}: no such Zenoh config file")
+    if cfg.zenoh_config:
+        config_mode(cfg.zenoh_config)  # (readable by Zenoh)
     foxglove_address(cfg.foxglove)
     _check_refit(tuple(cfg.refit))
     scn = load_scenario(cfg.scenario)
@@ -269,7 +289,9 @@ def launch(cfg: LaunchConfig) -> int:
         try:
             # Robots that dial before the base station listens back off for seconds.
             wait_listening(port, base, timeout=120.0)
-            robots = [spawn_robot(f"r{i}", port, mission, cfg.seed, cfg.quiet_robots, extra=_robot_extra(cfg, zc)) for i in range(len(scn.robots))]
+            n = len(scn.robots)
+            mesh = peer_mesh([free_port() for _ in range(n)]) if cfg.zenoh_config and config_mode(cfg.zenoh_config) == "peer" else [()] * n
+            robots = [spawn_robot(f"r{i}", port, mission, cfg.seed, cfg.quiet_robots, extra=_robot_extra(cfg, zc) + mesh[i]) for i in range(n)]
             procs += robots
             code = base.wait()
         except KeyboardInterrupt:

@@ -291,7 +291,16 @@ def test_mission_with_authentication_refuses_rogues(tmp_path, scenarios):
     marker = f"ROGUE-{uuid.uuid4().hex}"
     msgs = _rogue_messages(scn, mission, marker)
     cfg = LaunchConfig(str(scn_path), "dpa-fmm", timeout=90.0)
-    robot_extra = ("--zenoh-config", str(c["robot"]), *_PATIENT)
+    # A static mesh: each robot listens on a port of its own and dials the others'
+    # (security.md, "A peer mesh"). Links that gossip alone opens were seen never to
+    # open under load (3 of 12 runs: one robot never heard another within 30 s, and the
+    # clock stalled on the path it waited for); a `connect` endpoint is redialled.
+    mesh = [f"tcp/127.0.0.1:{free_port()}" for _ in range(n)]
+
+    def robot_extra(i: int) -> tuple:
+        dial = [a for j, e in enumerate(mesh) if j != i for a in ("--connect", e)]
+        return ("--zenoh-config", str(c["robot"]), "--listen", mesh[i], *dial, *_PATIENT)
+
     procs, buses, rogues, watched = [], [], {}, []
     stop = threading.Event()
     sent = collections.Counter()
@@ -314,7 +323,7 @@ def test_mission_with_authentication_refuses_rogues(tmp_path, scenarios):
         _wait_scenario(watch, mission, timeout=30, alive=procs)
         watch.subscribe(f"fleet/{mission}/**")
         # All robots but the last: the mission cannot start yet.
-        robots = [spawn_robot(f"r{i}", port, mission, extra=robot_extra) for i in range(n - 1)]
+        robots = [spawn_robot(f"r{i}", port, mission, extra=robot_extra(i)) for i in range(n - 1)]
         procs += robots
         endpoints = [f"tcp/127.0.0.1:{port}"] + [f"tcp/127.0.0.1:{p}" for p in _wait_robot_ports(robots, timeout=60)]
         for name in ("wrong", "none"):
@@ -327,7 +336,7 @@ def test_mission_with_authentication_refuses_rogues(tmp_path, scenarios):
         while time.monotonic() < t_flood:
             assert all(p.poll() is None for p in procs), "a process ended while the rogues published"
             time.sleep(0.1)
-        robots.append(spawn_robot(f"r{n - 1}", port, mission, extra=robot_extra))
+        robots.append(spawn_robot(f"r{n - 1}", port, mission, extra=robot_extra(n - 1)))
         procs.append(robots[-1])
         code = base.wait(timeout=90)
         rcodes = [r.wait(timeout=20) for r in robots]
@@ -359,3 +368,56 @@ def test_mission_with_authentication_refuses_rogues(tmp_path, scenarios):
     assert lg.metadata["fleet.result"]["invalid_messages"] == "0"
     assert _metrics(lg) == _offline(off)
     assert not _processes_named(mission), _processes_named(mission)
+
+
+# ------------------------------------------------------------------ 3. fleet mission with a peer-mode file
+
+
+def test_peer_mesh_gives_each_robot_its_port_and_the_others(tmp_path):
+    from fleet_basestation.launch import config_mode, peer_mesh
+
+    opts = peer_mesh([7001, 7002, 7003])
+    for i, o in enumerate(opts):
+        assert o[:2] == ("--listen", f"tcp/127.0.0.1:{7001 + i}")
+        dialled = [o[k + 1] for k in range(2, len(o), 2) if o[k] == "--connect"]
+        assert sorted(dialled) == sorted(f"tcp/127.0.0.1:{p}" for p in (7001, 7002, 7003) if p != 7001 + i)
+    c = _credentials(tmp_path)
+    assert config_mode(str(c["robot"])) == "peer"
+    (tmp_path / "client.json5").write_text('{mode: "client"}')
+    (tmp_path / "none.json5").write_text("{}")
+    (tmp_path / "bad.json5").write_text("{mode: ")
+    assert config_mode(str(tmp_path / "client.json5")) == "client"
+    assert config_mode(str(tmp_path / "none.json5")) == "peer"  # Zenoh's default
+    from fleet.errors import FleetError
+
+    with pytest.raises(FleetError, match="bad.json5: not a valid Zenoh config"):
+        config_mode(str(tmp_path / "bad.json5"))
+
+
+@pytest.mark.slow
+def test_fleet_mission_with_a_peer_auth_file_dials_a_static_mesh(tmp_path, scenarios):
+    """`fleet mission --zenoh-config` with a peer-mode user/password file: every robot
+    listens on a port of its own and dials every other robot's (and the base station's),
+    and the mission completes with the offline metrics."""
+    scn_path, off = scenarios["a"]
+    n = len(load_scenario(scn_path).robots)
+    c = _credentials(tmp_path)
+    mission, log = _unique("mesh"), tmp_path / "mesh.mcap"
+    p = subprocess.Popen([sys.executable, "-m", "fleet", "mission", str(scn_path), "--zenoh-config", str(c["robot"]), "--mission", mission,
+                          "--log", str(log), "--timeout", "90"], stdout=subprocess.PIPE, text=True)
+    try:
+        deadline, cmds = time.monotonic() + 60, []
+        while time.monotonic() < deadline and p.poll() is None and len(cmds) < n:
+            cmds = [cmd.split() for _, cmd in _processes_named(mission) if "fleet_robot_agent" in cmd]
+            time.sleep(0.1)
+        out, _ = p.communicate(timeout=120)
+    finally:
+        _reap([p])
+    assert p.returncode == 0, out
+    assert len(cmds) == n, cmds
+    listens = [cmd[cmd.index("--listen") + 1] for cmd in cmds]
+    assert len(set(listens)) == n
+    for cmd, own in zip(cmds, listens):
+        dialled = {cmd[k + 1] for k, a in enumerate(cmd) if a == "--connect"}
+        assert set(listens) - {own} <= dialled and own not in dialled, (own, dialled)
+    assert _metrics(read_log(log)) == _offline(off)
