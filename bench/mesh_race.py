@@ -20,23 +20,18 @@ runs two test workers on two cores). Real Zenoh sessions on 127.0.0.1, in this p
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing
 import time
 
 import zenoh
 
-from fleet.transport import free_port
+from fleet.transport import TransportConfig, free_port
 
 
-def _config(listen: list[str], connect: list[str]) -> zenoh.Config:
-    c = zenoh.Config()
-    c.insert_json5("mode", '"peer"')
-    c.insert_json5("scouting/multicast/enabled", "false")
-    c.insert_json5("transport/link/tx/lease", "2000")
-    c.insert_json5("listen/endpoints", json.dumps(listen))
-    c.insert_json5("connect/endpoints", json.dumps(connect))
-    return c
+def _config(listen: tuple[str, ...], connect: tuple[str, ...] = ()) -> zenoh.Config:
+    """The project's peer-mode defaults (multicast off, 2 s lease; no listen given:
+    tcp/127.0.0.1:<any>)."""
+    return TransportConfig(mode="peer", listen=listen, connect=connect).zenoh_config()
 
 
 def one_run(rule: str, timeout: float = 5.0) -> tuple[bool, bool]:
@@ -53,16 +48,16 @@ def one_run(rule: str, timeout: float = 5.0) -> tuple[bool, bool]:
         decls.append(s.liveliness().declare_subscriber("race/*", cb, history=True))
 
     try:
-        base = zenoh.open(_config([f"tcp/127.0.0.1:{port}"], []))
+        base = zenoh.open(_config((f"tcp/127.0.0.1:{port}",)))
         sessions.append(base)
         watch("base", base)
         for i in range(2):
-            s = zenoh.open(_config(["tcp/127.0.0.1:0"], [f"tcp/127.0.0.1:{port}"]))
+            s = zenoh.open(_config((), (f"tcp/127.0.0.1:{port}",)))
             sessions.append(s)
             decls.append(s.declare_subscriber("data/**", lambda _s, i=i: got.__setitem__(i, True)))
             decls.append(s.liveliness().declare_token(f"race/r{i}"))
         time.sleep(0.5)  # the first two are linked
-        new = zenoh.open(_config(["tcp/127.0.0.1:0"], [f"tcp/127.0.0.1:{port}"]))
+        new = zenoh.open(_config((), (f"tcp/127.0.0.1:{port}",)))
         sessions.append(new)
         watch("new", new)
         decls.append(new.liveliness().declare_token("race/r2"))

@@ -116,8 +116,7 @@ class BridgeProcess(RobotProcess):
         if kind == "clock" and not msg["stop"]:
             self.last_clock = time.monotonic()
             self.pace.tick(float(msg["sim_time"]))
-            if int(msg["tick"]) > 0:
-                self._send(self.gate.joined_under_way())  # (as RobotProcess: a mission under way)
+            self._send(self.gate.on_clock(int(msg["tick"])))
             self.pending = msg  # answered when the robot is where the plan says (_try_tick)
             self._try_tick()
             return None

@@ -28,7 +28,7 @@ __all__ = ["StartGate"]
 class StartGate:
     """State: ``peers``, the mission's other robots; ``seen`` and ``gone``, the peers
     whose token came and went; ``held``, the items waiting; ``since``, when the first
-    was held; ``open``; ``timed_out``, the peers not heard when the bound ran out."""
+    was held; ``open``."""
 
     def __init__(self, me: str, robots: list[str], bound: float):
         self.peers = [r for r in robots if r != me]
@@ -38,7 +38,6 @@ class StartGate:
         self.held: list = []
         self.since: float | None = None
         self.open = not self.peers
-        self.timed_out: list[str] = []
 
     def missing(self) -> list[str]:
         """The peers it still waits for, in robot order."""
@@ -53,9 +52,15 @@ class StartGate:
             self.gone.add(robot)
         return self._release_if_ready()
 
-    def joined_under_way(self) -> list:
-        """Its first plan is of a mission under way: no gate (returns what was held)."""
-        return self._open()
+    def on_plan(self, sim_time: float) -> list:
+        """A plan for this robot came: one after t = 0 is of a mission under way, and the
+        gate opens (returns what was held)."""
+        return self._open() if sim_time > 0.0 else []
+
+    def on_clock(self, tick: int) -> list:
+        """A clock tick came: tick 0 waits for every robot's answer, so a later one before
+        the gate opened is a mission under way, and the gate opens (returns what was held)."""
+        return self._open() if tick > 0 else []
 
     def pass_through(self, items: list, now: float) -> list:
         """The items to publish now, of ``items`` and those held before."""
@@ -67,13 +72,12 @@ class StartGate:
         return self._release_if_ready()
 
     def due(self, now: float, say=None) -> list:
-        """At ``now``: everything held, when the bound has run out (``timed_out`` says
-        whom it did not hear, and so does ``say(note)``)."""
+        """At ``now``: everything held, when the bound has run out (``say(note)`` is told
+        whom it did not hear)."""
         if self.open or self.since is None or now - self.since < self.bound:
             return []
-        self.timed_out = self.missing()
         if say is not None:
-            say(f"no token from {self.timed_out} within {self.bound:g} s of its first message (no link to them yet?); publishing what it held")
+            say(f"no token from {self.missing()} within {self.bound:g} s of its first message (no link to them yet?); publishing what it held")
         return self._open()
 
     def deadline(self) -> float | None:

@@ -226,8 +226,7 @@ class RobotProcess:
                 self.publish(agent.stop_waiting(now - self.waiting_since))  # and says so (its notes)
                 self.say()
         self.waiting_since = self.waiting_since if agent.waiting else None
-        if self.gate.deadline() is not None:
-            self._send(self.gate.due(now, lambda note: say(f"{me}: {note}")))
+        self._send(self.gate.due(now, lambda note: say(f"{me}: {note}")))
         if self.back is not None and now >= self.back[0]:
             x, y = agent.recovery["to"] if agent.recovery else agent.position(self.back[1])
             say(f"{me}: back at its last connected point ({x:.2f}, {y:.2f}) at t = {self.back[1]:g} s; waiting for the base station{_wall()}")
@@ -333,8 +332,7 @@ class RobotProcess:
         """A decoded message from the base station or a peer; EXIT_OK at the clock's stop."""
         me, agent = self.me, self.agent
         if kind == "plan" and who == me:
-            if float(msg["sim_time"]) > 0.0:
-                self._send(self.gate.joined_under_way())  # (a first plan after t = 0: a mission under way)
+            self._send(self.gate.on_plan(float(msg["sim_time"])))
             self.publish(agent.on_plan(msg))
             self.waiting_since = time.monotonic() if agent.waiting else None
         elif kind == "clock":
@@ -344,8 +342,7 @@ class RobotProcess:
             if int(msg["tick"]) <= self.clock_seen:
                 return None  # a tick re-sent by a base station that took over: answered already
             self.clock_seen = int(msg["tick"])
-            if self.clock_seen > 0:
-                self._send(self.gate.joined_under_way())  # (tick 0 waits for every robot: a later one, a mission under way)
+            self._send(self.gate.on_clock(self.clock_seen))
             self.pace.tick(float(msg["sim_time"]))
             self.publish(agent.on_clock(msg))
         elif kind == "path" and who != me:  # (its own come back on robot/*/path)

@@ -32,13 +32,14 @@ import psutil
 import pytest
 import yaml
 
+from fleet.errors import FleetError
 from fleet.generate import random_office
 from fleet.messages import decode, encode, key_for
 from fleet.mission import run_mission
 from fleet.recording import read_log
 from fleet.scenario import load_scenario, scenario_to_dict
 from fleet.transport import Bus, TransportConfig, free_port
-from fleet_basestation.launch import LaunchConfig, spawn_base, spawn_robot
+from fleet_basestation.launch import LaunchConfig, config_mode, peer_mesh, spawn_base, spawn_robot
 from fleet_basestation.node import BaseStation
 from harness.procs import processes_named, reap
 from harness.procs import wait_listening as _wait_listening
@@ -295,11 +296,10 @@ def test_mission_with_authentication_refuses_rogues(tmp_path, scenarios):
     # (security.md, "A peer mesh"). Links that gossip alone opens were seen never to
     # open under load (3 of 12 runs: one robot never heard another within 30 s, and the
     # clock stalled on the path it waited for); a `connect` endpoint is redialled.
-    mesh = [f"tcp/127.0.0.1:{free_port()}" for _ in range(n)]
+    mesh = peer_mesh([free_port() for _ in range(n)])
 
     def robot_extra(i: int) -> tuple:
-        dial = [a for j, e in enumerate(mesh) if j != i for a in ("--connect", e)]
-        return ("--zenoh-config", str(c["robot"]), "--listen", mesh[i], *dial, *_PATIENT)
+        return ("--zenoh-config", str(c["robot"]), *mesh[i], *_PATIENT)
 
     procs, buses, rogues, watched = [], [], {}, []
     stop = threading.Event()
@@ -374,8 +374,6 @@ def test_mission_with_authentication_refuses_rogues(tmp_path, scenarios):
 
 
 def test_peer_mesh_gives_each_robot_its_port_and_the_others(tmp_path):
-    from fleet_basestation.launch import config_mode, peer_mesh
-
     opts = peer_mesh([7001, 7002, 7003])
     for i, o in enumerate(opts):
         assert o[:2] == ("--listen", f"tcp/127.0.0.1:{7001 + i}")
@@ -388,8 +386,6 @@ def test_peer_mesh_gives_each_robot_its_port_and_the_others(tmp_path):
     (tmp_path / "bad.json5").write_text("{mode: ")
     assert config_mode(str(tmp_path / "client.json5")) == "client"
     assert config_mode(str(tmp_path / "none.json5")) == "peer"  # Zenoh's default
-    from fleet.errors import FleetError
-
     with pytest.raises(FleetError, match="bad.json5: not a valid Zenoh config"):
         config_mode(str(tmp_path / "bad.json5"))
 
