@@ -13,7 +13,11 @@ import subprocess
 import sys
 import time
 
+# foxglove-sdk and websockets are test extras, always installed: imported, not skipped
+# (a skip could only hide a broken install)
+import foxglove  # noqa: F401
 import pytest
+import websockets  # noqa: F401
 
 from fleet.errors import FleetError
 from fleet.live import LiveView, parse_address, rss_color
@@ -23,9 +27,6 @@ from fleet.transport import free_port
 from fleet_tools.cli import main
 from harness.foxglove_watch import Watch
 from harness.procs import reap
-
-pytest.importorskip("foxglove")
-pytest.importorskip("websockets")
 
 # One worker for the whole module under pytest-xdist: its module/session fixture runs once.
 pytestmark = pytest.mark.xdist_group("test_live")

@@ -261,7 +261,7 @@ def test_round_trip(name):
 
 
 def test_encode_accepts_tuples_and_numpy_values():
-    np = pytest.importorskip("numpy")
+    import numpy as np  # (a dependency of the package: never skipped)
     key, obj = EXAMPLES["fleet.RssReport"]
     obj = copy.deepcopy(obj)
     obj["position"] = np.array([35.0, 24.0])

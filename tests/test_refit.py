@@ -287,7 +287,8 @@ def test_fleet_mission_refit_records_each_fit_and_the_replan(tmp_path):
     assert doc["refit"]["fits"] == len(objs) and doc["refit"]["final"] == objs[-1]["params"]
     if not any(e["type"] == "robot_lost" for e in events):  # (a robot lost under load: the log's poses after it are not read back)
         assert doc["metrics"]["goal_link"] == float(lg.metadata["fleet.result"]["goal_link"])  # judged under the world, as recorded
-    pytest.importorskip("matplotlib")
+    import matplotlib  # noqa: F401  (a test extra: never skipped)
+
     png = tmp_path / "f.png"
     fp = subprocess.run([PY, "-m", "fleet", "figure", str(log), "-o", str(png)], capture_output=True, text=True, timeout=300)
     assert fp.returncode == 0 and png.stat().st_size > 0, fp.stderr

@@ -7,14 +7,13 @@ from __future__ import annotations
 
 import csv
 
+import distributed  # noqa: F401  (dask[distributed] is a test extra: imported, not skipped)
 import pytest
 
 import fleet_tools.sweep
 from fleet.planning import ALGORITHMS
 from fleet.transport import free_port
 from fleet_tools.cli import main
-
-distributed = pytest.importorskip("distributed")
 
 SWEEP = ["experiment", "--goals", "5", "--runs", "2", "--seed", "3", "--quiet"]
 
