@@ -1,6 +1,13 @@
 """Domain exceptions. Every failure the user can cause names the offending item."""
 
-__all__ = ["FleetError", "ScenarioError", "NoPathError", "InfeasibleDeployment"]
+__all__ = ["FleetError", "ScenarioError", "NoPathError", "InfeasibleDeployment", "key_name"]
+
+
+def key_name(k: object) -> str:
+    """A mapping key as an error message names it: as written when it is printable text,
+    else its repr, so a key with a newline or a control character cannot split or garble
+    the one-line message."""
+    return k if isinstance(k, str) and k.isprintable() else repr(k)
 
 
 class FleetError(Exception):

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ScenarioError
+from .errors import ScenarioError, key_name
 from .files import read_yaml_file
 from .grid import Grid, Material, free_components, rasterize_walls
 from .mapimage import downsample, load_ros_map
@@ -138,8 +138,7 @@ def _keys(d: object, allowed: set[str], where: str) -> None:
         raise ScenarioError(f"{where}: expected a mapping, got {type(d).__name__}")
     for k in d:
         if k not in allowed:
-            name = k if isinstance(k, str) and k.isprintable() else repr(k)
-            raise ScenarioError(f"{where + '.' if where else ''}{name}: unknown key (allowed: {', '.join(sorted(allowed))})")
+            raise ScenarioError(f"{where + '.' if where else ''}{key_name(k)}: unknown key (allowed: {', '.join(sorted(allowed))})")
 
 
 MAX_THICKNESS = 10.0  # [m]: a thicker "wall" is a drawing error, not a wall

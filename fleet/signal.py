@@ -26,7 +26,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .errors import ScenarioError
+from .errors import ScenarioError, key_name
 from .grid import Grid, Material
 from .walls import field_crossings, segment_crossings
 
@@ -102,7 +102,7 @@ def signal_from_mapping(mapping: Any, base: SignalParams | None = None, where: s
     known = {f.name for f in fields(SignalParams)}
     for k in mapping:
         if k not in known:
-            raise ScenarioError(f"{where}.{k}: unknown signal parameter (known: {', '.join(sorted(known))})")
+            raise ScenarioError(f"{where}.{key_name(k)}: unknown signal parameter (known: {', '.join(sorted(known))})")
     vals = asdict(base)
     for k, v in mapping.items():
         if isinstance(v, bool) or not isinstance(v, (int, float)):

@@ -443,12 +443,14 @@ def test_measure_rss_variance_follows_params():
         ({"gama_dbm": -70.0}, "gama_dbm"),
         ({"tx_power_dbm": "loud"}, "tx_power_dbm"),
         ({"n_nlos": True}, "n_nlos"),
+        ({"\rgain": 1.0}, "'\\rgain'"),  # a control character is shown, not printed (the fuzz test found it)
     ],
 )
 def test_signal_from_mapping_rejects(mapping, name):
     with pytest.raises(ScenarioError) as ei:
         signal_from_mapping(mapping)
     assert name in str(ei.value)
+    assert str(ei.value).isprintable(), repr(str(ei.value))
 
 
 def test_signal_from_mapping_overrides_and_defaults():
