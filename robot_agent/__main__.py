@@ -1,5 +1,5 @@
 import sys
 
-from fleet_tools.cli import main
+from fleet_tools.cli_robot import main
 
-sys.exit(main(["robot"] + sys.argv[1:]))
+sys.exit(main())

@@ -14,6 +14,8 @@ import is still a dependency):
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -203,3 +205,16 @@ def test_the_length_check_sees_a_long_class_and_function():
     src = f"class A:\n    def f(self):\n{body}\n" + "".join(f"    def g{i}(self):\n        pass\n" for i in range(90))
     found = _long_definitions(ast.parse(src), "t.py")
     assert [f.split()[1] for f in found] == ["A", "f"], found
+
+
+def test_a_robot_process_imports_no_other_command():
+    """``python -m fleet_robot_agent`` imports ``fleet_tools.cli_robot``, not the whole
+    command line: the planners' commands, the experiment runner and the offline tools
+    would cost every robot process of a mission 0.15 s of CPU at start-up."""
+    code = ("import sys, fleet_tools.cli_robot; heavy = ('fleet_tools.cli', 'fleet.experiment', 'fleet.generate', 'fleet_tools.cli_logs', "
+            "'fleet_tools.cli_fit', 'fleet_basestation.run'); print([m for m in heavy if m in sys.modules])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]", out.stdout
+    rb = subprocess.run([sys.executable, "-m", "fleet_robot_agent", "--help"], capture_output=True, text=True, timeout=60)
+    assert rb.returncode == 0 and rb.stdout.startswith("usage: fleet robot "), rb.stdout[:200] + rb.stderr

@@ -23,7 +23,7 @@ from fleet.experiment import BOUND, NORMALISED, ROW_FIELDS, Case, aggregate, cas
 from fleet.files import read_yaml_file, write_output
 from fleet.generate import LAYOUTS, random_office
 from fleet.live import foxglove_address
-from fleet.messages import check_name, robot_index
+from fleet.messages import check_name
 from fleet.mission import field_cache, problem_of, run_mission
 from fleet.names import mission_name
 from fleet.planning import ALGORITHMS
@@ -35,17 +35,13 @@ from fleet.signal import signal_from_mapping
 from fleet.transport import Bus, TransportConfig, add_transport_options, transport_from_options
 from fleet_basestation import run as base_run
 from fleet_basestation.launch import LaunchConfig, launch
-from fleet_robot_agent import run as robot_run
-from fleet_robot_agent.bridge import EXIT_ROBOT_SILENT, run_bridge
 from fleet_tools.commands import register
 from fleet_tools.sweep import run_cases
 
-from .cli_ros2 import add_bridge_options, add_ros2_options, bridge_from_options, ros2_args, ros2_from_options
+from .cli_robot import RECOVER_HELP, add_robot_command, run_command
+from .cli_ros2 import add_ros2_options, ros2_args, ros2_from_options
 
 __all__ = ["main"]
-
-EXIT_USAGE = 2
-
 
 def _load_signal(path: str | None):
     if path is None:
@@ -237,25 +233,6 @@ def cmd_basestation(a) -> int:
                           standby=a.standby, expect_standby=a.expect_standby))
 
 
-def cmd_robot(a) -> int:
-    _check_mission(a.mission)
-    try:
-        robot_index(a.id)
-    except ValueError as e:
-        raise FleetError(f"--id: {e}") from None
-    if not math.isfinite(a.base_timeout) or a.base_timeout <= 0:
-        raise FleetError(f"--base-timeout: must be a finite number > 0, got {a.base_timeout}")
-    if not math.isfinite(a.peer_wait) or a.peer_wait < 0:
-        raise FleetError(f"--peer-wait: must be a finite number >= 0, got {a.peer_wait}")
-    if not math.isfinite(a.takeover_timeout) or a.takeover_timeout <= 0:
-        raise FleetError(f"--takeover-timeout: must be a finite number > 0, got {a.takeover_timeout}")
-    cfg = robot_run.RobotConfig(a.id, a.mission, transport_from_options(a), a.seed, base_timeout=a.base_timeout, recover=a.recover, peer_wait=a.peer_wait,
-                                takeover_timeout=a.takeover_timeout, ros2=ros2_from_options(a))
-    if a.ros2_robot is not None:
-        return run_bridge(cfg, bridge_from_options(a))
-    return robot_run.run(cfg)
-
-
 def cmd_router(a) -> int:
     if not a.listen and not a.zenoh_config:
         raise FleetError("--listen: give the endpoint(s) to serve, e.g. --listen tcp/0.0.0.0:7447 (or a --zenoh-config)")
@@ -337,16 +314,6 @@ def _exit_codes_help() -> str:
     return "exit status: " + "; ".join(f"{code} {what}" for code, what in sorted(base_run.EXIT_CODES.items())) + "."
 
 
-def _robot_exit_codes_help() -> str:
-    codes = {**robot_run.EXIT_CODES, EXIT_ROBOT_SILENT: "(bridged with --ros2-robot) its real robot published no pose for a lease"}
-    return "exit status: " + "; ".join(f"{code} {what}" for code, what in sorted(codes.items())) + "."
-
-
-_RECOVER_HELP = ("what a robot does when it loses its link (the base station's liveliness gone, or its own coverage "
-                 "check says it is out of coverage where its map says it is in): back = drive back along its own path to the last point where it was "
-                 "connected, rejoin there and get its remaining goals replanned; hold = stand where it is (default back)")
-
-
 def _add_scenario_command(sub) -> None:
     """``fleet scenario new``: write a random office."""
     sc = sub.add_parser("scenario", help="make scenario files")
@@ -419,7 +386,7 @@ def _add_mission_command(sub) -> None:
     ms.add_argument("--seed", type=int, default=0, help="seeds the robots' multipath draws (default 0)")
     ms.add_argument("--timeout", type=float, default=3600.0, help="wall-time limit of the mission [s] (default 3600)")
     ms.add_argument("--verbose", action="store_true", help="show the robot processes' output")
-    ms.add_argument("--recover", choices=("back", "hold"), default="back", help=_RECOVER_HELP)
+    ms.add_argument("--recover", choices=("back", "hold"), default="back", help=RECOVER_HELP)
     ms.add_argument("--peer-wait", type=float, default=5.0, metavar="S", help="every robot's --peer-wait: seconds without a new "
                     "path from a peer that a CA-FMM leg waits for the peers' legs planned before it (default 5; raise it on a "
                     "loaded machine when the mission must equal the offline run)")
@@ -461,31 +428,6 @@ def _add_basestation_command(sub) -> None:
     bs.set_defaults(func=cmd_basestation)
 
 
-def _add_robot_command(sub) -> None:
-    """``fleet robot``: one robot-agent process."""
-    rb = sub.add_parser("robot", help="one robot-agent process (field set-up)", description="Join a mission: fetch the "
-                        "scenario from the base station, compute its own CA-FMM paths from the tasks it gets and its peers' "
-                        "published paths (in the plan's priority order), move on the "
-                        "base station's clock, publish pose, path and RSS reports, report new obstacles.", epilog=_robot_exit_codes_help())
-    rb.add_argument("--id", required=True, help="robot id, r0 .. rN-1 (its index in the scenario's robots)")
-    rb.add_argument("--mission", help="mission name (default: the only base station found)")
-    rb.add_argument("--seed", type=int, default=0, help="mission seed for the multipath draws (default 0)")
-    rb.add_argument("--base-timeout", type=float, default=30.0, metavar="S", help="seconds to wait for the base station after "
-                    "losing it (with --recover back: once back at its last connected point) before giving up (exit status 4); "
-                    "if the link comes back sooner the robot rejoins the mission (default 30)")
-    rb.add_argument("--recover", choices=("back", "hold"), default="back", help=_RECOVER_HELP)
-    rb.add_argument("--takeover-timeout", type=float, default=10.0, metavar="S", help="with a standby base station up, seconds to wait "
-                    "for it to take over after the base station is lost, holding still (the clock stops meanwhile); past that, or "
-                    "with no standby, the robot does what --recover and --base-timeout say (default 10)")
-    rb.add_argument("--peer-wait", type=float, default=5.0, metavar="S", help="seconds without a new path from a peer that a "
-                    "CA-FMM leg waits for the paths of the peers' legs planned before it (the plan's priority order); past "
-                    "that it is planned from the paths it has, and the robot says so on stderr (default 5)")
-    add_transport_options(rb, "Zenoh endpoint to listen on (default tcp/127.0.0.1:<any>)", "Zenoh endpoint of the base station or router, e.g. tcp/HOST:7447")
-    add_ros2_options(rb, "this robot's pose, paths and RSS")
-    add_bridge_options(rb)
-    rb.set_defaults(func=cmd_robot)
-
-
 def _add_router_command(sub) -> None:
     """``fleet router``: a Zenoh router."""
     ro = sub.add_parser("router", help="a Zenoh router (stand-in for zenohd, field set-up)", description="Run a Zenoh "
@@ -524,7 +466,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_experiment_command(sub)
     _add_mission_command(sub)
     _add_basestation_command(sub)
-    _add_robot_command(sub)
+    add_robot_command(sub)
     _add_router_command(sub)
     register(sub)
     _add_demo_command(sub)
@@ -532,16 +474,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
-    a = parser.parse_args(argv)
-    try:
-        return a.func(a)
-    except FleetError as e:
-        print(f"fleet: error: {e}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("fleet: interrupted", file=sys.stderr)
-        return 130
+    return run_command(build_parser(), argv)
 
 
 if __name__ == "__main__":
