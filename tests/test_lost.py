@@ -40,10 +40,21 @@ from harness.faultlab import SHADOW
 from harness.nodes import run_nodes as _run_nodes
 from harness.procs import processes_named, reap
 
-# Simulated s per wall s: a kill at t = 1 s lands well before the first visit (t > 20 s).
-# (Until --pace kept its rate, "20" ran the clock at about 7: 8 keeps the slack these
-# timings were laid out with.)
-PACE = "8"
+# The clock's pace (simulated s per wall s) of a mission with a kill: as fast as keeps
+# KILL_SLACK_S of wall time between the kill and the first visit it must come before (in
+# the offline plan), between 8 and 20. The kill comes within milliseconds of the tick the
+# test waits for (a Zenoh subscriber in this process); a CPU-starved clock only runs slower.
+KILL_SLACK_S = 1.0
+PACE_RANGE = (8.0, 20.0)
+
+
+def _pace(scn, algorithm: str, t_kill: float, goals=None, robots=None) -> str:
+    """--pace for a kill at ``t_kill`` before the first visit of one of ``goals``, or by one
+    of ``robots`` (default any visit)."""
+    plan = run_mission(scn, algorithm).parts[0].plan
+    first = min(v.time for v in simulate(plan, scn.speed).visits if (goals is None or v.goal in goals) and (robots is None or v.robot in robots))
+    assert first - t_kill >= PACE_RANGE[0] * KILL_SLACK_S / 2, f"kill at {t_kill} s, first visit at {first:.1f} s: under half a wall second at pace 8"
+    return f"{min(max((first - t_kill) / KILL_SLACK_S, PACE_RANGE[0]), PACE_RANGE[1]):g}"
 TWO_SCN = (5, 0)  # 5 goals, 5 robots; dpa-fmm puts a robot at a relay that deeper goals hang from (see _relay_victim)
 
 
@@ -140,7 +151,7 @@ def test_kill_before_the_first_visit_completes_with_the_robots_left(tmp_path, sc
     fmm, ca-fmm, dp-fmm and dpa-fmm as processes, multi-host, in tests/test_netns.py
     (kill-early, cut-early)."""
     scn = random_office(*FAULT_SCN, layout=FAULT_LAYOUT)
-    with _mission(tmp_path, scenarios["fault"], len(scn.robots), algorithm, base_extra=("--pace", PACE)) as m:
+    with _mission(tmp_path, scenarios["fault"], len(scn.robots), algorithm, base_extra=("--pace", _pace(scn, algorithm, 1.0))) as m:
         code, others = _kill_and_finish(m, [1], 1.0)
     out = capfd.readouterr().out
     assert code == EXIT_OK, out
@@ -154,7 +165,7 @@ def test_kill_before_the_first_visit_completes_with_the_robots_left(tmp_path, sc
 @pytest.mark.slow
 def test_two_robots_killed_at_once(tmp_path, scenarios):
     scn = random_office(*TWO_SCN, layout=FAULT_LAYOUT)
-    with _mission(tmp_path, scenarios["two"], len(scn.robots), "dp-fmm", base_extra=("--pace", PACE)) as m:
+    with _mission(tmp_path, scenarios["two"], len(scn.robots), "dp-fmm", base_extra=("--pace", _pace(scn, "dp-fmm", 1.0, robots=(0, 1)))) as m:
         code, others = _kill_and_finish(m, [0, 1], 1.0)
     assert code == EXIT_OK
     assert others == [0, 0, 0]
@@ -167,8 +178,8 @@ def _relay_victim(scn):
     that hang from the relay) for a robot that ends at a relay of the tree (a leg of kind
     'relay' to a point of ``plan.relays``) with goals below that relay node
     (``plan.tree_parent``), and visits nothing itself before the kill. The kill comes
-    once it stands there, well before the first of those goals is visited (pace 8:
-    a few simulated s of slack between the clock and the kill)."""
+    once it stands there, at least 8 simulated s before the first of those goals is
+    visited (_pace keeps a wall second of it)."""
     plan = run_mission(scn, "dpa-fmm").parts[0].plan
     n_goals = len(scn.goals)
     off_visits = {v.goal: v.time for v in simulate(plan, scn.speed).visits}
@@ -212,7 +223,7 @@ def test_the_robot_holding_a_relay_is_killed(tmp_path, scenarios):
     found = _relay_victim(scn)
     assert found is not None, f"TWO_SCN {TWO_SCN}: the dpa-fmm plan has no robot at a relay with goals below it (choose another office)"
     v, t_kill, relay_at, deep = found
-    with _mission(tmp_path, scenarios["two"], len(scn.robots), "dpa-fmm", base_extra=("--pace", PACE)) as m:
+    with _mission(tmp_path, scenarios["two"], len(scn.robots), "dpa-fmm", base_extra=("--pace", _pace(scn, "dpa-fmm", t_kill, deep))) as m:
         code, others = _kill_and_finish(m, [v], t_kill)
     assert code == EXIT_OK
     assert others == [0] * (len(scn.robots) - 1)
@@ -230,7 +241,7 @@ def test_the_robot_holding_a_relay_is_killed(tmp_path, scenarios):
 def test_every_robot_killed_exits_goals_unvisited(tmp_path, scenarios, capfd):
     """Nothing left to serve the goals: exit 5, the output and the log name them."""
     scn = random_office(*FAULT_SCN, layout=FAULT_LAYOUT)
-    with _mission(tmp_path, scenarios["fault"], len(scn.robots), "fmm", base_extra=("--pace", PACE)) as m:
+    with _mission(tmp_path, scenarios["fault"], len(scn.robots), "fmm", base_extra=("--pace", _pace(scn, "fmm", 1.0))) as m:
         m["watch"].wait_sim_time(1.0, timeout=60, alive=m["procs"])
         for p in m["robots"]:
             p.kill()
