@@ -169,6 +169,6 @@ def test_ci_runs_the_readme_s_checks_and_test_command():
     """.ci/run runs the lint, types and tests exactly as the README's check line has them."""
     (line,) = [ln for block in _code_blocks(README.read_text()) for ln in block.splitlines() if "ruff check" in ln]
     steps = [s.strip() for s in line.split("&&")]
-    assert steps[-1].startswith(".venv/bin/python -m pytest -q -n 2"), steps
+    assert re.match(r"\.venv/bin/python -m pytest -q -n \d+$", steps[-1]), steps  # on pytest-xdist workers
     ci = [ln.strip() for ln in (README.parent / ".ci" / "run").read_text().splitlines() if ln.strip() and not ln.startswith("#")]
     assert ci[-len(steps):] == steps, (ci, steps)
