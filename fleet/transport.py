@@ -26,9 +26,10 @@ import zenoh
 
 from .errors import FleetError
 
-__all__ = ["TransportConfig", "Inbound", "Bus", "free_port", "TransportError", "DROP_ENV", "add_transport_options", "transport_from_options"]
+__all__ = ["TransportConfig", "Inbound", "Bus", "free_port", "TransportError", "DROP_ENV", "MISS_ENV", "add_transport_options", "transport_from_options"]
 
-DROP_ENV = "FLEET_TEST_DROP"  # test hook: key patterns whose samples a process drops (Bus)
+DROP_ENV = "FLEET_TEST_DROP"  # test hook: key patterns whose samples and query replies a process drops (Bus)
+MISS_ENV = "FLEET_TEST_MISS"  # test hook: key patterns whose samples a process misses (as if put before it subscribed); queries still reach them
 
 
 class TransportError(FleetError):
@@ -107,8 +108,12 @@ class Bus:
         self._pubs = {}
         # Test hook: samples on keys matching a pattern of $FLEET_TEST_DROP (comma-separated,
         # fnmatch: `*` matches across `/` too) are dropped on arrival and counted, as a
-        # lost message would be. Set only by tests, on the one process they aim at.
+        # lost message would be, and so are replies to its queries on them; samples on keys
+        # matching $FLEET_TEST_MISS only are dropped the same way, but queries reach them
+        # (a message put before the process subscribed). Set only by tests, on the one
+        # process they aim at.
         self.drop_patterns = tuple(p for p in os.environ.get(DROP_ENV, "").split(",") if p)
+        self.miss_patterns = self.drop_patterns + tuple(p for p in os.environ.get(MISS_ENV, "").split(",") if p)
         self.dropped_by_hook = 0
 
     def __enter__(self) -> Bus:
@@ -149,7 +154,7 @@ class Bus:
         """Queue every sample on ``key_expr``; ``remote_only``: not this session's own puts."""
         q = self.inbox
 
-        drop = self.drop_patterns
+        drop = self.miss_patterns
 
         def cb(sample):
             # No Zenoh calls and no blocking here: copy out and queue.
@@ -191,9 +196,15 @@ class Bus:
     def queryable(self, key: str, answer) -> None:
         """Answer queries on ``key`` with ``answer()`` bytes (called in Zenoh's thread:
         it must only read prepared bytes)."""
+        self.queryable_all(key, lambda: [answer()])
+
+    def queryable_all(self, key: str, answer) -> None:
+        """Answer queries on ``key`` with one reply for each bytes of ``answer()`` (a list;
+        called in Zenoh's thread: it must only read prepared bytes)."""
 
         def cb(query):
-            query.reply(key, answer())
+            for payload in answer():
+                query.reply(key, payload)
 
         self._decls.append(self._session.declare_queryable(key, cb))
 
@@ -202,6 +213,21 @@ class Bus:
             if reply.ok is not None:
                 return reply.ok.payload.to_bytes()
         return None
+
+    def query_all(self, key_expr: str, timeout: float = 1.0) -> list[tuple[str, bytes]]:
+        """Every reply to a query on ``key_expr``, (key, payload): not consolidated, so the
+        several replies of one queryable on one key all come. The test hook drops replies
+        as it drops samples (a message that never arrives)."""
+        out = []
+        for reply in self._session.get(key_expr, consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout):
+            if reply.ok is None:
+                continue
+            key = str(reply.ok.key_expr)
+            if self.drop_patterns and any(fnmatch.fnmatchcase(key, p) for p in self.drop_patterns):
+                self.dropped_by_hook += 1
+                continue
+            out.append((key, reply.ok.payload.to_bytes()))
+        return out
 
     def get(self, timeout: float) -> Inbound | None:
         try:

@@ -14,8 +14,9 @@ from fleet.fencing import BASE_KINDS, Fence
 from fleet.interrupt import StopSignals
 from fleet.messages import STANDBY, MessageError, decode, encode, key_for, parse_key, schema_for_kind
 from fleet.ros2.rmw_zenoh import Ros2Config, ros2_live
-from fleet.transport import Bus, TransportConfig
+from fleet.transport import Bus, Inbound, TransportConfig
 
+from .catchup import QUERY_TIMEOUT, PeerWait
 from .gate import StartGate
 from .node import AgentConfig, RobotAgent
 
@@ -92,6 +93,21 @@ def _fetch_scenario(bus: Bus, agent: RobotAgent, stop: StopSignals, deadline: fl
     return True
 
 
+def _catch_up(bus: Bus, mission: str, heard, feed) -> int:
+    """Ask the peers for the paths of their latest plans (robot_agent.catchup): the legs
+    not ``heard`` go to ``feed`` as samples would; the count of invalid replies."""
+    invalid = 0
+    for key, payload in bus.query_all(f"fleet/{mission}/robot/*/path", timeout=QUERY_TIMEOUT):
+        try:
+            m = decode(key, payload)
+        except MessageError:
+            invalid += 1
+            continue
+        if (int(m["seq"]), int(m["priority"])) not in heard:
+            feed(Inbound("put", key, payload, time.time_ns()))
+    return invalid
+
+
 class _Pace:
     """Simulated seconds per wall second of the base station's clock, from the last ticks:
     a robot cut off from the clock drives back on its own wall clock at this rate."""
@@ -131,7 +147,7 @@ class RobotProcess:
         self.invalid = 0
         self.pace = _Pace()
         self.back: tuple[float, float] | None = None  # driving back cut off from the clock: (wall time it is there, sim time it is there)
-        self.waiting_since: float | None = None  # wall time its plan began to wait for peers' paths
+        self.peers = PeerWait(cfg.peer_wait)  # since when its plan waits for peers' paths, and its catch-up query
         self.ros2 = None  # its ROS 2 view (--ros2), fed what it publishes
         self.fence = Fence()  # the highest base-station term seen; stale messages dropped (fleet.fencing)
         self.standby = False  # a standby base station's token is up: a lost base station is waited for
@@ -178,6 +194,7 @@ class RobotProcess:
         bus.subscribe(pfx + "robot/*/path")
         bus.subscribe(pfx + "robot/*/obstacle")
         bus.watch_liveliness(pfx + "alive/*")
+        bus.queryable_all(key_for(mission, "path", me), self.peers.answer)  # for a peer that missed them
         if not _fetch_scenario(bus, agent, self.stop, deadline):
             return EXIT_NO_MISSION
         self.gate = StartGate(me, [f"r{i}" for i in range(len(agent.map.scenario.robots))], cfg.peer_wait / 2)
@@ -192,6 +209,8 @@ class RobotProcess:
         for kind, obj in items:
             key, payload = key_for(self.mission, kind, self.me), encode(schema_for_kind(kind), obj)
             self.bus.put(key, payload)
+            if kind == "path":
+                self.peers.sent(int(obj["seq"]), int(obj["leg"]), payload)
             if self.ros2 is not None:
                 self.ros2.write(key, "", payload, 0)
 
@@ -220,12 +239,13 @@ class RobotProcess:
         """What the wall clock decides before the next item: the peer wait's bound, the
         end of a drive back, --base-timeout, the idle timeout (an exit status)."""
         cfg, me, agent = self.cfg, self.me, self.agent
-        if agent.waiting:
-            self.waiting_since = now if self.waiting_since is None else self.waiting_since
-            if now - self.waiting_since > cfg.peer_wait:
-                self.publish(agent.stop_waiting(now - self.waiting_since))  # and says so (its notes)
-                self.say()
-        self.waiting_since = self.waiting_since if agent.waiting else None
+        self.peers.update(agent.waiting, now)
+        if self.peers.ask(agent.seq, agent.missing(), now):
+            self.invalid += _catch_up(self.bus, self.mission, agent.heard, self._on_item)
+        if agent.waiting and self.peers.over(now):
+            self.publish(agent.stop_waiting(self.peers.waited(now)))  # and says so (its notes)
+            self.say()
+        self.peers.update(agent.waiting, now)
         self._send(self.gate.due(now, lambda note: say(f"{me}: {note}")))
         if self.back is not None and now >= self.back[0]:
             x, y = agent.recovery["to"] if agent.recovery else agent.position(self.back[1])
@@ -249,9 +269,7 @@ class RobotProcess:
         """How long to wait for the next item: up to 0.2 s, less when a drive back ends or the peer wait runs out sooner."""
         # (driving back on its own clock: wake up when it is there, not up to 0.2 s later)
         wait = 0.2 if self.back is None else max(0.0, min(0.2, self.back[0] - now))
-        if self.waiting_since is not None:
-            wait = max(0.0, min(wait, self.waiting_since + self.cfg.peer_wait - now + 1e-3))
-        return self.gate.wait(now, wait)
+        return self.gate.wait(now, self.peers.deadline(now, wait))
 
     def _on_item(self, item) -> int | None:
         try:
@@ -334,7 +352,7 @@ class RobotProcess:
         if kind == "plan" and who == me:
             self._send(self.gate.on_plan(float(msg["sim_time"])))
             self.publish(agent.on_plan(msg))
-            self.waiting_since = time.monotonic() if agent.waiting else None
+            self.peers.restart(agent.waiting, time.monotonic())
         elif kind == "clock":
             self.last_clock = time.monotonic()
             if msg["stop"]:
@@ -349,7 +367,7 @@ class RobotProcess:
             self.publish(agent.on_peer_path(msg))  # its legs that waited for this one
             # The bound is on silence: the planning before it is a chain (robot k
             # waits for k - 1, which waited for k - 2, ...), so each path restarts it.
-            self.waiting_since = time.monotonic() if agent.waiting else None
+            self.peers.restart(agent.waiting, time.monotonic())
         elif kind == "obstacle":
             agent.on_obstacle(msg)
         return None

@@ -37,9 +37,10 @@ from fleet.generate import random_office
 from fleet.messages import decode, encode, key_for, schema_for_kind
 from fleet.mission import problem_of, run_mission
 from fleet.planning import plan
-from fleet.scenario import build_grid, scenario_from_dict, scenario_to_dict
+from fleet.recording import read_log
+from fleet.scenario import build_grid, load_scenario, scenario_from_dict, scenario_to_dict
 from fleet.simulate import position_at
-from fleet.transport import DROP_ENV
+from fleet.transport import DROP_ENV, MISS_ENV
 from fleet_tools.logdata import read_mission_log, timeline
 from harness.nodes import LoopbackBus as _LoopbackBus
 from harness.nodes import run_nodes as _run_nodes
@@ -329,21 +330,48 @@ def test_fuzzed_peer_paths_are_dropped_and_counted():
     assert all(np.array_equal(agent.heard[k].path, before[k]) for k in before)
 
 
+def _mission_losing_paths(tmp_path, hook: str, peer_wait: str):
+    """A CA-FMM mission of processes where the robot of the last CA-FMM leg loses the
+    paths of the robot of priority 0 by the transport's test hook ``hook`` (DROP_ENV or
+    MISS_ENV): (scenario, that robot, the base station's exit, the robots', the log)."""
+    scn_path = _write_scenario(tmp_path / "s.yaml", *FAULT_SCN, layout=FAULT_LAYOUT)
+    scn = load_scenario(scn_path)
+    src, dst = _chain(scn, "ca-fmm")
+    env = dict(os.environ, **{hook: f"fleet/*/robot/{src}/path"})
+    with _mission(tmp_path, scn_path, len(scn.robots), algorithm="ca-fmm", robot_extra=("--peer-wait", peer_wait), robot_env={dst: env}) as m:
+        code = m["base"].wait(timeout=120)
+        robots = [p.wait(timeout=30) for p in m["robots"]]
+    return scn, dst, code, robots, m["log"]
+
+
+@pytest.mark.slow
+def test_a_robot_that_missed_a_path_asks_its_peers_and_plans_the_offline_leg(tmp_path, capfd):
+    """Real processes: the robot of the last CA-FMM leg misses every path sample of the
+    robot of priority 0 (the transport's test hook: as if they were put before it
+    subscribed, a late join or a restart mid-round). Its leg waits half a second, it
+    queries its peers (robot_agent.catchup), gets the path from that robot, and plans
+    the offline planner's leg: no bounded wait, no line saying it planned without it."""
+    scn, dst, code, robots, log_path = _mission_losing_paths(tmp_path, MISS_ENV, "30")
+    err = capfd.readouterr().err
+    off = plan(problem_of(scn, build_grid(scn.map)), "ca-fmm")
+    assert code == 0 and robots == [0] * len(robots), (code, robots, err[-3000:])
+    assert f"{dst}: the transport's test hook dropped" in err  # it did miss the samples
+    assert "waited" not in err, err[-3000:]
+    paths = [msg.obj for msg in read_log(log_path).messages if msg.topic.endswith(f"/robot/{dst}/path") and msg.obj["seq"] == 0]
+    want = off.robots[int(dst[1:])].legs
+    assert sorted(p["leg"] for p in paths) == list(range(len(want))), paths
+    for p in paths:
+        got = np.array([[q["position"]["x"], q["position"]["y"]] for q in p["poses"]])
+        assert np.array_equal(got, np.asarray(want[p["leg"]].path)), p["leg"]
+
+
 @pytest.mark.slow
 def test_a_path_dropped_by_the_transport_hook_gives_a_bounded_wait(tmp_path, capfd):
     """Real processes: the robot of the last CA-FMM leg drops every path of the robot
-    of priority 0 (the transport's test hook); it waits --peer-wait (3 s) past the last
-    path it heard, plans from the paths it has, says so on stderr, and the mission ends."""
-    scn_path = _write_scenario(tmp_path / "s.yaml", *FAULT_SCN, layout=FAULT_LAYOUT)
-    from fleet.scenario import load_scenario
-
-    scn = load_scenario(scn_path)
-    src, dst = _chain(scn, "ca-fmm")
-    env = dict(os.environ, **{DROP_ENV: f"fleet/*/robot/{src}/path"})
-    with _mission(tmp_path, scn_path, len(scn.robots), algorithm="ca-fmm", robot_extra=("--peer-wait", "3"), robot_env={dst: env}) as m:
-        code = m["base"].wait(timeout=120)
-        robots = [p.wait(timeout=30) for p in m["robots"]]
-        log_path = m["log"]
+    of priority 0 (the transport's test hook; its catch-up query gets no answer from that
+    robot either); it waits --peer-wait (3 s) past the last path it heard, plans from
+    the paths it has, says so on stderr, and the mission ends."""
+    _, dst, code, robots, log_path = _mission_losing_paths(tmp_path, DROP_ENV, "3")
     err = capfd.readouterr().err
     assert code in (0, 5) and robots == [0] * len(robots), (code, robots, err[-3000:])
     said = [line for line in err.splitlines() if line.startswith(f"{dst}: plan 0: waited")]
