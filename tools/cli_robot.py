@@ -87,7 +87,8 @@ def add_robot_command(sub) -> None:
                     "for it to take over after the base station is lost, holding still (the clock stops meanwhile); past that, or "
                     "with no standby, the robot does what --recover and --base-timeout say (default 10)")
     rb.add_argument("--peer-wait", type=float, default=5.0, metavar="S", help="seconds without a new path from a peer that a "
-                    "CA-FMM leg waits for the paths of the peers' legs planned before it (the plan's priority order); past "
+                    "CA-FMM leg waits for the paths of the peers' legs planned before it (the plan's priority order; after 0.5 s "
+                    "(half of S if less) it asks the peers for the paths it lacks, once a plan); past "
                     "that it is planned from the paths it has, and the robot says so on stderr (default 5)")
     add_transport_options(rb, "Zenoh endpoint to listen on (default tcp/127.0.0.1:<any>)", "Zenoh endpoint of the base station or router, e.g. tcp/HOST:7447")
     add_ros2_options(rb, "this robot's pose, paths and RSS")
