@@ -20,3 +20,16 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE") or ("ci" if os.enviro
 # this process, so the repository root goes on the children's PYTHONPATH too.
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 os.environ["PYTHONPATH"] = os.pathsep.join([_ROOT, *(p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p and p != _ROOT)])
+
+
+def pytest_collection_modifyitems(config, items):
+    """Modules with slow tests (the missions of processes) first, those with the most
+    slow tests first, each module's tests together and in their order: on several
+    xdist workers the long missions start early and the run ends on short tests, not
+    on one long mission that started last."""
+    slow: dict[str, int] = {}
+    for it in items:
+        if it.get_closest_marker("slow") is not None:
+            slow[it.nodeid.split("::")[0]] = slow.get(it.nodeid.split("::")[0], 0) + 1
+    first = {m: k for k, m in enumerate(dict.fromkeys(it.nodeid.split("::")[0] for it in items))}
+    items.sort(key=lambda it: (-slow.get(it.nodeid.split("::")[0], 0), first[it.nodeid.split("::")[0]]))
