@@ -154,19 +154,14 @@ class Bus:
         """Queue every sample on ``key_expr``; ``remote_only``: not this session's own puts."""
         q = self.inbox
 
-        drop = self.miss_patterns
-
         def cb(sample):
             # No Zenoh calls and no blocking here: copy out and queue.
             key = str(sample.key_expr)
-            if drop and any(fnmatch.fnmatchcase(key, p) for p in drop):
-                self.dropped_by_hook += 1
+            if self._hooked(key, self.miss_patterns):
                 return
             q.put(Inbound("put", key, sample.payload.to_bytes(), time.time_ns()))
 
         if remote_only:
-            import zenoh
-
             self._decls.append(self._session.declare_subscriber(key_expr, cb, allowed_origin=zenoh.Locality.REMOTE))
         else:
             self._decls.append(self._session.declare_subscriber(key_expr, cb))
@@ -223,11 +218,17 @@ class Bus:
             if reply.ok is None:
                 continue
             key = str(reply.ok.key_expr)
-            if self.drop_patterns and any(fnmatch.fnmatchcase(key, p) for p in self.drop_patterns):
-                self.dropped_by_hook += 1
+            if self._hooked(key, self.drop_patterns):
                 continue
             out.append((key, reply.ok.payload.to_bytes()))
         return out
+
+    def _hooked(self, key: str, patterns: tuple[str, ...]) -> bool:
+        """The test hook drops what arrives on ``key`` (counted): it matches a pattern."""
+        if patterns and any(fnmatch.fnmatchcase(key, p) for p in patterns):
+            self.dropped_by_hook += 1
+            return True
+        return False
 
     def get(self, timeout: float) -> Inbound | None:
         try:

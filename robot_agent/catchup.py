@@ -31,6 +31,7 @@ class PeerWait:
 
     def __init__(self, limit: float) -> None:
         self.limit = limit
+        self.ask_after = min(QUERY_AFTER, limit / 2)  # [s] of the wait before it asks
         self.since: float | None = None
         self.asked = -1
         self.mine: dict[int, bytes] = {}
@@ -53,7 +54,7 @@ class PeerWait:
 
     def ask(self, seq: int, lacks: list[int], now: float) -> bool:
         """Time to query the peers for the paths of plan ``seq`` (it ``lacks`` some): once a plan."""
-        if self.since is None or not lacks or seq <= self.asked or now - self.since < min(QUERY_AFTER, self.limit / 2):
+        if self.since is None or not lacks or seq <= self.asked or now - self.since < self.ask_after:
             return False
         self.asked = seq
         return True
@@ -63,8 +64,8 @@ class PeerWait:
         if self.since is None:
             return wait
         due = [self.since + self.limit - now + 1e-3]
-        if now - self.since < min(QUERY_AFTER, self.limit / 2):
-            due.append(self.since + min(QUERY_AFTER, self.limit / 2) - now + 1e-3)
+        if now - self.since < self.ask_after:
+            due.append(self.since + self.ask_after - now + 1e-3)
         return max(0.0, min([wait, *due]))
 
     def sent(self, seq: int, leg: int, payload: bytes) -> None:

@@ -14,7 +14,7 @@ from fleet.fencing import BASE_KINDS, Fence
 from fleet.interrupt import StopSignals
 from fleet.messages import STANDBY, MessageError, decode, encode, key_for, parse_key, schema_for_kind
 from fleet.ros2.rmw_zenoh import Ros2Config, ros2_live
-from fleet.transport import Bus, Inbound, TransportConfig
+from fleet.transport import Bus, TransportConfig
 
 from .catchup import QUERY_TIMEOUT, PeerWait
 from .gate import StartGate
@@ -93,9 +93,9 @@ def _fetch_scenario(bus: Bus, agent: RobotAgent, stop: StopSignals, deadline: fl
     return True
 
 
-def _catch_up(bus: Bus, mission: str, heard, feed) -> int:
-    """Ask the peers for the paths of their latest plans (robot_agent.catchup): the legs
-    not ``heard`` go to ``feed`` as samples would; the count of invalid replies."""
+def _catch_up(bus: Bus, mission: str, heard, on_path) -> int:
+    """Ask the peers for the paths of their latest plans (robot_agent.catchup): each leg
+    not ``heard`` goes, decoded, to ``on_path(sender, path)``; the count of invalid replies."""
     invalid = 0
     for key, payload in bus.query_all(f"fleet/{mission}/robot/*/path", timeout=QUERY_TIMEOUT):
         try:
@@ -104,7 +104,7 @@ def _catch_up(bus: Bus, mission: str, heard, feed) -> int:
             invalid += 1
             continue
         if (int(m["seq"]), int(m["priority"])) not in heard:
-            feed(Inbound("put", key, payload, time.time_ns()))
+            on_path(parse_key(key)[2], m)
     return invalid
 
 
@@ -241,7 +241,7 @@ class RobotProcess:
         cfg, me, agent = self.cfg, self.me, self.agent
         self.peers.update(agent.waiting, now)
         if self.peers.ask(agent.seq, agent.missing(), now):
-            self.invalid += _catch_up(self.bus, self.mission, agent.heard, self._on_item)
+            self.invalid += _catch_up(self.bus, self.mission, agent.heard, lambda who, m: self._on_decoded("path", who, m))
         if agent.waiting and self.peers.over(now):
             self.publish(agent.stop_waiting(self.peers.waited(now)))  # and says so (its notes)
             self.say()
@@ -285,6 +285,10 @@ class RobotProcess:
         except MessageError:
             self.invalid += 1  # counted and dropped, never a crash
             return None
+        return self._on_decoded(kind, who, msg)
+
+    def _on_decoded(self, kind: str, who: str | None, msg: dict) -> int | None:
+        """A valid message: the fence's terms, then what it means (or counted and dropped)."""
         if kind in BASE_KINDS:
             if not self.fence.admit(msg):
                 if self.fence.stale == 1:

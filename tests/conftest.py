@@ -7,6 +7,7 @@ chooses either."""
 
 from __future__ import annotations
 
+import collections
 import os
 
 from hypothesis import settings
@@ -27,9 +28,10 @@ def pytest_collection_modifyitems(config, items):
     slow tests first, each module's tests together and in their order: on several
     xdist workers the long missions start early and the run ends on short tests, not
     on one long mission that started last."""
-    slow: dict[str, int] = {}
-    for it in items:
-        if it.get_closest_marker("slow") is not None:
-            slow[it.nodeid.split("::")[0]] = slow.get(it.nodeid.split("::")[0], 0) + 1
-    first = {m: k for k, m in enumerate(dict.fromkeys(it.nodeid.split("::")[0] for it in items))}
-    items.sort(key=lambda it: (-slow.get(it.nodeid.split("::")[0], 0), first[it.nodeid.split("::")[0]]))
+
+    def module(it) -> str:
+        return it.nodeid.split("::")[0]
+
+    slow = collections.Counter(module(it) for it in items if it.get_closest_marker("slow") is not None)
+    first = {m: k for k, m in enumerate(dict.fromkeys(module(it) for it in items))}
+    items.sort(key=lambda it: (-slow[module(it)], first[module(it)]))

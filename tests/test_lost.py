@@ -47,13 +47,18 @@ KILL_SLACK_S = 1.0
 PACE_RANGE = (8.0, 20.0)
 
 
-def _pace(scn, algorithm: str, t_kill: float, goals=None, robots=None) -> str:
-    """--pace for a kill at ``t_kill`` before the first visit of one of ``goals``, or by one
-    of ``robots`` (default any visit)."""
+def _first_visit(scn, algorithm: str, robots=None) -> float:
+    """The first visit [s] of the offline plan, by one of ``robots`` (default any)."""
     plan = run_mission(scn, algorithm).parts[0].plan
-    first = min(v.time for v in simulate(plan, scn.speed).visits if (goals is None or v.goal in goals) and (robots is None or v.robot in robots))
+    return min(v.time for v in simulate(plan, scn.speed).visits if robots is None or v.robot in robots)
+
+
+def _pace(first: float, t_kill: float) -> str:
+    """--pace for a kill at ``t_kill`` before a visit at ``first`` [s]."""
     assert first - t_kill >= PACE_RANGE[0] * KILL_SLACK_S / 2, f"kill at {t_kill} s, first visit at {first:.1f} s: under half a wall second at pace 8"
     return f"{min(max((first - t_kill) / KILL_SLACK_S, PACE_RANGE[0]), PACE_RANGE[1]):g}"
+
+
 TWO_SCN = (5, 0)  # 5 goals, 5 robots; dpa-fmm puts a robot at a relay that deeper goals hang from (see _relay_victim)
 
 
@@ -150,7 +155,7 @@ def test_kill_before_the_first_visit_completes_with_the_robots_left(tmp_path, sc
     fmm, ca-fmm, dp-fmm and dpa-fmm as processes, multi-host, in tests/test_netns.py
     (kill-early, cut-early)."""
     scn = random_office(*FAULT_SCN, layout=FAULT_LAYOUT)
-    with _mission(tmp_path, scenarios["fault"], len(scn.robots), algorithm, base_extra=("--pace", _pace(scn, algorithm, 1.0))) as m:
+    with _mission(tmp_path, scenarios["fault"], len(scn.robots), algorithm, base_extra=("--pace", _pace(_first_visit(scn, algorithm), 1.0))) as m:
         code, others = _kill_and_finish(m, [1], 1.0)
     out = capfd.readouterr().out
     assert code == EXIT_OK, out
@@ -164,7 +169,7 @@ def test_kill_before_the_first_visit_completes_with_the_robots_left(tmp_path, sc
 @pytest.mark.slow
 def test_two_robots_killed_at_once(tmp_path, scenarios):
     scn = random_office(*TWO_SCN, layout=FAULT_LAYOUT)
-    with _mission(tmp_path, scenarios["two"], len(scn.robots), "dp-fmm", base_extra=("--pace", _pace(scn, "dp-fmm", 1.0, robots=(0, 1)))) as m:
+    with _mission(tmp_path, scenarios["two"], len(scn.robots), "dp-fmm", base_extra=("--pace", _pace(_first_visit(scn, "dp-fmm", robots=(0, 1)), 1.0))) as m:
         code, others = _kill_and_finish(m, [0, 1], 1.0)
     assert code == EXIT_OK
     assert others == [0, 0, 0]
@@ -174,7 +179,7 @@ def test_two_robots_killed_at_once(tmp_path, scenarios):
 
 def _relay_victim(scn):
     """From the offline dpa-fmm plan of ``scn``: (robot, kill time, relay position, goals
-    that hang from the relay) for a robot that ends at a relay of the tree (a leg of kind
+    that hang from the relay, the first visit of those goals) for a robot that ends at a relay of the tree (a leg of kind
     'relay' to a point of ``plan.relays``) with goals below that relay node
     (``plan.tree_parent``), and visits nothing itself before the kill. The kill comes
     once it stands there, at least 8 simulated s before the first of those goals is
@@ -209,7 +214,7 @@ def _relay_victim(scn):
         t_kill = float(np.ceil(t_there)) + 2.0
         if t_deep - t_kill < 8.0 or any(t <= t_kill for _, t in own):
             continue
-        return ri, t_kill, np.asarray(at, float), deep
+        return ri, t_kill, np.asarray(at, float), deep, t_deep
     return None
 
 
@@ -221,8 +226,8 @@ def test_the_robot_holding_a_relay_is_killed(tmp_path, scenarios):
     scn = random_office(*TWO_SCN, layout=FAULT_LAYOUT)
     found = _relay_victim(scn)
     assert found is not None, f"TWO_SCN {TWO_SCN}: the dpa-fmm plan has no robot at a relay with goals below it (choose another office)"
-    v, t_kill, relay_at, deep = found
-    with _mission(tmp_path, scenarios["two"], len(scn.robots), "dpa-fmm", base_extra=("--pace", _pace(scn, "dpa-fmm", t_kill, deep))) as m:
+    v, t_kill, relay_at, deep, t_deep = found
+    with _mission(tmp_path, scenarios["two"], len(scn.robots), "dpa-fmm", base_extra=("--pace", _pace(t_deep, t_kill))) as m:
         code, others = _kill_and_finish(m, [v], t_kill)
     assert code == EXIT_OK
     assert others == [0] * (len(scn.robots) - 1)
@@ -240,7 +245,7 @@ def test_the_robot_holding_a_relay_is_killed(tmp_path, scenarios):
 def test_every_robot_killed_exits_goals_unvisited(tmp_path, scenarios, capfd):
     """Nothing left to serve the goals: exit 5, the output and the log name them."""
     scn = random_office(*FAULT_SCN, layout=FAULT_LAYOUT)
-    with _mission(tmp_path, scenarios["fault"], len(scn.robots), "fmm", base_extra=("--pace", _pace(scn, "fmm", 1.0))) as m:
+    with _mission(tmp_path, scenarios["fault"], len(scn.robots), "fmm", base_extra=("--pace", _pace(_first_visit(scn, "fmm"), 1.0))) as m:
         m["watch"].wait_sim_time(1.0, timeout=60, alive=m["procs"])
         for p in m["robots"]:
             p.kill()
