@@ -20,11 +20,11 @@ import numpy as np
 
 from .errors import ScenarioError, key_name
 from .files import read_yaml_file
-from .grid import Grid, Material, free_components, rasterize_walls
+from .grid import Grid, Material, free_components
 from .mapimage import downsample, load_ros_map
 from .messages import wall_message  # the one wall <-> message conversion (wall_to_obj writes non-default walls as messages do)
 from .signal import SignalParams, signal_from_mapping
-from .walls import DEFAULT_THICKNESS, Wall, WallSet
+from .walls import DEFAULT_THICKNESS, Wall, WallSet, rasterize_bodies
 
 __all__ = [
     "Wall",
@@ -288,10 +288,12 @@ def build_grid(mp: MapSpec, extra_walls: Iterable[Wall] = ()) -> Grid:
     ws = wall_set(tuple(mp.walls) + tuple(extra_walls))
     if mp.occupancy is not None:
         material = np.where(mp.occupancy, Material.CONCRETE, Material.FREE).astype(np.uint8)
-        rasterize_walls(material, mp.resolution, mp.origin, ws.segments, ws.materials, ws.thickness)
+        rasterize_bodies(material, mp.resolution, mp.origin, ws)
         return Grid(material, mp.resolution, (mp.origin[0], mp.origin[1]))
     material = np.zeros((ny, nx), dtype=np.uint8)
-    rasterize_walls(material, mp.resolution, mp.origin, ws.segments, ws.materials, ws.thickness)
+    # The raster is burnt from the grid's own WallSet: its bodies and overlaps, computed
+    # once and cached on it, serve the signal model's wall crossings too.
+    rasterize_bodies(material, mp.resolution, mp.origin, ws)
     return Grid(material, mp.resolution, (mp.origin[0], mp.origin[1]), ws)
 
 
