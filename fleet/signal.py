@@ -36,6 +36,8 @@ __all__ = [
     "rss",
     "linked",
     "rss_field",
+    "field_wall_counts",
+    "rss_from_counts",
     "measure_rss",
     "los_range",
     "max_link_range",
@@ -361,16 +363,37 @@ def rss_field(grid: Grid, params: SignalParams, tx: ArrayLike) -> np.ndarray:
     :func:`rss` / :func:`linked`.
     """
     tx = np.asarray(tx, dtype=float)
+    if grid.vector is not None:
+        return rss_from_counts(grid, params, tx, *field_wall_counts(grid, tx))
+    return _raster_field(grid, params, tx)
+
+
+def _centres(grid: Grid) -> tuple[np.ndarray, np.ndarray]:
     ny, nx = grid.shape
     r = grid.resolution
     x0, y0 = grid.origin
-    if grid.vector is not None:
-        xs = x0 + (np.arange(nx) + 0.5) * r
-        ys = y0 + (np.arange(ny) + 0.5) * r
-        nc, ng = field_crossings(grid.vector, tx, xs, ys, (Material.CONCRETE, Material.GLASS))
-        d = np.hypot(xs[None, :] - tx[0], ys[:, None] - tx[1])
-        return params.tx_power_dbm - _loss(d, nc, ng, params)
-    return _raster_field(grid, params, tx)
+    return x0 + (np.arange(nx) + 0.5) * r, y0 + (np.arange(ny) + 0.5) * r
+
+
+def field_wall_counts(grid: Grid, tx: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """The concrete and the glass walls crossed from ``tx`` (2,) [m] to every cell centre
+    of a grid with vector walls: two (ny, nx) int64 arrays, the costly part of
+    :func:`rss_field` (:func:`fleet.walls.field_crossings`), which
+    :func:`rss_from_counts` turns into the field."""
+    if grid.vector is None:
+        raise ValueError("wall counts need a grid with vector walls (an image map has none)")
+    xs, ys = _centres(grid)
+    nc, ng = field_crossings(grid.vector, np.asarray(tx, dtype=float), xs, ys, (Material.CONCRETE, Material.GLASS))
+    return nc, ng
+
+
+def rss_from_counts(grid: Grid, params: SignalParams, tx: ArrayLike, n_concrete: np.ndarray, n_glass: np.ndarray) -> np.ndarray:
+    """:func:`rss_field` of a grid with vector walls from its :func:`field_wall_counts`,
+    bit for bit (the same operations on the same numbers): eq. 1 at every cell centre."""
+    tx = np.asarray(tx, dtype=float)
+    xs, ys = _centres(grid)
+    d = np.hypot(xs[None, :] - tx[0], ys[:, None] - tx[1])
+    return params.tx_power_dbm - _loss(d, n_concrete, n_glass, params)
 
 
 def _raster_field(grid: Grid, params: SignalParams, tx: np.ndarray) -> np.ndarray:
