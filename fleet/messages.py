@@ -13,6 +13,7 @@ the mission's key space (docs/contracts.md, "Zenoh key space and messages")::
     fleet/<mission>/robot/<robot>/rss       fleet.RssReport
     fleet/<mission>/robot/<robot>/obstacle  fleet.Obstacle
     fleet/<mission>/robot/<robot>/log       foxglove.Log     (how it planned: waits, revisions)
+    fleet/<mission>/robot/<robot>/coverage  fleet.Coverage   (the coverage fields its legs add)
     fleet/<mission>/alive/<robot|base>      liveliness token, no payload
 
 The schemas are JSON Schema draft-07 and are what the MCAP log stores
@@ -114,7 +115,7 @@ _NAME_PATTERN = r"^[A-Za-z0-9_-]{1,64}(?![\s\S])"
 _ROBOT_PATTERN = r"^(?!base(?![\s\S]))[A-Za-z0-9_-]{1,64}(?![\s\S])"
 
 _BASE_KINDS = ("clock", "event", "scenario", "refit")
-_ROBOT_KINDS = ("path", "pose", "rss", "obstacle", "log")
+_ROBOT_KINDS = ("path", "pose", "rss", "obstacle", "log", "coverage")
 KINDS = ("plan",) + _BASE_KINDS + _ROBOT_KINDS + ("alive",)
 """Every kind of key :func:`key_for` builds."""
 
@@ -209,6 +210,7 @@ _KIND_SCHEMA = {
     "obstacle": "fleet.Obstacle",
     "refit": "fleet.Refit",
     "log": "foxglove.Log",
+    "coverage": "fleet.Coverage",
 }
 
 
@@ -499,6 +501,30 @@ _BODIES: dict[str, tuple[str, dict[str, Any]]] = {
             },
             required=["mission", "sim_time", "seq", "samples", "samples_los", "samples_nlos", "samples_total", "params", "prior",
                       "stderr", "fitted", "rmse", "notes", "legs_checked", "legs_broken", "replan", "detail"],
+        ),
+    ),
+    "fleet.Coverage": (
+        "Coverage fields one robot solved for a leg it planned (CA-FMM's speed map, paper eq. 3), for its peers to take "
+        "instead of solving them: for each source, the concrete and the glass walls crossed from it to every cell centre of "
+        "the coverage grid (shape: rows, columns), each the base64 of the zlib stream of a row-major little-endian uint16 "
+        "array; the receiver evaluates eq. 1 on them with its own model. map names the grid "
+        "(fleet.planning.common.FieldCache.coverage_id).",
+        _obj(
+            {
+                "mission": _MISSION,
+                "robot": _ROBOT,
+                "seq": _COUNT,
+                "leg": _INDEX,
+                "priority": _INDEX,
+                "sim_time": _TIME,
+                "map": {"type": "string", "pattern": "^[0-9a-f]{16}(?![\\s\\S])", "maxLength": 16},
+                "shape": {"type": "array", "items": {"type": "integer", "minimum": 1, "maximum": 100_000}, "minItems": 2, "maxItems": 2},
+                "fields": _array(
+                    _obj({"source": _POINT, "concrete": {"type": "string", "maxLength": 4_000_000},
+                          "glass": {"type": "string", "maxLength": 4_000_000}}),
+                    1000,
+                ),
+            }
         ),
     ),
     "foxglove.Log": (
@@ -807,6 +833,24 @@ class _SLog(_Closed):
     sim_time: _STime | UnsetType = UNSET
 
 
+class _SCoverageField(_Closed):
+    source: _SPoint
+    concrete: Annotated[str, Meta(max_length=4_000_000)]
+    glass: Annotated[str, Meta(max_length=4_000_000)]
+
+
+class _SCoverage(_Closed):
+    mission: _SMission
+    robot: _SRobot
+    seq: _SCount
+    leg: _SIndex
+    priority: _SIndex
+    sim_time: _STime
+    map: Annotated[str, Meta(max_length=16, pattern="^[0-9a-f]{16}(?![\\s\\S])")]
+    shape: tuple[Annotated[int, Meta(ge=1, le=100_000)], Annotated[int, Meta(ge=1, le=100_000)]]
+    fields: Annotated[tuple[_SCoverageField, ...], Meta(max_length=1000)]
+
+
 STRUCTS: Mapping[str, type[msgspec.Struct]] = MappingProxyType({
     "fleet.Plan": _SPlan,
     "fleet.Clock": _SClock,
@@ -818,6 +862,7 @@ STRUCTS: Mapping[str, type[msgspec.Struct]] = MappingProxyType({
     "fleet.Scenario": _SScenario,
     "fleet.Refit": _SRefit,
     "foxglove.Log": _SLog,
+    "fleet.Coverage": _SCoverage,
 })
 """Schema name -> the msgspec Struct that validates its messages (the schema's fields,
 types and bounds; a test checks them against :data:`MESSAGE_TYPES`)."""

@@ -81,6 +81,10 @@ class LoopbackBus:
                 for name, agent in list(self.agents.items()):
                     if name != who and not self.drops(name, msg):
                         self.from_robot(name, agent.on_peer_path(msg))
+            elif kind == "coverage":  # (never lost here: without it a robot solves the fields itself)
+                for name, agent in list(self.agents.items()):
+                    if name != who:
+                        agent.on_peer_coverage(msg)
             elif kind == "pose":
                 self.from_base(self.base.on_pose(rec))
             elif kind == "obstacle":

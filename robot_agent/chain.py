@@ -5,8 +5,10 @@ From its plan (tasks: targets, departure times, each leg's planning priority and
 it computes each leg's path itself, CA-FMM or FMM, and publishes it. A CA-FMM leg is
 planned once the paths of every leg before it in the plan's priority order have come
 from the peers (Alg. 1): the speed map is the coverage of the base station and of those
-paths by :func:`fleet.planning.common.leg_coverage`, the offline planners' own rule. The
-process bounds the wait; past it the leg is planned from the paths it has, and its log
+paths by :func:`fleet.planning.common.leg_coverage`, the offline planners' own rule; its
+fields come from the peers that planned those legs where they sent them (a
+``coverage`` message before each path, :mod:`fleet_robot_agent.coverage`), else it
+solves them. The process bounds the wait; past it the leg is planned from the paths it has, and its log
 says so (a ``log`` message: the mission's log and stderr). A peer's leg that comes after
 it planned without it makes it replan its legs after it; a changed leg starts one
 revision pass per plan round in every robot (:mod:`fleet_robot_agent.plan_round`).
@@ -22,6 +24,7 @@ import numpy as np
 from fleet.messages import PathMsg, PlanMsg, Pose3D, Timestamp
 from fleet.planning.common import Planner, leg_coverage, peer_leg
 
+from . import coverage
 from .motion import Motion
 from .plan_round import PlanRound
 from .world import AgentMap
@@ -46,6 +49,7 @@ class PeerPathChain:
         self.heard: dict = {}
         self.planner: Planner = amap.first_planner()
         self.revisions = 0
+        self.inbox = coverage.CoverageInbox()  # the peers' coverage fields (robot_agent/coverage.py)
 
     def on_plan(self, plan: PlanMsg, t0: float) -> list[tuple[str, dict]]:
         """A new plan from ``t0`` [s]: its legs planned as far as the peers' paths allow."""
@@ -53,6 +57,7 @@ class PeerPathChain:
         self.round = PlanRound(plan, t0)
         self.motion.new_plan()
         self.planner = pl = self.map.planner()
+        self.inbox.on_plan(pl)
         # (swept on this plan's map: the paths of this plan that came before it)
         self.heard = {key: peer_leg(pl, leg.robot, leg.priority, leg.path) for key, leg in self.heard.items() if key[0] >= self.seq}
         return self._advance()
@@ -149,7 +154,7 @@ class PeerPathChain:
             k = len(rd.legs)
             path, used = self._leg_path(k)
             rd.legs[k], rd.used[k], rd.lacked[k] = path, used, set(lack)
-            out.append(("path", self._path_msg(k, float(legs[k].depart), path, rd.t0)))
+            out += self._leg_out(k, float(legs[k].depart), path, rd.t0)
         self._set_rows()
         return out + self._pass_advance()
 
@@ -169,7 +174,7 @@ class PeerPathChain:
             if leg.planner == "ca-fmm" and self._begins()[k] >= self.motion.last_t - 1e-9 and self._replan(k):
                 changed = True
                 out.append(self._note(f"{self.robot}: plan {self.seq}: leg {k} replanned in the revision pass from priority {ps.start}: its coverage changed"))
-            out.append(("path", self._path_msg(k, float(leg.depart), rd.legs[k], max(self.motion.last_t, rd.t0))))
+            out += self._leg_out(k, float(leg.depart), rd.legs[k], max(self.motion.last_t, rd.t0))
         if changed:
             self._set_rows()
         return out
@@ -206,7 +211,7 @@ class PeerPathChain:
                 self._set_rows()
                 note = self._note(f"{self.robot}: plan {self.seq}: leg {k} replanned: the peer's leg of priority {p} came after it was planned; "
                                   f"a revision pass from priority {leg.priority} follows")
-                return [note, ("path", self._path_msg(k, float(leg.depart), path, max(self.motion.last_t, rd.t0)))] + self._pass_advance()
+                return [note] + self._leg_out(k, float(leg.depart), path, max(self.motion.last_t, rd.t0)) + self._pass_advance()
             return []
         if any(l.priority > p for l in rd.plan.legs):
             rd.start_pass(p)
@@ -236,6 +241,29 @@ class PeerPathChain:
     def _set_rows(self) -> None:
         rd = self.round
         self.motion.follow(rd.start, rd.trajectory_legs(), self.map.scenario.speed, rd.t0)
+
+    def on_peer_coverage(self, msg: dict) -> int:
+        """A peer's ``fleet.Coverage``: its fields taken into this plan's cache (or held
+        for the plan of their map); ValueError for fields that fit no cache."""
+        try:
+            return self.inbox.on_message(self.planner, msg)
+        except ValueError:
+            self.dropped["coverage"] += 1
+            raise
+
+    def _leg_out(self, k: int, depart: float, path: np.ndarray, t: float) -> list[tuple[str, dict]]:
+        """Leg ``k``'s path message, after the coverage fields it adds that the team
+        lacks (robot_agent/coverage.py; sent first, so a peer has them with the path)."""
+        plan, out = self.round.plan, []
+        if plan.algorithm != "fmm":
+            relays = plan.algorithm == "ca-fmm" or any(leg.kind == "relay" for leg in plan.legs)
+            fields = coverage.share(self.planner, path, self.map.base, swept=relays, end=plan.algorithm != "ca-fmm")
+            head = {"mission": self.mission, "robot": self.robot, "seq": self.seq, "leg": k,
+                    "priority": int(plan.legs[k].priority), "sim_time": t}
+            msg = coverage.message(self.planner, fields, head)
+            if msg is not None:
+                out.append(("coverage", msg))
+        return out + [("path", self._path_msg(k, depart, path, t))]
 
     def _path_msg(self, k: int, depart: float, path: np.ndarray, t: float) -> dict:
         return PathMsg(

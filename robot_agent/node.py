@@ -246,6 +246,10 @@ class RobotAgent:
             return []  # (a peer that is gone)
         return self.chain.on_peer_path(m, path) + self._release()
 
+    def on_peer_coverage(self, msg: Mapping) -> int:
+        """A peer's ``fleet.Coverage`` (robot_agent/coverage.py): the fields taken."""
+        return 0 if msg["robot"] == self.cfg.robot or self.chain is None else self.chain.on_peer_coverage(dict(msg))
+
     def on_peer_gone(self, robot: str) -> None:
         self.peer_tracks.on_gone(robot)
 

@@ -189,10 +189,7 @@ class RobotProcess:
         agent = self.agent = RobotAgent(AgentConfig(me, mission, cfg.seed, recover=cfg.recover))
         pfx = f"fleet/{mission}/"
         bus.subscribe(pfx + "base/**")
-        # Peers' paths (where they are, for the RSS reports) and obstacle reports only:
-        # every robot decoding every peer's pose and RSS report would cost N^2 a tick.
-        bus.subscribe(pfx + "robot/*/path")
-        bus.subscribe(pfx + "robot/*/obstacle")
+        _subscribe_peers(bus, pfx)
         bus.watch_liveliness(pfx + "alive/*")
         bus.queryable_all(key_for(mission, "path", me), self.peers.answer)  # for a peer that missed them
         if not _fetch_scenario(bus, agent, self.stop, deadline):
@@ -372,9 +369,19 @@ class RobotProcess:
             # The bound is on silence: the planning before it is a chain (robot k
             # waits for k - 1, which waited for k - 2, ...), so each path restarts it.
             self.peers.restart(agent.waiting, time.monotonic())
+        elif kind == "coverage" and who != me:
+            agent.on_peer_coverage(msg)
         elif kind == "obstacle":
             agent.on_obstacle(msg)
         return None
+
+
+def _subscribe_peers(bus, pfx: str) -> None:
+    """Peers' paths (where they are, for the RSS reports), coverage fields (taken, not
+    solved: robot_agent/coverage.py) and obstacle reports only: every robot decoding
+    every peer's pose and RSS report would cost N^2 a tick."""
+    for kind in ("path", "coverage", "obstacle"):
+        bus.subscribe(pfx + f"robot/*/{kind}")
 
 
 def run(cfg: RobotConfig) -> int:

@@ -23,6 +23,7 @@ import tempfile
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from hypothesis import HealthCheck, Phase, example, given, settings
@@ -307,6 +308,8 @@ def examples(mission: str, robot: str) -> dict[str, dict]:
         "rss": {"mission": mission, "robot": robot, "tick": 25, "sim_time": 12.5, "position": [35.0, 24.0],
                 "measurements": [{"peer": "base", "position": [35.0, 25.0], "rss_dbm": -48.2}, {"peer": "r1", "position": [10.0, 5.0], "rss_dbm": -77.9}]},
         "obstacle": {"mission": mission, "robot": robot, "sim_time": 30.0, "walls": [{"from": [30.0, 20.0], "to": [30.0, 30.0], "material": "concrete"}]},
+        "coverage": {"mission": mission, "robot": robot, "seq": 2, "leg": 0, "priority": 4, "sim_time": 12.5, "map": "0123456789abcdef", "shape": [2, 3],
+                     "fields": [{"source": [34.5, 24.5], "concrete": "eJxjYGAEQhBgYgAAACIABQ==", "glass": "eJxjYEAAAAAMAAE="}]},
         "scenario": {"mission": mission, "sim_time": 0.0, "scenario": {"version": 1, "name": "a", "map": {"width": 70.0, "height": 50.0, "resolution": 0.25},
                                                                      "base_station": [35.0, 25.0], "goals": [[5.0, 45.0]]},
                      "signal": {"tx_power_dbm": 0.0, "l0_db": 44.0, "n_los": 1.7, "n_nlos": 1.4, "wall_db": 10.0, "glass_db": 2.5, "sigma2_los": 3.45, "sigma2_nlos": 3.25, "gamma_dbm": -70.0},
@@ -314,8 +317,8 @@ def examples(mission: str, robot: str) -> dict[str, dict]:
     }
 
 
-MSG_KINDS = ("plan", "clock", "event", "scenario", "path", "pose", "rss", "obstacle")
-ROBOT_KINDS = ("plan", "path", "pose", "rss", "obstacle")
+MSG_KINDS = ("plan", "clock", "event", "scenario", "path", "pose", "rss", "obstacle", "coverage")
+ROBOT_KINDS = ("plan", "path", "pose", "rss", "obstacle", "coverage")
 MISSIONS = (MISSION, LONG, "m", "0")
 ROBOTS = ("r3", "r0", "R" * 64, "base_", "Base", "x-y_z")
 
@@ -587,6 +590,43 @@ def clock_msg():
     )
 
 
+@st.composite
+def coverage_msg(draw, agent, robot):
+    """A fleet.Coverage for ``agent``'s map (or another), of real wall counts of it
+    mutated: cut or padded streams, too many or too few counts, more walls than the map
+    has, junk text, wrong shapes."""
+    import base64
+    import zlib
+
+    from fleet_robot_agent import coverage
+
+    pl = agent.chain.planner
+    src = (round(draw(IN_MAP), 3), round(draw(IN_MAP), 3))
+    pl.coverage_field(src)
+    msg = coverage.message(pl, [(src, pl.cache.counts[src])],
+                           {"mission": NODE_MISSION, "robot": robot, "seq": draw(COUNT), "leg": 0, "priority": draw(st.integers(0, 5)), "sim_time": draw(TIME)})
+    item = msg["fields"][0]
+    name = draw(st.sampled_from(["concrete", "glass"]))
+    how = draw(st.sampled_from(["as is", "map", "shape", "cut", "counts", "walls", "junk"]))
+    if how == "map":
+        msg["map"] = draw(st.sampled_from(["0" * 16, "f" * 16]))
+    elif how == "shape":
+        msg["shape"] = [draw(st.integers(1, 100)), draw(st.integers(1, 100))]
+    elif how == "cut":
+        raw = base64.b64decode(item[name])
+        item[name] = base64.b64encode(raw[: draw(st.integers(0, len(raw)))] + draw(st.binary(max_size=4))).decode()
+    elif how == "counts":
+        ny, nx = msg["shape"]
+        n = ny * nx + draw(st.sampled_from([-1, 1, 1000]))
+        item[name] = base64.b64encode(zlib.compress(np.zeros(max(n, 0), "<u2").tobytes())).decode()
+    elif how == "walls":
+        ny, nx = msg["shape"]
+        item[name] = base64.b64encode(zlib.compress(np.full(ny * nx, draw(st.integers(0, 0xFFFF)), "<u2").tobytes())).decode()
+    elif how == "junk":
+        item[name] = draw(st.text(max_size=12))
+    return msg
+
+
 AGENT_ERRORS: Counter = Counter()
 
 
@@ -609,7 +649,7 @@ def test_robot_agent_under_adversarial_messages(data):
     others = {f"r{i}" for i in range(1, len(SMALL.robots))}
     last_seq = agent.seq
     for _ in range(data.draw(st.integers(1, 8), label="steps")):
-        action = data.draw(st.sampled_from(["plan", "clock", "clock", "peer_path", "peer_path", "obstacle", "peer_gone"]), label="action")
+        action = data.draw(st.sampled_from(["plan", "clock", "clock", "peer_path", "peer_path", "obstacle", "peer_gone", "peer_coverage"]), label="action")
         CASES["robot_agent/" + action] += 1
         if action == "plan":
             msg = _checked("plan", data.draw(plan_msg("r0")), "r0")
@@ -627,6 +667,12 @@ def test_robot_agent_under_adversarial_messages(data):
             robot = data.draw(st.one_of(st.sampled_from(["r0", "r1", "r2", "r3"]), ROBOT_NAMES))
             msg = _checked("path", data.draw(path_msg(robot, max(agent.seq, 0), 0)), robot)
             _agent_call(agent.on_peer_path, msg)
+        elif action == "peer_coverage":
+            robot = data.draw(st.sampled_from(["r0", "r1", "r2", "x"]))
+            msg = data.draw(coverage_msg(agent, robot))
+            before = dict(agent.chain.planner.cache.counts)
+            if _agent_call(agent.on_peer_coverage, _checked("coverage", msg, robot)) is None:
+                assert agent.chain.planner.cache.counts == before  # refused: nothing taken
         elif action == "obstacle":
             robot = data.draw(st.sampled_from(["r1", "r2", "x"]))
             _agent_call(agent.on_obstacle, _checked("obstacle", data.draw(obstacle_msg(robot)), robot))

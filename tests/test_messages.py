@@ -96,6 +96,12 @@ def examples() -> dict[str, tuple[str | None, dict]]:
              "fitted": ["l0_db", "n_los", "n_nlos", "wall_db", "glass_db"], "rmse": 1.9, "notes": [],
              "legs_checked": 14, "legs_broken": 2, "replan": True, "detail": "refit-3"},
         ),
+        "fleet.Coverage": (
+            key_for(MISSION, "coverage", "r3"),
+            {"mission": MISSION, "robot": "r3", "seq": 2, "leg": 0, "priority": 4, "sim_time": 12.5, "map": "0123456789abcdef",
+             "shape": [2, 3],
+             "fields": [{"source": [34.5, 24.5], "concrete": "eJxjYGAEQhBgYgAAACIABQ==", "glass": "eJxjYEAAAAAMAAE="}]},
+        ),
         "foxglove.Log": (
             None,
             {"timestamp": timestamp(3.25), "level": 3, "message": "relay late", "name": "basestation",

@@ -47,7 +47,7 @@ import yaml
 
 from fleet.errors import FleetError
 from fleet.grid import Grid
-from fleet.messages import MESSAGE_VERSION, EventMsg, Leg, MessageError, ObstacleMsg, PathMsg, PlanMsg, PoseMsg, RssMsg, parse_key, stored_version, upgrade
+from fleet.messages import MESSAGE_VERSION, EventMsg, Leg, MessageError, ObstacleMsg, PathMsg, PlanMsg, PoseMsg, RssMsg, decode, parse_key, stored_version, upgrade
 from fleet.metrics import MissionMetrics, adjacency, connectivity, mission_metrics
 from fleet.names import mission_robot
 from fleet.recording import LogRead, read_log
@@ -464,6 +464,13 @@ def _feed(rd: _Reader, m, pfx: str, kinds=None) -> None:
             return  # not one of the mission's robots: the base station ignores it
         if kind == "log":  # a robot's own log line (how it planned: waits, revision passes)
             _on_log(rd, m)
+            return
+        if kind == "coverage":  # fields for the robots' own planning: nothing the metrics read
+            if rd.check:
+                try:
+                    decode(topic, m.data)
+                except MessageError:
+                    rd.invalid += 1  # (the base station dropped it as invalid too)
             return
         if (kind == "rss" and not rd.rss) or (kind == "pose" and i in rd.state.lost_at):
             return

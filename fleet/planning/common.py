@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike
 from ..errors import NoPathError
 from ..fmm import descend, path_length, simplify_path, travel_time_field
 from ..grid import Grid, Material, Point, free_components
-from ..signal import SignalParams, rss_field, wall_crossings
+from ..signal import SignalParams, field_wall_counts, rss_field, rss_from_counts, wall_crossings
 
 __all__ = [
     "swept_sources",
@@ -159,9 +159,32 @@ class FieldCache:
         self.plain: dict[tuple[float, float], np.ndarray] = {}
         self.labels: np.ndarray | None = None
         self.coarse: tuple[Grid, np.ndarray, np.ndarray] | None = None
+        # The wall counts of the coverage fields (vector maps: what a robot agent sends
+        # its peers, Planner.share_coverage), and the sources whose fields the team has
+        # (a robot agent's cache: taken from a peer's coverage message or sent in its own).
+        self.counts: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
+        self.shared: set[tuple[float, float]] = set()
+        self._id: str | None = None
 
     def fits(self, problem: Problem) -> bool:
         return self.grid is problem.grid and self.signal == problem.signal
+
+    def coverage_id(self) -> str:
+        """16 hex digits that name the coverage grid of this cache: a digest of the grid
+        (cells, resolution, origin, vector walls) and COVERAGE_CELL. Caches with the same
+        id count the same walls from the same source (what lets a robot agent take a
+        peer's wall counts as its own, whatever signal model it evaluates them with)."""
+        if self._id is None:
+            import hashlib
+
+            g, h = self.grid, hashlib.sha256()
+            h.update(np.ascontiguousarray(g.material).tobytes())
+            h.update(np.asarray([*g.shape, g.resolution, *g.origin, COVERAGE_CELL], dtype=float).tobytes())
+            if g.vector is not None:
+                for a in (g.vector.segments, g.vector.materials, g.vector.thickness):
+                    h.update(np.ascontiguousarray(a).tobytes())
+            self._id = h.hexdigest()[:16]
+        return self._id
 
 
 class Planner:
@@ -238,9 +261,56 @@ class Planner:
         f = self.cache.coverage.get(key)
         if f is None:
             cg, _, _ = self._coarse()
-            f = rss_field(cg, self.p.signal, np.asarray(key))
+            if cg.vector is None:
+                f = rss_field(cg, self.p.signal, np.asarray(key))
+            else:  # (rss_field's two steps: the wall counts are what a robot agent shares)
+                counts = self.cache.counts.get(key)
+                if counts is None:
+                    counts = self.cache.counts[key] = field_wall_counts(cg, np.asarray(key))
+                f = rss_from_counts(cg, self.p.signal, np.asarray(key), *counts)
             self.cache.coverage[key] = f
         return f
+
+    def share_coverage(self, points: Iterable[Point]) -> list[tuple[tuple[float, float], tuple[np.ndarray, np.ndarray]]]:
+        """The coverage fields of ``points`` that the team has not got (not in
+        ``cache.shared``), as (source key, (concrete, glass) wall counts), to send to the
+        peers; they count as shared from now on. Solved here if not cached. None on an
+        image map (its fields are not counted from vector walls: each robot solves them)."""
+        if self._coarse()[0].vector is None:
+            return []
+        out = []
+        for k in sorted({(round(float(s[0]), 6), round(float(s[1]), 6)) for s in points}):
+            if k in self.cache.shared or not self.grid.inside(np.asarray(k)):
+                continue
+            self.coverage_field(k)
+            out.append((k, self.cache.counts[k]))
+            self.cache.shared.add(k)
+        return out
+
+    def adopt_coverage(self, key: tuple[float, float], counts: tuple[np.ndarray, np.ndarray]) -> bool:
+        """A peer's wall counts of the coverage field of source ``key`` (as
+        :meth:`share_coverage` gives them; int64 arrays of the coverage grid's shape) into
+        the cache, unless it has them; whether it took them. :meth:`coverage_field` makes
+        the field from them when a leg needs it, as from its own counts: the same floats.
+        The caller checks that they are of this cache's grid (:meth:`FieldCache.coverage_id`)."""
+        k = (round(float(key[0]), 6), round(float(key[1]), 6))
+        self.cache.shared.add(k)
+        if k in self.cache.counts or k in self.cache.coverage:
+            return False
+        self.cache.counts[k] = counts
+        return True
+
+    def coverage_walls(self) -> tuple[int, int]:
+        """(concrete, glass) vector walls of the coverage grid: the most of each that a
+        segment can cross."""
+        ws = self._coarse()[0].vector
+        if ws is None:
+            return 0, 0
+        return int(np.sum(ws.materials == Material.CONCRETE)), int(np.sum(ws.materials == Material.GLASS))
+
+    def coverage_shape(self) -> tuple[int, int]:
+        """(rows, columns) of the coverage fields (the COVERAGE_CELL grid)."""
+        return self._coarse()[0].shape
 
     def coverage_speed(self, sources: Iterable[Point]) -> np.ndarray:
         """F_c of eq. 3 on the fine grid: 1 + f, f the RSS above gamma normalised to
