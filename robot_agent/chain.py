@@ -243,8 +243,10 @@ class PeerPathChain:
         self.motion.follow(rd.start, rd.trajectory_legs(), self.map.scenario.speed, rd.t0)
 
     def on_peer_coverage(self, msg: dict) -> int:
-        """A peer's ``fleet.Coverage``: its fields taken into this plan's cache (or held
-        for the plan of their map); ValueError for fields that fit no cache."""
+        """A peer's ``fleet.Coverage``: its fields taken (or held for their map's plan)
+        if a leg it has left to plan needs them; ValueError for fields that fit no cache."""
+        if self.round is not None and msg["seq"] == self.seq and not self.round.wants(msg["priority"]):
+            return 0
         try:
             return self.inbox.on_message(self.planner, msg)
         except ValueError:

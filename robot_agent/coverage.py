@@ -20,7 +20,9 @@ solving them:
   (``fleet.signal.rss_from_counts``), the same operations on the same numbers as its
   own solve, so the paths are the same bit for bit whether fields are taken or solved.
   They are taken on a cache of the same ``coverage_id`` (the message's ``map``; another
-  map's wait, a few at most, for the plan of that map);
+  map's wait, a few at most, for the plan of that map), and evaluated as they come,
+  while the robot waits for its turn, by a robot with a CA-FMM leg left to plan after
+  the sender's leg (the others skip them);
 - a field that did not come (a lost message, a robot that joined late, an image map,
   whose fields are not counted from vector walls) is solved where it is needed, as
   before: sharing changes what a robot solves, never a path.
@@ -152,6 +154,12 @@ class CoverageInbox:
             raise ValueError(f"coverage of {msg['robot']}: shape {tuple(msg['shape'])}, where map {msg['map']} has {shape}")
         walls = planner.coverage_walls()
         fields = [(tuple(it["source"]), counts_of(it, shape, walls)) for it in msg["fields"]]  # all checked first
-        n = sum(planner.adopt_coverage(k, c) for k, c in fields)
+        n = 0
+        for k, c in fields:
+            if planner.adopt_coverage(k, c):
+                # Made now, while the robot waits (its turn in the chain comes later):
+                # the critical path then only takes the maximum of the fields.
+                planner.coverage_field(k)
+                n += 1
         self.taken += n
         return n

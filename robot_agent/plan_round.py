@@ -57,6 +57,11 @@ class PlanRound:
         self.repeats: set = set()
         self.revision: RevisionPass | None = None
 
+    def wants(self, priority: int) -> bool:
+        """Whether a CA-FMM leg of its own that is left to plan comes after ``priority``
+        (and so needs the coverage of that leg)."""
+        return any(leg.planner == "ca-fmm" and leg.priority > priority for k, leg in enumerate(self.plan.legs) if k not in self.legs)
+
     @property
     def planning(self) -> bool:
         """Legs of the plan are not planned yet."""

@@ -58,7 +58,7 @@ def test_fields_from_peers_wall_counts_are_the_robots_own_bit_for_bit(seed):
     msg = coverage.message(sender, fields, _head())
     assert coverage.CoverageInbox().on_message(receiver, _wire(msg)) == len(fields)
     for k, _ in fields:
-        assert k in receiver.cache.counts and k not in receiver.cache.coverage  # (made when a leg needs it)
+        assert k in receiver.cache.counts and k in receiver.cache.coverage  # (made as it comes)
         assert np.array_equal(receiver.coverage_field(k), alone.coverage_field(k))
         assert np.array_equal(receiver.coverage_field(k), rss_field(alone._coarse()[0], scn.signal, np.asarray(k)))
     # The speed maps of any set of sources among them (and others, solved) are equal, bit for bit.
