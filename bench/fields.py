@@ -37,10 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # harness/
 
 import fleet.planning.common as common  # noqa: E402
 from fleet.generate import random_office  # noqa: E402
-from fleet.mission import (
-    problem_of,  # noqa: E402
-    run_mission,  # noqa: E402
-)
+from fleet.mission import problem_of, run_mission  # noqa: E402
 from fleet.planning import plan  # noqa: E402
 from fleet.scenario import build_grid  # noqa: E402
 from fleet_robot_agent.node import RobotAgent  # noqa: E402
