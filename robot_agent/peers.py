@@ -22,7 +22,7 @@ __all__ = ["PeerTracks"]
 
 class PeerTracks:
     """State: ``peers``, robot -> its planned trajectory ({"seq", "legs", "t0",
-    "base_rows", "rows"}); ``gone``, the peers whose liveliness token went away;
+    "base_rows", "rows" (None until read after a new leg), "speed"}); ``gone``, the peers whose liveliness token went away;
     ``dropped``, the peers' paths refused, by reason (shared with the agent's CA-FMM)."""
 
     def __init__(self, robot: str, dropped: collections.Counter) -> None:
@@ -49,22 +49,20 @@ class PeerTracks:
         if len(path) == 0 or not amap.grid.inside(path).all():
             self.dropped["map"] += 1
             raise ValueError(f"{m.robot}: path leg {m.leg} is empty or leaves the map")
-        peer = self.peers.setdefault(m.robot, {"seq": -1, "legs": {}, "t0": 0.0, "base_rows": None, "rows": None})
+        peer = self.peers.setdefault(m.robot, {"seq": -1, "legs": {}, "t0": 0.0, "base_rows": None, "rows": None, "speed": amap.scenario.speed})
         if m.seq < peer["seq"] or m.seq < seq:
             self.dropped["stale"] += 1
             raise ValueError(f"{m.robot}: path of plan {m.seq}, older than plan {max(peer['seq'], seq)}")
         t0 = float(m.sim_time)
         if m.seq > peer["seq"]:
-            old = peer["rows"]
+            old = _rows(peer)
             if old is None:
                 s = np.asarray(amap.scenario.robots[k], float)
                 old = np.array([[0.0, s[0], s[1]]])
             keep = old[old[:, 0] < t0]
             peer.update(seq=m.seq, legs={}, t0=t0, base_rows=keep)
         peer["legs"][m.leg] = Leg(path, float(m.depart), "relay")
-        legs = [peer["legs"][i] for i in sorted(peer["legs"])]
-        new_rows, _ = robot_rows(legs[0].path[0], legs, amap.scenario.speed, peer["t0"])
-        peer["rows"] = np.vstack([peer["base_rows"], new_rows]) if len(peer["base_rows"]) else new_rows
+        peer["rows"] = None  # (made when read: the paths of a plan round come one after the other)
         return path
 
     def names(self) -> list[str]:
@@ -73,7 +71,7 @@ class PeerTracks:
 
     def positions(self, robots: list[str], t: float) -> np.ndarray:
         """(len(robots), 2) [m]: where the peers are at ``t`` on their published legs."""
-        return positions_at([self.peers[n]["rows"] for n in robots], t)[0]
+        return positions_at([_rows(self.peers[n]) for n in robots], t)[0]
 
     def on_gone(self, robot: str) -> None:
         self.peers.pop(robot, None)
@@ -82,3 +80,13 @@ class PeerTracks:
     def on_alive(self, robot: str) -> None:
         """A peer lost earlier is back: its paths of the next plan count again."""
         self.gone.discard(robot)
+
+
+def _rows(peer: dict) -> np.ndarray | None:
+    """The peer's trajectory rows [t, x, y]: before its plan's legs (``base_rows``), then
+    along them; None before its first path."""
+    if peer["rows"] is None and peer["legs"]:
+        legs = [peer["legs"][i] for i in sorted(peer["legs"])]
+        new_rows, _ = robot_rows(legs[0].path[0], legs, peer["speed"], peer["t0"])
+        peer["rows"] = np.vstack([peer["base_rows"], new_rows]) if len(peer["base_rows"]) else new_rows
+    return peer["rows"]

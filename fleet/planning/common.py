@@ -4,6 +4,7 @@ link graph, and the (communication-aware) trip planner of Alg. 1.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Collection, Iterable
 from dataclasses import dataclass, field
 from functools import partial
@@ -468,17 +469,22 @@ def point_tuples(points: Iterable[Point]) -> tuple[tuple[float, float], ...]:
 class PeerLeg:
     """A leg planned earlier in a plan's order, as :func:`leg_coverage` needs it: its
     robot (any hashable name), its priority, its path (K, 2) [m] and the path's
-    :func:`swept_sources`."""
+    :func:`swept_sources` on ``planner``'s grid (``swept``, computed when first read: a
+    robot agent that has no leg left to plan never needs it)."""
 
     robot: object
     priority: int
     path: np.ndarray
-    swept: frozenset[tuple[float, float]]
+    planner: Planner = field(repr=False)
+
+    @functools.cached_property
+    def swept(self) -> frozenset[tuple[float, float]]:
+        return frozenset(swept_sources(self.planner, self.path))
 
 
 def peer_leg(planner: Planner, robot: object, priority: int, path: ArrayLike) -> PeerLeg:
     path = np.asarray(path, dtype=float).reshape(-1, 2)
-    return PeerLeg(robot, int(priority), path, frozenset(swept_sources(planner, path)))
+    return PeerLeg(robot, int(priority), path, planner)
 
 
 def leg_coverage(base: Point, before: Iterable[PeerLeg], me: object, relays: Iterable[object] | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
