@@ -41,6 +41,7 @@ from fleet_tools.logdata import (
     link_states,
     map_epochs,
     mission_log,
+    planning_entries,
     read_mission_log,
     recompute_metrics,
     tick_times,
@@ -170,6 +171,12 @@ def test_the_fast_reads_of_a_valid_log_give_what_the_records_give(logs):
     for col in ("t", "robot", "position", "peer_position", "rss_dbm"):
         assert getattr(a.rss, col).tolist() == getattr(b.rss, col).tolist(), col
     assert a.rss.peer == b.rss.peer and a.invalid == b.invalid == 0
+    # The robots' coverage messages (robot_agent/coverage.py) are counted per plan round
+    # both ways: fields and bytes, as the timeline says them.
+    assert a.coverage == b.coverage and a.coverage and all(n > 0 and size > 100 * n for n, size in a.coverage.values()), a.coverage
+    line = next(e.text for e in planning_entries(a) if e.text.startswith("plan 0:"))
+    n0, size0 = a.coverage[0]
+    assert f"; {n0} coverage fields shared by the robots that solved them ({size0 / 1024:.0f} KiB)" in line, line
 
 
 @pytest.mark.slow
@@ -658,7 +665,7 @@ def test_replay_says_the_robots_planned_their_paths_in_priority_order(logs):
     came from the robots' own topics, every CA-FMM leg after the legs before it."""
     import dataclasses
 
-    from fleet_tools.logdata import planning_entries
+
 
     ml = read_mission_log(logs["dp"])
     rounds = planning_entries(ml)

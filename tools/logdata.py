@@ -182,6 +182,7 @@ class MissionLog:
     messages: list = field(default_factory=list, repr=False)  # the LogMessages, file order
     refits: list = field(default_factory=list)  # the fleet.Refit messages (--refit), in order
     rejoined: list = field(default_factory=list)  # (robot, sim time lost, sim time back) per robot_rejoined event
+    coverage: dict = field(default_factory=dict)  # plan seq -> [coverage fields the robots shared, their bytes]
     state: MissionState | None = field(default=None, repr=False)  # the reducer that read it (map epochs cached)
 
     @property
@@ -289,6 +290,7 @@ class _Reader:
     logs: list = field(default_factory=list)
     obstacle_reports: list = field(default_factory=list)
     refits: list = field(default_factory=list)
+    coverage: dict = field(default_factory=dict)  # plan seq -> [fields shared, bytes]
     rss_cols: tuple = field(default_factory=lambda: ([], [], [], [], [], []))  # t, robot, peer, position, peer position, rss
     ever_lost: dict = field(default_factory=dict)  # robot -> time of its first robot_lost event
     last_added: dict = field(default_factory=dict)  # robot -> rows its last pose added [a, b) (legacy visit times)
@@ -466,11 +468,13 @@ def _feed(rd: _Reader, m, pfx: str, kinds=None) -> None:
             _on_log(rd, m)
             return
         if kind == "coverage":  # fields for the robots' own planning: nothing the metrics read
-            if rd.check:
-                try:
-                    decode(topic, m.data)
-                except MessageError:
-                    rd.invalid += 1  # (the base station dropped it as invalid too)
+            try:
+                obj = decode(topic, m.data) if rd.check else json.loads(m.data)
+                got = rd.coverage.setdefault(int(obj["seq"]), [0, 0])
+                got[0] += len(obj["fields"])
+                got[1] += len(m.data)
+            except (MessageError, ValueError, KeyError, TypeError):
+                rd.invalid += 1  # (the base station dropped it as invalid too)
             return
         if (kind == "rss" and not rd.rss) or (kind == "pose" and i in rd.state.lost_at):
             return
@@ -603,6 +607,7 @@ def mission_log(log: LogRead, *, rss: bool = True) -> MissionLog:
         messages=log.messages,
         refits=rd.refits,
         rejoined=list(rd.state.rejoins),
+        coverage=rd.coverage,
         state=rd.state,
     )
 
@@ -808,6 +813,9 @@ def planning_entries(ml: MissionLog) -> list[TimelineEntry]:
             "in priority order" if late is None else f"not in priority order ({late}: a wait given up)")
         if again:
             text += f"; published again in a revision pass: priorities {sorted(set(again))}"
+        if seq in ml.coverage:
+            n, size = ml.coverage[seq]
+            text += f"; {n} coverage fields shared by the robots that solved them ({size / 1024:.0f} KiB)"
         out.append(TimelineEntry(min(p.sim_time for p in rows), "paths", None, text))
     return out
 
