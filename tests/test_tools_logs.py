@@ -665,8 +665,6 @@ def test_replay_says_the_robots_planned_their_paths_in_priority_order(logs):
     came from the robots' own topics, every CA-FMM leg after the legs before it."""
     import dataclasses
 
-
-
     ml = read_mission_log(logs["dp"])
     rounds = planning_entries(ml)
     seqs = sorted({p.seq for p in ml.plans if p.legs})
