@@ -108,7 +108,7 @@ class PlanRounds:
         """Plan with ``signal`` from the next round on (a refit)."""
         if signal != self.signal:
             self.signal = signal
-            self.cache = FieldCache(self.grid, signal, source=self.scn.map)
+            self.cache = self.cache.with_signal(signal)  # (what does not depend on the model kept)
 
     def goals_of(self, i: int) -> list:
         """The goals robot ``i``'s plan has that no robot has visited."""

@@ -56,7 +56,7 @@ class AgentMap:
             # The base station replanned with a model refitted to the RSS (--refit):
             # this plan's coverage is that model's.
             self.signal = SignalParams(**signal)
-            self.cache = FieldCache(self.grid, self.signal)
+            self.cache = self.cache.with_signal(self.signal)  # (the wall counts and plain fields kept)
         if walls_key(walls) != walls_key(self.extra_walls):
             self.extra_walls = walls
             self.grid = build_grid(self.scenario.map, extra_walls=self.extra_walls)

@@ -209,3 +209,25 @@ def test_an_image_map_shares_nothing():
     pl = _planner(scn)
     img = Planner(dataclasses.replace(pl.p, grid=pl.grid.with_material(pl.grid.material)))
     assert img.share_coverage([scn.base_station]) == [] and img.cache.shared == set()
+
+
+def test_a_refitted_model_keeps_the_wall_counts_and_makes_the_same_fields_as_a_fresh_cache():
+    """FieldCache.with_signal (a refit): the counts, plain fields and free regions are kept,
+    and every field and path under the new model is what a fresh cache gives."""
+    scn = random_office(6, 5)
+    pl = _planner(scn)
+    goals = np.asarray(scn.goals)
+    src = sorted(swept_sources(pl, np.vstack([scn.base_station, goals[:3]])))
+    pl.coverage_speed(src)
+    pl.fmm_path(scn.robots[0], goals[0])
+    pl.plain_field(goals[1])
+    fitted = dataclasses.replace(scn.signal, wall_db=6.0, n_los=2.0, n_nlos=2.0, l0_db=44.0)
+    kept = pl.cache.with_signal(fitted)
+    assert kept.counts is pl.cache.counts and kept.plain is pl.cache.plain and kept.coverage == {} and kept.rss == {}
+    assert pl.cache.with_signal(scn.signal) is pl.cache
+    other = dataclasses.replace(scn, signal=fitted)
+    refit, fresh = Planner(problem_of(other, pl.grid), kept), Planner(problem_of(other, pl.grid))
+    assert refit.cache is kept
+    assert np.array_equal(refit.coverage_speed(src), fresh.coverage_speed(src))
+    for g in goals[:3]:
+        assert np.array_equal(refit.ca_path(scn.robots[1], g, src), fresh.ca_path(scn.robots[1], g, src))

@@ -170,6 +170,18 @@ class FieldCache:
     def fits(self, problem: Problem) -> bool:
         return self.grid is problem.grid and self.signal == problem.signal
 
+    def with_signal(self, signal: SignalParams) -> FieldCache:
+        """This cache's grid under ``signal`` (a refitted model): what does not depend on
+        the model is kept, shared with this cache (the plain FMM fields, the free regions,
+        the coverage grid, the coverage fields' wall counts and which of them the team
+        has); the RSS fields are made anew, the coverage ones from the kept counts."""
+        if signal == self.signal:
+            return self
+        out = FieldCache(self.grid, signal, self.source)
+        out.plain, out.labels, out.coarse = self.plain, self.labels, self.coarse
+        out.counts, out.shared, out._id = self.counts, self.shared, self._id
+        return out
+
     def coverage_id(self) -> str:
         """16 hex digits that name the coverage grid of this cache: a digest of the grid
         (cells, resolution, origin, vector walls) and COVERAGE_CELL. Caches with the same
