@@ -5,6 +5,7 @@ link graph, and the (communication-aware) trip planner of Alg. 1.
 from __future__ import annotations
 
 import functools
+import hashlib
 from collections.abc import Callable, Collection, Iterable
 from dataclasses import dataclass, field
 from functools import partial
@@ -19,6 +20,7 @@ from ..grid import Grid, Material, Point, free_components
 from ..signal import SignalParams, field_wall_counts, rss_field, rss_from_counts, wall_crossings
 
 __all__ = [
+    "point_key",
     "swept_sources",
     "PeerLeg",
     "peer_leg",
@@ -46,6 +48,11 @@ LIMIT_SLACK = 5.0
 LIMIT_MARGIN_CELLS = 8  # band kept beyond T(start): the descent's stencil reads <= 3 cells out
 PLAIN_STRETCH = 1.5  # plain FMM's first band [m] = PLAIN_STRETCH * straight line + PLAIN_SLACK
 PLAIN_SLACK = 10.0
+
+
+def point_key(p: Point) -> tuple[float, float]:
+    """A point as the caches key it: (x, y) [m] rounded to 1e-6 m."""
+    return (round(float(p[0]), 6), round(float(p[1]), 6))
 
 
 @dataclass(frozen=True, eq=False)
@@ -188,8 +195,6 @@ class FieldCache:
         id count the same walls from the same source (what lets a robot agent take a
         peer's wall counts as its own, whatever signal model it evaluates them with)."""
         if self._id is None:
-            import hashlib
-
             g, h = self.grid, hashlib.sha256()
             h.update(np.ascontiguousarray(g.material).tobytes())
             h.update(np.asarray([*g.shape, g.resolution, *g.origin, COVERAGE_CELL], dtype=float).tobytes())
@@ -239,7 +244,7 @@ class Planner:
 
     # -- signal ---------------------------------------------------------------
     def field(self, src: Point) -> np.ndarray:
-        key = (round(float(src[0]), 6), round(float(src[1]), 6))
+        key = point_key(src)
         f = self._fields.get(key)
         if f is None:
             f = rss_field(self.grid, self.p.signal, np.asarray(key))
@@ -270,43 +275,45 @@ class Planner:
         """Mean RSS [dBm] of a transmitter at ``src`` on the COVERAGE_CELL grid (it only
         steers CA-FMM; links use the pairwise model). :meth:`coverage_speed` brings it
         to the fine grid."""
-        key = (round(float(src[0]), 6), round(float(src[1]), 6))
+        key = point_key(src)
         f = self.cache.coverage.get(key)
         if f is None:
             cg, _, _ = self._coarse()
             if cg.vector is None:
                 f = rss_field(cg, self.p.signal, np.asarray(key))
             else:  # (rss_field's two steps: the wall counts are what a robot agent shares)
-                counts = self.cache.counts.get(key)
-                if counts is None:
-                    counts = self.cache.counts[key] = field_wall_counts(cg, np.asarray(key))
-                f = rss_from_counts(cg, self.p.signal, np.asarray(key), *counts)
+                f = rss_from_counts(cg, self.p.signal, np.asarray(key), *self._wall_counts(key))
             self.cache.coverage[key] = f
         return f
 
+    def _wall_counts(self, key: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+        """The coverage field's wall counts from source ``key`` (a vector map), cached."""
+        counts = self.cache.counts.get(key)
+        if counts is None:
+            counts = self.cache.counts[key] = field_wall_counts(self._coarse()[0], np.asarray(key))
+        return counts
+
     def share_coverage(self, points: Iterable[Point]) -> list[tuple[tuple[float, float], tuple[np.ndarray, np.ndarray]]]:
         """The coverage fields of ``points`` that the team has not got (not in
-        ``cache.shared``), as (source key, (concrete, glass) wall counts), to send to the
-        peers; they count as shared from now on. Solved here if not cached. None on an
-        image map (its fields are not counted from vector walls: each robot solves them)."""
+        ``cache.shared``), as (source key, (concrete, glass) wall counts) to send to the
+        peers, shared from now on; counted here if not cached (the field is made only if a
+        leg needs it). None on an image map (no vector walls: each robot solves them)."""
         if self._coarse()[0].vector is None:
             return []
         out = []
-        for k in sorted({(round(float(s[0]), 6), round(float(s[1]), 6)) for s in points}):
+        for k in sorted({point_key(s) for s in points}):
             if k in self.cache.shared or not self.grid.inside(np.asarray(k)):
                 continue
-            self.coverage_field(k)
-            out.append((k, self.cache.counts[k]))
+            out.append((k, self._wall_counts(k)))
             self.cache.shared.add(k)
         return out
 
     def adopt_coverage(self, key: tuple[float, float], counts: tuple[np.ndarray, np.ndarray]) -> bool:
-        """A peer's wall counts of the coverage field of source ``key`` (as
-        :meth:`share_coverage` gives them; int64 arrays of the coverage grid's shape) into
-        the cache, unless it has them; whether it took them. :meth:`coverage_field` makes
-        the field from them when a leg needs it, as from its own counts: the same floats.
-        The caller checks that they are of this cache's grid (:meth:`FieldCache.coverage_id`)."""
-        k = (round(float(key[0]), 6), round(float(key[1]), 6))
+        """A peer's wall counts of source ``key`` (as :meth:`share_coverage` gives them,
+        int64 arrays of the coverage grid's shape; the caller checks they are of this
+        cache's grid, :meth:`FieldCache.coverage_id`) into the cache unless it has them;
+        whether it took them. :meth:`coverage_field` makes the same floats from them."""
+        k = point_key(key)
         self.cache.shared.add(k)
         if k in self.cache.counts or k in self.cache.coverage:
             return False
@@ -334,7 +341,7 @@ class Planner:
         (a plan's sources mostly grow leg after leg). The maximum does not depend on
         the order, and a fine cell takes its coarse cell's value, so the result is the
         same as from scratch on the fine grid."""
-        keys = {(round(float(s[0]), 6), round(float(s[1]), 6)) for s in sources}
+        keys = {point_key(s) for s in sources}
         keys = {k for k in keys if self.grid.inside(np.asarray(k))}  # no robot stands outside the map
         if not keys:
             return np.ones(self.grid.shape)
@@ -379,7 +386,7 @@ class Planner:
 
     # -- paths ----------------------------------------------------------------
     def plain_field(self, target: Point) -> np.ndarray:
-        key = (round(float(target[0]), 6), round(float(target[1]), 6))
+        key = point_key(target)
         T = self._plain.get(key)
         if T is None:
             T = travel_time_field(self.grid, target, 1.0)
@@ -392,7 +399,7 @@ class Planner:
         Without the target's whole field cached, the march stops a band past the start,
         as in :meth:`ca_path` (the geodesic is mostly within PLAIN_STRETCH x the straight
         line + PLAIN_SLACK; else the whole field is solved and cached): the same path."""
-        key = (round(float(target[0]), 6), round(float(target[1]), 6))
+        key = point_key(target)
         T = self._plain.get(key)
         if T is None:
             start = np.asarray(start, dtype=float)
@@ -524,7 +531,7 @@ def leg_coverage(base: Point, before: Iterable[PeerLeg], me: object, relays: Ite
         if use is None or leg.robot in use:
             swept |= leg.swept
     standing = sorted({(float(l.path[-1][0]), float(l.path[-1][1])) for l in latest.values()})
-    pts = {(round(float(base[0]), 6), round(float(base[1]), 6))} | swept
+    pts = {point_key(base)} | swept
     if use is not None:
         pts |= set(standing)
     return [np.asarray(s) for s in sorted(pts)], [np.asarray(s) for s in standing]
