@@ -5,6 +5,13 @@ The robots' RSS reports fill a sample window (:mod:`fleet.refit`); when a refit 
 the path-loss model is fitted to it and published (``fleet.Refit``), the planning rounds
 plan with the latest fit from then on, and the remaining goals are replanned at once
 when the fit breaks the coverage of a leg the current plan relies on.
+
+What a refit sees does not depend on when messages arrive: the step after tick k takes
+the reports of ticks before k, in (tick, robot) order. A robot sends its report of tick
+k-1 before its pose of tick k, on the same session, and the step after tick k waits for
+every pose of tick k, so those reports are all in; reports of tick k itself may still be
+on the way, and wait for the next step. The same seed gives the same fits, the same
+replans and the same log, in processes as in one process (``harness.nodes``).
 """
 
 from __future__ import annotations
@@ -38,29 +45,32 @@ class OnlineRefit:
     refits: list = field(default_factory=list)  # the fleet.Refit messages sent
     reports_since: int = 0  # RSS reports since the last refit
     last_refit_t: float = 0.0  # [s]
-    rss_pending: list = field(default_factory=list)  # report dicts not yet in the window
+    rss_pending: list = field(default_factory=list)  # report dicts as they came, of ticks not yet stepped past
+    rss_waiting: list = field(default_factory=list)  # report dicts counted, in (tick, robot) order, not yet in the window
     link_ids: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.samples = SampleWindow(self.cfg.capacity)
 
     def add(self, report: dict) -> None:
-        """A robot's RSS report (counted in one batch when a refit may be due, by
-        fleet.fit.report_samples, which reads report dicts)."""
+        """A robot's RSS report (taken in at the step after its tick's, in one batch
+        when a refit may be due, by fleet.fit.report_samples, which reads report dicts)."""
         self.rss_pending.append(report)
-        self.reports_since += 1
 
     def step(self) -> list:
         """A refit when one is due: the fleet.Refit message, and a replan of the remaining
         goals (asked for the next round) when the fit breaks a leg the plan relies on."""
         t = self.clock.now
         cfg = self.cfg
+        ready = self._ready()
+        self.reports_since += len(ready)
+        self.rss_waiting.extend(ready)
         if self.reports_since < cfg.every_reports and t - self.last_refit_t < cfg.every_seconds - 1e-9:
             return []
-        if self.rss_pending:
-            tx, rx, rss, ts, link = report_samples(self.rss_pending, self.link_ids)
+        if self.rss_waiting:
+            tx, rx, rss, ts, link = report_samples(self.rss_waiting, self.link_ids)
             self.samples.add(self.state.grid(), tx, rx, rss, ts, link)
-            self.rss_pending = []
+            self.rss_waiting = []
         if not refit_due(cfg, self.samples, self.reports_since, t - self.last_refit_t):
             return []
         self.reports_since = 0
@@ -99,6 +109,17 @@ class OnlineRefit:
         self.rounds.adopt(new)
         self.refits.append(msg)
         return [("refit", None, msg)]
+
+    def _ready(self) -> list:
+        """The pending reports of ticks before the one under way, in (tick, robot)
+        order, taken out of the pending list (the rest wait for a later step)."""
+        tick = self.clock.tick
+        ready = [r for r in self.rss_pending if int(r["tick"]) < tick]
+        if not ready:
+            return []
+        self.rss_pending = [r for r in self.rss_pending if int(r["tick"]) >= tick]
+        ready.sort(key=lambda r: (int(r["tick"]), str(r["robot"])))
+        return ready
 
     def _judge(self, new: SignalParams, seq: int, t: float) -> tuple[int, int, str, bool]:
         """(legs checked, legs broken, why, replan now) of the plan in force under the fit

@@ -270,6 +270,17 @@ def test_fleet_mission_refit_records_each_fit_and_the_replan(tmp_path):
     assert any(o["replan"] for o in objs)
     events = [m.decoded() for m in lg.messages if m.topic.endswith("/base/event")]
     assert any(e["type"] == "replan" and e["detail"].startswith("refit ") for e in events)
+    # Reproducible: the same fits (samples, models, replans) and the same plans as the nodes
+    # in one process, whenever each robot's reports reached the base station.
+    scn = scenario_from_dict(d)
+    base, bus = _run_nodes(scn, "dpa-fmm", "refit", refit=RefitConfig(every_seconds=4.0))
+
+    def bare(o):
+        return {k: v for k, v in o.items() if k not in ("mission", "term")}  # (the process's, not the node's)
+
+    assert [bare(o) for o in objs] == [bare(r) for r in base.refits]
+    plans = [bare(m.decoded()) for m in lg.messages if "/base/plan/" in m.topic]
+    assert plans == [bare(decode(k, b)) for k, b in bus.sent if "/base/plan/" in k]
     # The offline tools show the refits: the timeline, the final model, the figure.
     rp = subprocess.run([PY, "-m", "fleet", "replay", str(log)], capture_output=True, text=True, timeout=300)
     assert rp.returncode == 0, rp.stderr
