@@ -32,6 +32,7 @@ from .rounds import PlanRounds
 __all__ = ["OnlineRefit"]
 
 _NOTE = 512  # [chars] of a fit note in a fleet.Refit message
+_PAIRS_MAX = 200_000  # node pairs whose wall crossings are kept
 
 
 @dataclass
@@ -48,6 +49,8 @@ class OnlineRefit:
     rss_pending: list = field(default_factory=list)  # report dicts as they came, of ticks not yet stepped past
     rss_waiting: list = field(default_factory=list)  # report dicts counted, in (tick, robot) order, not yet in the window
     link_ids: dict = field(default_factory=dict)
+    pairs: dict = field(default_factory=dict)  # wall crossings of the plan's node pairs (fleet.refit.broken_legs' memo), for pairs_grid
+    pairs_grid: object = None
 
     def __post_init__(self) -> None:
         self.samples = SampleWindow(self.cfg.capacity)
@@ -126,7 +129,10 @@ class OnlineRefit:
         ``new``; a replan is asked for when a leg is broken and goals are left."""
         rounds = self.rounds
         legs = [(g, tgt, src) for g, tgt, src in rounds.current.coverage if g is None or g not in rounds.visited]
-        broken = [legs[k] for k in broken_legs(self.state.grid(), [(tgt, src) for _, tgt, src in legs], rounds.current.signal, new, rounds.base)]
+        grid = self.state.grid()
+        if grid is not self.pairs_grid or len(self.pairs) > _PAIRS_MAX:  # (walls reported since: counted anew)
+            self.pairs_grid, self.pairs = grid, {}
+        broken = [legs[k] for k in broken_legs(grid, [(tgt, src) for _, tgt, src in legs], rounds.current.signal, new, rounds.base, self.pairs)]
         remaining = [g for g in range(len(rounds.scn.goals)) if g not in rounds.visited and g not in self.state.goals_cut_off and g not in rounds.unserved]
         replan_now = bool(broken) and bool(remaining)
         fit_text = ", ".join(f"{k} {getattr(new, k):.2f}" for k in ("l0_db", "n_los", "n_nlos", "wall_db", "glass_db"))

@@ -29,7 +29,7 @@ from numpy.typing import ArrayLike
 from .errors import FleetError
 from .fit import DEFAULT_WINDOW, FitResult, crossings, fit_path_loss
 from .grid import Grid
-from .signal import SignalParams, linked
+from .signal import SignalParams, linked_from_counts, max_link_range, wall_crossings
 
 __all__ = ["RefitConfig", "SampleWindow", "refit", "refit_due", "broken_legs", "DEFAULT_CAPACITY"]
 
@@ -153,34 +153,67 @@ def refit(samples: SampleWindow, prior: SignalParams, window: int = DEFAULT_WIND
     return fit_path_loss(d, nw, ng, rss, link=link, order=t, prior=prior, window=window, symmetric=True)
 
 
-def broken_legs(grid: Grid, legs: Iterable[tuple[ArrayLike, ArrayLike]], old: SignalParams, new: SignalParams, base: ArrayLike) -> list[int]:
+def broken_legs(
+    grid: Grid,
+    legs: Iterable[tuple[ArrayLike, ArrayLike]],
+    old: SignalParams,
+    new: SignalParams,
+    base: ArrayLike,
+    memo: dict[bytes, tuple[int, int]] | None = None,
+) -> list[int]:
     """Indices of the legs whose coverage the plan relies on and ``new`` breaks.
 
     legs: sequence of (target (2,) [m], sources (S, 2) [m]); base (2,) [m]. A leg's target
     is covered when it reaches the base station through links among itself and the leg's
     coverage sources (the base station, the robots standing, the relay chain: what
-    CA-FMM's coverage of Alg. 2 is made of), each link judged by :func:`linked`. A leg
-    covered under ``old`` (the plan's model) and not under ``new`` is broken. Legs
-    without sources (FMM) rely on no link.
+    CA-FMM's coverage of Alg. 2 is made of), each link judged by
+    :func:`fleet.signal.linked`. A leg covered under ``old`` (the plan's model) and not
+    under ``new`` is broken. Legs without sources (FMM) rely on no link.
+
+    The wall crossings of the pairs do not depend on either model: each pair's are
+    counted once, for all legs and both models, and kept in ``memo`` (a dict the caller
+    keeps for one grid: later calls on the same plan count nothing again).
     """
     base = np.asarray(base, float).reshape(2)
-    out = []
+    memo = {} if memo is None else memo
+    reach = max(max_link_range(old), max_link_range(new))
+    legs_nodes = []
+    want: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
     for k, (target, sources) in enumerate(legs):
         s = np.asarray(sources, float).reshape(-1, 2)
         if len(s) == 0:
             continue
         nodes = np.vstack([base, s, np.asarray(target, float).reshape(1, 2)])
-        if _reaches(grid, old, nodes) and not _reaches(grid, new, nodes):
+        iu, ju = np.triu_indices(len(nodes), 1)
+        p, q = nodes[iu], nodes[ju]
+        d = np.hypot(*(q - p).T)
+        near = np.flatnonzero(d <= reach)
+        keys = [p[i].tobytes() + q[i].tobytes() for i in near]
+        for key, i in zip(keys, near):
+            if key not in memo:
+                want.setdefault(key, (p[i], q[i]))
+        legs_nodes.append((k, nodes, iu, ju, d, near, keys))
+    if want:
+        nc, ng = wall_crossings(grid, np.array([a for a, _ in want.values()]), np.array([b for _, b in want.values()]))
+        memo.update(zip(want, zip(nc.tolist(), ng.tolist())))
+    out = []
+    for k, nodes, iu, ju, d, near, keys in legs_nodes:
+        nc = np.zeros(len(d), np.int64)
+        ng = np.zeros(len(d), np.int64)
+        if len(near):
+            got = np.array([memo[key] for key in keys], np.int64).reshape(-1, 2)
+            nc[near], ng[near] = got[:, 0], got[:, 1]
+        if _reaches(nodes, iu, ju, linked_from_counts(old, d, nc, ng)) and not _reaches(nodes, iu, ju, linked_from_counts(new, d, nc, ng)):
             out.append(k)
     return out
 
 
-def _reaches(grid: Grid, params: SignalParams, nodes: np.ndarray) -> bool:
-    """Whether the last node reaches the first through links among ``nodes`` (M, 2)."""
+def _reaches(nodes: np.ndarray, iu: np.ndarray, ju: np.ndarray, links: np.ndarray) -> bool:
+    """Whether the last node reaches the first through ``links`` (bool, one per pair
+    (iu, ju) of ``nodes`` (M, 2))."""
     m = len(nodes)
-    iu, ju = np.triu_indices(m, 1)
     A = np.zeros((m, m), bool)
-    A[iu, ju] = linked(grid, params, nodes[iu], nodes[ju])
+    A[iu, ju] = links
     A |= A.T
     seen = np.zeros(m, bool)
     seen[-1] = True

@@ -35,6 +35,7 @@ __all__ = [
     "wall_crossings",
     "rss",
     "linked",
+    "linked_from_counts",
     "rss_field",
     "field_wall_counts",
     "rss_from_counts",
@@ -321,6 +322,20 @@ def linked(grid: Grid, params: SignalParams, p: ArrayLike, q: ArrayLike) -> np.n
     near = d <= max_link_range(params)
     if near.any():
         fwd = rss(grid, params, p[near], q[near])
+        out[near] = fwd >= params.gamma_dbm
+    return out
+
+
+def linked_from_counts(params: SignalParams, d: ArrayLike, n_concrete: ArrayLike, n_glass: ArrayLike) -> np.ndarray:
+    """Bool (M,): :func:`linked` of pairs given their length ``d`` [m] and the walls
+    they cross (:func:`wall_crossings`), which do not depend on the model: the same
+    figure as :func:`linked` on the pairs themselves (counts of pairs beyond
+    :func:`max_link_range` are not read)."""
+    d = np.asarray(d, dtype=float)
+    out = np.zeros(d.shape[0], dtype=bool)
+    near = d <= max_link_range(params)
+    if near.any():
+        fwd = params.tx_power_dbm - _loss(d[near], np.asarray(n_concrete)[near], np.asarray(n_glass)[near], params)
         out[near] = fwd >= params.gamma_dbm
     return out
 

@@ -191,6 +191,14 @@ def test_broken_legs_same_model_breaks_nothing_a_worse_one_breaks_what_it_covers
     assert covered and gone and len(gone) < len(covered), "this draw does not test both cases"
     assert broken_legs(grid, legs, prior, worse, base) == gone
     assert broken_legs(grid, [(legs[0][0], np.zeros((0, 2)))], prior, worse, base) == []  # an FMM leg relies on no link
+    # The crossings counted for one model serve the next (they do not depend on it): a memo
+    # kept across models gives the plain search's answer for each, and counts nothing again.
+    memo: dict = {}
+    for m in (worse, replace(prior, wall_db=prior.wall_db + 6.0), replace(prior, n_nlos=1.9, glass_db=6.0), replace(prior, l0_db=prior.l0_db - 3.0)):
+        want = [k for k in covered if not reaches(m, *legs[k])]
+        assert broken_legs(grid, legs, prior, m, base, memo) == want
+    n = len(memo)
+    assert n and broken_legs(grid, legs, prior, worse, base, memo) == gone and len(memo) == n
 
 
 # ------------------------------------------------------------------ the base station
