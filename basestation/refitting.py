@@ -51,6 +51,7 @@ class OnlineRefit:
     link_ids: dict = field(default_factory=dict)
     pairs: dict = field(default_factory=dict)  # wall crossings of the plan's node pairs (fleet.refit.broken_legs' memo), for pairs_grid
     pairs_grid: object = None
+    plan_ticks: list = field(default_factory=list)  # the ticks of the last 64 plans (CurrentPlan.tick: made after it, in force from the next)
 
     def __post_init__(self) -> None:
         self.samples = SampleWindow(self.cfg.capacity)
@@ -115,14 +116,25 @@ class OnlineRefit:
 
     def _ready(self) -> list:
         """The pending reports of ticks before the one under way, in (tick, robot)
-        order, taken out of the pending list (the rest wait for a later step)."""
+        order, taken out of the pending list (the rest wait for a later step); those of
+        the two ticks after a plan without their peers' measurements."""
         tick = self.clock.tick
+        if self.rounds.current.tick not in self.plan_ticks:
+            self.plan_ticks = self.plan_ticks[-63:] + [self.rounds.current.tick]
         ready = [r for r in self.rss_pending if int(r["tick"]) < tick]
         if not ready:
             return []
         self.rss_pending = [r for r in self.rss_pending if int(r["tick"]) >= tick]
         ready.sort(key=lambda r: (int(r["tick"]), str(r["robot"])))
-        return ready
+        # In the two ticks after a plan, which peers' new paths had reached a robot (and so
+        # which peers it measured, and where) can depend on scheduling; from the third on
+        # every path of the plan has reached every robot. The base station's own is fixed.
+        return [r if self._settled(int(r["tick"])) else dict(r, measurements=[m for m in r["measurements"] if m["peer"] == "base"]) for r in ready]
+
+    def _settled(self, tick: int) -> bool:
+        """Tick ``tick`` is the third of its plan in force or later (a plan made after
+        tick p is in force from p + 1)."""
+        return tick >= max((p for p in self.plan_ticks if p < tick), default=-1) + 3
 
     def _judge(self, new: SignalParams, seq: int, t: float) -> tuple[int, int, str, bool]:
         """(legs checked, legs broken, why, replan now) of the plan in force under the fit

@@ -567,12 +567,22 @@ def _cumulative_runs(codes: np.ndarray, st: np.ndarray, ne: np.ndarray, col: np.
     np.cumsum(out, axis=1, out=out)
 
 
-def measure_rss(grid: Grid, params: SignalParams, p: ArrayLike, q: ArrayLike, rng: np.random.Generator) -> np.ndarray:
-    """Simulated RSS measurement [dBm]: the mean model plus multipath M ~ N(0, sigma^2)."""
+def measure_rss(
+    grid: Grid, params: SignalParams, p: ArrayLike, q: ArrayLike, rng: np.random.Generator | None = None, z: ArrayLike | None = None
+) -> np.ndarray:
+    """Simulated RSS measurement [dBm]: the mean model plus multipath M ~ N(0, sigma^2),
+    sigma * z with ``z`` standard normal draws, one per pair: given, or drawn from ``rng``."""
     p = np.atleast_2d(np.asarray(p, dtype=float))
     q = np.atleast_2d(np.asarray(q, dtype=float))
     nc, ng = wall_crossings(grid, p, q)
     d = np.hypot(*(q - p).T)
     mean = params.tx_power_dbm - _loss(d, nc, ng, params)
     sigma2 = np.where(nc + ng > 0, params.sigma2_nlos, params.sigma2_los)
-    return mean - rng.normal(0.0, 1.0, size=mean.shape) * np.sqrt(sigma2)
+    if z is None:
+        if rng is None:
+            raise TypeError("measure_rss: give rng or z")
+        z = rng.normal(0.0, 1.0, size=mean.shape)
+    z = np.asarray(z, dtype=float)
+    if z.shape != mean.shape:
+        raise ValueError(f"measure_rss: z has shape {z.shape}, the pairs {mean.shape}")
+    return mean - z * np.sqrt(sigma2)

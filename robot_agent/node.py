@@ -102,9 +102,9 @@ class RobotAgent:
             raise ValueError(f"{self.cfg.robot}: the scenario has only {len(amap.scenario.robots)} robots")
         self.start = np.asarray(amap.scenario.robots[idx], float)
         self.motion.rows = np.array([[0.0, self.start[0], self.start[1]]])
-        # One generator per robot, seeded from the mission seed and the robot index.
-        rng = np.random.default_rng([int(msg.get("seed", self.cfg.seed)), idx])
-        self.senses = Senses(self.cfg.robot, self.cfg.mission, self.cfg.sensing_range, amap, self.peer_tracks, rng)
+        # Multipath drawn per tick, keyed by the mission seed and the robot index.
+        key = (int(msg.get("seed", self.cfg.seed)), idx)
+        self.senses = Senses(self.cfg.robot, self.cfg.mission, self.cfg.sensing_range, amap, self.peer_tracks, key)
         self.recovery_part = Recovery(self.cfg.recover, self.cfg.coverage_ticks, amap, self.peer_tracks, self.motion)
         self.chain = PeerPathChain(self.cfg.robot, self.cfg.mission, amap, self.motion, self.notes, self.dropped)
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from fleet.messages import ObstacleMsg, RssMeasurement, RssMsg
+from fleet.names import robot_index
 from fleet.signal import measure_rss
 from fleet.simulate import segment_distance
 from fleet.walls import Wall
@@ -19,18 +20,25 @@ __all__ = ["Senses"]
 
 
 class Senses:
-    """State: ``rng``, the robot's multipath generator; ``reported``, the walls keys of
-    the obstacles already reported (by anyone)."""
+    """State: ``seed``, the key of the robot's multipath draws (the mission seed, the
+    robot index); ``reported``, the walls keys of the obstacles already reported (by
+    anyone)."""
 
-    def __init__(self, robot: str, mission: str, sensing_range: float, amap: AgentMap, peers: PeerTracks, rng: np.random.Generator) -> None:
+    def __init__(self, robot: str, mission: str, sensing_range: float, amap: AgentMap, peers: PeerTracks, seed: tuple[int, int]) -> None:
         self.robot, self.mission, self.sensing_range = robot, mission, sensing_range
-        self.map, self.peers, self.rng = amap, peers, rng
+        self.map, self.peers, self.seed = amap, peers, seed
         self.reported: set = set()
 
     def rss(self, t: float, pos: np.ndarray, tick: int) -> RssMsg:
+        """The tick's report: to the base station and to every peer it has legs of.
+        The multipath of each is drawn from a generator of the tick, one draw per robot
+        of the mission whether measured or not: which peers' paths have come by a tick
+        can depend on scheduling, and must not change what the others measure."""
         names = ["base"] + self.peers.names()
         q = np.vstack([self.map.base[None], self.peers.positions(names[1:], t)])
-        vals = measure_rss(self.map.grid, self.map.world, np.broadcast_to(pos, q.shape), q, self.rng)
+        z = np.random.default_rng([*self.seed, tick]).standard_normal(len(self.map.scenario.robots) + 1)
+        z = z[[0] + [robot_index(n) + 1 for n in names[1:]]]
+        vals = measure_rss(self.map.grid, self.map.world, np.broadcast_to(pos, q.shape), q, z=z)
         return RssMsg(
             mission=self.mission,
             robot=self.robot,

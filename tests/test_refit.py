@@ -9,6 +9,7 @@ planner's prior believes.
 
 from __future__ import annotations
 
+import collections
 import json
 import subprocess
 import sys
@@ -20,13 +21,14 @@ import yaml
 
 from fleet.fit import fit_path_loss
 from fleet.generate import random_office
-from fleet.messages import decode
+from fleet.messages import TYPED, decode, parse_key
 from fleet.mission import run_mission
 from fleet.recording import read_log
 from fleet.refit import RefitConfig, SampleWindow, broken_legs, refit, refit_due
 from fleet.report import dumps, result_to_dict
 from fleet.scenario import build_grid, scenario_from_dict, scenario_to_dict
 from fleet.signal import linked, measure_rss
+from harness.nodes import LoopbackBus
 from harness.nodes import run_nodes as _run_nodes
 
 PY = sys.executable
@@ -251,6 +253,65 @@ def test_a_refit_that_changes_no_link_does_not_replan_and_the_plans_are_byte_for
     assert plans == [(k, d) for k, d in pbus.sent if "/base/plan/" in k]
     assert base.metrics().as_dict() == plain.metrics().as_dict() == run_mission(scn, "dpa-fmm").metrics.as_dict()
     assert plain.refits == [] and base.refits
+
+
+class _LateBus(LoopbackBus):
+    """The loopback bus with what scheduling can do to a real mission: every RSS report
+    reaches the base station only after the tick it is of is complete (just before the
+    next clock), and a robot that is not waiting for peers' paths hears them only after
+    the next clock (which can overtake them on a loaded machine)."""
+
+    def __init__(self, *a):
+        super().__init__(*a)
+        self.held_rss: list = []
+        self.held_paths: list = []
+        self.after_clock = False
+        self.late = 0  # paths that came after a clock
+
+    def drops(self, to, msg):
+        if not self.agents[to].waiting:
+            self.held_paths.append((to, msg))
+            return True
+        return False
+
+    def taken(self, key, data):
+        _, kind, _ = parse_key(key)
+        if self.after_clock:
+            self.after_clock = False
+            held, self.held_paths = self.held_paths, []
+            self.late += len(held)
+            for to, msg in held:
+                self.from_robot(to, self.agents[to].on_peer_path(msg))
+        if kind == "clock":
+            held, self.held_rss = self.held_rss, []
+            for m in held:
+                self.base.on_rss(m)
+            self.after_clock = True
+
+    def _deliver(self):
+        keep = collections.deque()
+        while self.q:  # (the reports wait; everything else as it comes)
+            key, data = self.q.popleft()
+            if parse_key(key)[1] == "rss":
+                self.held_rss.append(TYPED["fleet.RssReport"].from_dict(decode(key, data), check=False))
+            else:
+                keep.append((key, data))
+        self.q = keep
+        if self.q:
+            super()._deliver()
+            if self.q:
+                self._deliver()
+
+
+def test_what_a_refit_sees_does_not_depend_on_when_messages_arrive():
+    """Reports late, peers' paths late: the same refits, replans and plans as in FIFO order."""
+    scn = _world_office(6, 3)
+    base, bus = _run_nodes(scn, "dpa-fmm", "refit", refit=RefitConfig())
+    late, lbus = _run_nodes(scn, "dpa-fmm", "refit", bus_cls=_LateBus, refit=RefitConfig())
+    assert lbus.late > 20, "this draw delays no path"
+    assert late.refits == base.refits and len(base.refits) >= 5 and any(r["replan"] for r in base.refits)
+    assert [(k, d) for k, d in lbus.sent if "/base/plan/" in k] == [(k, d) for k, d in bus.sent if "/base/plan/" in k]
+    assert late.metrics().as_dict() == base.metrics().as_dict()
 
 
 # ------------------------------------------------------------------ fleet mission --refit

@@ -405,6 +405,20 @@ def test_measure_rss_seeded():
     assert np.std(a) > 0.5  # fading is really drawn
 
 
+def test_measure_rss_given_draws_are_the_generators_and_each_pair_its_own():
+    g = grid_with([[[20.0, 1.0], [20.0, 19.0]]], [Material.CONCRETE])
+    p = np.array([[12.0, 10.0], [12.0, 10.0], [3.0, 3.0]])
+    q = np.array([[27.0, 10.0], [18.0, 4.0], [25.0, 16.0]])
+    z = np.random.default_rng(5).normal(0.0, 1.0, size=3)
+    np.testing.assert_array_equal(measure_rss(g, P, p, q, z=z), measure_rss(g, P, p, q, np.random.default_rng(5)))
+    # a pair's value depends on its own draw only (robot_agent.senses: one draw per robot)
+    np.testing.assert_array_equal(measure_rss(g, P, p[[0, 2]], q[[0, 2]], z=z[[0, 2]]), measure_rss(g, P, p, q, z=z)[[0, 2]])
+    with pytest.raises(ValueError, match=r"z has shape \(2,\), the pairs \(3,\)"):
+        measure_rss(g, P, p, q, z=z[:2])
+    with pytest.raises(TypeError, match="give rng or z"):
+        measure_rss(g, P, p, q)
+
+
 @pytest.mark.parametrize("through_wall", [False, True])
 def test_measure_rss_statistics(through_wall):
     g = grid_with([[[20.0, 1.0], [20.0, 19.0]]], [Material.CONCRETE])
