@@ -113,7 +113,8 @@ def stop_all(procs, grace: float = 5.0) -> None:
             p.wait()
 
 
-_REFIT_FLAGS = {"--refit-every": ("every_reports", int), "--refit-seconds": ("every_seconds", float), "--refit-min": ("min_los", int)}
+_REFIT_FLAGS = {"--refit-every": ("every_reports", int), "--refit-seconds": ("every_seconds", float), "--refit-min": ("min_los", int),
+                "--refit-margin": ("margin", float)}
 
 
 def _check_refit(args: tuple) -> None:
@@ -121,7 +122,7 @@ def _check_refit(args: tuple) -> None:
     if not args:
         return
     if args[0] != "--refit" or len(args) % 2 != 1:
-        raise FleetError(f"refit: expected ('--refit', [--refit-every K, --refit-seconds S, --refit-min M]), got {args!r}")
+        raise FleetError(f"refit: expected ('--refit', [--refit-every K, --refit-seconds S, --refit-min M, --refit-margin Z]), got {args!r}")
     kw = {}
     for flag, text in zip(args[1::2], args[2::2]):
         if flag not in _REFIT_FLAGS:

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fleet.fit import FitError, report_samples
-from fleet.refit import RefitConfig, SampleWindow, broken_legs, refit, refit_due
+from fleet.refit import LOSS_PARAMS, RefitConfig, SampleWindow, broken_legs, planning_model, refit, refit_due
 from fleet.signal import SignalParams
 from fleet.state import MissionState
 
@@ -97,10 +97,11 @@ class OnlineRefit:
                        error=str(e)[:4000], detail=f"refit {msg['seq']} at t = {t:g} s failed: {e}; planning keeps the model it had")
             self.refits.append(msg)
             return [("refit", None, msg)]
-        new = res.params
-        legs_checked, broken, why, replan_now = self._judge(new, msg["seq"], t)
+        new = planning_model(res, cfg.margin)  # (the model plans use from now on: pessimistic by the margin)
+        legs_checked, broken, why, replan_now = self._judge(new, res.params, msg["seq"], t)
         msg.update(
-            params=new.to_dict(),
+            params=res.params.to_dict(),
+            planned=new.to_dict(),
             stderr={k: (None if v is None or not np.isfinite(v) else float(v)) for k, v in res.stderr.items()},
             fitted=list(res.fitted),
             rmse=float(res.rmse),
@@ -136,9 +137,10 @@ class OnlineRefit:
         tick p is in force from p + 1)."""
         return tick >= max((p for p in self.plan_ticks if p < tick), default=-1) + 3
 
-    def _judge(self, new: SignalParams, seq: int, t: float) -> tuple[int, int, str, bool]:
-        """(legs checked, legs broken, why, replan now) of the plan in force under the fit
-        ``new``; a replan is asked for when a leg is broken and goals are left."""
+    def _judge(self, new: SignalParams, fit: SignalParams, seq: int, t: float) -> tuple[int, int, str, bool]:
+        """(legs checked, legs broken, why, replan now) of the plan in force under ``new``,
+        the planning model of the ``fit``; a replan is asked for when a leg is broken and
+        goals are left."""
         rounds = self.rounds
         legs = [(g, tgt, src) for g, tgt, src in rounds.current.coverage if g is None or g not in rounds.visited]
         grid = self.state.grid()
@@ -147,7 +149,9 @@ class OnlineRefit:
         broken = [legs[k] for k in broken_legs(grid, [(tgt, src) for _, tgt, src in legs], rounds.current.signal, new, rounds.base, self.pairs)]
         remaining = [g for g in range(len(rounds.scn.goals)) if g not in rounds.visited and g not in self.state.goals_cut_off and g not in rounds.unserved]
         replan_now = bool(broken) and bool(remaining)
-        fit_text = ", ".join(f"{k} {getattr(new, k):.2f}" for k in ("l0_db", "n_los", "n_nlos", "wall_db", "glass_db"))
+        fit_text = ", ".join(f"{k} {getattr(fit, k):.2f}" for k in LOSS_PARAMS)
+        if new != fit:
+            fit_text += f"; planning with {self.cfg.margin:g} standard errors of margin: " + ", ".join(f"{k} {getattr(new, k):.2f}" for k in LOSS_PARAMS)
         if broken:
             goals = sorted(g for g, _, _ in broken if g is not None)
             relays = sum(1 for g, _, _ in broken if g is None)

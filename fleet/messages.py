@@ -475,7 +475,8 @@ _BODIES: dict[str, tuple[str, dict[str, Any]]] = {
     ),
     "fleet.Refit": (
         "A path-loss model the base station refitted to the robots' RSS while they deploy (--refit): "
-        "the fit, its standard errors and sample counts, and whether it replanned the remaining goals.",
+        "the fit, its standard errors and sample counts, the model plans use from then on (planned), and whether it "
+        "replanned the remaining goals.",
         _obj(
             {
                 "mission": _MISSION,
@@ -497,6 +498,8 @@ _BODIES: dict[str, tuple[str, dict[str, Any]]] = {
                 "detail": {"type": "string", "maxLength": _MAX_TEXT},
                 # optional: why the fit failed (params are then the model planning keeps)
                 "error": {"type": "string", "maxLength": _MAX_TEXT},
+                # optional: the model the plans use from this fit on (params made pessimistic by --refit-margin)
+                "planned": _obj({name: _NUMBER for name in _SIGNAL_NAMES}),
                 "term": _TERM,
             },
             required=["mission", "sim_time", "seq", "samples", "samples_los", "samples_nlos", "samples_total", "params", "prior",
@@ -819,6 +822,7 @@ class _SRefit(_Closed):
     replan: bool
     detail: _SText
     error: _SText | UnsetType = UNSET
+    planned: _SSignal | UnsetType = UNSET
     term: _STerm | UnsetType = UNSET
 
 

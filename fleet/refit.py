@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -29,9 +29,9 @@ from numpy.typing import ArrayLike
 from .errors import FleetError
 from .fit import DEFAULT_WINDOW, FitResult, crossings, fit_path_loss
 from .grid import Grid
-from .signal import SignalParams, linked_from_counts, max_link_range, wall_crossings
+from .signal import SIGNAL_BOUNDS, SignalParams, linked_from_counts, max_link_range, wall_crossings
 
-__all__ = ["RefitConfig", "SampleWindow", "refit", "refit_due", "broken_legs", "DEFAULT_CAPACITY"]
+__all__ = ["RefitConfig", "SampleWindow", "refit", "refit_due", "planning_model", "broken_legs", "DEFAULT_CAPACITY", "LOSS_PARAMS"]
 
 DEFAULT_CAPACITY = 20_000  # [samples] in the rolling window
 _SEEN_MAX = 200_000  # segments whose crossings are remembered
@@ -44,7 +44,9 @@ class RefitConfig:
     every_reports: K, refit after K RSS reports (one per robot and tick) since the last;
     every_seconds: S, or after S simulated seconds, whichever comes first;
     min_los, min_nlos: samples of each class the window needs before any refit;
-    capacity: samples kept (the oldest leave first); window: the moving average's W.
+    capacity: samples kept (the oldest leave first); window: the moving average's W;
+    margin: Z, the plans made with a fit use it made pessimistic by Z standard errors
+    (:func:`planning_model`; 0: the fit itself).
     """
 
     every_reports: int = 200
@@ -53,6 +55,7 @@ class RefitConfig:
     min_nlos: int = 100
     capacity: int = DEFAULT_CAPACITY
     window: int = DEFAULT_WINDOW
+    margin: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("every_reports", "min_los", "min_nlos", "capacity"):
@@ -61,6 +64,8 @@ class RefitConfig:
                 raise FleetError(f"refit {name}: expected an integer >= 1, got {v!r}")
         if not (isinstance(self.every_seconds, (int, float)) and math.isfinite(self.every_seconds) and self.every_seconds > 0):
             raise FleetError(f"refit every_seconds: expected a finite number > 0, got {self.every_seconds!r}")
+        if isinstance(self.margin, bool) or not (isinstance(self.margin, (int, float)) and math.isfinite(self.margin) and 0 <= self.margin <= 10):
+            raise FleetError(f"refit margin: expected a number of standard errors in [0, 10], got {self.margin!r}")
         if self.capacity < self.min_los + self.min_nlos:
             raise FleetError(f"refit capacity: {self.capacity} samples cannot hold min_los + min_nlos = {self.min_los + self.min_nlos}")
 
@@ -151,6 +156,25 @@ def refit(samples: SampleWindow, prior: SignalParams, window: int = DEFAULT_WIND
     :class:`fleet.fit.FitError` when the samples cannot identify a model."""
     d, nw, ng, rss, link, t = samples.arrays()
     return fit_path_loss(d, nw, ng, rss, link=link, order=t, prior=prior, window=window, symmetric=True)
+
+
+LOSS_PARAMS = ("l0_db", "n_los", "n_nlos", "wall_db", "glass_db")  # eq. 1's loss terms: each larger is a weaker link
+_UPPER = {name: hi for name, _, hi in SIGNAL_BOUNDS}
+
+
+def planning_model(fit: FitResult, margin: float) -> SignalParams:
+    """The model to plan with from ``fit``: each fitted loss term of eq. 1 (L0, the two
+    exponents, the wall and glass losses) raised by ``margin`` standard errors, so that
+    a link the plan relies on holds unless the fit is off by more than that; the rest is
+    the fit's. A plan made with the fit itself relies on links it finds just above
+    gamma, and a fit a few tenths of a dB optimistic there loses them (docs/benchmarks.md,
+    "Online refit")."""
+    shift = {}
+    for k in LOSS_PARAMS:
+        se = fit.stderr.get(k)
+        if k in fit.fitted and se is not None and math.isfinite(se) and margin > 0:
+            shift[k] = min(getattr(fit.params, k) + margin * float(se), _UPPER[k])  # (within the model's bounds)
+    return replace(fit.params, **shift) if shift else fit.params
 
 
 def broken_legs(

@@ -32,6 +32,7 @@ from .walls import field_crossings, segment_crossings
 
 __all__ = [
     "SignalParams",
+    "SIGNAL_BOUNDS",
     "wall_crossings",
     "rss",
     "linked",
@@ -46,7 +47,7 @@ __all__ = [
 ]
 
 
-_BOUNDS = (
+SIGNAL_BOUNDS = (  # (name, lowest, highest) a model may take
     ("tx_power_dbm", -100.0, 100.0),
     ("l0_db", -100.0, 200.0),
     ("n_los", 0.5, 10.0),
@@ -86,7 +87,7 @@ class SignalParams:
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
                 raise ScenarioError(f"signal.{f.name}: expected a finite number, got {v!r}")
         # Physically meaningful ranges (and no overflow in 10 ** (budget / 10 n)).
-        for name, lo, hi in _BOUNDS:
+        for name, lo, hi in SIGNAL_BOUNDS:
             v = getattr(self, name)
             if not lo <= v <= hi:
                 raise ScenarioError(f"signal.{name}: must be in [{lo:g}, {hi:g}], got {v:g}")

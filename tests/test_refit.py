@@ -19,12 +19,13 @@ import numpy as np
 import pytest
 import yaml
 
+from fleet.errors import FleetError
 from fleet.fit import fit_path_loss
 from fleet.generate import random_office
 from fleet.messages import TYPED, decode, parse_key
 from fleet.mission import run_mission
 from fleet.recording import read_log
-from fleet.refit import RefitConfig, SampleWindow, broken_legs, refit, refit_due
+from fleet.refit import LOSS_PARAMS, RefitConfig, SampleWindow, broken_legs, planning_model, refit, refit_due
 from fleet.report import dumps, result_to_dict
 from fleet.scenario import build_grid, scenario_from_dict, scenario_to_dict
 from fleet.signal import linked, measure_rss
@@ -165,6 +166,33 @@ def test_bad_refit_config_names_the_item():
         RefitConfig(every_reports=0)
     with pytest.raises(Exception, match="every_seconds"):
         RefitConfig(every_seconds=float("nan"))
+    for bad in (-0.5, float("inf"), "1", True, 11.0):
+        with pytest.raises(FleetError, match=r"refit margin: expected a number of standard errors in \[0, 10\], got "):
+            RefitConfig(margin=bad)
+
+
+def test_the_planning_model_is_the_fit_made_pessimistic_by_the_margin():
+    scn = _world_office(6, 3)
+    grid = build_grid(scn.map)
+    rng = np.random.default_rng(4)
+    w = SampleWindow(5000)
+    tx, rx = rng.uniform([2, 2], [68, 48], (3000, 2)), rng.uniform([2, 2], [68, 48], (3000, 2))
+    w.add(grid, tx, rx, measure_rss(grid, scn.world, tx, rx, rng), np.arange(3000) * 0.5, np.arange(3000) % 40)
+    res = refit(w, scn.signal)
+    assert planning_model(res, 0.0) == res.params
+    for z in (1.0, 2.5):
+        m = planning_model(res, z)
+        for k in LOSS_PARAMS:  # each loss term fitted: raised by z standard errors, so every link is weaker
+            assert k in res.fitted and getattr(m, k) == pytest.approx(getattr(res.params, k) + z * res.stderr[k], abs=1e-12)
+        for k in ("tx_power_dbm", "gamma_dbm", "sigma2_los", "sigma2_nlos"):
+            assert getattr(m, k) == getattr(res.params, k)
+        p = rng.uniform([2, 2], [68, 48], (2000, 2))
+        q = np.clip(p + rng.uniform(-25, 25, (2000, 2)), [1, 1], [69, 49])
+        assert not (linked(grid, m, p, q) & ~linked(grid, res.params, p, q)).any()  # no link the fit lacks
+        assert (linked(grid, res.params, p, q) & ~linked(grid, m, p, q)).any()  # the edge links go
+    # within the model's bounds, however large the standard error
+    big = replace(res, stderr=dict(res.stderr, n_nlos=1e6))
+    assert planning_model(big, 1.0).n_nlos == 10.0
 
 
 def test_broken_legs_same_model_breaks_nothing_a_worse_one_breaks_what_it_covers():
@@ -231,6 +259,9 @@ def test_a_refit_that_breaks_a_planned_link_replans_and_the_new_links_hold_in_th
     plans = [decode(k, d) for k, d in bus.sent if "/base/plan/" in k]
     later = [p for p in plans if p["seq"] > 0]
     assert later and all("signal" in p for p in later) and all("signal" not in p for p in plans if p["seq"] == 0)
+    # ... the fit made pessimistic by the margin (--refit-margin, default 1), which each refit names
+    planned = [r["planned"] for r in base.refits if not r.get("error")]
+    assert all(p["signal"] in planned for p in later) and all(r["planned"] != r["params"] for r in base.refits if not r.get("error"))
     # (the plan message carries no coverage since message v2: the base station's own
     # legs of its last plan give each leg's sources)
     assert base.plan_legs
@@ -377,7 +408,8 @@ def test_fleet_mission_refit_records_each_fit_and_the_replan(tmp_path):
 def test_bad_refit_options_are_one_line_errors(tmp_path):
     path = tmp_path / "s.yaml"
     path.write_text(yaml.safe_dump(scenario_to_dict(random_office(3, 1))))
-    for args, needle in ((["--refit-every", "5"], "--refit-every: needs --refit"), (["--refit", "--refit-every", "0"], "--refit: refit every_reports")):
+    for args, needle in ((["--refit-every", "5"], "--refit-every: needs --refit"), (["--refit", "--refit-every", "0"], "--refit: refit every_reports"),
+                         (["--refit-margin", "1"], "--refit-margin: needs --refit"), (["--refit", "--refit-margin", "-1"], "--refit: refit margin")):
         p = subprocess.run([PY, "-m", "fleet", "mission", str(path), *args], capture_output=True, text=True, timeout=120)
         assert p.returncode == 2, p.stderr
         lines = p.stderr.strip().splitlines()

@@ -265,7 +265,7 @@ def cmd_mission(a) -> int:
 
 def _refit_config(a):
     """The RefitConfig of --refit and its --refit-* options (None without --refit)."""
-    given = [f for f in ("refit_every", "refit_seconds", "refit_min") if getattr(a, f) is not None]
+    given = [f for f in ("refit_every", "refit_seconds", "refit_min", "refit_margin") if getattr(a, f) is not None]
     if not a.refit:
         if given:
             raise FleetError(f"--{given[0].replace('_', '-')}: needs --refit")
@@ -275,7 +275,8 @@ def _refit_config(a):
         return RefitConfig(every_reports=a.refit_every if a.refit_every is not None else d.every_reports,
                            every_seconds=a.refit_seconds if a.refit_seconds is not None else d.every_seconds,
                            min_los=a.refit_min if a.refit_min is not None else d.min_los,
-                           min_nlos=a.refit_min if a.refit_min is not None else d.min_nlos)
+                           min_nlos=a.refit_min if a.refit_min is not None else d.min_nlos,
+                           margin=a.refit_margin if a.refit_margin is not None else d.margin)
     except FleetError as e:
         raise FleetError(f"--refit: {e}") from None
 
@@ -283,7 +284,7 @@ def _refit_config(a):
 def _refit_args(a) -> tuple:
     """The --refit options as the base station's command line repeats them."""
     out = ["--refit"]
-    for f in ("refit_every", "refit_seconds", "refit_min"):
+    for f in ("refit_every", "refit_seconds", "refit_min", "refit_margin"):
         if getattr(a, f) is not None:
             out += [f"--{f.replace('_', '-')}", str(getattr(a, f))]
     return tuple(out)
@@ -296,6 +297,8 @@ def _add_refit(p):
     p.add_argument("--refit-every", type=int, metavar="K", help=f"refit after K RSS reports (one per robot and tick; default {d.every_reports})")
     p.add_argument("--refit-seconds", type=float, metavar="S", help=f"... or after S simulated seconds, whichever first (default {d.every_seconds:g})")
     p.add_argument("--refit-min", type=int, metavar="M", help=f"LoS and NLoS samples each needed before the first refit (default {d.min_los})")
+    p.add_argument("--refit-margin", type=float, metavar="Z", help="plan with each fit's loss terms (L0, exponents, wall and glass losses) raised by "
+                   f"Z standard errors, so that a planned link holds unless the fit is off by more (default {d.margin:g}; 0: the fit itself)")
 
 
 def _add_foxglove(p, what: str):
