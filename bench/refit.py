@@ -21,7 +21,12 @@ the base station's, judged under the world's model. Printed, per office and on a
 - the refit's own cost per 10 k samples: wall crossings of new segments, and one fit
   (on the RSS reports of the first office's refit log).
 
-Usage: python bench/refit.py [--offices 20] [--goals 6] [--robots-per-goal 2] [--quick]
+With ``--seeds S [S ...]``, instead: the same offices with refit in one process
+(``harness.nodes``, whose refits are the processes' message for message), once per mission
+seed, with the refit margin (``RefitConfig.margin``, ``--refit-margin``) at 1 and at 0:
+goal_link, C_mean, T summed over the offices and the replans, per seed and margin.
+
+Usage: python bench/refit.py [--offices 20] [--goals 6] [--robots-per-goal 2] [--quick] [--seeds 0 1 2]
 """
 
 from __future__ import annotations
@@ -109,15 +114,51 @@ def refit_cost(scn_dict: dict, log: Path, n: int = 10_000) -> tuple[float, float
     return t_cross * n / m, t_fit * n / m, t_full * n / max(len(w), 1), m
 
 
+def by_seed(offices: int, goals: int, robots_per_goal: int, seeds: list[int]) -> None:
+    """The refit in one process per mission seed, with margin 1 and 0 (see the module doc)."""
+    import functools
+
+    sys.path.insert(0, str(ROOT))  # the repository root: harness/
+    import harness.nodes as nodes
+    from fleet.refit import RefitConfig
+    from fleet_basestation.node import BaseStation
+
+    print(f"== refit in one process: {offices} offices x {goals} goals, {robots_per_goal * goals} robots, by mission seed and refit margin")
+    print(f"{'seed':>4} {'margin':>6} {'goal_link':>9} {'offices < 1':>12} {'C_mean':>7} {'T sum s':>8} {'replans':>7}")
+    scns = [scenario_from_dict(world_office(goals, k, robots_per_goal)) for k in range(offices)]
+    made = nodes.BaseStation
+    try:
+        for seed in seeds:
+            nodes.BaseStation = functools.partial(BaseStation, seed=seed)
+            for margin in (1.0, 0.0):
+                gl, c, t, rep, low = [], [], 0.0, 0, []
+                for k, scn in enumerate(scns):
+                    base, _ = nodes.run_nodes(scn, "dpa-fmm", f"seed{seed}", refit=RefitConfig(margin=margin))
+                    m = base.metrics()
+                    gl.append(m.goal_link)
+                    c.append(m.C_mean)
+                    t += m.T
+                    rep += sum(1 for r in base.refits if r.get("replan"))
+                    if m.goal_link < 1.0:
+                        low.append(k)
+                print(f"{seed:>4} {margin:>6g} {statistics.fmean(gl):>9.3f} {str(low or '-'):>12} {statistics.fmean(c):>7.3f} {t:>8.1f} {rep:>7}", flush=True)
+    finally:
+        nodes.BaseStation = made
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--offices", type=int, default=20, help="generated offices, seeds 0..N-1 (default 20)")
     ap.add_argument("--goals", type=int, default=6, help="goals per office (default 6)")
     ap.add_argument("--robots-per-goal", type=int, default=2, help="robots a goal, at the base station (default 2)")
     ap.add_argument("--quick", action="store_true", help="4 offices")
+    ap.add_argument("--seeds", type=int, nargs="+", metavar="S", help="instead: the refit in one process per mission seed, with refit margin 1 and 0")
     a = ap.parse_args()
     if a.quick:
         a.offices = 4
+    if a.seeds:
+        by_seed(a.offices, a.goals, a.robots_per_goal, a.seeds)
+        return 0
     print(f"== refit: {a.offices} offices x {a.goals} goals, {a.robots_per_goal * a.goals} robots; world walls 6 dB, n 2.0 / 2.0, L0 +4 dB; "
           "DPA-FMM from the prior")
     print(f"{'seed':>4} {'gl off':>6} {'gl on':>6} {'gl orc':>6} {'C off':>6} {'C on':>6} {'C orc':>6} {'|dwall|':>7} {'|dnlos|':>7} {'|dnnlos|':>8} {'|dL0|':>6} "
