@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fleet.fit import FitError, report_samples
-from fleet.refit import LOSS_PARAMS, RefitConfig, SampleWindow, broken_legs, planning_model, refit, refit_due
+from fleet.refit import LOSS_PARAMS, CrossingMemo, RefitConfig, SampleWindow, broken_legs, planning_model, refit, refit_due
 from fleet.signal import SignalParams
 from fleet.state import MissionState
 
@@ -32,7 +32,6 @@ from .rounds import PlanRounds
 __all__ = ["OnlineRefit"]
 
 _NOTE = 512  # [chars] of a fit note in a fleet.Refit message
-_PAIRS_MAX = 200_000  # node pairs whose wall crossings are kept
 
 
 @dataclass
@@ -49,8 +48,7 @@ class OnlineRefit:
     rss_pending: list = field(default_factory=list)  # report dicts as they came, of ticks not yet stepped past
     rss_waiting: list = field(default_factory=list)  # report dicts counted, in (tick, robot) order, not yet in the window
     link_ids: dict = field(default_factory=dict)
-    pairs: dict = field(default_factory=dict)  # wall crossings of the plan's node pairs (fleet.refit.broken_legs' memo), for pairs_grid
-    pairs_grid: object = None
+    pairs: CrossingMemo = field(default_factory=CrossingMemo)  # wall crossings of the plans' node pairs (fleet.refit.broken_legs)
     plan_ticks: list = field(default_factory=list)  # the ticks of the last 64 plans (CurrentPlan.tick: made after it, in force from the next)
 
     def __post_init__(self) -> None:
@@ -143,15 +141,13 @@ class OnlineRefit:
         goals are left."""
         rounds = self.rounds
         legs = [(g, tgt, src) for g, tgt, src in rounds.current.coverage if g is None or g not in rounds.visited]
-        grid = self.state.grid()
-        if grid is not self.pairs_grid or len(self.pairs) > _PAIRS_MAX:  # (walls reported since: counted anew)
-            self.pairs_grid, self.pairs = grid, {}
-        broken = [legs[k] for k in broken_legs(grid, [(tgt, src) for _, tgt, src in legs], rounds.current.signal, new, rounds.base, self.pairs)]
+        broken = [legs[k] for k in broken_legs(self.state.grid(), [(tgt, src) for _, tgt, src in legs], rounds.current.signal, new, rounds.base, self.pairs)]
         remaining = [g for g in range(len(rounds.scn.goals)) if g not in rounds.visited and g not in self.state.goals_cut_off and g not in rounds.unserved]
         replan_now = bool(broken) and bool(remaining)
-        fit_text = ", ".join(f"{k} {getattr(fit, k):.2f}" for k in LOSS_PARAMS)
-        if new != fit:
-            fit_text += f"; planning with {self.cfg.margin:g} standard errors of margin: " + ", ".join(f"{k} {getattr(new, k):.2f}" for k in LOSS_PARAMS)
+        def terms(m: SignalParams) -> str:
+            return ", ".join(f"{k} {getattr(m, k):.2f}" for k in LOSS_PARAMS)
+
+        fit_text = terms(fit) + ("" if new == fit else f"; planning with {self.cfg.margin:g} standard errors of margin: {terms(new)}")
         if broken:
             goals = sorted(g for g, _, _ in broken if g is not None)
             relays = sum(1 for g, _, _ in broken if g is None)

@@ -27,11 +27,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .errors import FleetError
-from .fit import DEFAULT_WINDOW, FitResult, crossings, fit_path_loss
+from .fit import DEFAULT_WINDOW, FitResult, fit_path_loss
 from .grid import Grid
 from .signal import SIGNAL_BOUNDS, SignalParams, linked_from_counts, max_link_range, wall_crossings
 
-__all__ = ["RefitConfig", "SampleWindow", "refit", "refit_due", "planning_model", "broken_legs", "DEFAULT_CAPACITY", "LOSS_PARAMS"]
+__all__ = ["RefitConfig", "CrossingMemo", "SampleWindow", "refit", "refit_due", "planning_model", "broken_legs", "DEFAULT_CAPACITY", "LOSS_PARAMS"]
 
 DEFAULT_CAPACITY = 20_000  # [samples] in the rolling window
 _SEEN_MAX = 200_000  # segments whose crossings are remembered
@@ -70,6 +70,35 @@ class RefitConfig:
             raise FleetError(f"refit capacity: {self.capacity} samples cannot hold min_los + min_nlos = {self.min_los + self.min_nlos}")
 
 
+class CrossingMemo:
+    """Wall crossings (:func:`fleet.signal.wall_crossings`) by exact segment, each counted
+    once on the grid it was counted on; a new grid, or more than ``_SEEN_MAX`` segments
+    kept, and they are counted anew. The counts do not depend on the signal model."""
+
+    def __init__(self) -> None:
+        self._grid: Grid | None = None
+        self._seen: dict[bytes, tuple[int, int]] = {}
+
+    def __len__(self) -> int:
+        return len(self._seen)
+
+    def counts(self, grid: Grid, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(concrete, glass) crossings, two (M,) int64 arrays, of the segments p -> q (M, 2)."""
+        if grid is not self._grid or len(self._seen) > _SEEN_MAX:
+            self._grid, self._seen = grid, {}
+        keys = [a.tobytes() + b.tobytes() for a, b in zip(p, q)]
+        new: dict[bytes, int] = {}
+        for k, key in enumerate(keys):
+            if key not in self._seen:
+                new.setdefault(key, k)
+        if new:
+            idx = list(new.values())
+            nc, ng = wall_crossings(grid, p[idx], q[idx])
+            self._seen.update(zip(new, zip(nc.tolist(), ng.tolist())))
+        got = np.array([self._seen[key] for key in keys], np.int64).reshape(-1, 2)
+        return got[:, 0], got[:, 1]
+
+
 class SampleWindow:
     """The last ``capacity`` RSS samples, with their distance and wall crossings.
 
@@ -86,10 +115,8 @@ class SampleWindow:
         self.link = np.zeros(self.capacity, np.int64)
         self.t = np.zeros(self.capacity)
         self.total = 0  # samples ever added
-        # Wall crossings by exact segment, for the grid they were counted on: robots that
-        # stand (relays, robots waiting) repeat the same segments tick after tick.
-        self._grid: Grid | None = None
-        self._seen: dict[bytes, tuple[int, int]] = {}
+        # Robots that stand (relays, robots waiting) repeat the same segments tick after tick.
+        self._crossings = CrossingMemo()
 
     def __len__(self) -> int:
         return min(self.total, self.capacity)
@@ -102,7 +129,7 @@ class SampleWindow:
         m = tx.shape[0]
         if m == 0:
             return
-        nc, ng = self._crossings(grid, tx, rx)
+        nc, ng = self._crossings.counts(grid, tx, rx)
         d = np.hypot(*(rx - tx).T)
         cols: tuple[np.ndarray, ...] = (d, nc, ng, np.asarray(rss, float), np.asarray(link, np.int64), np.asarray(t, float))
         if m > self.capacity:  # only the newest fit
@@ -112,18 +139,6 @@ class SampleWindow:
         for store, c in zip((self.d, self.nw, self.ng, self.rss, self.link, self.t), cols):
             store[pos] = c
         self.total += m
-
-    def _crossings(self, grid: Grid, tx: np.ndarray, rx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        if grid is not self._grid or len(self._seen) > _SEEN_MAX:
-            self._grid, self._seen = grid, {}
-        keys = [a.tobytes() + b.tobytes() for a, b in zip(tx, rx)]
-        new = [k for k, key in enumerate(keys) if key not in self._seen]
-        if new:
-            nc, ng = crossings([grid], np.zeros(len(new), np.int64), tx[new], rx[new])
-            for k, c, g in zip(new, nc, ng):
-                self._seen[keys[k]] = (int(c), int(g))
-        got = np.array([self._seen[key] for key in keys], np.int64).reshape(-1, 2)
-        return got[:, 0], got[:, 1]
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(distance, n_walls, n_glass, rss, link, time) of the samples held, oldest first."""
@@ -183,7 +198,7 @@ def broken_legs(
     old: SignalParams,
     new: SignalParams,
     base: ArrayLike,
-    memo: dict[bytes, tuple[int, int]] | None = None,
+    memo: CrossingMemo | None = None,
 ) -> list[int]:
     """Indices of the legs whose coverage the plan relies on and ``new`` breaks.
 
@@ -194,39 +209,34 @@ def broken_legs(
     :func:`fleet.signal.linked`. A leg covered under ``old`` (the plan's model) and not
     under ``new`` is broken. Legs without sources (FMM) rely on no link.
 
-    The wall crossings of the pairs do not depend on either model: each pair's are
-    counted once, for all legs and both models, and kept in ``memo`` (a dict the caller
-    keeps for one grid: later calls on the same plan count nothing again).
+    The wall crossings of the pairs do not depend on either model: they are counted
+    once, for all legs and both models, in ``memo`` (the caller's keeps them for later
+    calls on the same plan).
     """
     base = np.asarray(base, float).reshape(2)
-    memo = {} if memo is None else memo
+    memo = CrossingMemo() if memo is None else memo
     reach = max(max_link_range(old), max_link_range(new))
-    legs_nodes = []
-    want: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+    legs_pairs = []
     for k, (target, sources) in enumerate(legs):
         s = np.asarray(sources, float).reshape(-1, 2)
         if len(s) == 0:
             continue
         nodes = np.vstack([base, s, np.asarray(target, float).reshape(1, 2)])
         iu, ju = np.triu_indices(len(nodes), 1)
-        p, q = nodes[iu], nodes[ju]
-        d = np.hypot(*(q - p).T)
-        near = np.flatnonzero(d <= reach)
-        keys = [p[i].tobytes() + q[i].tobytes() for i in near]
-        for key, i in zip(keys, near):
-            if key not in memo:
-                want.setdefault(key, (p[i], q[i]))
-        legs_nodes.append((k, nodes, iu, ju, d, near, keys))
-    if want:
-        nc, ng = wall_crossings(grid, np.array([a for a, _ in want.values()]), np.array([b for _, b in want.values()]))
-        memo.update(zip(want, zip(nc.tolist(), ng.tolist())))
+        d = np.hypot(*(nodes[ju] - nodes[iu]).T)
+        legs_pairs.append((k, nodes, iu, ju, d, np.flatnonzero(d <= reach)))
+    if not legs_pairs:
+        return []
+    # (the pairs a link may span, of every leg, in one batch)
+    nc_near, ng_near = memo.counts(grid, np.vstack([n[iu[near]] for _, n, iu, _, _, near in legs_pairs]),
+                                   np.vstack([n[ju[near]] for _, n, _, ju, _, near in legs_pairs]))
     out = []
-    for k, nodes, iu, ju, d, near, keys in legs_nodes:
+    at = 0
+    for k, nodes, iu, ju, d, near in legs_pairs:
         nc = np.zeros(len(d), np.int64)
         ng = np.zeros(len(d), np.int64)
-        if len(near):
-            got = np.array([memo[key] for key in keys], np.int64).reshape(-1, 2)
-            nc[near], ng[near] = got[:, 0], got[:, 1]
+        nc[near], ng[near] = nc_near[at : at + len(near)], ng_near[at : at + len(near)]
+        at += len(near)
         if _reaches(nodes, iu, ju, linked_from_counts(old, d, nc, ng)) and not _reaches(nodes, iu, ju, linked_from_counts(new, d, nc, ng)):
             out.append(k)
     return out

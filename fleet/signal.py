@@ -319,12 +319,12 @@ def linked(grid: Grid, params: SignalParams, p: ArrayLike, q: ArrayLike) -> np.n
     q = np.atleast_2d(np.asarray(q, dtype=float))
     p, q = np.broadcast_arrays(p, q)
     d = np.hypot(*(q - p).T)
-    out = np.zeros(p.shape[0], dtype=bool)
+    nc = np.zeros(p.shape[0], dtype=np.int64)
+    ng = np.zeros(p.shape[0], dtype=np.int64)
     near = d <= max_link_range(params)
     if near.any():
-        fwd = rss(grid, params, p[near], q[near])
-        out[near] = fwd >= params.gamma_dbm
-    return out
+        nc[near], ng[near] = wall_crossings(grid, p[near], q[near])
+    return linked_from_counts(params, d, nc, ng)
 
 
 def linked_from_counts(params: SignalParams, d: ArrayLike, n_concrete: ArrayLike, n_glass: ArrayLike) -> np.ndarray:

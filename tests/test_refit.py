@@ -25,7 +25,7 @@ from fleet.generate import random_office
 from fleet.messages import TYPED, decode, parse_key
 from fleet.mission import run_mission
 from fleet.recording import read_log
-from fleet.refit import LOSS_PARAMS, RefitConfig, SampleWindow, broken_legs, planning_model, refit, refit_due
+from fleet.refit import LOSS_PARAMS, CrossingMemo, RefitConfig, SampleWindow, broken_legs, planning_model, refit, refit_due
 from fleet.report import dumps, result_to_dict
 from fleet.scenario import build_grid, scenario_from_dict, scenario_to_dict
 from fleet.signal import linked, measure_rss
@@ -223,7 +223,7 @@ def test_broken_legs_same_model_breaks_nothing_a_worse_one_breaks_what_it_covers
     assert broken_legs(grid, [(legs[0][0], np.zeros((0, 2)))], prior, worse, base) == []  # an FMM leg relies on no link
     # The crossings counted for one model serve the next (they do not depend on it): a memo
     # kept across models gives the plain search's answer for each, and counts nothing again.
-    memo: dict = {}
+    memo = CrossingMemo()
     for m in (worse, replace(prior, wall_db=prior.wall_db + 6.0), replace(prior, n_nlos=1.9, glass_db=6.0), replace(prior, l0_db=prior.l0_db - 3.0)):
         want = [k for k in covered if not reaches(m, *legs[k])]
         assert broken_legs(grid, legs, prior, m, base, memo) == want
