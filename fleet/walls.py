@@ -33,6 +33,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -45,6 +46,7 @@ DEFAULT_THICKNESS = 0.2  # [m] of a wall whose scenario entry gives none
 EPS = 1e-6  # [m] every body is grown by this, so that walls drawn to touch overlap
 MAX_OVERLAP = 12  # bodies of one material through one point: more is a drawing error
 _CHUNK = 65_536  # segments per block in segment_crossings
+_DENSE_PAIRS = 120_000  # segment-body pairs up to which segment_crossings tests all at once (faster below ~300 k)
 
 
 @dataclass(frozen=True)
@@ -234,9 +236,12 @@ def _rect_hit(pc: _Pieces, k: int, px: np.ndarray, py: np.ndarray, dx: np.ndarra
     cx, cy = pc.c[k]
     ux, uy = pc.u[k]
     nx, ny = pc.n[k]
-    hl, hw = pc.hl[k], pc.hw[k]
-    rx = px - cx
-    ry = py - cy
+    return _rect_axes(px - cx, py - cy, dx, dy, ux, uy, nx, ny, pc.hl[k], pc.hw[k])
+
+
+def _rect_axes(rx: Any, ry: Any, dx: Any, dy: Any, ux: Any, uy: Any, nx: Any, ny: Any, hl: Any, hw: Any) -> np.ndarray:
+    """Bool: segments from r (relative to a body's centre) by d meet the body of axes
+    u, n and half sizes hl, hw (closed); any broadcastable arrays."""
     s0 = rx * ux + ry * uy
     ds = dx * ux + dy * uy
     w0 = rx * nx + ry * ny
@@ -282,6 +287,8 @@ def segment_crossings(ws: WallSet, p: np.ndarray, q: np.ndarray, codes: tuple[in
     """
     pc = ws.pieces
     m = len(p)
+    if 0 < m * len(pc.material) <= _DENSE_PAIRS:
+        return _few_crossings(pc, p, q, codes)
     out = [np.zeros(m, dtype=np.int64) for _ in codes]
     slot = {c: i for i, c in enumerate(codes)}
     mat = [slot.get(int(x), -1) for x in pc.material]
@@ -328,6 +335,89 @@ def segment_crossings(ws: WallSet, p: np.ndarray, q: np.ndarray, codes: tuple[in
             if idx.size:
                 idx = idx[_poly_hit(poly, px[idx], py[idx], dx[idx], dy[idx])]
                 out[slot[mt]][s + idx] += sign
+    return out
+
+
+def _overlap_arrays(pc: _Pieces) -> tuple[np.ndarray, ...]:
+    """The overlap pieces as arrays for :func:`_few_crossings`: their bodies (O, S) padded
+    with the index one past the last body, their polygons' edges as :func:`_poly_hit`
+    walks them, (start vertex, edge vector, offset h), padded to one edge count with
+    zero-length edges at the last vertex (which change no test), signs (O,), materials
+    (O,). Cached."""
+    got = getattr(pc, "_overlap_arr", None)
+    if got is not None:
+        return got
+    n, ov = len(pc.material), pc.overlaps
+    S = max((len(s) for s, _, _, _ in ov), default=1)
+    K = max((len(poly) for _, poly, _, _ in ov), default=1)
+    members = np.full((len(ov), S), n, dtype=np.intp)
+    A = np.zeros((len(ov), K, 2))
+    E = np.zeros((len(ov), K, 2))
+    for o, (s, poly, _, _) in enumerate(ov):
+        members[o, : len(s)] = s
+        k = len(poly)
+        for i in range(k):
+            a, b = poly[i], poly[(i + 1) % k]
+            A[o, i] = a
+            E[o, i] = b - a
+        A[o, k:] = poly[k - 1]  # its cross product is the last vertex's again
+    H = E[..., 1] * A[..., 0] - E[..., 0] * A[..., 1]
+    sign = np.array([sg for _, _, sg, _ in ov], dtype=np.int64)
+    mat = np.array([mt for _, _, _, mt in ov], dtype=np.int64)
+    got = (members, A, E, H, sign, mat)
+    object.__setattr__(pc, "_overlap_arr", got)
+    return got
+
+
+def _few_crossings(pc: _Pieces, p: np.ndarray, q: np.ndarray, codes: tuple[int, ...]) -> list[np.ndarray]:
+    """:func:`segment_crossings` of few segments: every segment against every body at
+    once, (M, N) arrays instead of a Python loop over the bodies (a robot's RSS
+    report each tick: a few dozen segments). The same tests on the same numbers, in the
+    same order of operations, so the same counts."""
+    m = len(p)
+    ncodes = len(codes)
+    slot = np.full(256, -1, dtype=np.int64)
+    for i, c in enumerate(codes):
+        slot[int(c)] = i
+    mat = slot[pc.material.astype(np.int64)]
+    px, py = p[:, 0:1], p[:, 1:2]
+    dx, dy = q[:, 0:1] - px, q[:, 1:2] - py
+    xlo, xhi = np.minimum(px, px + dx), np.maximum(px, px + dx)
+    ylo, yhi = np.minimum(py, py + dy), np.maximum(py, py + dy)
+    bb = pc.bbox
+    hit = _box(bb.T[:, None, :], xlo, xhi, ylo, yhi) & (mat >= 0)
+    # The exact tests of the loop, on every pair: the normal test for axis-aligned
+    # bodies (their box test was the two axes), _rect_hit's three axes for the others.
+    cx, cy = pc.c[:, 0], pc.c[:, 1]
+    hx = 0.5 * (bb[:, 2] - bb[:, 0])
+    hy = 0.5 * (bb[:, 3] - bb[:, 1])
+    aligned_ok = np.abs(dy * (px - cx) - dx * (py - cy)) <= hx * np.abs(dy) + hy * np.abs(dx)
+    if pc.aligned.all():
+        hit &= aligned_ok
+    else:
+        ok = _rect_axes(px - cx, py - cy, dx, dy, pc.u[:, 0], pc.u[:, 1], pc.n[:, 0], pc.n[:, 1], pc.hl, pc.hw)
+        hit &= np.where(pc.aligned, aligned_ok, ok)
+    out = [np.count_nonzero(hit & (mat == i), axis=1).astype(np.int64) for i in range(ncodes)]
+    if pc.overlaps:
+        members, A, E, H, sign, omat = _overlap_arrays(pc)
+        oslot = slot[omat]
+        ext = np.concatenate([hit, np.ones((m, 1), dtype=bool)], axis=1)
+        cand = ext[:, members].all(axis=2) & (oslot >= 0)  # (M, O): meets every body of the piece
+        si, oi = np.nonzero(cand)
+        if si.size:
+            gx, gy = p[si, 0:1], p[si, 1:2]
+            gdx, gdy = dx[si], dy[si]
+            qx, qy = gx + gdx, gy + gdy
+            a0, a1 = A[oi, :, 0], A[oi, :, 1]
+            ex, ey = E[oi, :, 0], E[oi, :, 1]
+            h = H[oi]
+            inside = ~((ey * gx - ex * gy > h) & (ey * qx - ex * qy > h))
+            cr = gdx * (a1 - gy) - gdy * (a0 - gx)
+            met = inside.all(axis=1) & (cr >= 0).any(axis=1) & (cr <= 0).any(axis=1)
+            for i in range(ncodes):
+                sel = met & (oslot[oi] == i)
+                if sel.any():
+                    out[i] += np.bincount(si[sel], weights=sign[oi[sel]], minlength=m).astype(np.int64)
     return out
 
 

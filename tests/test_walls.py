@@ -259,3 +259,46 @@ def test_obstacle_walls_extend_the_vector_walls():
     g2 = g.with_walls(np.array([[[20.0, 2.0], [20.0, 18.0]]]), [G])
     assert len(g2.vector) == 2 and len(g.vector) == 1
     assert wall_crossings(g2, (5.0, 10.0), (25.0, 10.0)) == (1, 1)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_few_segments_at_once_count_as_the_loop_over_bodies(seed, monkeypatch):
+    """segment_crossings tests few segments against every body at once (a robot's RSS
+    report each tick) and many in blocks, body by body: the same counts, segment by
+    segment, on walls that overlap at corners, T's and crossings (3+ bodies), oblique and
+    axis-aligned, both materials, with segments that start, end or run on the bodies'
+    edges and corners and some of zero length."""
+    import fleet.walls as W
+
+    rng = np.random.default_rng(seed)
+    seg, mat, th = _random_walls(seed, 40)
+    office = WallSet.of(seg, mat, th)
+    if seed % 2:  # and a generated office's axis-aligned walls, as the missions have
+        g = build_grid(random_office(6, seed).map)
+        office = g.vector
+    pc = office.pieces
+    corners = pc.corners.reshape(-1, 2)
+    p = rng.uniform(0, 40, (400, 2))
+    q = rng.uniform(0, 40, (400, 2))
+    p[:100] = corners[rng.integers(0, len(corners), 100)]  # from a corner
+    q[50:150] = corners[rng.integers(0, len(corners), 100)]  # to a corner
+    q[150:170] = p[150:170]  # zero length
+    q[170:200, 1] = p[170:200, 1]  # horizontal, some along an edge
+    p[180:200, 1] = q[180:200, 1] = corners[rng.integers(0, len(corners), 20), 1]
+    codes = (C, G)
+    monkeypatch.setattr(W, "_DENSE_PAIRS", 0)
+    loop = W.segment_crossings(office, p, q, codes)
+    monkeypatch.setattr(W, "_DENSE_PAIRS", 10**9)
+    dense = W.segment_crossings(office, p, q, codes)
+    assert loop[0].max() >= 2 and (seed % 2 or loop[1].max() >= 1)  # the walls are crossed
+    for a, b in zip(loop, dense):
+        assert a.dtype == b.dtype
+        np.testing.assert_array_equal(a, b)
+    assert len(pc.overlaps) > 0
+    # one segment at a time: what a robot's call with one peer gives
+    for k in rng.choice(len(p), 40, replace=False):
+        one = W.segment_crossings(office, p[k : k + 1], q[k : k + 1], codes)
+        assert [int(x[0]) for x in one] == [int(x[k]) for x in loop]
+    # one material only
+    only = W.segment_crossings(office, p, q, (G,))
+    np.testing.assert_array_equal(only[0], loop[1])
