@@ -113,26 +113,33 @@ class WallSet:
 
 
 def _clip(poly: np.ndarray, clipper: np.ndarray) -> np.ndarray:
-    """Convex polygon ``poly`` (k, 2) ccw clipped by convex ``clipper`` (ccw)."""
-    out = poly
-    n = len(clipper)
+    """Convex polygon ``poly`` (k, 2) ccw clipped by convex ``clipper`` (ccw).
+
+    On Python floats (a polygon has a handful of vertices: numpy's per-call cost was
+    most of a wall set's set-up, which every robot agent pays at start): the same
+    operations on the same doubles as the array form, so the same vertices."""
+    out = [(float(x), float(y)) for x, y in poly]
+    cl = [(float(x), float(y)) for x, y in clipper]
+    n = len(cl)
     for i in range(n):
-        if len(out) == 0:
+        if not out:
             break
-        a, b = clipper[i], clipper[(i + 1) % n]
-        e = b - a
-        side = e[0] * (out[:, 1] - a[1]) - e[1] * (out[:, 0] - a[0])  # >= 0: inside
-        nxt = np.roll(out, -1, axis=0)
-        snx = np.roll(side, -1)
+        ax, ay = cl[i]
+        bx, by = cl[(i + 1) % n]
+        ex, ey = bx - ax, by - ay
+        side = [ex * (y - ay) - ey * (x - ax) for x, y in out]  # >= 0: inside
+        m = len(out)
         pts = []
-        for k in range(len(out)):
-            if side[k] >= 0:
+        for k in range(m):
+            sk, sn = side[k], side[(k + 1) % m]
+            if sk >= 0:
                 pts.append(out[k])
-            if (side[k] >= 0) != (snx[k] >= 0):
-                t = side[k] / (side[k] - snx[k])
-                pts.append(out[k] + t * (nxt[k] - out[k]))
-        out = np.array(pts).reshape(-1, 2)
-    return out
+            if (sk >= 0) != (sn >= 0):
+                t = sk / (sk - sn)
+                (x, y), (x2, y2) = out[k], out[(k + 1) % m]
+                pts.append((x + t * (x2 - x), y + t * (y2 - y)))
+        out = pts
+    return np.array(out, dtype=float).reshape(-1, 2)
 
 
 def _area(poly: np.ndarray) -> float:

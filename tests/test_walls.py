@@ -302,3 +302,50 @@ def test_few_segments_at_once_count_as_the_loop_over_bodies(seed, monkeypatch):
     # one material only
     only = W.segment_crossings(office, p, q, (G,))
     np.testing.assert_array_equal(only[0], loop[1])
+
+
+def _clip_arrays(poly, clipper):
+    """The array form _clip had (the reference: its vertices are what the pieces were)."""
+    out = poly
+    n = len(clipper)
+    for i in range(n):
+        if len(out) == 0:
+            break
+        a, b = clipper[i], clipper[(i + 1) % n]
+        e = b - a
+        side = e[0] * (out[:, 1] - a[1]) - e[1] * (out[:, 0] - a[0])
+        nxt = np.roll(out, -1, axis=0)
+        snx = np.roll(side, -1)
+        pts = []
+        for k in range(len(out)):
+            if side[k] >= 0:
+                pts.append(out[k])
+            if (side[k] >= 0) != (snx[k] >= 0):
+                t = side[k] / (side[k] - snx[k])
+                pts.append(out[k] + t * (nxt[k] - out[k]))
+        out = np.array(pts).reshape(-1, 2)
+    return out
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_clip_on_floats_gives_the_array_forms_vertices(seed):
+    """The overlap pieces are clipped on Python floats: bit for bit the vertices of the
+    array form, on every pair and triple of touching bodies of random walls and of an
+    office (the pieces' polygons, clipped again by a third body)."""
+    import fleet.walls as W
+
+    seg, mat, th = _random_walls(seed, 50)
+    pcs = [WallSet.of(seg, mat, th).pieces, build_grid(random_office(8, seed).map).vector.pieces]
+    n = 0
+    for pc in pcs:
+        for S, poly, _, _ in pc.overlaps:
+            for k in range(len(pc.corners)):
+                if k in S:
+                    continue
+                got, ref = W._clip(poly, pc.corners[k]), _clip_arrays(poly, pc.corners[k])
+                assert got.shape == ref.shape and got.dtype == ref.dtype
+                assert got.tobytes() == ref.tobytes()
+                n += len(got) > 0
+        i, j = (int(x) for x in pc.overlaps[0][0][:2])
+        assert W._clip(pc.corners[i], pc.corners[j]).tobytes() == _clip_arrays(pc.corners[i], pc.corners[j]).tobytes()
+    assert n >= 10  # some clips are not empty
