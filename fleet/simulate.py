@@ -92,7 +92,13 @@ def positions_at(rows: Sequence[np.ndarray], t: ArrayLike) -> np.ndarray:
     and after the last (the one interpolation of trajectories everywhere)."""
     t = np.atleast_1d(np.asarray(t, dtype=float))
     out = np.empty((len(t), len(rows), 2))
+    one = float(t[0]) if len(t) == 1 else None
     for i, r in enumerate(rows):
+        # One time before the first row or after the last (a robot that has not set
+        # out, or has arrived): np.interp's own answer, the end row, without the call.
+        if one is not None and (one > r[-1, 0] or one < r[0, 0]):
+            out[0, i] = r[-1, 1:] if one > r[-1, 0] else r[0, 1:]
+            continue
         out[:, i, 0] = np.interp(t, r[:, 0], r[:, 1])
         out[:, i, 1] = np.interp(t, r[:, 0], r[:, 2])
     return out

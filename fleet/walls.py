@@ -376,40 +376,56 @@ def _overlap_arrays(pc: _Pieces) -> tuple[np.ndarray, ...]:
     return got
 
 
+def _slots(pc: _Pieces, codes: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """(slot of each material code, slot of each body's material), -1 for a material not
+    in ``codes``; cached per codes."""
+    cache = pc.__dict__.setdefault("_slots", {})
+    got = cache.get(codes)
+    if got is None:
+        slot = np.full(256, -1, dtype=np.int64)
+        for i, c in enumerate(codes):
+            slot[int(c)] = i
+        got = cache[codes] = (slot, slot[pc.material.astype(np.int64)])
+    return got
+
+
 def _few_crossings(pc: _Pieces, p: np.ndarray, q: np.ndarray, codes: tuple[int, ...]) -> list[np.ndarray]:
     """:func:`segment_crossings` of few segments: every segment against every body at
-    once, (M, N) arrays instead of a Python loop over the bodies (a robot's RSS
-    report each tick: a few dozen segments). The same tests on the same numbers, in the
-    same order of operations, so the same counts."""
+    once, (M, N) box tests and the exact tests on the pairs whose boxes meet, instead of
+    a Python loop over the bodies (a robot's RSS report each tick: a few dozen
+    segments). The same tests on the same numbers, in the same order of operations, so
+    the same counts."""
     m = len(p)
     ncodes = len(codes)
-    slot = np.full(256, -1, dtype=np.int64)
-    for i, c in enumerate(codes):
-        slot[int(c)] = i
-    mat = slot[pc.material.astype(np.int64)]
+    slot, mat = _slots(pc, codes)
     px, py = p[:, 0:1], p[:, 1:2]
     dx, dy = q[:, 0:1] - px, q[:, 1:2] - py
     xlo, xhi = np.minimum(px, px + dx), np.maximum(px, px + dx)
     ylo, yhi = np.minimum(py, py + dy), np.maximum(py, py + dy)
     bb = pc.bbox
-    hit = _box(bb.T[:, None, :], xlo, xhi, ylo, yhi) & (mat >= 0)
-    # The exact tests of the loop, on every pair: the normal test for axis-aligned
-    # bodies (their box test was the two axes), _rect_hit's three axes for the others.
-    cx, cy = pc.c[:, 0], pc.c[:, 1]
-    hx = 0.5 * (bb[:, 2] - bb[:, 0])
-    hy = 0.5 * (bb[:, 3] - bb[:, 1])
-    aligned_ok = np.abs(dy * (px - cx) - dx * (py - cy)) <= hx * np.abs(dy) + hy * np.abs(dx)
-    if pc.aligned.all():
-        hit &= aligned_ok
-    else:
-        ok = _rect_axes(px - cx, py - cy, dx, dy, pc.u[:, 0], pc.u[:, 1], pc.n[:, 0], pc.n[:, 1], pc.hl, pc.hw)
-        hit &= np.where(pc.aligned, aligned_ok, ok)
-    out = [np.count_nonzero(hit & (mat == i), axis=1).astype(np.int64) for i in range(ncodes)]
+    # The pairs whose boxes meet, then the exact tests of the loop on those pairs: the
+    # normal test for axis-aligned bodies (their box test was the two axes), _rect_hit's
+    # three axes for the others.
+    si, bk = np.nonzero(_box(bb.T[:, None, :], xlo, xhi, ylo, yhi) & (mat >= 0))
+    gx, gy, gdx, gdy = px[si, 0], py[si, 0], dx[si, 0], dy[si, 0]
+    cx, cy = pc.c[bk, 0], pc.c[bk, 1]
+    hx = 0.5 * (bb[bk, 2] - bb[bk, 0])
+    hy = 0.5 * (bb[bk, 3] - bb[bk, 1])
+    ok = np.abs(gdy * (gx - cx) - gdx * (gy - cy)) <= hx * np.abs(gdy) + hy * np.abs(gdx)
+    oblique = ~pc.aligned[bk]
+    if oblique.any():
+        o = np.flatnonzero(oblique)
+        k = bk[o]
+        ok[o] = _rect_axes(gx[o] - cx[o], gy[o] - cy[o], gdx[o], gdy[o], pc.u[k, 0], pc.u[k, 1], pc.n[k, 0], pc.n[k, 1], pc.hl[k], pc.hw[k])
+    si, bk = si[ok], bk[ok]
+    hit = np.zeros((m, len(mat) + 1), dtype=bool)  # and a column of True, for padding
+    hit[si, bk] = True
+    hit[:, -1] = True
+    out = [np.bincount(si[mat[bk] == i], minlength=m).astype(np.int64) for i in range(ncodes)]
     if pc.overlaps:
         members, A, E, H, sign, omat = _overlap_arrays(pc)
         oslot = slot[omat]
-        ext = np.concatenate([hit, np.ones((m, 1), dtype=bool)], axis=1)
-        cand = ext[:, members].all(axis=2) & (oslot >= 0)  # (M, O): meets every body of the piece
+        cand = hit[:, members].all(axis=2) & (oslot >= 0)  # (M, O): meets every body of the piece
         si, oi = np.nonzero(cand)
         if si.size:
             gx, gy = p[si, 0:1], p[si, 1:2]

@@ -701,3 +701,23 @@ def test_ca_fmm_leg_to_a_target_next_to_a_standing_robot():
     res = run_mission(scn, "dp-fmm")
     assert res.parts[0].plan.unserved == ()
     assert res.metrics.goal_link == 1.0
+
+
+def test_positions_at_one_time_is_np_interp_bit_for_bit():
+    """positions_at answers a single time before the first row or after the last
+    without interpolating: the same bytes as np.interp, at, before, after and between
+    the rows (with repeated times, as a wait gives), for many seeded trajectories."""
+    rng = np.random.default_rng(7)
+    rows = []
+    for _ in range(40):
+        k = int(rng.integers(1, 8))
+        ts = np.sort(rng.uniform(0, 50, k))
+        ts[rng.random(k) < 0.3] = ts[0]  # repeated times
+        rows.append(np.column_stack([np.sort(ts), rng.uniform(-5, 60, (k, 2))]))
+    probes = [-1.0, 0.0, 25.0, 60.0, np.nan] + [float(r[j, 0]) for r in rows[:10] for j in (0, -1)] + list(rng.uniform(-5, 55, 30))
+    for t in probes:
+        got = positions_at(rows, t)
+        ref = np.array([[[np.interp(t, r[:, 0], r[:, 1]), np.interp(t, r[:, 0], r[:, 2])] for r in rows]])
+        assert got.tobytes() == ref.tobytes(), t
+    many = positions_at(rows, probes)  # several times at once: the same as one by one
+    assert many.tobytes() == np.concatenate([positions_at(rows, t) for t in probes]).tobytes()
