@@ -1217,6 +1217,7 @@ def _many(cls: type[_Record]) -> _Codec:
 
 _Spec = tuple[frozenset[str], tuple[tuple[str, bool, Callable[[Any], Any] | None, Callable[[Any], Any] | None], ...]]
 _SPECS: dict[type, _Spec] = {}  # record class -> _Record._fields()
+_LEAVES: dict[type, bool] = {}  # record class -> every field required, none converted
 
 
 class _Record(msgspec.Struct, frozen=True):
@@ -1246,6 +1247,14 @@ class _Record(msgspec.Struct, frozen=True):
 
     @classmethod
     def _build(cls: type[_R], d: Mapping[str, Any]) -> _R:
+        leaf = _LEAVES.get(cls)
+        if leaf is None:
+            leaf = _LEAVES[cls] = not cls._CODECS and not cls.__struct_defaults__
+        if leaf and type(d) is dict and len(d) == len(cls.__struct_fields__):
+            try:
+                return cls(**d)  # every field, none converted: what the loop below does
+            except TypeError:
+                pass  # (a key that is not a field: the loop names it)
         if not isinstance(d, Mapping):
             raise MessageError(f"{cls.__name__}: expected an object, got {type(d).__name__}")
         names, spec = cls._fields()

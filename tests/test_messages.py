@@ -864,3 +864,21 @@ def test_typed_records_reproduce_every_payload_the_nodes_publish(node_payloads):
             optional |= {"thickness"} if any(w.thickness != DEFAULT_THICKNESS for w in x.walls or ()) else set()
     assert set(kinds) == set(TYPED), kinds
     assert optional >= {"walls", "thickness", "signal", "method", "unserved", "recover", "back_to"}, optional
+
+
+def test_leaf_records_from_dicts_build_and_refuse_as_the_field_loop():
+    """Records whose fields are all required and unconverted (Vector3, Quaternion,
+    Timestamp) are built in one call when the dict has as many keys as fields: the
+    same record, and the same refusals naming the bad key."""
+    v = M.Vector3._build({"x": 1.0, "y": 2, "z": -0.5})
+    assert v == M.Vector3(1.0, 2, -0.5) and type(v.y) is int  # values as given, none converted
+    q = M.Quaternion._build({"w": 1.0, "z": 0.0, "y": 0.0, "x": 0.0})  # any key order
+    assert q == M.Quaternion(0.0, 0.0, 0.0, 1.0)
+    with pytest.raises(M.MessageError, match=r"Vector3 at q: unknown field"):
+        M.Vector3._build({"x": 1.0, "y": 2.0, "q": 0.0})  # as many keys, one unknown
+    with pytest.raises(M.MessageError, match=r"Vector3 at z: missing"):
+        M.Vector3._build({"x": 1.0, "y": 2.0})
+    with pytest.raises(M.MessageError, match=r"Vector3: expected an object, got list"):
+        M.Vector3._build([1.0, 2.0, 3.0])
+    p = M.Pose3D._build({"position": {"x": 1.0, "y": 2.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}})
+    assert p == M.Pose3D.planar(1.0, 2.0)
