@@ -10,8 +10,6 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from .errors import FleetError, ScenarioError
 
 __all__ = ["atomic_path", "read_yaml_file", "write_atomic", "write_output"]
@@ -63,6 +61,8 @@ def read_yaml_file(path: str | Path, what: str = "scenario YAML file") -> Any:
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as e:
         raise ScenarioError(f"{path}: cannot read: {e}") from None
+    import yaml  # here, not at the top: a robot agent, which reads no file, does not load it (~30 ms)
+
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as e:

@@ -210,9 +210,10 @@ def test_the_length_check_sees_a_long_class_and_function():
 def test_a_robot_process_imports_no_other_command():
     """``python -m fleet_robot_agent`` imports ``fleet_tools.cli_robot``, not the whole
     command line: the planners' commands, the experiment runner and the offline tools
-    would cost every robot process of a mission 0.15 s of CPU at start-up."""
+    would cost every robot process of a mission 0.15 s of CPU at start-up, and PyYAML
+    (the robot reads no file) 30 ms."""
     code = ("import sys, fleet_tools.cli_robot; heavy = ('fleet_tools.cli', 'fleet.experiment', 'fleet.generate', 'fleet_tools.cli_logs', "
-            "'fleet_tools.cli_fit', 'fleet_basestation.run'); print([m for m in heavy if m in sys.modules])")
+            "'fleet_tools.cli_fit', 'fleet_basestation.run', 'yaml'); print([m for m in heavy if m in sys.modules])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]", out.stdout
