@@ -18,6 +18,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -65,6 +66,18 @@ class LaunchConfig:
     standby: bool = False  # --standby: a standby base station beside the primary, and the router a process of its own
 
 
+def one_blas_thread(env: Mapping[str, str] | None = None) -> dict[str, str]:
+    """``env`` (default: this process's) with numpy's BLAS on one thread unless it says
+    otherwise. The mission's processes share this machine's cores, and their arrays are
+    small: OpenBLAS's thread pool, one thread a core in each of 30 processes, cost each
+    robot ~80 ms of CPU at import and spins beside the others (a robot on its own
+    computer, started by hand, keeps its environment)."""
+    out = dict(os.environ if env is None else env)
+    for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+        out.setdefault(name, "1")
+    return out
+
+
 def spawn_base(cfg: LaunchConfig, port: int, mission: str, log: str, extra=(), client: bool = False) -> subprocess.Popen:
     # The base station is the mission's Zenoh router and the robots are its clients: a
     # star, as in the field with zenohd. (Robots as peers would also dial each other:
@@ -74,13 +87,14 @@ def spawn_base(cfg: LaunchConfig, port: int, mission: str, log: str, extra=(), c
     args = [sys.executable, "-m", "fleet_basestation", cfg.scenario, "--algorithm", cfg.algorithm, *net,
             "--mission", mission, "--log", log, "--seed", str(cfg.seed), "--timeout", str(cfg.timeout),
             "--pace", str(cfg.pace), "--stall-timeout", str(cfg.stall_timeout), *extra]
-    return subprocess.Popen(args, preexec_fn=die_with_parent)
+    return subprocess.Popen(args, preexec_fn=die_with_parent, env=one_blas_thread())
 
 
 def spawn_robot(robot: str, port: int, mission: str, seed: int = 0, quiet: bool = True, extra=(), env=None) -> subprocess.Popen:
-    """A robot-agent process; ``env``: its environment (default: this one's)."""
+    """A robot-agent process; ``env``: its environment (default: this one's), BLAS on one
+    thread unless it says otherwise (:func:`one_blas_thread`)."""
     args = [sys.executable, "-m", "fleet_robot_agent", "--id", robot, "--mode", "client", "--connect", f"tcp/127.0.0.1:{port}", "--mission", mission, "--seed", str(seed), *extra]
-    return subprocess.Popen(args, preexec_fn=die_with_parent, stdout=subprocess.DEVNULL if quiet else None, env=env)
+    return subprocess.Popen(args, preexec_fn=die_with_parent, stdout=subprocess.DEVNULL if quiet else None, env=one_blas_thread(env))
 
 
 def wait_listening(port: int, proc: subprocess.Popen, timeout: float, host: str = "127.0.0.1") -> None:
@@ -200,7 +214,7 @@ def spawn_router(port: int, extra=()) -> subprocess.Popen:
     """``fleet router`` on loopback ``port``: the mission's network, a process of its own so
     that it outlives either base station."""
     args = [sys.executable, "-m", "fleet_tools.cli", "router", "--listen", f"tcp/127.0.0.1:{port}", *extra]
-    return subprocess.Popen(args, preexec_fn=die_with_parent, stdout=subprocess.DEVNULL)
+    return subprocess.Popen(args, preexec_fn=die_with_parent, stdout=subprocess.DEVNULL, env=one_blas_thread())
 
 
 def standby_log(log: str) -> str:

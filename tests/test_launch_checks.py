@@ -182,3 +182,19 @@ def test_a_base_station_process_names_its_mission_after_a_dotted_scenario(tmp_pa
     p.write_text(yaml.safe_dump(d))
     proc = BaseStationProcess(BaseConfig(str(p), log=str(tmp_path / "m.mcap")))
     assert proc.mission == "office-a" and check_name(proc.mission, "mission") == "office-a"
+
+
+def test_the_missions_processes_get_one_blas_thread_unless_told_otherwise(monkeypatch):
+    """fleet mission starts its processes with numpy's BLAS on one thread (30 processes
+    on a few cores: a thread pool each would cost ~80 ms of CPU at start and spin beside
+    the others); a value the user set is kept, and the rest of the environment too."""
+    from fleet_basestation.launch import one_blas_thread
+
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")
+    monkeypatch.setenv("FLEET_TEST_MARK", "kept")
+    env = one_blas_thread()
+    assert env["OPENBLAS_NUM_THREADS"] == "1" and env["OMP_NUM_THREADS"] == "3" and env["FLEET_TEST_MARK"] == "kept"
+    given = {"PATH": "/bin", "OPENBLAS_NUM_THREADS": "4"}
+    assert one_blas_thread(given) == {"PATH": "/bin", "OPENBLAS_NUM_THREADS": "4", "OMP_NUM_THREADS": "1"}
+    assert given == {"PATH": "/bin", "OPENBLAS_NUM_THREADS": "4"}  # not changed in place
