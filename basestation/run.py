@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import io
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -24,6 +25,7 @@ from fleet.interrupt import StopSignals
 from fleet.live import live_view, tee
 from fleet.messages import STANDBY, key_for
 from fleet.names import mission_name
+from fleet.planning import preload
 from fleet.recording import LogError, Recorder
 from fleet.ros2.rmw_zenoh import ros2_live
 from fleet.scenario import load_scenario, scenario_to_dict
@@ -143,6 +145,8 @@ class BaseStationProcess:
         returns the wall time it took."""
         node = self.node
         t0 = time.monotonic()
+        # The planners' lazy imports, while the robots start: not on the first plan's time.
+        threading.Thread(target=preload, name="preload", daemon=True).start()
         while len(node.alive) < node.n or (self.cfg.expect_standby and not self.fence.standby_seen):
             if self.stop.stopped:
                 raise MissionStop("interrupted during start-up", EXIT_INTERRUPTED)
@@ -185,6 +189,7 @@ class BaseStationProcess:
         drive the clock on (start the mission, if the primary went before it started)."""
         sb = self.follower
         t0 = time.monotonic()
+        threading.Thread(target=preload, name="preload", daemon=True).start()  # (a takeover plans at once)
         t_start = sb.follow(self.outlet.bus, self.inbox.handle, self.stop, self.cfg.timeout, self.out, t0, self.cfg.startup_timeout)
         if t_start is not None:
             return sb.followed_to_end(t_start, self.scn, self.outlet, self.fence, self.out)

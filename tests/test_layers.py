@@ -219,3 +219,18 @@ def test_a_robot_process_imports_no_other_command():
     assert out.stdout.strip() == "[]", out.stdout
     rb = subprocess.run([sys.executable, "-m", "fleet_robot_agent", "--help"], capture_output=True, text=True, timeout=60)
     assert rb.returncode == 0 and rb.stdout.startswith("usage: fleet robot "), rb.stdout[:200] + rb.stderr
+
+
+def test_preload_imports_what_the_planners_import_on_first_use():
+    """fleet.planning keeps scipy's assignment, image and graph modules out of its
+    imports (a robot agent and ``fleet --help`` do not pay them); preload, which a base
+    station runs while its robots join, imports them, and they are what a plan needs."""
+    mods = "('scipy.optimize', 'scipy.ndimage', 'scipy.sparse.csgraph')"
+    code = (f"import sys, fleet.planning as P; a = [m for m in {mods} if m in sys.modules]; P.preload(); "
+            f"b = [m for m in {mods} if m in sys.modules]; "
+            "from fleet.generate import random_office; from fleet.mission import problem_of; from fleet.scenario import build_grid; "
+            "s = random_office(4, 1); before = set(sys.modules); P.plan(problem_of(s, build_grid(s.map)), 'dpa-fmm'); "
+            "print(a, len(b), sorted(m for m in set(sys.modules) - before if m.startswith('scipy')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[] 3 []", out.stdout  # none before; all three after; a plan imports no more of scipy
