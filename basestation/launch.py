@@ -73,8 +73,7 @@ def one_blas_thread(env: Mapping[str, str] | None = None) -> dict[str, str]:
     robot ~80 ms of CPU at import and spins beside the others (a robot on its own
     computer, started by hand, keeps its environment)."""
     out = dict(os.environ if env is None else env)
-    for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
-        out.setdefault(name, "1")
+    out.setdefault("OPENBLAS_NUM_THREADS", "1")  # (OpenMP left as it is: a routing solver may use it)
     return out
 
 

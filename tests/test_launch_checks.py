@@ -191,10 +191,9 @@ def test_the_missions_processes_get_one_blas_thread_unless_told_otherwise(monkey
     from fleet_basestation.launch import one_blas_thread
 
     monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
-    monkeypatch.setenv("OMP_NUM_THREADS", "3")
     monkeypatch.setenv("FLEET_TEST_MARK", "kept")
     env = one_blas_thread()
-    assert env["OPENBLAS_NUM_THREADS"] == "1" and env["OMP_NUM_THREADS"] == "3" and env["FLEET_TEST_MARK"] == "kept"
+    assert env["OPENBLAS_NUM_THREADS"] == "1" and env["FLEET_TEST_MARK"] == "kept"
     given = {"PATH": "/bin", "OPENBLAS_NUM_THREADS": "4"}
-    assert one_blas_thread(given) == {"PATH": "/bin", "OPENBLAS_NUM_THREADS": "4", "OMP_NUM_THREADS": "1"}
+    assert one_blas_thread(given) == given and one_blas_thread({"PATH": "/bin"}) == {"PATH": "/bin", "OPENBLAS_NUM_THREADS": "1"}
     assert given == {"PATH": "/bin", "OPENBLAS_NUM_THREADS": "4"}  # not changed in place
