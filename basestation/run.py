@@ -85,6 +85,9 @@ class BaseStationProcess:
                     self.outlet = outlet = Outlet(self.mission, self.node, bus, rec, tee(tee(rec, live), ros2), self.log_path, self.fence, self.die_hook)
                     self.inbox = Inbox(self.node, outlet, self.fence, self.follower)
                     self._open()
+                    # The planners' lazy imports while the robots start (or a standby follows:
+                    # a takeover plans at once), not on the first plan's time.
+                    threading.Thread(target=preload, name="preload", daemon=True).start()
                     try:
                         outcome = self._stand_by() if cfg.standby else self._drive(self._start_up())
                     except MissionStop as e:
@@ -145,8 +148,6 @@ class BaseStationProcess:
         returns the wall time it took."""
         node = self.node
         t0 = time.monotonic()
-        # The planners' lazy imports, while the robots start: not on the first plan's time.
-        threading.Thread(target=preload, name="preload", daemon=True).start()
         while len(node.alive) < node.n or (self.cfg.expect_standby and not self.fence.standby_seen):
             if self.stop.stopped:
                 raise MissionStop("interrupted during start-up", EXIT_INTERRUPTED)
@@ -189,7 +190,6 @@ class BaseStationProcess:
         drive the clock on (start the mission, if the primary went before it started)."""
         sb = self.follower
         t0 = time.monotonic()
-        threading.Thread(target=preload, name="preload", daemon=True).start()  # (a takeover plans at once)
         t_start = sb.follow(self.outlet.bus, self.inbox.handle, self.stop, self.cfg.timeout, self.out, t0, self.cfg.startup_timeout)
         if t_start is not None:
             return sb.followed_to_end(t_start, self.scn, self.outlet, self.fence, self.out)

@@ -1215,9 +1215,8 @@ def _many(cls: type[_Record]) -> _Codec:
     return (lambda v: tuple([build(x) for x in v]), lambda rs: [r.to_dict() for r in rs])
 
 
-_Spec = tuple[frozenset[str], tuple[tuple[str, bool, Callable[[Any], Any] | None, Callable[[Any], Any] | None], ...]]
+_Spec = tuple[frozenset[str], tuple[tuple[str, bool, Callable[[Any], Any] | None, Callable[[Any], Any] | None], ...], bool]
 _SPECS: dict[type, _Spec] = {}  # record class -> _Record._fields()
-_LEAVES: dict[type, bool] = {}  # record class -> every field required, none converted
 
 
 class _Record(msgspec.Struct, frozen=True):
@@ -1230,8 +1229,9 @@ class _Record(msgspec.Struct, frozen=True):
 
     @classmethod
     def _fields(cls) -> _Spec:
-        """(field names, (name, required, reader, writer) per field), worked out once per
-        class: a log tool builds a record per message."""
+        """(field names, (name, required, reader, writer) per field, leaf: every field
+        required and none converted), worked out once per class: a log tool builds a
+        record per message."""
         spec = _SPECS.get(cls)
         if spec is None:
             names = cls.__struct_fields__
@@ -1241,23 +1241,20 @@ class _Record(msgspec.Struct, frozen=True):
             for k, name in enumerate(names):
                 read, write = codecs[name] if name in codecs else (None, None)
                 rows.append((name, k < n_required, read, write))
-            spec = (frozenset(names), tuple(rows))
+            spec = (frozenset(names), tuple(rows), not codecs and n_required == len(names))
             _SPECS[cls] = spec
         return spec
 
     @classmethod
     def _build(cls: type[_R], d: Mapping[str, Any]) -> _R:
-        leaf = _LEAVES.get(cls)
-        if leaf is None:
-            leaf = _LEAVES[cls] = not cls._CODECS and not cls.__struct_defaults__
-        if leaf and type(d) is dict and len(d) == len(cls.__struct_fields__):
+        names, spec, leaf = cls._fields()
+        if leaf and type(d) is dict and len(d) == len(names):
             try:
                 return cls(**d)  # every field, none converted: what the loop below does
             except TypeError:
                 pass  # (a key that is not a field: the loop names it)
         if not isinstance(d, Mapping):
             raise MessageError(f"{cls.__name__}: expected an object, got {type(d).__name__}")
-        names, spec = cls._fields()
         if not names.issuperset(d):
             k = next(k for k in d if k not in names)
             raise MessageError(f"{cls.__name__} at {k}: unknown field (known: {', '.join(sorted(names))})")

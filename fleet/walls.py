@@ -159,6 +159,8 @@ class _Pieces:
         L = np.hypot(d[:, 0], d[:, 1])
         u = np.where(L[:, None] > 0, d / np.where(L > 0, L, 1.0)[:, None], [1.0, 0.0])
         self._padded: tuple[np.ndarray, ...] | None = None  # by _padded_pieces, on first use
+        self._overlap_arr: tuple[np.ndarray, ...] | None = None  # by _overlap_arrays, on first use
+        self._slots: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = {}  # by _slots, per material codes
         self.c = 0.5 * (a + b)
         self.u = u
         self.n = np.stack([-u[:, 1], u[:, 0]], axis=1)
@@ -262,22 +264,22 @@ def _rect_axes(rx: Any, ry: Any, dx: Any, dy: Any, ux: Any, uy: Any, nx: Any, ny
     return ok
 
 
-def _poly_hit(poly: np.ndarray, px: np.ndarray, py: np.ndarray, dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
-    """Bool: segments meet convex polygon ``poly`` (k, 2) ccw (closed)."""
+def _polygons_met(A: np.ndarray, E: np.ndarray, H: np.ndarray, px: np.ndarray, py: np.ndarray, dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
+    """Bool (n,): segment i (p (n, 1) -> p + d) meets convex polygon i (closed), each
+    polygon as :func:`_overlap_arrays` gives its edges: start vertices A (n, K, 2),
+    edge vectors E, offsets H (n, K). No edge may have both ends beyond it, and the
+    polygon's vertices may not all lie on one side of the segment's line."""
+    ex, ey = E[..., 0], E[..., 1]
     qx, qy = px + dx, py + dy
-    ok = np.ones(px.shape, dtype=bool)
-    k = len(poly)
-    pos = np.zeros(px.shape, dtype=bool)
-    neg = np.zeros(px.shape, dtype=bool)
-    for i in range(k):
-        a, b = poly[i], poly[(i + 1) % k]
-        ex, ey = b - a
-        h = ey * a[0] - ex * a[1]  # outward normal (ey, -ex)
-        ok &= ~((ey * px - ex * py > h) & (ey * qx - ex * qy > h))
-        cr = dx * (a[1] - py) - dy * (a[0] - px)
-        pos |= cr >= 0
-        neg |= cr <= 0
-    return ok & pos & neg
+    inside = ~((ey * px - ex * py > H) & (ey * qx - ex * qy > H))  # (outward normal (ey, -ex))
+    cr = dx * (A[..., 1] - py) - dy * (A[..., 0] - px)
+    return inside.all(axis=1) & (cr >= 0).any(axis=1) & (cr <= 0).any(axis=1)
+
+
+def _normal_hit(rx: Any, ry: Any, dx: Any, dy: Any, hx: Any, hy: Any) -> np.ndarray:
+    """Bool: segments from r (relative to an axis-aligned body's centre) by d meet the
+    body of half sizes hx, hy, given that their boxes meet: the segment's normal axis."""
+    return np.abs(dy * rx - dx * ry) <= hx * np.abs(dy) + hy * np.abs(dx)
 
 
 def _box(b: np.ndarray, xlo: ArrayLike, xhi: ArrayLike, ylo: ArrayLike, yhi: ArrayLike) -> np.ndarray:
@@ -297,8 +299,9 @@ def segment_crossings(ws: WallSet, p: np.ndarray, q: np.ndarray, codes: tuple[in
     if 0 < m * len(pc.material) <= _DENSE_PAIRS:
         return _few_crossings(pc, p, q, codes)
     out = [np.zeros(m, dtype=np.int64) for _ in codes]
-    slot = {c: i for i, c in enumerate(codes)}
-    mat = [slot.get(int(x), -1) for x in pc.material]
+    slot, mat = _slots(pc, codes)
+    if pc.overlaps:
+        _, A, E, H, _, _ = _overlap_arrays(pc)
     for s in range(0, m, _CHUNK):
         px, py = p[s : s + _CHUNK, 0], p[s : s + _CHUNK, 1]
         dx, dy = q[s : s + _CHUNK, 0] - px, q[s : s + _CHUNK, 1] - py
@@ -322,16 +325,15 @@ def segment_crossings(ws: WallSet, p: np.ndarray, q: np.ndarray, codes: tuple[in
                     cx, cy = pc.c[k]
                     hx = 0.5 * (pc.bbox[k, 2] - pc.bbox[k, 0])
                     hy = 0.5 * (pc.bbox[k, 3] - pc.bbox[k, 1])
-                    ddx, ddy = gdx[c], gdy[c]
-                    ok = np.abs(ddy * (gx[c] - cx) - ddx * (gy[c] - cy)) <= hx * np.abs(ddy) + hy * np.abs(ddx)
+                    ok = _normal_hit(gx[c] - cx, gy[c] - cy, gdx[c], gdy[c], hx, hy)
                 else:
                     ok = _rect_hit(pc, k, gx[c], gy[c], gdx[c], gdy[c])
                 idx = g[c[ok]]
                 if idx.size:
                     hits[int(k)] = idx
                     out[mat[k]][s + idx] += 1
-        for S, poly, sign, mt in pc.overlaps:
-            if mt not in slot or S[0] not in hits:
+        for o, (S, _, sign, mt) in enumerate(pc.overlaps):
+            if slot[mt] < 0 or S[0] not in hits:
                 continue
             idx = hits[S[0]]
             for j in S[1:]:
@@ -340,20 +342,19 @@ def segment_crossings(ws: WallSet, p: np.ndarray, q: np.ndarray, codes: tuple[in
                     break
                 idx = np.intersect1d(idx, hits[j], assume_unique=True)
             if idx.size:
-                idx = idx[_poly_hit(poly, px[idx], py[idx], dx[idx], dy[idx])]
+                idx = idx[_polygons_met(A[o][None], E[o][None], H[o][None], px[idx, None], py[idx, None], dx[idx, None], dy[idx, None])]
                 out[slot[mt]][s + idx] += sign
     return out
 
 
 def _overlap_arrays(pc: _Pieces) -> tuple[np.ndarray, ...]:
     """The overlap pieces as arrays for :func:`_few_crossings`: their bodies (O, S) padded
-    with the index one past the last body, their polygons' edges as :func:`_poly_hit`
-    walks them, (start vertex, edge vector, offset h), padded to one edge count with
+    with the index one past the last body, their polygons' edges as :func:`_polygons_met`
+    reads them, (start vertex, edge vector, offset h), padded to one edge count with
     zero-length edges at the last vertex (which change no test), signs (O,), materials
     (O,). Cached."""
-    got = getattr(pc, "_overlap_arr", None)
-    if got is not None:
-        return got
+    if pc._overlap_arr is not None:
+        return pc._overlap_arr
     n, ov = len(pc.material), pc.overlaps
     S = max((len(s) for s, _, _, _ in ov), default=1)
     K = max((len(poly) for _, poly, _, _ in ov), default=1)
@@ -371,21 +372,19 @@ def _overlap_arrays(pc: _Pieces) -> tuple[np.ndarray, ...]:
     H = E[..., 1] * A[..., 0] - E[..., 0] * A[..., 1]
     sign = np.array([sg for _, _, sg, _ in ov], dtype=np.int64)
     mat = np.array([mt for _, _, _, mt in ov], dtype=np.int64)
-    got = (members, A, E, H, sign, mat)
-    object.__setattr__(pc, "_overlap_arr", got)
-    return got
+    pc._overlap_arr = (members, A, E, H, sign, mat)
+    return pc._overlap_arr
 
 
 def _slots(pc: _Pieces, codes: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
     """(slot of each material code, slot of each body's material), -1 for a material not
     in ``codes``; cached per codes."""
-    cache = pc.__dict__.setdefault("_slots", {})
-    got = cache.get(codes)
+    got = pc._slots.get(codes)
     if got is None:
         slot = np.full(256, -1, dtype=np.int64)
         for i, c in enumerate(codes):
             slot[int(c)] = i
-        got = cache[codes] = (slot, slot[pc.material.astype(np.int64)])
+        got = pc._slots[codes] = (slot, slot[pc.material.astype(np.int64)])
     return got
 
 
@@ -411,7 +410,7 @@ def _few_crossings(pc: _Pieces, p: np.ndarray, q: np.ndarray, codes: tuple[int, 
     cx, cy = pc.c[bk, 0], pc.c[bk, 1]
     hx = 0.5 * (bb[bk, 2] - bb[bk, 0])
     hy = 0.5 * (bb[bk, 3] - bb[bk, 1])
-    ok = np.abs(gdy * (gx - cx) - gdx * (gy - cy)) <= hx * np.abs(gdy) + hy * np.abs(gdx)
+    ok = _normal_hit(gx - cx, gy - cy, gdx, gdy, hx, hy)
     oblique = ~pc.aligned[bk]
     if oblique.any():
         o = np.flatnonzero(oblique)
@@ -428,15 +427,7 @@ def _few_crossings(pc: _Pieces, p: np.ndarray, q: np.ndarray, codes: tuple[int, 
         cand = hit[:, members].all(axis=2) & (oslot >= 0)  # (M, O): meets every body of the piece
         si, oi = np.nonzero(cand)
         if si.size:
-            gx, gy = p[si, 0:1], p[si, 1:2]
-            gdx, gdy = dx[si], dy[si]
-            qx, qy = gx + gdx, gy + gdy
-            a0, a1 = A[oi, :, 0], A[oi, :, 1]
-            ex, ey = E[oi, :, 0], E[oi, :, 1]
-            h = H[oi]
-            inside = ~((ey * gx - ex * gy > h) & (ey * qx - ex * qy > h))
-            cr = gdx * (a1 - gy) - gdy * (a0 - gx)
-            met = inside.all(axis=1) & (cr >= 0).any(axis=1) & (cr <= 0).any(axis=1)
+            met = _polygons_met(A[oi], E[oi], H[oi], px[si], py[si], dx[si], dy[si])
             for i in range(ncodes):
                 sel = met & (oslot[oi] == i)
                 if sel.any():
