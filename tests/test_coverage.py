@@ -231,3 +231,32 @@ def test_a_refitted_model_keeps_the_wall_counts_and_makes_the_same_fields_as_a_f
     assert np.array_equal(refit.coverage_speed(src), fresh.coverage_speed(src))
     for g in goals[:3]:
         assert np.array_equal(refit.ca_path(scn.robots[1], g, src), fresh.ca_path(scn.robots[1], g, src))
+
+
+def _sweep_loop(path):
+    """swept_sources' samples one segment at a time (the reference the array form keeps)."""
+    seg = np.hypot(*np.diff(path, axis=0).T)
+    pts = [path[:1]]
+    for a, b, L in zip(path[:-1], path[1:], seg):
+        k = max(int(np.ceil(L / (0.5 * common.SWEEP_SPACING))), 1)
+        t = np.arange(1, k + 1) / k
+        pts.append(a + (b - a) * t[:, None])
+    return np.vstack(pts)
+
+
+@pytest.mark.parametrize("seed", [0, 3, 11])
+def test_sweep_samples_of_all_segments_at_once_are_the_loops_bit_for_bit(seed):
+    rng = np.random.default_rng(seed)
+    scn = random_office(10, seed)
+    pl = _planner(scn)
+    paths = [np.asarray(scn.base_station, dtype=float)[None, :]]  # one point: no segment
+    for _ in range(30):
+        n = int(rng.integers(2, 40))
+        p = rng.uniform([0.0, 0.0], [40.0, 30.0], (n, 2)) * rng.choice([0.01, 0.3, 1.0])
+        p[rng.random(n) < 0.2] = p[0]  # repeated points: zero-length segments
+        paths.append(np.cumsum(p, axis=0) if rng.random() < 0.5 else p)
+    paths += [np.asarray(leg.path) for rp in plan(problem_of(scn, build_grid(scn.map)), "ca-fmm").robots for leg in rp.legs]
+    for path in paths:
+        got, want = common._sweep_samples(path), _sweep_loop(path)
+        assert got.shape == want.shape and got.tobytes() == want.tobytes()
+    assert sum(len(swept_sources(pl, p)) for p in paths) > 50  # the sources themselves come from these samples

@@ -457,26 +457,36 @@ class Planner:
         return simplify_path(self.grid, path, tol=0.25 * self.grid.resolution, walls=walls)
 
 
+def _sweep_samples(path: np.ndarray) -> np.ndarray:
+    """The path's first point, then each segment a -> b at a + (b - a) * j / k for
+    j = 1..k, k = max(ceil(|b - a| / (SWEEP_SPACING / 2)), 1): every segment at once,
+    the same operations on the same numbers as one segment at a time (a robot agent
+    samples each predecessor's path; a test keeps the loop as the reference)."""
+    d = np.diff(path, axis=0)
+    if not len(d):
+        return path[:1]
+    seg = np.hypot(*d.T)
+    k = np.maximum(np.ceil(seg / (0.5 * SWEEP_SPACING)).astype(np.int64), 1)
+    row = np.repeat(np.arange(len(d)), k)
+    j = np.arange(len(row)) - np.repeat(np.cumsum(k) - k, k) + 1
+    t = j / k[row]
+    return np.vstack([path[:1], path[:-1][row] + d[row] * t[:, None]])
+
+
 def swept_sources(planner: Planner, path: np.ndarray) -> set[tuple[float, float]]:
     """Points of a teammate's trajectory as CA-FMM coverage sources (Alg. 1's tau_l):
     the path sampled every SWEEP_SPACING / 2 and snapped to a SWEEP_SPACING lattice, so
     that neighbouring robots share fields. Free points only (a transmitter in a wall
     cell would see every wall around it)."""
     path = np.asarray(path, dtype=float)
-    seg = np.hypot(*np.diff(path, axis=0).T)
-    pts = [path[:1]]
-    for a, b, L in zip(path[:-1], path[1:], seg):
-        k = max(int(np.ceil(L / (0.5 * SWEEP_SPACING))), 1)
-        t = np.arange(1, k + 1) / k
-        pts.append(a + (b - a) * t[:, None])
-    P = np.vstack(pts)
+    P = _sweep_samples(path)
     x0, y0 = planner.grid.origin
     snap = np.column_stack([
         x0 + (np.floor((P[:, 0] - x0) / SWEEP_SPACING) + 0.5) * SWEEP_SPACING,
         y0 + (np.floor((P[:, 1] - y0) / SWEEP_SPACING) + 0.5) * SWEEP_SPACING,
     ])
     snap = snap[planner.grid.inside(snap) & planner.grid.is_free(snap)]
-    return {(round(float(x), 6), round(float(y), 6)) for x, y in snap}
+    return {(round(x, 6), round(y, 6)) for x, y in set(map(tuple, snap.tolist()))}
 
 
 def point_tuples(points: Iterable[Point]) -> tuple[tuple[float, float], ...]:
