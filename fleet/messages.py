@@ -511,7 +511,10 @@ _BODIES: dict[str, tuple[str, dict[str, Any]]] = {
         "instead of solving them: for each source, the concrete and the glass walls crossed from it to every cell centre of "
         "the coverage grid (shape: rows, columns), each the base64 of the zlib stream of a row-major little-endian uint16 "
         "array; the receiver evaluates eq. 1 on them with its own model. map names the grid "
-        "(fleet.planning.common.FieldCache.coverage_id).",
+        "(fleet.planning.common.FieldCache.coverage_id). Optional strongest (CA-FMM): the strongest coverage field over "
+        "sources (the leg's own sources and its swept trajectory), the base64 of the zlib stream of a row-major "
+        "little-endian float64 array of shape, evaluated with the signal model that model names "
+        "(fleet.planning.common.FieldCache.model_id), for the next leg to start its speed map from.",
         _obj(
             {
                 "mission": _MISSION,
@@ -527,7 +530,14 @@ _BODIES: dict[str, tuple[str, dict[str, Any]]] = {
                           "glass": {"type": "string", "maxLength": 4_000_000}}),
                     1000,
                 ),
-            }
+                # optional (CA-FMM legs): the strongest field over sources, for the next leg
+                "strongest": _obj({
+                    "sources": _array(_POINT, 100_000),
+                    "model": {"type": "string", "pattern": "^[0-9a-f]{16}(?![\\s\\S])", "maxLength": 16},
+                    "rss": {"type": "string", "maxLength": 4_000_000},
+                }),
+            },
+            required=["mission", "robot", "seq", "leg", "priority", "sim_time", "map", "shape", "fields"],
         ),
     ),
     "foxglove.Log": (
@@ -843,6 +853,12 @@ class _SCoverageField(_Closed):
     glass: Annotated[str, Meta(max_length=4_000_000)]
 
 
+class _SStrongest(_Closed):
+    sources: Annotated[tuple[_SPoint, ...], Meta(max_length=100_000)]
+    model: Annotated[str, Meta(max_length=16, pattern="^[0-9a-f]{16}(?![\\s\\S])")]
+    rss: Annotated[str, Meta(max_length=4_000_000)]
+
+
 class _SCoverage(_Closed):
     mission: _SMission
     robot: _SRobot
@@ -853,6 +869,7 @@ class _SCoverage(_Closed):
     map: Annotated[str, Meta(max_length=16, pattern="^[0-9a-f]{16}(?![\\s\\S])")]
     shape: tuple[Annotated[int, Meta(ge=1, le=100_000)], Annotated[int, Meta(ge=1, le=100_000)]]
     fields: Annotated[tuple[_SCoverageField, ...], Meta(max_length=1000)]
+    strongest: _SStrongest | UnsetType = UNSET
 
 
 STRUCTS: Mapping[str, type[msgspec.Struct]] = MappingProxyType({

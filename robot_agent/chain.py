@@ -258,11 +258,9 @@ class PeerPathChain:
         lacks (robot_agent/coverage.py; sent first, so a peer has them with the path)."""
         plan, out = self.round.plan, []
         if plan.algorithm != "fmm":
-            swept = plan.algorithm == "ca-fmm" or any(leg.kind == "relay" for leg in plan.legs)  # (its trajectory covers later legs)
-            fields = coverage.share(self.planner, path, self.map.base, swept=swept, end=plan.algorithm != "ca-fmm")
             head = {"mission": self.mission, "robot": self.robot, "seq": self.seq, "leg": k,
                     "priority": int(plan.legs[k].priority), "sim_time": t}
-            msg = coverage.message(self.planner, fields, head)
+            msg = coverage.leg_message(self.planner, plan, k, path, self.map.base, lambda: self._coverage(k)[0], head)
             if msg is not None:
                 out.append(("coverage", msg))
         return out + [("path", self._path_msg(k, depart, path, t))]

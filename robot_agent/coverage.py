@@ -25,7 +25,15 @@ solving them:
   the sender's leg (the others skip them);
 - a field that did not come (a lost message, a robot that joined late, an image map,
   whose fields are not counted from vector walls) is solved where it is needed, as
-  before: sharing changes what a robot solves, never a path.
+  before: sharing changes what a robot solves, never a path;
+- under CA-FMM the message also carries the strongest field over the leg's own sources
+  and its swept trajectory (``strongest``: raw RSS, float64), which are the next leg's
+  sources: that leg's speed map starts from it (``fleet.planning.common.Maxima``) instead of
+  taking the maximum of all its predecessors' fields, and a robot that takes it leaves
+  the message's fields alone. So each field is evaluated once in the team, by the robot
+  that solved it (a 30-robot CA-FMM round: 196 evaluations of eq. 1 where each later
+  robot made its predecessors' too, 1615), and the robots not next in the chain only
+  unpack one array a message. Image maps send it too (their fields are not sent).
 
 Pure of I/O: the chain publishes the :func:`message` of what :func:`share` returns and
 hands what comes to a :class:`CoverageInbox`.
@@ -37,41 +45,72 @@ import base64
 import binascii
 import collections
 import zlib
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 
 import numpy as np
 
 from fleet.messages import MAX_PAYLOAD_BYTES
-from fleet.planning.common import Planner, swept_sources
+from fleet.planning.common import Planner, point_key, swept_sources
 
-__all__ = ["CoverageInbox", "share", "message", "counts_of"]
+__all__ = ["CoverageInbox", "share", "strongest", "leg_message", "message", "counts_of", "strongest_of"]
 
 _BUDGET = MAX_PAYLOAD_BYTES // 2  # a message's fields stop here; the rest are solved where needed
 _PENDING_FIELDS = 4000  # fields of other maps kept for a plan not yet here (~1 KB each)
 
 
-def share(planner: Planner, path: np.ndarray, base: np.ndarray, swept: bool, end: bool) -> list[tuple[tuple[float, float], tuple[np.ndarray, np.ndarray]]]:
+def share(planner: Planner, path: np.ndarray, base: np.ndarray, swept: bool, end: bool, own: set | None = None) -> list[tuple[tuple[float, float], tuple[np.ndarray, np.ndarray]]]:
     """The coverage fields a leg on ``path`` adds that the team lacks: of its swept
-    points when ``swept``, of its end when ``end``, and of the base station ``base``;
-    each as :meth:`~fleet.planning.common.Planner.share_coverage` gives them (its wall
-    counts)."""
+    points when ``swept`` (``own``, if given, are they), of its end when ``end``, and of
+    the base station ``base``; each as
+    :meth:`~fleet.planning.common.Planner.share_coverage` gives them (its wall counts)."""
     pts: set = {(float(base[0]), float(base[1]))}
     if swept:
-        pts |= swept_sources(planner, path)
+        pts |= swept_sources(planner, path) if own is None else own
     if end:
         pts.add((float(path[-1][0]), float(path[-1][1])))
     return planner.share_coverage(pts)
+
+
+def leg_message(planner: Planner, plan, k: int, path: np.ndarray, base: np.ndarray, sources: Callable[[], list], head: Mapping) -> dict | None:
+    """The ``fleet.Coverage`` message a robot sends before the path of leg ``k`` of
+    ``plan`` (a :class:`fleet.messages.PlanMsg` of a relay-based planner or CA-FMM) on
+    ``path``, or None: the fields it adds that the team lacks (of its swept trajectory
+    when it covers later legs: under CA-FMM, or a plan with a relay leg; of its end under
+    the relay-based planners) and under CA-FMM the strongest field over the leg's
+    ``sources()`` and its trajectory, the next leg's sources."""
+    swept = plan.algorithm == "ca-fmm" or any(leg.kind == "relay" for leg in plan.legs)
+    own = swept_sources(planner, path) if swept else set()
+    fields = share(planner, path, base, swept=swept, end=plan.algorithm != "ca-fmm", own=own)
+    best = None
+    if plan.algorithm == "ca-fmm" and plan.legs[k].planner == "ca-fmm":
+        best = strongest(planner, [*sources(), *own])
+    return message(planner, fields, head, best)
 
 
 def _pack(counts: np.ndarray) -> str:
     return base64.b64encode(zlib.compress(np.ascontiguousarray(counts, dtype="<u2").tobytes(), 6)).decode("ascii")
 
 
-def message(planner: Planner, fields: Iterable[tuple[tuple[float, float], tuple[np.ndarray, np.ndarray]]], head: Mapping) -> dict | None:
+def strongest(planner: Planner, sources: Iterable) -> dict | None:
+    """The ``strongest`` of a ``fleet.Coverage`` message: the strongest coverage field
+    over ``sources`` (:meth:`~fleet.planning.common.Planner.strongest`: a CA-FMM leg's
+    own sources and its swept trajectory, what the next leg's speed map starts from),
+    with the model it was evaluated with; None without a source."""
+    got = planner.strongest(sources)
+    if got is None:
+        return None
+    keys, best = got
+    rss = base64.b64encode(zlib.compress(np.ascontiguousarray(best, dtype="<f8").tobytes(), 1)).decode("ascii")
+    return {"sources": [[x, y] for x, y in keys], "model": planner.cache.model_id(), "rss": rss}
+
+
+def message(planner: Planner, fields: Iterable[tuple[tuple[float, float], tuple[np.ndarray, np.ndarray]]], head: Mapping,
+            best: dict | None = None) -> dict | None:
     """The ``fleet.Coverage`` message of ``fields`` (``head``: mission, robot, seq, leg,
-    priority, sim_time), or None without a field. Past half the payload limit the rest
-    are left out (their receivers solve them), as is a field with a count over 65535."""
-    out, size = [], 0
+    priority, sim_time) and of the strongest field ``best`` (:func:`strongest`), or None
+    with neither. Past half the payload limit the rest of the fields are left out
+    (their receivers solve them), as is a field with a count over 65535."""
+    out, size = [], 0 if best is None else len(best["rss"]) + 40 * len(best["sources"])
     for (x, y), (nc, ng) in fields:
         if max(int(nc.max(initial=0)), int(ng.max(initial=0))) > 0xFFFF:
             continue
@@ -80,30 +119,49 @@ def message(planner: Planner, fields: Iterable[tuple[tuple[float, float], tuple[
         if size > _BUDGET:
             break
         out.append(item)
-    if not out:
+    if not out and best is None:
         return None
     ny, nx = planner.coverage_shape()
-    return {**head, "map": planner.cache.coverage_id(), "shape": [ny, nx], "fields": out}
+    msg = {**head, "map": planner.cache.coverage_id(), "shape": [ny, nx], "fields": out}
+    if best is not None:
+        msg["strongest"] = best
+    return msg
 
 
-def _unpack(text: str, shape: tuple[int, int], what: str) -> np.ndarray:
+def _unpack(text: str, shape: tuple[int, int], what: str, dtype: str = "<u2", unit: str = "counts") -> np.ndarray:
     ny, nx = shape
+    size = np.dtype(dtype).itemsize
     try:
         data = base64.b64decode(text, validate=True)
         z = zlib.decompressobj()
-        raw = z.decompress(data, 2 * ny * nx + 1)  # (bounded: a zlib bomb stops here)
+        raw = z.decompress(data, size * ny * nx + 1)  # (bounded: a zlib bomb stops here)
     except (binascii.Error, ValueError, zlib.error) as e:
         raise ValueError(f"{what}: not base64 of a zlib stream ({e})") from None
     want = f"expected {ny} x {nx} = {ny * nx}"
-    if len(raw) > 2 * ny * nx:
-        raise ValueError(f"{what}: more than {ny * nx} counts, {want}")
+    if len(raw) > size * ny * nx:
+        raise ValueError(f"{what}: more than {ny * nx} {unit}, {want}")
     if not z.eof:
-        raise ValueError(f"{what}: the zlib stream is cut short ({len(raw) // 2} counts in it, {want})")
+        raise ValueError(f"{what}: the zlib stream is cut short ({len(raw) // size} {unit} in it, {want})")
     if z.unused_data:
         raise ValueError(f"{what}: {len(z.unused_data)} bytes after the zlib stream")
-    if len(raw) != 2 * ny * nx:
-        raise ValueError(f"{what}: {len(raw) / 2:g} counts, {want}")
-    return np.frombuffer(raw, dtype="<u2").astype(np.int64).reshape(ny, nx)
+    if len(raw) != size * ny * nx:
+        raise ValueError(f"{what}: {len(raw) / size:g} {unit}, {want}")
+    out = np.frombuffer(raw, dtype=dtype).reshape(ny, nx)
+    return out.astype(np.int64) if dtype == "<u2" else out.astype(np.float64)
+
+
+def strongest_of(item: Mapping, shape: tuple[int, int]) -> tuple[list[tuple[float, float]], np.ndarray]:
+    """The (sources, field) of a ``fleet.Coverage`` message's ``strongest``; ValueError
+    saying what is wrong (not base64 of zlib, the wrong number of values, a value that is
+    not a finite RSS, a source twice)."""
+    what = "strongest coverage field"
+    best = _unpack(item["rss"], shape, what, "<f8", "values")
+    if not np.isfinite(best).all():
+        raise ValueError(f"{what}: {int(np.sum(~np.isfinite(best)))} values are not finite")
+    sources = [(float(x), float(y)) for x, y in item["sources"]]
+    if len(set(sources)) != len(sources):
+        raise ValueError(f"{what}: a source is given twice")
+    return sources, best
 
 
 def counts_of(item: Mapping, shape: tuple[int, int], walls: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -128,6 +186,7 @@ class CoverageInbox:
         self.pending: collections.OrderedDict = collections.OrderedDict()  # map id -> [messages]
         self.held = 0  # fields in pending
         self.taken = 0  # fields taken into a cache
+        self.strongest = 0  # strongest fields offered to a planner
 
     def on_message(self, planner: Planner, msg: Mapping) -> int:
         """A peer's message: the number of fields taken (0 when held for another map);
@@ -152,6 +211,16 @@ class CoverageInbox:
         shape = planner.coverage_shape()
         if tuple(msg["shape"]) != shape:
             raise ValueError(f"coverage of {msg['robot']}: shape {tuple(msg['shape'])}, where map {msg['map']} has {shape}")
+        best = msg.get("strongest")
+        if best is not None and best["model"] == planner.cache.model_id():
+            # The next leg starts its speed map from the strongest field, which covers
+            # the fields sent with it: they are not taken (nor checked); a speed map that
+            # lacks one of them (a leg of the sender's sources but not of all of them)
+            # solves it. The team has them: this robot does not send them again.
+            planner.maxima.offer(*strongest_of(best, shape))
+            planner.cache.shared.update(point_key(it["source"]) for it in msg["fields"])
+            self.strongest += 1
+            return 0
         walls = planner.coverage_walls()
         fields = [(tuple(it["source"]), counts_of(it, shape, walls)) for it in msg["fields"]]  # all checked first
         n = 0

@@ -118,7 +118,14 @@ def test_a_ca_fmm_team_solves_each_field_once_and_plans_the_offline_paths(monkey
     pl = _planner(scn)
     allowed = {tuple(float(v) for v in scn.base_station)}.union(*(swept_sources(pl, leg.path) for rp in offline.robots for leg in rp.legs))
     assert set(by_source) <= allowed and len(by_source) >= n_offline
-    assert sum(a.chain.inbox.taken for a in agents.values()) > 0
+    # Each robot's leg starts from its predecessor's strongest field (the fields sent
+    # with it are not taken), so each field is evaluated (eq. 1) once in the team: by
+    # the robot that solved it.
+    firsts = [name for name, a in agents.items() if a.chain.round.plan.legs[0].priority == 0]
+    assert len(firsts) == 1 and all(a.chain.inbox.strongest >= 1 for name, a in agents.items() if name not in firsts)
+    assert sum(a.chain.inbox.taken for a in agents.values()) == 0
+    made = collections.Counter(k for a in agents.values() for k in a.chain.planner.cache.coverage)
+    assert made and max(made.values()) == 1 and set(made) == set(by_source), made.most_common(3)
     # The paths are the offline planner's, leg by leg.
     for r, rp in enumerate(offline.robots):
         got = agents[f"r{r}"].chain.round.legs
@@ -260,3 +267,70 @@ def test_sweep_samples_of_all_segments_at_once_are_the_loops_bit_for_bit(seed):
         got, want = common._sweep_samples(path), _sweep_loop(path)
         assert got.shape == want.shape and got.tobytes() == want.tobytes()
     assert sum(len(swept_sources(pl, p)) for p in paths) > 50  # the sources themselves come from these samples
+
+
+def _leg_msg(scn, sender, k=0):
+    """A CA-FMM sender's coverage message of a leg from the base station to goal ``k``
+    (its fields and its strongest field), as a peer receives it."""
+    path = np.vstack([scn.base_station, scn.goals[k]])
+    own = swept_sources(sender, path)
+    fields = coverage.share(sender, path, np.asarray(scn.base_station), True, False, own=own)
+    best = coverage.strongest(sender, [scn.base_station, *own])
+    return _wire(coverage.message(sender, fields, _head(), best)), own
+
+
+@pytest.mark.parametrize("seed", [2, 6])
+def test_a_speed_map_from_a_peers_strongest_field_is_the_robots_own_bit_for_bit(monkeypatch, seed):
+    scn = random_office(8, seed)
+    rng = np.random.default_rng(seed)
+    sender, receiver, alone = _planner(scn), _planner(scn), _planner(scn)
+    msg, own = _leg_msg(scn, sender)
+    assert msg["strongest"]["model"] == receiver.cache.model_id() and len(msg["fields"]) >= 2
+    inbox = coverage.CoverageInbox()
+    assert inbox.on_message(receiver, msg) == 0 and inbox.strongest == 1  # the fields are not taken...
+    assert receiver.cache.counts == {} and {tuple(f["source"]) for f in msg["fields"]} <= receiver.cache.shared  # ...nor sent again
+    calls = _solves(monkeypatch)
+    extra = [tuple(p) for p in np.asarray(scn.goals)[rng.choice(len(scn.goals), 2, replace=False)]]
+    for srcs in ([scn.base_station, *own], [scn.base_station, *own, *extra]):  # the sender's sources, and more
+        got, want = receiver.coverage_speed(srcs), alone.coverage_speed(srcs)
+        assert got.tobytes() == want.tobytes()
+    solved = {(x, y) for (g, x, y) in calls if g == id(receiver._coarse()[0])}
+    assert solved == {common.point_key(p) for p in extra} - set(common.point_key(p) for p in [scn.base_station, *own])
+    # A map whose sources are not all among a leg's is not used: the leg makes its own.
+    fewer = [scn.base_station, *sorted(own)[:-1]]
+    assert receiver.coverage_speed(fewer).tobytes() == alone.coverage_speed(fewer).tobytes()
+
+
+def test_a_strongest_field_of_another_model_is_not_used_and_its_fields_are_taken():
+    scn = random_office(6, 3)
+    sender = _planner(scn)
+    msg, own = _leg_msg(scn, sender)
+    other = dataclasses.replace(scn, signal=dataclasses.replace(scn.signal, wall_db=7.0))
+    receiver = Planner(problem_of(other, build_grid(other.map)))
+    assert receiver.cache.model_id() != sender.cache.model_id() and receiver.cache.coverage_id() == sender.cache.coverage_id()
+    inbox = coverage.CoverageInbox()
+    assert inbox.on_message(receiver, msg) == len(msg["fields"]) and inbox.strongest == 0
+    srcs = [scn.base_station, *own]
+    assert receiver.coverage_speed(srcs).tobytes() == Planner(problem_of(other, build_grid(other.map))).coverage_speed(srcs).tobytes()
+
+
+@pytest.mark.parametrize("edit,words", [
+    (lambda b, n: b.update(rss=b["rss"][:-8]), ["strongest", "zlib stream is cut short"]),
+    (lambda b, n: b.update(rss=_b64(zlib.compress(np.zeros(n - 1, "<f8").tobytes()))), ["strongest", "values, expected"]),
+    (lambda b, n: b.update(rss=_b64(zlib.compress(np.full(n, np.nan, "<f8").tobytes()))), ["strongest", f"{0} values are not finite"]),
+    (lambda b, n: b.update(rss=_b64(zlib.compress(bytes(100_000_000)))), ["strongest", "more than"]),  # a zlib bomb
+    (lambda b, n: b.update(sources=b["sources"] + b["sources"][:1]), ["a source is given twice"]),
+])
+def test_a_bad_strongest_field_is_refused_naming_it_and_nothing_is_taken(edit, words):
+    scn = random_office(5, 2)
+    msg, _ = _leg_msg(scn, _planner(scn))
+    bad = copy.deepcopy(msg)
+    ny, nx = msg["shape"]
+    edit(bad["strongest"], ny * nx)
+    words = [w.replace("0 values", f"{ny * nx} values") for w in words]
+    receiver = _planner(scn)
+    with pytest.raises(ValueError) as ei:
+        coverage.CoverageInbox().on_message(receiver, bad)
+    text = str(ei.value)
+    assert "\n" not in text and all(w in text for w in words), text
+    assert receiver.cache.counts == {} and receiver.cache.shared == set() and receiver.maxima.offered == []

@@ -7,7 +7,7 @@ from __future__ import annotations
 import functools
 import hashlib
 from collections.abc import Callable, Collection, Iterable
-from dataclasses import dataclass, field
+from dataclasses import astuple, dataclass, field
 from functools import partial
 from typing import Any
 
@@ -41,6 +41,7 @@ UNREACHABLE = 1e12  # eq. 4 cost of a pair that no path joins
 CA_GAIN = 1.0  # F_c = 1 + CA_GAIN * f: speed gain at full signal (eq. 3)
 COVERAGE_CELL = 1.0  # [m] cell of the RSS fields that make CA-FMM's speed map
 SWEEP_SPACING = 3.0  # [m] lattice on which teammates' trajectories are sampled as sources
+_OFFERS = 64  # strongest fields a planner keeps for reuse (Maxima.offer), the latest
 # CA-FMM's first narrow band [s] = LIMIT_STRETCH * straight line + LIMIT_SLACK (see ca_path);
 # only speed, never the path, depends on these.
 LIMIT_STRETCH = 1.0
@@ -173,6 +174,7 @@ class FieldCache:
         self.counts: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
         self.shared: set[tuple[float, float]] = set()
         self._id: str | None = None
+        self._model: str | None = None
 
     def fits(self, problem: Problem) -> bool:
         return self.grid is problem.grid and self.signal == problem.signal
@@ -189,6 +191,14 @@ class FieldCache:
         out.counts, out.shared, out._id = self.counts, self.shared, self._id
         return out
 
+    def model_id(self) -> str:
+        """16 hex digits that name the signal model (a digest of every
+        :class:`SignalParams` value): caches of the same :meth:`coverage_id` and model id
+        make the same coverage fields."""
+        if self._model is None:  # (cached: a robot agent checks it on every peer's coverage message)
+            self._model = hashlib.sha256(np.asarray(astuple(self.signal), dtype=float).tobytes()).hexdigest()[:16]
+        return self._model
+
     def coverage_id(self) -> str:
         """16 hex digits that name the coverage grid of this cache: a digest of the grid
         (cells, resolution, origin, vector walls) and COVERAGE_CELL. Caches with the same
@@ -203,6 +213,48 @@ class FieldCache:
                     h.update(np.ascontiguousarray(a).tobytes())
             self._id = h.hexdigest()[:16]
         return self._id
+
+
+def _inside_keys(grid: Grid, sources: Iterable[Point]) -> frozenset[tuple[float, float]]:
+    keys = {point_key(s) for s in sources}
+    return frozenset(k for k in keys if grid.inside(np.asarray(k)))  # no robot stands outside the map
+
+
+class Maxima:
+    """The strongest coarse coverage fields kept for reuse, each with its sources: the
+    last speed map's (``last``) and those offered (a peer's :meth:`Planner.strongest`,
+    made by the same operations on the same numbers: the caller checks it is of the
+    same :meth:`FieldCache.coverage_id` and :meth:`FieldCache.model_id`). A speed map
+    over a superset of a kept maximum's sources starts from it."""
+
+    def __init__(self, shape: Callable[[], tuple[int, int]]) -> None:
+        self.shape = shape  # (the coverage grid's, made when first asked)
+        self.last: tuple[frozenset[tuple[float, float]], np.ndarray] | None = None
+        self.offered: list[tuple[frozenset[tuple[float, float]], np.ndarray]] = []  # the latest _OFFERS
+
+    def strongest(self, keys: frozenset[tuple[float, float]], field: Callable[[tuple[float, float]], np.ndarray]) -> np.ndarray:
+        """The strongest field over ``keys`` (not empty; ``field`` makes one source's), a
+        new array: from a copy of the kept maximum of the most sources among ``keys`` (the
+        first of the most: the last speed map's), with the fields of the rest added."""
+        kept = [c for c in ([self.last] if self.last is not None else []) + self.offered if c[0] <= keys]
+        done: frozenset[tuple[float, float]] = frozenset()
+        best: np.ndarray | None = None
+        if kept:
+            done, start = max(kept, key=lambda c: len(c[0]))
+            best = start.copy()
+        for k in sorted(keys - done):
+            f = field(k)
+            best = f.copy() if best is None else np.maximum(best, f, out=best)
+        assert best is not None  # keys is not empty: a copy of a kept maximum, or the loop ran
+        return best
+
+    def offer(self, sources: Iterable[tuple[float, float]], best: np.ndarray) -> None:
+        """Keep the strongest field ``best`` over ``sources`` (source keys)."""
+        best = np.asarray(best, dtype=np.float64)
+        if best.shape != self.shape():
+            raise ValueError(f"strongest field of shape {best.shape}, where the coverage grid has {self.shape()}")
+        self.offered.append((frozenset(point_key(s) for s in sources), best))
+        del self.offered[:-_OFFERS]
 
 
 class Planner:
@@ -221,7 +273,7 @@ class Planner:
         self._plain = cache.plain
         ref = problem.signal.tx_power_dbm - problem.signal.l0_db
         self._norm = max(ref - problem.signal.gamma_dbm, 1e-6)
-        self._best: tuple[frozenset[tuple[float, float]], np.ndarray] | None = None  # see coverage_speed
+        self.maxima = Maxima(self.coverage_shape)  # see coverage_speed
         ny, nx = self.grid.shape
         r = self.grid.resolution
         self._cx = self.grid.origin[0] + (np.arange(nx) + 0.5) * r
@@ -338,29 +390,29 @@ class Planner:
 
         The strongest field over the sources is kept between calls, on the coarse
         grid: a call whose sources include the previous call's only adds the new ones
-        (a plan's sources mostly grow leg after leg). The maximum does not depend on
-        the order, and a fine cell takes its coarse cell's value, so the result is the
-        same as from scratch on the fine grid."""
-        keys = {point_key(s) for s in sources}
-        keys = {k for k in keys if self.grid.inside(np.asarray(k))}  # no robot stands outside the map
+        (a plan's sources mostly grow leg after leg), as from a peer's (:class:`Maxima`).
+        The maximum does not depend on the order, and a fine cell takes its coarse
+        cell's value, so the result is the same as from scratch on the fine grid."""
+        keys = _inside_keys(self.grid, sources)
         if not keys:
             return np.ones(self.grid.shape)
-        last = self._best
-        best: np.ndarray | None
-        if last is not None and last[0] <= keys:
-            done, best = last[0], last[1].copy()
-        else:
-            done, best = frozenset(), None
-        for k in sorted(keys - done):
-            f = self.coverage_field(k)
-            best = f.copy() if best is None else np.maximum(best, f, out=best)
-        assert best is not None  # keys is not empty: a copy of the last maximum, or the loop ran
-        self._best = (frozenset(keys), best)
+        best = self.maxima.strongest(keys, self.coverage_field)
+        self.maxima.last = (keys, best)
         g = self.p.signal.gamma_dbm
         f = np.clip((best - g) / self._norm, 0.0, 1.0)
         f[best < g] = 0.0
         _, ii, jj = self._coarse()
         return 1.0 + CA_GAIN * f[np.ix_(ii, jj)]
+
+    def strongest(self, sources: Iterable[Point]) -> tuple[tuple[tuple[float, float], ...], np.ndarray] | None:
+        """(the sources' keys inside the map, sorted; the strongest coarse field over them)
+        for a peer to take (:meth:`Maxima.offer`), kept here too; None without a source."""
+        keys = _inside_keys(self.grid, sources)
+        if not keys:
+            return None
+        best = self.maxima.strongest(keys, self.coverage_field)
+        self.maxima.offer(keys, best)
+        return tuple(sorted(keys)), best
 
     def blocked(self, standing: Iterable[Point], keep: Collection[Point], source: Point | None = None) -> np.ndarray | None:
         """Discs around standing robots, except those that cover a point in ``keep``.
