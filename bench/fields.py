@@ -24,7 +24,10 @@ releases: they sense, not plan), summed over the team, against the central plann
 fresh cache), in this process, one after the other, ``--repeats`` times (the medians).
 Issue 23's target: <= 1.3 x.
 
-Usage: python bench/fields.py [--robots 10 30] [--algorithms ca-fmm dpa-fmm] [--repeats 5]
+``--image``: the same offices drawn as image maps (no fields go as wall counts; the
+fields counted are the planners' rastered RSS solves).
+
+Usage: python bench/fields.py [--robots 10 30] [--algorithms ca-fmm dpa-fmm] [--repeats 5] [--image]
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ import argparse
 import collections
 import statistics
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -44,16 +48,27 @@ from fleet.mission import problem_of, run_mission  # noqa: E402
 from fleet.planning import plan  # noqa: E402
 from fleet.scenario import build_grid  # noqa: E402
 from fleet_robot_agent.node import RobotAgent  # noqa: E402
+from harness.imagemap import image_office  # noqa: E402
 from harness.nodes import start_nodes  # noqa: E402
 
 _calls: collections.Counter = collections.Counter()
 _secs: collections.Counter = collections.Counter()
 _solve = common.field_wall_counts
+_raster = common.rss_field
 
 
 def _counted(grid, src):
     t = time.thread_time()
     out = _solve(grid, src)
+    _calls["coarse"] += 1
+    _secs["coarse"] += time.thread_time() - t
+    return out
+
+
+def _counted_raster(grid, params, src):
+    """(--image) an RSS field on an image map: rastered, the whole field the costly part."""
+    t = time.thread_time()
+    out = _raster(grid, params, src)
     _calls["coarse"] += 1
     _secs["coarse"] += time.thread_time() - t
     return out
@@ -79,11 +94,12 @@ def _timed(fn, sign: float = 1.0):
     return wrapper
 
 
-def count(n: int, algorithm: str, repeats: int = 1) -> tuple[int, float, int, float, float, float]:
+def count(n: int, algorithm: str, repeats: int = 1, image: Path | None = None) -> tuple[int, float, int, float, float, float]:
     """(fields, CPU s) offline and in the team's first round, for ``n`` robots and goals,
     then the central planner's CPU s and the robots' planning CPU s: of ``repeats``
-    rounds each (central and team alternating), the medians."""
-    scn = random_office(n, 2)
+    rounds each (central and team alternating), the medians. ``image``: the office
+    drawn as an image map in that folder (harness/imagemap.py)."""
+    scn = random_office(n, 2) if image is None else image_office(image, n, 2)
     _calls.clear()
     _secs.clear()
     run_mission(scn, algorithm)
@@ -110,8 +126,12 @@ def main(argv=None) -> int:
     ap.add_argument("--algorithms", nargs="+", default=["ca-fmm", "dpa-fmm"], help="planners (default ca-fmm dpa-fmm)")
     ap.add_argument("--repeats", type=int, default=5, help="rounds of the central planner and of the team, alternating; "
                     "the CPU figures are their medians (default 5: one round's figure swings by 2 x on a shared machine)")
+    ap.add_argument("--image", action="store_true", help="the offices drawn as image maps (harness/imagemap.py): no wall "
+                    "counts to share, every coverage field rastered; the fields counted are the planners' RSS solves")
     a = ap.parse_args(argv)
     common.field_wall_counts = _counted  # the planners look it up in the module at each call
+    common.rss_field = _counted_raster if a.image else common.rss_field
+    tmp = tempfile.TemporaryDirectory() if a.image else None
     for name in ("on_plan", "on_peer_path", "on_peer_coverage"):
         setattr(RobotAgent, name, _timed(getattr(RobotAgent, name)))
     RobotAgent.on_clock = _timed(RobotAgent.on_clock, -1.0)  # type: ignore[method-assign]
@@ -121,7 +141,7 @@ def main(argv=None) -> int:
           f"{'robots/offline':>14} {'central CPU s':>13} {'robots CPU s':>12} {'ratio':>6}")
     for n in a.robots:
         for alg in a.algorithms:
-            f_off, s_off, f_team, s_team, central, robots = count(n, alg, a.repeats)
+            f_off, s_off, f_team, s_team, central, robots = count(n, alg, a.repeats, None if tmp is None else Path(tmp.name))
             excess = f_team - 2 * f_off  # the base station solves the offline count itself
             print(f"{n:>6} {alg:>9} {f_off:>8} {s_off:>6.2f} {f_team:>6} {s_team:>6.2f} {excess:>13} {(f_team - f_off) / max(f_off, 1):>14.1f} "
                   f"{central:>13.2f} {robots:>12.2f} {robots / central:>6.2f}")

@@ -28,6 +28,7 @@ from fleet.planning.common import Planner, swept_sources
 from fleet.scenario import build_grid
 from fleet.signal import rss_field
 from fleet_robot_agent import coverage
+from harness.imagemap import image_office
 from harness.nodes import start_nodes
 
 
@@ -334,3 +335,34 @@ def test_a_bad_strongest_field_is_refused_naming_it_and_nothing_is_taken(edit, w
     text = str(ei.value)
     assert "\n" not in text and all(w in text for w in words), text
     assert receiver.cache.counts == {} and receiver.cache.shared == set() and receiver.maxima.offered == []
+
+
+@pytest.mark.slow
+def test_an_image_map_ca_fmm_team_solves_each_field_once_from_the_strongest_fields(tmp_path, monkeypatch):
+    """On an image map no field goes as counts; with the strongest field each robot
+    solves only its own trajectory's fields (before, each solved all its predecessors'),
+    and the paths are the offline planner's."""
+    scn = image_office(tmp_path, 8, 3)
+    assert build_grid(scn.map).vector is None
+    offline = plan(problem_of(scn, build_grid(scn.map)), "ca-fmm")
+    solves = collections.Counter()
+    field = common.rss_field
+
+    def counted(grid, params, tx):
+        solves[(id(grid), round(float(tx[0]), 6), round(float(tx[1]), 6))] += 1
+        return field(grid, params, tx)
+
+    monkeypatch.setattr(common, "rss_field", counted)
+    base, agents, bus = start_nodes(scn, "ca-fmm", "img")
+    for _ in range(20):
+        bus.pump()
+    mine = {id(a.chain.planner.cache.coarse[0]) for a in agents.values() if a.chain.planner.cache.coarse is not None}
+    by_source = collections.Counter()
+    for (g, x, y), k in solves.items():
+        if g in mine:
+            by_source[(x, y)] += k
+    assert by_source and max(by_source.values()) == 1, by_source.most_common(3)
+    assert sum(a.chain.inbox.strongest for a in agents.values()) >= len(agents) - 1
+    for r, rp in enumerate(offline.robots):
+        got = agents[f"r{r}"].chain.round.legs
+        assert len(got) == len(rp.legs) and all(np.array_equal(got[k], leg.path) for k, leg in enumerate(rp.legs)), r
