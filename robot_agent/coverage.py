@@ -150,7 +150,7 @@ def _unpack(text: str, shape: tuple[int, int], what: str, dtype: str = "<u2", un
     return out.astype(np.int64) if dtype == "<u2" else out.astype(np.float64)
 
 
-def strongest_of(item: Mapping, shape: tuple[int, int]) -> tuple[list[tuple[float, float]], np.ndarray]:
+def strongest_of(item: Mapping, shape: tuple[int, int]) -> tuple[frozenset[tuple[float, float]], np.ndarray]:
     """The (sources, field) of a ``fleet.Coverage`` message's ``strongest``; ValueError
     saying what is wrong (not base64 of zlib, the wrong number of values, a value that is
     not a finite RSS, a source twice)."""
@@ -158,8 +158,8 @@ def strongest_of(item: Mapping, shape: tuple[int, int]) -> tuple[list[tuple[floa
     best = _unpack(item["rss"], shape, what, "<f8", "values")
     if not np.isfinite(best).all():
         raise ValueError(f"{what}: {int(np.sum(~np.isfinite(best)))} values are not finite")
-    sources = [(float(x), float(y)) for x, y in item["sources"]]
-    if len(set(sources)) != len(sources):
+    sources = frozenset(map(tuple, item["sources"]))  # (keys as the sender rounded them: point_key)
+    if len(sources) != len(item["sources"]):
         raise ValueError(f"{what}: a source is given twice")
     return sources, best
 

@@ -249,11 +249,13 @@ class Maxima:
         return best
 
     def offer(self, sources: Iterable[tuple[float, float]], best: np.ndarray) -> None:
-        """Keep the strongest field ``best`` over ``sources`` (source keys)."""
+        """Keep the strongest field ``best`` over ``sources``: source keys
+        (:func:`point_key`; a point that is not one matches no speed map's source, so
+        the field is never used)."""
         best = np.asarray(best, dtype=np.float64)
         if best.shape != self.shape():
             raise ValueError(f"strongest field of shape {best.shape}, where the coverage grid has {self.shape()}")
-        self.offered.append((frozenset(point_key(s) for s in sources), best))
+        self.offered.append((frozenset(sources), best))
         del self.offered[:-_OFFERS]
 
 
