@@ -415,9 +415,10 @@ def test_robot_lost_mid_mission_is_replanned(tmp_path, fault_scenario, capfd, fa
 @pytest.mark.slow
 def test_base_station_killed_robots_leave_and_log_is_salvaged(tmp_path, fault_scenario):
     scn_path, scn, _ = fault_scenario
-    # dt 0.1 s: five times the ticks, so the mission runs for seconds and the kill finds
-    # the recorder in full flow.
-    with _mission(tmp_path, scn_path, len(scn.robots), base_extra=("--dt", "0.1"), robot_extra=("--base-timeout", "5")) as m:
+    # dt 0.1 s: five times the ticks, so the kill finds the recorder in full flow; paced at
+    # 20 simulated seconds a second, so the ~65 s mission outlasts the two seconds before
+    # the kill however fast the ticks are (unpaced, it took 1.6 s on 2026-12-25).
+    with _mission(tmp_path, scn_path, len(scn.robots), base_extra=("--dt", "0.1", "--pace", "20"), robot_extra=("--base-timeout", "5")) as m:
         w = m["watch"]
         w.wait_sim_time(0.0, timeout=60, alive=m["procs"])
         t_start = time.monotonic()
