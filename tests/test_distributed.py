@@ -384,3 +384,6 @@ def test_a_path_dropped_by_the_transport_hook_gives_a_bounded_wait(tmp_path, cap
     lines = [ln for ln in ml.logs if ln.name == dst and "waited" in ln.message]
     assert len(lines) == 1 and lines[0].level == 3 and lines[0].message == said[0], [ln.message for ln in ml.logs]
     assert any(e.kind == "warning" and e.robot == int(dst[1:]) and "waited" in e.text for e in timeline(ml))
+    # every CA-FMM leg's coverage message carried its strongest field, and the log reader counts them
+    n_legs = sum(len(p.legs) for p in ml.plans if p.seq == 0)
+    assert ml.strongest.get(0, 0) >= n_legs > 0, (ml.strongest, n_legs)

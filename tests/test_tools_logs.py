@@ -177,6 +177,9 @@ def test_the_fast_reads_of_a_valid_log_give_what_the_records_give(logs):
     line = next(e.text for e in planning_entries(a) if e.text.startswith("plan 0:"))
     n0, size0 = a.coverage[0]
     assert f"; {n0} coverage fields shared by the robots that solved them ({size0 / 1024:.0f} KiB)" in line, line
+    assert a.strongest == b.strongest == {}  # (DPA-FMM: no strongest field; a CA-FMM round's count is said too)
+    line = next(e.text for e in planning_entries(dataclasses.replace(a, strongest={0: 4})) if e.text.startswith("plan 0:"))
+    assert f"; {n0} coverage fields shared by the robots that solved them and 4 strongest fields, each for the next leg ({size0 / 1024:.0f} KiB)" in line, line
 
 
 @pytest.mark.slow

@@ -183,6 +183,7 @@ class MissionLog:
     refits: list = field(default_factory=list)  # the fleet.Refit messages (--refit), in order
     rejoined: list = field(default_factory=list)  # (robot, sim time lost, sim time back) per robot_rejoined event
     coverage: dict = field(default_factory=dict)  # plan seq -> [coverage fields the robots shared, their bytes]
+    strongest: dict = field(default_factory=dict)  # plan seq -> strongest fields the robots sent (CA-FMM)
     state: MissionState | None = field(default=None, repr=False)  # the reducer that read it (map epochs cached)
 
     @property
@@ -291,6 +292,7 @@ class _Reader:
     obstacle_reports: list = field(default_factory=list)
     refits: list = field(default_factory=list)
     coverage: dict = field(default_factory=dict)  # plan seq -> [fields shared, bytes]
+    strongest: dict = field(default_factory=dict)  # plan seq -> strongest fields sent
     rss_cols: tuple = field(default_factory=lambda: ([], [], [], [], [], []))  # t, robot, peer, position, peer position, rss
     ever_lost: dict = field(default_factory=dict)  # robot -> time of its first robot_lost event
     last_added: dict = field(default_factory=dict)  # robot -> rows its last pose added [a, b) (legacy visit times)
@@ -473,6 +475,8 @@ def _feed(rd: _Reader, m, pfx: str, kinds=None) -> None:
                 got = rd.coverage.setdefault(int(obj["seq"]), [0, 0])
                 got[0] += len(obj["fields"])
                 got[1] += len(m.data)
+                if "strongest" in obj:
+                    rd.strongest[int(obj["seq"])] = rd.strongest.get(int(obj["seq"]), 0) + 1
             except (MessageError, ValueError, KeyError, TypeError):
                 rd.invalid += 1  # (the base station dropped it as invalid too)
             return
@@ -608,6 +612,7 @@ def mission_log(log: LogRead, *, rss: bool = True) -> MissionLog:
         refits=rd.refits,
         rejoined=list(rd.state.rejoins),
         coverage=rd.coverage,
+        strongest=rd.strongest,
         state=rd.state,
     )
 
@@ -815,7 +820,9 @@ def planning_entries(ml: MissionLog) -> list[TimelineEntry]:
             text += f"; published again in a revision pass: priorities {sorted(set(again))}"
         if seq in ml.coverage:
             n, size = ml.coverage[seq]
-            text += f"; {n} coverage fields shared by the robots that solved them ({size / 1024:.0f} KiB)"
+            k = ml.strongest.get(seq, 0)
+            text += f"; {n} coverage fields shared by the robots that solved them" + (
+                f" and {k} strongest fields, each for the next leg" if k else "") + f" ({size / 1024:.0f} KiB)"
         out.append(TimelineEntry(min(p.sim_time for p in rows), "paths", None, text))
     return out
 
