@@ -26,14 +26,16 @@ solving them:
 - a field that did not come (a lost message, a robot that joined late, an image map,
   whose fields are not counted from vector walls) is solved where it is needed, as
   before: sharing changes what a robot solves, never a path;
-- under CA-FMM the message also carries the strongest field over the leg's own sources
-  and its swept trajectory (``strongest``: raw RSS, float64), which are the next leg's
-  sources: that leg's speed map starts from it (``fleet.planning.common.Maxima``) instead of
-  taking the maximum of all its predecessors' fields, and a robot that takes it leaves
-  the message's fields alone. So each field is evaluated once in the team, by the robot
-  that solved it (a 30-robot CA-FMM round: 196 evaluations of eq. 1 where each later
-  robot made its predecessors' too, 1615), and the robots not next in the chain only
-  unpack one array a message. Image maps send it too (their fields are not sent).
+- under CA-FMM the message carries instead the strongest field over the leg's own
+  sources and its swept trajectory (``strongest``: raw RSS, float64), which are the next
+  leg's sources: that leg's speed map starts from it (``fleet.planning.common.Maxima``)
+  instead of taking the maximum of all its predecessors' fields, and needs none of
+  their fields. So each field is solved and evaluated once in the team, by the robot
+  whose trajectory it is of (a 30-robot CA-FMM round: 196 evaluations of eq. 1 where
+  each later robot made its predecessors' too, 1615), and the robots not next in the
+  chain only unpack one array a message. Image maps send it too. A robot that takes a
+  strongest field from a message that also has fields (another implementation's)
+  leaves the fields alone.
 
 Pure of I/O: the chain publishes the :func:`message` of what :func:`share` returns and
 hands what comes to a :class:`CoverageInbox`.
@@ -58,14 +60,14 @@ _BUDGET = MAX_PAYLOAD_BYTES // 2  # a message's fields stop here; the rest are s
 _PENDING_FIELDS = 4000  # fields of other maps kept for a plan not yet here (~1 KB each)
 
 
-def share(planner: Planner, path: np.ndarray, base: np.ndarray, swept: bool, end: bool, own: set | None = None) -> list[tuple[tuple[float, float], tuple[np.ndarray, np.ndarray]]]:
+def share(planner: Planner, path: np.ndarray, base: np.ndarray, swept: bool, end: bool) -> list[tuple[tuple[float, float], tuple[np.ndarray, np.ndarray]]]:
     """The coverage fields a leg on ``path`` adds that the team lacks: of its swept
-    points when ``swept`` (``own``, if given, are they), of its end when ``end``, and of
-    the base station ``base``; each as
-    :meth:`~fleet.planning.common.Planner.share_coverage` gives them (its wall counts)."""
+    points when ``swept``, of its end when ``end``, and of the base station ``base``;
+    each as :meth:`~fleet.planning.common.Planner.share_coverage` gives them (its wall
+    counts)."""
     pts: set = {(float(base[0]), float(base[1]))}
     if swept:
-        pts |= swept_sources(planner, path) if own is None else own
+        pts |= swept_sources(planner, path)
     if end:
         pts.add((float(path[-1][0]), float(path[-1][1])))
     return planner.share_coverage(pts)
@@ -74,17 +76,15 @@ def share(planner: Planner, path: np.ndarray, base: np.ndarray, swept: bool, end
 def leg_message(planner: Planner, plan, k: int, path: np.ndarray, base: np.ndarray, sources: Callable[[], list], head: Mapping) -> dict | None:
     """The ``fleet.Coverage`` message a robot sends before the path of leg ``k`` of
     ``plan`` (a :class:`fleet.messages.PlanMsg` of a relay-based planner or CA-FMM) on
-    ``path``, or None: the fields it adds that the team lacks (of its swept trajectory
-    when it covers later legs: under CA-FMM, or a plan with a relay leg; of its end under
-    the relay-based planners) and under CA-FMM the strongest field over the leg's
-    ``sources()`` and its trajectory, the next leg's sources."""
-    swept = plan.algorithm == "ca-fmm" or any(leg.kind == "relay" for leg in plan.legs)
-    own = swept_sources(planner, path) if swept else set()
-    fields = share(planner, path, base, swept=swept, end=plan.algorithm != "ca-fmm", own=own)
-    best = None
+    ``path``, or None. Under CA-FMM: the strongest field over the leg's ``sources()``
+    and its swept trajectory, which are the next leg's sources (every robot's trajectory
+    is a CA-FMM source; a robot has one leg), so the next leg needs none of their fields.
+    Under the relay-based planners: the fields the leg adds that the team lacks, of its
+    swept trajectory in a plan with a relay leg (it relays later legs) and of its end."""
     if plan.algorithm == "ca-fmm" and plan.legs[k].planner == "ca-fmm":
-        best = strongest(planner, [*sources(), *own])
-    return message(planner, fields, head, best)
+        return message(planner, [], head, strongest(planner, [*sources(), *swept_sources(planner, path)]))
+    swept = plan.algorithm == "ca-fmm" or any(leg.kind == "relay" for leg in plan.legs)
+    return message(planner, share(planner, path, base, swept=swept, end=plan.algorithm != "ca-fmm"), head)
 
 
 def _pack(counts: np.ndarray) -> str:
@@ -100,7 +100,7 @@ def strongest(planner: Planner, sources: Iterable) -> dict | None:
     if got is None:
         return None
     keys, best = got
-    rss = base64.b64encode(zlib.compress(np.ascontiguousarray(best, dtype="<f8").tobytes(), 1)).decode("ascii")
+    rss = base64.b64encode(zlib.compress(np.ascontiguousarray(best, dtype="<f8").tobytes(), 6)).decode("ascii")
     return {"sources": [[x, y] for x, y in keys], "model": planner.cache.model_id(), "rss": rss}
 
 

@@ -124,7 +124,7 @@ def test_a_ca_fmm_team_solves_each_field_once_and_plans_the_offline_paths(monkey
     # the robot that solved it.
     firsts = [name for name, a in agents.items() if a.chain.round.plan.legs[0].priority == 0]
     assert len(firsts) == 1 and all(a.chain.inbox.strongest >= 1 for name, a in agents.items() if name not in firsts)
-    assert sum(a.chain.inbox.taken for a in agents.values()) == 0
+    assert sum(a.chain.inbox.taken for a in agents.values()) == 0  # (no field goes as counts under CA-FMM)
     made = collections.Counter(k for a in agents.values() for k in a.chain.planner.cache.coverage)
     assert made and max(made.values()) == 1 and set(made) == set(by_source), made.most_common(3)
     # The paths are the offline planner's, leg by leg.
@@ -271,11 +271,12 @@ def test_sweep_samples_of_all_segments_at_once_are_the_loops_bit_for_bit(seed):
 
 
 def _leg_msg(scn, sender, k=0):
-    """A CA-FMM sender's coverage message of a leg from the base station to goal ``k``
-    (its fields and its strongest field), as a peer receives it."""
+    """A coverage message of a leg from the base station to goal ``k`` with its fields
+    and its strongest field (this project's robots send the one or the other: another
+    implementation may send both), as a peer receives it."""
     path = np.vstack([scn.base_station, scn.goals[k]])
     own = swept_sources(sender, path)
-    fields = coverage.share(sender, path, np.asarray(scn.base_station), True, False, own=own)
+    fields = coverage.share(sender, path, np.asarray(scn.base_station), True, False)
     best = coverage.strongest(sender, [scn.base_station, *own])
     return _wire(coverage.message(sender, fields, _head(), best)), own
 

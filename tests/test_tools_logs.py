@@ -179,7 +179,10 @@ def test_the_fast_reads_of_a_valid_log_give_what_the_records_give(logs):
     assert f"; {n0} coverage fields shared by the robots that solved them ({size0 / 1024:.0f} KiB)" in line, line
     assert a.strongest == b.strongest == {}  # (DPA-FMM: no strongest field; a CA-FMM round's count is said too)
     line = next(e.text for e in planning_entries(dataclasses.replace(a, strongest={0: 4})) if e.text.startswith("plan 0:"))
-    assert f"; {n0} coverage fields shared by the robots that solved them and 4 strongest fields, each for the next leg ({size0 / 1024:.0f} KiB)" in line, line
+    assert f"; {n0} coverage fields shared by the robots that solved them and 4 strongest coverage fields, each for the next leg ({size0 / 1024:.0f} KiB)" in line, line
+    ca = dataclasses.replace(a, strongest={0: 4}, coverage={0: [0, size0]})  # (CA-FMM's messages: a strongest field, no fields)
+    line = next(e.text for e in planning_entries(ca) if e.text.startswith("plan 0:"))
+    assert line.endswith(f"; 4 strongest coverage fields, each for the next leg ({size0 / 1024:.0f} KiB)"), line
 
 
 @pytest.mark.slow

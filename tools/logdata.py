@@ -821,8 +821,9 @@ def planning_entries(ml: MissionLog) -> list[TimelineEntry]:
         if seq in ml.coverage:
             n, size = ml.coverage[seq]
             k = ml.strongest.get(seq, 0)
-            text += f"; {n} coverage fields shared by the robots that solved them" + (
-                f" and {k} strongest fields, each for the next leg" if k else "") + f" ({size / 1024:.0f} KiB)"
+            said = [f"{n} coverage fields shared by the robots that solved them"] if n or not k else []
+            said += [f"{k} strongest coverage fields, each for the next leg"] if k else []
+            text += f"; {' and '.join(said)} ({size / 1024:.0f} KiB)"
         out.append(TimelineEntry(min(p.sim_time for p in rows), "paths", None, text))
     return out
 
