@@ -18,7 +18,7 @@
   planning every path itself (the offline planner, fresh caches) in the same run.
 
 Usage: python bench/mission.py [--robots 10 30] [--pings 2000]
-       python bench/mission.py --distributed [--robots 10 30]
+       python bench/mission.py --distributed [--robots 10 30] [--repeat 3]
        python bench/mission.py --foxglove [--robots 30] [--repeat 2]
 """
 
@@ -74,10 +74,13 @@ def bench_missions(counts):
                 print(p.stdout[-2000:], p.stderr[-2000:])
 
 
-def bench_distributed(counts, algorithms=("ca-fmm", "dpa-fmm")):
+def bench_distributed(counts, algorithms=("ca-fmm", "dpa-fmm"), repeat=1):
     """The robots' distributed planning: from the first plan message to the last robot's
     paths of that plan (receive times in the mission's log), against the base station
-    computing every path itself (the offline planner in this process, fresh caches)."""
+    computing every path itself (the offline planner in this process, fresh caches).
+    With ``repeat`` > 1, each row is that many runs of both, alternating: the runs'
+    figures, then their medians and the ratio of the medians (one run's ratio swings with
+    the central planner's time on a shared machine)."""
     from fleet.messages import decode
     from fleet.mission import problem_of, run_mission
     from fleet.planning import plan
@@ -90,21 +93,28 @@ def bench_distributed(counts, algorithms=("ca-fmm", "dpa-fmm")):
         for n in counts:
             scn, path = _office_file(tmp, n)
             for alg in algorithms:
-                t = time.perf_counter()
-                plan(problem_of(scn, build_grid(scn.map)), alg)
-                t_central = time.perf_counter() - t
-                log = Path(tmp) / f"d{n}-{alg}.mcap"
-                p = subprocess.run([sys.executable, "-m", "fleet", "mission", str(path), "-a", alg, "--log", str(log)], capture_output=True, text=True, timeout=900)
-                lg = read_log(log)
-                plans = [m for m in lg.messages if "/base/plan/" in m.topic and decode(m.topic, m.data)["seq"] == 0]
-                paths = [m for m in lg.messages if m.topic.endswith("/path") and decode(m.topic, m.data)["seq"] == 0]
-                t_dist = (max(m.log_time_ns for m in paths) - min(m.log_time_ns for m in plans)) / 1e9 if plans and paths else float("nan")
                 off = run_mission(scn, alg).metrics.as_dict()
-                meta = lg.metadata.get("fleet.result", {})
-                same = all(abs(float(meta.get(k, "nan")) - float(v)) < 1e-9 for k, v in off.items())
-                print(f"{n:>6} {alg:>9} {len(paths):>4} {t_central:>9.2f} {t_dist:>13.2f} {t_dist / t_central:>6.2f} {str(same):>12}", flush=True)
-                if p.returncode not in (0, 5):
-                    print(p.stdout[-2000:], p.stderr[-2000:])
+                central, dist, same_all, legs = [], [], True, 0
+                for k in range(repeat):
+                    t = time.perf_counter()
+                    plan(problem_of(scn, build_grid(scn.map)), alg)
+                    central.append(time.perf_counter() - t)
+                    log = Path(tmp) / f"d{n}-{alg}-{k}.mcap"
+                    p = subprocess.run([sys.executable, "-m", "fleet", "mission", str(path), "-a", alg, "--log", str(log)], capture_output=True, text=True, timeout=900)
+                    lg = read_log(log)
+                    plans = [m for m in lg.messages if "/base/plan/" in m.topic and decode(m.topic, m.data)["seq"] == 0]
+                    paths = [m for m in lg.messages if m.topic.endswith("/path") and decode(m.topic, m.data)["seq"] == 0]
+                    dist.append((max(m.log_time_ns for m in paths) - min(m.log_time_ns for m in plans)) / 1e9 if plans and paths else float("nan"))
+                    meta = lg.metadata.get("fleet.result", {})
+                    same = all(abs(float(meta.get(key, "nan")) - float(v)) < 1e-9 for key, v in off.items())
+                    same_all, legs = same_all and same, len(paths)
+                    if repeat > 1:
+                        print(f"{'':>6} {'':>9} {len(paths):>4} {central[-1]:>9.2f} {dist[-1]:>13.2f} {dist[-1] / central[-1]:>6.2f} {str(same):>12}  (run {k + 1})", flush=True)
+                    if p.returncode not in (0, 5):
+                        print(p.stdout[-2000:], p.stderr[-2000:])
+                c, d = statistics.median(central), statistics.median(dist)
+                what = "  (medians)" if repeat > 1 else ""
+                print(f"{n:>6} {alg:>9} {legs:>4} {c:>9.2f} {d:>13.2f} {d / c:>6.2f} {str(same_all):>12}{what}", flush=True)
 
 
 def _mission_walls(path: Path, log: Path, port: int | None) -> tuple[float, float, int, float]:
@@ -289,14 +299,15 @@ def main():
     ap.add_argument("--robots", type=int, nargs="+", default=[10, 30])
     ap.add_argument("--pings", type=int, default=2000)
     ap.add_argument("--foxglove", action="store_true", help="only the live-view overhead (default --robots 30)")
-    ap.add_argument("--repeat", type=int, default=2, help="with --foxglove: runs of each, alternating (default 2)")
+    ap.add_argument("--repeat", type=int, default=None, help="with --foxglove: runs of each, alternating (default 2); "
+                    "with --distributed: runs of each row, the central planner and the mission alternating, and their medians (default 1)")
     ap.add_argument("--distributed", action="store_true", help="only the distributed-planning figure")
     a = ap.parse_args()
     if a.foxglove:
-        bench_live(a.robots if a.robots != [10, 30] else [30], a.repeat)
+        bench_live(a.robots if a.robots != [10, 30] else [30], a.repeat or 2)
         return
     if a.distributed:
-        bench_distributed(a.robots)
+        bench_distributed(a.robots, repeat=a.repeat or 1)
         return
     bench_roundtrip(a.pings)
     bench_missions(a.robots)
