@@ -9,6 +9,7 @@ import json
 import random
 
 import jsonschema
+import numpy as np
 import pytest
 
 from fleet import messages as M
@@ -882,3 +883,35 @@ def test_leaf_records_from_dicts_build_and_refuse_as_the_field_loop():
         M.Vector3._build([1.0, 2.0, 3.0])
     p = M.Pose3D._build({"position": {"x": 1.0, "y": 2.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}})
     assert p == M.Pose3D.planar(1.0, 2.0)
+
+
+def test_a_paths_poses_build_as_the_field_loop_and_refuse_in_its_words():
+    """PathMsg's poses are built in one expression when every pose has exactly its two
+    fields (fleet.messages._read_poses): the same records as the field loop, on seeded
+    random poses; any other pose goes through the loop and is refused in its words."""
+    rng = np.random.default_rng(5)
+    loop = M._many(M.Pose3D)[0]
+    for n in (0, 1, 30, 120):
+        poses = [{"position": {"x": float(x), "y": float(y), "z": 0}, "orientation": {"w": 1.0, "x": 0.0, "y": 0.0, "z": float(z)}}
+                 for x, y, z in rng.normal(size=(n, 3))]
+        got, want = M._read_poses(poses), loop(poses)
+        assert got == want and [type(p.position.z) for p in got] == [type(p.position.z) for p in want]  # (values as given)
+    good = {"position": {"x": 1.0, "y": 2.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+    bad = [
+        {**good, "extra": 1},  # a third field
+        {"position": good["position"]},  # one missing
+        {"position": {"x": 1.0, "y": 2.0, "q": 0.0}, "orientation": good["orientation"]},  # a misspelt key
+        {"position": {"x": 1.0, "y": 2.0}, "orientation": good["orientation"]},
+        {"position": good["position"], "orient": good["orientation"]},
+        [1.0, 2.0],
+        "ab",
+    ]
+    for b in bad:
+        with pytest.raises(M.MessageError) as fast:
+            M._read_poses([good, b])
+        with pytest.raises(M.MessageError) as slow:
+            loop([good, b])
+        assert str(fast.value) == str(slow.value), b
+    path = M.PathMsg(timestamp=M.Timestamp.of(1.0), frame_id="map", poses=tuple(M.Pose3D.planar(0.5 * k, 0.25 * k) for k in range(30)),
+                     mission="m", robot="r1", seq=0, leg=0, priority=0, depart=0.0, sim_time=1.0)
+    assert M.PathMsg.decode(path.encode(), path.key()) == path
