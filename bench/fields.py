@@ -53,25 +53,18 @@ from harness.nodes import start_nodes  # noqa: E402
 
 _calls: collections.Counter = collections.Counter()
 _secs: collections.Counter = collections.Counter()
-_solve = common.field_wall_counts
-_raster = common.rss_field
 
 
-def _counted(grid, src):
-    t = time.thread_time()
-    out = _solve(grid, src)
-    _calls["coarse"] += 1
-    _secs["coarse"] += time.thread_time() - t
-    return out
-
-
-def _counted_raster(grid, params, src):
-    """(--image) an RSS field on an image map: rastered, the whole field the costly part."""
-    t = time.thread_time()
-    out = _raster(grid, params, src)
-    _calls["coarse"] += 1
-    _secs["coarse"] += time.thread_time() - t
-    return out
+def _counting(solve):
+    """``solve`` (a coverage field's costly part: its wall counts; on an image map, with
+    --image, the rastered field) with its calls and CPU time counted."""
+    def counted(*args):
+        t = time.thread_time()
+        out = solve(*args)
+        _calls["coarse"] += 1
+        _secs["coarse"] += time.thread_time() - t
+        return out
+    return counted
 
 
 _handler_cpu = [0.0]
@@ -129,8 +122,9 @@ def main(argv=None) -> int:
     ap.add_argument("--image", action="store_true", help="the offices drawn as image maps (harness/imagemap.py): no wall "
                     "counts to share, every coverage field rastered; the fields counted are the planners' RSS solves")
     a = ap.parse_args(argv)
-    common.field_wall_counts = _counted  # the planners look it up in the module at each call
-    common.rss_field = _counted_raster if a.image else common.rss_field
+    common.field_wall_counts = _counting(common.field_wall_counts)  # the planners look it up in the module at each call
+    if a.image:
+        common.rss_field = _counting(common.rss_field)
     tmp = tempfile.TemporaryDirectory() if a.image else None
     for name in ("on_plan", "on_peer_path", "on_peer_coverage"):
         setattr(RobotAgent, name, _timed(getattr(RobotAgent, name)))

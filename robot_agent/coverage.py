@@ -87,8 +87,9 @@ def leg_message(planner: Planner, plan, k: int, path: np.ndarray, base: np.ndarr
     return message(planner, share(planner, path, base, swept=swept, end=plan.algorithm != "ca-fmm"), head)
 
 
-def _pack(counts: np.ndarray) -> str:
-    return base64.b64encode(zlib.compress(np.ascontiguousarray(counts, dtype="<u2").tobytes(), 6)).decode("ascii")
+def _pack(values: np.ndarray, dtype: str = "<u2") -> str:
+    """Base64 of the zlib stream of ``values`` as a row-major array of ``dtype``."""
+    return base64.b64encode(zlib.compress(np.ascontiguousarray(values, dtype=dtype).tobytes(), 6)).decode("ascii")
 
 
 def strongest(planner: Planner, sources: Iterable) -> dict | None:
@@ -100,8 +101,7 @@ def strongest(planner: Planner, sources: Iterable) -> dict | None:
     if got is None:
         return None
     keys, best = got
-    rss = base64.b64encode(zlib.compress(np.ascontiguousarray(best, dtype="<f8").tobytes(), 6)).decode("ascii")
-    return {"sources": [[x, y] for x, y in keys], "model": planner.cache.model_id(), "rss": rss}
+    return {"sources": [[x, y] for x, y in keys], "model": planner.cache.model_id(), "rss": _pack(best, "<f8")}
 
 
 def message(planner: Planner, fields: Iterable[tuple[tuple[float, float], tuple[np.ndarray, np.ndarray]]], head: Mapping,
@@ -146,8 +146,7 @@ def _unpack(text: str, shape: tuple[int, int], what: str, dtype: str = "<u2", un
         raise ValueError(f"{what}: {len(z.unused_data)} bytes after the zlib stream")
     if len(raw) != size * ny * nx:
         raise ValueError(f"{what}: {len(raw) / size:g} {unit}, {want}")
-    out = np.frombuffer(raw, dtype=dtype).reshape(ny, nx)
-    return out.astype(np.int64) if dtype == "<u2" else out.astype(np.float64)
+    return np.frombuffer(raw, dtype=dtype).reshape(ny, nx)  # (read-only: the caller converts)
 
 
 def strongest_of(item: Mapping, shape: tuple[int, int]) -> tuple[frozenset[tuple[float, float]], np.ndarray]:
@@ -155,7 +154,7 @@ def strongest_of(item: Mapping, shape: tuple[int, int]) -> tuple[frozenset[tuple
     saying what is wrong (not base64 of zlib, the wrong number of values, a value that is
     not a finite RSS, a source twice)."""
     what = "strongest coverage field"
-    best = _unpack(item["rss"], shape, what, "<f8", "values")
+    best = _unpack(item["rss"], shape, what, "<f8", "values").astype(np.float64)
     if not np.isfinite(best).all():
         raise ValueError(f"{what}: {int(np.sum(~np.isfinite(best)))} values are not finite")
     sources = frozenset(map(tuple, item["sources"]))  # (keys as the sender rounded them: point_key)
@@ -171,7 +170,7 @@ def counts_of(item: Mapping, shape: tuple[int, int], walls: tuple[int, int]) -> 
     what = f"coverage field at {tuple(item['source'])}"
     out = []
     for name, most in zip(("concrete", "glass"), walls):
-        c = _unpack(item[name], shape, f"{what}: {name}")
+        c = _unpack(item[name], shape, f"{what}: {name}").astype(np.int64)
         if c.size and int(c.max()) > most:
             raise ValueError(f"{what}: {name}: {int(c.max())} walls crossed, the map has {most}")
         out.append(c)

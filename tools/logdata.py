@@ -472,11 +472,12 @@ def _feed(rd: _Reader, m, pfx: str, kinds=None) -> None:
         if kind == "coverage":  # fields for the robots' own planning: nothing the metrics read
             try:
                 obj = decode(topic, m.data) if rd.check else json.loads(m.data)
-                got = rd.coverage.setdefault(int(obj["seq"]), [0, 0])
+                seq = int(obj["seq"])
+                got = rd.coverage.setdefault(seq, [0, 0])
                 got[0] += len(obj["fields"])
                 got[1] += len(m.data)
                 if "strongest" in obj:
-                    rd.strongest[int(obj["seq"])] = rd.strongest.get(int(obj["seq"]), 0) + 1
+                    rd.strongest[seq] = rd.strongest.get(seq, 0) + 1
             except (MessageError, ValueError, KeyError, TypeError):
                 rd.invalid += 1  # (the base station dropped it as invalid too)
             return

@@ -227,8 +227,7 @@ class Maxima:
     same :meth:`FieldCache.coverage_id` and :meth:`FieldCache.model_id`). A speed map
     over a superset of a kept maximum's sources starts from it."""
 
-    def __init__(self, shape: Callable[[], tuple[int, int]]) -> None:
-        self.shape = shape  # (the coverage grid's, made when first asked)
+    def __init__(self) -> None:
         self.last: tuple[frozenset[tuple[float, float]], np.ndarray] | None = None
         self.offered: list[tuple[frozenset[tuple[float, float]], np.ndarray]] = []  # the latest _OFFERS
 
@@ -249,12 +248,9 @@ class Maxima:
         return best
 
     def offer(self, sources: Iterable[tuple[float, float]], best: np.ndarray) -> None:
-        """Keep the strongest field ``best`` over ``sources``: source keys
-        (:func:`point_key`; a point that is not one matches no speed map's source, so
-        the field is never used)."""
-        best = np.asarray(best, dtype=np.float64)
-        if best.shape != self.shape():
-            raise ValueError(f"strongest field of shape {best.shape}, where the coverage grid has {self.shape()}")
+        """Keep the strongest field ``best`` (float64, of the coverage grid's shape: the
+        caller's check) over ``sources``: source keys (:func:`point_key`; a point that is
+        not one matches no speed map's source, so the field is never used)."""
         self.offered.append((frozenset(sources), best))
         del self.offered[:-_OFFERS]
 
@@ -275,7 +271,7 @@ class Planner:
         self._plain = cache.plain
         ref = problem.signal.tx_power_dbm - problem.signal.l0_db
         self._norm = max(ref - problem.signal.gamma_dbm, 1e-6)
-        self.maxima = Maxima(self.coverage_shape)  # see coverage_speed
+        self.maxima = Maxima()  # see coverage_speed
         ny, nx = self.grid.shape
         r = self.grid.resolution
         self._cx = self.grid.origin[0] + (np.arange(nx) + 0.5) * r
